@@ -1,0 +1,96 @@
+"""The paper's features Φ = (φ1..φ6) and the stage reward R = wᵀΦ, written once.
+
+==  ==========  =====================================================================  ======
+φ   name        value                                                                   weight
+==  ==========  =====================================================================  ======
+φ1  collision   −1 if the two cars' c-zones (5 m × 2 m) overlap, else 0                  1000
+φ2  off_road    −1 if the car's c-zone overlaps off-road area (outside the roadway,       500
+                beyond an arm's end, or the central island), else 0
+φ3  distance    −(|x_r − x| + |y_r − y| + rest): minus the L1 distance to the current        5
+                reference point of the car's route, plus the L1 length of the route
+                beyond it [m]
+φ4  safety      −1 if the two cars' s-zones (8 m × 2.4 m) overlap, else 0                 100
+φ5  marking     −1 if the c-zone crosses a marking between opposite directions,             50
+                overlaps an exit lane that is not the objective one, or the car drives
+                the wrong way (clockwise on the ring, out along an entry lane, in along
+                an exit lane), else 0
+φ6  speed       v [m/s]                                                                     1
+==  ==========  =====================================================================  ======
+
+Choices where the paper is silent (DESIGN.md section 2):
+
+* φ3 follows a route of reference points (:mod:`roundabout_env.routes`) instead of one far point,
+  so a car bound for a later exit is not pulled against the circulation. The route's remaining
+  length is added so that φ3 does not jump when a reference point is passed: φ3 is minus the L1
+  distance still to go along the route (the journal follow-up's "reference position to go"). The
+  constant changes no decision within one reference point.
+* Driving clockwise on the ring counts for φ5 like a crossed marking; so does driving against the
+  direction of an arm lane. "Wrong way" means the heading is more than ``wrong_way_angle_deg``
+  (120° by default) away from the direction of travel at the car's centre.
+* A car whose episode has ended (objective reached, off road, collided) is no longer on the road:
+  it contributes nothing to the other car's φ1 and φ4.
+
+The features split into the ones that depend on the car alone (φ2, φ3, φ5, φ6:
+:func:`own_features`) and the ones that depend on the pair (φ1, φ4: :func:`pair_features`), so a
+tree search can evaluate the first once per node of its own tree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .geometry import box_direction_violation, box_off_road, boxes_overlap
+from .routes import distance_to_go
+
+FEATURE_NAMES = ("collision", "off_road", "distance", "safety", "marking", "speed")
+N_FEATURES = 6
+
+
+@njit(cache=True)
+def own_features(x, y, heading, speed, route, route_index, exit_arm, table, zones):
+    """(φ2, φ3, φ5, φ6) of one car at pose (x [m], y [m], heading [rad], speed [m/s]).
+
+    route (K, 6) and route_index as in :mod:`roundabout_env.routes` (the index already advanced
+    to this pose); exit_arm 0..3; table the road table of :class:`RoadGeometry`; zones (4,) the
+    c-zone and s-zone half sizes (c_half_len, c_half_wid, s_half_len, s_half_wid) [m]."""
+    off_road = -1.0 if box_off_road(x, y, heading, zones[0], zones[1], table) else 0.0
+    marking = -1.0 if box_direction_violation(x, y, heading, zones[0], zones[1], exit_arm, table) else 0.0
+    return off_road, -distance_to_go(x, y, route, route_index), marking, speed
+
+
+@njit(cache=True)
+def pair_features(x, y, heading, other_x, other_y, other_heading, zones):
+    """(φ1, φ4) of a car at (x, y, heading) against another car at (other_x, other_y, other_heading)."""
+    c, s = np.cos(heading), np.sin(heading)
+    oc, os_ = np.cos(other_heading), np.sin(other_heading)
+    collision = boxes_overlap(x, y, c, s, zones[0], zones[1], other_x, other_y, oc, os_, zones[0], zones[1])
+    safety = boxes_overlap(x, y, c, s, zones[2], zones[3], other_x, other_y, oc, os_, zones[2], zones[3])
+    return (-1.0 if collision else 0.0), (-1.0 if safety else 0.0)
+
+
+@njit(cache=True)
+def car_features(pose, route, route_index, exit_arm, other_pose, other_present, table, zones):
+    """Φ (6,) of one car at pose (4,) = (x, y, θ, v) against the other car's pose (4,); the pair
+    features are 0 when ``other_present`` is False."""
+    phi = np.zeros(6)
+    phi[1], phi[2], phi[4], phi[5] = own_features(
+        pose[0], pose[1], pose[2], pose[3], route, route_index, exit_arm, table, zones
+    )
+    if other_present:
+        phi[0], phi[3] = pair_features(pose[0], pose[1], pose[2], other_pose[0], other_pose[1], other_pose[2], zones)
+    return phi
+
+
+@njit(cache=True)
+def features_batch(poses, route, route_indices, exit_arm, other_poses, other_present, table, zones):
+    """Φ (N, 6) for a batch of poses (N, 4) of one car (one route) against other poses (N, 4)."""
+    out = np.empty((poses.shape[0], 6))
+    for i in range(poses.shape[0]):
+        out[i] = car_features(poses[i], route, route_indices[i], exit_arm, other_poses[i], other_present[i], table, zones)
+    return out
+
+
+def stage_reward(features: np.ndarray, weights) -> np.ndarray:
+    """R = wᵀΦ for features (..., 6) and weights (6,)."""
+    return np.asarray(features) @ np.asarray(weights, dtype=np.float64)

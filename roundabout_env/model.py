@@ -1,0 +1,41 @@
+"""The model every part shares: config, road geometry and the arrays the compiled code reads."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import RoundaboutConfig, coerce_config
+from .geometry import RoadGeometry
+from .routes import build_route
+
+
+class RoundaboutModel:
+    """Built once from a config; read by the environment, the tree search and the renderer.
+
+    Attributes:
+        config: the validated RoundaboutConfig.
+        road: the RoadGeometry (shapely polygons and the packed road ``table``).
+        table: float64 (TABLE_ROWS, 6), the road table the compiled queries read.
+        zones: float64 (4,) = c-zone half length, half width, s-zone half length, half width [m].
+        weights: float64 (6,), w of the stage reward.
+        controls: float64 (6, 2), the (a [m/s²], ω [rad/s]) of each action.
+    """
+
+    def __init__(self, config: RoundaboutConfig | dict | None = None):
+        self.config = coerce_config(config)
+        cfg = self.config
+        self.road = RoadGeometry(cfg)
+        self.table = self.road.table
+        self.zones = np.array([cfg.czone_length / 2, cfg.czone_width / 2, cfg.szone_length / 2, cfg.szone_width / 2])
+        self.weights = np.array(cfg.weights, dtype=np.float64)
+        self.controls = np.array(cfg.actions, dtype=np.float64)
+        self._routes: dict[tuple[int, int], np.ndarray] = {}
+
+    def route(self, entry_arm: int, exit_arm: int) -> np.ndarray:
+        """The (read-only, cached) route array (K, 6) from entry_arm to exit_arm."""
+        key = (int(entry_arm), int(exit_arm))
+        if key not in self._routes:
+            route = build_route(self.config, entry_arm, exit_arm)
+            route.setflags(write=False)
+            self._routes[key] = route
+        return self._routes[key]

@@ -1,0 +1,129 @@
+"""Initial conditions: seeded random encounters, named fixed ones, and hand-placed cars.
+
+A scenario is two poses (x [m], y [m], θ [rad], v [m/s]) and two routes (entry_arm, exit_arm).
+Random encounters (DESIGN.md section 2): each car starts on the entry lane of a different arm,
+heading in, ``start_distance_range`` before the ring's outer radius, at a speed drawn from
+``start_speed_range``, bound for a random exit other than its own arm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .config import RoundaboutConfig
+from .geometry import N_ARMS, arm_axes
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """poses: float64 (n_cars, 4) of (x, y, θ, v); routes: ((entry_arm, exit_arm), ...)."""
+
+    poses: np.ndarray
+    routes: tuple[tuple[int, int], ...]
+
+
+def entry_pose(config: RoundaboutConfig, arm: int, distance: float, speed: float) -> tuple[float, float, float, float]:
+    """Pose on ``arm``'s entry lane centre line, ``distance`` [m] before the ring, heading in."""
+    u, n = arm_axes(arm)
+    x, y = (config.outer_radius + distance) * u + n * config.lane_width / 2
+    return float(x), float(y), math.atan2(-u[1], -u[0]), float(speed)
+
+
+def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
+    """Two cars on different arms' entry lanes, random distances, speeds and exits."""
+    entries = rng.choice(N_ARMS, size=2, replace=False)
+    poses, routes = [], []
+    for entry in entries:
+        exit_arm = (int(entry) + int(rng.integers(1, N_ARMS))) % N_ARMS
+        distance = rng.uniform(*config.start_distance_range)
+        speed = rng.uniform(*config.start_speed_range)
+        poses.append(entry_pose(config, int(entry), distance, speed))
+        routes.append((int(entry), exit_arm))
+    return Scenario(np.array(poses), tuple(routes))
+
+
+def fig3_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
+    """The paper's Fig. 3 set-up: the ego (car_0) comes from the south bound north, the opponent
+    (car_1) from the east bound west; both reach the ring at about the same time."""
+    poses = [entry_pose(config, 3, 8.0, 4.0), entry_pose(config, 0, 6.0, 4.0)]
+    return Scenario(np.array(poses), ((3, 1), (0, 2)))
+
+
+#: Named scenarios for ``reset(options={"scenario": NAME})``.
+SCENARIOS: dict[str, Callable[[RoundaboutConfig, np.random.Generator], Scenario]] = {
+    "random": random_scenario,
+    "fig3": fig3_scenario,
+}
+
+
+def _as_route(item, car: int) -> tuple[int, int]:
+    if not isinstance(item, (tuple, list)) or len(item) != 2:
+        raise ValueError(f"routes[{car}] must be an (entry_arm, exit_arm) pair of arm indices 0..3, got {item!r}")
+    pair = []
+    for value in item:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < N_ARMS:
+            raise ValueError(f"routes[{car}] = {item!r}: arms must be ints 0..3 (east, north, west, south)")
+        pair.append(int(value))
+    if pair[0] == pair[1]:
+        raise ValueError(f"routes[{car}] = {item!r}: the exit arm must differ from the entry arm")
+    return pair[0], pair[1]
+
+
+def nearest_entry_arm(x: float, y: float) -> int:
+    """The arm whose axis is nearest to the direction of (x, y) from the centre."""
+    return int(round(math.atan2(y, x) / (math.pi / 2))) % N_ARMS
+
+
+def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: np.random.Generator) -> Scenario:
+    """Resolve ``reset`` options into a Scenario, or raise a ValueError naming the bad option.
+
+    Options: ``{"scenario": NAME}`` (one of SCENARIOS; default "random"), or
+    ``{"initial_state": [[x, y, θ, v], [x, y, θ, v]], "routes": [(entry_arm, exit_arm), ...]}``.
+    Without routes, a hand-placed car enters from the arm nearest to it and leaves by the
+    opposite one.
+    """
+    if options is None:
+        options = {}
+    if not isinstance(options, dict):
+        raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}")
+    known = {"scenario", "initial_state", "routes"}
+    unknown = set(options) - known
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: {sorted(known)}")
+    if "initial_state" not in options:
+        if "routes" in options:
+            raise ValueError("reset option 'routes' needs 'initial_state' beside it")
+        name = options.get("scenario", "random")
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}; known scenarios: {sorted(SCENARIOS)}")
+        return SCENARIOS[name](config, rng)
+    if "scenario" in options:
+        raise ValueError("give either reset option 'scenario' or 'initial_state', not both")
+    try:
+        poses = np.array(options["initial_state"], dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"initial_state must be numbers shaped (2, 4) as [[x, y, θ, v], [x, y, θ, v]]: {error}") from None
+    if poses.shape != (2, 4):
+        raise ValueError(f"initial_state must have shape (2, 4) as [[x, y, θ, v], [x, y, θ, v]], got shape {poses.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise ValueError(f"initial_state must be finite, got {poses.tolist()}")
+    limit = config.outer_radius + config.arm_length
+    for car, (x, y, _, v) in enumerate(poses):
+        if abs(x) > limit or abs(y) > limit:
+            raise ValueError(f"initial_state[{car}] position ({x}, {y}) is outside the map; |x| and |y| must be <= {limit}")
+        if not 0.0 <= v <= config.v_max:
+            raise ValueError(f"initial_state[{car}] speed {v} is out of range; allowed [0, {config.v_max}]")
+    poses[:, 2] = (poses[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    if "routes" in options:
+        routes = options["routes"]
+        if not isinstance(routes, (tuple, list)) or len(routes) != 2:
+            raise ValueError(f"routes must be two (entry_arm, exit_arm) pairs, got {routes!r}")
+        pairs = tuple(_as_route(item, car) for car, item in enumerate(routes))
+    else:
+        entries = [nearest_entry_arm(x, y) for x, y, _, _ in poses]
+        pairs = tuple((entry, (entry + 2) % N_ARMS) for entry in entries)
+    return Scenario(poses, pairs)
