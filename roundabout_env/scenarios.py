@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from gymnasium import logger
 
 from .config import RoundaboutConfig
 from .geometry import N_ARMS, arm_axes
@@ -93,7 +94,8 @@ def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: n
     known = {"scenario", "initial_state", "routes"}
     unknown = set(options) - known
     if unknown:
-        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: {sorted(known)}")
+        # Not an error: PettingZoo's own API test resets with an unrelated option.
+        logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; this env reads {sorted(known)}")
     if "initial_state" not in options:
         if "routes" in options:
             raise ValueError("reset option 'routes' needs 'initial_state' beside it")

@@ -1,0 +1,40 @@
+"""roundabout-env: the two-car roundabout game of Tian et al. (CDC 2018) for PettingZoo and Gymnasium.
+
+    import roundabout_env
+    env = roundabout_env.parallel_env()                        # PettingZoo, both cars
+    env = gymnasium.make("roundabout_env/Roundabout-v0")       # Gymnasium, car_0 vs a policy
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .actions import Action
+from .config import RoundaboutConfig
+from .env import AGENTS, CAR_RESULTS, OUTCOMES, RoundaboutParallelEnv, env, parallel_env, raw_env
+from .features import FEATURE_NAMES
+from .geometry import RoadGeometry
+from .model import RoundaboutModel
+from .scenarios import SCENARIOS
+
+__version__ = "0.1.0"
+
+ENV_ID = "roundabout_env/Roundabout-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="roundabout_env.gym_env:RoundaboutGymEnv")
+
+__all__ = [
+    "AGENTS",
+    "Action",
+    "CAR_RESULTS",
+    "ENV_ID",
+    "FEATURE_NAMES",
+    "OUTCOMES",
+    "RoadGeometry",
+    "RoundaboutConfig",
+    "RoundaboutModel",
+    "RoundaboutParallelEnv",
+    "SCENARIOS",
+    "env",
+    "parallel_env",
+    "raw_env",
+]

@@ -1,0 +1,103 @@
+"""The single-agent Gymnasium view: car_0 is yours, car_1 is driven by a policy."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from .config import RoundaboutConfig
+from .env import AGENTS, RoundaboutParallelEnv, validate_action
+
+EGO, OPPONENT = AGENTS
+
+
+def resolve_policy(policy):
+    """A policy object, or a policy name resolved by ``agents.make_policy`` (imported only then)."""
+    if isinstance(policy, str):
+        try:
+            from agents import make_policy
+        except ImportError as error:  # pragma: no cover - agents ships in the same distribution
+            raise ImportError(f"opponent={policy!r} needs the 'agents' package of roundabout-env: {error}") from error
+        return make_policy(policy)
+    if not (callable(getattr(policy, "reset", None)) and callable(getattr(policy, "act", None))):
+        raise TypeError(
+            f"opponent must be a policy name or an object with reset(agent, config, seed=None) and "
+            f"act(observation, info) -> int, got {policy!r}"
+        )
+    return policy
+
+
+class RoundaboutGymEnv(gym.Env):
+    """``gymnasium.make("roundabout_env/Roundabout-v0", opponent=..., render_mode=..., config=...)``.
+
+    You drive car_0; ``opponent`` (a policy name such as "mixed", "level1", "level2",
+    "adaptive", or any object with ``reset(agent, config, seed=None)`` and
+    ``act(observation, info) -> int``) drives car_1. The default "mixed" opponent is the
+    paper's test opponent: a level-k driver whose type (level-1 or level-2, probability 1/2) is
+    drawn from the reset seed.
+
+    Action, observation and reward are car_0's in :class:`RoundaboutParallelEnv` (``Discrete(6)``,
+    a float32 Box of 25, R = wᵀΦ). The episode ends when car_0's does: ``terminated`` when it
+    collides, leaves the road or reaches its objective, ``truncated`` at the step limit or on
+    deadlock. When car_0 reaches its objective first, the opponent drives on alone to the end, so
+    that ``info["outcome"]`` is the encounter's outcome (success, collision, off_road, marking,
+    deadlock, timeout) by the paper's definition. ``info["result"]`` is car_0's own result.
+    """
+
+    metadata = RoundaboutParallelEnv.metadata
+
+    def __init__(self, opponent="mixed", render_mode: str | None = None, config: RoundaboutConfig | dict | None = None):
+        self.parallel = RoundaboutParallelEnv(render_mode=render_mode, config=config)
+        self.config = self.parallel.config
+        self.render_mode = render_mode
+        self.opponent = resolve_policy(opponent)
+        self.observation_space = self.parallel.observation_space(EGO)
+        self.action_space = self.parallel.action_space(EGO)
+        self._opponent_view = None
+        self._done = True
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        scenario_seed, opponent_seed = (int(s) for s in self.np_random.integers(0, 2**31 - 1, size=2))
+        observations, infos = self.parallel.reset(seed=scenario_seed, options=options)
+        self.opponent.reset(OPPONENT, self.config, seed=opponent_seed)
+        self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
+        self._done = False
+        return observations[EGO], infos[EGO]
+
+    def _opponent_action(self) -> dict:
+        if OPPONENT not in self.parallel.agents:
+            return {}
+        observation, info = self._opponent_view
+        return {OPPONENT: self.opponent.act(observation, info)}
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode (or before reset()); call env.reset() first")
+        actions = {EGO: validate_action(action, EGO, self.config.n_actions), **self._opponent_action()}
+        observations, rewards, terminations, truncations, infos = self.parallel.step(actions)
+        if OPPONENT in observations:
+            self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
+        info = infos[EGO]
+        self._done = terminations[EGO] or truncations[EGO]
+        if self._done:
+            info["outcome"] = self._finish_episode()
+        return observations[EGO], rewards[EGO], terminations[EGO], truncations[EGO], info
+
+    def _finish_episode(self) -> str:
+        """The encounter's outcome once car_0 is done; the opponent drives on alone if that is
+        needed to know it (car_0 reached its objective while car_1 is still on the road)."""
+        if self.parallel.results[EGO] == "objective":
+            while self.parallel.agents:
+                observations, _, _, _, infos = self.parallel.step(self._opponent_action())
+                if OPPONENT in observations:
+                    self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
+        if self.parallel.outcome is not None:
+            return self.parallel.outcome
+        # car_0 left the road while car_1 drives on: no later event can change the outcome.
+        return "off_road"
+
+    def render(self):
+        return self.parallel.render()
+
+    def close(self):
+        self.parallel.close()
