@@ -13,7 +13,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from .actions import Action
 from .config import RoundaboutConfig
 from .dynamics import step_pose
-from .features import FEATURE_NAMES, car_features
+from .features import FEATURE_NAMES, car_features, stage_reward
 from .model import RoundaboutModel
 from .observations import build_observation, observation_space
 from .routes import advance_route
@@ -194,7 +194,7 @@ class RoundaboutParallelEnv(ParallelEnv):
             i = AGENTS.index(agent)
             phi = features[agent]
             self._features[i] = phi
-            rewards[agent] = float(phi @ self.model.weights)
+            rewards[agent] = float(stage_reward(phi, self.model.weights))
             if phi[4] < 0:
                 self._marking_crossed = True
             if phi[0] < 0:

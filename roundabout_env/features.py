@@ -91,6 +91,20 @@ def features_batch(poses, route, route_indices, exit_arm, other_poses, other_pre
     return out
 
 
-def stage_reward(features: np.ndarray, weights) -> np.ndarray:
-    """R = wᵀΦ for features (..., 6) and weights (6,)."""
-    return np.asarray(features) @ np.asarray(weights, dtype=np.float64)
+@njit(cache=True)
+def own_reward(off_road, distance, marking, speed, weights):
+    """The part of R = wᵀΦ from the car's own features: w2·φ2 + w3·φ3 + w5·φ5 + w6·φ6."""
+    return weights[1] * off_road + weights[2] * distance + weights[4] * marking + weights[5] * speed
+
+
+@njit(cache=True)
+def pair_reward(collision, safety, weights):
+    """The part of R = wᵀΦ from the pair features: w1·φ1 + w4·φ4."""
+    return weights[0] * collision + weights[3] * safety
+
+
+@njit(cache=True)
+def stage_reward(phi, weights):
+    """R = wᵀΦ for one feature vector Φ (6,), summed as own_reward + pair_reward, the order the
+    tree search uses, so that the environment's reward and the planner's agree to the last bit."""
+    return own_reward(phi[1], phi[2], phi[4], phi[5], weights) + pair_reward(phi[0], phi[3], weights)

@@ -1,0 +1,173 @@
+"""Level-k reasoning over the exact tree search, and the level-k driver policies.
+
+Definitions (DESIGN.md section 1, after the paper and its journal follow-up):
+
+* level-0 maximises its own cumulative reward with the other car held stationary (its current
+  position and heading kept over the horizon, v = 0, ω = 0);
+* level-k (k ≥ 1) predicts the other car's action sequence as the other car's level-(k−1)
+  sequence, computed with the roles switched, and best-responds to the trajectory it implies;
+* type-1 = level-1 (conservative), type-2 = level-2 (aggressive).
+
+A :class:`GameSnapshot` holds one traffic state as seen in a car's info dict, expands each car's
+search tree once, and memoises the level-k sequences of both cars, so the several searches of one
+decision (the adaptive controller needs six) share their work.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
+
+from .policy import check_observation
+from .tree_search import best_response, expand_tree, layer_offsets, leaf_sequence, sequence_trajectory
+
+
+@lru_cache(maxsize=8)
+def shared_model(config: RoundaboutConfig) -> RoundaboutModel:
+    """One RoundaboutModel per config, shared by all policies in a process."""
+    return RoundaboutModel(config)
+
+
+def check_info(info, policy_name: str) -> None:
+    """Raise a ValueError unless info carries what a planning policy reads."""
+    if not isinstance(info, dict):
+        raise TypeError(f"{policy_name}: info must be the env's info dict, got {type(info).__name__}")
+    missing = [key for key in ("state", "active", "objective") if key not in info]
+    if missing:
+        raise ValueError(f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car")
+    state = np.asarray(info["state"], dtype=np.float64)
+    if state.shape != (len(AGENTS), 4) or not np.all(np.isfinite(state)):
+        raise ValueError(f"{policy_name}: info['state'] must be finite (2, 4) of (x, y, θ, v), got {state.tolist()}")
+
+
+class GameSnapshot:
+    """The two-car game at one traffic state, with memoised trees and level-k sequences.
+
+    Args:
+        model: the shared RoundaboutModel.
+        info: a car's info dict from the env (``state``, ``active``, ``objective``).
+    """
+
+    def __init__(self, model: RoundaboutModel, info: dict):
+        cfg = model.config
+        self.model = model
+        self.horizon = cfg.horizon
+        self.n_actions = cfg.n_actions
+        self.offsets = layer_offsets(self.n_actions, self.horizon)
+        self.state = np.asarray(info["state"], dtype=np.float64)
+        self.active = np.asarray(info["active"], dtype=bool)
+        self._objective = info["objective"]
+        self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._levels: dict[tuple[int, int], tuple[int, ...]] = {}
+        self._leaves: dict[tuple[int, int], int] = {}
+
+    def tree(self, car: int) -> tuple[np.ndarray, np.ndarray]:
+        """(poses (N, 4), own rewards (N,)) of car's search tree, expanded once."""
+        if car not in self._trees:
+            cfg = self.model.config
+            objective = self._objective[AGENTS[car]]
+            route = self.model.route(objective["entry_arm"], objective["exit_arm"])
+            self._trees[car] = expand_tree(
+                self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"]),
+                self.model.controls, cfg.dt, cfg.v_max, self.horizon, self.model.table, self.model.zones, self.model.weights,
+            )
+        return self._trees[car]
+
+    def stationary_trajectory(self, car: int) -> np.ndarray:
+        """Car held still over the horizon: its current pose repeated, (n, 4)."""
+        return np.repeat(self.state[car][None, :], self.horizon, axis=0)
+
+    def trajectory(self, car: int, leaf: int) -> np.ndarray:
+        """Poses (n, 4) of car following the sequence of a leaf of its tree."""
+        return sequence_trajectory(self.tree(car)[0], self.offsets, leaf, self.n_actions, self.horizon)
+
+    def best_response(self, car: int, other_trajectory: np.ndarray | None) -> tuple[int, float]:
+        """(leaf, value) of car's best sequence against the other car's trajectory (None: no other car)."""
+        poses, own = self.tree(car)
+        present = other_trajectory is not None
+        trajectory = other_trajectory if present else np.zeros((self.horizon, 4))
+        cfg = self.model.config
+        return best_response(poses, own, self.n_actions, self.horizon, trajectory, present, self.model.zones, self.model.weights, cfg.discount)
+
+    def other_present(self, car: int) -> bool:
+        return bool(self.active[1 - car])
+
+    def level_leaf(self, car: int, k: int) -> int:
+        """The leaf of car's level-k sequence (memoised)."""
+        key = (car, k)
+        if key not in self._leaves:
+            other = 1 - car
+            if not self.other_present(car):
+                leaf, _ = self.best_response(car, None)
+            elif k == 0:
+                leaf, _ = self.best_response(car, self.stationary_trajectory(other))
+            else:
+                leaf, _ = self.best_response(car, self.trajectory(other, self.level_leaf(other, k - 1)))
+            self._leaves[key] = leaf
+        return self._leaves[key]
+
+    def first_action(self, leaf: int) -> int:
+        """The first action of a leaf's sequence."""
+        return int(leaf // self.n_actions ** (self.horizon - 1))
+
+    def level_sequence(self, car: int, k: int) -> tuple[int, ...]:
+        """Car's level-k action sequence (first action first)."""
+        return leaf_sequence(self.level_leaf(car, k), self.n_actions, self.horizon)
+
+
+def agent_index(agent: str) -> int:
+    if agent not in AGENTS:
+        raise ValueError(f"unknown agent {agent!r}; agents are {list(AGENTS)}")
+    return AGENTS.index(agent)
+
+
+class LevelKPolicy:
+    """A level-k driver (k ≥ 0): level-0, type-1 (k = 1), type-2 (k = 2), or deeper.
+
+    Deterministic: the same state gives the same action (ties as in :mod:`agents.tree_search`).
+    """
+
+    def __init__(self, k: int):
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise ValueError(f"level-k policy needs an integer k >= 0, got k={k!r}")
+        self.k = int(k)
+        self.name = f"level{self.k}"
+        self._car = 0
+        self._model: RoundaboutModel | None = None
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        self._car = agent_index(agent)
+        self._model = shared_model(config)
+
+    def act(self, observation, info) -> int:
+        if self._model is None:
+            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
+        check_observation(observation, self.name)
+        check_info(info, self.name)
+        game = GameSnapshot(self._model, info)
+        return game.first_action(game.level_leaf(self._car, self.k))
+
+
+class MixedLevelKPolicy:
+    """The paper's test opponent: a level-k driver whose type (level-1 or level-2, probability
+    1/2 each) is drawn from the reset seed. ``k`` tells the type of the current episode."""
+
+    name = "mixed"
+
+    def __init__(self):
+        self._driver = LevelKPolicy(1)
+
+    @property
+    def k(self) -> int:
+        return self._driver.k
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        k = int(np.random.default_rng(seed).integers(1, 3))
+        self._driver = LevelKPolicy(k)
+        self._driver.reset(agent, config, seed)
+
+    def act(self, observation, info) -> int:
+        return self._driver.act(observation, info)

@@ -1,0 +1,46 @@
+"""Policies by name: ``make_policy(name, **kwargs)``."""
+
+from __future__ import annotations
+
+import re
+from typing import Callable
+
+from .adaptive import AdaptivePolicy
+from .level_k import LevelKPolicy, MixedLevelKPolicy
+from .policy import RandomPolicy
+
+_FACTORIES: dict[str, Callable[..., object]] = {
+    "random": RandomPolicy,
+    "level0": lambda: LevelKPolicy(0),
+    "level1": lambda: LevelKPolicy(1),
+    "level2": lambda: LevelKPolicy(2),
+    "level-k": lambda k=1: LevelKPolicy(k),
+    "mixed": MixedLevelKPolicy,
+    "adaptive": AdaptivePolicy,
+}
+
+
+def policy_names() -> list[str]:
+    """The known policy names."""
+    return sorted(_FACTORIES)
+
+
+def register_policy(name: str, factory: Callable[..., object]) -> None:
+    """Add a policy name (for the explicit and RL policies, and for users' own)."""
+    _FACTORIES[name] = factory
+
+
+def make_policy(name: str, **kwargs):
+    """A fresh policy object by name; ``"level-k"`` takes ``k=`` (any k >= 0), and ``"levelK"``
+    for any K is the same as ``"level-k"`` with k=K."""
+    if not isinstance(name, str):
+        raise TypeError(f"policy name must be a string, got {name!r}; known: {policy_names()}")
+    match = re.fullmatch(r"level(\d+)", name)
+    if match and name not in _FACTORIES:
+        return LevelKPolicy(int(match.group(1)))
+    if name not in _FACTORIES:
+        raise ValueError(f"unknown policy {name!r}; known policies: {policy_names()} (and 'levelK' for any K >= 0)")
+    try:
+        return _FACTORIES[name](**kwargs)
+    except TypeError as error:
+        raise TypeError(f"policy {name!r} does not take {sorted(kwargs)}: {error}") from None

@@ -1,0 +1,136 @@
+"""Exact receding-horizon tree search over all 6^n action sequences, compiled with numba.
+
+The search tree of one car holds every node once: depth d has 6^d nodes, node ``i`` of depth d is
+reached by the action sequence whose base-6 digits are ``i`` (first action most significant), its
+parent is node ``i // 6`` of depth d−1. At n = 4 that is 6 + 36 + 216 + 1296 = 1554 nodes.
+
+The work splits in two, following the features (:mod:`roundabout_env.features`):
+
+* :func:`expand_tree` applies the dynamics once per node and evaluates the features that depend
+  on the car alone (φ2 off road, φ3 distance to go, φ5 marking, φ6 speed). This does not depend on
+  what the other car does, so a decision that needs several searches for the same car (a level-k
+  or adaptive decision) expands each car's tree once.
+* :func:`best_response` adds the pair features (φ1 collision, φ4 safety) against a predicted
+  trajectory of the other car, accumulates Σ_{j=0}^{n−1} λ^j R(X(t+j+1)) from the root down, and
+  returns the best leaf.
+
+Ties are broken deterministically: among sequences of equal cumulative reward, the one with the
+smallest base-6 index wins, i.e. the lexicographically smallest sequence of action ids (paper
+order: maintain, accelerate, decelerate, hard brake, turn left, turn right), first action first.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from roundabout_env.dynamics import step_pose
+from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
+from roundabout_env.routes import advance_route
+
+
+def layer_offsets(n_actions: int, horizon: int) -> np.ndarray:
+    """Start index of each depth 1..n in the flat node arrays, and the total: int64 (horizon + 1,)."""
+    sizes = [n_actions**d for d in range(1, horizon + 1)]
+    return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+
+@njit(cache=True)
+def expand_tree(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, table, zones, weights):
+    """Every node of one car's search tree.
+
+    pose (4,) = (x, y, θ, v) at the root; route (K, 6), route_index, exit_arm as in
+    :mod:`roundabout_env.routes`; controls (A, 2) of (a, ω); horizon n.
+    Returns ``poses`` float64 (N, 4) and ``own`` float64 (N,): the pose reached and the own part
+    of its stage reward, for the N = Σ_{d=1..n} A^d nodes in depth-major order.
+    """
+    n_actions = controls.shape[0]
+    total = 0
+    size = 1
+    for _ in range(horizon):
+        size *= n_actions
+        total += size
+    poses = np.empty((total, 4))
+    own = np.empty(total)
+    indices = np.empty(total, dtype=np.int64)
+    parent_start = -1
+    start = 0
+    width = 1
+    for depth in range(horizon):
+        for parent in range(width):
+            if depth == 0:
+                px, py, ph, pv = pose[0], pose[1], pose[2], pose[3]
+                pk = route_index
+            else:
+                node = parent_start + parent
+                px, py, ph, pv = poses[node, 0], poses[node, 1], poses[node, 2], poses[node, 3]
+                pk = indices[node]
+            for action in range(n_actions):
+                child = start + parent * n_actions + action
+                x, y, h, v = step_pose(px, py, ph, pv, controls[action, 0], controls[action, 1], dt, v_max)
+                k = advance_route(x, y, route, pk)
+                poses[child, 0] = x
+                poses[child, 1] = y
+                poses[child, 2] = h
+                poses[child, 3] = v
+                indices[child] = k
+                off_road, distance, marking, speed = own_features(x, y, h, v, route, k, exit_arm, table, zones)
+                own[child] = own_reward(off_road, distance, marking, speed, weights)
+        parent_start = start
+        start += width * n_actions
+        width *= n_actions
+    return poses, own
+
+
+@njit(cache=True)
+def best_response(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+    """The best leaf of a tree from :func:`expand_tree` against the other car's trajectory.
+
+    other_trajectory (n, ≥3): the other car's predicted (x, y, θ) after steps 1..n (ignored when
+    ``other_present`` is False). Returns (leaf index in 0..A^n−1, its cumulative reward).
+    """
+    total = poses.shape[0]
+    path_value = np.empty(total)
+    start = 0
+    width = 1
+    weight = 1.0
+    for depth in range(horizon):
+        ox = other_trajectory[depth, 0]
+        oy = other_trajectory[depth, 1]
+        oh = other_trajectory[depth, 2]
+        for node in range(start, start + width * n_actions):
+            reward = own[node]
+            if other_present:
+                collision, safety = pair_features(poses[node, 0], poses[node, 1], poses[node, 2], ox, oy, oh, zones)
+                reward += pair_reward(collision, safety, weights)
+            if depth == 0:
+                path_value[node] = weight * reward
+            else:
+                parent = start - width + (node - start) // n_actions
+                path_value[node] = path_value[parent] + weight * reward
+        start += width * n_actions
+        width *= n_actions
+        weight *= discount
+    leaf_start = start - width
+    best = 0
+    best_value = path_value[leaf_start]
+    for leaf in range(1, width):
+        if path_value[leaf_start + leaf] > best_value:
+            best_value = path_value[leaf_start + leaf]
+            best = leaf
+    return best, best_value
+
+
+def leaf_sequence(leaf: int, n_actions: int, horizon: int) -> tuple[int, ...]:
+    """The action sequence (first action first) of a leaf index."""
+    digits = []
+    for _ in range(horizon):
+        leaf, action = divmod(leaf, n_actions)
+        digits.append(action)
+    return tuple(reversed(digits))
+
+
+def sequence_trajectory(poses: np.ndarray, offsets: np.ndarray, leaf: int, n_actions: int, horizon: int) -> np.ndarray:
+    """Poses (n, 4) along a leaf's path in a tree: the car's predicted states after steps 1..n."""
+    nodes = [offsets[d] + leaf // n_actions ** (horizon - 1 - d) for d in range(horizon)]
+    return poses[nodes]
