@@ -8,6 +8,7 @@ from .adaptive import AdaptivePolicy
 from .level_k import GameSnapshot, LevelKPolicy, MixedLevelKPolicy
 from .policy import Policy, RandomPolicy
 from .registry import make_policy, policy_names, register_policy
+from .runner import EpisodeResult, run_episode
 
 __all__ = [
     "AdaptivePolicy",
@@ -16,6 +17,8 @@ __all__ = [
     "MixedLevelKPolicy",
     "Policy",
     "RandomPolicy",
+    "EpisodeResult",
+    "run_episode",
     "make_policy",
     "policy_names",
     "register_policy",
