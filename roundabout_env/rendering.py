@@ -1,0 +1,333 @@
+"""Top-down pygame drawing of the roundabout and its two cars, off-screen or in a window.
+
+The picture follows the paper's Fig. 1(a): car_0 (the ego) a blue box, car_1 (the opponent) a
+red one, a double line across each car's front end, each car's c-zone as a dashed box around
+it; blue arrows give the direction of travel on the entry and exit lanes, orange ones the
+counter-clockwise circulation on the ring. Off-road area is grass, the roadway asphalt with
+white edge lines, a solid white marking between the entry and exit lane of every arm (the marking
+φ5 watches) and a dashed give-way line where each entry lane meets the ring.
+
+World to pixel: the map spans ±``model.road.arm_end`` metres in x and y around the roundabout's
+centre, scaled to fit the frame; x grows to the right and y upwards (pixel rows grow downwards).
+
+The static road is drawn once (supersampled for smooth edges) into a background surface; a frame
+blits it and draws only the cars, their trails and the text, about 0.3 ms at 600×600.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import deque
+
+import numpy as np
+from gymnasium.error import DependencyNotInstalled
+
+from .env import AGENTS
+from .geometry import N_ARMS, ROW_MARKINGS, arm_axes, box_corners
+
+RENDER_MODES = ("human", "rgb_array")
+
+CAR_COLOURS = ((30, 90, 220), (215, 35, 35))  # car_0 blue, car_1 red, as in the paper
+GRASS = (104, 146, 82)
+ISLAND = (86, 128, 68)
+KERB = (196, 196, 188)
+ASPHALT = (72, 72, 76)
+MARKING = (245, 245, 245)
+LANE_ARROW = (70, 130, 235)  # the paper's blue entry/exit arrows
+RING_ARROW = (240, 150, 40)  # the paper's orange circulation arrows
+TEXT = (20, 20, 20)
+PANEL = (235, 235, 230)
+
+#: Car body as a fraction of the c-zone's half length and half width (the c-zone bounds the car).
+BODY_FRACTION = (0.88, 0.8)
+#: Positions of the two front lines, as fractions of the body's half length from its centre.
+FRONT_LINES = (0.45, 0.8)
+TRAIL_LENGTH = 20  # positions kept per car
+DASH_M, GAP_M = 0.5, 0.35  # c-zone outline dash and gap lengths [m]
+SUPERSAMPLE = 2  # the background is drawn at this multiple of the frame size, then smoothed down
+EDGE_LINE_INSET_M = 0.4  # edge lines run this far inside the road's boundary [m]
+LINE_WIDTH_M = 0.2  # width of the painted lines [m]
+
+# Pixel formats: byte order R, G, B in memory, so a frame is a plain copy of the pixel buffer.
+_DEPTH = 24
+_RGB_MASKS = (0x0000FF, 0x00FF00, 0xFF0000, 0)
+
+
+def _import_pygame():
+    """pygame, or DependencyNotInstalled with the command that installs it."""
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    try:
+        import pygame
+    except ImportError as error:
+        raise DependencyNotInstalled(
+            "pygame is not installed; rendering needs it: run `pip install pygame`"
+        ) from error
+    return pygame
+
+
+def _tint(colour: tuple[int, int, int], towards: tuple[int, int, int], amount: float) -> tuple[int, int, int]:
+    """``colour`` moved ``amount`` (0..1) of the way to ``towards``."""
+    return tuple(int(round(c + (t - c) * amount)) for c, t in zip(colour, towards))
+
+
+def _dash_fractions(length: float) -> list[tuple[float, float]]:
+    """(start, end) fractions of an edge of ``length`` [m] covered by dashes, pattern centred."""
+    period = DASH_M + GAP_M
+    count = max(1, int((length + GAP_M) // period))
+    used = count * DASH_M + (count - 1) * GAP_M
+    start = (length - used) / 2.0
+    return [((start + k * period) / length, (start + k * period + DASH_M) / length) for k in range(count)]
+
+
+class RoundaboutRenderer:
+    """Draws frames of the roundabout from the traffic state.
+
+    Args:
+        model: the RoundaboutModel (road geometry and zone sizes) of the environment.
+        mode: "rgb_array" (``draw`` returns an H×W×3 uint8 array, no window is opened) or
+            "human" (``draw`` shows the frame in a pygame window, ticking at ``fps``, and
+            returns None).
+        fps: frames per second of the window in "human" mode [1/s].
+        size: (width, height) of a frame [px].
+        show_szones: also outline each car's s-zone.
+
+    Raises:
+        gymnasium.error.DependencyNotInstalled: pygame is missing.
+        ValueError: an unknown mode, a non-positive fps or a size below 64 px.
+    """
+
+    def __init__(self, model, mode: str = "rgb_array", fps: float = 4, size: tuple[int, int] = (600, 600), show_szones: bool = False):
+        if mode not in RENDER_MODES:
+            raise ValueError(f"mode must be one of {list(RENDER_MODES)}, got {mode!r}")
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
+            raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
+        if len(size) != 2 or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 64 for s in size):
+            raise ValueError(f"size must be (width, height) in whole pixels, each at least 64, got {size!r}")
+        self._pygame = pygame = _import_pygame()
+        if not pygame.font.get_init():
+            pygame.font.init()
+        self.model = model
+        self.mode = mode
+        self.fps = fps
+        self.width, self.height = int(size[0]), int(size[1])
+        self.show_szones = bool(show_szones)
+        self.scale = min(self.width, self.height) / (2.0 * model.road.arm_end)  # [px/m]
+        self._font = pygame.font.Font(None, max(14, self.height // 30))
+        self._background = self._draw_background()
+        self._canvas = self._new_surface(self.width, self.height)
+        self._window = None
+        self._clock = None
+        self._trails = [deque(maxlen=TRAIL_LENGTH) for _ in AGENTS]
+        hl, hw, shl, shw = (float(z) for z in model.zones)
+        self._body_half = (hl * BODY_FRACTION[0], hw * BODY_FRACTION[1])
+        self._czone_half = (hl, hw)
+        self._szone_half = (shl, shw)
+        self._dashes = self._dash_pattern(hl, hw)
+        self._colours = [
+            {
+                "body": colour,
+                "edge": _tint(colour, (0, 0, 0), 0.45),
+                "zone": _tint(colour, (255, 255, 255), 0.55),
+                "trail": _tint(colour, (255, 255, 255), 0.35),
+            }
+            for colour in CAR_COLOURS
+        ]
+
+    # -- coordinates ----------------------------------------------------------------------
+    def to_pixels(self, points: np.ndarray, supersample: int = 1) -> np.ndarray:
+        """World points (..., 2) [m] to pixel coordinates (..., 2) [px], float, on a frame
+        ``supersample`` times the frame's size; y is up in the world, down in pixel rows."""
+        points = np.asarray(points, dtype=np.float64)
+        out = np.empty_like(points)
+        out[..., 0] = (self.width / 2.0 + points[..., 0] * self.scale) * supersample
+        out[..., 1] = (self.height / 2.0 - points[..., 1] * self.scale) * supersample
+        return out
+
+    def _new_surface(self, width: int, height: int):
+        return self._pygame.Surface((width, height), 0, _DEPTH, _RGB_MASKS)
+
+    # -- the static road, drawn once -------------------------------------------------------
+    def _draw_background(self):
+        """The road, lines and arrows on a surface of the frame's size."""
+        from shapely.geometry import box
+        from shapely.ops import unary_union
+
+        pygame = self._pygame
+        road = self.model.road
+        k = SUPERSAMPLE
+        scale = self.scale * k  # [px/m] on the supersampled surface
+        big = self._new_surface(self.width * k, self.height * k)
+        big.fill(GRASS)
+        line_px = max(1, round(LINE_WIDTH_M * scale))
+
+        def pixels(coords):
+            return self.to_pixels(np.asarray(coords)[:, :2], k).tolist()
+
+        drivable = road.drivable_polygon
+        pygame.draw.polygon(big, ASPHALT, pixels(drivable.exterior.coords))
+        island = pixels(road.island_polygon.exterior.coords)
+        pygame.draw.polygon(big, ISLAND, island)
+        pygame.draw.lines(big, KERB, True, island, max(2, round(0.4 * scale)))
+
+        # Edge lines: the road's boundary inset; each arm is extended past the map's edge first,
+        # so that no line is drawn across an arm's end.
+        e, w = road.arm_end, road.lane_width
+        reach = e + 2.0 * EDGE_LINE_INSET_M + 1.0
+        extended = unary_union(
+            [drivable, box(e - 1.0, -w, reach, w), box(-reach, -w, 1.0 - e, w), box(-w, e - 1.0, w, reach), box(-w, -reach, w, 1.0 - e)]
+        )
+        inset = extended.buffer(-EDGE_LINE_INSET_M, quad_segs=32)
+        for part in getattr(inset, "geoms", [inset]):  # a Polygon, or a MultiPolygon if a neck closes
+            for ring in [part.exterior, *part.interiors]:
+                pygame.draw.lines(big, MARKING, True, pixels(ring.coords), line_px)
+
+        # The solid markings between opposite directions, from the road table that φ5 reads:
+        # rows (cx, cy, cos θ, sin θ, half_len, 0) of zero-width boxes along the arms' axes.
+        for row in road.table[ROW_MARKINGS : ROW_MARKINGS + N_ARMS]:
+            centre, along = row[:2], row[2:4] * row[4]
+            pygame.draw.line(big, MARKING, *pixels([centre - along, centre + along]), line_px)
+
+        r_i, r_o = road.island_radius, road.outer_radius
+        arm_mid = (r_o + e) / 2.0
+        for arm in range(N_ARMS):
+            u, n = arm_axes(arm)
+            # Give-way line across the entry lane where it meets the ring.
+            for f0, f1 in _dash_fractions(w - EDGE_LINE_INSET_M):
+                a = r_o * u + n * f0 * (w - EDGE_LINE_INSET_M)
+                b = r_o * u + n * f1 * (w - EDGE_LINE_INSET_M)
+                pygame.draw.line(big, MARKING, *pixels([a, b]), line_px)
+            self._draw_arrow(big, arm_mid * u + n * w / 2.0, -u, LANE_ARROW)  # entry: inwards
+            self._draw_arrow(big, arm_mid * u - n * w / 2.0, u, LANE_ARROW)  # exit: outwards
+            angle = (arm + 0.5) * math.pi / 2.0  # between two arms on the ring, counter-clockwise
+            radial = np.array([math.cos(angle), math.sin(angle)])
+            self._draw_arrow(big, (r_i + r_o) / 2.0 * radial, np.array([-radial[1], radial[0]]), RING_ARROW)
+        return pygame.transform.smoothscale(big, (self.width, self.height))
+
+    def _draw_arrow(self, surface, centre: np.ndarray, direction: np.ndarray, colour) -> None:
+        """A filled arrow 3 m long at ``centre`` [m] pointing along the unit vector ``direction``."""
+        # Outline in arrow coordinates (along, across) [m], tip at +1.5 m.
+        shape = np.array([(1.5, 0.0), (0.3, 0.8), (0.3, 0.3), (-1.5, 0.3), (-1.5, -0.3), (0.3, -0.3), (0.3, -0.8)])
+        normal = np.array([-direction[1], direction[0]])
+        world = centre + shape[:, :1] * direction + shape[:, 1:] * normal
+        self._pygame.draw.polygon(surface, colour, self.to_pixels(world, SUPERSAMPLE).tolist())
+
+    def _dash_pattern(self, half_len: float, half_wid: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The c-zone's dashed outline: for every dash, the corner indices (i, j) of its edge in
+        ``box_corners`` order and its start and end fractions along that edge."""
+        lengths = (2 * half_wid, 2 * half_len, 2 * half_wid, 2 * half_len)  # front, left, rear, right
+        first, second, start, end = [], [], [], []
+        for i, length in enumerate(lengths):
+            for f0, f1 in _dash_fractions(length):
+                first.append(i)
+                second.append((i + 1) % 4)
+                start.append(f0)
+                end.append(f1)
+        return np.array(first), np.array(second), np.array(start)[:, None], np.array(end)[:, None]
+
+    # -- frames ---------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the trails (call at the start of an episode)."""
+        for trail in self._trails:
+            trail.clear()
+
+    def draw(self, poses: np.ndarray, active: np.ndarray, time_s: float, labels: dict | None = None):
+        """Draw one frame.
+
+        Args:
+            poses: float64 (2, 4), (x [m], y [m], heading [rad], speed [m/s]) of car_0 and car_1.
+            active: bool (2,), which cars are on the road; the others are not drawn.
+            time_s: the simulated time shown in the corner [s].
+            labels: optional {agent name: text}, an extra line shown after that car's name
+                (for instance its policy and last action).
+
+        Returns:
+            "rgb_array": the frame, uint8 (height, width, 3). "human": None (the window shows it).
+        """
+        poses = np.asarray(poses, dtype=np.float64)
+        active = np.asarray(active, dtype=bool)
+        if poses.shape != (len(AGENTS), 4):
+            raise ValueError(f"poses must have shape ({len(AGENTS)}, 4) as (x, y, heading, speed) per car, got {poses.shape}")
+        if active.shape != (len(AGENTS),):
+            raise ValueError(f"active must have shape ({len(AGENTS)},), got {active.shape}")
+        labels = {} if labels is None else labels
+        unknown = set(labels) - set(AGENTS)
+        if unknown:
+            raise ValueError(f"labels has unknown agent(s) {sorted(unknown)}; agents are {list(AGENTS)}")
+
+        pygame = self._pygame
+        canvas = self._canvas
+        canvas.blit(self._background, (0, 0))
+        for i in range(len(AGENTS)):
+            if active[i]:
+                self._trails[i].append(self.to_pixels(poses[i, :2]).tolist())
+                if len(self._trails[i]) > 1:
+                    pygame.draw.lines(canvas, self._colours[i]["trail"], False, list(self._trails[i]), 2)
+        for i in range(len(AGENTS)):
+            if active[i]:
+                self._draw_car(canvas, poses[i], self._colours[i])
+        self._draw_text(canvas, active, time_s, labels)
+
+        if self.mode == "human":
+            self._show(canvas)
+            return None
+        buffer = np.frombuffer(canvas.get_buffer(), dtype=np.uint8).reshape(self.height, canvas.get_pitch())
+        return buffer[:, : self.width * 3].reshape(self.height, self.width, 3).copy()
+
+    def _draw_car(self, canvas, pose: np.ndarray, colours: dict) -> None:
+        pygame = self._pygame
+        x, y, heading = pose[0], pose[1], pose[2]
+        body = self.to_pixels(box_corners(x, y, heading, *self._body_half))
+        pygame.draw.polygon(canvas, colours["body"], body.tolist())
+        pygame.draw.lines(canvas, colours["edge"], True, body.tolist(), 1)
+        # The double line across the front end; corners 0, 1 are front-right, front-left and
+        # 3, 2 the rear ones, so a line at fraction f of the half length runs between
+        # mix(rear-right, front-right) and mix(rear-left, front-left).
+        for f in FRONT_LINES:
+            t = (1.0 + f) / 2.0
+            right = body[3] + t * (body[0] - body[3])
+            left = body[2] + t * (body[1] - body[2])
+            pygame.draw.line(canvas, MARKING, right.tolist(), left.tolist(), 2)
+        czone = self.to_pixels(box_corners(x, y, heading, *self._czone_half))
+        first, second, start, end = self._dashes
+        edge = czone[second] - czone[first]
+        for a, b in zip((czone[first] + start * edge).tolist(), (czone[first] + end * edge).tolist()):
+            pygame.draw.line(canvas, colours["zone"], a, b, 2)
+        if self.show_szones:
+            szone = self.to_pixels(box_corners(x, y, heading, *self._szone_half))
+            pygame.draw.lines(canvas, colours["zone"], True, szone.tolist(), 1)
+
+    def _draw_text(self, canvas, active: np.ndarray, time_s: float, labels: dict) -> None:
+        """The time and one line per car in a panel at the top left."""
+        lines = [(f"t = {time_s:.2f} s", TEXT)]
+        for i, agent in enumerate(AGENTS):
+            text = agent if agent not in labels else f"{agent}  {labels[agent]}"
+            if not active[i]:
+                text += "  (finished)"
+            lines.append((text, _tint(CAR_COLOURS[i], (0, 0, 0), 0.2)))
+        rendered = [self._font.render(text, True, colour) for text, colour in lines]
+        pad = 4
+        line_height = self._font.get_linesize()
+        width = max(surface.get_width() for surface in rendered) + 2 * pad
+        canvas.fill(PANEL, (0, 0, width, line_height * len(rendered) + 2 * pad))
+        for row, surface in enumerate(rendered):
+            canvas.blit(surface, (pad, pad + row * line_height))
+
+    def _show(self, canvas) -> None:
+        pygame = self._pygame
+        if self._window is None:
+            pygame.display.init()
+            pygame.display.set_caption("roundabout_env")
+            self._window = pygame.display.set_mode((self.width, self.height))
+            self._clock = pygame.time.Clock()
+        pygame.event.pump()
+        self._window.blit(canvas, (0, 0))
+        pygame.display.flip()
+        self._clock.tick(self.fps)
+
+    def close(self) -> None:
+        """Close the window, if one was opened. Fonts stay initialised for other renderers."""
+        if self._window is not None:
+            self._pygame.display.quit()
+            self._window = None
+            self._clock = None
