@@ -75,7 +75,9 @@ class RoundaboutConfig:
         that round the corners between an arm and the ring [m], measured along the arm edge and
         along the ring's outer circle.
     Routes and objectives
-        ring_waypoint_spacing_deg: angle between route reference points around the ring [deg].
+        turn_path_radius: radius of the arcs by which a route turns from the entry lane into the
+        ring and from the ring into the exit lane [m]. route_spacing: distance between route
+        reference points along the route [m].
         route_gate_half_width: half-width of the gate across the road at each route reference
         point [m]; a car passes a reference point when it crosses that gate.
         exit_reference_distance: distance of the objective reference point beyond the ring's
@@ -110,7 +112,8 @@ class RoundaboutConfig:
     arm_length: float = 30.0
     flare_length: float = 6.0
 
-    ring_waypoint_spacing_deg: float = 30.0
+    turn_path_radius: float = 7.0
+    route_spacing: float = 3.0
     route_gate_half_width: float = 4.5
     exit_reference_distance: float = 10.0
     wrong_way_angle_deg: float = 120.0
@@ -153,11 +156,13 @@ class RoundaboutConfig:
         _check_range("lane_width", self.lane_width, self.czone_width, outer / 2.0)
         _check_range("arm_length", self.arm_length, self.czone_length, 500.0)
         _check_range("flare_length", self.flare_length, 0.0, outer * (math.pi / 4.0 - math.asin(self.lane_width / outer)))
-        _check_range("ring_waypoint_spacing_deg", self.ring_waypoint_spacing_deg, 5.0, 90.0)
-        if 90.0 % self.ring_waypoint_spacing_deg > 1e-9:
-            raise ValueError(
-                f"RoundaboutConfig.ring_waypoint_spacing_deg = {self.ring_waypoint_spacing_deg!r} must divide 90"
-            )
+        # The entry arc must meet the ring before the next arm's exit arc leaves it: the arc's
+        # centre (x_c, w/2 + ρ), x_c = sqrt((r_c + ρ)² − (w/2 + ρ)²), lies below the diagonal,
+        # i.e. r_c + ρ > √2 (w/2 + ρ).
+        ring_centre = self.island_radius + self.ring_width / 2.0
+        largest_turn = (ring_centre - self.lane_width / math.sqrt(2.0)) / (math.sqrt(2.0) - 1.0)
+        _check_range("turn_path_radius", self.turn_path_radius, 0.5, max(0.5, largest_turn))
+        _check_range("route_spacing", self.route_spacing, 0.5, 20.0)
         _check_range("route_gate_half_width", self.route_gate_half_width, self.lane_width / 2.0, 50.0)
         _check_range("exit_reference_distance", self.exit_reference_distance, 1.0, self.arm_length - self.czone_length / 2.0)
         _check_range("wrong_way_angle_deg", self.wrong_way_angle_deg, 90.0, 180.0)

@@ -1,18 +1,23 @@
 """A car's route: the reference points φ3 pulls it along, from its entry lane to its objective.
 
 With a 1 s look-ahead, an L1 pull towards one far reference point would drag a car the short way,
-against the circulation, for any exit but the next one. So each car follows a chain of reference
-points (DESIGN.md section 2): one on its entry lane just before the ring, one every
-``ring_waypoint_spacing_deg`` counter-clockwise around the ring's centre line, one on its exit lane
-just after the ring, and the objective reference point on the exit lane's centre line,
-``exit_reference_distance`` beyond the ring. A reference point is passed when the car's centre
-crosses the gate through it (a segment across the road, perpendicular to the direction of travel);
-the car then aims at the next one. Passing the last gate, whose half-width is half a lane so the car
-must be in its exit lane, is reaching the objective.
+against the circulation, for any exit but the next one, and a car aiming at a point around the
+ring straight from its entry lane drives at the island before it can turn. So each car follows a
+chain of reference points (DESIGN.md section 2) laid every ``route_spacing`` metres along a
+drivable reference path: its entry lane's centre line, a right-turn arc of radius
+``turn_path_radius`` onto the ring's centre circle, counter-clockwise around the ring, a right-turn
+arc of the same radius onto the exit lane's centre line, and that line out to the objective
+reference point, ``exit_reference_distance`` beyond the ring. The arcs are tangent to the lines
+and to the ring's centre circle.
+
+A reference point is passed when the car's centre crosses the gate through it (a segment across
+the path, perpendicular to it, of half-width ``route_gate_half_width``); the car then aims at the
+next one. Passing the last gate, whose half-width is half a lane so the car must be in its exit
+lane, is reaching the objective.
 
 A route is a float64 array (K, 6); row k = (x, y, dir_x, dir_y, gate_half_width, rest) where
-(x, y) is the point [m], (dir_x, dir_y) the unit direction of travel through its gate,
-gate_half_width [m], and rest [m] the L1 length of the route from point k to the end.
+(x, y) is the point [m], (dir_x, dir_y) the unit direction of the path there, gate_half_width [m],
+and rest [m] the L1 length of the route from point k to the end.
 """
 
 from __future__ import annotations
@@ -23,10 +28,54 @@ import numpy as np
 from numba import njit
 
 from .config import RoundaboutConfig
-from .geometry import N_ARMS, arm_axes
+from .geometry import N_ARMS
 
-#: Distance of the entry and exit reference points beyond the ring's outer radius [m].
-MOUTH_OFFSET = 2.0
+#: Spacing of the dense polyline the reference points are resampled from [m].
+_PATH_RESOLUTION = 0.05
+
+
+def _arc(centre, radius, start_angle, end_angle) -> np.ndarray:
+    """Points (M, 2) on a circular arc from start_angle to end_angle [rad] (either direction)."""
+    count = max(2, int(math.ceil(abs(end_angle - start_angle) * radius / _PATH_RESOLUTION)) + 1)
+    angles = np.linspace(start_angle, end_angle, count)
+    return np.column_stack([centre[0] + radius * np.cos(angles), centre[1] + radius * np.sin(angles)])
+
+
+def _line(start, end) -> np.ndarray:
+    count = max(2, int(math.ceil(math.dist(start, end) / _PATH_RESOLUTION)) + 1)
+    return np.linspace(start, end, count)
+
+
+def _rotate(points: np.ndarray, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return points @ np.array([[c, s], [-s, c]])
+
+
+def reference_path(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> np.ndarray:
+    """The dense reference path (M, 2) [m] from the entry lane's far end to the objective point."""
+    w, rho = config.lane_width, config.turn_path_radius
+    ring_centre = config.island_radius + config.ring_width / 2.0
+    arm_end = config.outer_radius + config.arm_length
+    # Built for the east arm (entry lane y = +w/2 heading west, exit lane y = -w/2 heading east),
+    # then rotated onto the real arms.
+    x_c = math.sqrt((ring_centre + rho) ** 2 - (w / 2 + rho) ** 2)
+    merge_angle = math.atan2(w / 2 + rho, x_c)  # where the turn arcs touch the ring's centre circle
+    turn = ((exit_arm - entry_arm) % N_ARMS) * math.pi / 2
+    entry_centre = np.array([x_c, w / 2 + rho])
+    entry_part = np.vstack([
+        _line((arm_end, w / 2), (x_c, w / 2)),
+        _arc(entry_centre, rho, 1.5 * math.pi, merge_angle + math.pi),
+        _arc((0.0, 0.0), ring_centre, merge_angle, turn - merge_angle),
+    ])
+    exit_centre = np.array([x_c, -(w / 2 + rho)])
+    exit_part = np.vstack([
+        _arc(exit_centre, rho, math.pi - merge_angle, math.pi / 2),
+        _line((x_c, -w / 2), (config.outer_radius + config.exit_reference_distance, -w / 2)),
+    ])
+    return np.vstack([
+        _rotate(entry_part, entry_arm * math.pi / 2),
+        _rotate(exit_part, exit_arm * math.pi / 2),
+    ])
 
 
 def build_route(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> np.ndarray:
@@ -36,23 +85,29 @@ def build_route(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> np.n
             raise ValueError(f"{name} must be an arm index 0..3 (east, north, west, south), got {arm!r}")
     if entry_arm == exit_arm:
         raise ValueError(f"exit_arm must differ from entry_arm, got both {entry_arm}")
-    r_o, w = config.outer_radius, config.lane_width
-    ring_centre = config.island_radius + config.ring_width / 2.0
-    gate = config.route_gate_half_width
-    rows = []
-    u, n = arm_axes(entry_arm)
-    rows.append((*((r_o + MOUTH_OFFSET) * u + n * w / 2), *(-u), gate))
-    turn_deg = ((exit_arm - entry_arm) % N_ARMS) * 90.0
-    steps = int(round(turn_deg / config.ring_waypoint_spacing_deg))
-    for j in range(1, steps):
-        angle = math.radians(entry_arm * 90.0 + j * config.ring_waypoint_spacing_deg)
-        rows.append((ring_centre * math.cos(angle), ring_centre * math.sin(angle), -math.sin(angle), math.cos(angle), gate))
-    u, n = arm_axes(exit_arm)
-    rows.append((*((r_o + MOUTH_OFFSET) * u - n * w / 2), *u, gate))
-    rows.append((*((r_o + config.exit_reference_distance) * u - n * w / 2), *u, w / 2))
-    route = np.zeros((len(rows), 6))
-    route[:, :5] = rows
-    legs = np.abs(np.diff(route[:, :2], axis=0)).sum(axis=1)
+    path = reference_path(config, entry_arm, exit_arm)
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    arc_length = np.concatenate([[0.0], np.cumsum(steps)])
+    count = int(math.ceil(arc_length[-1] / config.route_spacing))
+    stations = np.linspace(arc_length[-1] - count * config.route_spacing, arc_length[-1], count + 1)
+    stations = stations[stations >= 0.0]
+    points = np.column_stack([np.interp(stations, arc_length, path[:, 0]), np.interp(stations, arc_length, path[:, 1])])
+    ahead = np.column_stack([
+        np.interp(np.minimum(stations + _PATH_RESOLUTION, arc_length[-1]), arc_length, path[:, 0]),
+        np.interp(np.minimum(stations + _PATH_RESOLUTION, arc_length[-1]), arc_length, path[:, 1]),
+    ])
+    behind = np.column_stack([
+        np.interp(np.maximum(stations - _PATH_RESOLUTION, 0.0), arc_length, path[:, 0]),
+        np.interp(np.maximum(stations - _PATH_RESOLUTION, 0.0), arc_length, path[:, 1]),
+    ])
+    directions = ahead - behind
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    route = np.zeros((len(points), 6))
+    route[:, 0:2] = points
+    route[:, 2:4] = directions
+    route[:, 4] = config.route_gate_half_width
+    route[-1, 4] = config.lane_width / 2
+    legs = np.abs(np.diff(points, axis=0)).sum(axis=1)
     route[:-1, 5] = np.cumsum(legs[::-1])[::-1]
     return route
 
