@@ -69,7 +69,8 @@ class RoundaboutConfig:
         horizon: n, the look-ahead in steps. discount: λ of the cumulative reward.
     Road (DESIGN.md section 2; the default is a single-lane four-arm roundabout)
         island_radius: radius of the central island [m]. ring_width: width of the circulating
-        lane [m], so the ring's outer radius is island_radius + ring_width. lane_width: width of
+        lane [m], so the ring's outer radius is island_radius + ring_width; the default 4.5 m is
+        one lane: two cars abreast cannot keep their s-zones apart, so one must yield. lane_width: width of
         each arm lane [m]; an arm carries an entry and an exit lane. arm_length: length of an arm
         beyond the ring's outer radius [m]. flare_length: size of the straight flares (chamfers)
         that round the corners between an arm and the ring [m], measured along the arm edge and
@@ -107,19 +108,20 @@ class RoundaboutConfig:
     discount: float = 0.8
 
     island_radius: float = 10.0
-    ring_width: float = 7.0
+    ring_width: float = 4.5
     lane_width: float = 4.0
     arm_length: float = 30.0
     flare_length: float = 6.0
 
-    turn_path_radius: float = 7.0
+    turn_path_radius: float = 10.0
     route_spacing: float = 3.0
     route_gate_half_width: float = 4.5
     exit_reference_distance: float = 10.0
     wrong_way_angle_deg: float = 120.0
 
-    start_distance_range: tuple[float, float] = (2.0, 20.0)
+    start_distance_range: tuple[float, float] = (2.0, 25.0)
     start_speed_range: tuple[float, float] = (0.0, 5.0)
+    meet_time_window: float | None = 2.0
 
     max_steps: int = 200
     deadlock_steps: int = 20
@@ -168,6 +170,8 @@ class RoundaboutConfig:
         _check_range("wrong_way_angle_deg", self.wrong_way_angle_deg, 90.0, 180.0)
         _check_interval("start_distance_range", self.start_distance_range, 0.0, self.arm_length - self.czone_length)
         _check_interval("start_speed_range", self.start_speed_range, 0.0, self.v_max)
+        if self.meet_time_window is not None:
+            _check_range("meet_time_window", self.meet_time_window, 0.0, 60.0)
         _check_int("max_steps", self.max_steps, 1, 100_000)
         _check_int("deadlock_steps", self.deadlock_steps, 1, 100_000)
         _check_range("stop_speed", self.stop_speed, 0.0, self.v_max)

@@ -3,13 +3,16 @@
 A scenario is two poses (x [m], y [m], θ [rad], v [m/s]) and two routes (entry_arm, exit_arm).
 Random encounters (DESIGN.md section 2): each car starts on the entry lane of a different arm,
 heading in, ``start_distance_range`` before the ring's outer radius, at a speed drawn from
-``start_speed_range``, bound for a random exit other than its own arm.
+``start_speed_range``, bound for a random exit other than its own arm. Drawn independently, two
+cars at a 1-s look-ahead mostly chase each other round the ring and never interact; so by default
+(``meet_time_window``) car_1's distance is solved for so that the two cars meet.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable
 
 import numpy as np
@@ -17,6 +20,7 @@ from gymnasium import logger
 
 from .config import RoundaboutConfig
 from .geometry import N_ARMS, arm_axes
+from .routes import reference_path
 
 
 @dataclass(frozen=True)
@@ -34,17 +38,81 @@ def entry_pose(config: RoundaboutConfig, arm: int, distance: float, speed: float
     return float(x), float(y), math.atan2(-u[1], -u[0]), float(speed)
 
 
+def _draw_car(config: RoundaboutConfig, rng: np.random.Generator, entry: int) -> tuple[int, float, float]:
+    """(exit_arm, start distance [m], start speed [m/s]) drawn from the config's ranges."""
+    exit_arm = (entry + int(rng.integers(1, N_ARMS))) % N_ARMS
+    return exit_arm, float(rng.uniform(*config.start_distance_range)), float(rng.uniform(*config.start_speed_range))
+
+
 def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
-    """Two cars on different arms' entry lanes, random distances, speeds and exits."""
-    entries = rng.choice(N_ARMS, size=2, replace=False)
-    poses, routes = [], []
-    for entry in entries:
-        exit_arm = (int(entry) + int(rng.integers(1, N_ARMS))) % N_ARMS
-        distance = rng.uniform(*config.start_distance_range)
-        speed = rng.uniform(*config.start_speed_range)
-        poses.append(entry_pose(config, int(entry), distance, speed))
-        routes.append((int(entry), exit_arm))
-    return Scenario(np.array(poses), tuple(routes))
+    """Two cars on different arms' entry lanes, random exits, distances and speeds.
+
+    With ``config.meet_time_window`` set, car_1's start distance is not drawn but solved for, so
+    that both cars would reach the first point their routes share at about the same time
+    (:func:`meeting_distance`); draws whose routes never meet, or whose solved distance falls
+    outside ``start_distance_range``, are drawn again.
+    """
+    for _ in range(1000):
+        entries = [int(arm) for arm in rng.choice(N_ARMS, size=2, replace=False)]
+        cars = [_draw_car(config, rng, entry) for entry in entries]
+        if config.meet_time_window is not None:
+            offset = float(rng.uniform(-config.meet_time_window, config.meet_time_window))
+            (exit0, distance0, speed0), (exit1, _, speed1) = cars
+            distance1 = meeting_distance(config, (entries[0], exit0), distance0, speed0, (entries[1], exit1), speed1, offset)
+            if distance1 is None:
+                continue
+            cars[1] = (exit1, distance1, speed1)
+        poses = [entry_pose(config, entry, distance, speed) for entry, (_, distance, speed) in zip(entries, cars)]
+        routes = tuple((entry, exit_arm) for entry, (exit_arm, _, _) in zip(entries, cars))
+        return Scenario(np.array(poses), routes)
+    raise RuntimeError("could not draw an encounter in 1000 tries; widen start_distance_range or meet_time_window")
+
+
+def _travel_time(distance: float, speed: float, accel: float, v_max: float) -> float:
+    """Time [s] to cover ``distance`` [m] from ``speed``, accelerating at ``accel`` up to v_max."""
+    ramp_time = (v_max - speed) / accel
+    ramp_distance = speed * ramp_time + 0.5 * accel * ramp_time**2
+    if distance <= ramp_distance:
+        return (-speed + math.sqrt(speed**2 + 2 * accel * distance)) / accel
+    return ramp_time + (distance - ramp_distance) / v_max
+
+
+def _travel_distance(time: float, speed: float, accel: float, v_max: float) -> float:
+    """Distance [m] covered in ``time`` [s] from ``speed``, accelerating at ``accel`` up to v_max."""
+    ramp_time = min(time, (v_max - speed) / accel)
+    return speed * ramp_time + 0.5 * accel * ramp_time**2 + v_max * (time - ramp_time)
+
+
+@lru_cache(maxsize=64)
+def _meeting_point(config: RoundaboutConfig, route0: tuple[int, int], route1: tuple[int, int]) -> tuple[float, float] | None:
+    """Arc lengths [m], from each reference path's start at the arm's end, of the earliest pair
+    of points of the two paths closer than a c-zone width; None if the paths never come close."""
+    paths = [reference_path(config, *route)[::10] for route in (route0, route1)]
+    lengths = [np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))]) for p in paths]
+    gaps = np.linalg.norm(paths[0][:, None, :] - paths[1][None, :, :], axis=2)
+    close = np.argwhere(gaps < config.czone_width)
+    if len(close) == 0:
+        return None
+    i, j = close[np.argmin(lengths[0][close[:, 0]] + lengths[1][close[:, 1]])]
+    return float(lengths[0][i]), float(lengths[1][j])
+
+
+def meeting_distance(config, route0, distance0, speed0, route1, speed1, offset) -> float | None:
+    """car_1's start distance before the ring [m] such that it reaches the meeting point of the
+    two routes ``offset`` seconds after car_0 (both accelerating to v_max), or None if the routes
+    never meet or the distance is outside ``start_distance_range``."""
+    meeting = _meeting_point(config, tuple(route0), tuple(route1))
+    if meeting is None:
+        return None
+    accel = max(a for a, _ in config.actions)
+    # A reference path starts at the arm's end, arm_length + d before a car that starts d out.
+    to_go0 = meeting[0] - (config.arm_length - distance0)
+    arrival = _travel_time(to_go0, speed0, accel, config.v_max) + offset
+    if to_go0 <= 0 or arrival <= 0:
+        return None
+    distance1 = config.arm_length - (meeting[1] - _travel_distance(arrival, speed1, accel, config.v_max))
+    low, high = config.start_distance_range
+    return distance1 if low <= distance1 <= high else None
 
 
 def fig3_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
@@ -100,7 +168,7 @@ def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: n
         if "routes" in options:
             raise ValueError("reset option 'routes' needs 'initial_state' beside it")
         name = options.get("scenario", "random")
-        if name not in SCENARIOS:
+        if not isinstance(name, str) or name not in SCENARIOS:
             raise ValueError(f"unknown scenario {name!r}; known scenarios: {sorted(SCENARIOS)}")
         return SCENARIOS[name](config, rng)
     if "scenario" in options:
