@@ -1,0 +1,81 @@
+"""``roundabout reproduce``: the paper's experiments (success rate over random encounters, the
+Fig. 3 type-1/type-2 encounter and the Fig. 4 belief histories)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "reproduce",
+        help="the paper's experiments: success rate over random encounters, Fig. 3 and Fig. 4",
+        description="Run N seeded random encounters with each ego policy as car_0 against the paper's test "
+        "opponent (a level-k driver of type 1 or 2, drawn from the seed), on the same encounters for every ego; "
+        "print success rates with 95 %% Wilson intervals and the failure breakdown; write a markdown table and "
+        "JSON. Then play the named scenario 'fig3' with the adaptive controller against a type-1 and a type-2 "
+        "opponent and plot its belief histories P2(t). Finished encounters are kept in OUT and skipped on rerun.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--episodes", type=int, default=1000, help="number of random encounters (seeds 0..N-1)")
+    parser.add_argument("--ego", default="adaptive,level1,level2", help="comma-separated ego policy names")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes")
+    parser.add_argument("--out", default="reproduce_out", help="output folder")
+    parser.add_argument("--skip-fig3", action="store_true", help="skip the Fig. 3 / Fig. 4 encounter")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from agents import make_policy
+    from agents.experiments import load_records, markdown_table, run_encounters, summarise
+
+    if args.episodes < 1:
+        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
+    egos = [name.strip() for name in args.ego.split(",") if name.strip()]
+    for name in egos:
+        make_policy(name)  # fail on an unknown name before any work
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    seeds = list(range(args.episodes))
+    records = {ego: run_encounters(ego, seeds, out / f"encounters_{ego}.jsonl", workers=args.workers) for ego in egos}
+    adaptive = records.get("adaptive") or list(load_records(out / "encounters_adaptive.jsonl").values())
+    interactive_seeds = {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
+    summaries = [summarise(ego, records[ego], interactive_seeds) for ego in egos]
+    table = markdown_table(summaries)
+    print(table)
+    if interactive_seeds is None:
+        print("(interactive: counted from each ego's own critical states; run the adaptive ego to count them the paper's way)")
+    (out / "results.md").write_text(table + "\n")
+    (out / "results.json").write_text(json.dumps([s.to_dict() for s in summaries], indent=2))
+    print(f"wrote {out / 'results.md'} and {out / 'results.json'}")
+    if not args.skip_fig3:
+        reproduce_fig3(out)
+    return 0
+
+
+def reproduce_fig3(out: Path) -> None:
+    """The Fig. 3 encounter against a type-1 and a type-2 opponent, and the Fig. 4 beliefs."""
+    import roundabout_env
+    from agents import make_policy, run_episode
+
+    env = roundabout_env.parallel_env()
+    histories = {}
+    for k in (1, 2):
+        result = run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy(f"level{k}")}, seed=0, scenario="fig3")
+        ego, opponent = result.finish_step["car_0"], result.finish_step["car_1"]
+        order = "ego first" if ego is not None and (opponent is None or ego < opponent) else "opponent first"
+        print(
+            f"fig3 vs type-{k}: outcome {result.outcome}; ego reaches its objective at step {ego}, "
+            f"opponent at step {opponent} ({order}); final P2 = {result.beliefs['car_0'][-1]:.2f}"
+        )
+        histories[f"type-{k} opponent"] = result.beliefs["car_0"]
+    (out / "fig4_beliefs.json").write_text(json.dumps(histories))
+    try:
+        from agents.plots import plot_beliefs
+    except ImportError:
+        print("agents.plots is not available; belief histories written as JSON only")
+        return
+    path = plot_beliefs(histories, out / "fig4_beliefs.png", dt=env.config.dt)
+    print(f"wrote {path}")
