@@ -147,17 +147,21 @@ class RoadGeometry:
         e, w = self.arm_end, self.lane_width
         pieces = [Point(0.0, 0.0).buffer(self.outer_radius, quad_segs=64), box(-e, -w, e, w), box(-w, -e, w, e)]
         a, m, b = self.flare_points
+        # Each flare triangle (A, M, B) is drawn with the centre O as a fourth vertex: the triangle
+        # M, O, B lies inside the disc anyway, and without it the chord MB leaves sliver holes
+        # between the triangle and the polygonal circle (whose vertices miss M and B).
+        o = np.zeros(2)
         for sx, sy in _QUADRANT_SIGNS:
-            for tri in ((a, m, b), (a[::-1], m[::-1], b[::-1])):
-                pieces.append(Polygon([(sx * p[0], sy * p[1]) for p in tri]))
+            for quad in ((a, m, o, b), (a[::-1], m[::-1], o, b[::-1])):
+                pieces.append(Polygon([(sx * p[0], sy * p[1]) for p in quad]))
         return unary_union(pieces).difference(self.island_polygon)
 
     def _box_polygon(self, row: np.ndarray):
         from shapely.geometry import LineString, Polygon
 
         corners = box_corners(row[0], row[1], math.atan2(row[3], row[2]), row[4], row[5])
-        if row[5] == 0.0:
-            return LineString([corners[0], corners[1]])
+        if row[5] == 0.0:  # a segment: front to rear (corners 0 and 1 are both at the front)
+            return LineString([corners[0], corners[3]])
         return Polygon(corners)
 
     @cached_property

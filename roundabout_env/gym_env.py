@@ -56,9 +56,18 @@ class RoundaboutGymEnv(gym.Env):
         self._done = True
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        # A rejected reset (bad options) must leave the generator as it was.
+        saved = (self._np_random, self._np_random_seed)
+        saved_state = None if self._np_random is None else self._np_random.bit_generator.state
         super().reset(seed=seed)
         scenario_seed, opponent_seed = (int(s) for s in self.np_random.integers(0, 2**31 - 1, size=2))
-        observations, infos = self.parallel.reset(seed=scenario_seed, options=options)
+        try:
+            observations, infos = self.parallel.reset(seed=scenario_seed, options=options)
+        except Exception:
+            self._np_random, self._np_random_seed = saved
+            if saved_state is not None:
+                self._np_random.bit_generator.state = saved_state
+            raise
         self.opponent.reset(OPPONENT, self.config, seed=opponent_seed)
         self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
         self._done = False

@@ -1,0 +1,649 @@
+"""Road geometry: the compiled exact queries against shapely references built from the same layout.
+
+References (shapely, from ``RoadGeometry``'s own polygons):
+
+* off-road: ``not drivable_polygon.contains(czone)``;
+* marking: the c-zone intersects a marking line, or its intersection with the exit lane of an arm
+  other than the objective one has positive area;
+* locate: the drivable polygon and the lane polygons;
+* box overlap: the shapely intersection of the two boxes has positive area.
+
+Shapely's circles are polygons (quad_segs=64) and its predicates count touching, the compiled
+queries use exact circles and count only interior overlap. So a sample is excluded when the
+reference answer changes within 1e-2 m: when growing or shrinking the c-zone by 1e-2 m (a mitred
+buffer: every edge moved by that distance) changes the shapely answer, i.e. when the road boundary
+passes within 1e-2 m of the c-zone's boundary in a way that matters. The assertion itself is exact.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import LineString, Point, Polygon
+
+from roundabout_env import RoundaboutConfig, RoundaboutModel
+from roundabout_env import geometry as G
+from roundabout_env.routes import advance_route
+
+CFG = RoundaboutConfig()
+MODEL = RoundaboutModel(CFG)
+ROAD = MODEL.road
+TABLE = MODEL.table
+HL, HW = CFG.czone_length / 2, CFG.czone_width / 2
+R_I, R_O, W, E = ROAD.island_radius, ROAD.outer_radius, ROAD.lane_width, ROAD.arm_end
+EPS = 1e-2
+
+DRIVABLE = ROAD.drivable_polygon
+shapely.prepare(DRIVABLE)
+MARKINGS = ROAD.marking_lines
+ENTRIES = ROAD.entry_lane_polygons
+EXITS = ROAD.exit_lane_polygons
+
+# φ5's marking / wrong-exit-lane part alone: the road table with a wrong-way cosine no heading
+# can fall below (row 0, column 4 of the documented table layout).
+NO_WRONG_WAY = TABLE.copy()
+NO_WRONG_WAY[G.ROW_ROAD, 4] = -2.0
+
+PROPERTY = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+EDGE_PROPERTY = settings(PROPERTY, max_examples=600)  # for the strategies aimed at boundaries
+
+
+# -- pose generators: one function per region, fed by hypothesis or by numpy --------------------
+
+
+def _polar(radius, angle, heading):
+    return radius * math.cos(angle), radius * math.sin(angle), heading
+
+
+def _on_arm(arm, along, lateral, heading):
+    u, n = G.arm_axes(int(arm))
+    p = along * u + lateral * n
+    return float(p[0]), float(p[1]), heading
+
+
+def _symmetry(k, x, y, heading):
+    """One of the 8 symmetries of the layout (rotations by 90°, then optionally a mirror)."""
+    k = int(k)
+    if k >= 4:
+        x, y, heading = x, -y, -heading
+    angle = (k % 4) * math.pi / 2
+    c, s = math.cos(angle), math.sin(angle)
+    return c * x - s * y, s * x + c * y, heading + angle
+
+
+def _near_flare(k, t, offset, heading):
+    """Near the flare A-B of the east arm's north edge, moved by symmetry k onto any of the 8."""
+    a, _, b = ROAD.flare_points
+    d = (b - a) / np.linalg.norm(b - a)
+    p = a + t * (b - a) + offset * np.array([-d[1], d[0]])
+    return _symmetry(k, float(p[0]), float(p[1]), heading)
+
+
+def _whole_map(x, y, heading):
+    return x, y, heading
+
+
+# c-zone anchors in its own frame: the 4 corners and the 4 edge midpoints
+_ANCHORS = [(sx * HL, sy * HW) for sx in (1, -1) for sy in (1, -1)] + [(HL, 0.0), (-HL, 0.0), (0.0, HW), (0.0, -HW)]
+
+
+def _anchored(lines):
+    """Poses whose c-zone has a corner or edge midpoint within 0.3 m of a point on ``lines``."""
+
+    def pose(which, t, anchor, heading, dx, dy):
+        p = lines[int(which)].interpolate(t, normalized=True)
+        ax, ay = _ANCHORS[int(anchor)]
+        c, s = math.cos(heading), math.sin(heading)
+        return p.x + dx - (c * ax - s * ay), p.y + dy - (s * ax + c * ay), heading
+
+    return pose, [("int", len(lines)), (0.0, 1.0), ("int", len(_ANCHORS)), ANGLE, (-0.3, 0.3), (-0.3, 0.3)]
+
+
+def _near_line(lines):
+    """Points within 0.3 m of a point on ``lines`` (the heading is unused)."""
+
+    def point(which, t, dx, dy):
+        p = lines[int(which)].interpolate(t, normalized=True)
+        return p.x + dx, p.y + dy, 0.0
+
+    return point, [("int", len(lines)), (0.0, 1.0), (-0.3, 0.3), (-0.3, 0.3)]
+
+
+ROAD_EDGES = [DRIVABLE.exterior, DRIVABLE.interiors[0]]
+# the markings, the lanes' edges, and the arm mouths (where the markings and the lanes begin)
+LANE_START = [float(np.dot(TABLE[G.ROW_MARKINGS + arm, :2], G.arm_axes(arm)[0]) - TABLE[G.ROW_MARKINGS + arm, 4]) for arm in range(G.N_ARMS)]
+MOUTHS = [LineString([LANE_START[arm] * G.arm_axes(arm)[0] + t * W * G.arm_axes(arm)[1] for t in (-1.0, 1.0)]) for arm in range(G.N_ARMS)]
+LANE_EDGES = list(MARKINGS) + [lane.exterior for lane in EXITS + ENTRIES] + MOUTHS * 4
+
+
+ANGLE = (-math.pi, math.pi)
+# name -> (generator, parameter ranges: (lo, hi) floats or ("int", n) integers 0..n-1)
+REGIONS = {
+    "whole_map": (_whole_map, [(-E - 3, E + 3), (-E - 3, E + 3), ANGLE]),
+    "island_edge": (_polar, [(R_I - 1.0, R_I + HL + 1.0), ANGLE, ANGLE]),
+    "outer_edge": (_polar, [(R_O - HL - 1.0, R_O + HL + 1.0), ANGLE, ANGLE]),
+    "arm_mouths": (_on_arm, [("int", 4), (R_O - 6.0, R_O + 10.0), (-W - 3.0, W + 3.0), ANGLE]),
+    "arm_ends": (_on_arm, [("int", 4), (E - HL - 1.0, E + 1.0), (-W - 3.0, W + 3.0), ANGLE]),
+    "flares": (_near_flare, [("int", 8), (-0.3, 1.3), (-3.0, 3.0), ANGLE]),
+    "markings": (_on_arm, [("int", 4), (R_O - 4.0, E + 3.0), (-HL - 1.0, HL + 1.0), ANGLE]),
+    "road_edge": _anchored(ROAD_EDGES),  # a c-zone corner or side at the road's edge
+    "lane_edge": _anchored(LANE_EDGES),  # ... at a marking or a lane's edge
+    "points_near_road_edge": _near_line(ROAD_EDGES),
+    "points_near_lane_edge": _near_line(LANE_EDGES),
+}
+OFF_ROAD_REGIONS = ["whole_map", "island_edge", "outer_edge", "arm_mouths", "arm_ends", "flares", "road_edge"]
+
+
+def _strategy(region):
+    func, params = REGIONS[region]
+    parts = [st.integers(0, p[1] - 1) if p[0] == "int" else st.floats(p[0], p[1]) for p in params]
+    return st.tuples(*parts).map(lambda args: func(*args))
+
+
+def _sample(region, count, seed):
+    func, params = REGIONS[region]
+    rng = np.random.default_rng(seed)
+    columns = [rng.integers(0, p[1], count) if p[0] == "int" else rng.uniform(p[0], p[1], count) for p in params]
+    return np.array([func(*args) for args in zip(*columns)], dtype=np.float64)
+
+
+# -- shapely references ------------------------------------------------------------------------
+
+
+def czone(pose, hl=HL, hw=HW) -> Polygon:
+    return Polygon(G.box_corners(pose[0], pose[1], pose[2], hl, hw))
+
+
+def robust(pred, poly):
+    """pred(poly), or reject the sample when the answer changes within EPS of the boundary."""
+    shrunk = poly.buffer(-EPS, join_style="mitre")
+    grown = poly.buffer(EPS, join_style="mitre")
+    answer = pred(poly)
+    assume(pred(shrunk) == answer == pred(grown))
+    return answer
+
+
+def off_road_ref(poly) -> bool:
+    return not DRIVABLE.contains(poly)
+
+
+def marking_ref(poly, exit_arm) -> bool:
+    if any(poly.intersects(line) for line in MARKINGS):
+        return True
+    return any(poly.intersection(EXITS[arm]).area > 0 for arm in range(G.N_ARMS) if arm != exit_arm)
+
+
+def locate_ref(x, y):
+    point = Point(x, y)
+    boundaries = [DRIVABLE.boundary] + [lane.boundary for lane in ENTRIES + EXITS]
+    assume(min(boundary.distance(point) for boundary in boundaries) > EPS)
+    if not DRIVABLE.contains(point):
+        return G.OFF_ROAD, -1
+    for arm in range(G.N_ARMS):
+        if ENTRIES[arm].contains(point):
+            return G.ENTRY_LANE, arm
+        if EXITS[arm].contains(point):
+            return G.EXIT_LANE, arm
+    return G.RING, -1
+
+
+# -- the layout itself ---------------------------------------------------------------------------
+
+
+def test_flares_are_the_configured_chamfers():
+    a, m, b = ROAD.flare_points
+    f = CFG.flare_length
+    assert m[1] == pytest.approx(W) and np.hypot(*m) == pytest.approx(R_O)  # edge meets circle
+    assert a[1] == pytest.approx(W) and a[0] - m[0] == pytest.approx(f)  # f along the arm edge
+    assert np.hypot(*b) == pytest.approx(R_O)  # f along the outer circle
+    assert (math.atan2(b[1], b[0]) - math.atan2(m[1], m[0])) * R_O == pytest.approx(f)
+
+
+def test_drivable_polygon_is_the_layout():
+    """One polygon whose only hole is the island, with the area of ring + arms + 8 flares."""
+    assert DRIVABLE.is_valid and DRIVABLE.geom_type == "Polygon"
+    assert len(DRIVABLE.interiors) == 1  # no slivers between the flares and the polygonal circle
+    assert Polygon(DRIVABLE.interiors[0]).symmetric_difference(ROAD.island_polygon).area < 1e-9
+    assert ROAD.island_polygon.area == pytest.approx(math.pi * R_I**2, rel=1e-3)
+    ring = math.pi * (R_O**2 - R_I**2)
+    # one arm beyond the outer circle: ∫_{-w}^{w} (E - sqrt(R_o² - y²)) dy
+    arm = 2 * W * E - (W * math.sqrt(R_O**2 - W**2) + R_O**2 * math.asin(W / R_O))
+    a, m, b = ROAD.flare_points
+    triangle = 0.5 * abs((m[0] - a[0]) * (b[1] - a[1]) - (m[1] - a[1]) * (b[0] - a[0]))
+    phi = CFG.flare_length / R_O
+    flare = triangle - 0.5 * R_O**2 * (phi - math.sin(phi))  # minus the circular segment M-B
+    assert DRIVABLE.area == pytest.approx(ring + 4 * arm + 8 * flare, rel=1e-3)
+    # the bounding box is the arms' ends
+    assert DRIVABLE.bounds == pytest.approx((-E, -E, E, E))
+
+
+@pytest.mark.parametrize("arm", range(G.N_ARMS))
+def test_lanes_and_marking_of_each_arm(arm):
+    """Two lanes of lane_width × arm_length on the arm, right-hand traffic, the marking between."""
+    u, n = G.arm_axes(arm)
+    entry, exit_, marking = ENTRIES[arm], EXITS[arm], MARKINGS[arm]
+    # the lanes and the marking begin where the arm leaves the ring (at the latest where the
+    # flares end) and run to the arm's end
+    row = TABLE[G.ROW_MARKINGS + arm]
+    lane_start = LANE_START[arm]
+    assert lane_start == pytest.approx(float(np.dot(row[:2], u) - row[4]))
+    flare_end = ROAD.flare_points[0][0]
+    assert R_O <= lane_start <= flare_end + 1e-9
+    lane_length = E - lane_start
+    for lane in (entry, exit_):
+        assert lane.area == pytest.approx(W * lane_length)
+        assert DRIVABLE.buffer(1e-9).contains(lane)  # (up to rounding of the box corners)
+    # right-hand traffic: each lane lies to the right of its direction of travel
+    inward, outward = -u, u
+
+    def right_of(direction, point):
+        return direction[0] * point[1] - direction[1] * point[0] < 0  # cross(direction, point - axis)
+
+    assert right_of(inward, np.array(entry.centroid.coords[0]))
+    assert right_of(outward, np.array(exit_.centroid.coords[0]))
+    # the marking is the lanes' shared edge, from the ring's outer circle to the arm's end
+    assert marking.length == pytest.approx(lane_length)
+    assert entry.intersection(exit_).area < 1e-9
+    for lane in (entry, exit_):
+        assert lane.exterior.buffer(1e-9).contains(marking)
+    ends = sorted(marking.coords, key=lambda p: np.hypot(*p))
+    np.testing.assert_allclose(ends, [lane_start * u, E * u], atol=1e-9)
+    # compiled lane boxes carry the direction of travel
+    np.testing.assert_allclose(TABLE[G.ROW_ENTRY_LANES + arm, 2:4], inward, atol=1e-12)
+    np.testing.assert_allclose(TABLE[G.ROW_EXIT_LANES + arm, 2:4], outward, atol=1e-12)
+
+
+def test_box_corners():
+    corners = G.box_corners(1.0, 2.0, 0.0, HL, HW)
+    np.testing.assert_allclose(corners, [[1 + HL, 2 - HW], [1 + HL, 2 + HW], [1 - HL, 2 + HW], [1 - HL, 2 - HW]])
+    turned = G.box_corners(1.0, 2.0, math.pi / 2, HL, HW)  # front-right is now east of the nose
+    np.testing.assert_allclose(turned, [[1 + HW, 2 + HL], [1 - HW, 2 + HL], [1 - HW, 2 - HL], [1 + HW, 2 - HL]], atol=1e-12)
+    poly = Polygon(G.box_corners(3.0, -4.0, 0.7, HL, HW))
+    assert poly.is_valid and poly.exterior.is_ccw
+    assert poly.area == pytest.approx(4 * HL * HW)
+    assert poly.centroid.coords[0] == pytest.approx((3.0, -4.0))
+
+
+# -- off-road ------------------------------------------------------------------------------------
+
+
+def _check_off_road(pose):
+    expected = robust(off_road_ref, czone(pose))
+    assert G.box_off_road(pose[0], pose[1], pose[2], HL, HW, TABLE) == expected
+    assert bool(ROAD.czone_off_road(np.array([pose]))[0]) == expected
+
+
+@pytest.mark.parametrize("region", [r for r in OFF_ROAD_REGIONS if r != "road_edge"])
+@PROPERTY
+@given(data=st.data())
+def test_box_off_road_matches_shapely(region, data):
+    _check_off_road(data.draw(_strategy(region), label="pose"))
+
+
+@EDGE_PROPERTY
+@given(pose=_strategy("road_edge"))
+def test_box_off_road_at_the_road_edge(pose):
+    _check_off_road(pose)
+
+
+@PROPERTY
+@given(
+    pose=st.one_of(_strategy("whole_map"), _strategy("outer_edge"), _strategy("flares"), _strategy("island_edge"), _strategy("road_edge")),
+    half_len=st.floats(0.2, 6.0),
+    half_wid=st.floats(0.1, 3.0),
+)
+def test_box_off_road_any_box_size(pose, half_len, half_wid):
+    """The compiled query is exact for any box, not only the default c-zone (e.g. the s-zone)."""
+    expected = robust(off_road_ref, czone(pose, half_len, half_wid))
+    assert G.box_off_road(pose[0], pose[1], pose[2], half_len, half_wid, TABLE) == expected
+
+
+def _vectorised_reference(predicate, polygons):
+    """(answer, unambiguous) for arrays of shapely polygons, with the EPS exclusion of ``robust``."""
+    answer = predicate(polygons)
+    low = predicate(shapely.buffer(polygons, -EPS, join_style="mitre"))
+    high = predicate(shapely.buffer(polygons, EPS, join_style="mitre"))
+    return answer, (answer == low) & (answer == high)
+
+
+@pytest.mark.parametrize("region", OFF_ROAD_REGIONS)
+def test_czone_off_road_batch(region):
+    """The batch query over many poses at once; each focused region holds both answers."""
+    poses = _sample(region, 4000, seed=hash(region) % 2**32)
+    fast = ROAD.czone_off_road(poses)
+    assert fast.shape == (len(poses),) and fast.dtype == bool
+    polygons = shapely.polygons(np.array([G.box_corners(x, y, t, HL, HW) for x, y, t in poses]))
+    expected, clear = _vectorised_reference(lambda p: ~shapely.contains(DRIVABLE, p), polygons)
+    assert clear.mean() > 0.9
+    mismatches = np.flatnonzero(clear & (fast != expected))
+    assert mismatches.size == 0, f"off-road mismatch at poses {poses[mismatches[:5]].tolist()}"
+    assert 0.03 < expected[clear].mean() < 0.97, "the region must exercise both answers"
+    # extra columns (speed) are ignored, and the query is the per-pose one
+    with_speed = np.column_stack([poses, np.full(len(poses), 3.0)])
+    np.testing.assert_array_equal(ROAD.czone_off_road(with_speed), fast)
+
+
+def test_off_road_hand_cases():
+    on_ring = (R_I + HW + 0.05, 0.0, math.pi / 2)  # inner long side 0.05 m clear of the island
+    assert not G.box_off_road(*on_ring, HL, HW, TABLE)
+    into_island = (R_I + HW - 0.05, 0.0, math.pi / 2)
+    assert G.box_off_road(*into_island, HL, HW, TABLE)
+    over_edge = _on_arm(0, E - HL + 0.05, W / 2, math.pi)  # rear 0.05 m beyond the arm's end
+    assert G.box_off_road(*over_edge, HL, HW, TABLE)
+    assert not G.box_off_road(*_on_arm(0, E - HL - 0.05, W / 2, math.pi), HL, HW, TABLE)
+    # a corner between two arms, beyond the flares, is off the road
+    corner = _polar(R_O + 3.0, math.pi / 4, 0.0)
+    assert G.box_off_road(*corner, HL, HW, TABLE)
+    # the middle of a flare triangle is road
+    a, m, b = ROAD.flare_points
+    centroid = (a + m + b) / 3
+    assert DRIVABLE.contains(Point(centroid)) and np.hypot(*centroid) > R_O
+    assert G.locate_point(centroid[0], centroid[1], TABLE) == (G.RING, -1)
+
+
+# -- locate --------------------------------------------------------------------------------------
+
+
+def _check_locate(x, y):
+    expected = locate_ref(x, y)
+    assert G.locate_point(x, y, TABLE) == expected
+    regions, arms = ROAD.locate(np.array([[x, y]]))
+    assert (int(regions[0]), int(arms[0])) == expected
+
+
+@pytest.mark.parametrize("region", ["whole_map", "island_edge", "outer_edge", "arm_mouths", "arm_ends", "flares", "markings"])
+@PROPERTY
+@given(data=st.data())
+def test_locate_matches_shapely(region, data):
+    x, y, _ = data.draw(_strategy(region), label="point")
+    _check_locate(x, y)
+
+
+@pytest.mark.parametrize("region", ["points_near_road_edge", "points_near_lane_edge"])
+@EDGE_PROPERTY
+@given(data=st.data())
+def test_locate_at_edges(region, data):
+    x, y, _ = data.draw(_strategy(region), label="point")
+    _check_locate(x, y)
+
+
+def test_locate_batch_covers_every_region():
+    points = np.vstack([_sample(name, 1500, seed=i)[:, :2] for i, name in enumerate(REGIONS)])
+    regions, arms = ROAD.locate(points)
+    assert regions.shape == arms.shape == (len(points),)
+    for i in range(0, len(points), 7):
+        assert (regions[i], arms[i]) == G.locate_point(points[i, 0], points[i, 1], TABLE)
+    # the shapely reference, vectorised
+    geoms = shapely.points(points)
+    edges = [DRIVABLE.boundary] + [lane.boundary for lane in ENTRIES + EXITS]
+    clear = np.min([shapely.distance(edge, geoms) for edge in edges], axis=0) > EPS
+    expected_region = np.where(shapely.contains(DRIVABLE, geoms), G.RING, G.OFF_ROAD)
+    expected_arm = np.full(len(points), -1)
+    for arm in range(G.N_ARMS):
+        for kind, lane in ((G.ENTRY_LANE, ENTRIES[arm]), (G.EXIT_LANE, EXITS[arm])):
+            inside = shapely.contains(lane, geoms)
+            expected_region[inside], expected_arm[inside] = kind, arm
+    assert clear.mean() > 0.8
+    np.testing.assert_array_equal(regions[clear], expected_region[clear])
+    np.testing.assert_array_equal(arms[clear], expected_arm[clear])
+    found = set(zip(regions.tolist(), arms.tolist()))
+    expected = {(G.OFF_ROAD, -1), (G.RING, -1)} | {(kind, arm) for kind in (G.ENTRY_LANE, G.EXIT_LANE) for arm in range(4)}
+    assert found == expected
+
+
+# -- markings and wrong exit lanes ------------------------------------------------------------
+
+
+def _check_marking(pose, exit_arm):
+    expected = robust(lambda poly: marking_ref(poly, exit_arm), czone(pose))
+    assert G.box_direction_violation(pose[0], pose[1], pose[2], HL, HW, exit_arm, NO_WRONG_WAY) == expected
+    if expected:  # the full φ5 test adds the wrong-way condition to this one
+        assert G.box_direction_violation(pose[0], pose[1], pose[2], HL, HW, exit_arm, TABLE)
+
+
+@pytest.mark.parametrize("region", ["markings", "arm_mouths", "whole_map", "outer_edge"])
+@PROPERTY
+@given(data=st.data())
+def test_marking_and_exit_lane_match_shapely(region, data):
+    _check_marking(data.draw(_strategy(region), label="pose"), data.draw(st.integers(0, 3), label="exit_arm"))
+
+
+@EDGE_PROPERTY
+@given(pose=_strategy("lane_edge"), exit_arm=st.integers(0, 3))
+def test_marking_and_exit_lane_at_lane_edges(pose, exit_arm):
+    _check_marking(pose, exit_arm)
+
+
+@pytest.mark.parametrize("region", ["markings", "lane_edge"])
+def test_marking_batch_holds_both_answers(region):
+    poses = _sample(region, 3000, seed=7)
+    exit_arms = np.random.default_rng(8).integers(0, 4, len(poses))
+    polygons = shapely.polygons(np.array([G.box_corners(x, y, t, HL, HW) for x, y, t in poses]))
+    fast = np.array([G.box_direction_violation(x, y, t, HL, HW, int(e), NO_WRONG_WAY) for (x, y, t), e in zip(poses, exit_arms)])
+    lines = shapely.union_all(MARKINGS)
+    exits = np.array(EXITS, dtype=object)
+
+    def reference(polys):
+        crossing = shapely.intersects(polys, lines)
+        areas = np.column_stack([shapely.area(shapely.intersection(polys, exits[arm])) for arm in range(4)])
+        areas[np.arange(len(polys)), exit_arms] = 0.0
+        return crossing | (areas > 0).any(axis=1)
+
+    expected, clear = _vectorised_reference(reference, polygons)
+    assert clear.mean() > 0.9
+    assert np.array_equal(fast[clear], expected[clear])
+    assert 0.2 < expected[clear].mean() < 0.9
+
+
+@pytest.mark.parametrize("arm", range(G.N_ARMS))
+def test_exit_lane_of_the_objective_is_allowed(arm):
+    outward = arm * math.pi / 2
+    out = _on_arm(arm, R_O + 8.0, -W / 2, outward)
+    for exit_arm in range(G.N_ARMS):
+        assert G.box_direction_violation(*out, HL, HW, exit_arm, TABLE) == (exit_arm != arm)
+    straddling = _on_arm(arm, R_O + 8.0, 0.0, outward)  # on the marking: never allowed
+    assert all(G.box_direction_violation(*straddling, HL, HW, e, TABLE) for e in range(G.N_ARMS))
+    # a c-zone whose side just reaches the marking touches it without crossing it
+    touching = _on_arm(arm, R_O + 8.0, -HW - 1e-9, outward)
+    assert not G.box_direction_violation(*touching, HL, HW, arm, TABLE)
+    assert G.box_direction_violation(*_on_arm(arm, R_O + 8.0, -HW + 0.01, outward), HL, HW, arm, TABLE)
+
+
+# -- wrong way -------------------------------------------------------------------------------------
+
+LIMIT = math.radians(CFG.wrong_way_angle_deg)
+RING_MID = R_I + CFG.ring_width / 2
+
+
+@pytest.mark.parametrize("angle_deg", [0, 45, 100, 135, 200, 225, 280, 315])
+def test_clockwise_on_the_ring_is_flagged(angle_deg):
+    angle = math.radians(angle_deg)
+    ccw = _polar(RING_MID, angle, angle + math.pi / 2)
+    cw = _polar(RING_MID, angle, angle - math.pi / 2)
+    for exit_arm in range(G.N_ARMS):
+        assert not G.box_direction_violation(*ccw, HL, HW, exit_arm, TABLE)
+        assert G.box_direction_violation(*cw, HL, HW, exit_arm, TABLE)
+
+
+@pytest.mark.parametrize("delta", [0.0, 0.5, 1.0, -1.0])
+def test_wrong_way_threshold_on_the_ring(delta):
+    """Flagged exactly beyond wrong_way_angle_deg off the counter-clockwise direction."""
+    angle = math.radians(135)
+    tangent = angle + math.pi / 2
+    for side in (1.0, -1.0):
+        within = _polar(RING_MID, angle, tangent + side * (LIMIT - math.radians(1.0) - abs(delta) * 0.3))
+        beyond = _polar(RING_MID, angle, tangent + side * (LIMIT + math.radians(1.0) + abs(delta) * 0.3))
+        assert not G.box_direction_violation(*within, HL, HW, 0, TABLE)
+        assert G.box_direction_violation(*beyond, HL, HW, 0, TABLE)
+
+
+@pytest.mark.parametrize("arm", range(G.N_ARMS))
+def test_wrong_way_on_arm_lanes(arm):
+    objective = (arm + 1) % 4
+    inward_on_entry = _on_arm(arm, R_O + 10.0, W / 2, arm * math.pi / 2 + math.pi)
+    outward_on_entry = _on_arm(arm, R_O + 10.0, W / 2, arm * math.pi / 2)
+    assert not G.box_direction_violation(*inward_on_entry, HL, HW, objective, TABLE)
+    assert G.box_direction_violation(*outward_on_entry, HL, HW, objective, TABLE)
+    # on the exit lane of the objective arm (allowed), driving in is the wrong way
+    outward_on_exit = _on_arm(arm, R_O + 10.0, -W / 2, arm * math.pi / 2)
+    inward_on_exit = _on_arm(arm, R_O + 10.0, -W / 2, arm * math.pi / 2 + math.pi)
+    assert not G.box_direction_violation(*outward_on_exit, HL, HW, arm, TABLE)
+    assert G.box_direction_violation(*inward_on_exit, HL, HW, arm, TABLE)
+    # the marking/lane part alone does not see the heading
+    assert not G.box_direction_violation(*inward_on_exit, HL, HW, arm, NO_WRONG_WAY)
+
+
+# -- oriented boxes ------------------------------------------------------------------------------
+
+BOX = st.tuples(st.floats(-6, 6), st.floats(-6, 6), st.floats(*ANGLE), st.floats(0.1, 5.0), st.floats(0.1, 3.0))
+
+
+def _overlap(a, b):
+    return G.boxes_overlap(
+        a[0], a[1], math.cos(a[2]), math.sin(a[2]), a[3], a[4],
+        b[0], b[1], math.cos(b[2]), math.sin(b[2]), b[3], b[4],
+    )
+
+
+@PROPERTY
+@given(a=BOX, b=BOX)
+def test_boxes_overlap_matches_shapely(a, b):
+    pa, pb = Polygon(G.box_corners(*a)), Polygon(G.box_corners(*b))
+    expected = robust(lambda p: p.intersection(pb).area > 0, pa)
+    assert _overlap(a, b) == expected
+    assert _overlap(b, a) == expected
+
+
+@PROPERTY
+@given(a=BOX, segment=st.tuples(st.floats(-6, 6), st.floats(-6, 6), st.floats(*ANGLE), st.floats(0.1, 8.0)))
+def test_box_against_segment_matches_shapely(a, segment):
+    """A zero half-width box is a segment (how the markings are stored)."""
+    x, y, t, half = segment
+    line = LineString([(x - half * math.cos(t), y - half * math.sin(t)), (x + half * math.cos(t), y + half * math.sin(t))])
+    expected = robust(lambda p: p.intersects(line), Polygon(G.box_corners(*a)))
+    assert _overlap(a, (x, y, t, half, 0.0)) == expected
+
+
+def test_boxes_overlap_hand_cases():
+    a = (0.0, 0.0, 0.0, HL, HW)
+    assert _overlap(a, a)
+    assert _overlap(a, (0.0, 0.0, 0.3, 0.5, 0.2))  # contained
+    assert not _overlap(a, (2 * HL, 0.0, 0.0, HL, HW))  # end to end, touching
+    assert _overlap(a, (2 * HL - 1e-6, 0.0, 0.0, HL, HW))
+    assert not _overlap(a, (0.0, 2 * HW, 0.0, HL, HW))  # side by side, touching
+    assert not _overlap(a, (HL + HW, 0.0, math.pi / 2, HL, HW))  # T-bone, touching
+    assert _overlap(a, (HL + HW - 1e-6, 0.0, math.pi / 2, HL, HW))
+    # diagonal: corner to corner of two squares rotated by 45° is separated by a diagonal axis
+    d = math.sqrt(2) * 1.0 + 1.0 + 1e-6
+    assert not _overlap((0.0, 0.0, math.pi / 4, 1.0, 1.0), (d, 0.0, 0.0, 1.0, 1.0))
+
+
+# -- routes ----------------------------------------------------------------------------------------
+
+ALL_ROUTES = [(entry, exit_) for entry in range(4) for exit_ in range(4) if entry != exit_]
+
+
+def _polar_angles(points):
+    return np.unwrap(np.arctan2(points[:, 1], points[:, 0]))
+
+
+def test_route_south_to_west_goes_counter_clockwise():
+    """The trap of DESIGN.md section 2: the west exit is 90° clockwise of the south arm, but the
+    route must go 270° the other way round."""
+    route = MODEL.route(3, 2)
+    angles = _polar_angles(route[:, :2])
+    assert np.all(np.diff(angles) > 0)
+    sweep = math.degrees(angles[-1] - angles[0])
+    # both lanes sit beside the arms' axes: the entry lane on the counter-clockwise side
+    assert 270.0 - 45.0 < sweep < 270.0
+    assert math.atan2(route[0, 1], route[0, 0]) == pytest.approx(-math.pi / 2, abs=0.5)  # starts south
+    assert math.atan2(route[-1, 1], route[-1, 0]) == pytest.approx(math.pi, abs=0.5)  # ends west
+
+
+@pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)
+def test_route_shape(entry, exit_):
+    route = MODEL.route(entry, exit_)
+    points, directions = route[:, :2], route[:, 2:4]
+    assert not route.flags.writeable
+    # counter-clockwise all the way, never more than one turn
+    angles = _polar_angles(points)
+    assert np.all(np.diff(angles) > 0)
+    turn = ((exit_ - entry) % 4) * 90.0
+    assert turn - 45.0 < math.degrees(angles[-1] - angles[0]) < turn
+    # unit directions, each one counter-clockwise about the centre and along the route's order
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0)
+    tangential = (-points[:, 1] * directions[:, 0] + points[:, 0] * directions[:, 1]) / np.linalg.norm(points, axis=1)
+    assert np.all(tangential > 0)
+    steps = np.diff(points, axis=0)
+    assert np.all(np.einsum("ij,ij->i", steps, directions[1:]) > 0)
+    assert np.all(np.einsum("ij,ij->i", steps, directions[:-1]) > 0)
+    # entry lane of the entry arm, then the ring, then the exit lane of the exit arm
+    inside = np.max(np.abs(points), axis=1) < E - 1e-6
+    located = [G.locate_point(x, y, TABLE) for x, y in points[inside]]
+    sequence = [located[0]] + [b for a, b in zip(located, located[1:]) if b != a]
+    assert sequence == [(G.ENTRY_LANE, entry), (G.RING, -1), (G.EXIT_LANE, exit_)]
+    # the objective: on the exit lane's centre line, exit_reference_distance beyond the ring,
+    # with a gate only as wide as the exit lane
+    u, n = G.arm_axes(exit_)
+    np.testing.assert_allclose(points[-1], (R_O + CFG.exit_reference_distance) * u - n * W / 2, atol=1e-9)
+    assert route[-1, 4] == pytest.approx(W / 2)
+    # rest: the L1 length of the route from each point to the end
+    legs = np.abs(steps).sum(axis=1)
+    np.testing.assert_allclose(route[:, 5], np.append(np.cumsum(legs[::-1])[::-1], 0.0), atol=1e-9)
+
+
+@pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)
+def test_following_a_route_is_clean(entry, exit_):
+    """A car on any route point it can reach (its c-zone inside the map), heading along the
+    route, is on the road and breaks no marking."""
+    route = MODEL.route(entry, exit_)
+    reachable = np.max(np.abs(route[:, :2]), axis=1) <= E - HL
+    assert reachable.sum() >= len(route) - 2
+    for x, y, dx, dy, _, _ in route[reachable]:
+        heading = math.atan2(dy, dx)
+        assert not G.box_off_road(x, y, heading, HL, HW, TABLE), (x, y)
+        assert not G.box_direction_violation(x, y, heading, HL, HW, exit_, TABLE), (x, y)
+
+
+@pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)
+def test_gates_advance_as_a_car_drives_through(entry, exit_):
+    route = MODEL.route(entry, exit_)
+    points = route[:, :2]
+    k_last = len(route)
+    index = 0
+    for k in range(len(route)):
+        previous = points[k - 1] if k else points[0] - route[0, 2:4]
+        step = (points[k] - previous) / np.linalg.norm(points[k] - previous)
+        before = points[k] - 1e-3 * step
+        # approaching point k along the route: the car has passed exactly the gates before it
+        index = advance_route(before[0], before[1], route, index)
+        assert index == k
+        index = advance_route(points[k, 0], points[k, 1], route, index)
+        assert index == k + 1
+    assert index == k_last  # objective reached
+    # walking the route in small steps never moves the index backwards
+    index, seen = 0, []
+    for a, b in zip(points[:-1], points[1:]):
+        for t in np.linspace(0.0, 1.0, 8, endpoint=False):
+            p = a + t * (b - a)
+            index = advance_route(p[0], p[1], route, index)
+            seen.append(index)
+    assert seen == sorted(seen) and seen[-1] == k_last - 1
+
+
+@pytest.mark.parametrize("exit_", range(4))
+def test_objective_needs_the_exit_lane(exit_):
+    route = MODEL.route((exit_ + 1) % 4, exit_)
+    last = len(route) - 1
+    u, n = G.arm_axes(exit_)
+    goal = route[last, :2]
+    assert advance_route(*(goal + 0.5 * u), route, last) == last + 1
+    # beside the goal on the entry-lane side of the marking: not reached
+    assert advance_route(*(goal + 0.5 * u + W * n), route, last) == last
+    # just short of it: not reached
+    assert advance_route(*(goal - 0.5 * u), route, last) == last
