@@ -5,7 +5,8 @@ circulation. Arm ``a`` (0 east, 1 north, 2 west, 3 south) points along ``u_a = (
 with ``α_a = a·π/2``; ``n_a = (−sin α_a, cos α_a)`` is its counter-clockwise normal. Each arm is
 ``2·lane_width`` wide: the entry lane (driving towards the centre) is on the ``+n_a`` side, the exit
 lane on the ``−n_a`` side, and the marking that separates them runs along the arm's axis from the
-ring's outer radius ``R_o`` to the arm's end. The ring is the annulus ``R_i <= |p| <= R_o``. The four
+end of the flares (``lane_start``) to the arm's end; between the ring and ``lane_start`` is the arm's
+mouth, part of the circulating area, where no marking is painted and no lane is assigned. The ring is the annulus ``R_i <= |p| <= R_o``. The four
 concave corners between an arm edge and the outer circle are cut by straight flares (chamfers) of
 ``flare_length`` so that a car can turn in and out with the paper's yaw rate.
 
@@ -28,7 +29,7 @@ Two views of the same layout are built from one :class:`~roundabout_env.config.R
 ==========  ==================================================================
 row         content
 ==========  ==================================================================
-0           R_i, R_o, lane_width, arm_end, cos(wrong_way_angle), 0
+0           R_i, R_o, lane_width, arm_end, cos(wrong_way_angle), lane_start
 1..4        first-quadrant corner half-planes ``a_x·x + a_y·y >= b`` as (a_x, a_y, b)
 5..8        marking of arm a as a zero-width box (cx, cy, cos θ, sin θ, half_len, half_wid)
 9..12       entry lane of arm a as a box, θ = direction of travel (towards the centre)
@@ -84,6 +85,9 @@ class RoadGeometry:
         self.outer_radius = config.outer_radius
         self.lane_width = config.lane_width
         self.arm_end = config.outer_radius + config.arm_length
+        #: Distance from the centre at which an arm's lanes and marking begin [m]: the end of the
+        #: flares. Nearer the centre is the mouth of the arm, counted as ring.
+        self.lane_start = self.flare_points[0][0]
         self.table = self._build_table()
         self.table.setflags(write=False)
 
@@ -103,12 +107,13 @@ class RoadGeometry:
     def _build_table(self) -> np.ndarray:
         cfg = self.config
         table = np.zeros((TABLE_ROWS, 6))
-        table[ROW_ROAD, :5] = (
+        table[ROW_ROAD, :] = (
             self.island_radius,
             self.outer_radius,
             self.lane_width,
             self.arm_end,
             math.cos(math.radians(cfg.wrong_way_angle_deg)),
+            self.lane_start,
         )
         # Corner region K in the first quadrant: x >= w, y >= w, and the off-road side of both flares.
         a, m, b = self.flare_points
@@ -121,8 +126,8 @@ class RoadGeometry:
                 normal, offset = -normal, -offset
             planes.append((normal[0], normal[1], offset))
         table[ROW_CORNER_PLANES : ROW_CORNER_PLANES + 4, :3] = planes
-        half_len = (self.arm_end - self.outer_radius) / 2.0
-        mid = (self.arm_end + self.outer_radius) / 2.0
+        half_len = (self.arm_end - self.lane_start) / 2.0
+        mid = (self.arm_end + self.lane_start) / 2.0
         for arm in range(N_ARMS):
             u, n = arm_axes(arm)
             centre = mid * u
@@ -339,8 +344,8 @@ def locate_point(x, y, table):
         along = x * uc + y * us
         lateral = -x * us + y * uc
         if along >= 0.0 and abs(lateral) <= w:
-            if along < r_o:
-                return RING, -1
+            if along < table[ROW_ROAD, 5]:
+                return RING, -1  # the arm's mouth
             if lateral >= 0.0:
                 return ENTRY_LANE, arm
             return EXIT_LANE, arm
