@@ -130,6 +130,9 @@ def advance_route(x, y, route, index):
 
 @njit(cache=True)
 def distance_to_go(x, y, route, index):
-    """L1 distance [m] from (x, y) to the current reference point plus the rest of the route."""
-    k = min(index, route.shape[0] - 1)
-    return abs(route[k, 0] - x) + abs(route[k, 1] - y) + route[k, 5]
+    """L1 distance [m] from (x, y) to the current reference point plus the rest of the route;
+    0 once the objective is reached (``index == len(route)``), so that a planner does not slow
+    down to stop on the objective reference point instead of driving through it."""
+    if index >= route.shape[0]:
+        return 0.0
+    return abs(route[index, 0] - x) + abs(route[index, 1] - y) + route[index, 5]
