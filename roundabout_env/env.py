@@ -131,7 +131,7 @@ class RoundaboutParallelEnv(ParallelEnv):
         self._poses = scenario.poses.astype(np.float64).copy()
         self._arms = scenario.routes
         self._routes = [self.model.route(entry, exit_) for entry, exit_ in scenario.routes]
-        self._route_index = [advance_route(p[0], p[1], r, 0) for p, r in zip(self._poses, self._routes)]
+        self._route_index = [start_route_index(p, r) for p, r in zip(self._poses, self._routes)]
         self._active = np.ones(len(AGENTS), dtype=bool)
         self._results: list[str | None] = [None] * len(AGENTS)
         self._marking_crossed = False
@@ -332,6 +332,15 @@ class RoundaboutParallelEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def start_route_index(pose: np.ndarray, route: np.ndarray) -> int:
+    """The route index of a car starting at ``pose``: every gate up to the route point nearest to
+    it counts as passed, so that a car placed by hand on the ring or its exit lane aims ahead
+    instead of back at the far end of its entry lane (for a car on its entry lane this is the
+    same as passing the gates from the route's start)."""
+    nearest = int(np.argmin(np.hypot(route[:, 0] - pose[0], route[:, 1] - pose[1])))
+    return int(advance_route(pose[0], pose[1], route, nearest))
 
 
 def validate_action(action, agent: str, n_actions: int) -> int:
