@@ -1,0 +1,88 @@
+"""Milliseconds per decision of the exact level-k drivers and the adaptive controller.
+
+States come from real encounters (the adaptive controller against the mixed opponent); every
+policy then decides on the same recorded states of car_0, one episode at a time (so the adaptive
+controller's belief evolves as in play). The process is pinned to one core where the OS allows.
+
+    python benchmarks/decision_latency.py                # n = 3, 4, 5, 6
+    python benchmarks/decision_latency.py --horizons 4 --episodes 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+import roundabout_env
+from agents import make_policy, run_episode
+
+POLICIES = ("level0", "level1", "level2", "adaptive")
+
+
+class RecordingPolicy:
+    """Drives like ``inner`` and keeps every (observation, info) it was asked about."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = inner.name
+        self.seen: list[tuple[np.ndarray, dict]] = []
+
+    def reset(self, agent, config, seed=None):
+        self.inner.reset(agent, config, seed)
+
+    def act(self, observation, info):
+        self.seen.append((observation, info))
+        return self.inner.act(observation, info)
+
+
+def recorded_states(config, episodes: int, max_states: int) -> list[list[tuple[np.ndarray, dict]]]:
+    """Per episode, the (observation, info) pairs car_0 saw in seeded encounters, capped in total."""
+    env = roundabout_env.parallel_env(config=config)
+    episodes_states, count = [], 0
+    for seed in range(episodes):
+        recorder = RecordingPolicy(make_policy("adaptive"))
+        run_episode(env, {"car_0": recorder, "car_1": make_policy("mixed")}, seed=seed)
+        episodes_states.append(recorder.seen[: max(0, max_states - count)])
+        count += len(episodes_states[-1])
+    return [states for states in episodes_states if states]
+
+
+def time_policy(name: str, config, episodes_states) -> np.ndarray:
+    """Seconds per decision of a fresh policy over the recorded states."""
+    times = []
+    for states in episodes_states:
+        policy = make_policy(name)
+        policy.reset("car_0", config, seed=0)
+        for observation, info in states:
+            start = time.perf_counter()
+            policy.act(observation, info)
+            times.append(time.perf_counter() - start)
+    return np.array(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--horizons", default="3,4,5,6", help="comma-separated horizons n")
+    parser.add_argument("--episodes", type=int, default=10, help="encounters whose states are replayed")
+    parser.add_argument("--max-states", type=int, default=400, help="cap on states per horizon (n = 6 uses a quarter)")
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+        print("pinned to one core")
+    print("| policy | n | decisions | median ms | p90 ms |")
+    print("|---|---:|---:|---:|---:|")
+    for horizon in [int(h) for h in args.horizons.split(",")]:
+        config = roundabout_env.RoundaboutConfig(horizon=horizon)
+        cap = args.max_states if horizon < 6 else args.max_states // 4
+        states = recorded_states(config, args.episodes, cap)
+        for name in POLICIES:
+            time_policy(name, config, [states[0][:3]])  # compile and warm up
+            seconds = time_policy(name, config, states)
+            print(f"| {name} | {horizon} | {len(seconds)} | {1000 * np.median(seconds):.3f} | {1000 * np.percentile(seconds, 90):.3f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
