@@ -12,6 +12,8 @@ centre, scaled to fit the frame; x grows to the right and y upwards (pixel rows 
 
 The static road is drawn once (supersampled for smooth edges) into a background surface; a frame
 blits it and draws only the cars, their trails and the text, about 0.3 ms at 600×600.
+Optionally a frame also shows belief bars (an adaptive car's P2, bottom left) and an outcome
+banner (a band across the bottom), both from arguments of :meth:`RoundaboutRenderer.draw`.
 """
 
 from __future__ import annotations
@@ -38,6 +40,10 @@ LANE_ARROW = (70, 130, 235)  # the paper's blue entry/exit arrows
 RING_ARROW = (240, 150, 40)  # the paper's orange circulation arrows
 TEXT = (20, 20, 20)
 PANEL = (235, 235, 230)
+BAR_EMPTY = (255, 255, 255)
+BANNER_SUCCESS = (30, 130, 60)  # the outcome banner: green for a success
+BANNER_FAILURE = (175, 30, 30)  # red for any other outcome
+BANNER_ALPHA = 215  # opacity of the banner's band, 0..255
 
 #: Car body as a fraction of the c-zone's half length and half width (the c-zone bounds the car).
 BODY_FRACTION = (0.88, 0.8)
@@ -114,6 +120,7 @@ class RoundaboutRenderer:
         self.show_szones = bool(show_szones)
         self.scale = min(self.width, self.height) / (2.0 * model.road.arm_end)  # [px/m]
         self._font = pygame.font.Font(None, max(14, self.height // 30))
+        self._banner_font = None  # made on first use
         self._background = self._draw_background()
         self._canvas = self._new_surface(self.width, self.height)
         self._window = None
@@ -231,7 +238,15 @@ class RoundaboutRenderer:
         for trail in self._trails:
             trail.clear()
 
-    def draw(self, poses: np.ndarray, active: np.ndarray, time_s: float, labels: dict | None = None):
+    def draw(
+        self,
+        poses: np.ndarray,
+        active: np.ndarray,
+        time_s: float,
+        labels: dict | None = None,
+        beliefs: dict | None = None,
+        banner: str | None = None,
+    ):
         """Draw one frame.
 
         Args:
@@ -240,6 +255,11 @@ class RoundaboutRenderer:
             time_s: the simulated time shown in the corner [s].
             labels: optional {agent name: text}, an extra line shown after that car's name
                 (for instance its policy and last action).
+            beliefs: optional {agent name: P2}, a belief in [0, 1] held by that car (the adaptive
+                controller's probability that the other car is type-2), drawn as a bar in the
+                car's colour at the bottom left, with a tick at 0.5.
+            banner: optional text (an episode outcome) drawn large on a band across the bottom
+                of the frame; green when it starts with "success", red otherwise.
 
         Returns:
             "rgb_array": the frame, uint8 (height, width, 3). "human": None (the window shows it).
@@ -254,6 +274,15 @@ class RoundaboutRenderer:
         unknown = set(labels) - set(AGENTS)
         if unknown:
             raise ValueError(f"labels has unknown agent(s) {sorted(unknown)}; agents are {list(AGENTS)}")
+        beliefs = {} if beliefs is None else beliefs
+        unknown = set(beliefs) - set(AGENTS)
+        if unknown:
+            raise ValueError(f"beliefs has unknown agent(s) {sorted(unknown)}; agents are {list(AGENTS)}")
+        for agent, value in beliefs.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not 0.0 <= value <= 1.0:
+                raise ValueError(f"beliefs[{agent!r}] must be a probability in [0, 1], got {value!r}")
+        if banner is not None and not isinstance(banner, str):
+            raise TypeError(f"banner must be a string or None, got {type(banner).__name__}")
 
         pygame = self._pygame
         canvas = self._canvas
@@ -267,6 +296,11 @@ class RoundaboutRenderer:
             if active[i]:
                 self._draw_car(canvas, poses[i], self._colours[i])
         self._draw_text(canvas, active, time_s, labels)
+        bottom = self.height
+        if banner:
+            bottom = self._draw_banner(canvas, banner)
+        if beliefs:
+            self._draw_beliefs(canvas, beliefs, bottom)
 
         if self.mode == "human":
             self._show(canvas)
@@ -312,6 +346,48 @@ class RoundaboutRenderer:
         canvas.fill(PANEL, (0, 0, width, line_height * len(rendered) + 2 * pad))
         for row, surface in enumerate(rendered):
             canvas.blit(surface, (pad, pad + row * line_height))
+
+    def _draw_beliefs(self, canvas, beliefs: dict, bottom: int) -> None:
+        """One bar per believing car at the bottom left, above pixel row ``bottom``: "car_0 P2 0.62"
+        and the bar filled to P2."""
+        pygame = self._pygame
+        pad = 4
+        line_height = self._font.get_linesize()
+        bar_width = max(40, self.width // 4)
+        rows = [(AGENTS.index(agent), float(value)) for agent, value in beliefs.items()]
+        rows.sort()
+        texts = [self._font.render(f"{AGENTS[i]} P2 {value:.2f}", True, TEXT) for i, value in rows]
+        text_width = max(t.get_width() for t in texts)
+        width = text_width + bar_width + 3 * pad
+        height = len(rows) * line_height + 2 * pad
+        top = bottom - height
+        canvas.fill(PANEL, (0, top, width, height))
+        for row, ((i, value), text) in enumerate(zip(rows, texts)):
+            y = top + pad + row * line_height
+            canvas.blit(text, (pad, y))
+            bar = pygame.Rect(2 * pad + text_width, y + 2, bar_width, max(4, line_height - 4))
+            canvas.fill(BAR_EMPTY, bar)
+            canvas.fill(CAR_COLOURS[i], (bar.x, bar.y, round(bar.width * value), bar.height))
+            pygame.draw.rect(canvas, TEXT, bar, 1)
+            middle = bar.x + bar.width // 2
+            pygame.draw.line(canvas, TEXT, (middle, bar.y - 2), (middle, bar.bottom + 1), 1)
+
+    def _draw_banner(self, canvas, text: str) -> int:
+        """``text`` in white, large, on a translucent band across the bottom of the frame (where a
+        collision in the ring stays visible); returns the band's top pixel row."""
+        pygame = self._pygame
+        if self._banner_font is None:
+            self._banner_font = pygame.font.Font(None, max(20, self.height // 12))
+        rendered = self._banner_font.render(text, True, MARKING)
+        colour = BANNER_SUCCESS if text.lower().startswith("success") else BANNER_FAILURE
+        height = rendered.get_height() + 12
+        band = self._new_surface(self.width, height)
+        band.fill(colour)
+        band.set_alpha(BANNER_ALPHA)
+        top = self.height - height
+        canvas.blit(band, (0, top))
+        canvas.blit(rendered, ((self.width - rendered.get_width()) // 2, top + 6))
+        return top
 
     def _show(self, canvas) -> None:
         pygame = self._pygame

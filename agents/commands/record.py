@@ -1,0 +1,132 @@
+"""``roundabout record``: run a seeded encounter and write it as an annotated video.
+
+Every frame shows the time, each car's policy and last action, a belief bar for adaptive cars
+(P2, the probability that the other car is type-2) and, at the end, an outcome banner held for
+``--hold`` seconds. Several ``--car1`` policies record the same initial condition against each of
+them, side by side (the paper's Fig. 3: the adaptive controller against a type-1 and a type-2
+opponent)::
+
+    roundabout record --car0 adaptive --car1 level2 --seed 0 --out rollout.mp4
+    roundabout record --scenario fig3 --car0 adaptive --car1 level1 level2 --size 320 --out fig3.gif
+
+mp4 and gif need the ``video`` extra (imageio, imageio-ffmpeg); without it a PNG filmstrip is
+written instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+PANEL_GAP = 4  # white pixels between side-by-side recordings
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """"600" -> (600, 600); "301x203" -> (301, 203) as (width, height)."""
+    parts = text.lower().split("x")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) == 1:
+        values *= 2
+    if len(values) != 2 or min(values) < 64:
+        raise argparse.ArgumentTypeError(f"size must be N or WxH in pixels, each at least 64, got {text!r}")
+    return values[0], values[1]
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "record",
+        help="record an encounter as an annotated video (mp4/gif)",
+        description="Run one seeded encounter and write it as a video annotated with the time, each car's policy "
+        "and action, a belief bar for adaptive cars and an outcome banner. Several --car1 policies are recorded "
+        "from the same initial condition side by side. Writes .mp4/.gif with the 'video' extra installed, else a "
+        ".png filmstrip.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--out", default="rollout.mp4", help="output file: .mp4, .gif or .png (filmstrip)")
+    parser.add_argument("--car0", default="adaptive", help="policy name of car_0")
+    parser.add_argument("--car1", nargs="+", default=["level2"], help="policy name(s) of car_1; several are recorded side by side")
+    parser.add_argument("--seed", type=int, default=0, help="reset seed of the encounter")
+    parser.add_argument("--scenario", default="random", help="scenario name (random, fig3, ...)")
+    parser.add_argument("--size", type=parse_size, default=(600, 600), help="frame size of one recording: N or WxH [px]")
+    parser.add_argument("--fps", type=float, default=None, help="frames per second (default: the env's render_fps, real time)")
+    parser.add_argument("--hold", type=float, default=1.0, help="seconds the last frame (with the outcome banner) is held")
+    parser.set_defaults(func=run)
+
+
+def describe(policy, name: str) -> str:
+    """The label of a policy: its name, and the drawn type of the "mixed" opponent."""
+    k = getattr(policy, "k", None)
+    return f"{name} (level{k})" if name == "mixed" and k is not None else name
+
+
+def record(car0: str, car1: list, seed: int, scenario: str, size=(600, 600), fps: float | None = None, hold: float = 1.0):
+    """Run ``car0`` against each of ``car1`` from one initial condition.
+
+    Returns:
+        (frames, results, names): the annotated frames (recordings side by side, each held on its
+        last frame until the longest ends, then for ``hold`` seconds), the EpisodeResults and the
+        label names per recording.
+    """
+    import numpy as np
+
+    import roundabout_env
+    from agents import make_policy, run_episode
+    from agents.sessions import episode_frames
+
+    env = roundabout_env.parallel_env()
+    fps = float(env.metadata["render_fps"] if fps is None else fps)
+    if not fps > 0:
+        raise ValueError(f"fps must be positive, got {fps!r}")
+    results, names, panels = [], [], []
+    for opponent in car1:
+        policies = {"car_0": make_policy(car0), "car_1": make_policy(opponent)}
+        result = run_episode(env, policies, seed=seed, scenario=scenario)
+        label = {"car_0": describe(policies["car_0"], car0), "car_1": describe(policies["car_1"], opponent)}
+        results.append(result)
+        names.append(label)
+        panels.append(episode_frames(result, env.config, label, size=size, hold=0))
+    env.close()
+    length = max(len(p) for p in panels) + int(round(hold * fps))
+    panels = [p + [p[-1]] * (length - len(p)) for p in panels]
+    if len(panels) == 1:
+        frames = panels[0]
+    else:
+        height = panels[0][0].shape[0]
+        gap = np.full((height, PANEL_GAP, 3), 255, dtype=np.uint8)
+        frames = []
+        for k in range(length):
+            row = [panels[0][k]]
+            for panel in panels[1:]:
+                row += [gap, panel[k]]
+            frames.append(np.ascontiguousarray(np.concatenate(row, axis=1)))
+    return frames, results, names
+
+
+def run(args) -> int:
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    import roundabout_env
+    from agents.sessions import video_backend_available
+    from agents.video import write_video
+
+    out = Path(args.out)
+    if out.suffix.lower() in (".mp4", ".gif") and not video_backend_available():
+        out = out.with_suffix(".png")
+        print(f"imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a filmstrip to {out}")
+    fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if args.fps is None else args.fps)
+    frames, results, names = record(args.car0, args.car1, args.seed, args.scenario, size=args.size, fps=fps, hold=args.hold)
+    dt = roundabout_env.RoundaboutConfig().dt
+    for result, label in zip(results, names):
+        line = f"car_0 {label['car_0']} vs car_1 {label['car_1']}: {result.outcome} after {result.steps} steps ({result.steps * dt:.2f} s)"
+        for agent, values in result.beliefs.items():
+            if values:
+                line += f"; {agent} final P2 {values[-1]:.2f}"
+        print(line)
+    write_video(frames, out, fps=fps)
+    size_kb = out.stat().st_size / 1024
+    print(f"wrote {len(frames)} frames ({frames[0].shape[1]}x{frames[0].shape[0]}) to {out} ({size_kb:.0f} kB)")
+    return 0

@@ -1,0 +1,289 @@
+"""The paper's figures as PNG files, drawn with matplotlib's Agg backend (no display needed).
+
+* :func:`plot_filmstrip`: an encounter at chosen times, one row per episode (Fig. 3: the
+  adaptive controller against a type-1 and a type-2 opponent from one initial condition, at
+  t = 1.75, 2.5, 3.75 and 6.25 s).
+* :func:`plot_beliefs`: the controller's belief histories P2(t), one panel per episode (Fig. 4).
+* :func:`plot_heatmap`: a results table (for instance the tournament's success rates, rows
+  car_0's policy, columns car_1's) as an annotated heatmap.
+
+Episodes are :class:`~agents.runner.EpisodeResult` objects or their saved JSON (a file written
+by :func:`agents.sessions.save_result`, or a play-session folder). The figures are made with
+``matplotlib.figure.Figure`` and ``FigureCanvasAgg`` directly, so that importing this module
+never switches pyplot's backend in the caller's process.
+
+``python -m agents.plots --out-dir docs`` runs the Fig. 3 scenario and writes
+``fig3_filmstrip.png`` and ``fig4_beliefs.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+FIG3_TIMES = (1.75, 2.5, 3.75, 6.25)  # the paper's Fig. 3 snapshot times [s]
+DPI = 100
+
+
+def _figure(width_in: float, height_in: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(width_in, height_in), dpi=DPI)
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def _save(figure, path) -> Path:
+    path = Path(path)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"plots are written as PNG; {str(path)!r} does not end in .png")
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"the folder {str(path.parent)!r} for {path.name!r} does not exist")
+    figure.savefig(path, format="png", dpi=DPI, bbox_inches="tight")
+    return path
+
+
+def _as_list(results) -> list:
+    from .runner import EpisodeResult
+    from .sessions import load_result
+
+    if isinstance(results, (EpisodeResult, dict, str, Path)):
+        results = [results]
+    results = [load_result(r) for r in results]
+    if not results:
+        raise ValueError("give at least one episode (an EpisodeResult or its saved JSON)")
+    return results
+
+
+def _check_labels(labels, count: int, what: str) -> list[str]:
+    if labels is None:
+        return [f"({chr(ord('a') + i)})" for i in range(count)]
+    labels = [str(label) for label in labels]
+    if len(labels) != count:
+        raise ValueError(f"{what} must have one entry per episode ({count}), got {len(labels)}")
+    return labels
+
+
+def plot_filmstrip(results, path, times=FIG3_TIMES, config=None, names=None, row_labels=None, title=None, size: int = 360) -> Path:
+    """The encounter(s) at chosen times: one row per episode, one column per time.
+
+    Args:
+        results: an episode or a list of episodes (EpisodeResult, or its saved JSON).
+        path: the PNG to write.
+        times: the snapshot times [s]; each is shown at the nearest step (a time after the end of
+            an episode shows its last step, marked "(ended)").
+        config: the RoundaboutConfig of the episodes (default: the default config).
+        names: agent -> label name, one dict for all episodes or a list of one per episode.
+        row_labels: a title per row (default "(a)", "(b)", ...); a panel is titled "(a-1) t = 1.75 s".
+        title: the figure's title.
+        size: the side of one rendered snapshot [px].
+
+    Returns:
+        ``path`` as a Path.
+    """
+    from roundabout_env import RoundaboutConfig
+
+    from .sessions import episode_frames
+
+    results = _as_list(results)
+    config = RoundaboutConfig() if config is None else config
+    times = [float(t) for t in np.atleast_1d(times)]
+    if not times or any(not math.isfinite(t) or t < 0 for t in times):
+        raise ValueError(f"times must be one or more finite times >= 0 [s], got {times}")
+    if names is None or isinstance(names, dict):
+        names = [names] * len(results)
+    if len(names) != len(results):
+        raise ValueError(f"names must be one dict, or one per episode ({len(results)}), got {len(names)}")
+    row_labels = _check_labels(row_labels, len(results), "row_labels")
+    figure = _figure(2.6 * len(times), 2.75 * len(results) + (0.4 if title else 0.0))
+    axes = figure.subplots(len(results), len(times), squeeze=False)
+    for row, (result, label, name) in enumerate(zip(results, row_labels, names)):
+        frames = episode_frames(result, config, name, size=(size, size), banner=True)
+        for column, t in enumerate(times):
+            step = int(round(t / config.dt))
+            ax = axes[row, column]
+            ax.imshow(frames[min(step, result.steps)])
+            ended = " (ended)" if step > result.steps else ""
+            panel = f"{label[:-1]}-{column + 1})" if label.startswith("(") and label.endswith(")") else f"{label},"
+            ax.set_title(f"{panel} t = {t:g} s{ended}", fontsize=9)
+            ax.set_axis_off()
+    if title:
+        figure.suptitle(title)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_beliefs(results, path, labels=None, agent: str | None = None, dt: float | None = None, title=None) -> Path:
+    """Belief histories P2(t), one panel per episode (the paper's Fig. 4).
+
+    Args:
+        results: an episode or a list of episodes with a belief history (an adaptive car).
+        path: the PNG to write.
+        labels: a panel title per episode (default "(a)", "(b)", ...).
+        agent: the car whose beliefs are drawn (default: the first with a belief history).
+        dt: the time step [s] (default: the default config's, 0.25 s); P2 of decision d is drawn at t = d·dt.
+        title: the figure's title.
+
+    Returns:
+        ``path`` as a Path.
+
+    Raises:
+        ValueError: an episode has no belief history (for ``agent``).
+    """
+    from roundabout_env import RoundaboutConfig
+
+    results = _as_list(results)
+    labels = _check_labels(labels, len(results), "labels")
+    dt = RoundaboutConfig().dt if dt is None else float(dt)
+    figure = _figure(4.2 * len(results), 3.0 + (0.3 if title else 0.0))
+    axes = figure.subplots(1, len(results), squeeze=False, sharey=True)[0]
+    for i, (result, label, ax) in enumerate(zip(results, labels, axes)):
+        who = agent if agent is not None else next((a for a, v in result.beliefs.items() if v), None)
+        values = result.beliefs.get(who) if who is not None else None
+        if not values:
+            raise ValueError(f"episode {i} has no belief history" + (f" for {agent}" if agent else "") + "; drive a car with the adaptive controller")
+        t = np.arange(len(values)) * dt
+        ax.step(t, values, where="post", color="tab:blue", linewidth=2, label=f"{who}: P2(t)")
+        ax.axhline(0.5, color="0.5", linestyle="--", linewidth=1)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlim(0.0, max(t[-1], dt))
+        ax.set_xlabel("t [s]")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.set_ylabel("P2 (opponent is type-2)")
+    if title:
+        figure.suptitle(title)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_heatmap(
+    matrix,
+    row_labels,
+    col_labels,
+    path,
+    title: str,
+    *,
+    value_format: str = "{:.0%}",
+    vmin: float | None = 0.0,
+    vmax: float | None = 1.0,
+    cmap: str = "RdYlGn",
+    colorbar_label: str | None = None,
+    xlabel: str | None = "car_1",
+    ylabel: str | None = "car_0",
+) -> Path:
+    """A results table as an annotated heatmap (for instance success rates of every pairing).
+
+    Args:
+        matrix: numbers shaped (len(row_labels), len(col_labels)); NaN cells are left grey and
+            marked "n/a".
+        row_labels, col_labels: the row and column names (for instance car_0's and car_1's policies).
+        path: the PNG to write.
+        title: the figure's title.
+        value_format: the format of each cell's annotation (default a percentage); None: no text.
+        vmin, vmax: the colour scale's range (default 0..1; None: the data's range).
+        cmap: a matplotlib colour map name.
+        colorbar_label: the colour bar's label (default: none).
+        xlabel, ylabel: the axis labels.
+
+    Returns:
+        ``path`` as a Path.
+
+    Raises:
+        ValueError: the matrix is not 2-D, does not match the labels, or has infinite values.
+    """
+    matrix = np.asarray(matrix, dtype=np.float64)
+    row_labels, col_labels = [str(r) for r in row_labels], [str(c) for c in col_labels]
+    if matrix.ndim != 2 or matrix.shape != (len(row_labels), len(col_labels)):
+        raise ValueError(f"matrix must have shape (rows, columns) = ({len(row_labels)}, {len(col_labels)}), got {matrix.shape}")
+    if np.isinf(matrix).any():
+        raise ValueError("matrix has infinite values; use NaN for missing cells")
+    rows, cols = matrix.shape
+    figure = _figure(max(3.5, 1.0 + 0.9 * cols), max(2.5, 1.0 + 0.6 * rows))
+    ax = figure.subplots()
+    masked = np.ma.masked_invalid(matrix)
+    import matplotlib
+
+    colour_map = matplotlib.colormaps[cmap].with_extremes(bad="0.85")
+    image = ax.imshow(masked, cmap=colour_map, vmin=vmin, vmax=vmax, aspect="auto")
+    ax.set_xticks(range(cols), col_labels, rotation=30, ha="right")
+    ax.set_yticks(range(rows), row_labels)
+    if xlabel:
+        ax.set_xlabel(xlabel)
+    if ylabel:
+        ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if value_format is not None:
+        low, high = image.get_clim()
+        for r in range(rows):
+            for c in range(cols):
+                value = matrix[r, c]
+                if np.isnan(value):
+                    ax.text(c, r, "n/a", ha="center", va="center", fontsize=9, color="0.3")
+                    continue
+                fraction = 0.5 if high == low else (value - low) / (high - low)
+                colour = "white" if fraction < 0.2 or fraction > 0.85 else "black"
+                ax.text(c, r, value_format.format(value), ha="center", va="center", fontsize=9, color=colour)
+    bar = figure.colorbar(image, ax=ax)
+    if colorbar_label:
+        bar.set_label(colorbar_label)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def fig3_episodes(opponents=("level1", "level2"), scenario: str = "fig3", seed: int = 0):
+    """The adaptive controller (car_0) against each opponent from the named scenario; returns
+    (results, names)."""
+    import roundabout_env
+
+    from .registry import make_policy
+    from .runner import run_episode
+
+    env = roundabout_env.parallel_env()
+    results, names = [], []
+    for opponent in opponents:
+        results.append(run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy(opponent)}, seed=seed, scenario=scenario))
+        names.append({"car_0": "adaptive", "car_1": opponent})
+    env.close()
+    return results, names
+
+
+def main(argv: list[str] | None = None) -> int:
+    import os
+
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    import roundabout_env
+
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.plots",
+        description="Run the adaptive controller against a type-1 and a type-2 opponent from one initial condition and "
+        "write the paper's Fig. 3 (filmstrip) and Fig. 4 (belief histories) as PNG.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--out-dir", default="docs", help="folder for fig3_filmstrip.png and fig4_beliefs.png")
+    parser.add_argument("--scenario", default="fig3", help="scenario name")
+    parser.add_argument("--seed", type=int, default=0, help="reset seed")
+    parser.add_argument("--times", type=float, nargs="+", default=list(FIG3_TIMES), help="filmstrip times [s]")
+    args = parser.parse_args(argv)
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results, names = fig3_episodes(scenario=args.scenario, seed=args.seed)
+    rows = ["(a) vs type-1 (level1)", "(b) vs type-2 (level2)"]
+    dt = roundabout_env.RoundaboutConfig().dt
+    for result, row in zip(results, rows):
+        print(f"{row}: {result.outcome} after {result.steps * dt:.2f} s; final P2 {result.beliefs['car_0'][-1]:.2f}")
+    strip = plot_filmstrip(results, out / "fig3_filmstrip.png", times=args.times, names=names, row_labels=["(a)", "(b)"],
+                           title=f"adaptive controller (blue) vs type-1 (a) and type-2 (b), scenario {args.scenario!r}")
+    beliefs = plot_beliefs(results, out / "fig4_beliefs.png", labels=rows, title="controller's belief P2(t)")
+    print(f"wrote {strip} and {beliefs}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
