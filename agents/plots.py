@@ -117,13 +117,43 @@ def plot_filmstrip(results, path, times=FIG3_TIMES, config=None, names=None, row
     return _save(figure, path)
 
 
+def _belief_histories(results, labels, agent: str | None) -> list[tuple[str, str | None, list]]:
+    """(panel title, believing car or None, P2 history) per panel, from any accepted input."""
+    import numbers
+
+    if isinstance(results, dict) and "trajectory" not in results:
+        # {label: P2 history}: belief lists without their episodes.
+        items = list(results.items())
+        if labels is not None:
+            labels = _check_labels(labels, len(items), "labels")
+            items = [(label, values) for label, (_, values) in zip(labels, items)]
+        return [(str(label), None, [float(v) for v in values]) for label, values in items]
+    if isinstance(results, (list, tuple)) and results and all(isinstance(v, numbers.Real) for v in results):
+        results = [list(results)]  # one bare history
+    if isinstance(results, (list, tuple)) and results and all(isinstance(v, (list, tuple, np.ndarray)) for v in results):
+        labels = _check_labels(labels, len(results), "labels")
+        return [(label, None, [float(v) for v in values]) for label, values in zip(labels, results)]
+    episodes = _as_list(results)
+    labels = _check_labels(labels, len(episodes), "labels")
+    panels = []
+    for i, (result, label) in enumerate(zip(episodes, labels)):
+        who = agent if agent is not None else next((a for a, v in result.beliefs.items() if v), None)
+        values = result.beliefs.get(who) if who is not None else None
+        if not values:
+            raise ValueError(f"episode {i} has no belief history" + (f" for {agent}" if agent else "") + "; drive a car with the adaptive controller")
+        panels.append((label, who, [float(v) for v in values]))
+    return panels
+
+
 def plot_beliefs(results, path, labels=None, agent: str | None = None, dt: float | None = None, title=None) -> Path:
     """Belief histories P2(t), one panel per episode (the paper's Fig. 4).
 
     Args:
-        results: an episode or a list of episodes with a belief history (an adaptive car).
+        results: an episode or a list of episodes with a belief history (an adaptive car), as
+            EpisodeResults or their saved JSON; or the histories alone: a dict {panel title: P2
+            list}, a list of P2 lists, or one P2 list.
         path: the PNG to write.
-        labels: a panel title per episode (default "(a)", "(b)", ...).
+        labels: a panel title per episode (default: the dict's keys, else "(a)", "(b)", ...).
         agent: the car whose beliefs are drawn (default: the first with a belief history).
         dt: the time step [s] (default: the default config's, 0.25 s); P2 of decision d is drawn at t = d·dt.
         title: the figure's title.
@@ -132,22 +162,23 @@ def plot_beliefs(results, path, labels=None, agent: str | None = None, dt: float
         ``path`` as a Path.
 
     Raises:
-        ValueError: an episode has no belief history (for ``agent``).
+        ValueError: an episode has no belief history (for ``agent``), or a history is empty or
+            outside [0, 1].
     """
     from roundabout_env import RoundaboutConfig
 
-    results = _as_list(results)
-    labels = _check_labels(labels, len(results), "labels")
+    panels = _belief_histories(results, labels, agent)
+    if not panels:
+        raise ValueError("give at least one belief history")
+    for label, _, values in panels:
+        if not values or not all(0.0 <= v <= 1.0 for v in values):
+            raise ValueError(f"belief history {label!r} must be a non-empty list of probabilities in [0, 1]")
     dt = RoundaboutConfig().dt if dt is None else float(dt)
-    figure = _figure(4.2 * len(results), 3.0 + (0.3 if title else 0.0))
-    axes = figure.subplots(1, len(results), squeeze=False, sharey=True)[0]
-    for i, (result, label, ax) in enumerate(zip(results, labels, axes)):
-        who = agent if agent is not None else next((a for a, v in result.beliefs.items() if v), None)
-        values = result.beliefs.get(who) if who is not None else None
-        if not values:
-            raise ValueError(f"episode {i} has no belief history" + (f" for {agent}" if agent else "") + "; drive a car with the adaptive controller")
+    figure = _figure(4.2 * len(panels), 3.0 + (0.3 if title else 0.0))
+    axes = figure.subplots(1, len(panels), squeeze=False, sharey=True)[0]
+    for i, ((label, who, values), ax) in enumerate(zip(panels, axes)):
         t = np.arange(len(values)) * dt
-        ax.step(t, values, where="post", color="tab:blue", linewidth=2, label=f"{who}: P2(t)")
+        ax.step(t, values, where="post", color="tab:blue", linewidth=2, label="P2(t)" if who is None else f"{who}: P2(t)")
         ax.axhline(0.5, color="0.5", linestyle="--", linewidth=1)
         ax.set_ylim(-0.05, 1.05)
         ax.set_xlim(0.0, max(t[-1], dt))

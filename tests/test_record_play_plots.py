@@ -294,6 +294,11 @@ def test_plots_are_written_and_not_empty(tmp_path, adaptive_episode):
         plot_heatmap(matrix, ["a"], ["x", "y", "z"], tmp_path / "bad.png", "t")
     with pytest.raises(ValueError, match="PNG"):
         plot_heatmap(matrix, ["a", "b"], ["x", "y", "z"], tmp_path / "bad.jpg", "t")
+    # The histories alone, as the reproduce command passes them.
+    histories = {"type-1 opponent": [0.5, 0.2, 0.08], "type-2 opponent": adaptive_episode.beliefs["car_0"]}
+    assert plot_beliefs(histories, tmp_path / "histories.png", dt=0.25).stat().st_size > 5000
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        plot_beliefs({"bad": [0.5, 1.5]}, tmp_path / "bad.png")
     no_beliefs = result_from_dict({**result_to_dict(adaptive_episode), "beliefs": {}})
     with pytest.raises(ValueError, match="belief history"):
         plot_beliefs(no_beliefs, tmp_path / "none.png")
