@@ -166,7 +166,14 @@ class RoundaboutConfig:
         _check_range("turn_path_radius", self.turn_path_radius, 0.5, max(0.5, largest_turn))
         _check_range("route_spacing", self.route_spacing, 0.5, 20.0)
         _check_range("route_gate_half_width", self.route_gate_half_width, self.lane_width / 2.0, 50.0)
-        _check_range("exit_reference_distance", self.exit_reference_distance, 1.0, self.arm_length - self.czone_length / 2.0)
+        # The objective point must lie beyond the end of the exit turn arc (at x_c from the
+        # centre, as above), or the route would double back to reach it.
+        rho = self.turn_path_radius
+        arc_end = math.sqrt((ring_centre + rho) ** 2 - (self.lane_width / 2.0 + rho) ** 2) - outer
+        _check_range(
+            "exit_reference_distance", self.exit_reference_distance, max(1.0, arc_end), self.arm_length - self.czone_length / 2.0,
+            low_open=arc_end >= 1.0,
+        )
         _check_range("wrong_way_angle_deg", self.wrong_way_angle_deg, 90.0, 180.0)
         _check_interval("start_distance_range", self.start_distance_range, 0.0, self.arm_length - self.czone_length)
         _check_interval("start_speed_range", self.start_speed_range, 0.0, self.v_max)

@@ -185,7 +185,8 @@ class RoadGeometry:
     # -- batch queries (numpy in, numpy out) -------------------------------------------------
     def czone_off_road(self, poses: np.ndarray) -> np.ndarray:
         """For poses (N, >=3) of (x, y, θ, ...): bool (N,), the c-zone overlaps off-road area."""
-        poses = np.ascontiguousarray(poses, dtype=np.float64).reshape(-1, poses.shape[-1])
+        poses = np.asarray(poses, dtype=np.float64)  # (a list of poses works too)
+        poses = np.ascontiguousarray(poses.reshape(-1, poses.shape[-1]))
         cfg = self.config
         return off_road_batch(poses, cfg.czone_length / 2, cfg.czone_width / 2, self.table)
 

@@ -106,6 +106,18 @@ def test_dependent_bounds_follow_other_fields():
         RoundaboutConfig(czone_length=6.0, szone_length=5.0)
 
 
+def test_objective_must_lie_beyond_the_exit_turn():
+    """The route turns onto the exit lane's centre line at x_c from the centre (an arc of
+    turn_path_radius tangent to the ring's centre circle); the objective point must be beyond."""
+    cfg = RoundaboutConfig()
+    rho, ring_centre = cfg.turn_path_radius, cfg.island_radius + cfg.ring_width / 2
+    arc_end = math.sqrt((ring_centre + rho) ** 2 - (cfg.lane_width / 2 + rho) ** 2) - cfg.outer_radius
+    assert 1.0 < arc_end < cfg.exit_reference_distance
+    with pytest.raises(ValueError, match=re.escape(f"RoundaboutConfig.exit_reference_distance = {arc_end - 0.1!r}") + ".*" + re.escape(f"allowed ({arc_end},")):
+        RoundaboutConfig(exit_reference_distance=arc_end - 0.1)
+    assert RoundaboutConfig(exit_reference_distance=arc_end + 0.1).exit_reference_distance == arc_end + 0.1
+
+
 def test_frozen():
     cfg = RoundaboutConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):

@@ -323,9 +323,11 @@ def test_czone_off_road_batch(region):
     mismatches = np.flatnonzero(clear & (fast != expected))
     assert mismatches.size == 0, f"off-road mismatch at poses {poses[mismatches[:5]].tolist()}"
     assert 0.03 < expected[clear].mean() < 0.97, "the region must exercise both answers"
-    # extra columns (speed) are ignored, and the query is the per-pose one
+    # extra columns (speed) are ignored; a list of poses or one pose work too
     with_speed = np.column_stack([poses, np.full(len(poses), 3.0)])
     np.testing.assert_array_equal(ROAD.czone_off_road(with_speed), fast)
+    np.testing.assert_array_equal(ROAD.czone_off_road(with_speed[:20].tolist()), fast[:20])
+    assert ROAD.czone_off_road(poses[0]).tolist() == [fast[0]]
 
 
 def test_off_road_hand_cases():
@@ -595,6 +597,47 @@ def test_route_shape(entry, exit_):
     # rest: the L1 length of the route from each point to the end
     legs = np.abs(steps).sum(axis=1)
     np.testing.assert_allclose(route[:, 5], np.append(np.cumsum(legs[::-1])[::-1], 0.0), atol=1e-9)
+
+
+def _lowest_exit_reference(config):
+    """The smallest exit_reference_distance a config accepts, found by asking it."""
+    low, high = 1.0, config.arm_length
+    for _ in range(40):
+        mid = (low + high) / 2
+        try:
+            config.replace(exit_reference_distance=mid)
+            high = mid
+        except ValueError:
+            low = mid
+    return high
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"turn_path_radius": 4.0},
+        {"turn_path_radius": 14.0, "route_spacing": 1.0},
+        {"ring_width": 7.0, "island_radius": 12.0},
+        {"lane_width": 3.0, "flare_length": 3.0, "route_spacing": 5.0},
+        {"exit_reference_distance": "lowest"},
+    ],
+)
+def test_routes_of_other_layouts_go_forward(overrides):
+    """Every valid config gives routes that go counter-clockwise and never double back."""
+    config = CFG
+    overrides = dict(overrides)
+    if overrides.get("exit_reference_distance") == "lowest":
+        overrides["exit_reference_distance"] = _lowest_exit_reference(CFG) + 1e-6
+    config = CFG.replace(**overrides)
+    model = RoundaboutModel(config)
+    for entry, exit_ in ALL_ROUTES:
+        route = model.route(entry, exit_)
+        points, directions = route[:, :2], route[:, 2:4]
+        assert np.all(np.diff(_polar_angles(points)) > 0)
+        steps = np.diff(points, axis=0)
+        assert np.all(np.einsum("ij,ij->i", steps, directions[1:]) > 0), (entry, exit_)
+        u, n = G.arm_axes(exit_)
+        np.testing.assert_allclose(points[-1], (config.outer_radius + config.exit_reference_distance) * u - n * config.lane_width / 2, atol=1e-9)
 
 
 @pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)
