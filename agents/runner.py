@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -27,6 +28,8 @@ class EpisodeResult:
         decision_times: agent -> seconds per decision.
         frames: H×W×3 uint8 frames at steps 0..T when recorded, else empty.
         seed: the reset seed.
+        names: agent -> the name of the policy that drove it.
+        stopped: True if ``on_step`` ended the episode before its end (then outcome may be None).
     """
 
     outcome: str
@@ -41,6 +44,8 @@ class EpisodeResult:
     decision_times: dict
     seed: int | None
     frames: list = field(default_factory=list)
+    names: dict = field(default_factory=dict)
+    stopped: bool = False
 
     @property
     def steps(self) -> int:
@@ -68,7 +73,14 @@ def _label(policy, action: int | None) -> str:
     return text
 
 
-def run_episode(env: RoundaboutParallelEnv, policies: dict, seed: int | None, scenario=None, record: bool = False) -> EpisodeResult:
+def run_episode(
+    env: RoundaboutParallelEnv,
+    policies: dict,
+    seed: int | None,
+    scenario=None,
+    record: bool = False,
+    on_step: Callable[[Callable[[], EpisodeResult]], bool] | None = None,
+) -> EpisodeResult:
     """Play one encounter to its end.
 
     Args:
@@ -77,6 +89,9 @@ def run_episode(env: RoundaboutParallelEnv, policies: dict, seed: int | None, sc
         seed: the reset seed; each policy is reset with a seed derived from it.
         scenario: None (a random encounter), a scenario name, or a dict of reset options.
         record: keep a rendered frame of every step in ``frames``.
+        on_step: called after the reset and after every step with a function that builds the
+            result so far (for live display); returning True ends the episode there, and the
+            result's ``stopped`` is then True.
     """
     unknown = set(policies) - set(AGENTS)
     missing = set(AGENTS) - set(policies)
@@ -88,42 +103,62 @@ def run_episode(env: RoundaboutParallelEnv, policies: dict, seed: int | None, sc
     observations, infos = env.reset(seed=seed, options=options)
     for agent, policy_seed in zip(AGENTS, policy_seeds(seed, len(AGENTS))):
         policies[agent].reset(agent, env.config, seed=policy_seed)
-    trajectory = [env.state()]
-    active = [env.active]
-    actions = {agent: [] for agent in AGENTS}
-    rewards = {agent: [] for agent in AGENTS}
-    times = {agent: [] for agent in AGENTS}
-    finish_step = {agent: None for agent in AGENTS}
-    frames = [env.render(labels={a: _label(policies[a], None) for a in AGENTS})] if record else []
-    while env.agents:
+    log = _EpisodeLog(env, policies, seed)
+    if record:
+        log.frames.append(env.render(labels={a: _label(policies[a], None) for a in AGENTS}))
+    stopped = bool(on_step and on_step(log.result))
+    while env.agents and not stopped:
         chosen = {}
         for agent in env.agents:
             start = time.perf_counter()
-            chosen[agent] = policies[agent].act(observations[agent], infos[agent])
-            times[agent].append(time.perf_counter() - start)
-            actions[agent].append(int(chosen[agent]))
+            chosen[agent] = int(policies[agent].act(observations[agent], infos[agent]))
+            log.times[agent].append(time.perf_counter() - start)
+            log.actions[agent].append(chosen[agent])
         observations, step_rewards, terminations, _, infos = env.step(chosen)
-        for agent, reward in step_rewards.items():
-            rewards[agent].append(reward)
-            if terminations[agent] and infos[agent].get("result") == "objective":
-                finish_step[agent] = env.step_count
-        trajectory.append(env.state())
-        active.append(env.active)
+        log.add_step(step_rewards, terminations, infos)
         if record:
-            frames.append(env.render(labels={a: _label(policies[a], chosen.get(a)) for a in AGENTS}))
-    beliefs = {a: list(p.beliefs) for a, p in policies.items() if hasattr(p, "beliefs")}
-    critical = {a: list(p.critical) for a, p in policies.items() if hasattr(p, "critical")}
-    return EpisodeResult(
-        outcome=env.outcome,
-        results=env.results,
-        finish_step=finish_step,
-        trajectory=np.array(trajectory),
-        active=np.array(active),
-        actions=actions,
-        rewards=rewards,
-        beliefs=beliefs,
-        critical=critical,
-        decision_times=times,
-        seed=seed,
-        frames=frames,
-    )
+            log.frames.append(env.render(labels={a: _label(policies[a], chosen.get(a)) for a in AGENTS}))
+        stopped = bool(on_step and on_step(log.result))
+    result = log.result()
+    result.stopped = stopped
+    return result
+
+
+class _EpisodeLog:
+    """What an episode has produced so far; ``result()`` packs it as an EpisodeResult."""
+
+    def __init__(self, env: RoundaboutParallelEnv, policies: dict, seed: int | None):
+        self.env, self.policies, self.seed = env, policies, seed
+        self.trajectory = [env.state()]
+        self.active = [env.active]
+        self.actions = {agent: [] for agent in AGENTS}
+        self.rewards = {agent: [] for agent in AGENTS}
+        self.times = {agent: [] for agent in AGENTS}
+        self.finish_step = {agent: None for agent in AGENTS}
+        self.frames: list = []
+
+    def add_step(self, step_rewards: dict, terminations: dict, infos: dict) -> None:
+        for agent, reward in step_rewards.items():
+            self.rewards[agent].append(reward)
+            if terminations[agent] and infos[agent].get("result") == "objective":
+                self.finish_step[agent] = self.env.step_count
+        self.trajectory.append(self.env.state())
+        self.active.append(self.env.active)
+
+    def result(self) -> EpisodeResult:
+        policies = self.policies
+        return EpisodeResult(
+            outcome=self.env.outcome,
+            results=self.env.results,
+            finish_step=dict(self.finish_step),
+            trajectory=np.array(self.trajectory),
+            active=np.array(self.active),
+            actions={agent: list(actions) for agent, actions in self.actions.items()},
+            rewards={agent: list(rewards) for agent, rewards in self.rewards.items()},
+            beliefs={a: list(p.beliefs) for a, p in policies.items() if hasattr(p, "beliefs")},
+            critical={a: list(p.critical) for a, p in policies.items() if hasattr(p, "critical")},
+            decision_times={agent: list(times) for agent, times in self.times.items()},
+            seed=self.seed,
+            frames=self.frames,
+            names={agent: getattr(policy, "name", type(policy).__name__) for agent, policy in policies.items()},
+        )

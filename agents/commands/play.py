@@ -61,81 +61,48 @@ def play_session(env, policies: dict, human_agent: str, seed: int | None, scenar
     Returns:
         The EpisodeResult; its outcome is "quit" if the person pressed Escape before the end.
     """
-    import numpy as np
-
-    from agents.runner import EpisodeResult, policy_seeds
+    from agents.runner import run_episode
     from agents.sessions import QUIT, frame_annotations, outcome_text
     from roundabout_env import AGENTS
 
     human = policies[human_agent]
     names = {agent: getattr(policy, "name", agent) for agent, policy in policies.items()} if names is None else names
     shown = {agent: (f"{names[agent]} (you)" if agent == human_agent else names[agent]) for agent in AGENTS}
-    options = {"scenario": scenario} if isinstance(scenario, str) else scenario
-    observations, infos = env.reset(seed=seed, options=options)
-    for agent, policy_seed in zip(AGENTS, policy_seeds(seed, len(AGENTS))):
-        policies[agent].reset(agent, env.config, seed=policy_seed)
     dt = env.config.dt
-    trajectory, active = [env.state()], [env.active]
-    actions = {agent: [] for agent in AGENTS}
-    rewards = {agent: [] for agent in AGENTS}
-    times = {agent: [] for agent in AGENTS}
-    finish_step = {agent: None for agent in AGENTS}
 
-    def partial() -> EpisodeResult:
-        beliefs = {a: list(p.beliefs) for a, p in policies.items() if hasattr(p, "beliefs")}
-        critical = {a: list(p.critical) for a, p in policies.items() if hasattr(p, "critical")}
-        return EpisodeResult(
-            outcome=env.outcome, results=env.results, finish_step=dict(finish_step), trajectory=np.array(trajectory),
-            active=np.array(active), actions=actions, rewards=rewards, beliefs=beliefs, critical=critical,
-            decision_times=times, seed=seed,
-        )
-
-    def draw(banner=None, result=None):
-        result = partial() if result is None else result
-        k = len(trajectory) - 1
+    def draw(result, banner=None):
+        k = result.steps
         labels, beliefs = frame_annotations(result, shown, k)
-        renderer.draw(trajectory[k], active[k], k * dt, labels=labels, beliefs=beliefs, banner=banner)
+        renderer.draw(result.trajectory[k], result.active[k], k * dt, labels=labels, beliefs=beliefs, banner=banner)
 
     def poll() -> bool:
         if hasattr(human, "poll"):
             human.poll()
         return bool(getattr(human, "quit_requested", False))
 
-    quit_early = False
-    draw()
-    _set_caption()
-    frames = int(round(countdown * fps))
-    for k in range(frames):
-        draw(banner=f"starting in {math.ceil((frames - k) / fps)} s")
-        if poll():
-            quit_early = True
-            break
-    while env.agents and not quit_early:
-        # Escape, read here between two steps (or by the keyboard policy during a decision, in
-        # which case that step is finished first), ends the session: a step is taken whole or not at all.
-        if poll():
-            quit_early = True
-            break
-        chosen = {}
-        for agent in env.agents:
-            start = time.perf_counter()
-            chosen[agent] = int(policies[agent].act(observations[agent], infos[agent]))
-            times[agent].append(time.perf_counter() - start)
-            actions[agent].append(chosen[agent])
-        observations, step_rewards, terminations, _, infos = env.step(chosen)
-        for agent, reward in step_rewards.items():
-            rewards[agent].append(reward)
-            if terminations[agent] and infos[agent].get("result") == "objective":
-                finish_step[agent] = env.step_count
-        trajectory.append(env.state())
-        active.append(env.active)
-        draw()  # shows the step and waits out the rest of 1/fps
-    result = partial()
-    if quit_early:
+    started = []
+
+    def on_step(snapshot) -> bool:
+        # Called after the reset and after every step: show it (waiting out the rest of 1/fps),
+        # then read Escape between two steps, so a step is taken whole or not at all.
+        result = snapshot()
+        draw(result)
+        if not started:
+            started.append(True)
+            _set_caption()
+            frames = int(round(countdown * fps))
+            for k in range(frames):
+                draw(result, banner=f"starting in {math.ceil((frames - k) / fps)} s")
+                if poll():
+                    return True
+        return poll()
+
+    result = run_episode(env, policies, seed, scenario=scenario, on_step=on_step)
+    if result.stopped:
         result.outcome = QUIT
     text = outcome_text(result, dt)
     for _ in range(max(1, int(round(linger * fps)))):
-        draw(banner=text, result=result)
+        draw(result, banner=text)
         if linger <= 0:
             break
     return result
