@@ -68,7 +68,7 @@ def test_gymnasium_check_env():
     from gymnasium.utils.env_checker import check_env
 
     env = gymnasium.make("roundabout_env/Roundabout-v0", opponent=random_policy())
-    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env.unwrapped)
 
 
 def test_stable_baselines3_check_env():

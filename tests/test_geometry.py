@@ -18,6 +18,7 @@ passes within 1e-2 m of the c-zone's boundary in a way that matters. The asserti
 from __future__ import annotations
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -314,7 +315,7 @@ def _vectorised_reference(predicate, polygons):
 @pytest.mark.parametrize("region", OFF_ROAD_REGIONS)
 def test_czone_off_road_batch(region):
     """The batch query over many poses at once; each focused region holds both answers."""
-    poses = _sample(region, 4000, seed=hash(region) % 2**32)
+    poses = _sample(region, 4000, seed=zlib.crc32(region.encode()))  # stable across runs
     fast = ROAD.czone_off_road(poses)
     assert fast.shape == (len(poses),) and fast.dtype == bool
     polygons = shapely.polygons(np.array([G.box_corners(x, y, t, HL, HW) for x, y, t in poses]))
@@ -328,6 +329,32 @@ def test_czone_off_road_batch(region):
     np.testing.assert_array_equal(ROAD.czone_off_road(with_speed), fast)
     np.testing.assert_array_equal(ROAD.czone_off_road(with_speed[:20].tolist()), fast[:20])
     assert ROAD.czone_off_road(poses[0]).tolist() == [fast[0]]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"flare_length": 0.0},
+        {"ring_width": 7.0, "island_radius": 12.0, "lane_width": 3.0, "flare_length": 3.0},
+        {"czone_length": 3.0, "czone_width": 1.0, "szone_length": 4.0, "szone_width": 1.5},
+    ],
+)
+def test_other_layouts_match_shapely(overrides):
+    """The layout and its compiled queries follow the config, not the default numbers."""
+    config = CFG.replace(**overrides)
+    road = RoundaboutModel(config).road
+    drivable = road.drivable_polygon
+    assert drivable.geom_type == "Polygon" and len(drivable.interiors) == 1
+    hl, hw = config.czone_length / 2, config.czone_width / 2
+    rng = np.random.default_rng(zlib.crc32(repr(overrides).encode()))
+    n = 3000
+    radius, angle = rng.uniform(config.island_radius - 2, config.outer_radius + 8, n), rng.uniform(-math.pi, math.pi, n)
+    poses = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), rng.uniform(-math.pi, math.pi, n)])
+    polygons = shapely.polygons(np.array([G.box_corners(x, y, t, hl, hw) for x, y, t in poses]))
+    expected, clear = _vectorised_reference(lambda p: ~shapely.contains(drivable, p), polygons)
+    fast = road.czone_off_road(poses)
+    assert clear.mean() > 0.9 and 0.1 < expected[clear].mean() < 0.95
+    np.testing.assert_array_equal(fast[clear], expected[clear])
 
 
 def test_off_road_hand_cases():
