@@ -6,7 +6,7 @@ drives car_1. A random agent here; any Gymnasium/SB3 agent plugs in the same way
 
 import gymnasium
 
-import roundabout_env  # registers "roundabout_env/Roundabout-v0"
+import roundabout_env  # noqa: F401  (registers "roundabout_env/Roundabout-v0")
 
 env = gymnasium.make("roundabout_env/Roundabout-v0")  # opponent="mixed" by default
 observation, info = env.reset(seed=0)

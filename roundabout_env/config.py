@@ -12,7 +12,7 @@ import dataclasses
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 #: The paper's action set (Table I): (acceleration a [m/s^2], yaw rate omega [rad/s]), in the
 #: order maintain, accelerate, decelerate, hard brake, turn left, turn right.
@@ -215,5 +215,9 @@ def coerce_config(config: "RoundaboutConfig | dict | None") -> RoundaboutConfig:
     if isinstance(config, RoundaboutConfig):
         return config
     if isinstance(config, dict):
-        return RoundaboutConfig().replace(**config)
+        # JSON and YAML give lists where the config holds tuples (ranges, weights, actions).
+        def as_tuple(value):
+            return tuple(as_tuple(item) for item in value) if isinstance(value, list) else value
+
+        return RoundaboutConfig().replace(**{name: as_tuple(value) for name, value in config.items()})
     raise TypeError(f"config must be a RoundaboutConfig, a dict of overrides or None, got {type(config).__name__}")
