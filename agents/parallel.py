@@ -1,11 +1,21 @@
 """Run independent jobs (encounters, pairings, dataset shards) on worker processes, in order.
 
-Results come back in the order of the inputs whatever the worker count, so a seeded experiment
-gives the same figures with 1 or N workers.
+Results come back in the order of the inputs whatever the worker count or backend, so a seeded
+experiment gives the same figures with 1 or N workers, locally or on Ray.
+
+Backends:
+
+* ``"local"``: ``workers`` processes of this machine (``multiprocessing``, spawn); ``workers=1``
+  runs in this process.
+* ``"ray"``: Ray tasks, at most ``workers`` in flight. ``address=None`` starts a local Ray with
+  ``workers`` CPUs (and shuts it down at the end); an address (``"auto"``, ``"ray://host:10001"``,
+  ``"host:6379"``) joins that cluster. An already initialised Ray is used as it is. Needs the
+  ``distributed`` extra: ``pip install 'roundabout-env[distributed]'``.
 """
 
 from __future__ import annotations
 
+import collections
 import multiprocessing
 from typing import Callable, Iterable, Iterator, TypeVar
 
@@ -14,7 +24,8 @@ from tqdm.auto import tqdm
 Item = TypeVar("Item")
 Result = TypeVar("Result")
 
-BACKENDS = ("local",)
+BACKENDS = ("local", "ray")
+_END = object()
 
 
 def _init_worker() -> None:
@@ -27,6 +38,54 @@ def _init_worker() -> None:
         pass
 
 
+def _call_in_worker(function, item):
+    """Run one job in a Ray worker (torch threads held to 1, as in the local pool)."""
+    _init_worker()
+    return function(item)
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError as error:
+        raise ImportError(f"backend='ray' needs Ray: pip install 'roundabout-env[distributed]' ({error})") from error
+    return ray
+
+
+def _ray_imap(function, items, workers: int, address: str | None) -> Iterator:
+    """Ray tasks with at most ``workers`` in flight, yielded in input order."""
+    import logging
+
+    ray = _import_ray()
+    started_here = False
+    if not ray.is_initialized():
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
+        else:
+            ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
+        started_here = True
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(_call_in_worker)
+        function_ref = ray.put(function)
+        pending: collections.deque = collections.deque()
+        iterator = iter(items)
+
+        def submit() -> None:
+            item = next(iterator, _END)
+            if item is not _END:
+                pending.append(remote.remote(function_ref, item))
+
+        for _ in range(workers):
+            submit()
+        while pending:
+            result = ray.get(pending.popleft())
+            submit()
+            yield result
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
 def imap_ordered(
     function: Callable[[Item], Result],
     items: Iterable[Item],
@@ -34,18 +93,29 @@ def imap_ordered(
     backend: str = "local",
     description: str | None = None,
     total: int | None = None,
+    address: str | None = None,
 ) -> Iterator[Result]:
     """Yield ``function(item)`` for each item, in input order, with a progress bar.
 
-    ``function`` must be a picklable module-level function when ``workers > 1``.
+    ``function`` must be a picklable module-level function when ``workers > 1`` or on Ray.
+    ``address`` is the Ray cluster to join (backend "ray" only; None: a local Ray).
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; known backends: {list(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise ValueError(f"address={address!r} is for backend='ray', not {backend!r}")
+    if backend == "ray":
+        _import_ray()  # a missing Ray fails here, before any job
     items = list(items)
     bar = tqdm(total=total or len(items), desc=description, disable=description is None, unit="job")
     try:
+        if backend == "ray":
+            for result in _ray_imap(function, items, workers, address):
+                yield result
+                bar.update()
+            return
         if workers == 1:
             for item in items:
                 yield function(item)

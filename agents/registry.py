@@ -9,6 +9,14 @@ from .adaptive import AdaptivePolicy
 from .level_k import LevelKPolicy, MixedLevelKPolicy
 from .policy import RandomPolicy
 
+
+def _rl():
+    """agents.rl, imported on first use (it imports torch and stable-baselines3)."""
+    from . import rl
+
+    return rl
+
+
 _FACTORIES: dict[str, Callable[..., object]] = {
     "random": RandomPolicy,
     "level0": lambda: LevelKPolicy(0),
@@ -17,6 +25,9 @@ _FACTORIES: dict[str, Callable[..., object]] = {
     "level-k": lambda k=1: LevelKPolicy(k),
     "mixed": MixedLevelKPolicy,
     "adaptive": AdaptivePolicy,
+    "sb3": lambda **kwargs: _rl().SB3Policy(**kwargs),
+    "ppo": lambda **kwargs: _rl().shipped_policy("ppo", **kwargs),
+    "dqn": lambda **kwargs: _rl().shipped_policy("dqn", **kwargs),
 }
 
 

@@ -1,0 +1,464 @@
+"""RL baselines with stable-baselines3: training on the Gymnasium view, and saved models as policies.
+
+Training (``roundabout train-rl``, :func:`train`) drives car_0 of ``roundabout_env/Roundabout-v0``
+against an opponent policy (default "mixed", the paper's random-type level-k driver), through
+SB3's ``make_vec_env`` (a ``SubprocVecEnv`` of worker processes when ``n_envs > 1``), with torch
+held to one thread per process, a progress bar, checkpoints, and an evaluation callback that logs
+the success rate (the paper's definition: ``info["outcome"] == "success"``).
+
+Two things are added for training only, and both travel with the saved model:
+
+* **Input layer.** The network's first layer is :class:`RoundaboutFeatures` (no trainable
+  weights): each of the 25 observation values divided by the bound of the env's Box (±46 m
+  positions become ±1), and 9 values computed from them in the car's own frame (where the route
+  reference point, the island centre and the other car are, ahead and to the left). It is part
+  of the saved network, so a saved model takes the env's raw observations.
+* **Training reward** (:class:`TrainingReward`, a wrapper; the env is unchanged). The paper's
+  stage reward R = wᵀΦ carries the level of the distance still to go, 5·φ3, worth −300 to −500
+  per step at the start of an encounter, so the return of a clean 60-step drive (about −10 000)
+  is far below that of leaving the road at once (−500 and the episode ends): an agent trained on
+  R learns to drive off the road. The training reward replaces the level of φ3 by its change:
+
+      r = (R − w3·φ3 + w3·(φ3 − φ3_prev) + bonus·1{objective} − failure·1{ended otherwise}) · scale
+        = (R − w3·φ3_prev + bonus·1{objective} − failure·1{ended otherwise}) · scale
+
+  i.e. 5 points per metre of progress along the route, the paper's collision (−1000), off-road
+  (−500), safety (−100) and marking (−50) penalties and speed term as they are, a bonus for
+  reaching the objective (default 500) and a penalty for car_0's episode ending any other way:
+  collision, off road, deadlock or timeout (default 1000). Without that penalty, agents find two
+  cheap ways out early in training: leaving the road to escape the marking penalty, or braking
+  to a stop and waiting for the deadlock. All of it times ``scale`` (default 0.01).
+  At the first step of an episode φ3_prev is taken as φ3 (no progress term). SB3's ``Monitor`` wraps this
+  wrapper, so ``rollout/ep_rew_mean`` and the evaluations are returns of the training reward.
+
+A saved model becomes a policy with ``agents.make_policy("sb3", path=FILE)``; ``"ppo"`` and
+``"dqn"`` are the shipped models (``agents/models/ppo_mixed.zip``, ``dqn_mixed.zip``), trained by
+the commands in the README.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import warnings
+import zipfile
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from roundabout_env import ENV_ID, RoundaboutConfig
+from roundabout_env.features import FEATURE_NAMES
+from roundabout_env.observations import OBS_SIZE
+
+from .policy import check_observation
+
+try:
+    import stable_baselines3
+    import torch
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+except ImportError as _error:  # pragma: no cover - depends on the installed extras
+    raise ImportError(f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({_error})") from _error
+
+ALGOS = ("ppo", "dqn")
+OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
+SHIPPED_MODELS = {"ppo": "ppo_mixed.zip", "dqn": "dqn_mixed.zip"}
+_DISTANCE = FEATURE_NAMES.index("distance")
+
+
+def set_torch_threads(threads: int = 1) -> None:
+    """One torch thread per process: the vectorised envs already use the cores between them, and
+    a small MLP is slower with more threads (PPO.learn(2000): 0.6 s with 1 thread, 4-6 s without)."""
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+# -- training-time wrapper and network input --------------------------------------------------
+class TrainingReward(gym.Wrapper):
+    """The training reward of the module docstring, plus ``info["is_success"]`` at the end of an
+    episode (SB3's ``EvalCallback`` logs its mean as ``eval/success_rate``).
+
+    Args:
+        env: the Gymnasium view (or a wrapper of it).
+        objective_bonus: added when car_0 reaches its objective (paper units, before scaling).
+        failure_penalty: subtracted when car_0's episode ends without reaching its objective
+            (collision, off road, deadlock, timeout).
+        scale: the factor applied to the shaped reward.
+        progress: replace the level of φ3 by its change (True), or keep the paper's reward.
+    """
+
+    def __init__(self, env: gym.Env, objective_bonus: float = 500.0, failure_penalty: float = 1000.0, scale: float = 0.01,
+                 progress: bool = True):
+        super().__init__(env)
+        for label, value in (("objective_bonus", objective_bonus), ("failure_penalty", failure_penalty), ("scale", scale)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"TrainingReward: {label} must be a finite number, got {value!r}")
+        if scale <= 0:
+            raise ValueError(f"TrainingReward: scale must be > 0, got {scale!r}")
+        self.objective_bonus = float(objective_bonus)
+        self.failure_penalty = float(failure_penalty)
+        self.scale = float(scale)
+        self.progress = bool(progress)
+        self._w3 = float(self.env.unwrapped.config.weights[_DISTANCE])
+        self._previous_distance: float | None = None
+
+    def reset(self, **kwargs):
+        self._previous_distance = None
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        shaped = float(reward)
+        if self.progress:
+            phi3 = float(info["features"][_DISTANCE])
+            previous = phi3 if self._previous_distance is None else self._previous_distance
+            shaped -= self._w3 * previous
+            self._previous_distance = phi3
+        result = info.get("result")
+        if result == "objective":
+            shaped += self.objective_bonus
+        elif result is not None:
+            shaped -= self.failure_penalty
+        if terminated or truncated:
+            info["is_success"] = info.get("outcome") == "success"
+        return observation, shaped * self.scale, terminated, truncated, info
+
+
+class RoundaboutFeatures(BaseFeaturesExtractor):
+    """The network's input layer (no trainable weights): the 25 observation values divided by
+    their Box bounds (so each is in [-1, 1]), followed by 9 values computed from them in the
+    car's own frame, which a small MLP would otherwise have to learn to compute:
+
+    ======  =================================================================================
+    25, 26  own route reference point, ahead and left of the car: tanh(d / 5 m)
+    27, 28  the roundabout centre, ahead and left of the car, / bound
+    29      distance of the car from the centre, / bound
+    30, 31  other car's heading relative to own, cos and sin (0 when it has left)
+    32, 33  other car's position ahead and left of the car: tanh(d / 10 m) (0 when it has left)
+    ======  =================================================================================
+
+    The scale is a buffer of the network, saved and loaded with it: a saved model takes the env's
+    raw observations.
+    """
+
+    EXTRA = 9
+
+    def __init__(self, observation_space: gym.spaces.Box):
+        if observation_space.shape != (OBS_SIZE,):
+            raise ValueError(f"RoundaboutFeatures needs the roundabout's Box({OBS_SIZE}) observations, got {observation_space}")
+        super().__init__(observation_space, features_dim=OBS_SIZE + self.EXTRA)
+        bound = np.maximum(np.abs(observation_space.low), np.abs(observation_space.high)).astype(np.float32)
+        bound[bound == 0] = 1.0
+        self.register_buffer("scale", torch.as_tensor(1.0 / bound))
+        self.position_bound = float(bound[0])
+
+    def forward(self, obs):
+        x, y, c, s = obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3]
+        present = obs[:, 10]
+
+        def own_frame(dx, dy):
+            return dx * c + dy * s, -dx * s + dy * c
+
+        ref_ahead, ref_left = own_frame(obs[:, 13] - x, obs[:, 14] - y)
+        centre_ahead, centre_left = own_frame(-x, -y)
+        oc, os_ = obs[:, 7], obs[:, 8]
+        extra = torch.stack([
+            torch.tanh(ref_ahead / 5.0), torch.tanh(ref_left / 5.0),
+            centre_ahead / self.position_bound, centre_left / self.position_bound,
+            torch.sqrt(x * x + y * y) / self.position_bound,
+            (oc * c + os_ * s) * present, (os_ * c - oc * s) * present,
+            torch.tanh(obs[:, 11] / 10.0) * present, torch.tanh(obs[:, 12] / 10.0) * present,
+        ], dim=1)
+        return torch.cat([obs * self.scale, extra], dim=1)
+
+
+def make_env(opponent="mixed", config: RoundaboutConfig | dict | None = None, threads: int | None = 1) -> gym.Env:
+    """The Gymnasium view (car_0 vs ``opponent``); also sets torch to ``threads`` threads in the
+    process that makes it (a ``SubprocVecEnv`` worker). Module-level, so it pickles."""
+    import roundabout_env  # noqa: F401  (registers ENV_ID in this process)
+
+    if threads is not None:
+        set_torch_threads(threads)
+    return gym.make(ENV_ID, opponent=opponent, config=config)
+
+
+def make_training_env(opponent="mixed", config: RoundaboutConfig | dict | None = None, objective_bonus: float = 500.0,
+                      failure_penalty: float = 1000.0, scale: float = 0.01, progress: bool = True) -> gym.Env:
+    """:func:`make_env` inside :class:`TrainingReward`: what ``train`` hands to ``make_vec_env``."""
+    return TrainingReward(make_env(opponent, config), objective_bonus=objective_bonus, failure_penalty=failure_penalty,
+                          scale=scale, progress=progress)
+
+
+# -- training ---------------------------------------------------------------------------------
+@dataclass
+class TrainSettings:
+    """Every knob of a training run (each is a flag of ``roundabout train-rl``)."""
+
+    algo: str = "ppo"
+    timesteps: int = 100_000
+    opponent: str = "mixed"
+    seed: int = 0
+    n_envs: int = 2
+    eval_freq: int = 10_000
+    eval_episodes: int = 20
+    checkpoint_freq: int = 50_000
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    net_arch: tuple[int, ...] = (64, 64)
+    objective_bonus: float = 500.0
+    failure_penalty: float = 1000.0
+    reward_scale: float = 0.01
+    progress_reward: bool = True
+    progress_bar: bool = True
+    verbose: int = 1
+    algo_kwargs: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {list(ALGOS)}, got {self.algo!r}")
+        for name in ("timesteps", "n_envs", "eval_episodes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("eval_freq", "checkpoint_freq"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0 (0: off), got {value!r}")
+        if not all(isinstance(n, int) and n > 0 for n in self.net_arch) or not self.net_arch:
+            raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
+
+
+def _algo_kwargs(settings: TrainSettings) -> dict:
+    """Hyper-parameters per algorithm (defaults shown by ``roundabout train-rl --help``)."""
+    policy_kwargs = {"features_extractor_class": RoundaboutFeatures, "net_arch": list(settings.net_arch)}
+    common = {"learning_rate": settings.learning_rate, "gamma": settings.gamma, "seed": settings.seed,
+              "policy_kwargs": policy_kwargs, "device": "cpu", "verbose": 0}
+    if settings.algo == "ppo":
+        n_steps = max(64, 2048 // settings.n_envs)
+        specific = {"n_steps": n_steps, "batch_size": 256, "n_epochs": 10, "gae_lambda": 0.95, "ent_coef": 0.01, "clip_range": 0.2}
+    else:
+        specific = {"buffer_size": 100_000, "learning_starts": 2_000, "batch_size": 64, "train_freq": 4, "gradient_steps": 1,
+                    "target_update_interval": 2_000, "exploration_fraction": 0.3, "exploration_final_eps": 0.05}
+    return {**common, **specific, **settings.algo_kwargs}
+
+
+def _progress_callback(total: int):
+    """A tqdm progress bar over environment steps (SB3's own bar needs rich)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm.auto import tqdm
+
+    class ProgressBar(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.bar = tqdm(total=total, desc="training", unit="step", smoothing=0.1)
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return ProgressBar()
+
+
+def train(settings: TrainSettings, out: str | Path, command: str | None = None) -> dict:
+    """Train an SB3 agent as car_0 and save it to ``out/model.zip``.
+
+    Writes, under ``out``: ``model.zip`` (the final model, with the run's settings in its
+    ``roundabout`` attribute), ``best_model.zip`` (best evaluation success rate),
+    ``checkpoints/``, ``eval/evaluations.npz`` (SB3's), ``eval.csv`` (timesteps, success rate,
+    mean training return, mean episode length) and ``train.json`` (settings, timing, the last evaluation). Returns the summary of
+    ``train.json``.
+    """
+    settings.validate()
+    from .registry import make_policy
+
+    make_policy(settings.opponent)  # an unknown opponent fails before any worker starts
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    set_torch_threads(1)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    reward = {"objective_bonus": settings.objective_bonus, "failure_penalty": settings.failure_penalty, "scale": settings.reward_scale, "progress": settings.progress_reward}
+    env_kwargs = {"opponent": settings.opponent, **reward}
+    vec_cls = SubprocVecEnv if settings.n_envs > 1 else DummyVecEnv
+    env = make_vec_env(make_training_env, n_envs=settings.n_envs, seed=settings.seed, vec_env_cls=vec_cls, env_kwargs=env_kwargs)
+    eval_env = make_vec_env(make_training_env, n_envs=1, seed=settings.seed + 1_000_003, vec_env_cls=DummyVecEnv, env_kwargs=env_kwargs)
+    algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[settings.algo]
+    model = algo_class("MlpPolicy", env, **_algo_kwargs(settings))
+    model.roundabout = {  # saved inside every zip of the run, read back by SB3Policy
+        "algo": settings.algo, "opponent": settings.opponent, "timesteps": settings.timesteps, "seed": settings.seed,
+        "training_reward": reward, "command": command, "versions": _versions(),
+    }
+
+    evaluations: list[dict] = []
+
+    class EvalLog(BaseCallback):
+        """After each evaluation: a row of eval.csv, a printed line with the success rate, and
+        best_model.zip when the success rate is the best so far."""
+
+        def _on_step(self) -> bool:
+            parent = self.parent
+            successes = parent.evaluations_successes[-1] if parent.evaluations_successes else []
+            row = {
+                "timesteps": int(self.num_timesteps),
+                "success_rate": float(np.mean(successes)) if len(successes) else float("nan"),
+                "mean_training_return": float(parent.last_mean_reward),
+                "mean_episode_length": float(np.mean(parent.evaluations_length[-1])),
+            }
+            self.logger.record("eval/success_rate", row["success_rate"])
+            if not evaluations or row["success_rate"] > max(e["success_rate"] for e in evaluations):
+                self.model.save(out / "best_model.zip")
+            evaluations.append(row)
+            with open(out / "eval.csv", "w") as handle:
+                handle.write(",".join(row) + "\n")
+                for entry in evaluations:
+                    handle.write(",".join(f"{v:.6g}" for v in entry.values()) + "\n")
+            message = (f"eval @ {row['timesteps']} steps: success rate {row['success_rate']:.0%} over {len(successes)} "
+                       f"episodes, mean training return {row['mean_training_return']:.2f}, mean length {row['mean_episode_length']:.0f}")
+            if settings.progress_bar:
+                from tqdm.auto import tqdm
+
+                tqdm.write(message)
+            elif settings.verbose:
+                print(message)
+            return True
+
+    callbacks = []
+    if settings.progress_bar:
+        callbacks.append(_progress_callback(settings.timesteps))
+    if settings.checkpoint_freq:
+        callbacks.append(CheckpointCallback(max(1, settings.checkpoint_freq // settings.n_envs), str(out / "checkpoints"), name_prefix=settings.algo))
+    if settings.eval_freq:
+        callbacks.append(EvalCallback(eval_env, callback_after_eval=EvalLog(), n_eval_episodes=settings.eval_episodes,
+                                      eval_freq=max(1, settings.eval_freq // settings.n_envs), deterministic=True,
+                                      log_path=str(out / "eval"), verbose=0))
+    start = time.perf_counter()
+    try:
+        warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+        model.learn(total_timesteps=settings.timesteps, callback=CallbackList(callbacks))
+    finally:
+        elapsed = time.perf_counter() - start
+        env.close()
+        eval_env.close()
+    summary = {
+        "settings": {**asdict(settings), "net_arch": list(settings.net_arch)},
+        "command": command,
+        "timesteps_done": int(model.num_timesteps),
+        "train_seconds": round(elapsed, 2),
+        "steps_per_second": round(model.num_timesteps / elapsed, 1),
+        "last_eval": evaluations[-1] if evaluations else None,
+        "evaluations": evaluations,
+        "versions": _versions(),
+    }
+    model.roundabout["timesteps"] = int(model.num_timesteps)
+    model.save(out / "model.zip")
+    (out / "train.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _versions() -> dict:
+    import roundabout_env
+
+    return {"roundabout_env": roundabout_env.__version__, "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__, "gymnasium": gym.__version__}
+
+
+# -- saved models as policies -----------------------------------------------------------------
+def detect_algo(path: Path) -> str:
+    """"ppo" or "dqn" from a saved SB3 zip's policy class; a ValueError if it is neither."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path} is not a stable-baselines3 model file (a zip with a 'data' entry): {error}") from None
+    meta = data.get("roundabout")
+    if isinstance(meta, dict) and meta.get("algo") in ALGOS:
+        return meta["algo"]
+    policy = data.get("policy_class", {})
+    module = policy.get("__module__", "") if isinstance(policy, dict) else ""
+    if module.startswith("stable_baselines3.dqn"):
+        return "dqn"
+    if module.startswith("stable_baselines3.common.policies"):
+        return "ppo"
+    raise ValueError(f"{path}: cannot tell the algorithm from the policy class {module or policy!r}; pass algo='ppo' or algo='dqn'")
+
+
+_MODEL_CACHE: dict[tuple, object] = {}
+
+
+def load_model(path: str | Path, algo: str = "auto"):
+    """A saved SB3 model (cached per file and modification time), or a clear error:
+    FileNotFoundError for a missing file, ValueError for one that is not a usable model."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no stable-baselines3 model file at {path}")
+    if algo not in ALGOS + ("auto",):
+        raise ValueError(f"algo must be 'auto' or one of {list(ALGOS)}, got {algo!r}")
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, algo)
+    if key in _MODEL_CACHE:
+        return _MODEL_CACHE[key]
+    chosen = detect_algo(path) if algo == "auto" else algo
+    algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[chosen]
+    try:
+        model = algo_class.load(path, device="cpu")
+    except Exception as error:  # SB3 raises many kinds on a damaged file
+        raise ValueError(f"{path} could not be loaded as a stable-baselines3 {chosen.upper()} model: {type(error).__name__}: {error}") from None
+    space = model.observation_space
+    if getattr(space, "shape", None) != (OBS_SIZE,) or getattr(model.action_space, "n", None) != 6:
+        raise ValueError(f"{path}: the model's spaces ({space}, {model.action_space}) are not the roundabout's (Box({OBS_SIZE}), Discrete(6))")
+    _MODEL_CACHE[key] = model
+    return model
+
+
+def shipped_model_path(name: str) -> Path:
+    """The file of a shipped model, "ppo" or "dqn", from the package data."""
+    if name not in SHIPPED_MODELS:
+        raise ValueError(f"no shipped model {name!r}; shipped: {sorted(SHIPPED_MODELS)}")
+    path = Path(str(resources.files("agents") / "models" / SHIPPED_MODELS[name]))
+    if not path.is_file():
+        raise FileNotFoundError(f"the shipped {name} model {path} is missing from this installation of roundabout-env; reinstall it")
+    return path
+
+
+class SB3Policy:
+    """A saved stable-baselines3 model driving a car: ``make_policy("sb3", path=FILE)``.
+
+    Args:
+        path: the model's .zip (as written by ``model.save`` or ``roundabout train-rl``).
+        algo: "auto" (read from the file), "ppo" or "dqn".
+        deterministic: greedy actions (True) or sampled ones (seeded by ``reset``).
+        label: the policy's name in tables (default ``sb3:FILENAME``).
+    """
+
+    def __init__(self, path: str | Path | None = None, algo: str = "auto", deterministic: bool = True, label: str | None = None):
+        if path is None:
+            raise ValueError("the sb3 policy needs path=FILE, a saved stable-baselines3 model (.zip)")
+        self.path = Path(path)
+        self.model = load_model(self.path, algo)
+        self.deterministic = bool(deterministic)
+        self.name = label or f"sb3:{self.path.name}"
+        self.metadata = dict(getattr(self.model, "roundabout", None) or {})
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        if config.n_actions != self.model.action_space.n:
+            raise ValueError(f"{self.name}: the model has {self.model.action_space.n} actions, the config {config.n_actions}")
+        if not self.deterministic:
+            self.model.set_random_seed(seed)
+
+    def act(self, observation, info) -> int:
+        array = check_observation(observation, self.name).astype(np.float32)
+        action, _ = self.model.predict(array, deterministic=self.deterministic)
+        return int(action)
+
+
+def shipped_policy(name: str, **kwargs) -> SB3Policy:
+    """A shipped model ("ppo" or "dqn") as a policy."""
+    return SB3Policy(shipped_model_path(name), algo=name, label=name, **kwargs)

@@ -1,0 +1,155 @@
+"""RL baselines: training, saved models as policies, the training reward and the input layer."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import roundabout_env
+from agents import make_policy, policy_names, run_episode
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("torch")
+
+from agents import rl  # noqa: E402
+
+
+def test_import_agents_does_not_import_torch():
+    code = "import sys, agents, agents.cli; agents.cli.build_parser(); assert 'torch' not in sys.modules, 'torch imported'; assert 'stable_baselines3' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
+    settings = rl.TrainSettings(algo="ppo", timesteps=2048, opponent="random", seed=3, n_envs=2, eval_freq=1024,
+                                eval_episodes=2, checkpoint_freq=1024, progress_bar=False, verbose=0)
+    summary = rl.train(settings, tmp_path / "run")
+    run = tmp_path / "run"
+    for name in ("model.zip", "best_model.zip", "eval.csv", "train.json"):
+        assert (run / name).is_file(), name
+    assert list((run / "checkpoints").glob("ppo_*_steps.zip"))
+    assert summary["timesteps_done"] >= 2048 and summary["steps_per_second"] > 0
+    lines = (run / "eval.csv").read_text().splitlines()
+    assert lines[0] == "timesteps,success_rate,mean_training_return,mean_episode_length" and len(lines) == 3
+    assert 0.0 <= summary["last_eval"]["success_rate"] <= 1.0
+    assert json.loads((run / "train.json").read_text())["settings"]["algo"] == "ppo"
+
+    policy = make_policy("sb3", path=run / "model.zip")
+    assert policy.metadata["algo"] == "ppo" and policy.metadata["opponent"] == "random"
+    env = roundabout_env.parallel_env()
+    result = run_episode(env, {"car_0": policy, "car_1": make_policy("level0")}, seed=5)
+    assert result.outcome in roundabout_env.OUTCOMES
+    assert all(0 <= a < 6 for a in result.actions["car_0"])
+    again = run_episode(env, {"car_0": make_policy("sb3", path=run / "model.zip"), "car_1": make_policy("level0")}, seed=5)
+    assert again.actions == result.actions  # deterministic greedy actions
+
+
+@pytest.mark.parametrize("name", ["ppo", "dqn"])
+def test_shipped_models_load_from_package_data_and_act(name):
+    policy = make_policy(name)
+    assert policy.name == name and policy.metadata["opponent"] == "mixed"
+    assert rl.shipped_model_path(name).stat().st_size < 5 * 2**20
+    env = gym.make(roundabout_env.ENV_ID, opponent="level0")
+    observation, info = env.reset(seed=0)
+    policy.reset("car_0", env.unwrapped.config, seed=0)
+    action = policy.act(observation, info)
+    assert isinstance(action, int) and 0 <= action < 6
+    assert {"sb3", "ppo", "dqn"} <= set(policy_names())
+
+
+def test_missing_model_file_is_a_clear_error(tmp_path):
+    missing = tmp_path / "nope.zip"
+    with pytest.raises(FileNotFoundError, match="no stable-baselines3 model file at .*nope.zip"):
+        make_policy("sb3", path=missing)
+
+
+def test_corrupt_model_files_are_clear_errors(tmp_path):
+    garbage = tmp_path / "garbage.zip"
+    garbage.write_bytes(b"this is not a zip file")
+    with pytest.raises(ValueError, match="not a stable-baselines3 model file"):
+        make_policy("sb3", path=garbage)
+    empty = tmp_path / "empty.zip"
+    with zipfile.ZipFile(empty, "w") as archive:
+        archive.writestr("readme.txt", "hello")
+    with pytest.raises(ValueError, match="not a stable-baselines3 model file"):
+        make_policy("sb3", path=empty)
+    broken = tmp_path / "broken.zip"  # a PPO 'data' entry but no parameters
+    with zipfile.ZipFile(rl.shipped_model_path("ppo")) as source, zipfile.ZipFile(broken, "w") as archive:
+        archive.writestr("data", source.read("data"))
+    with pytest.raises(ValueError, match="could not be loaded as a stable-baselines3 PPO model"):
+        make_policy("sb3", path=broken)
+
+
+def test_sb3_policy_needs_a_path_and_unknown_names_list_the_known_ones():
+    with pytest.raises(ValueError, match="needs path=FILE"):
+        make_policy("sb3")
+    with pytest.raises(ValueError, match=r"unknown policy 'ppo3'.*'dqn'.*'ppo'.*'sb3'"):
+        make_policy("ppo3")
+
+
+def test_training_reward_is_progress_plus_the_paper_terms():
+    base = gym.make(roundabout_env.ENV_ID, opponent="level0")
+    wrapped = rl.TrainingReward(gym.make(roundabout_env.ENV_ID, opponent="level0"), objective_bonus=500.0, failure_penalty=1000.0, scale=0.01)
+    base.reset(seed=11)
+    wrapped.reset(seed=11)
+    w = np.array(base.unwrapped.config.weights)
+    previous = None
+    for step in range(200):
+        action = [1, 0, 0, 4, 1][step % 5]
+        _, reward, terminated, truncated, info = base.step(action)
+        _, shaped, wterminated, wtruncated, winfo = wrapped.step(action)
+        phi = info["features"]
+        assert math.isclose(reward, float(w @ phi), rel_tol=1e-9, abs_tol=1e-9)
+        expected = reward - w[2] * (phi[2] if previous is None else previous)
+        if "result" in info:
+            expected += 500.0 if info["result"] == "objective" else -1000.0
+        assert math.isclose(shaped, 0.01 * expected, rel_tol=1e-9, abs_tol=1e-9)
+        previous = phi[2]
+        assert (terminated, truncated) == (wterminated, wtruncated)
+        if terminated or truncated:
+            assert winfo["is_success"] == (info["outcome"] == "success")
+            break
+    else:
+        pytest.fail("episode did not end")
+    with pytest.raises(ValueError, match="scale must be > 0"):
+        rl.TrainingReward(base, scale=0.0)
+
+
+def test_input_layer_scales_and_adds_own_frame_values():
+    import torch
+
+    space = roundabout_env.RoundaboutParallelEnv().observation_space("car_0")
+    layer = rl.RoundaboutFeatures(space)
+    assert layer.features_dim == 34
+    obs = np.zeros(25, dtype=np.float32)
+    obs[0:5] = (20.0, 0.0, 0.0, 1.0, 3.0)  # at (20, 0) heading north
+    obs[13:15] = (20.0, 5.0)  # reference 5 m ahead
+    obs[5:11] = (20.0, 10.0, -1.0, 0.0, 2.0, 1.0)  # other car 10 m ahead heading west
+    obs[11:13] = (10.0, 0.0)
+    out = layer(torch.as_tensor(obs[None])).numpy()[0]
+    high = space.high
+    bound = np.maximum(np.abs(space.low), high)
+    assert np.all(bound > 0)
+    assert np.allclose(out[:25], obs / bound, atol=1e-6)
+    assert np.allclose(out[25:27], (np.tanh(1.0), 0.0), atol=1e-6)  # reference ahead
+    assert np.allclose(out[27:29], (0.0, 20.0 / high[0]), atol=1e-6)  # centre to the left
+    assert math.isclose(out[29], 20.0 / high[0], rel_tol=1e-6)
+    assert np.allclose(out[30:32], (0.0, 1.0), atol=1e-6)  # other heads 90° to the left of own
+    assert np.allclose(out[32:34], (np.tanh(1.0), 0.0), atol=1e-6)
+    assert np.all(np.abs(out) <= 1.0 + 1e-6)
+
+
+def test_train_settings_are_validated(tmp_path):
+    with pytest.raises(ValueError, match="algo must be one of"):
+        rl.TrainSettings(algo="sac").validate()
+    with pytest.raises(ValueError, match="timesteps must be an integer >= 1"):
+        rl.TrainSettings(timesteps=0).validate()
+    with pytest.raises(ValueError, match="unknown policy 'nobody'"):
+        rl.train(rl.TrainSettings(opponent="nobody", timesteps=10), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
