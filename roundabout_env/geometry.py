@@ -297,6 +297,8 @@ def box_off_road(x, y, heading, half_len, half_wid, table) -> bool:
     ey = max(ly - half_wid, 0.0)
     if ex * ex + ey * ey < r_i * r_i:
         return True
+    if math.sqrt(x * x + y * y) + math.sqrt(half_len * half_len + half_wid * half_wid) <= r_o:
+        return False  # the whole box is inside the outer circle (the tree search's common case)
     corners = box_corners(x, y, heading, half_len, half_wid)
     px = corners[:, 0]
     py = corners[:, 1]
@@ -375,7 +377,9 @@ def box_direction_violation(x, y, heading, half_len, half_wid, exit_arm, table) 
     (its centre on the ring or a lane, heading more than the wrong-way angle off the direction of
     travel there: counter-clockwise on the ring, inwards on entry lanes, outwards on exit lanes)."""
     c, s = math.cos(heading), math.sin(heading)
-    for arm in range(4):
+    # Markings and lanes lie beyond lane_start from the centre; a box nearer in cannot reach them.
+    reach = math.sqrt(x * x + y * y) + math.sqrt(half_len * half_len + half_wid * half_wid)
+    for arm in range(4 if reach >= table[ROW_ROAD, 5] else 0):
         m = table[ROW_MARKINGS + arm]
         if boxes_overlap(x, y, c, s, half_len, half_wid, m[0], m[1], m[2], m[3], m[4], m[5]):
             return True

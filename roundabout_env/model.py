@@ -33,9 +33,9 @@ class RoundaboutModel:
 
     def route(self, entry_arm: int, exit_arm: int) -> np.ndarray:
         """The (read-only, cached) route array (K, 6) from entry_arm to exit_arm."""
-        key = (int(entry_arm), int(exit_arm))
+        key = (entry_arm, exit_arm)
         if key not in self._routes:
-            route = build_route(self.config, entry_arm, exit_arm)
+            route = build_route(self.config, entry_arm, exit_arm)  # validates the arms
             route.setflags(write=False)
             self._routes[key] = route
         return self._routes[key]
