@@ -70,7 +70,7 @@ class RoundaboutConfig:
     Road (DESIGN.md section 2; the default is a single-lane four-arm roundabout)
         island_radius: radius of the central island [m]. ring_width: width of the circulating
         lane [m], so the ring's outer radius is island_radius + ring_width; the default 4.5 m is
-        one lane: two cars abreast cannot keep their s-zones apart, so one must yield. lane_width: width of
+        one lane: two 2 m c-zones fit abreast only at the very edges, s-zones all but touching. lane_width: width of
         each arm lane [m]; an arm carries an entry and an exit lane. arm_length: length of an arm
         beyond the ring's outer radius [m]. flare_length: size of the straight flares (chamfers)
         that round the corners between an arm and the ring [m], measured along the arm edge and
