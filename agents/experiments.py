@@ -77,12 +77,21 @@ def load_records(path: Path) -> dict[int, dict]:
     return records
 
 
+def _drop_torn_tail(path: Path) -> None:
+    """Cut a last line that an interruption left without its newline, so appends start clean."""
+    if path.exists():
+        data = path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            path.write_bytes(data[: data.rfind(b"\n") + 1])
+
+
 def run_encounters(ego: str, seeds: list[int], path: Path, workers: int = 1) -> list[dict]:
     """Records of ``ego`` on ``seeds``: loaded from ``path`` where finished, run (and appended) otherwise."""
     done = load_records(path)
     todo = [seed for seed in seeds if seed not in done]
     if todo:
         path.parent.mkdir(parents=True, exist_ok=True)
+        _drop_torn_tail(path)
         with path.open("a") as sink:
             jobs = [(ego, seed) for seed in todo]
             for record in imap_ordered(run_encounter, jobs, workers=workers, description=f"{ego} vs {OPPONENT}"):
