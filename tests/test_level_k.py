@@ -120,6 +120,23 @@ def test_level1_yields_to_a_car_heading_for_the_same_conflict_point(env):
     assert first_action(env, "level1", CROSSING) in SLOWING
 
 
+def test_level2_goes_first_against_level1_whichever_car_it_drives(env):
+    from roundabout_env.scenarios import entry_pose
+
+    # car_0 comes from the south, 4 m out at 3 m/s; car_1 from the east, 25 m out at 3.5 m/s:
+    # they meet where car_1 enters the ring.
+    options = {
+        "initial_state": [list(entry_pose(env.config, 3, 4.0, 3.0)), list(entry_pose(env.config, 0, 25.0, 3.5))],
+        "routes": [(3, 1), (0, 2)],
+    }
+    for aggressive in ("car_0", "car_1"):
+        names = {agent: ("level2" if agent == aggressive else "level1") for agent in ("car_0", "car_1")}
+        result = run_episode(env, {agent: make_policy(name) for agent, name in names.items()}, seed=0, scenario=options)
+        assert result.outcome == "success"
+        yielding = "car_1" if aggressive == "car_0" else "car_0"
+        assert result.finish_step[aggressive] < result.finish_step[yielding]
+
+
 def test_level_k_recursion_matches_its_definition(env):
     observations, infos = env.reset(seed=3)
     game = GameSnapshot(shared_model(env.config), infos["car_0"])
