@@ -83,7 +83,7 @@ def _travel_distance(time: float, speed: float, accel: float, v_max: float) -> f
     return speed * ramp_time + 0.5 * accel * ramp_time**2 + v_max * (time - ramp_time)
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=1024)  # 12 x 12 route pairs per config
 def _meeting_point(config: RoundaboutConfig, route0: tuple[int, int], route1: tuple[int, int]) -> tuple[float, float] | None:
     """Arc lengths [m], from each reference path's start at the arm's end, of the earliest pair
     of points of the two paths closer than a c-zone width; None if the paths never come close."""
