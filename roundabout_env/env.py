@@ -131,6 +131,7 @@ class RoundaboutParallelEnv(ParallelEnv):
         self._poses = scenario.poses.astype(np.float64).copy()
         self._arms = scenario.routes
         self._routes = [self.model.route(entry, exit_) for entry, exit_ in scenario.routes]
+        self._objective_points = [(float(route[-1, 0]), float(route[-1, 1])) for route in self._routes]
         self._route_index = [start_route_index(p, r) for p, r in zip(self._poses, self._routes)]
         self._active = np.ones(len(AGENTS), dtype=bool)
         self._results: list[str | None] = [None] * len(AGENTS)
@@ -257,16 +258,16 @@ class RoundaboutParallelEnv(ParallelEnv):
     def _infos(self, agents, ended=()) -> dict:
         state = self._poses.copy()
         active = self._active.copy()
-        objective = {
-            agent: {
+        objective = {}
+        for i, agent in enumerate(AGENTS):
+            reference = self._current_reference(i)
+            objective[agent] = {
                 "entry_arm": self._arms[i][0],
                 "exit_arm": self._arms[i][1],
-                "reference_point": tuple(float(v) for v in self._routes[i][-1, :2]),
-                "current_reference": tuple(float(v) for v in self._current_reference(i)),
+                "reference_point": self._objective_points[i],
+                "current_reference": (float(reference[0]), float(reference[1])),
                 "route_index": int(self._route_index[i]),
             }
-            for i, agent in enumerate(AGENTS)
-        }
         last_action = dict(self._last_action)
         infos = {}
         for agent in agents:
@@ -345,6 +346,8 @@ def start_route_index(pose: np.ndarray, route: np.ndarray) -> int:
 
 def validate_action(action, agent: str, n_actions: int) -> int:
     """The action as an int, or a TypeError/ValueError naming the agent, the value and what is allowed."""
+    if type(action) is int and 0 <= action < n_actions:
+        return action  # the common case, checked first: this runs every step for every car
     allowed = f"an integer action 0..{n_actions - 1} ({', '.join(a.name for a in Action)})"
     if isinstance(action, np.ndarray) and action.size == 1 and action.ndim <= 1:
         action = action.reshape(()).item() if np.issubdtype(action.dtype, np.integer) else action
