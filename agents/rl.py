@@ -31,6 +31,15 @@ Two things are added for training only, and both travel with the saved model:
   At the first step of an episode φ3_prev is taken as φ3 (no progress term). SB3's ``Monitor`` wraps this
   wrapper, so ``rollout/ep_rew_mean`` and the evaluations are returns of the training reward.
 
+**Warm start** (optional, ``--demo-episodes N``): trained from scratch for a few minutes, PPO and
+DQN find the cheap ways out (braking to a stop, leaving the road) and reach no objective: on this
+tight road even a hand-written pursuit controller leaves the road in most encounters. With a warm
+start, the network first imitates a teacher (default level-1) on N of its episodes, then for
+``--dagger-rounds`` rounds drives itself while the teacher labels the states it visits (DAgger),
+and is trained on all labels so far (PPO: cross-entropy for the actor, the discounted training
+returns for the critic; DQN: one-step TD plus a DQfD large-margin loss, and the transitions then
+seed the replay buffer). RL then trains on the training reward as above.
+
 A saved model becomes a policy with ``agents.make_policy("sb3", path=FILE)``; ``"ppo"`` and
 ``"dqn"`` are the shipped models (``agents/models/ppo_mixed.zip``, ``dqn_mixed.zip``), trained by
 the commands in the README.
@@ -206,13 +215,17 @@ class TrainSettings:
     eval_freq: int = 10_000
     eval_episodes: int = 20
     checkpoint_freq: int = 50_000
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-4
     gamma: float = 0.99
-    net_arch: tuple[int, ...] = (64, 64)
+    net_arch: tuple[int, ...] = (256, 256)
     objective_bonus: float = 500.0
     failure_penalty: float = 1000.0
     reward_scale: float = 0.01
     progress_reward: bool = True
+    demo_episodes: int = 100
+    teacher: str = "level1"
+    demo_epochs: int = 30
+    dagger_rounds: int = 3
     progress_bar: bool = True
     verbose: int = 1
     algo_kwargs: dict = field(default_factory=dict)
@@ -224,7 +237,7 @@ class TrainSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("eval_freq", "checkpoint_freq"):
+        for name in ("eval_freq", "checkpoint_freq", "demo_episodes", "demo_epochs", "dagger_rounds"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name} must be an integer >= 0 (0: off), got {value!r}")
@@ -242,7 +255,9 @@ def _algo_kwargs(settings: TrainSettings) -> dict:
         specific = {"n_steps": n_steps, "batch_size": 256, "n_epochs": 10, "gae_lambda": 0.95, "ent_coef": 0.01, "clip_range": 0.2}
     else:
         specific = {"buffer_size": 100_000, "learning_starts": 2_000, "batch_size": 64, "train_freq": 4, "gradient_steps": 1,
-                    "target_update_interval": 2_000, "exploration_fraction": 0.3, "exploration_final_eps": 0.05}
+                    "target_update_interval": 2_000, "exploration_fraction": 0.3, "exploration_final_eps": 0.05,
+                    # after a warm start, explore around the pretrained greedy policy instead of at random
+                    "exploration_initial_eps": 0.3 if settings.demo_episodes else 1.0}
     return {**common, **specific, **settings.algo_kwargs}
 
 
@@ -265,6 +280,235 @@ def _progress_callback(total: int):
     return ProgressBar()
 
 
+# -- warm start from demonstrations -----------------------------------------------------------
+@dataclass(frozen=True)
+class _DemoJob:
+    teacher: str
+    opponent: str
+    seeds: tuple[int, ...]
+    reward: tuple[tuple[str, object], ...]
+    student: str | None = None
+
+
+def _demo_job(job: _DemoJob) -> tuple[list[tuple], list[str]]:
+    """Episodes in the training env, car_0 driven by the teacher, or by the student (a saved
+    model) with the teacher's action recorded as the label (DAgger). Returns per step (obs,
+    applied action, teacher's action, reward, next_obs, terminated, truncated), and the
+    episodes' outcomes (module level, for worker processes)."""
+    from .registry import make_policy
+
+    env = make_training_env(job.opponent, **dict(job.reward))
+    teacher = make_policy(job.teacher)
+    student = SB3Policy(job.student) if job.student else None
+    steps, outcomes = [], []
+    for seed in job.seeds:
+        observation, info = env.reset(seed=seed)
+        teacher.reset("car_0", env.unwrapped.config, seed=seed)
+        while True:
+            label = int(teacher.act(observation, info))
+            action = label if student is None else student.act(observation, info)
+            next_observation, reward, terminated, truncated, info = env.step(action)
+            steps.append((observation, action, label, float(reward), next_observation, bool(terminated), bool(truncated)))
+            observation = next_observation
+            if terminated or truncated:
+                outcomes.append(info["outcome"])
+                break
+    env.close()
+    return steps, outcomes
+
+
+def collect_demonstrations(settings: TrainSettings, reward: dict, student: str | None = None, round_index: int = 0) -> dict:
+    """``settings.demo_episodes`` episodes against the training opponent, with the training
+    reward, on seeds apart from the training and evaluation ones (and from other rounds): the
+    teacher drives, or with ``student`` (a saved model) the student drives and the teacher
+    labels. Returns arrays obs, actions (applied), labels (teacher's), rewards, next_obs,
+    terminated, truncated, returns (discounted with ``settings.gamma``), and ``success_rate``."""
+    from .parallel import imap_ordered
+
+    first = settings.seed + 2_000_003 + round_index * settings.demo_episodes
+    seeds = list(range(first, first + settings.demo_episodes))
+    jobs = [_DemoJob(settings.teacher, settings.opponent, tuple(seeds[i:i + 5]), tuple(sorted(reward.items())), student)
+            for i in range(0, len(seeds), 5)]
+    label = "demonstrations" if student is None else f"DAgger round {round_index}"
+    steps, outcomes = [], []
+    for chunk_steps, chunk_outcomes in imap_ordered(_demo_job, jobs, workers=min(settings.n_envs, len(jobs)),
+                                                    description=label if settings.progress_bar else None):
+        steps.extend(chunk_steps)
+        outcomes.extend(chunk_outcomes)
+    obs, actions, labels, rewards, next_obs, terminated, truncated = (np.array(column) for column in zip(*steps))
+    returns = np.zeros(len(rewards))
+    running = 0.0
+    for i in range(len(rewards) - 1, -1, -1):
+        if terminated[i] or truncated[i]:
+            running = 0.0
+        running = rewards[i] + settings.gamma * running
+        returns[i] = running
+    return {"obs": obs.astype(np.float32), "actions": actions.astype(np.int64), "labels": labels.astype(np.int64),
+            "rewards": rewards.astype(np.float32), "next_obs": next_obs.astype(np.float32), "terminated": terminated,
+            "truncated": truncated, "returns": returns.astype(np.float32),
+            "success_rate": float(np.mean([o == "success" for o in outcomes]))}
+
+
+def _concat(first: dict, second: dict) -> dict:
+    return {key: np.concatenate([first[key], second[key]]) for key in first if key != "success_rate"}
+
+
+def warm_start(model, settings: TrainSettings, reward: dict, out: Path) -> dict:
+    """Demonstrations of the teacher, then ``settings.dagger_rounds`` DAgger rounds: the
+    pretrained network drives, the teacher labels the states it visits, and the network is
+    trained again on everything so far (PPO: behaviour cloning of the actor and regression of the
+    critic on the returns; DQN: TD plus large-margin loss, and at the end every transition goes
+    into the replay buffer). Returns a summary (per round: data size, the driving network's
+    success rate, the fit)."""
+    data = collect_demonstrations(settings, reward)
+    summary = {"teacher": settings.teacher, "episodes_per_round": settings.demo_episodes,
+               "teacher_success_rate": data["success_rate"], "rounds": []}
+    pretrain = pretrain_ppo if settings.algo == "ppo" else pretrain_dqn
+    summary["rounds"].append({"transitions": int(len(data["actions"])), **pretrain(model, data, settings.demo_epochs, settings.seed)})
+    student = out / "warm_start.zip"
+    for round_index in range(1, settings.dagger_rounds + 1):
+        model.save(student)
+        _MODEL_CACHE.clear()
+        new = collect_demonstrations(settings, reward, student=str(student), round_index=round_index)
+        data = _concat(data, new)
+        fit = pretrain(model, data, settings.demo_epochs, settings.seed + round_index)
+        summary["rounds"].append({"transitions": int(len(data["actions"])), "driving_success_rate": new["success_rate"], **fit})
+        if settings.verbose:
+            print(f"DAgger round {round_index}: the network drove to {new['success_rate']:.0%} success; "
+                  f"{len(data['actions'])} labelled states, fit accuracy {fit['accuracy']:.1%}")
+    model.save(student)
+    if settings.algo == "dqn":
+        summary["replay_buffer_transitions"] = fill_replay_buffer(model, data)
+        model.set_demonstrations(data["obs"], data["labels"])
+    return summary
+
+
+def _minibatches(count: int, size: int, rng: np.random.Generator):
+    order = rng.permutation(count)
+    for start in range(0, count, size):
+        yield torch.as_tensor(order[start:start + size])
+
+
+def pretrain_ppo(model, demos: dict, epochs: int, seed: int) -> dict:
+    """Behaviour cloning of the actor (cross-entropy on the teacher's actions) and regression of
+    the critic on the demonstrations' discounted returns. Returns the final accuracy and losses."""
+    policy = model.policy
+    optimizer = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    obs, actions, returns = (torch.as_tensor(demos[key]) for key in ("obs", "labels", "returns"))
+    rng = np.random.default_rng(seed)
+    policy.set_training_mode(True)
+    for _ in range(epochs):
+        for index in _minibatches(len(actions), 256, rng):
+            values, log_prob, _ = policy.evaluate_actions(obs[index], actions[index])
+            loss = -log_prob.mean() + 0.5 * torch.nn.functional.mse_loss(values.flatten(), returns[index])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        predicted = policy.get_distribution(obs).distribution.probs.argmax(dim=1)
+        values = policy.predict_values(obs).flatten()
+    return {"accuracy": float((predicted == actions).float().mean()), "value_mse": float(((values - returns) ** 2).mean())}
+
+
+class DQfD(stable_baselines3.DQN):
+    """SB3's DQN with the large-margin loss of DQfD (Hester et al., 2018) kept on during RL: each
+    gradient step adds ``margin_weight`` × the margin loss on a batch of teacher-labelled states,
+    so that TD updates on exploration data do not undo the warm start. Without demonstrations
+    (``set_demonstrations`` not called) it is plain DQN. Saved models load with ``DQN.load``."""
+
+    margin = 0.8
+    margin_weight = 1.0
+    _demo_obs = None
+    _demo_labels = None
+
+    def set_demonstrations(self, obs: np.ndarray, labels: np.ndarray, margin: float = 0.8, margin_weight: float = 1.0) -> None:
+        self._demo_obs = torch.as_tensor(obs, dtype=torch.float32)
+        self._demo_labels = torch.as_tensor(labels, dtype=torch.int64)
+        self.margin, self.margin_weight = float(margin), float(margin_weight)
+        self._demo_rng = np.random.default_rng(self.seed)
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + ["_demo_obs", "_demo_labels", "_demo_rng"]
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        losses, margins = [], []
+        for _ in range(gradient_steps):
+            replay = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = replay.discounts if replay.discounts is not None else self.gamma
+            with torch.no_grad():
+                next_q = self.q_net_target(replay.next_observations).max(dim=1).values.reshape(-1, 1)
+                target_q = replay.rewards + (1 - replay.dones) * discounts * next_q
+            current_q = torch.gather(self.q_net(replay.observations), dim=1, index=replay.actions.long())
+            loss = torch.nn.functional.smooth_l1_loss(current_q, target_q)
+            if self._demo_obs is not None:
+                index = torch.as_tensor(self._demo_rng.integers(len(self._demo_labels), size=batch_size))
+                margin = margin_loss(self.q_net(self._demo_obs[index]), self._demo_labels[index], self.margin)
+                margins.append(margin.item())
+                loss = loss + self.margin_weight * margin
+            losses.append(loss.item())
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", np.mean(losses))
+        if margins:
+            self.logger.record("train/margin_loss", np.mean(margins))
+
+
+def margin_loss(q: torch.Tensor, labels: torch.Tensor, margin: float) -> torch.Tensor:
+    """DQfD's large-margin loss: mean of max_a [Q(s, a) + margin·1{a ≠ label}] − Q(s, label)."""
+    margins = torch.full_like(q, margin)
+    margins.scatter_(1, labels[:, None], 0.0)
+    return ((q + margins).max(dim=1).values - q.gather(1, labels[:, None]).flatten()).mean()
+
+
+def fill_replay_buffer(model, demos: dict) -> int:
+    """Put the demonstration transitions (applied actions) into a DQN's replay buffer; returns
+    how many (a multiple of the env count)."""
+    buffer = model.replay_buffer
+    n_envs = buffer.n_envs
+    count = len(demos["actions"]) // n_envs * n_envs
+    for start in range(0, count, n_envs):
+        part = slice(start, start + n_envs)
+        infos = [{"TimeLimit.truncated": bool(t)} for t in demos["truncated"][part]]
+        buffer.add(demos["obs"][part], demos["next_obs"][part], demos["actions"][part].reshape(n_envs, 1),
+                   demos["rewards"][part], demos["terminated"][part] | demos["truncated"][part], infos)
+    return count
+
+
+def pretrain_dqn(model, demos: dict, epochs: int, seed: int, margin: float = 0.8, margin_weight: float = 1.0) -> dict:
+    """DQfD-style pretraining of the Q-network on the demonstrations: the one-step TD loss on the
+    applied actions plus a large-margin loss that puts the teacher's action at least ``margin``
+    above the others. Returns the final accuracy (greedy action = teacher's)."""
+    q_net, target = model.q_net, model.q_net_target
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=5e-4)
+    obs, actions, labels, rewards, next_obs = (torch.as_tensor(demos[key]) for key in ("obs", "actions", "labels", "rewards", "next_obs"))
+    not_done = torch.as_tensor(~demos["terminated"]).float()
+    rng = np.random.default_rng(seed)
+    q_net.set_training_mode(True)
+    for _ in range(epochs):
+        for index in _minibatches(len(actions), 64, rng):
+            q = q_net(obs[index])
+            q_taken = q.gather(1, actions[index, None]).flatten()
+            with torch.no_grad():
+                bootstrap = target(next_obs[index]).max(dim=1).values
+                td_target = rewards[index] + model.gamma * not_done[index] * bootstrap
+            loss = torch.nn.functional.smooth_l1_loss(q_taken, td_target) + margin_weight * margin_loss(q, labels[index], margin)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        target.load_state_dict(q_net.state_dict())
+    q_net.set_training_mode(False)
+    with torch.no_grad():
+        accuracy = float((q_net(obs).argmax(dim=1) == labels).float().mean())
+    return {"accuracy": accuracy}
+
+
 def train(settings: TrainSettings, out: str | Path, command: str | None = None) -> dict:
     """Train an SB3 agent as car_0 and save it to ``out/model.zip``.
 
@@ -277,7 +521,9 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     settings.validate()
     from .registry import make_policy
 
-    make_policy(settings.opponent)  # an unknown opponent fails before any worker starts
+    make_policy(settings.opponent)  # an unknown opponent or teacher fails before any worker starts
+    if settings.demo_episodes:
+        make_policy(settings.teacher)
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -290,12 +536,21 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     vec_cls = SubprocVecEnv if settings.n_envs > 1 else DummyVecEnv
     env = make_vec_env(make_training_env, n_envs=settings.n_envs, seed=settings.seed, vec_env_cls=vec_cls, env_kwargs=env_kwargs)
     eval_env = make_vec_env(make_training_env, n_envs=1, seed=settings.seed + 1_000_003, vec_env_cls=DummyVecEnv, env_kwargs=env_kwargs)
-    algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[settings.algo]
+    algo_class = {"ppo": stable_baselines3.PPO, "dqn": DQfD}[settings.algo]
     model = algo_class("MlpPolicy", env, **_algo_kwargs(settings))
     model.roundabout = {  # saved inside every zip of the run, read back by SB3Policy
         "algo": settings.algo, "opponent": settings.opponent, "timesteps": settings.timesteps, "seed": settings.seed,
         "training_reward": reward, "command": command, "versions": _versions(),
     }
+
+    warm = None
+    if settings.demo_episodes:
+        warm_clock = time.perf_counter()
+        warm = warm_start(model, settings, reward, out)
+        warm["seconds"] = round(time.perf_counter() - warm_clock, 2)
+        if settings.verbose:
+            print(f"warm start: {json.dumps(warm)}")
+        model.roundabout["warm_start"] = warm
 
     evaluations: list[dict] = []
 
@@ -353,6 +608,7 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
         "timesteps_done": int(model.num_timesteps),
         "train_seconds": round(elapsed, 2),
         "steps_per_second": round(model.num_timesteps / elapsed, 1),
+        "warm_start": warm,
         "last_eval": evaluations[-1] if evaluations else None,
         "evaluations": evaluations,
         "versions": _versions(),

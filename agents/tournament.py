@@ -294,13 +294,13 @@ def heatmap(results: dict, path: Path) -> None:
     rows = {(r["car_0"], r["car_1"]): r for r in results["rows"]}
     policies, opponents = results["policies"], results["opponents"]
     matrix = np.array([[rows[(a, b)]["success"] for b in opponents] for a in policies])
-    figure, axes = plt.subplots(figsize=(1.2 + 0.9 * len(opponents), 1.0 + 0.6 * len(policies)), layout="constrained")
+    figure, axes = plt.subplots(figsize=(max(4.5, 1.6 + 0.9 * len(opponents)), max(3.0, 1.4 + 0.6 * len(policies))), layout="constrained")
     image = axes.imshow(matrix * 100, vmin=0, vmax=100, cmap="viridis")
     axes.set_xticks(range(len(opponents)), opponents, rotation=30, ha="right")
     axes.set_yticks(range(len(policies)), policies)
     axes.set_xlabel("car_1")
     axes.set_ylabel("car_0")
-    axes.set_title(f"success rate [%], {results['settings']['episodes']} encounters per pairing", fontsize=9)
+    axes.set_title(f"success rate [%]\n{results['settings']['episodes']} encounters per pairing", fontsize=9)
     for i in range(len(policies)):
         for j in range(len(opponents)):
             axes.text(j, i, f"{100 * matrix[i, j]:.0f}", ha="center", va="center", color="white" if matrix[i, j] < 0.6 else "black", fontsize=8)

@@ -28,7 +28,8 @@ def test_import_agents_does_not_import_torch():
 
 def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
     settings = rl.TrainSettings(algo="ppo", timesteps=2048, opponent="random", seed=3, n_envs=2, eval_freq=1024,
-                                eval_episodes=2, checkpoint_freq=1024, progress_bar=False, verbose=0)
+                                eval_episodes=2, checkpoint_freq=1024, demo_episodes=0, net_arch=(64, 64),
+                                progress_bar=False, verbose=0)
     summary = rl.train(settings, tmp_path / "run")
     run = tmp_path / "run"
     for name in ("model.zip", "best_model.zip", "eval.csv", "train.json"):
@@ -48,6 +49,21 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
     assert all(0 <= a < 6 for a in result.actions["car_0"])
     again = run_episode(env, {"car_0": make_policy("sb3", path=run / "model.zip"), "car_1": make_policy("level0")}, seed=5)
     assert again.actions == result.actions  # deterministic greedy actions
+
+
+def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
+    settings = rl.TrainSettings(algo="dqn", timesteps=300, opponent="random", seed=1, n_envs=1, eval_freq=0, checkpoint_freq=0,
+                                demo_episodes=2, dagger_rounds=1, demo_epochs=2, teacher="level0", progress_bar=False, verbose=0,
+                                algo_kwargs={"learning_starts": 100})
+    summary = rl.train(settings, tmp_path)
+    warm = summary["warm_start"]
+    assert warm["teacher"] == "level0" and len(warm["rounds"]) == 2
+    assert warm["rounds"][1]["transitions"] > warm["rounds"][0]["transitions"] > 0
+    assert warm["replay_buffer_transitions"] == warm["rounds"][1]["transitions"]
+    policy = make_policy("sb3", path=tmp_path / "model.zip")
+    assert policy.metadata["algo"] == "dqn" and policy.metadata["warm_start"]["teacher"] == "level0"
+    result = run_episode(roundabout_env.parallel_env(), {"car_0": policy, "car_1": make_policy("random")}, seed=2)
+    assert result.outcome in roundabout_env.OUTCOMES
 
 
 @pytest.mark.parametrize("name", ["ppo", "dqn"])

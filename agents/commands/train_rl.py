@@ -28,7 +28,9 @@ def register(subparsers) -> None:
         "policy, with make_vec_env worker processes (one torch thread each), a progress bar, checkpoints and an "
         "evaluation callback that logs the success rate. Writes OUT/model.zip (load it with "
         "agents.make_policy('sb3', path=...)), OUT/best_model.zip, OUT/checkpoints/, OUT/eval.csv and OUT/train.json. "
-        "Trains on a shaped reward (see agents.rl.TrainingReward); needs the 'rl' extra.",
+        "Trains on a shaped reward (agents.rl.TrainingReward). By default the network is first warm-started by "
+        "imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, which in a few minutes only "
+        "learns to stop). Needs the 'rl' extra.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("--algo", choices=ALGOS, default="ppo", help="stable-baselines3 algorithm")
@@ -40,13 +42,17 @@ def register(subparsers) -> None:
     parser.add_argument("--eval-freq", type=int, default=10_000, help="evaluate every this many steps (0: never)")
     parser.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation")
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="save a checkpoint every this many steps (0: never)")
-    parser.add_argument("--learning-rate", type=float, default=3e-4, help="optimiser learning rate")
+    parser.add_argument("--learning-rate", type=float, default=1e-4, help="optimiser learning rate")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor")
-    parser.add_argument("--net-arch", type=_layers, default=(64, 64), help="hidden layer sizes, e.g. 64,64")
+    parser.add_argument("--net-arch", type=_layers, default=(256, 256), help="hidden layer sizes, e.g. 256,256")
     parser.add_argument("--objective-bonus", type=float, default=500.0, help="training reward: bonus for reaching the objective (paper units)")
     parser.add_argument("--failure-penalty", type=float, default=1000.0, help="training reward: penalty when car_0 ends without reaching its objective (paper units)")
     parser.add_argument("--reward-scale", type=float, default=0.01, help="training reward: scale applied to the shaped reward")
     parser.add_argument("--paper-reward", action="store_true", help="train on the paper's reward R = wᵀΦ (times --reward-scale, plus the bonus) instead of the progress form")
+    parser.add_argument("--demo-episodes", type=int, default=100, help="warm start: episodes of --teacher driving car_0 per round (0: no warm start, pure RL)")
+    parser.add_argument("--teacher", choices=OPPONENTS, default="level1", help="warm start: the demonstrating policy")
+    parser.add_argument("--demo-epochs", type=int, default=30, help="warm start: passes over the demonstrations (behaviour cloning for PPO, DQfD-style for DQN)")
+    parser.add_argument("--dagger-rounds", type=int, default=3, help="warm start: rounds in which the network drives and the teacher labels the states it visits")
     parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar (evaluations are printed)")
     parser.set_defaults(func=run)
 
@@ -59,7 +65,8 @@ def run(args) -> int:
         eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
         learning_rate=args.learning_rate, gamma=args.gamma, net_arch=tuple(args.net_arch),
         objective_bonus=args.objective_bonus, failure_penalty=args.failure_penalty, reward_scale=args.reward_scale, progress_reward=not args.paper_reward,
-        progress_bar=not args.no_progress_bar,
+        demo_episodes=args.demo_episodes, teacher=args.teacher, demo_epochs=args.demo_epochs,
+        dagger_rounds=args.dagger_rounds, progress_bar=not args.no_progress_bar,
     )
     command = "roundabout " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv and sys.argv[0].endswith("roundabout") else None
     try:
@@ -67,6 +74,10 @@ def run(args) -> int:
     except ValueError as error:
         print(f"train-rl: {error}", file=sys.stderr)
         return 2
+    if summary["warm_start"]:
+        warm = summary["warm_start"]
+        print(f"warm start: {len(warm['rounds'])} round(s) of {warm['episodes_per_round']} {warm['teacher']}-labelled episodes in "
+              f"{warm['seconds']:.0f} s (teacher success {warm['teacher_success_rate']:.0%})")
     print(f"trained {args.algo} for {summary['timesteps_done']} steps in {summary['train_seconds']:.1f} s "
           f"({summary['steps_per_second']:.0f} env steps/s, {args.n_envs} env(s))")
     if summary["last_eval"]:
