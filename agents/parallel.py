@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import collections
 import multiprocessing
-from typing import Callable, Iterable, Iterator, TypeVar
+from collections.abc import Callable, Iterable, Iterator
+from typing import TypeVar
 
 from tqdm.auto import tqdm
 
@@ -60,7 +61,8 @@ def _ray_imap(function, items, workers: int, address: str | None) -> Iterator:
     started_here = False
     if not ray.is_initialized():
         if address is None:
-            ray.init(num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
+            # address="local": a new local Ray, even when a cluster started by `ray start` is running here
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
         else:
             ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
         started_here = True

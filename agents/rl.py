@@ -151,7 +151,8 @@ class RoundaboutFeatures(BaseFeaturesExtractor):
     ======  =================================================================================
 
     The scale is a buffer of the network, saved and loaded with it: a saved model takes the env's
-    raw observations.
+    raw observations. Saved models (the shipped ones too) refer to this class as
+    ``agents.rl.RoundaboutFeatures``: renaming or moving it breaks them.
     """
 
     EXTRA = 9
@@ -364,7 +365,7 @@ def warm_start(model, settings: TrainSettings, reward: dict, out: Path) -> dict:
     summary = {"teacher": settings.teacher, "episodes_per_round": settings.demo_episodes,
                "teacher_success_rate": data["success_rate"], "rounds": []}
     pretrain = pretrain_ppo if settings.algo == "ppo" else pretrain_dqn
-    summary["rounds"].append({"transitions": int(len(data["actions"])), **pretrain(model, data, settings.demo_epochs, settings.seed)})
+    summary["rounds"].append({"transitions": len(data["actions"]), **pretrain(model, data, settings.demo_epochs, settings.seed)})
     student = out / "warm_start.zip"
     for round_index in range(1, settings.dagger_rounds + 1):
         model.save(student)
@@ -372,7 +373,7 @@ def warm_start(model, settings: TrainSettings, reward: dict, out: Path) -> dict:
         new = collect_demonstrations(settings, reward, student=str(student), round_index=round_index)
         data = _concat(data, new)
         fit = pretrain(model, data, settings.demo_epochs, settings.seed + round_index)
-        summary["rounds"].append({"transitions": int(len(data["actions"])), "driving_success_rate": new["success_rate"], **fit})
+        summary["rounds"].append({"transitions": len(data["actions"]), "driving_success_rate": new["success_rate"], **fit})
         if settings.verbose:
             print(f"DAgger round {round_index}: the network drove to {new['success_rate']:.0%} success; "
                   f"{len(data['actions'])} labelled states, fit accuracy {fit['accuracy']:.1%}")
@@ -524,7 +525,12 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     make_policy(settings.opponent)  # an unknown opponent or teacher fails before any worker starts
     if settings.demo_episodes:
         make_policy(settings.teacher)
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import (
+        BaseCallback,
+        CallbackList,
+        CheckpointCallback,
+        EvalCallback,
+    )
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -573,8 +579,7 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
             evaluations.append(row)
             with open(out / "eval.csv", "w") as handle:
                 handle.write(",".join(row) + "\n")
-                for entry in evaluations:
-                    handle.write(",".join(f"{v:.6g}" for v in entry.values()) + "\n")
+                handle.writelines(",".join(f"{v:.6g}" for v in entry.values()) + "\n" for entry in evaluations)
             message = (f"eval @ {row['timesteps']} steps: success rate {row['success_rate']:.0%} over {len(successes)} "
                        f"episodes, mean training return {row['mean_training_return']:.2f}, mean length {row['mean_episode_length']:.0f}")
             if settings.progress_bar:
@@ -665,7 +670,7 @@ def load_model(path: str | Path, algo: str = "auto"):
     algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[chosen]
     try:
         model = algo_class.load(path, device="cpu")
-    except Exception as error:  # SB3 raises many kinds on a damaged file
+    except Exception as error:  # noqa: BLE001 - SB3 raises many kinds on a damaged file
         raise ValueError(f"{path} could not be loaded as a stable-baselines3 {chosen.upper()} model: {type(error).__name__}: {error}") from None
     space = model.observation_space
     if getattr(space, "shape", None) != (OBS_SIZE,) or getattr(model.action_space, "n", None) != 6:

@@ -263,9 +263,9 @@ def markdown(results: dict) -> str:
     rows = {(r["car_0"], r["car_1"]): r for r in results["rows"]}
     opponents = results["opponents"]
     lines = [
-        f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded encounters per pairing "
-        f"(seeds {results['settings']['seed']}..{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
-        "rows drive car_0, columns car_1.",
+        (f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded encounters per pairing "
+         f"(seeds {results['settings']['seed']}..{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
+         "rows drive car_0, columns car_1."),
         "",
         "| car_0 \\ car_1 | " + " | ".join(opponents) + " |",
         "|---|" + "---|" * len(opponents),
@@ -278,8 +278,8 @@ def markdown(results: dict) -> str:
     lines += ["", "| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for row in results["rows"]:
         lines.append("| " + " | ".join(_format(row[key], key) for key in COLUMNS) + " |")
-    lines += ["", "Times to objective are means over the encounters in which that car reached it; decision times are "
-              "wall-clock means per decision (machine-dependent, not reproducible)."]
+    lines += ["", ("Times to objective are means over the encounters in which that car reached it; decision times are "
+                   "wall-clock means per decision (machine-dependent, not reproducible).")]
     return "\n".join(lines) + "\n"
 
 

@@ -37,7 +37,12 @@ def measure(algo: str, steps: int, n_envs: int, opponent: str, seed: int) -> flo
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from agents.rl import TrainSettings, _algo_kwargs, make_training_env, set_torch_threads
+    from agents.rl import (
+        TrainSettings,
+        _algo_kwargs,
+        make_training_env,
+        set_torch_threads,
+    )
 
     set_torch_threads(1)
     settings = TrainSettings(algo=algo, timesteps=steps, opponent=opponent, seed=seed, n_envs=n_envs)

@@ -18,7 +18,7 @@ from agents import make_policy, policy_names, run_episode
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
 
-from agents import rl  # noqa: E402
+from agents import rl
 
 
 def test_import_agents_does_not_import_torch():
