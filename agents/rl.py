@@ -547,6 +547,7 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     model.roundabout = {  # saved inside every zip of the run, read back by SB3Policy
         "algo": settings.algo, "opponent": settings.opponent, "timesteps": settings.timesteps, "seed": settings.seed,
         "training_reward": reward, "command": command, "versions": _versions(),
+        "config_hash": RoundaboutConfig().config_hash(),  # training envs use the default config
     }
 
     warm = None
@@ -707,10 +708,16 @@ class SB3Policy:
         self.deterministic = bool(deterministic)
         self.name = label or f"sb3:{self.path.name}"
         self.metadata = dict(getattr(self.model, "roundabout", None) or {})
+        self._warned = False
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         if config.n_actions != self.model.action_space.n:
             raise ValueError(f"{self.name}: the model has {self.model.action_space.n} actions, the config {config.n_actions}")
+        trained_on = self.metadata.get("config_hash")
+        if trained_on and trained_on != config.config_hash() and not self._warned:
+            warnings.warn(f"{self.name} was trained on another RoundaboutConfig (hash {trained_on}, this env's is "
+                          f"{config.config_hash()}); expect it to drive worse", stacklevel=2)
+            self._warned = True
         if not self.deterministic:
             self.model.set_random_seed(seed)
 

@@ -49,6 +49,9 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
     assert all(0 <= a < 6 for a in result.actions["car_0"])
     again = run_episode(env, {"car_0": make_policy("sb3", path=run / "model.zip"), "car_1": make_policy("level0")}, seed=5)
     assert again.actions == result.actions  # deterministic greedy actions
+    assert policy.metadata["config_hash"] == env.config.config_hash()
+    with pytest.warns(UserWarning, match="trained on another RoundaboutConfig"):
+        policy.reset("car_0", env.config.replace(max_steps=150))
 
 
 def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
