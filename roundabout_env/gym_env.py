@@ -106,7 +106,8 @@ class RoundaboutGymEnv(gym.Env):
         return "off_road"
 
     def render(self):
-        return self.parallel.render()
+        """The parallel env's frame, the cars labelled "agent" and the opponent policy's name."""
+        return self.parallel.render(labels={EGO: "agent", OPPONENT: getattr(self.opponent, "name", type(self.opponent).__name__)})
 
     def close(self):
         self.parallel.close()
