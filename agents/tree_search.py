@@ -83,12 +83,11 @@ def expand_tree(pose, route, route_index, exit_arm, controls, dt, v_max, horizon
 
 
 @njit(cache=True)
-def best_response(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
-    """The best leaf of a tree from :func:`expand_tree` against the other car's trajectory.
-
-    other_trajectory (n, ≥3): the other car's predicted (x, y, θ) after steps 1..n (ignored when
-    ``other_present`` is False). Returns (leaf index in 0..A^n−1, its cumulative reward).
-    """
+def path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+    """Cumulative reward Σ_{j<d} λ^j R(X(t+j+1)) of the path to every node of a tree from
+    :func:`expand_tree`, with the pair features against the other car's trajectory
+    other_trajectory (n, ≥3) of predicted (x, y, θ) after steps 1..n (ignored when
+    ``other_present`` is False). float64 (N,), depth-major like the tree."""
     total = poses.shape[0]
     path_value = np.empty(total)
     start = 0
@@ -111,7 +110,16 @@ def best_response(poses, own, n_actions, horizon, other_trajectory, other_presen
         start += width * n_actions
         width *= n_actions
         weight *= discount
-    leaf_start = start - width
+    return path_value
+
+
+@njit(cache=True)
+def best_response(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+    """The best leaf of a tree from :func:`expand_tree` against the other car's trajectory
+    (see :func:`path_values`). Returns (leaf index in 0..A^n−1, its cumulative reward)."""
+    path_value = path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount)
+    width = n_actions**horizon
+    leaf_start = path_value.shape[0] - width
     best = 0
     best_value = path_value[leaf_start]
     for leaf in range(1, width):
