@@ -69,15 +69,22 @@ class AdaptivePolicy:
         self.critical = []
         self._pending = None
 
-    def _update_belief(self, info: dict) -> float:
-        p2 = self.belief
+    def _observed_type(self, info: dict) -> int | None:
+        """η of the opponent's applied action at the previous (critical) state, or None (no
+        update: the previous state was not critical, the opponent has left, or a tie).
+        Subclasses estimate η differently (the explicit controller: NN_C)."""
         opponent = AGENTS[1 - self._car]
         applied = info.get("last_action", {}).get(opponent)
-        if self._pending is not None and applied is not None:
-            type1_action, type2_action = self._pending
-            eta = nearest_type(int(applied), type1_action, type2_action, self._model.controls)
-            if eta is not None:
-                p2 = (1.0 - self.beta) * p2 + self.beta * (1.0 if eta == 2 else 0.0)
+        if self._pending is None or applied is None:
+            return None
+        type1_action, type2_action = self._pending
+        return nearest_type(int(applied), type1_action, type2_action, self._model.controls)
+
+    def _update_belief(self, info: dict) -> float:
+        p2 = self.belief
+        eta = self._observed_type(info)
+        if eta is not None:
+            p2 = (1.0 - self.beta) * p2 + self.beta * (1.0 if eta == 2 else 0.0)
         return p2
 
     def act(self, observation, info) -> int:

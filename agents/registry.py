@@ -28,6 +28,8 @@ _FACTORIES: dict[str, Callable[..., object]] = {
     "sb3": lambda **kwargs: _rl().SB3Policy(**kwargs),
     "ppo": lambda **kwargs: _rl().shipped_policy("ppo", **kwargs),
     "dqn": lambda **kwargs: _rl().shipped_policy("dqn", **kwargs),
+    "explicit": lambda **kwargs: __import__("agents.explicit.policy", fromlist=["ExplicitPolicy"]).ExplicitPolicy(**kwargs),
+    "distilled": lambda **kwargs: __import__("agents.explicit.policy", fromlist=["ExplicitPolicy"]).ExplicitPolicy(**kwargs),
 }
 
 

@@ -1,0 +1,144 @@
+"""How often the explicit controller does what the exact adaptive controller would, along its
+own trajectories.
+
+The explicit controller drives car_0 against the paper's test opponent (``mixed``: a level-1 or
+level-2 driver drawn from the seed) on the seeded random encounters 0..N-1, the encounters of
+``roundabout reproduce``. At every decision the exact solver is asked, on the same traffic state
+and with the *explicit controller's* belief P2 (the same belief history), what the adaptive
+controller would do: the first action of the ego's best response to the opponent's type-η
+trajectory, η = 2 if P2 ≥ 0.5 else 1. Counted:
+
+* action agreement: explicit action == exact action, over all decisions; also counted with exact
+  ties (the explicit action is one of the equally best first actions) and the share of
+  decisions whose regret (best value − value of the explicit action, in reward units; 5 = 1 m of
+  distance to go) is below 1;
+* critical agreement: NN_B's ζ == the exact ζ (opponent on the road);
+* η agreement: at belief updates where both the explicit and the exact controller see the
+  previous state as critical, NN_C's η == nearest_type's η (exact ties excluded);
+* the closed-loop outcome of each encounter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from roundabout_env import AGENTS
+
+from ..adaptive import nearest_type
+from ..level_k import GameSnapshot
+from .labels import action_values, label_snapshot
+from .policy import ExplicitPolicy
+
+
+class ShadowedExplicitPolicy(ExplicitPolicy):
+    """The explicit controller, with the exact solver's answer recorded beside each decision."""
+
+    name = "explicit"
+
+    def reset(self, agent, config, seed=None):
+        super().reset(agent, config, seed)
+        self.log: list[dict] = []
+        self._exact_pending: tuple[int, int] | None = None
+        self._last_eta: int | None = None
+
+    def act(self, observation, info) -> int:
+        applied = info.get("last_action", {}).get(AGENTS[1 - self._car])
+        nn_pending = self._pending is not None
+        action = super().act(observation, info)
+        p2 = self.beliefs[-1]
+        game = GameSnapshot(self._model, info)
+        type1, type2, best1, best2 = label_snapshot(game, self._car)
+        exact_eta = None
+        if nn_pending and self._exact_pending is not None and applied is not None and len(self.beliefs) > 1:
+            exact_eta = nearest_type(int(applied), *self._exact_pending, self._model.controls)
+        nn_eta = self._last_eta if nn_pending and applied is not None else None
+        present = type1 >= 0
+        exact_critical = present and type1 != type2
+        opponent = 1 - self._car
+        predicted = None if not present else game.trajectory(opponent, game.level_leaf(opponent, 2 if p2 >= 0.5 else 1))
+        q = action_values(game, self._car, predicted)
+        regret = float(q.max() - q[action])
+        self._exact_pending = (type1, type2) if exact_critical else None
+        self.log.append({
+            "action": int(action),
+            "exact_action": int(best2 if p2 >= 0.5 else best1),
+            "regret": regret,
+            "critical": bool(self.critical[-1]),
+            "exact_critical": bool(exact_critical),
+            "present": bool(present),
+            "eta": nn_eta,
+            "exact_eta": exact_eta,
+        })
+        return action
+
+    def _observed_type(self, info):
+        self._last_eta = super()._observed_type(info)
+        return self._last_eta
+
+
+@dataclass
+class AgreementSummary:
+    episodes: int
+    decisions: int
+    action_agreement: float
+    optimal_rate: float
+    regret_below_1: float
+    critical_agreement: float
+    critical_decisions: int
+    eta_agreement: float
+    eta_updates: int
+    success_rate: float
+    outcomes: dict
+
+    def lines(self) -> list[str]:
+        return [
+            f"episodes: {self.episodes}, decisions of the explicit controller: {self.decisions}",
+            f"action agreement with the exact adaptive controller (same belief history): {100 * self.action_agreement:.2f} %",
+            f"  an optimal action (exact ties count): {100 * self.optimal_rate:.2f} %; regret below 1 reward unit (0.2 m of distance): {100 * self.regret_below_1:.2f} %",
+            f"critical-state (NN_B) agreement: {100 * self.critical_agreement:.2f} % (exact critical states: {self.critical_decisions})",
+            f"η (NN_C) agreement at belief updates: {100 * self.eta_agreement:.2f} % of {self.eta_updates}",
+            f"closed-loop success of the explicit controller: {100 * self.success_rate:.1f} %  outcomes {self.outcomes}",
+        ]
+
+
+def _episode(job) -> dict:
+    seed, path = job
+    import roundabout_env
+
+    from ..registry import make_policy
+    from ..runner import run_episode
+
+    env = roundabout_env.parallel_env()
+    ego = ShadowedExplicitPolicy(path=path)
+    result = run_episode(env, {"car_0": ego, "car_1": make_policy("mixed")}, seed=seed)
+    return {"seed": seed, "outcome": result.outcome, "log": ego.log}
+
+
+def agreement(episodes: int = 100, path=None, workers: int = 1, first_seed: int = 0, progress: bool = True) -> AgreementSummary:
+    """Run the explicit controller on encounters first_seed..first_seed+episodes-1 and count."""
+    from ..parallel import imap_ordered
+
+    jobs = [(seed, None if path is None else str(path)) for seed in range(first_seed, first_seed + episodes)]
+    rows, outcomes = [], {}
+    for result in imap_ordered(_episode, jobs, workers=workers, description="agreement" if progress else None):
+        rows.extend(result["log"])
+        outcomes[result["outcome"]] = outcomes.get(result["outcome"], 0) + 1
+    action = np.array([r["action"] == r["exact_action"] for r in rows])
+    present = [r for r in rows if r["present"]]
+    critical = np.array([r["critical"] == r["exact_critical"] for r in present])
+    etas = [r for r in rows if r["eta"] is not None and r["exact_eta"] is not None]
+    return AgreementSummary(
+        episodes=episodes,
+        decisions=len(rows),
+        action_agreement=float(action.mean()) if len(rows) else float("nan"),
+        optimal_rate=float(np.mean([r["regret"] <= 0.0 for r in rows])) if rows else float("nan"),
+        regret_below_1=float(np.mean([r["regret"] < 1.0 for r in rows])) if rows else float("nan"),
+        critical_agreement=float(critical.mean()) if len(present) else float("nan"),
+        critical_decisions=int(sum(r["exact_critical"] for r in rows)),
+        eta_agreement=float(np.mean([r["eta"] == r["exact_eta"] for r in etas])) if etas else float("nan"),
+        eta_updates=len(etas),
+        success_rate=outcomes.get("success", 0) / episodes,
+        outcomes=dict(sorted(outcomes.items())),
+    )

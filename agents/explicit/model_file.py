@@ -1,0 +1,154 @@
+"""The saved explicit controller: weights of NN_A, NN_B, NN_C, the input normalisation, and what
+they were made for (config hash, feature version, road fingerprint, package version).
+
+The file is written with ``torch.save`` and read with ``torch.load(weights_only=True)`` (plain
+dicts, lists, numbers, strings and tensors only); the controller then evaluates the nets in numpy.
+Loading a file that is not such a file, is truncated or corrupt, or was made for another config
+or feature version raises :class:`ExplicitModelError` naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import warnings
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+import roundabout_env
+from roundabout_env import RoundaboutConfig
+
+from .features import FEATURE_VERSION, STATE_SIZE
+from .nets import EXTRA_SIZE, N_CLASSES, NETS, NumpyNet
+
+MODEL_FORMAT = "roundabout-explicit-controller/1"
+#: The weights shipped with the package (trained on the default config).
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "explicit.pt"
+
+
+class ExplicitModelError(ValueError):
+    """A weights file that cannot drive the explicit controller (corrupt, other config, ...)."""
+
+
+def _import_torch():
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - torch is installed wherever the tests run
+        raise ImportError("the explicit controller reads its weights with torch; pip install 'roundabout-env[rl]' (or torch)") from None
+    return torch
+
+
+def save_model(path, payload: dict) -> Path:
+    """Write a payload built by :func:`agents.explicit.train.train` (atomically)."""
+    import os
+
+    torch = _import_torch()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(payload, temporary)
+    os.replace(temporary, path)
+    load_model.cache_clear()
+    return path
+
+
+class ExplicitModel:
+    """NN_A, NN_B, NN_C ready for single-state inference (numpy)."""
+
+    def __init__(self, payload: dict, path: str):
+        self.path = path
+        self.payload = payload
+        self.config_hash = payload["config_hash"]
+        self.package_version = payload["package_version"]
+        norm = payload["normalisation"]
+        self.mean = np.asarray(norm["mean"], dtype=np.float32)
+        self.scale = (1.0 / np.asarray(norm["std"], dtype=np.float32)).astype(np.float32)
+        self.nets = {
+            name: NumpyNet(payload["nets"][name]["arch"], {k: v.numpy() for k, v in payload["nets"][name]["state_dict"].items()}, EXTRA_SIZE[name], N_CLASSES[name])
+            for name in NETS
+        }
+        self._a, self._b, self._c = self.nets["A"], self.nets["B"], self.nets["C"]
+
+    def check_config(self, config: RoundaboutConfig) -> None:
+        if config.config_hash() != self.config_hash:
+            raise ExplicitModelError(
+                f"explicit controller weights {self.path} were trained for config {self.config_hash}, but the env's config is "
+                f"{config.config_hash()}; train weights for this config (roundabout distill dataset / train) and pass path=..."
+            )
+
+    def normalise(self, features: np.ndarray) -> np.ndarray:
+        x = features.astype(np.float32)
+        x -= self.mean
+        x *= self.scale
+        return x
+
+    def action(self, x: np.ndarray, eta: int) -> int:
+        """NN_A: γ_ego*(X, η) for a normalised state."""
+        return int(np.argmax(self._a.logits(x, eta - 1)))
+
+    def critical(self, x: np.ndarray) -> bool:
+        """NN_B: ζ(X), whether the type-1 and type-2 opponent actions differ."""
+        logits = self._b.logits(x)
+        return bool(logits[1] > logits[0])
+
+    def eta(self, x: np.ndarray, applied: int) -> int:
+        """NN_C: η(X, γ_opp), the opponent type (1 or 2) its applied action points to."""
+        logits = self._c.logits(x, int(applied))
+        return 2 if logits[1] > logits[0] else 1
+
+    def summary(self) -> dict:
+        return {name: {k: v for k, v in self.payload["nets"][name].items() if k != "state_dict"} for name in NETS}
+
+
+def _validate(payload, path: str) -> None:
+    if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ExplicitModelError(f"{path} is not an explicit-controller weights file (format {found!r}, expected {MODEL_FORMAT!r})")
+    if payload.get("feature_version") != FEATURE_VERSION:
+        raise ExplicitModelError(
+            f"{path} was trained on feature version {payload.get('feature_version')}, this package builds version {FEATURE_VERSION}; retrain it"
+        )
+    try:
+        norm = payload["normalisation"]
+        if np.asarray(norm["mean"]).shape != (STATE_SIZE,) or np.asarray(norm["std"]).shape != (STATE_SIZE,):
+            raise ExplicitModelError(f"{path}: input normalisation has the wrong size (expected {STATE_SIZE} features)")
+        for name in NETS:
+            entry = payload["nets"][name]
+            if entry["arch"] not in ("paper", "mlp") or not entry["state_dict"]:
+                raise ExplicitModelError(f"{path}: net {name} has no usable weights")
+        _ = payload["config_hash"], payload["package_version"]
+    except (KeyError, TypeError) as error:
+        raise ExplicitModelError(f"{path} is missing part of an explicit-controller weights file ({error!r}); retrain or re-download it") from None
+
+
+@lru_cache(maxsize=8)
+def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
+    torch = _import_torch()
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # noqa: BLE001 - zip, pickle, EOF, RuntimeError: all mean a bad file
+        raise ExplicitModelError(f"cannot read explicit-controller weights {path}: the file is corrupt or not a torch file ({type(error).__name__}: {error})") from None
+    _validate(payload, path)
+    try:
+        model = ExplicitModel(payload, path)
+    except (KeyError, ValueError, IndexError, AttributeError) as error:
+        raise ExplicitModelError(f"{path}: the weights do not fit the networks ({type(error).__name__}: {error}); retrain the file") from None
+    if model.package_version != roundabout_env.__version__:
+        warnings.warn(f"{path} was trained with roundabout-env {model.package_version}, this is {roundabout_env.__version__}", stacklevel=3)
+    return model
+
+
+def load_model(path=None, config: RoundaboutConfig | None = None) -> ExplicitModel:
+    """The explicit controller's nets from ``path`` (default: the shipped weights), checked
+    against ``config`` when given. Cached per file (path, modification time, size)."""
+    path = Path(path) if path is not None else DEFAULT_MODEL_PATH
+    if not path.is_file():
+        raise ExplicitModelError(f"no explicit-controller weights at {path}; train some with `roundabout distill train` or pass path=...")
+    stat = path.stat()
+    model = _load_cached(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if config is not None:
+        model.check_config(config)
+    return model
+
+
+load_model.cache_clear = _load_cached.cache_clear  # type: ignore[attr-defined]

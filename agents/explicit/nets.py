@@ -1,0 +1,165 @@
+"""The three networks: torch modules for training, and a numpy forward pass for the controller.
+
+Every net reads the normalised state vector X (two tokens, one per car, see
+:mod:`agents.explicit.features`) and, NN_A and NN_C, one extra one-hot input:
+
+====  ===================  =========================  ======================
+net   extra input          label                      classes
+====  ===================  =========================  ======================
+A     η one-hot (2)        γ_ego*(X, η)               6 actions
+B     none                 ζ(X) (critical state)      2
+C     γ_opp one-hot (6)    η(X, γ_opp)                2 (type-1, type-2)
+====  ===================  =========================  ======================
+
+Architectures:
+
+* ``paper`` (default): the paper's "2 convolutional layers followed by 6 fully connected layers".
+  The two convolutions are 1-wide over the two car tokens, i.e. one per-car encoder shared by both
+  cars; their output (channels × 2 cars) is flattened, the extra input appended, and six fully
+  connected layers (five hidden with ReLU, one output) give the logits.
+* ``mlp``: the flattened state and the extra input through ``depth`` hidden ReLU layers.
+
+At inference batch 1 a torch call costs some 10-40 µs per layer and a numpy one about 1-7 µs;
+the controller therefore runs the same arithmetic in numpy (:class:`NumpyNet`), the extra one-hot
+input entering the first fully connected layer as a row of its weight matrix rather than by
+concatenation, and the training-only auxiliary outputs dropped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .features import N_TOKENS, STATE_SIZE, TOKEN_SIZE
+
+NETS = ("A", "B", "C")
+EXTRA_SIZE = {"A": 2, "B": 0, "C": 6}
+N_CLASSES = {"A": 6, "B": 2, "C": 2}
+#: Auxiliary outputs used in training only: NN_A the ego's advantage per first action (6), NN_B
+#: and NN_C the opponent's advantages per first action as type-1 and as type-2 (12).
+AUX_SIZE = {"A": 6, "B": 12, "C": 12}
+PAPER_ACCURACY = {"A": 97.4, "B": 98.2, "C": 96.7}
+ARCHITECTURES = ("paper", "mlp")
+DEFAULT_HYPER = {
+    "paper": {"conv": [64, 64], "hidden": [256, 256, 256, 128, 64]},
+    "mlp": {"hidden": [256, 256, 256]},
+}
+
+
+def build_torch_net(net: str, arch: str = "paper", hyper: dict | None = None, aux: bool = True):
+    """A torch module mapping (normalised state (B, STATE_SIZE), extra (B, k)) to logits: the
+    N_CLASSES[net] class logits first, then (``aux``) AUX_SIZE[net] auxiliary regression outputs."""
+    import torch
+    from torch import nn
+
+    if arch not in ARCHITECTURES:
+        raise ValueError(f"unknown architecture {arch!r}; known: {ARCHITECTURES}")
+    hyper = dict(DEFAULT_HYPER[arch], **(hyper or {}))
+    extra, classes = EXTRA_SIZE[net], N_CLASSES[net] + (AUX_SIZE[net] if aux else 0)
+
+    class PaperNet(nn.Module):
+        def __init__(self):
+            super().__init__()
+            c1, c2 = hyper["conv"]
+            self.conv = nn.Sequential(nn.Conv1d(TOKEN_SIZE, c1, 1), nn.ReLU(), nn.Conv1d(c1, c2, 1), nn.ReLU())
+            layers, width = [], c2 * N_TOKENS + extra
+            for size in hyper["hidden"]:
+                layers += [nn.Linear(width, size), nn.ReLU()]
+                width = size
+            layers.append(nn.Linear(width, classes))
+            self.fc = nn.Sequential(*layers)
+
+        def forward(self, state, extra_input):
+            tokens = state.view(-1, N_TOKENS, TOKEN_SIZE).transpose(1, 2)  # (B, TOKEN_SIZE, cars)
+            hidden = self.conv(tokens).flatten(1)  # channel-major: c0 car0, c0 car1, c1 car0, ...
+            if extra_input is not None and extra_input.shape[1]:
+                hidden = torch.cat([hidden, extra_input], dim=1)
+            return self.fc(hidden)
+
+    class MLPNet(nn.Module):
+        def __init__(self):
+            super().__init__()
+            layers, width = [], STATE_SIZE + extra
+            for size in hyper["hidden"]:
+                layers += [nn.Linear(width, size), nn.ReLU()]
+                width = size
+            layers.append(nn.Linear(width, classes))
+            self.fc = nn.Sequential(*layers)
+
+        def forward(self, state, extra_input):
+            if extra_input is not None and extra_input.shape[1]:
+                state = torch.cat([state, extra_input], dim=1)
+            return self.fc(state)
+
+    module = PaperNet() if arch == "paper" else MLPNet()
+    module.hyper = hyper
+    return module
+
+
+class NumpyNet:
+    """The forward pass of a trained net in numpy (float32), for one state at a time.
+
+    Args:
+        arch: "paper" or "mlp". state_dict: name -> numpy array, as saved. extra: size of the
+        one-hot extra input. classes: keep only the first ``classes`` outputs (the class logits).
+    """
+
+    def __init__(self, arch: str, state_dict: dict[str, np.ndarray], extra: int, classes: int | None = None):
+        self.arch = arch
+        sd = {k: np.asarray(v, dtype=np.float32) for k, v in state_dict.items()}
+        linear = sorted({int(k.split(".")[1]) for k in sd if k.startswith("fc.")})
+        weights = [(sd[f"fc.{i}.weight"].T.copy(), sd[f"fc.{i}.bias"].copy()) for i in linear]
+        if classes is not None:  # keep the class logits, drop the training-only auxiliary outputs
+            last_w, last_b = weights[-1]
+            weights[-1] = (np.ascontiguousarray(last_w[:, :classes]), last_b[:classes].copy())
+        first_w, first_b = weights[0]
+        if arch == "paper":
+            self.conv = [(sd["conv.0.weight"][:, :, 0].T.copy(), sd["conv.0.bias"]), (sd["conv.2.weight"][:, :, 0].T.copy(), sd["conv.2.bias"])]
+            width = first_w.shape[0] - extra
+        else:
+            self.conv = []
+            width = STATE_SIZE
+        # Split the first layer: rows for the hidden/state part and one row per extra one-hot input.
+        self.first_w = np.ascontiguousarray(first_w[:width])
+        self.extra_rows = first_w[width:].copy()
+        self.first_b = first_b
+        self.layers = weights[1:]
+        self.n_out = self.layers[-1][1].size if self.layers else self.first_b.size
+
+    def logits(self, state: np.ndarray, extra_index: int | None = None) -> np.ndarray:
+        """Logits for one normalised state (STATE_SIZE,) float32; ``extra_index`` is the hot
+        position of the one-hot extra input (None for NN_B)."""
+        if self.conv:
+            hidden = state.reshape(N_TOKENS, TOKEN_SIZE)
+            for w, b in self.conv:
+                hidden = hidden @ w
+                hidden += b
+                np.maximum(hidden, 0.0, out=hidden)
+            hidden = hidden.T.reshape(-1)  # channel-major, as torch flattens (B, C, cars)
+        else:
+            hidden = state
+        out = hidden @ self.first_w
+        out += self.first_b
+        if extra_index is not None:
+            out += self.extra_rows[extra_index]
+        for w, b in self.layers:
+            np.maximum(out, 0.0, out=out)
+            out = out @ w
+            out += b
+        return out
+
+    def logits_batch(self, states: np.ndarray, extra_index: np.ndarray | None = None) -> np.ndarray:
+        """Logits for a batch (N, STATE_SIZE), e.g. to check against torch."""
+        if self.conv:
+            hidden = states.reshape(-1, N_TOKENS, TOKEN_SIZE)
+            for w, b in self.conv:
+                hidden = np.maximum(hidden @ w + b, 0.0)
+            hidden = hidden.transpose(0, 2, 1).reshape(len(states), -1)
+        else:
+            hidden = states
+        out = hidden @ self.first_w + self.first_b
+        if extra_index is not None:
+            out = out + self.extra_rows[extra_index]
+        for w, b in self.layers:
+            out = np.maximum(out, 0.0) @ w + b
+        return out
+

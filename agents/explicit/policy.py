@@ -1,0 +1,77 @@
+"""The explicit (distilled) adaptive controller: the paper's online scheme with three networks.
+
+At every step, as :class:`agents.adaptive.AdaptivePolicy` does, and with its belief logic (the
+same ``_update_belief``; only the η estimate is a network here):
+
+1. Belief update: if NN_B found the previous state critical, NN_C maps (previous state, the
+   opponent's applied action) to η ∈ {1, 2} and P2 ← (1 − β) P2 + β·1{η = 2}.
+2. NN_B decides whether the current state is critical (ζ), which arms the next update.
+3. NN_A gives the ego's action for the current state and η = 2 if P2 ≥ 0.5, else 1.
+
+``beliefs`` and ``critical`` are kept exactly as by the adaptive controller. With the opponent off
+the road the state is not critical and NN_A gives the ego's action alone (its opponent-token is
+empty). The nets run in numpy (:class:`agents.explicit.nets.NumpyNet`); the weights are read once
+per file with torch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from roundabout_env import AGENTS, RoundaboutConfig
+
+from ..adaptive import AdaptivePolicy
+from ..level_k import check_info
+from ..policy import check_observation
+from .features import STATE_SIZE, FeatureBuilder
+from .model_file import load_model
+
+
+class ExplicitPolicy(AdaptivePolicy):
+    """The adaptive controller with NN_A, NN_B, NN_C in place of the tree searches.
+
+    Args:
+        path: weights file (default: the weights shipped in ``agents/models/explicit.pt``).
+        beta, prior: as for :class:`~agents.adaptive.AdaptivePolicy`.
+    """
+
+    name = "explicit"
+
+    def __init__(self, path=None, beta: float = 0.6, prior: float = 0.5):
+        super().__init__(beta=beta, prior=prior)
+        self.nets = load_model(path)
+        self.path = self.nets.path
+        self._builder: FeatureBuilder | None = None
+        self._buffer = np.empty(STATE_SIZE)
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        self.nets.check_config(config)
+        super().reset(agent, config, seed)
+        self._builder = FeatureBuilder(self._model)
+
+    def _observed_type(self, info: dict) -> int | None:
+        """NN_C's η at the previous state (kept in ``_pending`` when NN_B found it critical)."""
+        if self._pending is None:
+            return None
+        applied = info.get("last_action", {}).get(AGENTS[1 - self._car])
+        if applied is None:
+            return None
+        return self.nets.eta(self._pending, int(applied))
+
+    def act(self, observation, info) -> int:
+        if self._model is None:
+            raise RuntimeError("explicit: act() before reset(); call policy.reset(agent, config)")
+        check_observation(observation, self.name)
+        check_info(info, self.name)
+        p2 = self._update_belief(info) if self.beliefs else self.prior
+        self.beliefs.append(p2)
+        x = self.nets.normalise(self._builder.from_info(info, self._car, self._buffer))
+        if not info["active"][1 - self._car]:
+            self.critical.append(False)
+            self._pending = None
+            return self.nets.action(x, 1)
+        is_critical = self.nets.critical(x)
+        self.critical.append(is_critical)
+        self._pending = x if is_critical else None
+        return self.nets.action(x, 2 if p2 >= 0.5 else 1)
+
