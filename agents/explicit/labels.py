@@ -32,10 +32,11 @@ import numpy as np
 from numba import njit
 
 from roundabout_env import AGENTS, RoundaboutModel
-from roundabout_env.features import car_features, pair_features, pair_reward
+from roundabout_env.features import car_features
 from roundabout_env.routes import advance_route
 
 from ..level_k import GameSnapshot
+from ..tree_search import path_values
 
 #: The record arrays and their dtypes (first axis: records).
 RECORD_FIELDS = {
@@ -72,31 +73,12 @@ def info_state(info: dict) -> tuple:
 
 @njit(cache=True)
 def first_action_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
-    """The best cumulative reward below each first action, (n_actions,): the same sums, in the
-    same order, as :func:`agents.tree_search.best_response`, whose best leaf is their argmax."""
-    total = poses.shape[0]
-    path_value = np.empty(total)
-    start = 0
-    width = 1
-    weight = 1.0
-    for depth in range(horizon):
-        ox = other_trajectory[depth, 0]
-        oy = other_trajectory[depth, 1]
-        oh = other_trajectory[depth, 2]
-        for node in range(start, start + width * n_actions):
-            reward = own[node]
-            if other_present:
-                collision, safety = pair_features(poses[node, 0], poses[node, 1], poses[node, 2], ox, oy, oh, zones)
-                reward += pair_reward(collision, safety, weights)
-            if depth == 0:
-                path_value[node] = weight * reward
-            else:
-                parent = start - width + (node - start) // n_actions
-                path_value[node] = path_value[parent] + weight * reward
-        start += width * n_actions
-        width *= n_actions
-        weight *= discount
-    leaf_start = start - width
+    """The best cumulative reward below each first action, (n_actions,), from the tree search's
+    own :func:`agents.tree_search.path_values`, so that its argmax (first on ties) is
+    :func:`agents.tree_search.best_response`'s first action."""
+    path_value = path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount)
+    width = n_actions**horizon
+    leaf_start = path_value.shape[0] - width
     per_first = width // n_actions
     values = np.empty(n_actions)
     for first in range(n_actions):
