@@ -44,9 +44,9 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, help="weights file that drives")
     p.add_argument("--states", type=int, required=True, help="number of records to add")
     p.add_argument("--round", type=int, required=True, help="DAgger round number (1, 2, ...)")
-    p.add_argument("--shard-size", type=int, default=2000)
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--seed", type=int, default=0, help="data seed")
     p.set_defaults(func=run_dagger)
 
     p = sub.add_parser("train", help="train NN_A, NN_B, NN_C and save the weights", formatter_class=fmt,
@@ -64,11 +64,11 @@ def register(subparsers) -> None:
     p.add_argument("--data", required=True, help="data set directory")
     p.add_argument("--out", required=True, help="final weights file")
     p.add_argument("--states", type=int, required=True, help="records of the initial data set")
-    p.add_argument("--closed-loop-fraction", type=float, default=0.5)
-    p.add_argument("--dagger-rounds", type=int, default=2)
+    p.add_argument("--closed-loop-fraction", type=float, default=0.5, help="fraction of closed-loop records in the initial set")
+    p.add_argument("--dagger-rounds", type=int, default=2, help="DAgger rounds after the first training")
     p.add_argument("--dagger-states", type=int, default=50000, help="records added per DAgger round")
-    p.add_argument("--shard-size", type=int, default=2000)
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
+    p.add_argument("--workers", type=int, default=1, help="worker processes for labelling")
     _train_arguments(p)
     p.set_defaults(func=run_build)
 
@@ -76,10 +76,10 @@ def register(subparsers) -> None:
                        description="Drive car_0 with the explicit controller against the mixed level-k opponent on encounters "
                        "FIRST..FIRST+N-1 (the encounters of `roundabout reproduce`), ask the exact solver at every decision what "
                        "the adaptive controller would do with the same belief, and print the agreement rates and outcomes.")
-    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--episodes", type=int, default=100, help="number of encounters")
     p.add_argument("--model", default=None, help="weights file (default: the shipped weights)")
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--first-seed", type=int, default=0, help="seed of the first encounter")
     p.add_argument("--compare-exact", action="store_true", help="also run the exact adaptive controller on the same encounters")
     p.set_defaults(func=run_agreement)
     parser.set_defaults(func=lambda args: parser.print_help() or 2)
@@ -87,12 +87,13 @@ def register(subparsers) -> None:
 
 def _train_arguments(p) -> None:
     p.add_argument("--arch", choices=("paper", "mlp"), default="paper", help="paper: 2 conv + 6 FC layers; mlp: plain MLP")
-    p.add_argument("--epochs", type=int, default=30)
-    p.add_argument("--batch-size", type=int, default=512)
-    p.add_argument("--lr", type=float, default=2e-3)
-    p.add_argument("--weight-decay", type=float, default=1e-4)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, default=30, help="epochs per net (each keeps its best validation epoch)")
+    p.add_argument("--batch-size", type=int, default=512, help="minibatch size")
+    p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (AdamW, one-cycle schedule)")
+    p.add_argument("--weight-decay", type=float, default=1e-4, help="AdamW weight decay")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split, the initialisation and the batches")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--aux-weight", type=float, default=1.0, help="weight of the auxiliary advantage regression (0: labels only)")
 
 
 def _dataset(out, states, fraction, shard_size, workers, seed, command) -> dict:
@@ -131,7 +132,7 @@ def _dagger(data, model, states, round_, shard_size, workers, seed, command) -> 
 def _train(data, out, args) -> dict:
     from agents.explicit.train import train
 
-    return train(data, out, arch=args.arch, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, seed=args.seed, threads=args.threads)
+    return train(data, out, arch=args.arch, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, seed=args.seed, threads=args.threads, aux_weight=args.aux_weight)
 
 
 def run_dataset(args) -> int:
