@@ -84,5 +84,64 @@ def main() -> None:
             print(f"| {name} | {horizon} | {len(seconds)} | {1000 * np.median(seconds):.3f} | {1000 * np.percentile(seconds, 90):.3f} |", flush=True)
 
 
+# -------------------------------------------------------------------------------------------------
+# The explicit (distilled neural-network) controller, beside the exact adaptive one (agents/explicit)
+#
+# Same method as above, at the default config (n = 4, the config of the shipped weights): car_0's
+# recorded states, replayed one episode at a time through a fresh policy, act() timed with
+# time.perf_counter (the input checks, the feature vector, the belief update with NN_C where the
+# previous state was critical, NN_B and NN_A, batch 1). torch.set_num_threads(1); the nets run in
+# numpy. Also the forward pass of NN_A alone, numpy (the controller's path) and torch.
+# -------------------------------------------------------------------------------------------------
+def explicit_section() -> None:
+    import sys
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--max-states", type=int, default=400)
+    args, _ = parser.parse_known_args(sys.argv[1:])
+    try:
+        import torch
+
+        from agents.explicit import load_model
+        from agents.explicit.nets import EXTRA_SIZE, N_CLASSES, build_torch_net
+
+        model = load_model()
+    except Exception as error:  # noqa: BLE001 - no torch or no weights: say so and skip the section
+        print(f"explicit controller: skipped ({error})")
+        return
+    torch.set_num_threads(1)
+    config = roundabout_env.RoundaboutConfig()
+    states = recorded_states(config, args.episodes, args.max_states)
+    print()
+    print(f"explicit controller ({model.path}), n = 4, the same recorded states; torch threads {torch.get_num_threads()}")
+    print("| what | calls | median ms | p90 ms |")
+    print("|---|---:|---:|---:|")
+    for name in ("adaptive", "explicit"):
+        time_policy(name, config, [states[0][:3]])
+        seconds = time_policy(name, config, states)
+        print(f"| {name} act() | {len(seconds)} | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |", flush=True)
+    x = np.random.default_rng(0).normal(size=model.mean.shape).astype(np.float32)
+    entry = model.payload["nets"]["A"]
+    net = build_torch_net("A", entry["arch"], entry["hyper"])
+    net.load_state_dict(entry["state_dict"])
+    net.eval()
+    state, extra = torch.from_numpy(x)[None], torch.zeros((1, EXTRA_SIZE["A"]))
+    extra[0, 0] = 1.0
+    forward = {"NN_A forward, numpy": lambda: model.action(x, 1)}
+    with torch.inference_mode():
+        forward["NN_A forward, torch inference_mode"] = lambda: net(state, extra)[0, : N_CLASSES["A"]].argmax()
+        for name, call in forward.items():
+            for _ in range(200):
+                call()
+            seconds = []
+            for _ in range(5000):
+                start = time.perf_counter()
+                call()
+                seconds.append(time.perf_counter() - start)
+            print(f"| {name} | 5000 | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |")
+
+
 if __name__ == "__main__":
     main()
+    explicit_section()

@@ -199,6 +199,12 @@ def test_corrupt_or_mismatched_weights_raise_a_clear_error(small, tmp_path):
     torch.save(payload, stale)
     with pytest.raises(ExplicitModelError, match="feature version"):
         load_model(stale)
+    payload["feature_version"] = torch.load(weights, weights_only=True)["feature_version"]
+    payload["road_fingerprint"] = "0" * 16
+    moved = tmp_path / "moved_road.pt"
+    torch.save(payload, moved)
+    with pytest.warns(UserWarning, match="road geometry"):
+        make_policy("explicit", path=moved).reset("car_0", RoundaboutConfig())
     with pytest.raises(ExplicitModelError, match="no explicit-controller weights"):
         load_model(tmp_path / "missing.pt")
     policy = make_policy("explicit", path=weights)

@@ -68,13 +68,26 @@ class ExplicitModel:
             for name in NETS
         }
         self._a, self._b, self._c = self.nets["A"], self.nets["B"], self.nets["C"]
+        self._road_checked = False
 
     def check_config(self, config: RoundaboutConfig) -> None:
+        """ExplicitModelError for another config; a warning (once per file) when the road and
+        route code now gives another geometry than the one the labels were computed on."""
         if config.config_hash() != self.config_hash:
             raise ExplicitModelError(
                 f"explicit controller weights {self.path} were trained for config {self.config_hash}, but the env's config is "
                 f"{config.config_hash()}; train weights for this config (roundabout distill dataset / train) and pass path=..."
             )
+        trained_on = self.payload.get("road_fingerprint")
+        if not self._road_checked and trained_on is not None:
+            self._road_checked = True
+            now = _road_fingerprint(config)
+            if now != trained_on:
+                warnings.warn(
+                    f"{self.path} was trained on road geometry {trained_on}, the installed road/route code gives {now} "
+                    "for the same config; the labels may have changed: retrain (roundabout distill build)",
+                    stacklevel=3,
+                )
 
     def normalise(self, features: np.ndarray) -> np.ndarray:
         x = features.astype(np.float32)
@@ -98,6 +111,14 @@ class ExplicitModel:
 
     def summary(self) -> dict:
         return {name: {k: v for k, v in self.payload["nets"][name].items() if k != "state_dict"} for name in NETS}
+
+
+@lru_cache(maxsize=4)
+def _road_fingerprint(config: RoundaboutConfig) -> str:
+    from ..level_k import shared_model
+    from .dataset import road_fingerprint
+
+    return road_fingerprint(shared_model(config))
 
 
 def _validate(payload, path: str) -> None:
