@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import re
 from typing import Callable
 
@@ -53,7 +54,9 @@ def make_policy(name: str, **kwargs):
         return LevelKPolicy(int(match.group(1)))
     if name not in _FACTORIES:
         raise ValueError(f"unknown policy {name!r}; known policies: {policy_names()} (and 'levelK' for any K >= 0)")
+    factory = _FACTORIES[name]
     try:
-        return _FACTORIES[name](**kwargs)
+        inspect.signature(factory).bind(**kwargs)
     except TypeError as error:
         raise TypeError(f"policy {name!r} does not take {sorted(kwargs)}: {error}") from None
+    return factory(**kwargs)

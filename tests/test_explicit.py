@@ -241,3 +241,21 @@ def test_shipped_weights_drive_a_full_episode(name):
 def test_importing_agents_does_not_import_torch():
     code = "import sys, agents; agents.make_policy('adaptive'); assert 'torch' not in sys.modules, 'torch imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_dataset_on_ray_equals_the_local_one(small, tmp_path):
+    """`roundabout distill dataset --backend ray` labels the same states with the same labels."""
+    ray = pytest.importorskip("ray")
+    import logging
+
+    data, _ = small
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
+    try:
+        on_ray = tmp_path / "on_ray"
+        assert cli(["distill", "dataset", "--states", "240", "--out", str(on_ray), "--shard-size", "80", "--seed", "3", "--backend", "ray", "--workers", "2"]) == 0
+    finally:
+        ray.shutdown()
+    local, remote = load_dataset(data), load_dataset(on_ray)
+    assert sorted(local) == sorted(remote)
+    for key in local:
+        np.testing.assert_array_equal(local[key], remote[key])

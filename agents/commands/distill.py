@@ -33,6 +33,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="data set directory")
     p.add_argument("--closed-loop-fraction", type=float, default=0.5, help="fraction of records from closed-loop encounters")
     p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
+    _backend_arguments(p)
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--seed", type=int, default=0, help="data seed")
     p.set_defaults(func=run_dataset)
@@ -45,6 +46,7 @@ def register(subparsers) -> None:
     p.add_argument("--states", type=int, required=True, help="number of records to add")
     p.add_argument("--round", type=int, required=True, help="DAgger round number (1, 2, ...)")
     p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
+    _backend_arguments(p)
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--seed", type=int, default=0, help="data seed")
     p.set_defaults(func=run_dagger)
@@ -68,6 +70,7 @@ def register(subparsers) -> None:
     p.add_argument("--dagger-rounds", type=int, default=2, help="DAgger rounds after the first training")
     p.add_argument("--dagger-states", type=int, default=50000, help="records added per DAgger round")
     p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
+    _backend_arguments(p)
     p.add_argument("--workers", type=int, default=1, help="worker processes for labelling")
     _train_arguments(p)
     p.set_defaults(func=run_build)
@@ -85,6 +88,16 @@ def register(subparsers) -> None:
     parser.set_defaults(func=lambda args: parser.print_help() or 2)
 
 
+def _backend_arguments(p) -> None:
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="where labelling runs: local processes or Ray")
+    p.add_argument("--address", default=None, help="with --backend ray: the cluster to join (default: start a local Ray)")
+
+
+def _pool(args) -> dict:
+    """The worker settings of a labelling command, as keyword arguments of run_jobs."""
+    return {"workers": args.workers, "backend": args.backend, "address": args.address}
+
+
 def _train_arguments(p) -> None:
     p.add_argument("--arch", choices=("paper", "mlp"), default="paper", help="paper: 2 conv + 6 FC layers; mlp: plain MLP")
     p.add_argument("--epochs", type=int, default=30, help="epochs per net (each keeps its best validation epoch)")
@@ -96,7 +109,7 @@ def _train_arguments(p) -> None:
     p.add_argument("--aux-weight", type=float, default=1.0, help="weight of the auxiliary advantage regression (0: labels only)")
 
 
-def _dataset(out, states, fraction, shard_size, workers, seed, command) -> dict:
+def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
     from agents.explicit.dataset import plan_jobs, run_jobs, write_meta
     from roundabout_env import RoundaboutConfig
 
@@ -108,12 +121,12 @@ def _dataset(out, states, fraction, shard_size, workers, seed, command) -> dict:
     jobs = plan_jobs(out, "random", states - closed, shard_size, seed) + plan_jobs(out, "closed", closed, shard_size, seed)
     write_meta(out, RoundaboutConfig(), {"command": command, "states": states, "closed_loop_fraction": fraction, "shard_size": shard_size, "seed": seed, "time": time.strftime("%Y-%m-%d %H:%M:%S")})
     start = time.perf_counter()
-    summary = run_jobs(jobs, workers=workers, description="labelling shards")
+    summary = run_jobs(jobs, description="labelling shards", **pool)
     print(f"{out}: {summary['shards']} shards ({states - closed} random, {closed} closed-loop records); made {summary['made']}, kept {summary['skipped']} finished; {time.perf_counter() - start:.0f} s")
     return summary
 
 
-def _dagger(data, model, states, round_, shard_size, workers, seed, command) -> dict:
+def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dict:
     from agents.explicit import load_model
     from agents.explicit.dataset import plan_jobs, run_jobs, write_meta
     from roundabout_env import RoundaboutConfig
@@ -124,7 +137,7 @@ def _dagger(data, model, states, round_, shard_size, workers, seed, command) -> 
     jobs = plan_jobs(data, "dagger", states, shard_size, seed, round_, model_path=model)
     write_meta(data, RoundaboutConfig(), {"command": command, "dagger_round": round_, "model": str(model), "model_sha256": jobs[0].model_sha256 if jobs else None, "states": states, "seed": seed, "time": time.strftime("%Y-%m-%d %H:%M:%S")})
     start = time.perf_counter()
-    summary = run_jobs(jobs, workers=workers, description=f"DAgger round {round_}")
+    summary = run_jobs(jobs, description=f"DAgger round {round_}", **pool)
     print(f"{data}: DAgger round {round_}: {summary['shards']} shards; made {summary['made']}, kept {summary['skipped']}; {time.perf_counter() - start:.0f} s")
     return summary
 
@@ -136,12 +149,12 @@ def _train(data, out, args) -> dict:
 
 
 def run_dataset(args) -> int:
-    _dataset(args.out, args.states, args.closed_loop_fraction, args.shard_size, args.workers, args.seed, "dataset")
+    _dataset(args.out, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "dataset")
     return 0
 
 
 def run_dagger(args) -> int:
-    _dagger(args.data, args.model, args.states, args.round, args.shard_size, args.workers, args.seed, "dagger")
+    _dagger(args.data, args.model, args.states, args.round, args.shard_size, _pool(args), args.seed, "dagger")
     return 0
 
 
@@ -152,12 +165,12 @@ def run_train(args) -> int:
 
 def run_build(args) -> int:
     out = Path(args.out)
-    _dataset(args.data, args.states, args.closed_loop_fraction, args.shard_size, args.workers, args.seed, "build")
+    _dataset(args.data, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "build")
     current = out if args.dagger_rounds == 0 else out.with_name(f"{out.stem}.round0{out.suffix}")
     print(f"training on the initial data set -> {current}")
     _train(args.data, current, args)
     for round_ in range(1, args.dagger_rounds + 1):
-        _dagger(args.data, current, args.dagger_states, round_, args.shard_size, args.workers, args.seed, "build")
+        _dagger(args.data, current, args.dagger_states, round_, args.shard_size, _pool(args), args.seed, "build")
         current = out if round_ == args.dagger_rounds else out.with_name(f"{out.stem}.round{round_}{out.suffix}")
         print(f"training on the data set with {round_} DAgger round(s) -> {current}")
         _train(args.data, current, args)

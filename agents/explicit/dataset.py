@@ -225,15 +225,17 @@ def read_meta(directory) -> dict:
     return meta
 
 
-def run_jobs(jobs: list[ShardJob], workers: int = 1, description: str = "shards") -> dict:
-    """Make the shards not yet finished, on ``workers`` processes, with a progress bar."""
+def run_jobs(jobs: list[ShardJob], workers: int = 1, description: str = "shards", backend: str = "local", address: str | None = None) -> dict:
+    """Make the shards not yet finished, on ``workers`` processes (``backend="ray"``: Ray tasks,
+    on the cluster at ``address`` or a local Ray), with a progress bar."""
     from ..parallel import imap_ordered
 
     config = RoundaboutConfig()
     todo = [job for job in jobs if not _finished(job, config)]
     skipped = len(jobs) - len(todo)
     made, seconds = 0, 0.0
-    for summary in imap_ordered(make_shard, todo, workers=min(workers, max(1, len(todo))), description=description):
+    count = min(workers, max(1, len(todo)))
+    for summary in imap_ordered(make_shard, todo, workers=count, backend=backend, address=address, description=description):
         made += summary["records"]
         seconds += summary["seconds"]
     return {"shards": len(jobs), "skipped": skipped, "made": len(todo), "records_made": made, "label_seconds": seconds}

@@ -34,7 +34,7 @@ def _import_torch():
     try:
         import torch
     except ImportError:  # pragma: no cover - torch is installed wherever the tests run
-        raise ImportError("the explicit controller reads its weights with torch; pip install 'roundabout-env[rl]' (or torch)") from None
+        raise ImportError("the explicit controller reads its weights with torch; pip install torch==2.13.0 (the CPU build), or the 'explicit' extra") from None
     return torch
 
 
