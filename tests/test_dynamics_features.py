@@ -9,7 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import roundabout_env
 from roundabout_env import Action, RoundaboutConfig, RoundaboutModel
 from roundabout_env import geometry as G
 from roundabout_env.dynamics import step_pose, step_poses, wrap_angle
