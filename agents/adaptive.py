@@ -89,11 +89,16 @@ class AdaptivePolicy:
 
     def act(self, observation, info) -> int:
         if self._model is None:
-            raise RuntimeError("adaptive: act() before reset(); call policy.reset(agent, config)")
+            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
         check_observation(observation, self.name)
         check_info(info, self.name)
         p2 = self._update_belief(info) if self.beliefs else self.prior
         self.beliefs.append(p2)
+        return self._decide(observation, info, p2)
+
+    def _decide(self, observation, info: dict, p2: float) -> int:
+        """The action at belief p2; records whether the state is critical and keeps in
+        ``_pending`` what the next belief update needs. Subclasses decide differently."""
         game = GameSnapshot(self._model, info)
         ego, opponent = self._car, 1 - self._car
         if not game.other_present(ego):

@@ -21,8 +21,6 @@ import numpy as np
 from roundabout_env import AGENTS, RoundaboutConfig
 
 from ..adaptive import AdaptivePolicy
-from ..level_k import check_info
-from ..policy import check_observation
 from .features import STATE_SIZE, FeatureBuilder
 from .model_file import load_model
 
@@ -58,13 +56,8 @@ class ExplicitPolicy(AdaptivePolicy):
             return None
         return self.nets.eta(self._pending, int(applied))
 
-    def act(self, observation, info) -> int:
-        if self._model is None:
-            raise RuntimeError("explicit: act() before reset(); call policy.reset(agent, config)")
-        check_observation(observation, self.name)
-        check_info(info, self.name)
-        p2 = self._update_belief(info) if self.beliefs else self.prior
-        self.beliefs.append(p2)
+    def _decide(self, observation, info: dict, p2: float) -> int:
+        """NN_B: is the state critical; NN_A: the action for η = 2 if p2 >= 0.5 else 1."""
         x = self.nets.normalise(self._builder.from_info(info, self._car, self._buffer))
         if not info["active"][1 - self._car]:
             self.critical.append(False)
