@@ -26,6 +26,7 @@ _FACTORIES: dict[str, Callable[..., object]] = {
     "level-k": lambda k=1: LevelKPolicy(k),
     "mixed": MixedLevelKPolicy,
     "adaptive": AdaptivePolicy,
+    "keyboard": lambda **kwargs: __import__("agents.keyboard", fromlist=["KeyboardPolicy"]).KeyboardPolicy(**kwargs),
     "sb3": lambda **kwargs: _rl().SB3Policy(**kwargs),
     "ppo": lambda **kwargs: _rl().shipped_policy("ppo", **kwargs),
     "dqn": lambda **kwargs: _rl().shipped_policy("dqn", **kwargs),
