@@ -112,7 +112,7 @@ def test_objective_must_lie_beyond_the_exit_turn():
     cfg = RoundaboutConfig()
     rho, ring_centre = cfg.turn_path_radius, cfg.island_radius + cfg.ring_width / 2
     arc_end = math.sqrt((ring_centre + rho) ** 2 - (cfg.lane_width / 2 + rho) ** 2) - cfg.outer_radius
-    assert 1.0 < arc_end < cfg.exit_reference_distance
+    assert cfg.exit_reference_distance > arc_end > 1.0  # the default objective lies beyond the arc
     with pytest.raises(ValueError, match=re.escape(f"RoundaboutConfig.exit_reference_distance = {arc_end - 0.1!r}") + ".*" + re.escape(f"allowed ({arc_end},")):
         RoundaboutConfig(exit_reference_distance=arc_end - 0.1)
     assert RoundaboutConfig(exit_reference_distance=arc_end + 0.1).exit_reference_distance == arc_end + 0.1

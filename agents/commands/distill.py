@@ -32,10 +32,7 @@ def register(subparsers) -> None:
     p.add_argument("--states", type=int, required=True, help="number of labelled records (states seen by one car)")
     p.add_argument("--out", required=True, help="data set directory")
     p.add_argument("--closed-loop-fraction", type=float, default=0.5, help="fraction of records from closed-loop encounters")
-    p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
-    _backend_arguments(p)
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
-    p.add_argument("--seed", type=int, default=0, help="data seed")
+    _labelling_arguments(p)
     p.set_defaults(func=run_dataset)
 
     p = sub.add_parser("dagger", help="one DAgger round: roll out a trained controller, label what it visits", formatter_class=fmt,
@@ -45,10 +42,7 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, help="weights file that drives")
     p.add_argument("--states", type=int, required=True, help="number of records to add")
     p.add_argument("--round", type=int, required=True, help="DAgger round number (1, 2, ...)")
-    p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
-    _backend_arguments(p)
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
-    p.add_argument("--seed", type=int, default=0, help="data seed")
+    _labelling_arguments(p)
     p.set_defaults(func=run_dagger)
 
     p = sub.add_parser("train", help="train NN_A, NN_B, NN_C and save the weights", formatter_class=fmt,
@@ -86,6 +80,14 @@ def register(subparsers) -> None:
     p.add_argument("--compare-exact", action="store_true", help="also run the exact adaptive controller on the same encounters")
     p.set_defaults(func=run_agreement)
     parser.set_defaults(func=lambda args: parser.print_help() or 2)
+
+
+def _labelling_arguments(p) -> None:
+    """Flags of the commands that label shards: shard size, where the work runs, the data seed."""
+    p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
+    _backend_arguments(p)
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--seed", type=int, default=0, help="data seed")
 
 
 def _backend_arguments(p) -> None:

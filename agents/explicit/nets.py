@@ -56,17 +56,21 @@ def build_torch_net(net: str, arch: str = "paper", hyper: dict | None = None, au
     hyper = dict(DEFAULT_HYPER[arch], **(hyper or {}))
     extra, classes = EXTRA_SIZE[net], N_CLASSES[net] + (AUX_SIZE[net] if aux else 0)
 
+    def fully_connected(width: int):
+        """The hidden ReLU layers of ``hyper["hidden"]`` from ``width`` inputs, then the output layer."""
+        layers = []
+        for size in hyper["hidden"]:
+            layers += [nn.Linear(width, size), nn.ReLU()]
+            width = size
+        layers.append(nn.Linear(width, classes))
+        return nn.Sequential(*layers)
+
     class PaperNet(nn.Module):
         def __init__(self):
             super().__init__()
             c1, c2 = hyper["conv"]
             self.conv = nn.Sequential(nn.Conv1d(TOKEN_SIZE, c1, 1), nn.ReLU(), nn.Conv1d(c1, c2, 1), nn.ReLU())
-            layers, width = [], c2 * N_TOKENS + extra
-            for size in hyper["hidden"]:
-                layers += [nn.Linear(width, size), nn.ReLU()]
-                width = size
-            layers.append(nn.Linear(width, classes))
-            self.fc = nn.Sequential(*layers)
+            self.fc = fully_connected(c2 * N_TOKENS + extra)
 
         def forward(self, state, extra_input):
             tokens = state.view(-1, N_TOKENS, TOKEN_SIZE).transpose(1, 2)  # (B, TOKEN_SIZE, cars)
@@ -78,12 +82,7 @@ def build_torch_net(net: str, arch: str = "paper", hyper: dict | None = None, au
     class MLPNet(nn.Module):
         def __init__(self):
             super().__init__()
-            layers, width = [], STATE_SIZE + extra
-            for size in hyper["hidden"]:
-                layers += [nn.Linear(width, size), nn.ReLU()]
-                width = size
-            layers.append(nn.Linear(width, classes))
-            self.fc = nn.Sequential(*layers)
+            self.fc = fully_connected(STATE_SIZE + extra)
 
         def forward(self, state, extra_input):
             if extra_input is not None and extra_input.shape[1]:
