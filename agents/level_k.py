@@ -22,7 +22,9 @@ import numpy as np
 from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
 
 from .policy import check_observation
+from .branch_and_bound import NodeCache, path_poses, search
 from .tree_search import best_response, expand_tree, layer_offsets, leaf_sequence, sequence_trajectory
+from .tree_search import first_action_values as exhaustive_first_action_values
 
 
 @lru_cache(maxsize=8)
@@ -44,16 +46,20 @@ def check_info(info, policy_name: str) -> None:
 
 
 class GameSnapshot:
-    """The two-car game at one traffic state, with memoised trees and level-k sequences.
+    """The two-car game at one traffic state, with memoised searches and level-k sequences.
 
     Args:
         model: the shared RoundaboutModel.
         info: a car's info dict from the env (``state``, ``active``, ``objective``).
+        exhaustive: search every node (:mod:`agents.tree_search`, the reference) instead of the
+            exact branch and bound (:mod:`agents.branch_and_bound`, the default). Both give the
+            same leaves and bit-identical values.
     """
 
-    def __init__(self, model: RoundaboutModel, info: dict):
+    def __init__(self, model: RoundaboutModel, info: dict, exhaustive: bool = False):
         cfg = model.config
         self.model = model
+        self.exhaustive = exhaustive
         self.horizon = cfg.horizon
         self.n_actions = cfg.n_actions
         self.offsets = layer_offsets(self.n_actions, self.horizon)
@@ -61,20 +67,29 @@ class GameSnapshot:
         self.active = np.asarray(info["active"], dtype=bool)
         self._objective = info["objective"]
         self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._levels: dict[tuple[int, int], tuple[int, ...]] = {}
+        self._caches: dict[int, NodeCache] = {}
         self._leaves: dict[tuple[int, int], int] = {}
 
+    def _car_problem(self, car: int) -> tuple:
+        """(pose, route, route_index, exit_arm) of car at this state."""
+        objective = self._objective[AGENTS[car]]
+        route = self.model.route(objective["entry_arm"], objective["exit_arm"])
+        return self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"])
+
     def tree(self, car: int) -> tuple[np.ndarray, np.ndarray]:
-        """(poses (N, 4), own rewards (N,)) of car's search tree, expanded once."""
+        """(poses (N, 4), own rewards (N,)) of car's whole search tree, expanded once (exhaustive)."""
         if car not in self._trees:
-            cfg = self.model.config
-            objective = self._objective[AGENTS[car]]
-            route = self.model.route(objective["entry_arm"], objective["exit_arm"])
+            cfg, model = self.model.config, self.model
             self._trees[car] = expand_tree(
-                self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"]),
-                self.model.controls, cfg.dt, cfg.v_max, self.horizon, self.model.table, self.model.zones, self.model.weights,
+                *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones, model.weights,
             )
         return self._trees[car]
+
+    def node_cache(self, car: int) -> NodeCache:
+        """Car's lazily filled search tree, shared by every branch-and-bound search of this state."""
+        if car not in self._caches:
+            self._caches[car] = NodeCache(self.n_actions, self.horizon)
+        return self._caches[car]
 
     def stationary_trajectory(self, car: int) -> np.ndarray:
         """Car held still over the horizon: its current pose repeated, (n, 4)."""
@@ -82,15 +97,47 @@ class GameSnapshot:
 
     def trajectory(self, car: int, leaf: int) -> np.ndarray:
         """Poses (n, 4) of car following the sequence of a leaf of its tree."""
-        return sequence_trajectory(self.tree(car)[0], self.offsets, leaf, self.n_actions, self.horizon)
+        if self.exhaustive:
+            return sequence_trajectory(self.tree(car)[0], self.offsets, leaf, self.n_actions, self.horizon)
+        cfg, model, cache = self.model.config, self.model, self.node_cache(car)
+        return path_poses(
+            leaf, *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones,
+            model.weights, cache.poses, cache.route_index, cache.own, cache.done,
+        )
+
+    def first_action_values(self, car: int, other_trajectory: np.ndarray | None) -> np.ndarray:
+        """The best cumulative reward of each first action of car's sequences, float64 (A,)."""
+        if self.exhaustive:
+            poses, own = self.tree(car)
+            present, trajectory = self._other(other_trajectory)
+            cfg = self.model.config
+            return exhaustive_first_action_values(
+                poses, own, self.n_actions, self.horizon, trajectory, present, self.model.zones, self.model.weights, cfg.discount
+            )
+        return self._search(car, other_trajectory, per_first_action=True)[1]
 
     def best_response(self, car: int, other_trajectory: np.ndarray | None) -> tuple[int, float]:
         """(leaf, value) of car's best sequence against the other car's trajectory (None: no other car)."""
-        poses, own = self.tree(car)
+        if self.exhaustive:
+            poses, own = self.tree(car)
+            present, trajectory = self._other(other_trajectory)
+            cfg = self.model.config
+            return best_response(poses, own, self.n_actions, self.horizon, trajectory, present, self.model.zones, self.model.weights, cfg.discount)
+        leaves, values = self._search(car, other_trajectory, per_first_action=False)
+        return int(leaves[0]), float(values[0])
+
+    def _other(self, other_trajectory: np.ndarray | None) -> tuple[bool, np.ndarray]:
         present = other_trajectory is not None
-        trajectory = other_trajectory if present else np.zeros((self.horizon, 4))
-        cfg = self.model.config
-        return best_response(poses, own, self.n_actions, self.horizon, trajectory, present, self.model.zones, self.model.weights, cfg.discount)
+        return present, (other_trajectory if present else np.zeros((self.horizon, 4)))
+
+    def _search(self, car: int, other_trajectory: np.ndarray | None, per_first_action: bool) -> tuple[np.ndarray, np.ndarray]:
+        present, trajectory = self._other(other_trajectory)
+        cfg, model, cache = self.model.config, self.model, self.node_cache(car)
+        return search(
+            *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones,
+            model.weights, cfg.discount, trajectory, present, per_first_action,
+            cache.poses, cache.route_index, cache.own, cache.done,
+        )
 
     def other_present(self, car: int) -> bool:
         return bool(self.active[1 - car])

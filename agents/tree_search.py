@@ -129,6 +129,23 @@ def best_response(poses, own, n_actions, horizon, other_trajectory, other_presen
     return best, best_value
 
 
+@njit(cache=True)
+def first_action_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+    """The best cumulative reward below each first action, (n_actions,), from
+    :func:`path_values`, so that its argmax (first on ties) is :func:`best_response`'s first action."""
+    path_value = path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount)
+    width = n_actions**horizon
+    leaf_start = path_value.shape[0] - width
+    per_first = width // n_actions
+    values = np.empty(n_actions)
+    for first in range(n_actions):
+        best = path_value[leaf_start + first * per_first]
+        for leaf in range(first * per_first + 1, (first + 1) * per_first):
+            best = max(best, path_value[leaf_start + leaf])
+        values[first] = best
+    return values
+
+
 def leaf_sequence(leaf: int, n_actions: int, horizon: int) -> tuple[int, ...]:
     """The action sequence (first action first) of a leaf index."""
     digits = []

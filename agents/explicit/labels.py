@@ -36,7 +36,6 @@ from roundabout_env.features import car_features
 from roundabout_env.routes import advance_route
 
 from ..level_k import GameSnapshot
-from ..tree_search import path_values
 
 #: The record arrays and their dtypes (first axis: records).
 RECORD_FIELDS = {
@@ -71,31 +70,9 @@ def info_state(info: dict) -> tuple:
     return np.array(info["state"], dtype=np.float64), np.array(arms), np.array(index), np.array(info["active"], dtype=bool)
 
 
-@njit(cache=True)
-def first_action_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
-    """The best cumulative reward below each first action, (n_actions,), from the tree search's
-    own :func:`agents.tree_search.path_values`, so that its argmax (first on ties) is
-    :func:`agents.tree_search.best_response`'s first action."""
-    path_value = path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount)
-    width = n_actions**horizon
-    leaf_start = path_value.shape[0] - width
-    per_first = width // n_actions
-    values = np.empty(n_actions)
-    for first in range(n_actions):
-        best = path_value[leaf_start + first * per_first]
-        for leaf in range(first * per_first + 1, (first + 1) * per_first):
-            best = max(best, path_value[leaf_start + leaf])
-        values[first] = best
-    return values
-
-
 def action_values(game: GameSnapshot, car: int, other_trajectory) -> np.ndarray:
     """Best value per first action of ``car`` against ``other_trajectory`` (None: alone)."""
-    poses, own = game.tree(car)
-    present = other_trajectory is not None
-    trajectory = other_trajectory if present else np.zeros((game.horizon, 4))
-    cfg = game.model.config
-    return first_action_values(poses, own, game.n_actions, game.horizon, trajectory, present, game.model.zones, game.model.weights, cfg.discount)
+    return game.first_action_values(car, other_trajectory)
 
 
 def label_snapshot(game: GameSnapshot, ego: int) -> tuple[int, int, int, int]:
