@@ -21,9 +21,15 @@ import numpy as np
 
 from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
 
-from .policy import check_observation
 from .branch_and_bound import NodeCache, path_poses, search
-from .tree_search import best_response, expand_tree, layer_offsets, leaf_sequence, sequence_trajectory
+from .policy import check_observation
+from .tree_search import (
+    best_response,
+    expand_tree,
+    layer_offsets,
+    leaf_sequence,
+    sequence_trajectory,
+)
 from .tree_search import first_action_values as exhaustive_first_action_values
 
 

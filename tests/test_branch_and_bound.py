@@ -9,7 +9,12 @@ import pytest
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.branch_and_bound import NodeCache, disc_l1_distance, distance_to_go_bound, search
+from agents.branch_and_bound import (
+    NodeCache,
+    disc_l1_distance,
+    distance_to_go_bound,
+    search,
+)
 from agents.level_k import GameSnapshot, shared_model
 from agents.tree_search import best_response, expand_tree, first_action_values
 from roundabout_env.routes import advance_route, distance_to_go
