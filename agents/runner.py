@@ -9,6 +9,7 @@ from typing import Callable
 import numpy as np
 
 from roundabout_env import AGENTS, Action, RoundaboutParallelEnv
+from roundabout_env.seeds import encounter_seeds
 
 
 @dataclass
@@ -57,13 +58,6 @@ class EpisodeResult:
         return any(any(flags) for flags in self.critical.values())
 
 
-def policy_seeds(seed: int | None, count: int) -> list[int | None]:
-    """Independent seeds for each car's policy, derived from the episode seed."""
-    if seed is None:
-        return [None] * count
-    return [int(s) for s in np.random.SeedSequence(seed).generate_state(count)]
-
-
 def _label(policy, action: int | None) -> str:
     text = getattr(policy, "name", type(policy).__name__)
     if action is not None:
@@ -86,7 +80,9 @@ def run_episode(
     Args:
         env: a ``roundabout_env.parallel_env`` (render_mode="rgb_array" when ``record``).
         policies: agent -> policy object (``reset(agent, config, seed)``, ``act(obs, info)``).
-        seed: the reset seed; each policy is reset with a seed derived from it.
+        seed: the encounter seed: the env's reset seed, and each policy is reset with the seed
+            :func:`roundabout_env.seeds.encounter_seeds` derives from it (the Gymnasium view
+            plays the same encounter for the same seed).
         scenario: None (a random encounter), a scenario name, or a dict of reset options.
         record: keep a rendered frame of every step in ``frames``.
         on_step: called after the reset and after every step with a function that builds the
@@ -101,7 +97,7 @@ def run_episode(
         raise ValueError(f"record=True needs an env made with render_mode='rgb_array', got {env.render_mode!r}")
     options = {"scenario": scenario} if isinstance(scenario, str) else scenario
     observations, infos = env.reset(seed=seed, options=options)
-    for agent, policy_seed in zip(AGENTS, policy_seeds(seed, len(AGENTS))):
+    for agent, policy_seed in zip(AGENTS, encounter_seeds(seed).policies):
         policies[agent].reset(agent, env.config, seed=policy_seed)
     log = _EpisodeLog(env, policies, seed)
     if record:

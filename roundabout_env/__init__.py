@@ -14,6 +14,7 @@ from .features import FEATURE_NAMES
 from .geometry import RoadGeometry
 from .model import RoundaboutModel
 from .scenarios import SCENARIOS
+from .seeds import EncounterSeeds, encounter_seeds
 
 __version__ = "0.1.0"
 
@@ -27,6 +28,7 @@ __all__ = [
     "Action",
     "CAR_RESULTS",
     "ENV_ID",
+    "EncounterSeeds",
     "FEATURE_NAMES",
     "OUTCOMES",
     "RoadGeometry",
@@ -34,6 +36,7 @@ __all__ = [
     "RoundaboutModel",
     "RoundaboutParallelEnv",
     "SCENARIOS",
+    "encounter_seeds",
     "env",
     "parallel_env",
     "raw_env",

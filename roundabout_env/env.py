@@ -18,6 +18,7 @@ from .model import RoundaboutModel
 from .observations import build_observation, observation_space
 from .routes import advance_route
 from .scenarios import scenario_from_options
+from .seeds import encounter_seeds
 
 AGENTS = ("car_0", "car_1")
 OUTCOMES = ("success", "collision", "off_road", "marking", "deadlock", "timeout")
@@ -59,6 +60,9 @@ class RoundaboutParallelEnv(ParallelEnv):
     ``reset(seed=..., options=...)``: a seeded random encounter (both cars on entry lanes of
     different arms), a named scenario ``options={"scenario": "fig3"}``, or cars placed by hand
     ``options={"initial_state": [[x, y, θ, v], [x, y, θ, v]], "routes": [(entry, exit), ...]}``.
+    What a seed fixes (here the scenario, in ``agents.run_episode`` also the policies' seeds) is
+    :func:`roundabout_env.seeds.encounter_seeds`; ``reset()`` without a seed continues the
+    generator of the last seeded reset.
 
     ## Episode End
     A car terminates when its c-zone overlaps the other's (both cars, "collision"), when its
@@ -123,7 +127,7 @@ class RoundaboutParallelEnv(ParallelEnv):
     # -- reset ----------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None or not self._has_reset:
-            rng, rng_seed = seeding.np_random(seed)
+            rng, rng_seed = seeding.np_random(encounter_seeds(seed).scenario)
         else:
             rng, rng_seed = self._np_random, self._np_random_seed
         scenario = scenario_from_options(self.config, options, rng)  # raises before any change

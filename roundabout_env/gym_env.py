@@ -6,6 +6,7 @@ import gymnasium as gym
 
 from .config import RoundaboutConfig
 from .env import AGENTS, RoundaboutParallelEnv, validate_action
+from .seeds import encounter_seeds
 
 EGO, OPPONENT = AGENTS
 
@@ -33,7 +34,8 @@ class RoundaboutGymEnv(gym.Env):
     "adaptive", or any object with ``reset(agent, config, seed=None)`` and
     ``act(observation, info) -> int``) drives car_1. The default "mixed" opponent is the
     paper's test opponent: a level-k driver whose type (level-1 or level-2, probability 1/2) is
-    drawn from the reset seed.
+    drawn from the reset seed. ``reset(seed=s)`` is encounter ``s`` of ``agents.run_episode``,
+    ``roundabout reproduce`` and ``roundabout tournament`` (same scenario, same opponent seed).
 
     Action, observation and reward are car_0's in :class:`RoundaboutParallelEnv` (``Discrete(6)``,
     a float32 Box of 25, R = wᵀΦ). The episode ends when car_0's does: ``terminated`` when it
@@ -56,22 +58,29 @@ class RoundaboutGymEnv(gym.Env):
         self._done = True
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start encounter ``seed``, the same one ``agents.run_episode`` plays for that seed with
+        ``car_1 = opponent`` (the rule: :func:`roundabout_env.seeds.encounter_seeds`).
+
+        Without a seed, the encounter seed is drawn from ``np_random``, so that unseeded resets
+        after ``reset(seed=s)`` play new encounters, the same ones every time after ``s``. The
+        reset info holds it as ``"encounter_seed"`` (int), to replay the encounter by its seed.
+        """
         # A rejected reset (bad options) must leave the generator as it was.
         saved = (self._np_random, self._np_random_seed)
         saved_state = None if self._np_random is None else self._np_random.bit_generator.state
         super().reset(seed=seed)
-        scenario_seed, opponent_seed = (int(s) for s in self.np_random.integers(0, 2**31 - 1, size=2))
+        encounter = seed if seed is not None else int(self.np_random.integers(2**31))
         try:
-            observations, infos = self.parallel.reset(seed=scenario_seed, options=options)
+            observations, infos = self.parallel.reset(seed=encounter, options=options)
         except Exception:
             self._np_random, self._np_random_seed = saved
             if saved_state is not None:
                 self._np_random.bit_generator.state = saved_state
             raise
-        self.opponent.reset(OPPONENT, self.config, seed=opponent_seed)
+        self.opponent.reset(OPPONENT, self.config, seed=encounter_seeds(encounter).policies[AGENTS.index(OPPONENT)])
         self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
         self._done = False
-        return observations[EGO], infos[EGO]
+        return observations[EGO], {**infos[EGO], "encounter_seed": encounter}
 
     def _opponent_action(self) -> dict:
         if OPPONENT not in self.parallel.agents:

@@ -168,7 +168,7 @@ def run_gym_episode(seed: int, action_seed: int) -> list:
     return record
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [2, 4])
 def test_two_whole_gym_episodes_with_one_seed_are_identical(seed, assert_same):
     first = run_gym_episode(seed, action_seed=seed)
     second = run_gym_episode(seed, action_seed=seed)

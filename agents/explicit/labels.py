@@ -34,6 +34,7 @@ from numba import njit
 from roundabout_env import AGENTS, RoundaboutModel
 from roundabout_env.features import car_features
 from roundabout_env.routes import advance_route
+from roundabout_env.seeds import encounter_seeds
 
 from ..level_k import GameSnapshot
 from ..tree_search import path_values
@@ -263,10 +264,8 @@ CLOSED_LOOP_PAIRINGS = ((("adaptive", "mixed"), 0.7), (("mixed", "mixed"), 0.3))
 def visit_states(env, policies: dict, seed: int):
     """Play one encounter; yield (poses, arms, route_index, active, egos) at every step, egos
     being the cars that decide there."""
-    from ..runner import policy_seeds
-
     observations, infos = env.reset(seed=seed)
-    for agent, policy_seed in zip(AGENTS, policy_seeds(seed, len(AGENTS))):
+    for agent, policy_seed in zip(AGENTS, encounter_seeds(seed).policies):
         policies[agent].reset(agent, env.config, seed=policy_seed)
     while env.agents:
         deciding = [AGENTS.index(a) for a in env.agents]
