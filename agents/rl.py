@@ -4,7 +4,8 @@ Training (``roundabout train-rl``, :func:`train`) drives car_0 of ``roundabout_e
 against an opponent policy (default "mixed", the paper's random-type level-k driver), through
 SB3's ``make_vec_env`` (a ``SubprocVecEnv`` of worker processes when ``n_envs > 1``), with torch
 held to one thread per process, a progress bar, checkpoints, and an evaluation callback that logs
-the success rate (the paper's definition: ``info["outcome"] == "success"``).
+the success rate (the paper's definition: ``info["outcome"] == "success"``) on the same encounters
+at every evaluation (:class:`SameEncountersEval`).
 
 Two things are added for training only, and both travel with the saved model:
 
@@ -68,6 +69,7 @@ from .policy import check_observation
 try:
     import stable_baselines3
     import torch
+    from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 except ImportError as _error:  # pragma: no cover - depends on the installed extras
     raise ImportError(f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({_error})") from _error
@@ -76,6 +78,8 @@ ALGOS = ("ppo", "dqn")
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
 SHIPPED_MODELS = {"ppo": "ppo_mixed.zip", "dqn": "dqn_mixed.zip"}
 _DISTANCE = FEATURE_NAMES.index("distance")
+#: Evaluations start from encounter ``settings.seed + EVAL_SEED_OFFSET``, apart from the training ones.
+EVAL_SEED_OFFSET = 1_000_003
 
 
 def set_torch_threads(threads: int = 1) -> None:
@@ -260,6 +264,26 @@ def _algo_kwargs(settings: TrainSettings) -> dict:
                     # after a warm start, explore around the pretrained greedy policy instead of at random
                     "exploration_initial_eps": 0.3 if settings.demo_episodes else 1.0}
     return {**common, **specific, **settings.algo_kwargs}
+
+
+class SameEncountersEval(EvalCallback):
+    """SB3's EvalCallback whose every evaluation plays the same encounters.
+
+    Before each evaluation the eval env (one Gymnasium view) is given ``first_seed`` for its next
+    reset, so an evaluation of N episodes plays encounter ``first_seed`` and then the N − 1 encounters
+    that the view's unseeded resets draw from it (each one ``run_episode``'s encounter of the
+    reset info's ``"encounter_seed"``, by :func:`roundabout_env.encounter_seeds`). Success rates
+    of different evaluations are then measured on the same test.
+    """
+
+    def __init__(self, eval_env, first_seed: int, **kwargs):
+        super().__init__(eval_env, **kwargs)
+        self.first_seed = first_seed
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:  # EvalCallback's own test
+            self.eval_env.seed(self.first_seed)
+        return super()._on_step()
 
 
 def _progress_callback(total: int):
@@ -525,12 +549,7 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     make_policy(settings.opponent)  # an unknown opponent or teacher fails before any worker starts
     if settings.demo_episodes:
         make_policy(settings.teacher)
-    from stable_baselines3.common.callbacks import (
-        BaseCallback,
-        CallbackList,
-        CheckpointCallback,
-        EvalCallback,
-    )
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -541,7 +560,7 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     env_kwargs = {"opponent": settings.opponent, **reward}
     vec_cls = SubprocVecEnv if settings.n_envs > 1 else DummyVecEnv
     env = make_vec_env(make_training_env, n_envs=settings.n_envs, seed=settings.seed, vec_env_cls=vec_cls, env_kwargs=env_kwargs)
-    eval_env = make_vec_env(make_training_env, n_envs=1, seed=settings.seed + 1_000_003, vec_env_cls=DummyVecEnv, env_kwargs=env_kwargs)
+    eval_env = make_vec_env(make_training_env, n_envs=1, vec_env_cls=DummyVecEnv, env_kwargs=env_kwargs)
     algo_class = {"ppo": stable_baselines3.PPO, "dqn": DQfD}[settings.algo]
     model = algo_class("MlpPolicy", env, **_algo_kwargs(settings))
     model.roundabout = {  # saved inside every zip of the run, read back by SB3Policy
@@ -597,9 +616,9 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     if settings.checkpoint_freq:
         callbacks.append(CheckpointCallback(max(1, settings.checkpoint_freq // settings.n_envs), str(out / "checkpoints"), name_prefix=settings.algo))
     if settings.eval_freq:
-        callbacks.append(EvalCallback(eval_env, callback_after_eval=EvalLog(), n_eval_episodes=settings.eval_episodes,
-                                      eval_freq=max(1, settings.eval_freq // settings.n_envs), deterministic=True,
-                                      log_path=str(out / "eval"), verbose=0))
+        callbacks.append(SameEncountersEval(eval_env, settings.seed + EVAL_SEED_OFFSET, callback_after_eval=EvalLog(),
+                                            n_eval_episodes=settings.eval_episodes, eval_freq=max(1, settings.eval_freq // settings.n_envs),
+                                            deterministic=True, log_path=str(out / "eval"), verbose=0))
     start = time.perf_counter()
     try:
         warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")

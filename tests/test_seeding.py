@@ -111,3 +111,32 @@ def test_the_rule():
     assert seeds.policies == tuple(int(s) for s in np.random.SeedSequence(7).generate_state(len(roundabout_env.AGENTS)))
     assert roundabout_env.encounter_seeds(7) == seeds and roundabout_env.encounter_seeds(8) != seeds
     assert roundabout_env.encounter_seeds(None).scenario is None and roundabout_env.encounter_seeds(None).policies == (None, None)
+
+
+def test_every_train_rl_evaluation_plays_the_same_encounters():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+
+    from agents import rl
+
+    seen = []
+
+    class RecordEncounters(gymnasium.Wrapper):
+        def reset(self, **kwargs):
+            observation, info = self.env.reset(**kwargs)
+            seen.append(info["encounter_seed"])
+            return observation, info
+
+    kwargs = {"env_kwargs": {"opponent": "random"}}
+    model = PPO("MlpPolicy", make_vec_env(rl.make_training_env, **kwargs), n_steps=64, seed=0, device="cpu")
+    model.set_logger(configure(folder=None, format_strings=[]))
+    eval_env = make_vec_env(rl.make_training_env, wrapper_class=RecordEncounters, **kwargs)
+    callback = rl.SameEncountersEval(eval_env, 11, n_eval_episodes=3, eval_freq=1, verbose=0)
+    callback.init_callback(model)
+    for _ in range(2):
+        callback.on_step()
+    # per evaluation: its 3 encounters, then the one the vector env's auto-reset starts after the last
+    first, second = seen[:4], seen[4:]
+    assert first == second and first[0] == 11 and len(set(first)) == 4

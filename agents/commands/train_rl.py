@@ -40,7 +40,8 @@ def register(subparsers) -> None:
     parser.add_argument("--out", default="runs/rl", help="output directory")
     parser.add_argument("--n-envs", type=int, default=2, help="parallel envs (SubprocVecEnv worker processes when > 1)")
     parser.add_argument("--eval-freq", type=int, default=10_000, help="evaluate every this many steps (0: never)")
-    parser.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation")
+    parser.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation: the same encounters at "
+                        "every evaluation, derived from --seed and apart from the training ones")
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="save a checkpoint every this many steps (0: never)")
     parser.add_argument("--learning-rate", type=float, default=1e-4, help="optimiser learning rate")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor")
