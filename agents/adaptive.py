@@ -21,7 +21,7 @@ import numpy as np
 
 from roundabout_env import AGENTS, RoundaboutConfig
 
-from .level_k import GameSnapshot, agent_index, check_info, shared_model
+from .level_k import GameSnapshot, agent_index, check_flag, check_info, shared_model
 from .policy import check_observation
 
 
@@ -41,14 +41,18 @@ class AdaptivePolicy:
     Args:
         beta: update step size β in [0, 1] (paper: 0.6).
         prior: P2(0), the initial probability that the opponent is type-2 (paper: 0.5).
+        exhaustive: search every node (the reference) instead of branch and bound; the same
+            decisions, only slower.
     """
 
     name = "adaptive"
 
-    def __init__(self, beta: float = 0.6, prior: float = 0.5):
+    def __init__(self, beta: float = 0.6, prior: float = 0.5, exhaustive: bool = False):
         for label, value in (("beta", beta), ("prior", prior)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
                 raise ValueError(f"adaptive policy: {label} must be a number in [0, 1], got {value!r}")
+        check_flag("exhaustive", exhaustive, "adaptive policy")
+        self.exhaustive = exhaustive
         self.beta = float(beta)
         self.prior = float(prior)
         self._model = None
@@ -99,7 +103,7 @@ class AdaptivePolicy:
     def _decide(self, observation, info: dict, p2: float) -> int:
         """The action at belief p2; records whether the state is critical and keeps in
         ``_pending`` what the next belief update needs. Subclasses decide differently."""
-        game = GameSnapshot(self._model, info)
+        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive)
         ego, opponent = self._car, 1 - self._car
         if not game.other_present(ego):
             self.critical.append(False)

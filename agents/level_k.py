@@ -39,6 +39,12 @@ def shared_model(config: RoundaboutConfig) -> RoundaboutModel:
     return RoundaboutModel(config)
 
 
+def check_flag(name: str, value, policy_name: str) -> None:
+    """Raise a ValueError unless value is a bool."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{policy_name}: {name} must be True or False, got {value!r}")
+
+
 def check_info(info, policy_name: str) -> None:
     """Raise a ValueError unless info carries what a planning policy reads."""
     if not isinstance(info, dict):
@@ -181,12 +187,16 @@ class LevelKPolicy:
     """A level-k driver (k ≥ 0): level-0, type-1 (k = 1), type-2 (k = 2), or deeper.
 
     Deterministic: the same state gives the same action (ties as in :mod:`agents.tree_search`).
+    ``exhaustive=True`` searches every node (the reference) instead of branch and bound; the
+    actions are the same, only slower.
     """
 
-    def __init__(self, k: int):
+    def __init__(self, k: int, exhaustive: bool = False):
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
             raise ValueError(f"level-k policy needs an integer k >= 0, got k={k!r}")
+        check_flag("exhaustive", exhaustive, "level-k policy")
         self.k = int(k)
+        self.exhaustive = exhaustive
         self.name = f"level{self.k}"
         self._car = 0
         self._model: RoundaboutModel | None = None
@@ -200,7 +210,7 @@ class LevelKPolicy:
             raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
         check_observation(observation, self.name)
         check_info(info, self.name)
-        game = GameSnapshot(self._model, info)
+        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive)
         return game.first_action(game.level_leaf(self._car, self.k))
 
 
@@ -210,8 +220,10 @@ class MixedLevelKPolicy:
 
     name = "mixed"
 
-    def __init__(self):
-        self._driver = LevelKPolicy(1)
+    def __init__(self, exhaustive: bool = False):
+        check_flag("exhaustive", exhaustive, "mixed policy")
+        self.exhaustive = exhaustive
+        self._driver = LevelKPolicy(1, exhaustive)
 
     @property
     def k(self) -> int:
@@ -219,7 +231,7 @@ class MixedLevelKPolicy:
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         k = int(np.random.default_rng(seed).integers(1, 3))
-        self._driver = LevelKPolicy(k)
+        self._driver = LevelKPolicy(k, self.exhaustive)
         self._driver.reset(agent, config, seed)
 
     def act(self, observation, info) -> int:

@@ -20,10 +20,10 @@ def _rl():
 
 _FACTORIES: dict[str, Callable[..., object]] = {
     "random": RandomPolicy,
-    "level0": lambda: LevelKPolicy(0),
-    "level1": lambda: LevelKPolicy(1),
-    "level2": lambda: LevelKPolicy(2),
-    "level-k": lambda k=1: LevelKPolicy(k),
+    "level0": lambda exhaustive=False: LevelKPolicy(0, exhaustive),
+    "level1": lambda exhaustive=False: LevelKPolicy(1, exhaustive),
+    "level2": lambda exhaustive=False: LevelKPolicy(2, exhaustive),
+    "level-k": lambda k=1, exhaustive=False: LevelKPolicy(k, exhaustive),
     "mixed": MixedLevelKPolicy,
     "adaptive": AdaptivePolicy,
     "keyboard": lambda **kwargs: __import__("agents.keyboard", fromlist=["KeyboardPolicy"]).KeyboardPolicy(**kwargs),
@@ -52,7 +52,7 @@ def make_policy(name: str, **kwargs):
         raise TypeError(f"policy name must be a string, got {name!r}; known: {policy_names()}")
     match = re.fullmatch(r"level(\d+)", name)
     if match and name not in _FACTORIES:
-        return LevelKPolicy(int(match.group(1)))
+        return make_policy("level-k", k=int(match.group(1)), **kwargs)
     if name not in _FACTORIES:
         raise ValueError(f"unknown policy {name!r}; known policies: {policy_names()} (and 'levelK' for any K >= 0)")
     factory = _FACTORIES[name]

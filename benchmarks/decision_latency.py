@@ -1,11 +1,14 @@
-"""Milliseconds per decision of the exact level-k drivers and the adaptive controller.
+"""Milliseconds per decision of the exact level-k drivers and the adaptive controller, with the
+branch-and-bound search (the default) and the exhaustive search (the reference) side by side.
 
-States come from real encounters (the adaptive controller against the mixed opponent); every
-policy then decides on the same recorded states of car_0, one episode at a time (so the adaptive
-controller's belief evolves as in play). The process is pinned to one core where the OS allows.
+States come from real encounters at each horizon (the adaptive controller against the mixed
+opponent); every policy then decides on the same recorded states of car_0, one episode at a time
+(so the adaptive controller's belief evolves as in play). The exhaustive search visits all
+Σ 6^d nodes, so it is timed on the first states only (``--exhaustive-states``, fewer for n ≥ 7).
+The process is pinned to one core where the OS allows.
 
-    python benchmarks/decision_latency.py                # n = 3, 4, 5, 6
-    python benchmarks/decision_latency.py --horizons 4 --episodes 20
+    python benchmarks/decision_latency.py                      # n = 4 .. 8
+    python benchmarks/decision_latency.py --horizons 6 --episodes 20
 """
 
 from __future__ import annotations
@@ -50,11 +53,22 @@ def recorded_states(config, episodes: int, max_states: int) -> list[list[tuple[n
     return [states for states in episodes_states if states]
 
 
-def time_policy(name: str, config, episodes_states) -> np.ndarray:
+def capped(episodes_states, cap: int):
+    """The first ``cap`` states, keeping the episode grouping."""
+    out, count = [], 0
+    for states in episodes_states:
+        if count >= cap:
+            break
+        out.append(states[: cap - count])
+        count += len(out[-1])
+    return out
+
+
+def time_policy(name: str, config, episodes_states, **kwargs) -> np.ndarray:
     """Seconds per decision of a fresh policy over the recorded states."""
     times = []
     for states in episodes_states:
-        policy = make_policy(name)
+        policy = make_policy(name, **kwargs)
         policy.reset("car_0", config, seed=0)
         for observation, info in states:
             start = time.perf_counter()
@@ -65,23 +79,28 @@ def time_policy(name: str, config, episodes_states) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--horizons", default="3,4,5,6", help="comma-separated horizons n")
+    parser.add_argument("--horizons", default="4,5,6,7,8", help="comma-separated horizons n")
     parser.add_argument("--episodes", type=int, default=10, help="encounters whose states are replayed")
-    parser.add_argument("--max-states", type=int, default=400, help="cap on states per horizon (n = 6 uses a quarter)")
+    parser.add_argument("--max-states", type=int, default=600, help="cap on recorded states per horizon")
+    parser.add_argument("--exhaustive-states", type=int, default=150,
+                        help="states the exhaustive search is timed on at n <= 6 (n = 7: a fifth, n = 8: a fortieth)")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
         print("pinned to one core")
-    print("| policy | n | decisions | median ms | p90 ms |")
-    print("|---|---:|---:|---:|---:|")
+    print("| policy | n | search | decisions | median ms | p90 ms | max ms |")
+    print("|---|---:|---|---:|---:|---:|---:|")
     for horizon in [int(h) for h in args.horizons.split(",")]:
         config = roundabout_env.RoundaboutConfig(horizon=horizon)
-        cap = args.max_states if horizon < 6 else args.max_states // 4
-        states = recorded_states(config, args.episodes, cap)
+        states = recorded_states(config, args.episodes, args.max_states)
+        exhaustive_cap = {7: args.exhaustive_states // 5, 8: max(1, args.exhaustive_states // 40)}.get(horizon, args.exhaustive_states)
         for name in POLICIES:
-            time_policy(name, config, [states[0][:3]])  # compile and warm up
-            seconds = time_policy(name, config, states)
-            print(f"| {name} | {horizon} | {len(seconds)} | {1000 * np.median(seconds):.3f} | {1000 * np.percentile(seconds, 90):.3f} |", flush=True)
+            for search, subset in (("pruned", states), ("exhaustive", capped(states, exhaustive_cap))):
+                kwargs = {"exhaustive": search == "exhaustive"}
+                time_policy(name, config, [states[0][:2]], **kwargs)  # compile and warm up
+                seconds = 1000 * time_policy(name, config, subset, **kwargs)
+                print(f"| {name} | {horizon} | {search} | {len(seconds)} | {np.median(seconds):.3f} | "
+                      f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} |", flush=True)
 
 
 # -------------------------------------------------------------------------------------------------
