@@ -3,12 +3,14 @@ paper's test opponent (a level-k driver of random type), summarised as success r
 
 Each encounter is one seed: the scenario, the opponent's type and every policy seed derive from
 it, so the same seed is the same encounter for every ego policy and any worker count. Finished
-encounters are appended to a JSON-lines file as they complete; a rerun skips them (resume).
+encounters are appended to a JSON-lines file as they complete (:class:`agents.records.RecordFile`,
+each record with its settings: ego, opponent, config hash, package version); a rerun keeps those
+of the same settings and plays only the missing seeds (resume), and stops on records of other
+settings rather than mix them in.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -16,18 +18,21 @@ from pathlib import Path
 
 import numpy as np
 
-from roundabout_env import OUTCOMES
+import roundabout_env
+from roundabout_env import OUTCOMES, RoundaboutConfig
 
 from .parallel import imap_ordered
+from .records import RecordFile
 
 OPPONENT = "mixed"
 FAILURES = tuple(outcome for outcome in OUTCOMES if outcome != "success")
+#: The fields of an encounter record (besides its settings).
+RECORD_FIELDS = ("ego", "seed", "opponent_type", "outcome", "results", "finish_step", "steps", "interactive",
+                 "critical_steps", "final_belief", "decision_ms")
 
 
 @lru_cache(maxsize=1)
 def _env():
-    import roundabout_env
-
     return roundabout_env.parallel_env()
 
 
@@ -64,40 +69,44 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def load_records(path: Path) -> dict[int, dict]:
-    """Finished encounters of a JSON-lines file, by seed (a torn last line is ignored)."""
-    records = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            records[record["seed"]] = record
-    return records
+def encounter_settings(ego: str) -> dict:
+    """What an encounter record of ``ego`` depends on besides its seed."""
+    return {"ego": ego, "opponent": OPPONENT, "config_hash": RoundaboutConfig().config_hash(),
+            "package_version": roundabout_env.__version__}
 
 
-def _drop_torn_tail(path: Path) -> None:
-    """Cut a last line that an interruption left without its newline, so appends start clean."""
-    if path.exists():
-        data = path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            path.write_bytes(data[: data.rfind(b"\n") + 1])
+def _seed_of(record: dict) -> int:
+    """The key of an encounter record; KeyError/TypeError for an incomplete one."""
+    missing = [name for name in RECORD_FIELDS if name not in record]
+    if missing:
+        raise KeyError(missing)
+    seed = record["seed"]
+    if isinstance(seed, bool) or not isinstance(seed, int) or record["outcome"] not in OUTCOMES:
+        raise ValueError(f"seed {seed!r}, outcome {record['outcome']!r}")
+    return seed
 
 
-def run_encounters(ego: str, seeds: list[int], path: Path, workers: int = 1) -> list[dict]:
-    """Records of ``ego`` on ``seeds``: loaded from ``path`` where finished, run (and appended) otherwise."""
-    done = load_records(path)
-    todo = [seed for seed in seeds if seed not in done]
-    if todo:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        _drop_torn_tail(path)
-        with path.open("a") as sink:
-            jobs = [(ego, seed) for seed in todo]
-            for record in imap_ordered(run_encounter, jobs, workers=workers, description=f"{ego} vs {OPPONENT}"):
-                sink.write(json.dumps(record) + "\n")
-                sink.flush()
-                done[record["seed"]] = record
+def encounter_file(path: Path, ego: str, overwrite: bool = False) -> RecordFile:
+    """The results file of ``ego``'s encounters."""
+    return RecordFile(path, encounter_settings(ego), key=_seed_of, overwrite=overwrite)
+
+
+def load_records(path: Path, ego: str) -> dict[int, dict]:
+    """Finished encounters of ``ego`` in a JSON-lines file, by seed (lines that are not complete
+    records are dropped with a warning; records of other settings raise
+    :class:`agents.records.StaleResultsError`)."""
+    return encounter_file(path, ego).load()
+
+
+def run_encounters(ego: str, seeds: list[int], path: Path, workers: int = 1, overwrite: bool = False) -> list[dict]:
+    """Records of ``ego`` on ``seeds``: loaded from ``path`` where finished, run (and appended)
+    otherwise; ``overwrite`` deletes ``path`` first."""
+    store = encounter_file(path, ego, overwrite)
+    done = store.load()
+    jobs = [(ego, seed) for seed in seeds if seed not in done]
+    if jobs:
+        for record in imap_ordered(run_encounter, jobs, workers=workers, description=f"{ego} vs {OPPONENT}"):
+            done[record["seed"]] = store.append(record)
     return [done[seed] for seed in seeds]
 
 

@@ -29,19 +29,9 @@ BACKENDS = ("local", "ray")
 _END = object()
 
 
-def _init_worker() -> None:
-    """One thread per worker process: the workers already use every core between them."""
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
-
-
 def _call_in_worker(function, item):
-    """Run one job in a Ray worker (torch threads held to 1, as in the local pool)."""
-    _init_worker()
+    """Run one job in a Ray worker (torch, where a job uses it, is held to one thread by
+    :mod:`agents.torch_threads`, in every process alike)."""
     return function(item)
 
 
@@ -124,7 +114,7 @@ def imap_ordered(
                 bar.update()
             return
         context = multiprocessing.get_context("spawn")
-        with context.Pool(workers, initializer=_init_worker) as pool:
+        with context.Pool(workers) as pool:
             for result in pool.imap(function, items, chunksize=1):
                 yield result
                 bar.update()

@@ -47,8 +47,11 @@ the commands in the README.
 
 from __future__ import annotations
 
+import base64
+import io
 import json
 import math
+import pickle
 import time
 import warnings
 import zipfile
@@ -63,11 +66,13 @@ from roundabout_env import ENV_ID, RoundaboutConfig
 from roundabout_env.features import FEATURE_NAMES
 from roundabout_env.observations import OBS_SIZE
 
+from .checksums import check_model_file
 from .policy import check_observation
+from .torch_threads import import_torch, set_torch_threads
 
 try:
+    torch = import_torch()  # held to one thread
     import stable_baselines3
-    import torch
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 except ImportError as _error:  # pragma: no cover - depends on the installed extras
     raise ImportError(f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({_error})") from _error
@@ -76,14 +81,6 @@ ALGOS = ("ppo", "dqn")
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
 SHIPPED_MODELS = {"ppo": "ppo_mixed.zip", "dqn": "dqn_mixed.zip"}
 _DISTANCE = FEATURE_NAMES.index("distance")
-
-
-def set_torch_threads(threads: int = 1) -> None:
-    """One torch thread per process: the vectorised envs already use the cores between them, and
-    a small MLP is slower with more threads (PPO.learn(2000): 0.6 s with 1 thread, 4-6 s without)."""
-    import torch
-
-    torch.set_num_threads(threads)
 
 
 # -- training-time wrapper and network input --------------------------------------------------
@@ -633,13 +630,80 @@ def _versions() -> dict:
 
 
 # -- saved models as policies -----------------------------------------------------------------
-def detect_algo(path: Path) -> str:
-    """"ppo" or "dqn" from a saved SB3 zip's policy class; a ValueError if it is neither."""
+# An SB3 zip keeps the non-JSON parts of its "data" entry (spaces, policy class and kwargs,
+# schedules, ...) as cloudpickle bytes, and SB3.load unpickles them: unpickling runs whatever the
+# file asks for. By default they are unpickled here instead, by an unpickler that only builds the
+# objects below, and handed to SB3 as ``custom_objects``, so SB3 unpickles nothing itself; the
+# weights (policy.pth, ...) SB3 reads with torch.load(weights_only=True).
+#: Modules whose classes (and only classes) a saved model's objects may be built from.
+_SAFE_CLASS_MODULES = (
+    "gymnasium.spaces", "stable_baselines3.common.policies", "stable_baselines3.ppo.policies",
+    "stable_baselines3.dqn.policies", "stable_baselines3.common.torch_layers", "stable_baselines3.common.utils",
+    "stable_baselines3.common.type_aliases", "stable_baselines3.common.buffers", "torch.nn.modules.activation",
+    "torch.optim", "numpy.random", "collections", "agents.rl",
+)
+#: Functions numpy's and numpy.random's pickles call to rebuild arrays, scalars and generators.
+_SAFE_FUNCTIONS = {
+    (f"numpy.{core}.{module}", name) for core in ("core", "_core")
+    for module, name in (("numeric", "_frombuffer"), ("multiarray", "_reconstruct"), ("multiarray", "scalar"))
+} | {("numpy.random._pickle", name) for name in ("__generator_ctor", "__bit_generator_ctor", "__randomstate_ctor")} | {
+    ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"), ("numpy", "dtype"), ("numpy", "ndarray"),
+}
+
+
+def _in_safe_module(module: str) -> bool:
+    return any(module == safe or module.startswith(safe + ".") for safe in _SAFE_CLASS_MODULES)
+
+
+class _ModelObjectUnpickler(pickle.Unpickler):
+    """Builds only the classes defined in :data:`_SAFE_CLASS_MODULES` and the :data:`_SAFE_FUNCTIONS`."""
+
+    def find_class(self, module: str, name: str):
+        if (module, name) in _SAFE_FUNCTIONS:
+            return super().find_class(module, name)
+        if "." not in name and _in_safe_module(module):
+            found = super().find_class(module, name)
+            if isinstance(found, type) and _in_safe_module(found.__module__):  # not a class merely imported there
+                return found
+        raise pickle.UnpicklingError(f"{module}.{name}")
+
+
+def _read_data(path: Path) -> dict:
+    """The JSON ``data`` entry of an SB3 zip, or a ValueError naming the file."""
     try:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError) as error:
         raise ValueError(f"{path} is not a stable-baselines3 model file (a zip with a 'data' entry): {error}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} is not a stable-baselines3 model file: its 'data' entry is not a JSON object")
+    return data
+
+
+def safe_objects(path: Path, data: dict) -> dict:
+    """The pickled entries of an SB3 zip's ``data``, unpickled by :class:`_ModelObjectUnpickler`
+    (for ``custom_objects``); a ValueError naming the file, the entry and what it asked to call
+    when an entry needs anything else."""
+    objects = {}
+    for key, value in data.items():
+        if not (isinstance(value, dict) and ":serialized:" in value):
+            continue
+        try:
+            objects[key] = _ModelObjectUnpickler(io.BytesIO(base64.b64decode(value[":serialized:"]))).load()
+        except pickle.UnpicklingError as error:
+            raise ValueError(
+                f"{path}: the entry {key!r} of its 'data' asks to call {error}, which loading a model never needs, so the "
+                "file was refused (it may be malicious). Only load models you trust; if you trust this one, pass "
+                "allow_pickle=True to let stable-baselines3 unpickle it"
+            ) from None
+        except Exception as error:  # noqa: BLE001 - truncated or garbled pickle bytes
+            raise ValueError(f"{path}: the entry {key!r} of its 'data' is damaged ({type(error).__name__}: {error})") from None
+    return objects
+
+
+def detect_algo(path: Path) -> str:
+    """"ppo" or "dqn" from a saved SB3 zip's policy class; a ValueError if it is neither."""
+    data = _read_data(path)
     meta = data.get("roundabout")
     if isinstance(meta, dict) and meta.get("algo") in ALGOS:
         return meta["algo"]
@@ -655,22 +719,32 @@ def detect_algo(path: Path) -> str:
 _MODEL_CACHE: dict[tuple, object] = {}
 
 
-def load_model(path: str | Path, algo: str = "auto"):
+def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False):
     """A saved SB3 model (cached per file and modification time), or a clear error:
-    FileNotFoundError for a missing file, ValueError for one that is not a usable model."""
+    FileNotFoundError for a missing file, ValueError for one that is not a usable model, fails
+    its checksum (a shipped model, see :mod:`agents.checksums`) or, unless ``allow_pickle``,
+    holds pickled objects other than the spaces, classes and schedules a model is made of.
+
+    ``allow_pickle=True`` lets stable-baselines3 unpickle the file as it normally does, which runs
+    any code the file contains: only for files you trust.
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no stable-baselines3 model file at {path}")
     if algo not in ALGOS + ("auto",):
         raise ValueError(f"algo must be 'auto' or one of {list(ALGOS)}, got {algo!r}")
+    if not isinstance(allow_pickle, bool):
+        raise TypeError(f"allow_pickle must be True or False, got {allow_pickle!r}")
+    check_model_file(path)  # before anything reads the file
     stat = path.stat()
-    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, algo)
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, algo, allow_pickle)
     if key in _MODEL_CACHE:
         return _MODEL_CACHE[key]
     chosen = detect_algo(path) if algo == "auto" else algo
+    objects = None if allow_pickle else safe_objects(path, _read_data(path))
     algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[chosen]
     try:
-        model = algo_class.load(path, device="cpu")
+        model = algo_class.load(path, device="cpu", custom_objects=objects)
     except Exception as error:  # noqa: BLE001 - SB3 raises many kinds on a damaged file
         raise ValueError(f"{path} could not be loaded as a stable-baselines3 {chosen.upper()} model: {type(error).__name__}: {error}") from None
     space = model.observation_space
@@ -693,24 +767,43 @@ def shipped_model_path(name: str) -> Path:
 class SB3Policy:
     """A saved stable-baselines3 model driving a car: ``make_policy("sb3", path=FILE)``.
 
+    **Load only models you trust.** An SB3 zip stores part of the model as Python pickles, and
+    stable-baselines3 loads it by unpickling them, which can run any code the file's author
+    chose. By default this policy does not let it: the pickles are rebuilt by an unpickler that
+    only makes gymnasium spaces, SB3 policy classes and schedules, torch activations and
+    optimisers, numpy arrays and this package's input layer, and refuses a file that asks for
+    anything else (see :func:`safe_objects`); SB3 reads the weights with
+    ``torch.load(weights_only=True)``. What remains: those classes are still constructed with
+    arguments from the file (a huge buffer size can exhaust memory), and ``allow_pickle=True``
+    hands the file to SB3's own, unrestricted unpickling. The shipped ``ppo`` and ``dqn`` models are
+    checked against the package's SHA-256 manifest before any of this (:mod:`agents.checksums`).
+
     Args:
         path: the model's .zip (as written by ``model.save`` or ``roundabout train-rl``).
         algo: "auto" (read from the file), "ppo" or "dqn".
         deterministic: greedy actions (True) or sampled ones (seeded by ``reset``).
         label: the policy's name in tables (default ``sb3:FILENAME``).
+        allow_pickle: let SB3 unpickle the file without restriction (runs code from the file;
+            only for a file you trust that the restricted loader refuses).
     """
 
-    def __init__(self, path: str | Path | None = None, algo: str = "auto", deterministic: bool = True, label: str | None = None):
+    def __init__(self, path: str | Path | None = None, algo: str = "auto", deterministic: bool = True, label: str | None = None,
+                 allow_pickle: bool = False):
         if path is None:
             raise ValueError("the sb3 policy needs path=FILE, a saved stable-baselines3 model (.zip)")
+        if not isinstance(deterministic, bool):
+            raise TypeError(f"the sb3 policy's deterministic must be True or False, got {deterministic!r}")
         self.path = Path(path)
-        self.model = load_model(self.path, algo)
-        self.deterministic = bool(deterministic)
+        self.model = load_model(self.path, algo, allow_pickle=allow_pickle)
+        self.deterministic = deterministic
         self.name = label or f"sb3:{self.path.name}"
         self.metadata = dict(getattr(self.model, "roundabout", None) or {})
         self._warned = False
+        self._ready = False
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        if not isinstance(config, RoundaboutConfig):
+            raise TypeError(f"{self.name}: reset needs the env's RoundaboutConfig, got {type(config).__name__}")
         if config.n_actions != self.model.action_space.n:
             raise ValueError(f"{self.name}: the model has {self.model.action_space.n} actions, the config {config.n_actions}")
         trained_on = self.metadata.get("config_hash")
@@ -720,13 +813,23 @@ class SB3Policy:
             self._warned = True
         if not self.deterministic:
             self.model.set_random_seed(seed)
+        self._ready = True
 
     def act(self, observation, info) -> int:
+        from .level_k import check_info
+
+        if not self._ready:
+            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
         array = check_observation(observation, self.name).astype(np.float32)
+        check_info(info, self.name)
         action, _ = self.model.predict(array, deterministic=self.deterministic)
         return int(action)
 
 
 def shipped_policy(name: str, **kwargs) -> SB3Policy:
-    """A shipped model ("ppo" or "dqn") as a policy."""
-    return SB3Policy(shipped_model_path(name), algo=name, label=name, **kwargs)
+    """A shipped model ("ppo" or "dqn") as a policy; takes SB3Policy's ``deterministic`` and ``label``."""
+    fixed = sorted(set(kwargs) & {"path", "algo", "allow_pickle"})
+    if fixed:
+        raise TypeError(f"policy {name!r} is the shipped model and takes no {fixed}; for a model file of your own use "
+                        "make_policy('sb3', path=FILE)")
+    return SB3Policy(shipped_model_path(name), **{"algo": name, "label": name, **kwargs})

@@ -13,8 +13,9 @@ depend only on its seeds, so the outcome columns are identical for any worker co
 backend. The timing columns (``decision_ms_*``) are wall-clock measurements and are not.
 
 Written under ``out``: ``pairings.jsonl`` (one line per finished pairing, with every encounter's
-outcome; a rerun with the same settings keeps these and plays only the missing pairings),
-``tournament.json`` (the settings), and, once all pairings are done, ``results.csv``,
+outcome and the settings; a rerun keeps the pairings of the same settings and plays only the
+missing ones, and stops on pairings of other settings rather than mix them in: see
+:mod:`agents.records`), ``tournament.json`` (the settings, for reading), and, once all pairings are done, ``results.csv``,
 ``results.json``, ``results.md`` (markdown tables) and ``heatmap.png`` (success rate).
 """
 
@@ -23,15 +24,16 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import roundabout_env
 from roundabout_env import OUTCOMES, RoundaboutConfig
 from roundabout_env.config import coerce_config
 
 from .parallel import imap_ordered
+from .records import RecordFile
 from .registry import make_policy
 
 #: Columns of a pairing's summary that depend only on the seeds (identical for any worker count).
@@ -39,7 +41,6 @@ OUTCOME_COLUMNS = ("car_0", "car_1", "episodes", *OUTCOMES, "time_to_objective_0
 #: Wall-clock columns (milliseconds per decision of car_0 and car_1): not reproducible.
 TIMING_COLUMNS = ("decision_ms_0", "decision_ms_1")
 COLUMNS = OUTCOME_COLUMNS + TIMING_COLUMNS
-SETTINGS_KEYS = ("episodes", "seed", "scenario", "config_hash")
 
 
 def make_spec_policy(spec: str):
@@ -133,24 +134,13 @@ def outcome_table(rows: list[dict]) -> list[dict]:
     return [{key: row[key] for key in OUTCOME_COLUMNS} for row in rows]
 
 
-def _read_pairings(path: Path) -> dict[tuple[str, str], dict]:
-    done = {}
-    if not path.exists():
-        return done
-    for line in path.read_text().splitlines():
-        try:
-            entry = json.loads(line)
-            done[(entry["row"]["car_0"], entry["row"]["car_1"])] = entry
-        except (json.JSONDecodeError, KeyError, TypeError):
-            continue  # a line cut short by an interrupted run: that pairing is played again
-    return done
-
-
-def _append_line(path: Path, entry: dict) -> None:
-    with open(path, "a") as handle:
-        handle.write(json.dumps(entry) + "\n")
-        handle.flush()
-        os.fsync(handle.fileno())
+def _pairing_key(entry: dict) -> tuple[str, str]:
+    """The key of a pairings.jsonl record; KeyError/TypeError/ValueError for an incomplete one."""
+    row = entry["row"]
+    missing = [column for column in COLUMNS if column not in row]
+    if missing or not isinstance(entry["outcomes"], list) or len(entry["outcomes"]) != row["episodes"]:
+        raise ValueError(f"incomplete pairing record (missing {missing})")
+    return row["car_0"], row["car_1"]
 
 
 def run_tournament(
@@ -166,6 +156,7 @@ def run_tournament(
     backend: str = "local",
     address: str | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> dict:
     """Play (or resume) a tournament and write its tables; returns the results (as results.json).
 
@@ -181,6 +172,8 @@ def run_tournament(
         config: the env's config (None: defaults).
         backend, address: see :func:`agents.parallel.imap_ordered`.
         progress: show a progress bar.
+        overwrite: delete the finished pairings in ``out`` first (otherwise pairings of the same
+            settings are kept, and pairings of other settings are an error).
     """
     policies = parse_specs(policies)
     opponents = policies if opponents is None else parse_specs(opponents)
@@ -190,19 +183,13 @@ def run_tournament(
     config = coerce_config(config)
     check_specs(list(dict.fromkeys(policies + opponents)))  # fails before any work starts
     out = Path(out)
+    settings = {"episodes": episodes, "seed": seed, "scenario": scenario, "config_hash": config.config_hash(),
+                "package_version": roundabout_env.__version__}
+    store = RecordFile(out / "pairings.jsonl", settings, key=_pairing_key, overwrite=overwrite)
+    done = store.load()  # a pairing of other settings fails here, before anything is written
     out.mkdir(parents=True, exist_ok=True)
-    settings = {"episodes": episodes, "seed": seed, "scenario": scenario, "config_hash": config.config_hash()}
-    manifest_path = out / "tournament.json"
-    if manifest_path.exists():
-        previous = json.loads(manifest_path.read_text())
-        different = {k: (previous.get(k), settings[k]) for k in SETTINGS_KEYS if previous.get(k) != settings[k]}
-        if different:
-            raise ValueError(f"{out} holds a tournament with other settings {different} (old, new); "
-                             f"choose another output directory or delete {manifest_path} and pairings.jsonl")
-    manifest_path.write_text(json.dumps(settings, indent=2) + "\n")
+    (out / "tournament.json").write_text(json.dumps(settings, indent=2) + "\n")
 
-    pairings_path = out / "pairings.jsonl"
-    done = _read_pairings(pairings_path)
     wanted = [(a, b) for a in policies for b in opponents]
     pending = [pair for pair in wanted if pair not in done]
     seeds = [seed + i for i in range(episodes)]
@@ -222,9 +209,7 @@ def run_tournament(
         if (job_index + 1) % jobs_per_pairing == 0:
             a, b = pending[job_index // jobs_per_pairing]
             row = summarize(a, b, records, config.dt)
-            entry = {"row": row, "settings": settings, "outcomes": [r["outcome"] for r in records]}
-            _append_line(pairings_path, entry)
-            done[(a, b)] = entry
+            done[(a, b)] = store.append({"row": row, "outcomes": [r["outcome"] for r in records]})
             records = []
     elapsed = time.perf_counter() - start_time
     rows = [done[pair]["row"] for pair in wanted]

@@ -39,16 +39,21 @@ def test_interrupted_run_resumes_from_its_finished_encounters(tmp_path):
     done = run_encounters("level0", [0, 1], path)
     with path.open("a") as sink:
         sink.write('{"seed": 2, "torn')  # a write cut short by an interruption
-    records = run_encounters("level0", [0, 1, 2], path)
+    with pytest.warns(UserWarning, match="dropped line"):
+        records = run_encounters("level0", [0, 1, 2], path)
     assert records[:2] == done
-    assert sorted(load_records(path)) == [0, 1, 2]
+    assert sorted(load_records(path, "level0")) == [0, 1, 2]
 
 
 def test_summary_and_table(tmp_path):
     records = run_encounters("level1", [0, 1, 2], tmp_path / "e.jsonl")
     summary = summarise("level1", records)
+    outcomes = [r["outcome"] for r in records]
     assert summary.encounters == 3
-    assert summary.successes + sum(summary.failures.values()) == 3
+    assert summary.successes == outcomes.count("success")
+    assert summary.failures == {failure: outcomes.count(failure) for failure in summary.failures} and "success" not in summary.failures
+    assert summary.interactive == sum(r["interactive"] for r in records)
+    assert summary.median_decision_ms == pytest.approx(sorted(r["decision_ms"] for r in records)[1])
     table = markdown_table([summary])
     assert "| level1 | 3 |" in table
 
@@ -59,5 +64,4 @@ def test_reproduce_command_writes_its_tables(tmp_path, capsys):
     assert [row["ego"] for row in results] == ["adaptive", "level1"]
     assert all(row["encounters"] == 3 for row in results)
     assert "95 % Wilson" in (tmp_path / "results.md").read_text()
-    with pytest.raises(ValueError, match="unknown policy"):
-        main(["reproduce", "--episodes", "1", "--ego", "nope", "--out", str(tmp_path)])
+    assert main(["reproduce", "--episodes", "1", "--ego", "nope", "--out", str(tmp_path)]) == 2  # one line: tests/test_trust.py

@@ -32,7 +32,10 @@ def test_tables_are_written_and_consistent(serial):
     for row in rows:
         rates = [row[o] for o in ("success", "collision", "off_road", "marking", "deadlock", "timeout")]
         assert row["episodes"] == EPISODES and abs(sum(rates) - 1.0) < 1e-9
-        assert row["decision_ms_0"] > 0 and row["decision_ms_1"] > 0
+        assert 0 < row["decision_ms_0"] < 1000 and 0 < row["decision_ms_1"] < 1000
+    ms = {name: [r["decision_ms_0"] for r in rows if r["car_0"] == name] + [r["decision_ms_1"] for r in rows if r["car_1"] == name]
+          for name in POLICIES.split(",")}
+    assert min(ms["level1"]) > 5 * max(ms["random"])  # the tree search is timed, not a constant: it costs far more than a draw
     with open(out / "results.csv") as handle:
         table = list(csv.DictReader(handle))
     assert list(table[0]) == list(COLUMNS) and len(table) == len(rows)
@@ -78,10 +81,15 @@ def test_resume_keeps_finished_pairings_and_checks_settings(serial, tmp_path):
     assert first["resumed_pairings"] == 0 and first["encounters_played"] == 4 * EPISODES
     with open(tmp_path / "pairings.jsonl", "a") as handle:
         handle.write('{"row": {"car_0": "level1", "car_')  # a line cut short by an interrupted run
-    resumed = run_tournament(POLICIES, EPISODES, tmp_path, workers=1, chunk=2, seed=7, progress=False)
+    with pytest.warns(UserWarning, match="dropped line"):
+        resumed = run_tournament(POLICIES, EPISODES, tmp_path, workers=1, chunk=2, seed=7, progress=False)
     assert resumed["resumed_pairings"] == 4 and resumed["encounters_played"] == 5 * EPISODES
     assert outcome_table(resumed["rows"]) == outcome_table(results["rows"])
-    with pytest.raises(ValueError, match="other settings .*'episodes': \\(3, 4\\)"):
+    entries = [json.loads(line) for line in (tmp_path / "pairings.jsonl").read_text().splitlines()]  # the torn line is gone
+    assert sorted((e["row"]["car_0"], e["row"]["car_1"]) for e in entries) == sorted((r["car_0"], r["car_1"]) for r in results["rows"])
+    again = run_tournament(POLICIES, EPISODES, tmp_path, workers=1, chunk=2, seed=7, progress=False)
+    assert again["resumed_pairings"] == 9 and again["encounters_played"] == 0
+    with pytest.raises(ValueError, match=r"line 1 holds results of another run \(episodes: 3 in the file, 4 now\)"):
         run_tournament(POLICIES, 4, tmp_path, seed=7, progress=False)
 
 

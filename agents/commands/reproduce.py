@@ -3,9 +3,11 @@ Fig. 3 type-1/type-2 encounter and the Fig. 4 belief histories)."""
 
 from __future__ import annotations
 
-import argparse
 import json
+import sys
 from pathlib import Path
+
+from agents.cli import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -14,39 +16,68 @@ def register(subparsers) -> None:
         help="the paper's experiments: success rate over random encounters, Fig. 3 and Fig. 4",
         description="Run N seeded random encounters with each ego policy as car_0 against the paper's test "
         "opponent (a level-k driver of type 1 or 2, drawn from the seed), on the same encounters for every ego; "
-        "print success rates with 95 %% Wilson intervals and the failure breakdown; write a markdown table and "
+        "print success rates with 95 % Wilson intervals and the failure breakdown; write a markdown table and "
         "JSON. Then play the named scenario 'fig3' with the adaptive controller against a type-1 and a type-2 "
-        "opponent and plot its belief histories P2(t). Finished encounters are kept in OUT and skipped on rerun.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        "opponent and plot its belief histories P2(t). Finished encounters are kept in OUT/encounters_EGO.jsonl "
+        "and skipped on a rerun with the same settings (ego, opponent, config, package version); encounters of "
+        "other settings stop the run with an error (--overwrite starts afresh).",
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--episodes", type=int, default=1000, help="number of random encounters (seeds 0..N-1)")
     parser.add_argument("--ego", default="adaptive,level1,level2", help="comma-separated ego policy names")
     parser.add_argument("--workers", type=int, default=1, help="worker processes")
     parser.add_argument("--out", default="reproduce_out", help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help="delete the finished encounters of these egos in OUT and start afresh")
     parser.add_argument("--skip-fig3", action="store_true", help="skip the Fig. 3 / Fig. 4 encounter")
     parser.set_defaults(func=run)
 
 
-def run(args) -> int:
+def _egos(text: str) -> list[str]:
+    """The ego policy names of ``--ego``, each known to make_policy and given once; a ValueError otherwise."""
     from agents import make_policy
-    from agents.experiments import load_records, markdown_table, run_encounters, summarise
 
-    if args.episodes < 1:
-        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
-    egos = [name.strip() for name in args.ego.split(",") if name.strip()]
+    egos = [name.strip() for name in text.split(",") if name.strip()]
+    repeated = sorted({name for name in egos if egos.count(name) > 1})
+    if not egos or repeated:
+        raise ValueError(f"--ego must name each ego policy once, got {text!r}" + (f" ({repeated} repeated)" if repeated else ""))
     for name in egos:
-        make_policy(name)  # fail on an unknown name before any work
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+        make_policy(name)  # an unknown name fails before any work
+    return egos
+
+
+def run(args) -> int:
+    from agents.experiments import load_records, markdown_table, run_encounters, summarise
+    from agents.records import StaleResultsError
+
+    for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
+        if value < 1:
+            print(f"reproduce: {option} must be >= 1, got {value}", file=sys.stderr)
+            return 2
+    try:
+        egos = _egos(args.ego)
+        out = Path(args.out)
+        paths = {ego: out / f"encounters_{ego}.jsonl" for ego in egos}
+        if not args.overwrite:
+            for ego in egos:
+                load_records(paths[ego], ego)  # records of other settings fail before any encounter is played
+    except (ValueError, TypeError) as error:
+        print(f"reproduce: {error}", file=sys.stderr)
+        return 2
     seeds = list(range(args.episodes))
-    records = {ego: run_encounters(ego, seeds, out / f"encounters_{ego}.jsonl", workers=args.workers) for ego in egos}
-    adaptive = records.get("adaptive") or list(load_records(out / "encounters_adaptive.jsonl").values())
+    records = {ego: run_encounters(ego, seeds, paths[ego], workers=args.workers, overwrite=args.overwrite) for ego in egos}
+    adaptive = records.get("adaptive")
+    if adaptive is None:
+        try:
+            adaptive = list(load_records(out / "encounters_adaptive.jsonl", "adaptive").values())
+        except StaleResultsError as error:
+            print(f"not counting interactive encounters from the adaptive ego's old run: {error}")
     interactive_seeds = {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
     summaries = [summarise(ego, records[ego], interactive_seeds) for ego in egos]
     table = markdown_table(summaries)
     print(table)
     if interactive_seeds is None:
         print("(interactive: counted from each ego's own critical states; run the adaptive ego to count them the paper's way)")
+    out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(table + "\n")
     (out / "results.json").write_text(json.dumps([s.to_dict() for s in summaries], indent=2))
     print(f"wrote {out / 'results.md'} and {out / 'results.json'}")

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
+
+from agents.cli import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -13,10 +14,11 @@ def register(subparsers) -> None:
         description="Play every ordered pairing (A drives car_0, B drives car_1) of the given policies on the same "
         "seeded encounters (seeds SEED..SEED+EPISODES-1). Writes OUT/results.csv, results.json, results.md "
         "(markdown tables) and heatmap.png (success rate); finished pairings are kept in OUT/pairings.jsonl and "
-        "skipped when the same command is run again. Outcome columns are identical for any worker count and "
+        "skipped when the command is run again with the same settings (episodes, seed, scenario, config, package "
+        "version); pairings of other settings stop the run with an error (--overwrite starts afresh). Outcome columns are identical for any worker count and "
         "backend; the decision-time columns are wall-clock measurements. A policy is a name known to "
         "agents.make_policy, or sb3:PATH for a saved stable-baselines3 model.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--policies", default="level0,level1,level2,adaptive", help="comma-separated policies (car_0; also car_1 unless --opponents)")
     parser.add_argument("--opponents", default=None, help="comma-separated car_1 policies (default: the same as --policies)")
@@ -28,6 +30,7 @@ def register(subparsers) -> None:
     parser.add_argument("--backend", choices=("local", "ray"), default="local", help="where the jobs run")
     parser.add_argument("--address", default=None, help="Ray cluster address for --backend ray (default: start a local Ray)")
     parser.add_argument("--out", default="runs/tournament", help="output directory")
+    parser.add_argument("--overwrite", action="store_true", help="delete the finished pairings in OUT and start afresh")
     parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -42,7 +45,7 @@ def run(args) -> int:
         results = run_tournament(
             args.policies, args.episodes, args.out, opponents=args.opponents, workers=args.workers, seed=args.seed,
             chunk=args.chunk, scenario=args.scenario, backend=args.backend, address=args.address,
-            progress=not args.no_progress_bar,
+            progress=not args.no_progress_bar, overwrite=args.overwrite,
         )
     except (ValueError, TypeError, FileNotFoundError, ImportError) as error:
         print(f"tournament: {error}", file=sys.stderr)

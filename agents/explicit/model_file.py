@@ -3,12 +3,19 @@ they were made for (config hash, feature version, road fingerprint, package vers
 
 The file is written with ``torch.save`` and read with ``torch.load(weights_only=True)`` (plain
 dicts, lists, numbers, strings and tensors only); the controller then evaluates the nets in numpy.
-Loading a file that is not such a file, is truncated or corrupt, or was made for another config
-or feature version raises :class:`ExplicitModelError` naming the file and what is wrong.
+The payload carries ``sha256``, a SHA-256 of everything else in it (:func:`payload_digest`: keys,
+values and every tensor's dtype, shape and bytes), checked on every load, so flipped bytes in the
+weights are an error rather than a different driver. The shipped file is also listed in the
+package's manifest (:mod:`agents.checksums`). Loading a file that is not such a file, is truncated
+or corrupt, has no or a wrong checksum (files of format ``/1``, written before checksums, are
+refused: retrain them), or was made for another config or feature version raises
+:class:`ExplicitModelError` naming the file and what is wrong.
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import warnings
 from functools import lru_cache
 from pathlib import Path
@@ -18,10 +25,14 @@ import numpy as np
 import roundabout_env
 from roundabout_env import RoundaboutConfig
 
+from ..checksums import ChecksumError, check_model_file
+from ..torch_threads import import_torch
 from .features import FEATURE_VERSION, STATE_SIZE
 from .nets import EXTRA_SIZE, N_CLASSES, NETS, NumpyNet
 
-MODEL_FORMAT = "roundabout-explicit-controller/1"
+MODEL_FORMAT = "roundabout-explicit-controller/2"
+#: The format before the payload carried its checksum (refused on load).
+UNCHECKED_FORMAT = "roundabout-explicit-controller/1"
 #: The weights shipped with the package (trained on the default config).
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "explicit.pt"
 
@@ -30,19 +41,41 @@ class ExplicitModelError(ValueError):
     """A weights file that cannot drive the explicit controller (corrupt, other config, ...)."""
 
 
-def _import_torch():
-    try:
-        import torch
-    except ImportError:  # pragma: no cover - torch is installed wherever the tests run
-        raise ImportError("the explicit controller reads its weights with torch; pip install torch==2.13.0 (the CPU build), or the 'explicit' extra") from None
-    return torch
+def payload_digest(payload: dict) -> str:
+    """SHA-256 of a payload without its ``sha256`` entry: dict keys in sorted order, each value
+    tagged with its type, tensors by dtype, shape and bytes (independent of how torch laid the
+    file out)."""
+    torch = import_torch()
+    digest = hashlib.sha256()
+
+    def feed(value) -> None:
+        if isinstance(value, dict):
+            digest.update(b"{")
+            for key in sorted(value, key=str):
+                feed(key)
+                feed(value[key])
+            digest.update(b"}")
+        elif isinstance(value, (list, tuple)):
+            digest.update(b"[")
+            for item in value:
+                feed(item)
+            digest.update(b"]")
+        elif isinstance(value, torch.Tensor):
+            array = value.detach().cpu().contiguous().numpy()
+            digest.update(f"tensor {array.dtype.str} {array.shape}:".encode())
+            digest.update(array.tobytes())
+        else:
+            digest.update(f"{type(value).__name__} {value!r};".encode())
+
+    feed({key: value for key, value in payload.items() if key != "sha256"})
+    return digest.hexdigest()
 
 
 def save_model(path, payload: dict) -> Path:
-    """Write a payload built by :func:`agents.explicit.train.train` (atomically)."""
-    import os
-
-    torch = _import_torch()
+    """Write a payload built by :func:`agents.explicit.train.train` (atomically), with its checksum."""
+    torch = import_torch()
+    payload = dict(payload)
+    payload["sha256"] = payload_digest(payload)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -122,9 +155,15 @@ def _road_fingerprint(config: RoundaboutConfig) -> str:
 
 
 def _validate(payload, path: str) -> None:
+    if isinstance(payload, dict) and payload.get("format") == UNCHECKED_FORMAT:
+        raise ExplicitModelError(f"{path} was written before weights files carried a checksum (format {UNCHECKED_FORMAT!r}), "
+                                 "so damage to it cannot be detected; retrain it with `roundabout distill train`")
     if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ExplicitModelError(f"{path} is not an explicit-controller weights file (format {found!r}, expected {MODEL_FORMAT!r})")
+    if payload.get("sha256") != payload_digest(payload):
+        raise ExplicitModelError(f"{path} is corrupt: its contents do not match the SHA-256 stored in it "
+                                 f"({payload.get('sha256')!r}); retrain it or reinstall roundabout-env for the shipped file")
     if payload.get("feature_version") != FEATURE_VERSION:
         raise ExplicitModelError(
             f"{path} was trained on feature version {payload.get('feature_version')}, this package builds version {FEATURE_VERSION}; retrain it"
@@ -144,7 +183,11 @@ def _validate(payload, path: str) -> None:
 
 @lru_cache(maxsize=8)
 def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
-    torch = _import_torch()
+    torch = import_torch()
+    try:
+        check_model_file(path)
+    except ChecksumError as error:
+        raise ExplicitModelError(str(error)) from None
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # noqa: BLE001 - zip, pickle, EOF, RuntimeError: all mean a bad file
