@@ -302,6 +302,8 @@ def _demo_job(job: _DemoJob) -> tuple[list[tuple], list[str]]:
     for seed in job.seeds:
         observation, info = env.reset(seed=seed)
         teacher.reset("car_0", env.unwrapped.config, seed=seed)
+        if student is not None:
+            student.reset("car_0", env.unwrapped.config, seed=seed)
         while True:
             label = int(teacher.act(observation, info))
             action = label if student is None else student.act(observation, info)

@@ -85,13 +85,14 @@ def main() -> None:
 
 
 # -------------------------------------------------------------------------------------------------
-# The explicit (distilled neural-network) controller, beside the exact adaptive one (agents/explicit)
+# The nets: the explicit (distilled neural-network) controller (agents/explicit) and the shipped
+# PPO and DQN baselines (agents/rl), beside the exact adaptive controller
 #
-# Same method as above, at the default config (n = 4, the config of the shipped weights): car_0's
+# Same method as above, at the default config (n = 4, the config of the shipped models): car_0's
 # recorded states, replayed one episode at a time through a fresh policy, act() timed with
-# time.perf_counter (the input checks, the feature vector, the belief update with NN_C where the
-# previous state was critical, NN_B and NN_A, batch 1). torch.set_num_threads(1); the nets run in
-# numpy. Also the forward pass of NN_A alone, numpy (the controller's path) and torch.
+# time.perf_counter (batch 1). The torch thread count is the package's own (agents.torch_threads
+# sets one thread when a policy loads a net; printed in the header): the rows show what a user's
+# in-process run gets. Also the forward pass of NN_A alone, numpy (the controller's path) and torch.
 # -------------------------------------------------------------------------------------------------
 def explicit_section() -> None:
     import sys
@@ -110,14 +111,14 @@ def explicit_section() -> None:
     except Exception as error:  # noqa: BLE001 - no torch or no weights: say so and skip the section
         print(f"explicit controller: skipped ({error})")
         return
-    torch.set_num_threads(1)
     config = roundabout_env.RoundaboutConfig()
     states = recorded_states(config, args.episodes, args.max_states)
     print()
-    print(f"explicit controller ({model.path}), n = 4, the same recorded states; torch threads {torch.get_num_threads()}")
+    print(f"explicit controller ({model.path}) and the shipped PPO and DQN, n = 4, the same recorded states; "
+          f"torch threads {torch.get_num_threads()}")
     print("| what | calls | median ms | p90 ms |")
     print("|---|---:|---:|---:|")
-    for name in ("adaptive", "explicit"):
+    for name in ("adaptive", "explicit", "ppo", "dqn"):
         time_policy(name, config, [states[0][:3]])
         seconds = time_policy(name, config, states)
         print(f"| {name} act() | {len(seconds)} | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |", flush=True)

@@ -27,6 +27,7 @@ from agents.explicit.dataset import (
 )
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.labels import action_values, label_info, random_state, record_info
+from agents.explicit.model_file import save_model
 from agents.explicit.nets import EXTRA_SIZE, build_torch_net
 from agents.explicit.policy import ExplicitPolicy
 
@@ -196,13 +197,13 @@ def test_corrupt_or_mismatched_weights_raise_a_clear_error(small, tmp_path):
     payload = torch.load(weights, weights_only=True)
     payload["feature_version"] = -1
     stale = tmp_path / "stale.pt"
-    torch.save(payload, stale)
+    save_model(stale, payload)  # re-sealed: a valid checksum, so the feature version is what is wrong
     with pytest.raises(ExplicitModelError, match="feature version"):
         load_model(stale)
     payload["feature_version"] = torch.load(weights, weights_only=True)["feature_version"]
     payload["road_fingerprint"] = "0" * 16
     moved = tmp_path / "moved_road.pt"
-    torch.save(payload, moved)
+    save_model(moved, payload)
     with pytest.warns(UserWarning, match="road geometry"):
         make_policy("explicit", path=moved).reset("car_0", RoundaboutConfig())
     with pytest.raises(ExplicitModelError, match="no explicit-controller weights"):
@@ -236,6 +237,17 @@ def test_shipped_weights_drive_a_full_episode(name):
     result = run_episode(env, {"car_0": policy, "car_1": make_policy("mixed")}, seed=0)
     assert result.outcome in roundabout_env.OUTCOMES
     assert not env.agents and len(result.beliefs["car_0"]) == len(result.actions["car_0"])
+
+
+@pytest.mark.skipif(not DEFAULT_MODEL_PATH.exists(), reason="no shipped weights in this checkout")
+def test_shipped_weights_agree_with_the_exact_controller():
+    """On the decisions of 3 fixed encounters (seeds 0-2), measured with the weights of this commit:
+    actions 93.6 % over seeds 0-4, NN_B 98.2 %. Floors below; measure again after retraining."""
+    from agents.explicit.agreement import agreement
+
+    summary = agreement(episodes=3, progress=False)
+    assert summary.action_agreement >= 0.90, summary.lines()
+    assert summary.critical_agreement >= 0.95, summary.lines()
 
 
 def test_importing_agents_does_not_import_torch():

@@ -82,6 +82,19 @@ def test_shipped_models_load_from_package_data_and_act(name):
     assert {"sb3", "ppo", "dqn"} <= set(policy_names())
 
 
+# Successes of the shipped models as car_0 against the mixed opponent on seeds 0..19, measured
+# with the models of this commit: ppo 12/20, dqn 5/20. The floors sit two encounters below.
+# After retraining a shipped model, measure again and update both lines.
+SHIPPED_SUCCESS_FLOOR = {"ppo": 10, "dqn": 3}
+
+
+@pytest.mark.parametrize("name", ["ppo", "dqn"])
+def test_shipped_models_reach_their_measured_success_rate(name):
+    env = roundabout_env.parallel_env()
+    outcomes = [run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=seed).outcome for seed in range(20)]
+    assert outcomes.count("success") >= SHIPPED_SUCCESS_FLOOR[name], outcomes
+
+
 def test_missing_model_file_is_a_clear_error(tmp_path):
     missing = tmp_path / "nope.zip"
     with pytest.raises(FileNotFoundError, match="no stable-baselines3 model file at .*nope.zip"):

@@ -46,7 +46,12 @@ def _egos(text: str) -> list[str]:
 
 
 def run(args) -> int:
-    from agents.experiments import load_records, markdown_table, run_encounters, summarise
+    from agents.experiments import (
+        load_records,
+        markdown_table,
+        run_encounters,
+        summarise,
+    )
     from agents.records import StaleResultsError
 
     for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
