@@ -62,7 +62,7 @@ def write_manifest(directory: str | Path | None = None) -> Path:
     """(Re)write ``directory/SHA256SUMS`` (default: :data:`MODELS_DIR`) from the files there; returns its path."""
     path = _folder(directory) / MANIFEST_NAME
     path.write_text(manifest_text(directory))
-    verify.cache_clear()
+    _verify.cache_clear()
     return path
 
 
@@ -90,11 +90,11 @@ def check_model_file(path: str | Path) -> None:
     (a model outside the package) nothing is checked. Raises :class:`ChecksumError`."""
     path = Path(path).resolve()
     stat = path.stat()
-    verify(str(path), stat.st_mtime_ns, stat.st_size)
+    _verify(str(path), stat.st_mtime_ns, stat.st_size)
 
 
 @lru_cache(maxsize=16)
-def verify(path: str, mtime_ns: int, size: int) -> None:
+def _verify(path: str, mtime_ns: int, size: int) -> None:
     """:func:`check_model_file` for one version of a file (cached by modification time and size)."""
     manifest = Path(path).parent / MANIFEST_NAME
     if not manifest.is_file():

@@ -256,3 +256,12 @@ def test_help_has_no_escapes_or_empty_defaults(command, capsys):
         main([command, "--help"])
     text = capsys.readouterr().out
     assert "%%" not in text and "(default: None)" not in text and "(default: False)" not in text
+
+
+# -- 10. packaging ------------------------------------------------------------------------------
+def test_the_license_file_matches_pyproject():
+    import re
+
+    root = Path(__file__).resolve().parent.parent
+    declared = re.search(r'^license = \{ text = "([^"]+)" \}', (root / "pyproject.toml").read_text(), re.MULTILINE).group(1)
+    assert (root / "LICENSE").read_text().splitlines()[0] == f"{declared} License"
