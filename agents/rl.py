@@ -63,7 +63,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from roundabout_env import ENV_ID, RoundaboutConfig
+from roundabout_env import ENV_ID, RoundaboutConfig, encounter_seeds
 from roundabout_env.features import FEATURE_NAMES
 from roundabout_env.observations import OBS_SIZE
 
@@ -325,9 +325,10 @@ def _demo_job(job: _DemoJob) -> tuple[list[tuple], list[str]]:
     steps, outcomes = [], []
     for seed in job.seeds:
         observation, info = env.reset(seed=seed)
-        teacher.reset("car_0", env.unwrapped.config, seed=seed)
+        car_0_seed = encounter_seeds(seed).policies[0]  # as run_episode seeds car_0 (roundabout_env.seeds)
+        teacher.reset("car_0", env.unwrapped.config, seed=car_0_seed)
         if student is not None:
-            student.reset("car_0", env.unwrapped.config, seed=seed)
+            student.reset("car_0", env.unwrapped.config, seed=car_0_seed)
         while True:
             label = int(teacher.act(observation, info))
             action = label if student is None else student.act(observation, info)

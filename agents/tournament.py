@@ -3,7 +3,7 @@
 For policies P and opponents Q (by default Q = P), every ordered pairing (A, B) with A in P
 driving car_0 and B in Q driving car_1 plays the same encounters, reset seeds
 ``seed, seed + 1, ..., seed + episodes - 1`` (each car's policy is reseeded from the encounter
-seed by :func:`agents.runner.policy_seeds`). Per pairing it reports the rates of the six episode
+seed by :func:`roundabout_env.encounter_seeds`). Per pairing it reports the rates of the six episode
 outcomes (success, collision, off_road, marking, deadlock, timeout), each car's mean time to its
 objective (over the encounters in which it reached it) and each car's mean time per decision.
 
