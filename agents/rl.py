@@ -807,17 +807,22 @@ class SB3Policy:
         label: the policy's name in tables (default ``sb3:FILENAME``).
         allow_pickle: let SB3 unpickle the file without restriction (runs code from the file;
             only for a file you trust that the restricted loader refuses).
+        allow_other_config: drive an env whose RoundaboutConfig differs from the one the model
+            was trained on (warns instead of refusing; expect it to drive worse).
     """
 
     def __init__(self, path: str | Path | None = None, algo: str = "auto", deterministic: bool = True, label: str | None = None,
-                 allow_pickle: bool = False):
+                 allow_pickle: bool = False, allow_other_config: bool = False):
         if path is None:
             raise ValueError("the sb3 policy needs path=FILE, a saved stable-baselines3 model (.zip)")
         if not isinstance(deterministic, bool):
             raise TypeError(f"the sb3 policy's deterministic must be True or False, got {deterministic!r}")
         self.path = Path(path)
         self.model = load_model(self.path, algo, allow_pickle=allow_pickle)
+        if not isinstance(allow_other_config, bool):
+            raise TypeError(f"the sb3 policy's allow_other_config must be True or False, got {allow_other_config!r}")
         self.deterministic = deterministic
+        self.allow_other_config = allow_other_config
         self.name = label or f"sb3:{self.path.name}"
         self.metadata = dict(getattr(self.model, "roundabout", None) or {})
         self._warned = False
@@ -829,10 +834,15 @@ class SB3Policy:
         if config.n_actions != self.model.action_space.n:
             raise ValueError(f"{self.name}: the model has {self.model.action_space.n} actions, the config {config.n_actions}")
         trained_on = self.metadata.get("config_hash")
-        if trained_on and trained_on != config.config_hash() and not self._warned:
-            warnings.warn(f"{self.name} was trained on another RoundaboutConfig (hash {trained_on}, this env's is "
-                          f"{config.config_hash()}); expect it to drive worse", stacklevel=2)
-            self._warned = True
+        if trained_on and trained_on != config.config_hash():
+            message = (f"{self.name} ({self.path}) was trained on another RoundaboutConfig (hash {trained_on}; this env's is "
+                       f"{config.config_hash()}, e.g. older defaults)")
+            if not self.allow_other_config:
+                raise ValueError(f"{message}: retrain it for this config (roundabout train-rl), or pass "
+                                 "allow_other_config=True to drive it anyway")
+            if not self._warned:
+                warnings.warn(f"{message}; expect it to drive worse", stacklevel=2)
+                self._warned = True
         if not self.deterministic:
             self.model.set_random_seed(seed)
         self._ready = True

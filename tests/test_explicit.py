@@ -204,8 +204,10 @@ def test_corrupt_or_mismatched_weights_raise_a_clear_error(small, tmp_path):
     payload["road_fingerprint"] = "0" * 16
     moved = tmp_path / "moved_road.pt"
     save_model(moved, payload)
-    with pytest.warns(UserWarning, match="road geometry"):
-        make_policy("explicit", path=moved).reset("car_0", RoundaboutConfig())
+    moved_policy = make_policy("explicit", path=moved)
+    for _ in range(2):  # refused every time, not only on the first reset
+        with pytest.raises(ExplicitModelError, match="road geometry"):
+            moved_policy.reset("car_0", RoundaboutConfig())
     with pytest.raises(ExplicitModelError, match="no explicit-controller weights"):
         load_model(tmp_path / "missing.pt")
     policy = make_policy("explicit", path=weights)

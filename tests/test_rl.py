@@ -50,8 +50,11 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
     again = run_episode(env, {"car_0": make_policy("sb3", path=run / "model.zip"), "car_1": make_policy("level0")}, seed=5)
     assert again.actions == result.actions  # deterministic greedy actions
     assert policy.metadata["config_hash"] == env.config.config_hash()
+    with pytest.raises(ValueError, match="trained on another RoundaboutConfig.*retrain"):
+        policy.reset("car_0", env.config.replace(horizon=4))  # e.g. the defaults before issue 9
+    lenient = make_policy("sb3", path=run / "model.zip", allow_other_config=True)
     with pytest.warns(UserWarning, match="trained on another RoundaboutConfig"):
-        policy.reset("car_0", env.config.replace(max_steps=150))
+        lenient.reset("car_0", env.config.replace(max_steps=150))
 
 
 def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):

@@ -104,8 +104,8 @@ class ExplicitModel:
         self._road_checked = False
 
     def check_config(self, config: RoundaboutConfig) -> None:
-        """ExplicitModelError for another config; a warning (once per file) when the road and
-        route code now gives another geometry than the one the labels were computed on."""
+        """ExplicitModelError for another config, or when the road and route code now gives
+        another geometry than the one the labels were computed on."""
         if config.config_hash() != self.config_hash:
             raise ExplicitModelError(
                 f"explicit controller weights {self.path} were trained for config {self.config_hash}, but the env's config is "
@@ -113,14 +113,13 @@ class ExplicitModel:
             )
         trained_on = self.payload.get("road_fingerprint")
         if not self._road_checked and trained_on is not None:
-            self._road_checked = True
             now = _road_fingerprint(config)
             if now != trained_on:
-                warnings.warn(
-                    f"{self.path} was trained on road geometry {trained_on}, the installed road/route code gives {now} "
-                    "for the same config; the labels may have changed: retrain (roundabout distill build)",
-                    stacklevel=3,
+                raise ExplicitModelError(
+                    f"explicit controller weights {self.path} were trained on road geometry {trained_on}, the installed "
+                    f"road/route code gives {now} for the same config; retrain them (roundabout distill build)"
                 )
+            self._road_checked = True
 
     def normalise(self, features: np.ndarray) -> np.ndarray:
         x = features.astype(np.float32)
