@@ -31,18 +31,20 @@ RECORD_FIELDS = ("ego", "seed", "opponent_type", "outcome", "results", "finish_s
                  "critical_steps", "final_belief", "decision_ms")
 
 
-@lru_cache(maxsize=1)
-def _env():
-    return roundabout_env.parallel_env()
+@lru_cache(maxsize=4)
+def _env(config: RoundaboutConfig):
+    return roundabout_env.parallel_env(config=config)
 
 
-def run_encounter(job: tuple[str, int]) -> dict:
-    """Play encounter ``seed`` with ``ego`` as car_0 against the mixed opponent; a JSON-able record."""
+def run_encounter(job: tuple) -> dict:
+    """Play encounter ``seed`` with ``ego`` as car_0 against the mixed opponent; a JSON-able record.
+    ``job`` is (ego, seed) or (ego, seed, config) (default: the default RoundaboutConfig)."""
     from . import make_policy, run_episode
 
-    ego, seed = job
+    ego, seed = job[:2]
+    config = job[2] if len(job) > 2 else RoundaboutConfig()
     opponent = make_policy(OPPONENT)
-    result = run_episode(_env(), {"car_0": make_policy(ego), "car_1": opponent}, seed=seed)
+    result = run_episode(_env(config), {"car_0": make_policy(ego), "car_1": opponent}, seed=seed)
     return {
         "ego": ego,
         "seed": seed,
@@ -69,9 +71,10 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def encounter_settings(ego: str) -> dict:
+def encounter_settings(ego: str, config: RoundaboutConfig | None = None) -> dict:
     """What an encounter record of ``ego`` depends on besides its seed."""
-    return {"ego": ego, "opponent": OPPONENT, "config_hash": RoundaboutConfig().config_hash(),
+    config = config or RoundaboutConfig()
+    return {"ego": ego, "opponent": OPPONENT, "config_hash": config.config_hash(),
             "package_version": roundabout_env.__version__}
 
 
@@ -86,24 +89,26 @@ def _seed_of(record: dict) -> int:
     return seed
 
 
-def encounter_file(path: Path, ego: str, overwrite: bool = False) -> RecordFile:
+def encounter_file(path: Path, ego: str, overwrite: bool = False, config: RoundaboutConfig | None = None) -> RecordFile:
     """The results file of ``ego``'s encounters."""
-    return RecordFile(path, encounter_settings(ego), key=_seed_of, overwrite=overwrite)
+    return RecordFile(path, encounter_settings(ego, config), key=_seed_of, overwrite=overwrite)
 
 
-def load_records(path: Path, ego: str) -> dict[int, dict]:
+def load_records(path: Path, ego: str, config: RoundaboutConfig | None = None) -> dict[int, dict]:
     """Finished encounters of ``ego`` in a JSON-lines file, by seed (lines that are not complete
     records are dropped with a warning; records of other settings raise
     :class:`agents.records.StaleResultsError`)."""
-    return encounter_file(path, ego).load()
+    return encounter_file(path, ego, config=config).load()
 
 
-def run_encounters(ego: str, seeds: list[int], path: Path, workers: int = 1, overwrite: bool = False) -> list[dict]:
-    """Records of ``ego`` on ``seeds``: loaded from ``path`` where finished, run (and appended)
-    otherwise; ``overwrite`` deletes ``path`` first."""
-    store = encounter_file(path, ego, overwrite)
+def run_encounters(ego: str, seeds: list[int], path: Path, workers: int = 1, overwrite: bool = False,
+                   config: RoundaboutConfig | None = None) -> list[dict]:
+    """Records of ``ego`` on ``seeds`` in ``config`` (default: the default config): loaded from
+    ``path`` where finished, run (and appended) otherwise; ``overwrite`` deletes ``path`` first."""
+    config = config or RoundaboutConfig()
+    store = encounter_file(path, ego, overwrite, config)
     done = store.load()
-    jobs = [(ego, seed) for seed in seeds if seed not in done]
+    jobs = [(ego, seed, config) for seed in seeds if seed not in done]
     if jobs:
         for record in imap_ordered(run_encounter, jobs, workers=workers, description=f"{ego} vs {OPPONENT}"):
             done[record["seed"]] = store.append(record)
@@ -169,4 +174,69 @@ def markdown_table(summaries: list[Summary]) -> str:
             f"| {s.ego} | {s.encounters} | {100 * s.success_rate:.1f} % | {100 * low:.1f}–{100 * high:.1f} % | "
             f"{failures} | {100 * s.interactive / max(1, s.encounters):.0f} % | {s.median_decision_ms:.2f} |"
         )
+    return "\n".join(rows)
+
+
+def sign_test_p_value(wins: int, losses: int) -> float:
+    """Exact two-sided binomial (sign) test of ``wins`` against ``losses`` under p = 1/2: the
+    probability of a split at least as uneven; 1.0 with no discordant pairs."""
+    trials = wins + losses
+    if trials == 0:
+        return 1.0
+    tail = sum(math.comb(trials, i) for i in range(min(wins, losses) + 1)) / 2.0**trials
+    return min(1.0, 2.0 * tail)
+
+
+@dataclass
+class PairedComparison:
+    """Two egos on the same encounters: ``only_first`` encounters succeed with the first only,
+    ``only_second`` with the second only; the rest agree (both succeed or both fail)."""
+
+    first: str
+    second: str
+    subset: str
+    encounters: int
+    both: int
+    only_first: int
+    only_second: int
+
+    @property
+    def p_value(self) -> float:
+        return sign_test_p_value(self.only_first, self.only_second)
+
+    def to_dict(self) -> dict:
+        return {**self.__dict__, "p_value": self.p_value}
+
+
+def paired_comparisons(first: str, first_records: list[dict], second: str, second_records: list[dict]) -> list[PairedComparison]:
+    """The comparison of two egos' records over their common seeds: all encounters, and split by
+    the opponent's type (type-1, type-2)."""
+    a = {r["seed"]: r for r in first_records}
+    b = {r["seed"]: r for r in second_records}
+    seeds = sorted(set(a) & set(b))
+    out = []
+    for subset, keep in (("all", lambda r: True), ("vs type-1", lambda r: r["opponent_type"] == 1),
+                         ("vs type-2", lambda r: r["opponent_type"] == 2)):
+        chosen = [seed for seed in seeds if keep(a[seed])]
+        wins_a = [a[seed]["outcome"] == "success" for seed in chosen]
+        wins_b = [b[seed]["outcome"] == "success" for seed in chosen]
+        out.append(PairedComparison(
+            first, second, subset, len(chosen),
+            both=sum(x and y for x, y in zip(wins_a, wins_b)),
+            only_first=sum(x and not y for x, y in zip(wins_a, wins_b)),
+            only_second=sum(y and not x for x, y in zip(wins_a, wins_b)),
+        ))
+    return out
+
+
+def paired_table(comparisons: list[PairedComparison]) -> str:
+    """Paired comparisons as a markdown table: success of each ego on the same encounters, the
+    encounters only one of them wins, and the exact binomial p-value of that split."""
+    rows = ["| A | B | encounters | A success | B success | only A | only B | p (exact binomial) |",
+            "|---|---|---|---:|---:|---:|---:|---:|"]
+    for c in comparisons:
+        rate_a = 100 * (c.both + c.only_first) / max(1, c.encounters)
+        rate_b = 100 * (c.both + c.only_second) / max(1, c.encounters)
+        rows.append(f"| {c.first} | {c.second} | {c.encounters} ({c.subset}) | {rate_a:.1f} % | {rate_b:.1f} % | "
+                    f"{c.only_first} | {c.only_second} | {c.p_value:.3g} |")
     return "\n".join(rows)

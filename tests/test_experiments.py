@@ -6,8 +6,18 @@ import json
 
 import pytest
 
-from agents.experiments import load_records, markdown_table, run_encounter, run_encounters, summarise, wilson_interval
+import roundabout_env
 from agents.cli import main
+from agents.experiments import (
+    load_records,
+    markdown_table,
+    paired_comparisons,
+    run_encounter,
+    run_encounters,
+    sign_test_p_value,
+    summarise,
+    wilson_interval,
+)
 
 
 def test_wilson_interval_brackets_the_rate():
@@ -61,7 +71,43 @@ def test_summary_and_table(tmp_path):
 def test_reproduce_command_writes_its_tables(tmp_path, capsys):
     assert main(["reproduce", "--episodes", "3", "--ego", "adaptive,level1", "--out", str(tmp_path), "--skip-fig3"]) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert [row["ego"] for row in results] == ["adaptive", "level1"]
-    assert all(row["encounters"] == 3 for row in results)
+    assert [row["ego"] for row in results["summaries"]] == ["adaptive", "level1"]
+    assert all(row["encounters"] == 3 for row in results["summaries"])
+    assert results["config"]["horizon"] == roundabout_env.RoundaboutConfig().horizon
+    assert [c["subset"] for c in results["paired"]] == ["all", "vs type-1", "vs type-2"]
     assert "95 % Wilson" in (tmp_path / "results.md").read_text()
+    assert "only A" in (tmp_path / "results.md").read_text()
     assert main(["reproduce", "--episodes", "1", "--ego", "nope", "--out", str(tmp_path)]) == 2  # one line: tests/test_trust.py
+
+
+def test_reproduce_with_config_overrides_plays_other_encounters(tmp_path, capsys):
+    """--config '{"meet_time_window": null}' draws the start distances independently; its
+    records carry that config's hash, so they are never mixed with the default's."""
+    args = ["reproduce", "--episodes", "2", "--ego", "level1", "--out", str(tmp_path), "--skip-fig3"]
+    assert main(args + ["--config", '{"meet_time_window": null}']) == 0
+    independent = json.loads((tmp_path / "results.json").read_text())
+    assert independent["config"]["meet_time_window"] is None
+    assert main(args) == 2  # the default config's run refuses the other config's records
+    assert "config_hash" in capsys.readouterr().err
+    assert main(args + ["--config", "[1, 2]"]) == 2
+    assert main(args + ["--config", '{"horizon": 99}']) == 2
+    assert "horizon" in capsys.readouterr().err
+
+
+def test_sign_test_matches_the_binomial_distribution():
+    assert sign_test_p_value(0, 0) == 1.0
+    assert sign_test_p_value(5, 5) == 1.0
+    assert sign_test_p_value(6, 0) == pytest.approx(2 / 64)
+    assert sign_test_p_value(0, 6) == sign_test_p_value(6, 0)
+    assert sign_test_p_value(20, 16) == pytest.approx(0.6177, abs=1e-4)  # scipy.stats.binomtest(20, 36).pvalue
+
+
+def test_paired_comparison_counts_the_encounters_only_one_side_wins():
+    def record(seed, outcome, k):
+        return {"seed": seed, "outcome": outcome, "opponent_type": k}
+
+    first = [record(0, "success", 1), record(1, "success", 2), record(2, "collision", 2), record(3, "success", 2)]
+    second = [record(0, "success", 1), record(1, "deadlock", 2), record(2, "success", 2), record(3, "off_road", 2), record(9, "success", 1)]
+    overall, type1, type2 = paired_comparisons("adaptive", first, "level2", second)
+    assert (overall.encounters, overall.both, overall.only_first, overall.only_second) == (4, 1, 2, 1)
+    assert (type1.encounters, type1.both) == (1, 1) and (type2.only_first, type2.only_second) == (2, 1)

@@ -27,6 +27,9 @@ def register(subparsers) -> None:
     parser.add_argument("--ego", default="adaptive,level1,level2", help="comma-separated ego policy names")
     parser.add_argument("--workers", type=int, default=1, help="worker processes")
     parser.add_argument("--out", default="reproduce_out", help="output folder")
+    parser.add_argument("--config", default=None, metavar="JSON",
+                        help='RoundaboutConfig overrides as a JSON object, e.g. \'{"meet_time_window": null}\' for '
+                        "independently drawn encounters (the fig3 encounter always uses the default config)")
     parser.add_argument("--overwrite", action="store_true", help="delete the finished encounters of these egos in OUT and start afresh")
     parser.add_argument("--skip-fig3", action="store_true", help="skip the Fig. 3 / Fig. 4 encounter")
     parser.set_defaults(func=run)
@@ -45,35 +48,53 @@ def _egos(text: str) -> list[str]:
     return egos
 
 
+def _config_overrides(text: str | None) -> dict | None:
+    """The ``--config`` JSON object, or None; a ValueError naming the problem otherwise."""
+    if text is None:
+        return None
+    try:
+        overrides = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"--config must be a JSON object of RoundaboutConfig fields, got {text!r} ({error})") from None
+    if not isinstance(overrides, dict):
+        raise ValueError(f"--config must be a JSON object of RoundaboutConfig fields, got {text!r}")
+    return overrides
+
+
 def run(args) -> int:
     from agents.experiments import (
         load_records,
         markdown_table,
+        paired_comparisons,
+        paired_table,
         run_encounters,
         summarise,
     )
     from agents.records import StaleResultsError
+    from roundabout_env.config import coerce_config
 
     for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
         if value < 1:
             print(f"reproduce: {option} must be >= 1, got {value}", file=sys.stderr)
             return 2
     try:
+        config = coerce_config(_config_overrides(args.config))
         egos = _egos(args.ego)
         out = Path(args.out)
         paths = {ego: out / f"encounters_{ego}.jsonl" for ego in egos}
         if not args.overwrite:
             for ego in egos:
-                load_records(paths[ego], ego)  # records of other settings fail before any encounter is played
+                load_records(paths[ego], ego, config)  # records of other settings fail before any encounter is played
     except (ValueError, TypeError) as error:
         print(f"reproduce: {error}", file=sys.stderr)
         return 2
     seeds = list(range(args.episodes))
-    records = {ego: run_encounters(ego, seeds, paths[ego], workers=args.workers, overwrite=args.overwrite) for ego in egos}
+    records = {ego: run_encounters(ego, seeds, paths[ego], workers=args.workers, overwrite=args.overwrite, config=config)
+               for ego in egos}
     adaptive = records.get("adaptive")
     if adaptive is None:
         try:
-            adaptive = list(load_records(out / "encounters_adaptive.jsonl", "adaptive").values())
+            adaptive = list(load_records(out / "encounters_adaptive.jsonl", "adaptive", config).values())
         except StaleResultsError as error:
             print(f"not counting interactive encounters from the adaptive ego's old run: {error}")
     interactive_seeds = {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
@@ -82,9 +103,16 @@ def run(args) -> int:
     print(table)
     if interactive_seeds is None:
         print("(interactive: counted from each ego's own critical states; run the adaptive ego to count them the paper's way)")
+    comparisons = [c for ego in egos if ego != "adaptive" and "adaptive" in records
+                   for c in paired_comparisons("adaptive", records["adaptive"], ego, records[ego])]
+    if comparisons:
+        paired = paired_table(comparisons)
+        print("\npaired on the same encounters:\n" + paired)
+        table += "\n\n" + paired
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(table + "\n")
-    (out / "results.json").write_text(json.dumps([s.to_dict() for s in summaries], indent=2))
+    (out / "results.json").write_text(json.dumps({"config": config.to_dict(), "summaries": [s.to_dict() for s in summaries],
+                                                  "paired": [c.to_dict() for c in comparisons]}, indent=2))
     print(f"wrote {out / 'results.md'} and {out / 'results.json'}")
     if not args.skip_fig3:
         reproduce_fig3(out)
