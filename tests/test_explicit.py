@@ -46,7 +46,7 @@ def test_dataset_shards_metadata_and_resume(small, capsys):
     data, _ = small
     meta = json.loads((data / "meta.json").read_text())
     assert meta["config_hash"] == RoundaboutConfig().config_hash()
-    assert meta["solver"]["horizon"] == 4 and meta["package_version"] == roundabout_env.__version__
+    assert meta["solver"]["horizon"] == RoundaboutConfig().horizon and meta["package_version"] == roundabout_env.__version__
     shards = sorted(data.glob("*/shard_*.npz"))
     assert [p.parent.name for p in shards] == ["closed", "closed", "random", "random"]
     shard_meta, arrays = read_shard(shards[0])

@@ -45,7 +45,7 @@ class DatasetError(ValueError):
 def solver_settings(config: RoundaboutConfig) -> dict:
     """What the labels depend on besides the road: the exact solver and its parameters."""
     return {
-        "solver": "agents.level_k.GameSnapshot (exhaustive tree search, ties to the smallest sequence index)",
+        "solver": "agents.level_k.GameSnapshot (exact branch and bound, equal to the exhaustive tree search; ties to the smallest sequence index)",
         "horizon": config.horizon,
         "discount": config.discount,
         "weights": list(config.weights),
