@@ -51,6 +51,23 @@ def _rotate(points: np.ndarray, angle: float) -> np.ndarray:
     return points @ np.array([[c, s], [-s, c]])
 
 
+def turn_arc_centre(config: RoundaboutConfig) -> tuple[float, float]:
+    """Centre (x_c, w/2 + ρ) [m] of the east arm's entry turn arc (its exit arc is the mirror
+    image in the x axis): the arc of radius ρ tangent to the entry lane's centre line and to the
+    ring's centre circle."""
+    w, rho = config.lane_width, config.turn_path_radius
+    ring_centre = config.island_radius + config.ring_width / 2.0
+    return math.sqrt((ring_centre + rho) ** 2 - (w / 2 + rho) ** 2), w / 2 + rho
+
+
+def merge_angle(config: RoundaboutConfig) -> float:
+    """Polar angle [rad] from an arm's axis at which its turn arcs touch the ring's centre circle:
+    a route joins the ring this far counter-clockwise of its entry arm and leaves it this far
+    before its exit arm."""
+    x_c, y_c = turn_arc_centre(config)
+    return math.atan2(y_c, x_c)
+
+
 def reference_path(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> np.ndarray:
     """The dense reference path (M, 2) [m] from the entry lane's far end to the objective point."""
     w, rho = config.lane_width, config.turn_path_radius
@@ -58,18 +75,18 @@ def reference_path(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> n
     arm_end = config.outer_radius + config.arm_length
     # Built for the east arm (entry lane y = +w/2 heading west, exit lane y = -w/2 heading east),
     # then rotated onto the real arms.
-    x_c = math.sqrt((ring_centre + rho) ** 2 - (w / 2 + rho) ** 2)
-    merge_angle = math.atan2(w / 2 + rho, x_c)  # where the turn arcs touch the ring's centre circle
+    x_c, _ = turn_arc_centre(config)
+    merge = merge_angle(config)
     turn = ((exit_arm - entry_arm) % N_ARMS) * math.pi / 2
     entry_centre = np.array([x_c, w / 2 + rho])
     entry_part = np.vstack([
         _line((arm_end, w / 2), (x_c, w / 2)),
-        _arc(entry_centre, rho, 1.5 * math.pi, merge_angle + math.pi),
-        _arc((0.0, 0.0), ring_centre, merge_angle, turn - merge_angle),
+        _arc(entry_centre, rho, 1.5 * math.pi, merge + math.pi),
+        _arc((0.0, 0.0), ring_centre, merge, turn - merge),
     ])
     exit_centre = np.array([x_c, -(w / 2 + rho)])
     exit_part = np.vstack([
-        _arc(exit_centre, rho, math.pi - merge_angle, math.pi / 2),
+        _arc(exit_centre, rho, math.pi - merge, math.pi / 2),
         _line((x_c, -w / 2), (config.outer_radius + config.exit_reference_distance, -w / 2)),
     ])
     return np.vstack([

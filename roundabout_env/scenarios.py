@@ -19,8 +19,8 @@ import numpy as np
 from gymnasium import logger
 
 from .config import RoundaboutConfig
-from .geometry import N_ARMS, arm_axes
-from .routes import reference_path
+from .geometry import N_ARMS, RING, RoadGeometry, arm_axes, box_direction_violation, box_off_road, locate_point
+from .routes import merge_angle, reference_path
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,10 @@ class Scenario:
 
     poses: np.ndarray
     routes: tuple[tuple[int, int], ...]
+
+    def reset_options(self) -> dict:
+        """The ``reset`` options that place the cars of this scenario by hand."""
+        return {"initial_state": self.poses.tolist(), "routes": [list(route) for route in self.routes]}
 
 
 def entry_pose(config: RoundaboutConfig, arm: int, distance: float, speed: float) -> tuple[float, float, float, float]:
@@ -125,10 +129,90 @@ def fig3_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenari
     return Scenario(np.array(poses), ((3, 1), (0, 2)))
 
 
+#: Where a disturbed car may start: on the ring (between the island and the outer circle) or in an
+#: arm's mouth (the circulating area beyond the outer circle, before the arm's lanes begin).
+DISTURBED_REGIONS = ("ring", "mouth")
+#: Speeds of a disturbed car [m/s]: at 2.5 m/s a hard stop takes 2 steps and 0.94 m.
+DISTURBED_SPEED_RANGE = (0.0, 2.5)
+#: Largest angle between a disturbed car's heading and the counter-clockwise direction [deg].
+DISTURBED_HEADING_SPREAD_DEG = 60.0
+
+
+def parked_pose(config: RoundaboutConfig, arm: int) -> tuple[float, float, float, float]:
+    """A car at rest on ``arm``'s exit lane, halfway between its objective point and the arm's
+    end, heading out: it has passed its objective and leaves the road at the first step."""
+    u, n = arm_axes(arm)
+    along = config.outer_radius + (config.exit_reference_distance + config.arm_length) / 2.0
+    x, y = along * u - n * config.lane_width / 2
+    return float(x), float(y), math.atan2(u[1], u[0]), 0.0
+
+
+def disturbed_region(config: RoundaboutConfig, x: float, y: float) -> str:
+    """"ring" or "mouth" for a point (x, y) [m] of the circulating area: the ring is within the
+    outer circle, the mouths (and the rounded corners beside them) beyond it."""
+    return "ring" if math.hypot(x, y) <= config.outer_radius else "mouth"
+
+
+def _routes_over(config: RoundaboutConfig, angle: float) -> list[tuple[int, int]]:
+    """The (entry, exit) routes a car at polar ``angle`` [rad] can still follow heading along the
+    circulation: those whose counter-clockwise sweep from the entry arm's axis to the start of
+    the exit turn (:func:`~roundabout_env.routes.merge_angle` before the exit arm) contains it."""
+    routes = []
+    for entry in range(N_ARMS):
+        past_entry = (angle - entry * math.pi / 2) % (2 * math.pi)
+        for turn in range(1, N_ARMS):
+            if past_entry < turn * math.pi / 2 - merge_angle(config):
+                routes.append((entry, (entry + turn) % N_ARMS))
+    return routes
+
+
+def disturbed_scenario(
+    config: RoundaboutConfig,
+    rng: np.random.Generator,
+    region: str | None = None,
+    speed_range: tuple[float, float] = DISTURBED_SPEED_RANGE,
+) -> Scenario:
+    """car_0 at a random on-road state of the circulating area, car_1 parked out of the way.
+
+    The position is uniform over the ``region`` (one of DISTURBED_REGIONS; None: uniform over
+    the whole circulating area, ring and mouths, by area); the heading within DISTURBED_HEADING_SPREAD_DEG of the counter-clockwise
+    tangent there; the speed uniform in ``speed_range`` [m/s]; the route one of those that pass
+    the car's polar angle before their exit turn begins (a car past its exit turn would have to
+    go round again, which a route does not do). States whose c-zone is off the road or
+    violates φ5 (crosses a marking, overlaps another exit lane, drives the wrong way) are drawn
+    again. car_1 is parked by :func:`parked_pose` on the arm opposite car_0's exit (its route
+    ends there), so it cannot be in car_0's way.
+    """
+    if region is not None and region not in DISTURBED_REGIONS:
+        raise ValueError(f"region must be one of {DISTURBED_REGIONS} or None, got {region!r}")
+    road = RoadGeometry(config)
+    reach = road.lane_start
+    hl, hw = config.czone_length / 2, config.czone_width / 2
+    spread = math.radians(DISTURBED_HEADING_SPREAD_DEG)
+    for _ in range(100_000):
+        x, y = rng.uniform(-reach, reach, 2)
+        if locate_point(x, y, road.table)[0] != RING or region not in (None, disturbed_region(config, x, y)):
+            continue
+        angle = math.atan2(y, x)
+        heading = angle + math.pi / 2 + rng.uniform(-spread, spread)
+        routes = _routes_over(config, angle)
+        entry, exit_arm = routes[int(rng.integers(len(routes)))]
+        if box_off_road(x, y, heading, hl, hw, road.table):
+            continue
+        if box_direction_violation(x, y, heading, hl, hw, exit_arm, road.table):
+            continue
+        speed = float(rng.uniform(*speed_range))
+        parked_arm = (exit_arm + 2) % N_ARMS
+        poses = [(float(x), float(y), float((heading + math.pi) % (2 * math.pi) - math.pi), speed), parked_pose(config, parked_arm)]
+        return Scenario(np.array(poses), ((entry, exit_arm), ((parked_arm + 1) % N_ARMS, parked_arm)))
+    raise RuntimeError(f"could not draw a disturbed state ({region or 'anywhere'}) in 100000 tries")
+
+
 #: Named scenarios for ``reset(options={"scenario": NAME})``.
 SCENARIOS: dict[str, Callable[[RoundaboutConfig, np.random.Generator], Scenario]] = {
     "random": random_scenario,
     "fig3": fig3_scenario,
+    "disturbed": disturbed_scenario,
 }
 
 
