@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import logger
 
 from .config import RoundaboutConfig
+from .dynamics import step_pose
 from .geometry import N_ARMS, RING, RoadGeometry, arm_axes, box_direction_violation, box_off_road, locate_point
 from .routes import merge_angle, reference_path
 
@@ -166,6 +167,18 @@ def _routes_over(config: RoundaboutConfig, angle: float) -> list[tuple[int, int]
     return routes
 
 
+def _stops_on_road(config: RoundaboutConfig, road: RoadGeometry, pose) -> bool:
+    """Does a hard stop from ``pose`` (x, y, θ, v) keep the c-zone on the road at every step?
+    (eq. (1) moves the car with its old speed first, so a car too close to a kerb has no choice.)"""
+    brake = min(a for a, _ in config.actions)
+    x, y, heading, speed = pose
+    while speed > 0.0:
+        x, y, heading, speed = step_pose(x, y, heading, speed, brake, 0.0, config.dt, config.v_max)
+        if box_off_road(x, y, heading, config.czone_length / 2, config.czone_width / 2, road.table):
+            return False
+    return True
+
+
 def disturbed_scenario(
     config: RoundaboutConfig,
     rng: np.random.Generator,
@@ -179,8 +192,8 @@ def disturbed_scenario(
     tangent there; the speed uniform in ``speed_range`` [m/s]; the route one of those that pass
     the car's polar angle before their exit turn begins (a car past its exit turn would have to
     go round again, which a route does not do). States whose c-zone is off the road or
-    violates φ5 (crosses a marking, overlaps another exit lane, drives the wrong way) are drawn
-    again. car_1 is parked by :func:`parked_pose` on the arm opposite car_0's exit (its route
+    violates φ5 (crosses a marking, overlaps another exit lane, drives the wrong way), or from
+    which even a hard stop runs the c-zone off the road, are drawn again. car_1 is parked by :func:`parked_pose` on the arm opposite car_0's exit (its route
     ends there), so it cannot be in car_0's way.
     """
     if region is not None and region not in DISTURBED_REGIONS:
@@ -202,6 +215,8 @@ def disturbed_scenario(
         if box_direction_violation(x, y, heading, hl, hw, exit_arm, road.table):
             continue
         speed = float(rng.uniform(*speed_range))
+        if not _stops_on_road(config, road, (x, y, heading, speed)):
+            continue
         parked_arm = (exit_arm + 2) % N_ARMS
         poses = [(float(x), float(y), float((heading + math.pi) % (2 * math.pi) - math.pi), speed), parked_pose(config, parked_arm)]
         return Scenario(np.array(poses), ((entry, exit_arm), ((parked_arm + 1) % N_ARMS, parked_arm)))
