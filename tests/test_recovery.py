@@ -1,0 +1,87 @@
+"""No dead ends: a lone level-0 car recovers from disturbed states on the ring and in the mouths.
+
+A disturbed state (:func:`roundabout_env.scenarios.disturbed_scenario`) is what a swerve to avoid
+another car leaves behind: one car anywhere on the circulating area (uniform by area over the ring
+and the arms' mouths), heading within 60° of the counter-clockwise direction, at 0–2.5 m/s (a hard
+stop takes under 1 m), its c-zone on the road, breaking no marking, and able to stop on the road;
+its route one it can still follow. The other car is parked beyond its own objective and leaves at
+the first step. The car is driven by ``level0`` at horizon n = 6 and must reach its objective from
+at least 99 % of the states, moving and at rest (issue 9, item 1; docs/road.md).
+
+The seeds are those of benchmarks/recovery.py, which prints the same figures and draws the
+failing start states.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import roundabout_env
+from agents import make_policy, run_episode
+from roundabout_env.geometry import RING, box_direction_violation, box_off_road, locate_point
+from roundabout_env.scenarios import DISTURBED_HEADING_SPREAD_DEG, DISTURBED_SPEED_RANGE, disturbed_region, disturbed_scenario
+
+HORIZON = 6
+MOVING_STATES = 300
+RESTING_STATES = 150
+REST_SEED_OFFSET = 100_000  # as in benchmarks/recovery.py
+REQUIRED_RATE = 0.99
+
+
+@pytest.fixture(scope="module")
+def env():
+    return roundabout_env.parallel_env(config={"horizon": HORIZON})
+
+
+def _start(config, seed: int, at_rest: bool):
+    speeds = (0.0, 0.0) if at_rest else DISTURBED_SPEED_RANGE
+    return disturbed_scenario(config, np.random.default_rng(seed), speed_range=speeds)
+
+
+def _recovery_rate(env, count: int, seed_offset: int, at_rest: bool) -> tuple[float, list]:
+    failures = []
+    for seed in range(seed_offset, seed_offset + count):
+        scenario = _start(env.config, seed, at_rest)
+        policies = {"car_0": make_policy("level0"), "car_1": make_policy("level0")}
+        result = run_episode(env, policies, seed=0, scenario=scenario.reset_options())
+        if result.results["car_0"] != "objective":
+            failures.append((seed, result.results["car_0"], scenario.poses[0].round(2).tolist()))
+    return 1.0 - len(failures) / count, failures
+
+
+def test_disturbed_states_are_what_the_test_claims(env):
+    """The sample covers the ring and the mouths, with the stated headings and speeds, legal starts."""
+    cfg, table = env.config, env.model.table
+    hl, hw = cfg.czone_length / 2, cfg.czone_width / 2
+    regions = []
+    for seed in range(200):
+        scenario = _start(cfg, seed, at_rest=False)
+        (x, y, heading, speed), parked = scenario.poses
+        (entry, exit_arm), _ = scenario.routes
+        assert locate_point(x, y, table)[0] == RING
+        tangent = math.atan2(y, x) + math.pi / 2
+        off = (heading - tangent + math.pi) % (2 * math.pi) - math.pi
+        assert abs(off) <= math.radians(DISTURBED_HEADING_SPREAD_DEG) + 1e-9
+        assert DISTURBED_SPEED_RANGE[0] <= speed <= DISTURBED_SPEED_RANGE[1]
+        assert not box_off_road(x, y, heading, hl, hw, table)
+        assert not box_direction_violation(x, y, heading, hl, hw, exit_arm, table)
+        # the parked car is far out on an exit lane, past its objective
+        assert math.hypot(parked[0], parked[1]) > cfg.outer_radius + cfg.exit_reference_distance
+        regions.append(disturbed_region(cfg, x, y))
+    assert 0.2 < regions.count("mouth") / len(regions) < 0.8
+    assert np.all(_start(cfg, 7, at_rest=True).poses[:, 3] == 0.0)
+
+
+def test_the_parked_car_leaves_at_the_first_step(env):
+    env.reset(options=_start(env.config, 0, at_rest=False).reset_options())
+    env.step({"car_0": 0, "car_1": 0})
+    assert env.results["car_1"] == "objective" and env.agents == ["car_0"]
+
+
+@pytest.mark.parametrize(("at_rest", "count", "seed_offset"), [(False, MOVING_STATES, 0), (True, RESTING_STATES, REST_SEED_OFFSET)], ids=["moving", "at_rest"])
+def test_a_lone_level0_car_recovers_from_disturbed_states(env, at_rest, count, seed_offset):
+    rate, failures = _recovery_rate(env, count, seed_offset, at_rest)
+    assert rate >= REQUIRED_RATE, f"{100 * rate:.1f} % of {count} recovered; failures (seed, result, start): {failures}"
