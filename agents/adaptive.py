@@ -21,7 +21,7 @@ import numpy as np
 
 from roundabout_env import AGENTS, RoundaboutConfig
 
-from .level_k import GameSnapshot, agent_index, check_flag, check_info, shared_model
+from .level_k import GameSnapshot, agent_index, check_flag, check_info, node_caches, shared_model
 from .policy import check_observation
 
 
@@ -69,6 +69,7 @@ class AdaptivePolicy:
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         self._car = agent_index(agent)
         self._model = shared_model(config)
+        self._caches = node_caches(config)
         self.beliefs = []
         self.critical = []
         self._pending = None
@@ -103,7 +104,7 @@ class AdaptivePolicy:
     def _decide(self, observation, info: dict, p2: float) -> int:
         """The action at belief p2; records whether the state is critical and keeps in
         ``_pending`` what the next belief update needs. Subclasses decide differently."""
-        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive)
+        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
         ego, opponent = self._car, 1 - self._car
         if not game.other_present(ego):
             self.critical.append(False)

@@ -58,24 +58,40 @@ class NodeCache:
     """One car's search tree at one traffic state, filled lazily, in the depth-major layout of
     :func:`agents.tree_search.expand_tree` (node ``offsets[d−1] + i`` is sequence ``i`` of depth d).
 
+    A node is computed when ``stamp[node] == generation``; :meth:`reset` starts a new traffic
+    state by advancing the generation, so a policy reuses one cache per car from decision to
+    decision without clearing (or re-allocating) arrays of Σ 6^d rows (335,922 at n = 7).
+
     Attributes (N = Σ_{d=1..n} A^d nodes):
-        poses: float64 (N, 4), the pose (x, y, θ, v) reached; valid where ``done``.
+        poses: float64 (N, 4), the pose (x, y, θ, v) reached; valid where computed.
         route_index: int64 (N,), the route index at that pose.
         own: float64 (N,), the own part of the stage reward there (φ2, φ3, φ5, φ6).
-        done: bool (N,), which nodes have been computed.
+        stamp: int64 (N,), the generation in which each node was computed.
+        generation: int, the current traffic state's generation.
     """
 
     def __init__(self, n_actions: int, horizon: int):
         total = sum(n_actions**d for d in range(1, horizon + 1))
+        self.n_actions, self.horizon = n_actions, horizon
         self.poses = np.empty((total, 4))
         self.route_index = np.empty(total, dtype=np.int64)
         self.own = np.empty(total)
-        self.done = np.zeros(total, dtype=np.bool_)
+        self.stamp = np.zeros(total, dtype=np.int64)
+        self.generation = 1
+
+    def reset(self) -> None:
+        """Forget every node: the next search is of a new traffic state."""
+        self.generation += 1
+
+    @property
+    def arrays(self) -> tuple:
+        """(poses, route_index, own, stamp, generation), the arguments the compiled search takes."""
+        return self.poses, self.route_index, self.own, self.stamp, self.generation
 
     @property
     def computed(self) -> int:
-        """How many nodes have been evaluated so far."""
-        return int(self.done.sum())
+        """How many nodes of the current traffic state have been evaluated."""
+        return int((self.stamp == self.generation).sum())
 
 
 @njit(cache=True)
@@ -162,12 +178,12 @@ def heading_twins(controls) -> np.ndarray:
 
 @njit(cache=True)
 def expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max, table, zones, weights,
-                    poses, route_index, own, done, scratch):
+                    poses, route_index, own, stamp, generation, scratch):
     """Compute the A children ``first_child .. first_child + A − 1`` of a node at pose
     (px, py, ph, pv) with route index pk, unless cached; each child's pose and own reward are
     those of :func:`agents.tree_search.expand_tree` to the bit, the position-and-heading features
     (φ2, φ3, φ5) evaluated once per distinct heading. ``scratch`` float64 (A, 3)."""
-    if done[first_child]:
+    if stamp[first_child] == generation:
         return
     k = pk
     for action in range(controls.shape[0]):
@@ -186,7 +202,7 @@ def expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, 
         else:
             scratch[action, 0], scratch[action, 1], scratch[action, 2] = scratch[twin, 0], scratch[twin, 1], scratch[twin, 2]
         own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
-        done[node] = True
+        stamp[node] = generation
 
 
 @njit(cache=True)
@@ -212,13 +228,13 @@ def _pair_value(poses, node, other_trajectory, depth, zones, weights):
 
 @njit(cache=True)
 def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, table, zones, weights, discount,
-           other_trajectory, other_present, per_first_action, poses, node_route_index, own, done):
+           other_trajectory, other_present, per_first_action, poses, node_route_index, own, stamp, generation):
     """Exact best leaf by branch and bound.
 
     pose (4,), route (K, 6), route_index, exit_arm, controls (A, 2), horizon n and the road arrays
     as in :func:`agents.tree_search.expand_tree`; other_trajectory (n, ≥3) and other_present as in
-    :func:`agents.tree_search.path_values`; poses/node_route_index/own/done the arrays of a
-    :class:`NodeCache` (read and filled).
+    :func:`agents.tree_search.path_values`; poses/node_route_index/own/stamp/generation the
+    arrays of a :class:`NodeCache` (``NodeCache.arrays``; read and filled).
 
     Returns (leaves int64 (A,), values float64 (A,)). With ``per_first_action`` False, entry 0
     holds the best leaf over the whole tree and its value (what
@@ -251,7 +267,7 @@ def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, tab
         px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
         for depth in range(horizon):
             expand_children(offsets[depth] + local * n_actions, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
-                            table, zones, weights, poses, node_route_index, own, done, scratch)
+                            table, zones, weights, poses, node_route_index, own, stamp, generation, scratch)
             local = local * n_actions + action
             node = offsets[depth] + local
             pair = _pair_value(poses, node, other_trajectory, depth, zones, weights) if other_present else 0.0
@@ -284,7 +300,7 @@ def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, tab
                 px, py, ph, pv, pk = poses[parent, 0], poses[parent, 1], poses[parent, 2], poses[parent, 3], node_route_index[parent]
             first_child = offsets[level] + path_local[level] * n_actions
             expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
-                            table, zones, weights, poses, node_route_index, own, done, scratch)
+                            table, zones, weights, poses, node_route_index, own, stamp, generation, scratch)
             for action in range(n_actions):
                 local = path_local[level] * n_actions + action
                 node = first_child + action
@@ -343,7 +359,7 @@ def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, tab
 
 @njit(cache=True)
 def path_poses(leaf, pose, route, route_index, exit_arm, controls, dt, v_max, horizon, table, zones, weights,
-               poses, node_route_index, own, done):
+               poses, node_route_index, own, stamp, generation):
     """Poses (n, 4) after steps 1..n along a leaf's sequence, from (and into) the node cache."""
     n_actions = controls.shape[0]
     twins = heading_twins(controls)
@@ -357,7 +373,7 @@ def path_poses(leaf, pose, route, route_index, exit_arm, controls, dt, v_max, ho
         width *= n_actions
         local = leaf // (n_actions ** (horizon - 1 - depth))
         expand_children(offset + parent_local * n_actions, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
-                        table, zones, weights, poses, node_route_index, own, done, scratch)
+                        table, zones, weights, poses, node_route_index, own, stamp, generation, scratch)
         node = offset + local
         out[depth] = poses[node]
         px, py, ph, pv, pk = poses[node, 0], poses[node, 1], poses[node, 2], poses[node, 3], node_route_index[node]

@@ -39,6 +39,11 @@ def shared_model(config: RoundaboutConfig) -> RoundaboutModel:
     return RoundaboutModel(config)
 
 
+def node_caches(config: RoundaboutConfig) -> tuple[NodeCache, NodeCache]:
+    """A fresh pair of node caches (car_0, car_1) for a policy to reuse across its decisions."""
+    return NodeCache(config.n_actions, config.horizon), NodeCache(config.n_actions, config.horizon)
+
+
 def check_flag(name: str, value, policy_name: str) -> None:
     """Raise a ValueError unless value is a bool."""
     if not isinstance(value, bool):
@@ -66,9 +71,13 @@ class GameSnapshot:
         exhaustive: search every node (:mod:`agents.tree_search`, the reference) instead of the
             exact branch and bound (:mod:`agents.branch_and_bound`, the default). Both give the
             same leaves and bit-identical values.
+        caches: a (car_0, car_1) pair of :class:`~agents.branch_and_bound.NodeCache` for this
+            config to reuse (a policy keeps one pair across its decisions); they are reset here,
+            so no other snapshot may use them while this one is in use. Default: fresh ones.
     """
 
-    def __init__(self, model: RoundaboutModel, info: dict, exhaustive: bool = False):
+    def __init__(self, model: RoundaboutModel, info: dict, exhaustive: bool = False,
+                 caches: tuple[NodeCache, NodeCache] | None = None):
         cfg = model.config
         self.model = model
         self.exhaustive = exhaustive
@@ -80,6 +89,13 @@ class GameSnapshot:
         self._objective = info["objective"]
         self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._caches: dict[int, NodeCache] = {}
+        if caches is not None:
+            for car, cache in enumerate(caches):
+                if (cache.n_actions, cache.horizon) != (self.n_actions, self.horizon):
+                    raise ValueError(f"node cache for {cache.n_actions} actions and n = {cache.horizon}, "
+                                     f"but the config has {self.n_actions} actions and n = {self.horizon}")
+                cache.reset()
+                self._caches[car] = cache
         self._leaves: dict[tuple[int, int], int] = {}
 
     def _car_problem(self, car: int) -> tuple:
@@ -114,7 +130,7 @@ class GameSnapshot:
         cfg, model, cache = self.model.config, self.model, self.node_cache(car)
         return path_poses(
             leaf, *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones,
-            model.weights, cache.poses, cache.route_index, cache.own, cache.done,
+            model.weights, *cache.arrays,
         )
 
     def first_action_values(self, car: int, other_trajectory: np.ndarray | None) -> np.ndarray:
@@ -148,7 +164,7 @@ class GameSnapshot:
         return search(
             *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones,
             model.weights, cfg.discount, trajectory, present, per_first_action,
-            cache.poses, cache.route_index, cache.own, cache.done,
+            *cache.arrays,
         )
 
     def other_present(self, car: int) -> bool:
@@ -204,13 +220,14 @@ class LevelKPolicy:
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         self._car = agent_index(agent)
         self._model = shared_model(config)
+        self._caches = node_caches(config)
 
     def act(self, observation, info) -> int:
         if self._model is None:
             raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
         check_observation(observation, self.name)
         check_info(info, self.name)
-        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive)
+        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
         return game.first_action(game.level_leaf(self._car, self.k))
 
 

@@ -93,7 +93,7 @@ def main() -> None:
     for horizon in [int(h) for h in args.horizons.split(",")]:
         config = roundabout_env.RoundaboutConfig(horizon=horizon)
         states = recorded_states(config, args.episodes, args.max_states)
-        exhaustive_cap = {7: args.exhaustive_states // 5, 8: max(1, args.exhaustive_states // 40)}.get(horizon, args.exhaustive_states)
+        exhaustive_cap = max(1, {7: args.exhaustive_states // 5, 8: args.exhaustive_states // 40}.get(horizon, args.exhaustive_states))
         for name in POLICIES:
             for search, subset in (("pruned", states), ("exhaustive", capped(states, exhaustive_cap))):
                 kwargs = {"exhaustive": search == "exhaustive"}

@@ -66,10 +66,11 @@ class RoundaboutConfig:
         aligned with its heading. szone_length, szone_width: safety zone (s-zone) [m], concentric.
         weights: w of the stage reward R = wᵀΦ, for φ1..φ6.
     Planning (used by the level-k drivers)
-        horizon: n, the look-ahead in steps (default 6, chosen by measurement: the hard stop from
+        horizon: n, the look-ahead in steps (default 7, chosen by measurement: the hard stop from
         v_max takes v_max / 5 m/s² = 1 s = 4 steps, and a car that brakes to yield must also see
-        the turn back onto its route beyond the stop; at n = 4 the stop fills the whole horizon.
-        docs/horizon.md has the figures). discount: λ of the cumulative reward.
+        the turn back onto its route beyond the stop, 2–3 steps of π/4 rad/s; at n = 4 the stop
+        fills the whole horizon. docs/horizon.md has the figures). discount: λ of the cumulative
+        reward.
     Road (DESIGN.md section 2; the default is a single-lane four-arm roundabout)
         island_radius: radius of the central island [m]. ring_width: width of the circulating
         lane [m], so the ring's outer radius is island_radius + ring_width; the default 4.5 m is
@@ -107,7 +108,7 @@ class RoundaboutConfig:
     szone_width: float = 2.4
     weights: tuple[float, float, float, float, float, float] = (1000.0, 500.0, 5.0, 100.0, 50.0, 1.0)
 
-    horizon: int = 6
+    horizon: int = 7
     discount: float = 0.8
 
     island_radius: float = 10.0

@@ -56,7 +56,7 @@ def both_searches(model, problem):
         cache = NodeCache(cfg.n_actions, cfg.horizon)
         pruned.append(search(
             pose, route, route_index, exit_arm, *common, cfg.discount, other, present, per_first,
-            cache.poses, cache.route_index, cache.own, cache.done,
+            *cache.arrays,
         ))
         if not per_first:
             assert cache.computed <= poses.shape[0]

@@ -23,7 +23,7 @@ def test_defaults_are_the_design_numbers():
     assert (cfg.szone_length, cfg.szone_width) == (8.0, 2.4)
     assert cfg.weights == (1000.0, 500.0, 5.0, 100.0, 50.0, 1.0)
     assert cfg.discount == 0.8
-    assert cfg.horizon == 6
+    assert cfg.horizon == 7
     assert cfg.outer_radius == cfg.island_radius + cfg.ring_width
 
 

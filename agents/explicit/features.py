@@ -49,8 +49,8 @@ index  value (car c, other car o; lengths in metres, scaled)
        road (φ2) and crosses a marking (φ5), and at steps 2, 3 the change of the L1 distance to
        go (φ3) from now / 5
 106..  interaction look-ahead, 3 values per (own action a, other car's continuation b) for the
-       6 actions a (then maintain) and b in (maintain, hard brake, accelerate), over the 4
-       steps of the horizon (eq. (1), no search): the fraction of steps with the c-zones
+       6 actions a (then maintain) and b in (maintain, hard brake, accelerate), over 4 steps
+       (1 s, PAIR_STEPS; eq. (1), no search): the fraction of steps with the c-zones
        overlapping (φ1), with the s-zones overlapping (φ4), and the smallest centre distance / 20
 =====  =====================================================================================
 
