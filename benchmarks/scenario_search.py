@@ -1,14 +1,16 @@
-"""Grid search for the named scenario ``fig3``: one initial condition where the adaptive
-controller (car_0, from the south, bound north) passes first against a type-1 opponent and yields
-to a type-2 one (car_1, from the east, bound west), the paper's Fig. 3 contrast.
+"""Grid search for the two hand-picked starts of tests/test_level_k.py, car_0 from the south
+bound north, car_1 from the east bound west (they meet where car_1 enters the ring):
+
+* ``fig3`` (the named scenario, ``roundabout_env.scenarios.fig3_scenario``): the adaptive
+  controller as car_0 passes first against a type-1 opponent and yields to a type-2 one, the
+  paper's Fig. 3 contrast, with the belief P2 ending on the right side of 0.5 in both;
+* ``level2-first``: a level-2 driver goes first against a level-1 driver whichever car it drives.
 
 Prints every start (car_0's distance before the ring [m] and speed [m/s], car_1's) that shows
-the contrast, with both encounters' finishing steps and final beliefs P2, best margin first. The
-chosen start goes into ``roundabout_env.scenarios.fig3_scenario``; tests/test_level_k.py holds
-it to the contrast.
+the contrast, best margin (in steps) first.
 
-    python benchmarks/scenario_search.py                # the default config
-    python benchmarks/scenario_search.py --workers 2
+    python benchmarks/scenario_search.py                       # fig3, the default config
+    python benchmarks/scenario_search.py --contrast level2-first --workers 2
 """
 
 from __future__ import annotations
@@ -27,11 +29,30 @@ from roundabout_env.scenarios import entry_pose
 ROUTES = [(3, 1), (0, 2)]
 
 
-def contrast(start: tuple[float, float, float, float]) -> dict | None:
-    """Both encounters from ``start`` = (d0, v0, d1, v1); a row if it shows the contrast, else None."""
+def _options(config, start) -> dict:
     d0, v0, d1, v1 = start
+    return {"initial_state": [list(entry_pose(config, 3, d0, v0)), list(entry_pose(config, 0, d1, v1))], "routes": ROUTES}
+
+
+def level2_first(start: tuple[float, float, float, float]) -> dict | None:
+    """Level-2 against level-1 from ``start``, each way round; a row if level-2 finishes first
+    both times and both encounters succeed, else None."""
     env = roundabout_env.parallel_env()
-    options = {"initial_state": [list(entry_pose(env.config, 3, d0, v0)), list(entry_pose(env.config, 0, d1, v1))], "routes": ROUTES}
+    margins = []
+    for aggressive in ("car_0", "car_1"):
+        names = {agent: ("level2" if agent == aggressive else "level1") for agent in ("car_0", "car_1")}
+        result = run_episode(env, {agent: make_policy(name) for agent, name in names.items()}, seed=0, scenario=_options(env.config, start))
+        yielding = "car_1" if aggressive == "car_0" else "car_0"
+        if result.outcome != "success" or result.finish_step[aggressive] >= result.finish_step[yielding]:
+            return None
+        margins.append(result.finish_step[yielding] - result.finish_step[aggressive])
+    return {"start": start, "steps between the cars": margins, "margin": min(margins)}
+
+
+def contrast(start: tuple[float, float, float, float]) -> dict | None:
+    """Both fig3 encounters from ``start`` = (d0, v0, d1, v1); a row if it shows the contrast, else None."""
+    env = roundabout_env.parallel_env()
+    options = _options(env.config, start)
     results = {}
     for k in (1, 2):
         result = run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy(f"level{k}")}, seed=0, scenario=options)
@@ -49,16 +70,18 @@ def contrast(start: tuple[float, float, float, float]) -> dict | None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--contrast", choices=("fig3", "level2-first"), default="fig3", help="which start to search for")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--show", type=int, default=10, help="rows to print")
     args = parser.parse_args()
     grid = (np.arange(4.0, 21.0, 4.0).tolist(), [2.0, 3.5, 5.0], np.arange(10.0, 25.5, 3.0).tolist(), [2.0, 3.5, 5.0])
     starts = list(itertools.product(*grid))
-    rows = [row for row in imap_ordered(contrast, starts, workers=args.workers, description="starts") if row]
+    check = contrast if args.contrast == "fig3" else level2_first
+    rows = [row for row in imap_ordered(check, starts, workers=args.workers, description="starts") if row]
     rows.sort(key=lambda row: -row["margin"])
-    print(f"{len(rows)} of {len(starts)} starts show the contrast (d0, v0, d1, v1: ego step, opponent step, final P2)")
+    print(f"{len(rows)} of {len(starts)} starts show the {args.contrast} contrast (start = d0, v0, d1, v1)")
     for row in rows[: args.show]:
-        print(row["start"], "vs type-1", row["vs type-1"], "vs type-2", row["vs type-2"], "margin", row["margin"])
+        print(row)
 
 
 if __name__ == "__main__":

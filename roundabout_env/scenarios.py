@@ -123,10 +123,11 @@ def meeting_distance(config, route0, distance0, speed0, route1, speed1, offset) 
 def fig3_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
     """The paper's Fig. 3 set-up: one initial condition where the ego (car_0, from the south,
     bound north) and the opponent (car_1, from the east, bound west) meet where car_1 enters the
-    ring. Chosen by a grid search over start distances and speeds, in the default config, so
-    that the adaptive controller passes first against a type-1 opponent and yields, then goes,
-    against a type-2 one (tests/test_level_k.py holds it to that)."""
-    poses = [entry_pose(config, 3, 8.0, 5.0), entry_pose(config, 0, 22.0, 2.0)]
+    ring. Chosen by a grid search over start distances and speeds, in the default config
+    (``python benchmarks/scenario_search.py``), so that the adaptive controller passes first
+    against a type-1 opponent and yields, then goes, against a type-2 one (tests/test_level_k.py
+    holds it to that)."""
+    poses = [entry_pose(config, 3, 8.0, 3.5), entry_pose(config, 0, 19.0, 2.0)]
     return Scenario(np.array(poses), ((3, 1), (0, 2)))
 
 

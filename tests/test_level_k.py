@@ -123,10 +123,10 @@ def test_level1_yields_to_a_car_heading_for_the_same_conflict_point(env):
 def test_level2_goes_first_against_level1_whichever_car_it_drives(env):
     from roundabout_env.scenarios import entry_pose
 
-    # car_0 comes from the south, 4 m out at 3 m/s; car_1 from the east, 25 m out at 3.5 m/s:
-    # they meet where car_1 enters the ring.
+    # car_0 comes from the south, 12 m out at 5 m/s; car_1 from the east, 25 m out at 3.5 m/s:
+    # they meet where car_1 enters the ring (found by benchmarks/scenario_search.py --contrast level2-first).
     options = {
-        "initial_state": [list(entry_pose(env.config, 3, 4.0, 3.0)), list(entry_pose(env.config, 0, 25.0, 3.5))],
+        "initial_state": [list(entry_pose(env.config, 3, 12.0, 5.0)), list(entry_pose(env.config, 0, 25.0, 3.5))],
         "routes": [(3, 1), (0, 2)],
     }
     for aggressive in ("car_0", "car_1"):
