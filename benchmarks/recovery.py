@@ -1,6 +1,6 @@
 """How often a lone level-0 car recovers from a disturbed state on the ring or in an arm's mouth.
 
-    python benchmarks/recovery.py                          # 300 moving + 150 at rest, horizon 6
+    python benchmarks/recovery.py                          # 300 moving + 150 at rest, default n = 7
     python benchmarks/recovery.py --horizon 4 --count 600 --png docs/recovery_failures.png
 
 A disturbed state (:func:`roundabout_env.scenarios.disturbed_scenario`) is one car on the ring or
@@ -92,7 +92,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--count", type=int, default=300, help="moving disturbed states (speed 0-2.5 m/s)")
     parser.add_argument("--rest-count", type=int, default=150, help="disturbed states at rest (v = 0)")
-    parser.add_argument("--horizon", type=int, default=6, help="planning horizon n of the level-0 car")
+    parser.add_argument("--horizon", type=int, default=roundabout_env.RoundaboutConfig().horizon,
+                        help="planning horizon n of the level-0 car")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first state")
     parser.add_argument("--png", default=None, help="draw the failing start states into this PNG")
     args = parser.parse_args()

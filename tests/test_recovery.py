@@ -5,10 +5,11 @@ another car leaves behind: one car anywhere on the circulating area (uniform by 
 and the arms' mouths), heading within 60° of the counter-clockwise direction, at 0–2.5 m/s (a hard
 stop takes under 1 m), its c-zone on the road, breaking no marking, and able to stop on the road;
 its route one it can still follow. The other car is parked beyond its own objective and leaves at
-the first step. The car is driven by ``level0`` at horizon n = 6. Issue 9 asks for 99 %; no road shape tried
-reaches it (docs/road.md has the figures and the cause: a car that cannot reverse and pivots its
-box about its centre is stuck nose-in at a kerb), so this test holds today's figures (93.7 %
-moving, 95.3 % at rest) as a floor against regressions, one point below each.
+the first step. The car is driven by ``level0`` at the default horizon (n = 7). Issue 9 asks for 99 %; no road
+shape tried reaches it (docs/road.md has the figures and the cause: a car that cannot reverse
+and pivots its box about its centre stops nose-in at a kerb or at the start of a marking it must
+not cross, and cannot leave), so this test holds today's figures (94.3 % moving, 95.3 % at rest)
+as floors against regressions, one point below each.
 
 The seeds are those of benchmarks/recovery.py, which prints the same figures and draws the
 failing start states.
@@ -26,12 +27,12 @@ from agents import make_policy, run_episode
 from roundabout_env.geometry import RING, box_direction_violation, box_off_road, locate_point
 from roundabout_env.scenarios import DISTURBED_HEADING_SPREAD_DEG, DISTURBED_SPEED_RANGE, disturbed_region, disturbed_scenario
 
-HORIZON = 6
+HORIZON = roundabout_env.RoundaboutConfig().horizon  # the default, n = 7
 MOVING_STATES = 300
 RESTING_STATES = 150
 REST_SEED_OFFSET = 100_000  # as in benchmarks/recovery.py
-#: Floors one point below the measured 93.7 % (moving) and 95.3 % (at rest); the goal is 99 %.
-REQUIRED_RATE = {False: 0.927, True: 0.943}
+#: Floors one point below the measured 94.3 % (moving) and 95.3 % (at rest); the goal is 99 %.
+REQUIRED_RATE = {False: 0.933, True: 0.943}
 
 
 @pytest.fixture(scope="module")
