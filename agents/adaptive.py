@@ -21,8 +21,8 @@ import numpy as np
 
 from roundabout_env import AGENTS, RoundaboutConfig
 
-from .level_k import GameSnapshot, agent_index, check_flag, check_info, node_caches, shared_model
-from .policy import check_observation
+from .level_k import GameSnapshot, agent_index, check_flag, node_caches, shared_model
+from .policy import check_config, check_info, check_observation, check_reset
 
 
 def nearest_type(applied: int, type1_action: int, type2_action: int, controls: np.ndarray) -> int | None:
@@ -67,6 +67,7 @@ class AdaptivePolicy:
         return self.beliefs[-1] if self.beliefs else self.prior
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
         self._car = agent_index(agent)
         self._model = shared_model(config)
         self._caches = node_caches(config)
@@ -93,8 +94,7 @@ class AdaptivePolicy:
         return p2
 
     def act(self, observation, info) -> int:
-        if self._model is None:
-            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
+        check_reset(self._model is not None, self.name)
         check_observation(observation, self.name)
         check_info(info, self.name)
         p2 = self._update_belief(info) if self.beliefs else self.prior

@@ -22,7 +22,7 @@ import numpy as np
 from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
 
 from .branch_and_bound import NodeCache, path_poses, search
-from .policy import check_observation
+from .policy import check_config, check_info, check_observation, check_reset
 from .tree_search import (
     best_response,
     expand_tree,
@@ -48,18 +48,6 @@ def check_flag(name: str, value, policy_name: str) -> None:
     """Raise a ValueError unless value is a bool."""
     if not isinstance(value, bool):
         raise ValueError(f"{policy_name}: {name} must be True or False, got {value!r}")
-
-
-def check_info(info, policy_name: str) -> None:
-    """Raise a ValueError unless info carries what a planning policy reads."""
-    if not isinstance(info, dict):
-        raise TypeError(f"{policy_name}: info must be the env's info dict, got {type(info).__name__}")
-    missing = [key for key in ("state", "active", "objective") if key not in info]
-    if missing:
-        raise ValueError(f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car")
-    state = np.asarray(info["state"], dtype=np.float64)
-    if state.shape != (len(AGENTS), 4) or not np.all(np.isfinite(state)):
-        raise ValueError(f"{policy_name}: info['state'] must be finite (2, 4) of (x, y, θ, v), got {state.tolist()}")
 
 
 class GameSnapshot:
@@ -218,13 +206,13 @@ class LevelKPolicy:
         self._model: RoundaboutModel | None = None
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
         self._car = agent_index(agent)
         self._model = shared_model(config)
         self._caches = node_caches(config)
 
     def act(self, observation, info) -> int:
-        if self._model is None:
-            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
+        check_reset(self._model is not None, self.name)
         check_observation(observation, self.name)
         check_info(info, self.name)
         game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
@@ -247,6 +235,7 @@ class MixedLevelKPolicy:
         return self._driver.k
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
         k = int(np.random.default_rng(seed).integers(1, 3))
         self._driver = LevelKPolicy(k, self.exhaustive)
         self._driver.reset(agent, config, seed)

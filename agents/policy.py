@@ -6,7 +6,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from roundabout_env import RoundaboutConfig
+from roundabout_env import AGENTS, RoundaboutConfig
 from roundabout_env.observations import OBS_SIZE
 
 
@@ -25,6 +25,33 @@ class Policy(Protocol):
     def act(self, observation: np.ndarray, info: dict) -> int: ...
 
 
+# The checks every policy makes of its inputs, so that all report a bad call the same way.
+
+
+def check_config(config, policy_name: str) -> None:
+    """Raise a TypeError unless ``reset`` was given a RoundaboutConfig (the env's ``config``)."""
+    if not isinstance(config, RoundaboutConfig):
+        raise TypeError(f"{policy_name}: reset needs the env's RoundaboutConfig, got {type(config).__name__}")
+
+
+def check_reset(was_reset: bool, policy_name: str) -> None:
+    """Raise a RuntimeError for ``act`` on a policy that was never reset."""
+    if not was_reset:
+        raise RuntimeError(f"{policy_name}: act() before reset(); call policy.reset(agent, config)")
+
+
+def check_info(info, policy_name: str) -> None:
+    """Raise a TypeError or ValueError unless info carries what a planning policy reads."""
+    if not isinstance(info, dict):
+        raise TypeError(f"{policy_name}: info must be the env's info dict, got {type(info).__name__}")
+    missing = [key for key in ("state", "active", "objective") if key not in info]
+    if missing:
+        raise ValueError(f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car")
+    state = np.asarray(info["state"], dtype=np.float64)
+    if state.shape != (len(AGENTS), 4) or not np.all(np.isfinite(state)):
+        raise ValueError(f"{policy_name}: info['state'] must be finite (2, 4) of (x, y, θ, v), got {state.tolist()}")
+
+
 def check_observation(observation, policy_name: str) -> np.ndarray:
     """The observation as a float64 (OBS_SIZE,) array, or a ValueError saying what is wrong."""
     array = np.asarray(observation, dtype=np.float64)
@@ -41,13 +68,16 @@ class RandomPolicy:
     name = "random"
 
     def __init__(self):
-        self._rng = np.random.default_rng()
+        self._rng: np.random.Generator | None = None
         self._n_actions = 6
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
         self._rng = np.random.default_rng(seed)
         self._n_actions = config.n_actions
 
     def act(self, observation, info) -> int:
+        check_reset(self._rng is not None, self.name)
         check_observation(observation, self.name)
+        check_info(info, self.name)
         return int(self._rng.integers(self._n_actions))

@@ -68,7 +68,7 @@ from roundabout_env.features import FEATURE_NAMES
 from roundabout_env.observations import OBS_SIZE
 
 from .checksums import check_model_file
-from .policy import check_observation
+from .policy import check_config, check_info, check_observation, check_reset
 from .torch_threads import import_torch, set_torch_threads
 
 try:
@@ -829,8 +829,7 @@ class SB3Policy:
         self._ready = False
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        if not isinstance(config, RoundaboutConfig):
-            raise TypeError(f"{self.name}: reset needs the env's RoundaboutConfig, got {type(config).__name__}")
+        check_config(config, self.name)
         if config.n_actions != self.model.action_space.n:
             raise ValueError(f"{self.name}: the model has {self.model.action_space.n} actions, the config {config.n_actions}")
         trained_on = self.metadata.get("config_hash")
@@ -848,10 +847,7 @@ class SB3Policy:
         self._ready = True
 
     def act(self, observation, info) -> int:
-        from .level_k import check_info
-
-        if not self._ready:
-            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
+        check_reset(self._ready, self.name)
         array = check_observation(observation, self.name).astype(np.float32)
         check_info(info, self.name)
         action, _ = self.model.predict(array, deterministic=self.deterministic)

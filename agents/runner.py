@@ -9,6 +9,7 @@ from typing import Callable
 import numpy as np
 
 from roundabout_env import AGENTS, Action, RoundaboutParallelEnv
+from roundabout_env.env import validate_action
 from roundabout_env.seeds import encounter_seeds
 
 
@@ -67,6 +68,16 @@ def _label(policy, action: int | None) -> str:
     return text
 
 
+def _checked_action(action, policy, agent: str, n_actions: int) -> int:
+    """A policy's action as an int, checked as the env checks it (an integer 0..n_actions-1, so
+    2.7 is an error, not 2), or the env's error prefixed with the policy's name."""
+    try:
+        return validate_action(action, agent, n_actions)
+    except (TypeError, ValueError) as error:
+        name = getattr(policy, "name", type(policy).__name__)
+        raise type(error)(f"policy {name!r} returned a bad action: {error}") from None
+
+
 def run_episode(
     env: RoundaboutParallelEnv,
     policies: dict,
@@ -107,8 +118,9 @@ def run_episode(
         chosen = {}
         for agent in env.agents:
             start = time.perf_counter()
-            chosen[agent] = int(policies[agent].act(observations[agent], infos[agent]))
+            action = policies[agent].act(observations[agent], infos[agent])
             log.times[agent].append(time.perf_counter() - start)
+            chosen[agent] = _checked_action(action, policies[agent], agent, env.config.n_actions)
             log.actions[agent].append(chosen[agent])
         observations, step_rewards, terminations, _, infos = env.step(chosen)
         log.add_step(step_rewards, terminations, infos)

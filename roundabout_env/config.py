@@ -14,6 +14,8 @@ import json
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 #: The paper's action set (Table I): (acceleration a [m/s^2], yaw rate omega [rad/s]), in the
 #: order maintain, accelerate, decelerate, hard brake, turn left, turn right.
 PAPER_ACTIONS: tuple[tuple[float, float], ...] = (
@@ -24,6 +26,17 @@ PAPER_ACTIONS: tuple[tuple[float, float], ...] = (
     (0.0, math.pi / 4),
     (0.0, -math.pi / 4),
 )
+
+
+def _as_python_number(value):
+    """A numpy scalar (np.float32, np.int64, ...) as the Python float or int of the same value,
+    also inside tuples; anything else as it is (to be checked as given). np.bool_ stays, so a
+    flag is not taken for a number, as a bool is not."""
+    if isinstance(value, tuple):
+        return tuple(_as_python_number(item) for item in value)
+    if isinstance(value, (np.integer, np.floating)):
+        return value.item()
+    return value
 
 
 def _check_range(name: str, value: float, low: float, high: float, *, low_open: bool = False) -> None:
@@ -132,6 +145,10 @@ class RoundaboutConfig:
     stop_speed: float = 0.1
 
     def __post_init__(self) -> None:
+        # Numbers from numpy (a sweep over np.linspace, a value read from an array) are accepted
+        # as the Python numbers they equal, so the config, its to_dict() and its hash hold only those.
+        for field in dataclasses.fields(self):
+            object.__setattr__(self, field.name, _as_python_number(getattr(self, field.name)))
         _check_range("dt", self.dt, 0.0, 1.0, low_open=True)
         _check_range("v_max", self.v_max, 0.0, 50.0, low_open=True)
         if not isinstance(self.actions, tuple) or len(self.actions) != 6:

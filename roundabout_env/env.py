@@ -119,6 +119,11 @@ class RoundaboutParallelEnv(ParallelEnv):
         self._check_agent_name(agent)
         return self._action_space
 
+    def _check_reset(self, what: str) -> None:
+        """Raise a RuntimeError for ``what`` (a method or attribute) used before the first reset."""
+        if not self._has_reset:
+            raise RuntimeError(f"{what} used before reset(); call env.reset() first")
+
     def _check_agent_name(self, agent) -> int:
         if agent not in AGENTS:
             raise ValueError(f"unknown agent {agent!r}; agents are {list(AGENTS)}")
@@ -157,8 +162,7 @@ class RoundaboutParallelEnv(ParallelEnv):
 
     # -- step -----------------------------------------------------------------------------
     def _validate_actions(self, actions) -> list[int]:
-        if not self._has_reset:
-            raise RuntimeError("step() called before reset(); call env.reset() first")
+        self._check_reset("step()")
         if not self.agents:
             raise RuntimeError("step() called after the episode ended; call env.reset() to start a new one")
         if not isinstance(actions, dict):
@@ -291,30 +295,36 @@ class RoundaboutParallelEnv(ParallelEnv):
             infos[agent] = info
         return infos
 
-    # -- read-only views for runners and renderers ----------------------------------------
+    # -- read-only views for runners and renderers (each a RuntimeError before the first reset) --
     @property
     def state_array(self) -> np.ndarray:
         """A copy of the traffic state: float64 (2, 4) of (x, y, θ, v) per car."""
+        self._check_reset("state_array")
         return self._poses.copy()
 
     def state(self) -> np.ndarray:
         """PettingZoo's global state: the traffic state, float64 (2, 4)."""
+        self._check_reset("state()")
         return self._poses.copy()
 
     @property
     def active(self) -> np.ndarray:
+        self._check_reset("active")
         return self._active.copy()
 
     @property
     def step_count(self) -> int:
+        self._check_reset("step_count")
         return self._step
 
     @property
     def car_routes(self) -> list[np.ndarray]:
+        self._check_reset("car_routes")
         return list(self._routes)
 
     @property
     def results(self) -> dict[str, str | None]:
+        self._check_reset("results")
         return dict(zip(AGENTS, self._results))
 
     # -- rendering ------------------------------------------------------------------------
@@ -325,8 +335,7 @@ class RoundaboutParallelEnv(ParallelEnv):
 
             logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        if not self._has_reset:
-            raise RuntimeError("render() called before reset(); call env.reset() first")
+        self._check_reset("render()")
         if self._renderer is None:
             from .rendering import RoundaboutRenderer
 

@@ -20,7 +20,20 @@ from gymnasium import logger
 
 from .config import RoundaboutConfig
 from .dynamics import step_pose
-from .geometry import N_ARMS, RING, RoadGeometry, arm_axes, box_direction_violation, box_off_road, locate_point
+from .geometry import (
+    ARM_NAMES,
+    ENTRY_LANE,
+    EXIT_LANE,
+    N_ARMS,
+    RING,
+    RoadGeometry,
+    arm_axes,
+    box_corners,
+    box_direction_violation,
+    box_off_road,
+    boxes_overlap,
+    locate_point,
+)
 from .routes import merge_angle, reference_path
 
 
@@ -250,32 +263,88 @@ def nearest_entry_arm(x: float, y: float) -> int:
     return int(round(math.atan2(y, x) / (math.pi / 2))) % N_ARMS
 
 
+def _arm(arm: int) -> str:
+    return f"arm {arm} ({ARM_NAMES[arm]})"
+
+
+def _off_route(road: RoadGeometry, x: float, y: float, route: tuple[int, int]) -> str | None:
+    """Why a car whose centre is at (x, y) [m], on the road, does not start on its ``route``, or
+    None if it does. A car starts on its route when its centre is on the route's entry lane, on
+    its exit lane (also beyond the objective point: the car has already arrived), or in the
+    circulating area (ring, mouths, flares) within the sweep the route drives: counter-clockwise
+    from the entry arm's axis to the exit arm's, widened by π/4 at both ends to take in the two
+    arms' mouths (so a route that turns three quarters covers the whole ring)."""
+    entry, exit_arm = route
+    region, arm = locate_point(x, y, road.table)
+    if region == ENTRY_LANE and arm != entry:
+        return f"is on the entry lane of {_arm(arm)}, but its route {route} enters from {_arm(entry)}"
+    if region == EXIT_LANE and arm != exit_arm:
+        return f"is on the exit lane of {_arm(arm)}, but its route {route} leaves by {_arm(exit_arm)}"
+    if region == RING:
+        past_entry = (math.atan2(y, x) - entry * math.pi / 2 + math.pi / 4) % (2 * math.pi) - math.pi / 4
+        sweep = ((exit_arm - entry) % N_ARMS) * math.pi / 2
+        if past_entry > sweep + math.pi / 4:
+            return (f"is on the ring at {math.degrees(math.atan2(y, x)):.0f}°, where its route {route} from {_arm(entry)} "
+                    f"to {_arm(exit_arm)} does not go (it drives counter-clockwise from {entry * 90}° to {exit_arm * 90}°)")
+    return None
+
+
+def start_problems(config: RoundaboutConfig, poses: np.ndarray, routes: tuple[tuple[int, int], ...]) -> list[str]:
+    """What makes hand-placed cars an invalid start, one line per problem (empty if none): a
+    car's c-zone off the road (on the island, over a kerb, beyond an arm's end), a car not on
+    its route (:func:`_off_route`), or the two cars' c-zones overlapping."""
+    road = RoadGeometry(config)
+    hl, hw = config.czone_length / 2, config.czone_width / 2
+    problems = []
+    for car, ((x, y, heading, _), route) in enumerate(zip(poses, routes)):
+        where = f"car_{car} at ({x:.2f}, {y:.2f})"
+        if box_off_road(x, y, heading, hl, hw, road.table):
+            from shapely.geometry import Polygon
+
+            on_island = road.island_polygon.intersects(Polygon(box_corners(x, y, heading, hl, hw)))
+            problems.append(f"{where}: its c-zone {'overlaps the central island' if on_island else 'is off the road'}")
+            continue
+        reason = _off_route(road, x, y, route)
+        if reason is not None:
+            problems.append(f"{where} {reason}")
+    (x0, y0, h0, _), (x1, y1, h1, _) = poses
+    if boxes_overlap(x0, y0, math.cos(h0), math.sin(h0), hl, hw, x1, y1, math.cos(h1), math.sin(h1), hl, hw):
+        problems.append("the c-zones of car_0 and car_1 overlap (the cars would start in a collision)")
+    return problems
+
+
 def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: np.random.Generator) -> Scenario:
     """Resolve ``reset`` options into a Scenario, or raise a ValueError naming the bad option.
 
     Options: ``{"scenario": NAME}`` (one of SCENARIOS; default "random"), or
     ``{"initial_state": [[x, y, θ, v], [x, y, θ, v]], "routes": [(entry_arm, exit_arm), ...]}``.
     Without routes, a hand-placed car enters from the arm nearest to it and leaves by the
-    opposite one.
+    opposite one. Hand-placed cars must be a valid start (:func:`start_problems`: each c-zone on
+    the road, each car on its route, the c-zones apart) unless ``"allow_invalid_start": True``
+    (for tests that want to start in a collision or off the road).
     """
     if options is None:
         options = {}
     if not isinstance(options, dict):
         raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}")
-    known = {"scenario", "initial_state", "routes"}
+    known = {"scenario", "initial_state", "routes", "allow_invalid_start"}
     unknown = set(options) - known
     if unknown:
         # Not an error: PettingZoo's own API test resets with an unrelated option.
         logger.warn(f"ignoring unknown reset option(s) {sorted(unknown)}; this env reads {sorted(known)}")
     if "initial_state" not in options:
-        if "routes" in options:
-            raise ValueError("reset option 'routes' needs 'initial_state' beside it")
+        for needs_state in ("routes", "allow_invalid_start"):
+            if needs_state in options:
+                raise ValueError(f"reset option {needs_state!r} needs 'initial_state' beside it")
         name = options.get("scenario", "random")
         if not isinstance(name, str) or name not in SCENARIOS:
             raise ValueError(f"unknown scenario {name!r}; known scenarios: {sorted(SCENARIOS)}")
         return SCENARIOS[name](config, rng)
     if "scenario" in options:
         raise ValueError("give either reset option 'scenario' or 'initial_state', not both")
+    allow_invalid = options.get("allow_invalid_start", False)
+    if not isinstance(allow_invalid, bool):
+        raise ValueError(f"reset option 'allow_invalid_start' must be True or False, got {allow_invalid!r}")
     try:
         poses = np.array(options["initial_state"], dtype=np.float64)
     except (TypeError, ValueError) as error:
@@ -299,4 +368,8 @@ def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: n
     else:
         entries = [nearest_entry_arm(x, y) for x, y, _, _ in poses]
         pairs = tuple((entry, (entry + 2) % N_ARMS) for entry in entries)
+    problems = [] if allow_invalid else start_problems(config, poses, pairs)
+    if problems:
+        raise ValueError(f"initial_state is not a valid start: {'; '.join(problems)}. Place the cars apart, on the road and "
+                         "on their routes, or pass reset option 'allow_invalid_start': True to start there anyway")
     return Scenario(poses, pairs)

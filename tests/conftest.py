@@ -61,11 +61,15 @@ def place(cfg) -> Poses:
 
 @pytest.fixture
 def placed_env():
-    """Factory: a parallel env reset with cars placed by hand; returns (env, observations, infos)."""
+    """Factory: a parallel env reset with cars placed by hand; returns (env, observations, infos).
+    ``allow_invalid_start=True`` for a test that starts the cars off the road, off their routes or
+    in a collision on purpose."""
 
-    def make(cars, routes, config=None, seed=0):
+    def make(cars, routes, config=None, seed=0, allow_invalid_start=False):
         env = roundabout_env.parallel_env(config=config)
-        observations, infos = env.reset(seed=seed, options={"initial_state": [list(p) for p in cars], "routes": [tuple(r) for r in routes]})
+        options = {"initial_state": [list(p) for p in cars], "routes": [tuple(r) for r in routes],
+                   "allow_invalid_start": allow_invalid_start}
+        observations, infos = env.reset(seed=seed, options=options)
         return env, observations, infos
 
     return make

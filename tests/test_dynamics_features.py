@@ -374,7 +374,7 @@ def test_env_features_and_reward_of_stationary_cars(case, placed_env):
     """One MAINTAIN step at v = 0 leaves the cars where they were placed: the env's features and
     rewards are those of the placement."""
     cars = ENV_CASES[case]
-    env, _, infos = placed_env(cars, ENV_ROUTES)
+    env, _, infos = placed_env(cars, ENV_ROUTES, allow_invalid_start=True)  # some cases start in a collision or off the road
     np.testing.assert_array_equal(infos["car_0"]["features"], np.zeros(6))  # zeros at reset
     _, rewards, _, _, infos = env.step({"car_0": int(Action.MAINTAIN), "car_1": int(Action.MAINTAIN)})
     np.testing.assert_allclose(env.state(), np.array(cars), atol=1e-12)

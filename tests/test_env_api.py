@@ -282,7 +282,8 @@ def test_head_on_collision(placed_env):
     gap = 2 * HL + 1.5  # apart now; each car drives v·Δt = 1.25 m towards the other
     c, s = math.cos(car_0[2]), math.sin(car_0[2])
     car_1 = [car_0[0] + gap * c, car_0[1] + gap * s, car_0[2] + math.pi, CFG.v_max]
-    env, _, infos = placed_env([car_0, car_1], [(0, 2), (2, 0)])
+    # car_1, straight ahead of car_0 on the curved ring, starts with its c-zone over the outer kerb
+    env, _, infos = placed_env([car_0, car_1], [(0, 2), (2, 0)], allow_invalid_start=True)
     observations, rewards, terminations, truncations, infos = env.step({"car_0": MAINTAIN, "car_1": MAINTAIN})
     assert terminations == {"car_0": True, "car_1": True}
     assert truncations == {"car_0": False, "car_1": False}

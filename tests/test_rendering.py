@@ -40,9 +40,9 @@ def pixel(frame: np.ndarray, model, x: float, y: float) -> tuple[int, ...]:
     return tuple(int(c) for c in frame[row, column])
 
 
-def placed_env(poses, routes, render_mode="rgb_array"):
+def placed_env(poses, routes, render_mode="rgb_array", allow_invalid_start=False):
     env = roundabout_env.parallel_env(render_mode=render_mode)
-    env.reset(seed=0, options={"initial_state": poses, "routes": routes})
+    env.reset(seed=0, options={"initial_state": poses, "routes": routes, "allow_invalid_start": allow_invalid_start})
     return env
 
 
@@ -115,7 +115,7 @@ def test_world_y_is_up_in_the_picture(model):
 
 def test_a_car_that_left_is_not_drawn(model):
     on_grass = (30.0, 30.0, 0.0, 0.0)  # off the road: car_1 terminates on its first step
-    env = placed_env([entry_pose(model.config, 3, 10.0, 2.0), on_grass], [(3, 1), (0, 2)])
+    env = placed_env([entry_pose(model.config, 3, 10.0, 2.0), on_grass], [(3, 1), (0, 2)], allow_invalid_start=True)
     assert count_colour(env.render(), CAR_COLOURS[1]) > 50
     _, _, terminations, _, infos = env.step({"car_0": 0, "car_1": 0})
     assert terminations["car_1"] and infos["car_1"]["result"] == "off_road"

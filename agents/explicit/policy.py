@@ -21,6 +21,7 @@ import numpy as np
 from roundabout_env import AGENTS, RoundaboutConfig
 
 from ..adaptive import AdaptivePolicy
+from ..policy import check_config
 from .features import STATE_SIZE, FeatureBuilder
 from .model_file import load_model
 
@@ -43,6 +44,7 @@ class ExplicitPolicy(AdaptivePolicy):
         self._buffer = np.empty(STATE_SIZE)
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
         self.nets.check_config(config)
         super().reset(agent, config, seed)
         self._builder = FeatureBuilder(self._model)
