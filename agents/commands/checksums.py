@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from agents.cli import DefaultsHelpFormatter
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -12,6 +14,7 @@ def register(subparsers) -> None:
         description="Check that the shipped models (explicit.pt, ppo_mixed.zip, dqn_mixed.zip) match the SHA-256 "
         "checksums in agents/models/SHA256SUMS, which every load of a shipped model checks. After retraining a "
         "shipped model, run with --update to rewrite the manifest from the files.",
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--update", action="store_true", help="rewrite SHA256SUMS from the model files as they are now")
     parser.set_defaults(func=run)

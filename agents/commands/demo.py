@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
+
+from agents.cli import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -14,7 +15,7 @@ def register(subparsers) -> None:
         description="Run one seeded encounter (default: the adaptive controller as car_0 against the paper's "
         "random-type level-k opponent), write the frames and print the outcome. Writes .mp4/.gif with the "
         "'video' extra installed, else a .png filmstrip.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--out", default="demo.mp4", help="output file: .mp4, .gif or .png (filmstrip)")
     parser.add_argument("--seed", type=int, default=0, help="reset seed of the encounter")

@@ -9,9 +9,10 @@
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
+
+from agents.cli import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -21,9 +22,10 @@ def register(subparsers) -> None:
         description="Make the explicit controller of the paper (section IV-B): label traffic states with the exact "
         "solver, train NN_A, NN_B, NN_C, aggregate DAgger rounds, and measure how often it acts as the exact "
         "adaptive controller would.",
+        formatter_class=DefaultsHelpFormatter,
     )
     sub = parser.add_subparsers(dest="distill_command", metavar="STEP")
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = DefaultsHelpFormatter
 
     p = sub.add_parser("dataset", help="label random and closed-loop states with the exact solver (sharded, resumable)", formatter_class=fmt,
                        description="Label N traffic states with the exact solver: random states over the roadway and states "
@@ -116,9 +118,9 @@ def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
     from roundabout_env import RoundaboutConfig
 
     if states < 1:
-        raise SystemExit(f"--states must be >= 1, got {states}")
+        raise ValueError(f"--states must be >= 1, got {states}")
     if not 0.0 <= fraction <= 1.0:
-        raise SystemExit(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
+        raise ValueError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
     closed = round(states * fraction)
     jobs = plan_jobs(out, "random", states - closed, shard_size, seed) + plan_jobs(out, "closed", closed, shard_size, seed)
     write_meta(out, RoundaboutConfig(), {"command": command, "states": states, "closed_loop_fraction": fraction, "shard_size": shard_size, "seed": seed, "time": time.strftime("%Y-%m-%d %H:%M:%S")})
@@ -134,7 +136,7 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
     from roundabout_env import RoundaboutConfig
 
     if round_ < 1:
-        raise SystemExit(f"--round must be >= 1, got {round_}")
+        raise ValueError(f"--round must be >= 1, got {round_}")
     load_model(model, RoundaboutConfig())  # fail early on a bad file
     jobs = plan_jobs(data, "dagger", states, shard_size, seed, round_, model_path=model)
     write_meta(data, RoundaboutConfig(), {"command": command, "dagger_round": round_, "model": str(model), "model_sha256": jobs[0].model_sha256 if jobs else None, "states": states, "seed": seed, "time": time.strftime("%Y-%m-%d %H:%M:%S")})
@@ -183,7 +185,7 @@ def run_agreement(args) -> int:
     from agents.explicit.agreement import agreement
 
     if args.episodes < 1:
-        raise SystemExit(f"--episodes must be >= 1, got {args.episodes}")
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     summary = agreement(args.episodes, args.model, workers=args.workers, first_seed=args.first_seed)
     for line in summary.lines():
         print(line)

@@ -12,11 +12,12 @@ Each session is saved in its own folder under ``--out-dir`` (see :mod:`agents.se
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import time
 from pathlib import Path
+
+from agents.cli import DefaultsHelpFormatter
 
 CAPTION = "roundabout play - arrows drive, space brakes, Esc ends"
 
@@ -29,7 +30,7 @@ def register(subparsers) -> None:
         "space: hard brake, no key: maintain, Esc: end) against a controller in a window, in real time; the "
         "controller's live belief about you is shown. Every session is saved (session.json and a video) in its own "
         "folder under --out-dir; score a set with `roundabout score-sessions DIR`.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--opponent", default="adaptive", help="policy name of the controller you play against")
     parser.add_argument("--car", default="car_1", choices=["car_0", "car_1"], help="the car you drive (the paper's operators drove the opponent, car_1)")

@@ -19,6 +19,8 @@ import argparse
 import os
 from pathlib import Path
 
+from agents.cli import DefaultsHelpFormatter
+
 PANEL_GAP = 4  # white pixels between side-by-side recordings
 
 
@@ -44,7 +46,7 @@ def register(subparsers) -> None:
         "and action, a belief bar for adaptive cars and an outcome banner. Several --car1 policies are recorded "
         "from the same initial condition side by side. Writes .mp4/.gif with the 'video' extra installed, else a "
         ".png filmstrip.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--out", default="rollout.mp4", help="output file: .mp4, .gif or .png (filmstrip)")
     parser.add_argument("--car0", default="adaptive", help="policy name of car_0")
@@ -77,10 +79,12 @@ def record(car0: str, car1: list, seed: int, scenario: str, size=(600, 600), fps
     from agents import make_policy, run_episode
     from agents.sessions import episode_frames
 
-    env = roundabout_env.parallel_env()
-    fps = float(env.metadata["render_fps"] if fps is None else fps)
+    fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if fps is None else fps)
     if not fps > 0:
-        raise ValueError(f"fps must be positive, got {fps!r}")
+        raise ValueError(f"fps (--fps) must be positive, got {fps!r}")
+    if not hold >= 0:
+        raise ValueError(f"hold (--hold) must be >= 0 seconds, got {hold!r}")
+    env = roundabout_env.parallel_env()
     results, names, panels = [], [], []
     for opponent in car1:
         policies = {"car_0": make_policy(car0), "car_1": make_policy(opponent)}

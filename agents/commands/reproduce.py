@@ -4,7 +4,6 @@ Fig. 3 type-1/type-2 encounter and the Fig. 4 belief histories)."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from agents.cli import DefaultsHelpFormatter
@@ -75,19 +74,14 @@ def run(args) -> int:
 
     for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
         if value < 1:
-            print(f"reproduce: {option} must be >= 1, got {value}", file=sys.stderr)
-            return 2
-    try:
-        config = coerce_config(_config_overrides(args.config))
-        egos = _egos(args.ego)
-        out = Path(args.out)
-        paths = {ego: out / f"encounters_{ego}.jsonl" for ego in egos}
-        if not args.overwrite:
-            for ego in egos:
-                load_records(paths[ego], ego, config)  # records of other settings fail before any encounter is played
-    except (ValueError, TypeError) as error:
-        print(f"reproduce: {error}", file=sys.stderr)
-        return 2
+            raise ValueError(f"{option} must be >= 1, got {value}")
+    config = coerce_config(_config_overrides(args.config))
+    egos = _egos(args.ego)
+    out = Path(args.out)
+    paths = {ego: out / f"encounters_{ego}.jsonl" for ego in egos}
+    if not args.overwrite:
+        for ego in egos:
+            load_records(paths[ego], ego, config)  # records of other settings fail before any encounter is played
     seeds = list(range(args.episodes))
     records = {ego: run_encounters(ego, seeds, paths[ego], workers=args.workers, overwrite=args.overwrite, config=config)
                for ego in egos}

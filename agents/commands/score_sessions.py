@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 import json
+
+from agents.cli import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -12,9 +13,9 @@ def register(subparsers) -> None:
         help="score saved play sessions (success rate, outcomes, final beliefs)",
         description="Read every session saved by `roundabout play` below DIR and print one row per session (outcome, "
         "time, the controller's final belief P2 that the person drove like a type-2 driver), then the number of "
-        "sessions, the success rate (paper: 88.6 %% of 70 runs) and the outcome breakdown. Sessions ended with Esc "
+        "sessions, the success rate (paper: 88.6 % of 70 runs) and the outcome breakdown. Sessions ended with Esc "
         "are listed but not counted in the success rate.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("dir", metavar="DIR", help="folder of sessions (searched recursively for session.json)")
     parser.add_argument("--json", action="store_true", help="print the scores as JSON instead of a table")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-
 from agents.cli import DefaultsHelpFormatter
 
 
@@ -39,17 +37,12 @@ def run(args) -> int:
     from agents.tournament import run_tournament
 
     if args.address is not None and args.backend != "ray":
-        print("tournament: --address needs --backend ray", file=sys.stderr)
-        return 2
-    try:
-        results = run_tournament(
-            args.policies, args.episodes, args.out, opponents=args.opponents, workers=args.workers, seed=args.seed,
-            chunk=args.chunk, scenario=args.scenario, backend=args.backend, address=args.address,
-            progress=not args.no_progress_bar, overwrite=args.overwrite,
-        )
-    except (ValueError, TypeError, FileNotFoundError, ImportError) as error:
-        print(f"tournament: {error}", file=sys.stderr)
-        return 2
+        raise ValueError("--address needs --backend ray")
+    results = run_tournament(
+        args.policies, args.episodes, args.out, opponents=args.opponents, workers=args.workers, seed=args.seed,
+        chunk=args.chunk, scenario=args.scenario, backend=args.backend, address=args.address,
+        progress=not args.no_progress_bar, overwrite=args.overwrite,
+    )
     from agents.tournament import markdown
 
     print(markdown(results))

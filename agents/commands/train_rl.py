@@ -6,6 +6,8 @@ import argparse
 import shlex
 import sys
 
+from agents.cli import DefaultsHelpFormatter
+
 ALGOS = ("ppo", "dqn")  # as agents.rl.ALGOS, repeated so that --help does not import torch
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
 
@@ -31,7 +33,7 @@ def register(subparsers) -> None:
         "Trains on a shaped reward (agents.rl.TrainingReward). By default the network is first warm-started by "
         "imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, which in a few minutes only "
         "learns to stop). Needs the 'rl' extra.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--algo", choices=ALGOS, default="ppo", help="stable-baselines3 algorithm")
     parser.add_argument("--timesteps", type=int, default=100_000, help="environment steps to train for")
@@ -70,11 +72,7 @@ def run(args) -> int:
         dagger_rounds=args.dagger_rounds, progress_bar=not args.no_progress_bar,
     )
     command = "roundabout " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv and sys.argv[0].endswith("roundabout") else None
-    try:
-        summary = train(settings, args.out, command=command)
-    except ValueError as error:
-        print(f"train-rl: {error}", file=sys.stderr)
-        return 2
+    summary = train(settings, args.out, command=command)
     if summary["warm_start"]:
         warm = summary["warm_start"]
         print(f"warm start: {len(warm['rounds'])} round(s) of {warm['episodes_per_round']} {warm['teacher']}-labelled episodes in "
