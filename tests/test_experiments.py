@@ -55,17 +55,29 @@ def test_interrupted_run_resumes_from_its_finished_encounters(tmp_path):
     assert sorted(load_records(path, "level0")) == [0, 1, 2]
 
 
-def test_summary_and_table(tmp_path):
+def test_summary_and_table_give_the_numbers_a_user_reads():
+    """Ten made-up records with known outcomes: the row of the results table is worked out by hand
+    (7 of 10: Wilson 95 % interval 39.7–89.2 %; median of 1..10 ms is 5.5 ms)."""
+    outcomes = ["success"] * 7 + ["collision", "collision", "timeout"]
+    records = [{"seed": seed, "outcome": outcome, "interactive": seed < 4, "decision_ms": float(seed + 1)}
+               for seed, outcome in enumerate(outcomes)]
+    summary = summarise("ego", records)
+    assert (summary.encounters, summary.successes, summary.success_rate) == (10, 7, 0.7)
+    assert summary.failures == {"collision": 2, "off_road": 0, "marking": 0, "deadlock": 0, "timeout": 1}
+    assert summary.interval == pytest.approx((0.3968, 0.8922), abs=1e-4)
+    assert summary.interactive == 4 and summary.median_decision_ms == 5.5
+    assert markdown_table([summary]).splitlines()[2] == "| ego | 10 | 70.0 % | 39.7–89.2 % | 2 | 0 | 0 | 0 | 1 | 40 % | 5.50 |"
+    # interactive counted from the adaptive run's seeds, as reproduce does
+    assert summarise("ego", records, interactive_seeds={0, 9, 42}).interactive == 2
+
+
+def test_summary_of_a_real_run(tmp_path):
+    """level1 against the paper's opponent on seeds 0..2 (measured at the default horizon n = 7:
+    all three succeed, none interactive for the level-1 ego's own critical states)."""
     records = run_encounters("level1", [0, 1, 2], tmp_path / "e.jsonl")
-    summary = summarise("level1", records)
-    outcomes = [r["outcome"] for r in records]
-    assert summary.encounters == 3
-    assert summary.successes == outcomes.count("success")
-    assert summary.failures == {failure: outcomes.count(failure) for failure in summary.failures} and "success" not in summary.failures
-    assert summary.interactive == sum(r["interactive"] for r in records)
-    assert summary.median_decision_ms == pytest.approx(sorted(r["decision_ms"] for r in records)[1])
-    table = markdown_table([summary])
-    assert "| level1 | 3 |" in table
+    assert [r["outcome"] for r in records] == ["success"] * 3
+    row = markdown_table([summarise("level1", records)]).splitlines()[2]
+    assert row.startswith("| level1 | 3 | 100.0 % | 43.9–100.0 % | 0 | 0 | 0 | 0 | 0 | 0 % | ")
 
 
 def test_reproduce_command_writes_its_tables(tmp_path, capsys):

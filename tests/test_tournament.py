@@ -9,7 +9,7 @@ import operator
 import pytest
 
 from agents.parallel import imap_ordered
-from agents.tournament import COLUMNS, OUTCOME_COLUMNS, outcome_table, run_tournament
+from agents.tournament import COLUMNS, OUTCOME_COLUMNS, Job, outcome_table, run_job, run_tournament, summarize
 
 POLICIES = "random,level0,level1"
 EPISODES = 3  # with chunk=2 each pairing is two jobs of unequal size
@@ -48,6 +48,22 @@ def test_tables_are_written_and_consistent(serial):
     assert (out / "heatmap.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     lines = (out / "pairings.jsonl").read_text().splitlines()
     assert len(lines) == 9 and all(len(json.loads(line)["outcomes"]) == EPISODES for line in lines)
+
+
+
+def test_decision_ms_is_the_mean_time_of_every_decision_of_that_car():
+    """A car makes one decision per step it is on the road, and decision_ms_c is the time of all
+    of car c's decisions over their number (not a mean of per-encounter means)."""
+    records = run_job(Job(0, "level1", "random", (7, 8), None, None))
+    for record in records:
+        for car in (0, 1):
+            if record["finish_step"][car] is not None:
+                assert record["decisions"][car] == record["finish_step"][car]
+        assert max(record["decisions"]) == record["steps"]
+    made_up = [{"outcome": "success", "finish_step": [None, None], "decisions": [10, 1], "decision_seconds": [0.01, 0.002]},
+               {"outcome": "success", "finish_step": [None, None], "decisions": [30, 1], "decision_seconds": [0.09, 0.004]}]
+    row = summarize("a", "b", made_up, dt=0.25)
+    assert (row["decision_ms_0"], row["decision_ms_1"]) == (2.5, 3.0)
 
 
 def test_two_workers_give_the_same_outcome_table(serial, tmp_path):
