@@ -60,6 +60,9 @@ class RoundaboutParallelEnv(ParallelEnv):
     ``reset(seed=..., options=...)``: a seeded random encounter (both cars on entry lanes of
     different arms), a named scenario ``options={"scenario": "fig3"}``, or cars placed by hand
     ``options={"initial_state": [[x, y, θ, v], [x, y, θ, v]], "routes": [(entry, exit), ...]}``.
+    Hand-placed cars must start on the road, on their routes and apart (a ValueError names the
+    car and why; :func:`roundabout_env.scenarios.start_problems`) unless
+    ``options["allow_invalid_start"] = True``.
     What a seed fixes (here the scenario, in ``agents.run_episode`` also the policies' seeds) is
     :func:`roundabout_env.seeds.encounter_seeds`; ``reset()`` without a seed continues the
     generator of the last seeded reset.

@@ -19,7 +19,7 @@ import pytest
 import roundabout_env
 from agents import make_policy, run_episode
 from agents.cli import build_parser, main
-from roundabout_env import AGENTS, RoundaboutConfig
+from roundabout_env import RoundaboutConfig
 from roundabout_env.scenarios import disturbed_scenario, fig3_scenario, random_scenario
 
 CFG = RoundaboutConfig()
