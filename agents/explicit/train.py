@@ -17,10 +17,13 @@ ADV_SCALE (the reward of 1 m of distance to go).
 
 The split is 8:2 by record (all samples of one traffic state fall on the same side), seeded. The
 input normalisation (per-feature mean and standard deviation) is computed on the training records.
-Each net keeps the weights of its epoch with the best validation accuracy.
+Each net keeps the weights of its epoch with the best validation accuracy (the last epoch's when a
+tiny data set leaves a net no validation samples).
 """
 
 from __future__ import annotations
+
+import math
 
 import time
 from dataclasses import dataclass
@@ -171,7 +174,7 @@ def train_net(name: str, x, train: Samples, val: Samples, arch: str, hyper: dict
         val_acc = _accuracy(module, x, val, name)
         history.append({"epoch": epoch + 1, "loss": total / len(order), "val_accuracy": val_acc})
         bar.set_postfix(loss=f"{total / len(order):.4f}", val=f"{val_acc:.2f}%")
-        if val_acc > best[0]:
+        if val_acc > best[0] or (math.isnan(val_acc) and epoch + 1 == epochs):  # no validation samples: the last epoch
             best = (val_acc, {k: v.detach().clone() for k, v in module.state_dict().items()}, epoch + 1)
     bar.close()
     module.load_state_dict(best[1])
