@@ -244,12 +244,12 @@ def test_shipped_weights_drive_a_full_episode(name):
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.exists(), reason="no shipped weights in this checkout")
 def test_shipped_weights_agree_with_the_exact_controller():
     """On the decisions of 3 fixed encounters (seeds 0-2), measured with the weights of this commit
-    (n = 7): actions 92.4 %, NN_B 97.0 % (seeds 0-4: 91.3 %, 95.0 %). Floors two points below;
+    (n = 7): actions 94.4 %, NN_B 97.0 % (seeds 0-4: 95.1 %, 97.1 %). Floors two points below;
     measure again after retraining."""
     from agents.explicit.agreement import agreement
 
     summary = agreement(episodes=3, progress=False)
-    assert summary.action_agreement >= 0.904, summary.lines()
+    assert summary.action_agreement >= 0.924, summary.lines()
     assert summary.critical_agreement >= 0.95, summary.lines()
 
 
