@@ -107,7 +107,7 @@ def main() -> None:
 # The nets: the explicit (distilled neural-network) controller (agents/explicit) and the shipped
 # PPO and DQN baselines (agents/rl), beside the exact adaptive controller
 #
-# Same method as above, at the default config (n = 4, the config of the shipped models): car_0's
+# Same method as above, at the default config (the config of the shipped models): car_0's
 # recorded states, replayed one episode at a time through a fresh policy, act() timed with
 # time.perf_counter (batch 1). The torch thread count is the package's own (agents.torch_threads
 # sets one thread when a policy loads a net; printed in the header): the rows show what a user's
@@ -133,7 +133,7 @@ def explicit_section() -> None:
     config = roundabout_env.RoundaboutConfig()
     states = recorded_states(config, args.episodes, args.max_states)
     print()
-    print(f"explicit controller ({model.path}) and the shipped PPO and DQN, n = 4, the same recorded states; "
+    print(f"explicit controller ({model.path}) and the shipped PPO and DQN, default config (n = {config.horizon}), the same recorded states; "
           f"torch threads {torch.get_num_threads()}")
     print("| what | calls | median ms | p90 ms |")
     print("|---|---:|---:|---:|")
