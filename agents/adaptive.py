@@ -1,4 +1,4 @@
-"""The adaptive game-theoretic controller (DESIGN.md section 1; the paper's section IV-A).
+"""The adaptive game-theoretic controller (docs/design.md section 1; the paper's section IV-A).
 
 The ego keeps a belief P2 that the opponent is type-2 (aggressive), P2(0) = 0.5. At every step:
 

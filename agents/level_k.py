@@ -1,6 +1,6 @@
 """Level-k reasoning over the exact tree search, and the level-k driver policies.
 
-Definitions (DESIGN.md section 1, after the paper and its journal follow-up):
+Definitions (docs/design.md section 1, after the paper and its journal follow-up):
 
 * level-0 maximises its own cumulative reward with the other car held stationary (its current
   position and heading kept over the horizon, v = 0, ω = 0);

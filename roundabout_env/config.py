@@ -1,6 +1,6 @@
 """The one typed, validated configuration object of the roundabout.
 
-Every number of the model (DESIGN.md sections 1 and 2) lives in :class:`RoundaboutConfig`: the
+Every number of the model (docs/design.md sections 1 and 2) lives in :class:`RoundaboutConfig`: the
 kinematics, the six actions, the zone sizes, the reward weights, the planning horizon, the road
 sizes, the scenario ranges and the episode limits. The object is frozen and checked once, at
 construction: a bad value raises ``ValueError`` naming the field, the value and the allowed range.
@@ -84,7 +84,7 @@ class RoundaboutConfig:
         the turn back onto its route beyond the stop, 2–3 steps of π/4 rad/s; at n = 4 the stop
         fills the whole horizon. docs/horizon.md has the figures). discount: λ of the cumulative
         reward.
-    Road (DESIGN.md section 2; the default is a single-lane four-arm roundabout)
+    Road (docs/design.md section 2; the default is a single-lane four-arm roundabout)
         island_radius: radius of the central island [m]. ring_width: width of the circulating
         lane [m], so the ring's outer radius is island_radius + ring_width; the default 4.5 m is
         one lane: two 2 m c-zones fit abreast only at the very edges, s-zones all but touching. lane_width: width of

@@ -17,7 +17,7 @@
 φ6  speed       v [m/s]                                                                     1
 ==  ==========  =====================================================================  ======
 
-Choices where the paper is silent (DESIGN.md section 2):
+Choices where the paper is silent (docs/design.md section 2):
 
 * φ3 follows a route of reference points (:mod:`roundabout_env.routes`) instead of one far point,
   so a car bound for a later exit is not pulled against the circulation. The route's remaining

@@ -1,6 +1,6 @@
 """The roundabout's road: shapely polygons for drawing and checking, compiled queries for speed.
 
-Layout (DESIGN.md section 2), centred at the origin, right-hand traffic, counter-clockwise
+Layout (docs/design.md section 2), centred at the origin, right-hand traffic, counter-clockwise
 circulation. Arm ``a`` (0 east, 1 north, 2 west, 3 south) points along ``u_a = (cos α_a, sin α_a)``
 with ``α_a = a·π/2``; ``n_a = (−sin α_a, cos α_a)`` is its counter-clockwise normal. Each arm is
 ``2·lane_width`` wide: the entry lane (driving towards the centre) is on the ``+n_a`` side, the exit

@@ -3,7 +3,7 @@
 With a 1 s look-ahead, an L1 pull towards one far reference point would drag a car the short way,
 against the circulation, for any exit but the next one, and a car aiming at a point around the
 ring straight from its entry lane drives at the island before it can turn. So each car follows a
-chain of reference points (DESIGN.md section 2) laid every ``route_spacing`` metres along a
+chain of reference points (docs/design.md section 2) laid every ``route_spacing`` metres along a
 drivable reference path: its entry lane's centre line, a right-turn arc of radius
 ``turn_path_radius`` onto the ring's centre circle, counter-clockwise around the ring, a right-turn
 arc of the same radius onto the exit lane's centre line, and that line out to the objective

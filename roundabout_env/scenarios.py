@@ -1,7 +1,7 @@
 """Initial conditions: seeded random encounters, named fixed ones, and hand-placed cars.
 
 A scenario is two poses (x [m], y [m], θ [rad], v [m/s]) and two routes (entry_arm, exit_arm).
-Random encounters (DESIGN.md section 2): each car starts on the entry lane of a different arm,
+Random encounters (docs/design.md section 2): each car starts on the entry lane of a different arm,
 heading in, ``start_distance_range`` before the ring's outer radius, at a speed drawn from
 ``start_speed_range``, bound for a random exit other than its own arm. Drawn independently, two
 cars at a 1-s look-ahead mostly chase each other round the ring and never interact; so by default

@@ -1,4 +1,4 @@
-"""RoundaboutConfig: DESIGN.md's defaults, validation with useful messages, immutability, overrides."""
+"""RoundaboutConfig: the defaults of docs/design.md, validation with useful messages, immutability, overrides."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def test_action_enum_matches_the_config_order():
 
 
 def test_default_layout_suits_the_kinematics():
-    """DESIGN.md section 2: the ring must take a car turning at v_max with the paper's yaw rate."""
+    """docs/design.md section 2: the ring must take a car turning at v_max with the paper's yaw rate."""
     cfg = RoundaboutConfig()
     turn_radius = cfg.v_max / max(abs(omega) for _, omega in cfg.actions)
     assert cfg.ring_width > cfg.czone_width

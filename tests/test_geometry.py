@@ -582,7 +582,7 @@ def _polar_angles(points):
 
 
 def test_route_south_to_west_goes_counter_clockwise():
-    """The trap of DESIGN.md section 2: the west exit is 90° clockwise of the south arm, but the
+    """The trap of docs/design.md section 2: the west exit is 90° clockwise of the south arm, but the
     route must go 270° the other way round."""
     route = MODEL.route(3, 2)
     angles = _polar_angles(route[:, :2])
