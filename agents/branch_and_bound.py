@@ -7,8 +7,8 @@ not visiting subtrees that provably cannot beat the best leaf found so far.
 
 How, and why it is exact:
 
-* **Same arithmetic.** A node's pose, route index and own reward are computed by the same calls in
-  the same order as :func:`agents.tree_search.expand_tree`, and a path's value is accumulated as
+* **Same arithmetic.** A node's pose, route index and own reward are computed by the very function
+  :func:`agents.tree_search.expand_tree` uses (:func:`agents.tree_search.expand_children`), and a path's value is accumulated as
   ``parent + λ^d · (own + pair)`` from the root down, as :func:`agents.tree_search.path_values`
   does, so every visited leaf carries the exhaustive search's value to the last bit.
 * **Admissible bounds.** Below a node of depth d the remaining reward Σ_{j=d}^{n−1} λ^j R(X(t+j+1))
@@ -43,9 +43,9 @@ import math
 import numpy as np
 from numba import njit
 
-from roundabout_env.dynamics import step_pose
-from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
-from roundabout_env.routes import advance_route
+from roundabout_env.features import pair_features, pair_reward
+
+from .tree_search import expand_children, heading_twins
 
 #: Absolute slack [reward units] added to every bound, far above the rounding error of the bound's
 #: few dozen floating-point operations on values of magnitude < 1e6, far below any reward step.
@@ -153,56 +153,12 @@ def remaining_reward_bound(x, y, cos_h, sin_h, speed, route_index, depth, horizo
     gate = route_index
     total = 0.0
     for j in range(depth, horizon):
-        speed_bound = min(max(speed_bound + a_max * dt, 0.0), v_max) if a_max > 0.0 else speed_bound
+        if a_max > 0.0:
+            speed_bound = min(speed_bound + a_max * dt, v_max)
         distance, gate = distance_to_go_bound(next_x, next_y, radius, route, gate)
         total += powers[j] * (-weights[2] * distance + weights[5] * speed_bound)
         radius += speed_bound * dt
     return total
-
-
-@njit(cache=True)
-def heading_twins(controls) -> np.ndarray:
-    """int64 (A,): for each action, the first action with the same yaw rate. Children of one node
-    by such actions share their heading, and all children share their position (eq. (1) moves
-    with the old speed and heading), so they differ only in speed."""
-    n_actions = controls.shape[0]
-    twins = np.empty(n_actions, dtype=np.int64)
-    for action in range(n_actions):
-        twins[action] = action
-        for earlier in range(action):
-            if controls[earlier, 1] == controls[action, 1]:
-                twins[action] = earlier
-                break
-    return twins
-
-
-@njit(cache=True)
-def expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max, table, zones, weights,
-                    poses, route_index, own, stamp, generation, scratch):
-    """Compute the A children ``first_child .. first_child + A − 1`` of a node at pose
-    (px, py, ph, pv) with route index pk, unless cached; each child's pose and own reward are
-    those of :func:`agents.tree_search.expand_tree` to the bit, the position-and-heading features
-    (φ2, φ3, φ5) evaluated once per distinct heading. ``scratch`` float64 (A, 3)."""
-    if stamp[first_child] == generation:
-        return
-    k = pk
-    for action in range(controls.shape[0]):
-        node = first_child + action
-        x, y, h, v = step_pose(px, py, ph, pv, controls[action, 0], controls[action, 1], dt, v_max)
-        if action == 0:
-            k = advance_route(x, y, route, pk)
-        poses[node, 0] = x
-        poses[node, 1] = y
-        poses[node, 2] = h
-        poses[node, 3] = v
-        route_index[node] = k
-        twin = twins[action]
-        if twin == action:
-            scratch[action, 0], scratch[action, 1], scratch[action, 2], _ = own_features(x, y, h, v, route, k, exit_arm, table, zones)
-        else:
-            scratch[action, 0], scratch[action, 1], scratch[action, 2] = scratch[twin, 0], scratch[twin, 1], scratch[twin, 2]
-        own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
-        stamp[node] = generation
 
 
 @njit(cache=True)

@@ -22,7 +22,7 @@ import numpy as np
 from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
 
 from .branch_and_bound import NodeCache, path_poses, search
-from .policy import check_config, check_info, check_observation, check_reset
+from .policy import check_config, check_flag, check_info, check_observation, check_reset
 from .tree_search import (
     best_response,
     expand_tree,
@@ -42,12 +42,6 @@ def shared_model(config: RoundaboutConfig) -> RoundaboutModel:
 def node_caches(config: RoundaboutConfig) -> tuple[NodeCache, NodeCache]:
     """A fresh pair of node caches (car_0, car_1) for a policy to reuse across its decisions."""
     return NodeCache(config.n_actions, config.horizon), NodeCache(config.n_actions, config.horizon)
-
-
-def check_flag(name: str, value, policy_name: str) -> None:
-    """Raise a ValueError unless value is a bool."""
-    if not isinstance(value, bool):
-        raise ValueError(f"{policy_name}: {name} must be True or False, got {value!r}")
 
 
 class GameSnapshot:

@@ -34,6 +34,12 @@ def check_config(config, policy_name: str) -> None:
         raise TypeError(f"{policy_name}: reset needs the env's RoundaboutConfig, got {type(config).__name__}")
 
 
+def check_flag(name: str, value, policy_name: str) -> None:
+    """Raise a ValueError unless a policy's on/off argument is a bool."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{policy_name}: {name} must be True or False, got {value!r}")
+
+
 def check_reset(was_reset: bool, policy_name: str) -> None:
     """Raise a RuntimeError for ``act`` on a policy that was never reset."""
     if not was_reset:

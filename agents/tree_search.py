@@ -6,8 +6,9 @@ parent is node ``i // 6`` of depth d−1. At n = 4 that is 6 + 36 + 216 + 1296 =
 
 The work splits in two, following the features (:mod:`roundabout_env.features`):
 
-* :func:`expand_tree` applies the dynamics once per node and evaluates the features that depend
-  on the car alone (φ2 off road, φ3 distance to go, φ5 marking, φ6 speed). This does not depend on
+* :func:`expand_tree` applies the dynamics once per node (:func:`expand_children`, the node
+  builder the branch and bound of :mod:`agents.branch_and_bound` shares) and evaluates the
+  features that depend on the car alone (φ2 off road, φ3 distance to go, φ5 marking, φ6 speed). This does not depend on
   what the other car does, so a decision that needs several searches for the same car (a level-k
   or adaptive decision) expands each car's tree once.
 * :func:`best_response` adds the pair features (φ1 collision, φ4 safety) against a predicted
@@ -36,6 +37,54 @@ def layer_offsets(n_actions: int, horizon: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def heading_twins(controls) -> np.ndarray:
+    """int64 (A,): for each action, the first action with the same yaw rate. Children of one node
+    by such actions share their heading, and all children share their position (eq. (1) moves
+    with the old speed and heading), so they differ only in speed."""
+    n_actions = controls.shape[0]
+    twins = np.empty(n_actions, dtype=np.int64)
+    for action in range(n_actions):
+        twins[action] = action
+        for earlier in range(action):
+            if controls[earlier, 1] == controls[action, 1]:
+                twins[action] = earlier
+                break
+    return twins
+
+
+@njit(cache=True)
+def expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max, table, zones, weights,
+                    poses, route_index, own, stamp, generation, scratch):
+    """Compute the A children ``first_child .. first_child + A − 1`` of a node at pose
+    (px, py, ph, pv) with route index pk into the node arrays (poses (N, 4), route_index (N,),
+    own (N,)), unless ``stamp[first_child] == generation`` says they are there already; mark them
+    with ``generation``. eq. (1) and the own features (φ2, φ3, φ5, φ6), the route index advanced
+    once (every child has the same position), the position-and-heading features evaluated once per
+    distinct heading (:func:`heading_twins`). ``scratch`` float64 (A, 3). Both the exhaustive
+    search and the branch and bound (:mod:`agents.branch_and_bound`) build their nodes here."""
+    if stamp[first_child] == generation:
+        return
+    k = pk
+    for action in range(controls.shape[0]):
+        node = first_child + action
+        x, y, h, v = step_pose(px, py, ph, pv, controls[action, 0], controls[action, 1], dt, v_max)
+        if action == 0:
+            k = advance_route(x, y, route, pk)
+        poses[node, 0] = x
+        poses[node, 1] = y
+        poses[node, 2] = h
+        poses[node, 3] = v
+        route_index[node] = k
+        twin = twins[action]
+        if twin == action:
+            scratch[action, 0], scratch[action, 1], scratch[action, 2], _ = own_features(x, y, h, v, route, k, exit_arm, table, zones)
+        else:
+            scratch[action, 0], scratch[action, 1], scratch[action, 2] = scratch[twin, 0], scratch[twin, 1], scratch[twin, 2]
+        own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
+        stamp[node] = generation
+
+
+@njit(cache=True)
 def expand_tree(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, table, zones, weights):
     """Every node of one car's search tree.
 
@@ -53,29 +102,21 @@ def expand_tree(pose, route, route_index, exit_arm, controls, dt, v_max, horizon
     poses = np.empty((total, 4))
     own = np.empty(total)
     indices = np.empty(total, dtype=np.int64)
+    stamp = np.zeros(total, dtype=np.int64)
+    twins = heading_twins(controls)
+    scratch = np.empty((n_actions, 3))
     parent_start = -1
     start = 0
     width = 1
     for depth in range(horizon):
         for parent in range(width):
             if depth == 0:
-                px, py, ph, pv = pose[0], pose[1], pose[2], pose[3]
-                pk = route_index
+                px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
             else:
                 node = parent_start + parent
-                px, py, ph, pv = poses[node, 0], poses[node, 1], poses[node, 2], poses[node, 3]
-                pk = indices[node]
-            for action in range(n_actions):
-                child = start + parent * n_actions + action
-                x, y, h, v = step_pose(px, py, ph, pv, controls[action, 0], controls[action, 1], dt, v_max)
-                k = advance_route(x, y, route, pk)
-                poses[child, 0] = x
-                poses[child, 1] = y
-                poses[child, 2] = h
-                poses[child, 3] = v
-                indices[child] = k
-                off_road, distance, marking, speed = own_features(x, y, h, v, route, k, exit_arm, table, zones)
-                own[child] = own_reward(off_road, distance, marking, speed, weights)
+                px, py, ph, pv, pk = poses[node, 0], poses[node, 1], poses[node, 2], poses[node, 3], indices[node]
+            expand_children(start + parent * n_actions, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
+                            table, zones, weights, poses, indices, own, stamp, 1, scratch)
         parent_start = start
         start += width * n_actions
         width *= n_actions
