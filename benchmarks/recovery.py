@@ -11,49 +11,23 @@ episode ends; it recovers when its result is "objective". Prints a markdown tabl
 states, states at rest, and failures by region and by result) and, with ``--png``, draws the
 failing start states on the road (docs/road.md explains the road they are measured on).
 
-Seeds: moving state i uses seed ``--seed + i``, at-rest state i seed ``--seed + 100000 + i``, the
-same as tests/test_recovery.py, so a failure found here can be replayed there.
+Seeds: those of :mod:`agents.recovery` (moving state i: ``--seed + i``; at rest:
+``--seed + 100000 + i``), the same as tests/test_recovery.py, so a failure found here can be
+replayed there.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from collections import Counter
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
-import numpy as np  # noqa: E402
-
 import roundabout_env  # noqa: E402
-from agents import make_policy, run_episode  # noqa: E402
-from roundabout_env.scenarios import DISTURBED_SPEED_RANGE, disturbed_region, disturbed_scenario  # noqa: E402
-
-#: Offset of the at-rest seeds from the moving ones, so the two samples are independent.
-REST_SEED_OFFSET = 100_000
-
-
-def disturbed_start(config, seed: int, at_rest: bool):
-    """(region, Scenario) of the disturbed state with this seed, uniform over the circulating area."""
-    speeds = (0.0, 0.0) if at_rest else DISTURBED_SPEED_RANGE
-    scenario = disturbed_scenario(config, np.random.default_rng(seed), speed_range=speeds)
-    return disturbed_region(config, *scenario.poses[0, :2]), scenario
-
-
-def lone_car_result(env, scenario) -> str:
-    """car_0's result (one of roundabout_env.CAR_RESULTS) driven by level-0 from a scenario."""
-    policies = {"car_0": make_policy("level0"), "car_1": make_policy("level0")}
-    return run_episode(env, policies, seed=0, scenario=scenario.reset_options()).results["car_0"]
-
-
-def run_sample(env, count: int, seed: int, at_rest: bool) -> list[tuple[str, np.ndarray, str]]:
-    """(region, car_0's start pose (4,), result) for ``count`` disturbed states."""
-    rows = []
-    for i in range(count):
-        region, scenario = disturbed_start(env.config, seed + i + (REST_SEED_OFFSET if at_rest else 0), at_rest)
-        rows.append((region, scenario.poses[0], lone_car_result(env, scenario)))
-    return rows
+from agents.recovery import recovery_sample  # noqa: E402
 
 
 def draw_failures(road, failures, path: str) -> None:
@@ -75,7 +49,7 @@ def draw_failures(road, failures, path: str) -> None:
     for result, (x, y, heading, speed) in failures:
         corners = box_corners(x, y, heading, cfg.czone_length / 2, cfg.czone_width / 2)
         ax.fill(corners[:, 0], corners[:, 1], fill=False, ec=colours.get(result, "k"), lw=1.2)
-        ax.arrow(x, y, 1.5 * np.cos(heading), 1.5 * np.sin(heading), head_width=0.5, color=colours.get(result, "k"))
+        ax.arrow(x, y, 1.5 * math.cos(heading), 1.5 * math.sin(heading), head_width=0.5, color=colours.get(result, "k"))
     for result, colour in colours.items():
         ax.plot([], [], color=colour, label=result)
     ax.legend(loc="upper right")
@@ -98,21 +72,22 @@ def main() -> None:
     parser.add_argument("--png", default=None, help="draw the failing start states into this PNG")
     args = parser.parse_args()
     env = roundabout_env.parallel_env(config={"horizon": args.horizon})
-    samples = {"moving (0-2.5 m/s)": run_sample(env, args.count, args.seed, at_rest=False),
-               "at rest (v = 0)": run_sample(env, args.rest_count, args.seed, at_rest=True)}
+    samples = {"moving (0-2.5 m/s)": recovery_sample(env, args.count, at_rest=False, first_seed=args.seed),
+               "at rest (v = 0)": recovery_sample(env, args.rest_count, at_rest=True, first_seed=args.seed)}
     print(f"horizon n = {args.horizon}, level0, seeds from {args.seed}\n")
     print("| sample | states | recovered | rate | failures: ring | failures: mouth | failure results |")
     print("|---|---|---|---|---|---|---|")
     failures = []
-    for name, rows in samples.items():
-        failed = [(region, pose, result) for region, pose, result in rows if result != "objective"]
-        failures += [(result, pose) for _, pose, result in failed]
-        by_region = Counter(region for region, _, _ in failed)
-        by_result = ", ".join(f"{result} {n}" for result, n in Counter(result for _, _, result in failed).most_common())
-        rate = (len(rows) - len(failed)) / max(len(rows), 1)
-        print(f"| {name} | {len(rows)} | {len(rows) - len(failed)} | {100 * rate:.1f} % | {by_region['ring']} | {by_region['mouth']} | {by_result or '-'} |")
-    for result, pose in failures:
-        print(f"failed ({result}): x={pose[0]:.2f} y={pose[1]:.2f} heading={pose[2]:.3f} v={pose[3]:.2f}")
+    for name, runs in samples.items():
+        failed = [run for run in runs if not run.recovered]
+        failures += [(run.result, run.start) for run in failed]
+        by_region = Counter(run.region for run in failed)
+        by_result = ", ".join(f"{result} {n}" for result, n in Counter(run.result for run in failed).most_common())
+        rate = (len(runs) - len(failed)) / max(len(runs), 1)
+        print(f"| {name} | {len(runs)} | {len(runs) - len(failed)} | {100 * rate:.1f} % | {by_region['ring']} | {by_region['mouth']} | {by_result or '-'} |")
+    for run in (run for runs in samples.values() for run in runs if not run.recovered):
+        x, y, heading, speed = run.start
+        print(f"failed ({run.result}): seed {run.seed}, x={x:.2f} y={y:.2f} heading={heading:.3f} v={speed:.2f}")
     if args.png:
         draw_failures(env.model.road, failures, args.png)
         print(f"\nwrote {args.png}")

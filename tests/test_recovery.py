@@ -11,8 +11,7 @@ and pivots its box about its centre stops nose-in at a kerb or at the start of a
 not cross, and cannot leave), so this test holds today's figures (94.3 % moving, 95.3 % at rest)
 as floors against regressions, one point below each.
 
-The seeds are those of benchmarks/recovery.py, which prints the same figures and draws the
-failing start states.
+The sample is :mod:`agents.recovery`'s, which benchmarks/recovery.py also prints and draws.
 """
 
 from __future__ import annotations
@@ -23,37 +22,28 @@ import numpy as np
 import pytest
 
 import roundabout_env
-from agents import make_policy, run_episode
-from roundabout_env.geometry import RING, box_direction_violation, box_off_road, locate_point
-from roundabout_env.scenarios import DISTURBED_HEADING_SPREAD_DEG, DISTURBED_SPEED_RANGE, disturbed_region, disturbed_scenario
+from agents.recovery import disturbed_start, recovery_sample
+from roundabout_env.geometry import (
+    RING,
+    box_direction_violation,
+    box_off_road,
+    locate_point,
+)
+from roundabout_env.scenarios import (
+    DISTURBED_HEADING_SPREAD_DEG,
+    DISTURBED_SPEED_RANGE,
+    disturbed_region,
+)
 
-HORIZON = roundabout_env.RoundaboutConfig().horizon  # the default, n = 7
 MOVING_STATES = 300
 RESTING_STATES = 150
-REST_SEED_OFFSET = 100_000  # as in benchmarks/recovery.py
 #: Floors one point below the measured 94.3 % (moving) and 95.3 % (at rest); the goal is 99 %.
 REQUIRED_RATE = {False: 0.933, True: 0.943}
 
 
 @pytest.fixture(scope="module")
 def env():
-    return roundabout_env.parallel_env(config={"horizon": HORIZON})
-
-
-def _start(config, seed: int, at_rest: bool):
-    speeds = (0.0, 0.0) if at_rest else DISTURBED_SPEED_RANGE
-    return disturbed_scenario(config, np.random.default_rng(seed), speed_range=speeds)
-
-
-def _recovery_rate(env, count: int, seed_offset: int, at_rest: bool) -> tuple[float, list]:
-    failures = []
-    for seed in range(seed_offset, seed_offset + count):
-        scenario = _start(env.config, seed, at_rest)
-        policies = {"car_0": make_policy("level0"), "car_1": make_policy("level0")}
-        result = run_episode(env, policies, seed=0, scenario=scenario.reset_options())
-        if result.results["car_0"] != "objective":
-            failures.append((seed, result.results["car_0"], scenario.poses[0].round(2).tolist()))
-    return 1.0 - len(failures) / count, failures
+    return roundabout_env.parallel_env()  # the default config, n = 7
 
 
 def test_disturbed_states_are_what_the_test_claims(env):
@@ -62,7 +52,7 @@ def test_disturbed_states_are_what_the_test_claims(env):
     hl, hw = cfg.czone_length / 2, cfg.czone_width / 2
     regions = []
     for seed in range(200):
-        scenario = _start(cfg, seed, at_rest=False)
+        scenario = disturbed_start(cfg, seed, at_rest=False)
         (x, y, heading, speed), parked = scenario.poses
         (entry, exit_arm), _ = scenario.routes
         assert locate_point(x, y, table)[0] == RING
@@ -76,16 +66,18 @@ def test_disturbed_states_are_what_the_test_claims(env):
         assert math.hypot(parked[0], parked[1]) > cfg.outer_radius + cfg.exit_reference_distance
         regions.append(disturbed_region(cfg, x, y))
     assert 0.2 < regions.count("mouth") / len(regions) < 0.8
-    assert np.all(_start(cfg, 7, at_rest=True).poses[:, 3] == 0.0)
+    assert np.all(disturbed_start(cfg, 7, at_rest=True).poses[:, 3] == 0.0)
 
 
 def test_the_parked_car_leaves_at_the_first_step(env):
-    env.reset(options=_start(env.config, 0, at_rest=False).reset_options())
+    env.reset(options=disturbed_start(env.config, 0, at_rest=False).reset_options())
     env.step({"car_0": 0, "car_1": 0})
     assert env.results["car_1"] == "objective" and env.agents == ["car_0"]
 
 
-@pytest.mark.parametrize(("at_rest", "count", "seed_offset"), [(False, MOVING_STATES, 0), (True, RESTING_STATES, REST_SEED_OFFSET)], ids=["moving", "at_rest"])
-def test_a_lone_level0_car_recovers_from_disturbed_states(env, at_rest, count, seed_offset):
-    rate, failures = _recovery_rate(env, count, seed_offset, at_rest)
+@pytest.mark.parametrize(("at_rest", "count"), [(False, MOVING_STATES), (True, RESTING_STATES)], ids=["moving", "at_rest"])
+def test_a_lone_level0_car_recovers_from_disturbed_states(env, at_rest, count):
+    runs = recovery_sample(env, count, at_rest)
+    rate = sum(run.recovered for run in runs) / count
+    failures = [(run.seed, run.result, run.start.round(2).tolist()) for run in runs if not run.recovered]
     assert rate >= REQUIRED_RATE[at_rest], f"{100 * rate:.1f} % of {count} recovered; failures (seed, result, start): {failures}"
