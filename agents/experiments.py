@@ -22,6 +22,7 @@ import roundabout_env
 from roundabout_env import OUTCOMES, RoundaboutConfig
 
 from .parallel import imap_ordered
+from .policy import model_fingerprint
 from .records import RecordFile
 
 OPPONENT = "mixed"
@@ -72,10 +73,13 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
 
 
 def encounter_settings(ego: str, config: RoundaboutConfig | None = None) -> dict:
-    """What an encounter record of ``ego`` depends on besides its seed."""
+    """What an encounter record of ``ego`` depends on besides its seed (the ego's model file too,
+    for a policy that drives with one: other weights are other results)."""
+    from . import make_policy
+
     config = config or RoundaboutConfig()
     return {"ego": ego, "opponent": OPPONENT, "config_hash": config.config_hash(),
-            "package_version": roundabout_env.__version__}
+            "package_version": roundabout_env.__version__, "model": model_fingerprint(make_policy(ego))}
 
 
 def _seed_of(record: dict) -> int:

@@ -58,6 +58,13 @@ def check_info(info, policy_name: str) -> None:
         raise ValueError(f"{policy_name}: info['state'] must be finite (2, 4) of (x, y, θ, v), got {state.tolist()}")
 
 
+def model_fingerprint(policy) -> str | None:
+    """The SHA-256 of the model file a policy drives with (``policy.fingerprint``: the explicit
+    controller's weights, an SB3 zip), or None for a policy without one. Saved results carry it,
+    so that results of other weights are never mixed with these."""
+    return getattr(policy, "fingerprint", None)
+
+
 def check_observation(observation, policy_name: str) -> np.ndarray:
     """The observation as a float64 (OBS_SIZE,) array, or a ValueError saying what is wrong."""
     array = np.asarray(observation, dtype=np.float64)

@@ -67,7 +67,7 @@ from roundabout_env import ENV_ID, RoundaboutConfig, encounter_seeds
 from roundabout_env.features import FEATURE_NAMES
 from roundabout_env.observations import OBS_SIZE
 
-from .checksums import check_model_file
+from .checksums import check_model_file, sha256_file
 from .policy import check_config, check_info, check_observation, check_reset
 from .torch_threads import import_torch, set_torch_threads
 
@@ -819,6 +819,7 @@ class SB3Policy:
             raise TypeError(f"the sb3 policy's deterministic must be True or False, got {deterministic!r}")
         self.path = Path(path)
         self.model = load_model(self.path, algo, allow_pickle=allow_pickle)
+        self.fingerprint = sha256_file(self.path)  # agents.policy.model_fingerprint
         if not isinstance(allow_other_config, bool):
             raise TypeError(f"the sb3 policy's allow_other_config must be True or False, got {allow_other_config!r}")
         self.deterministic = deterministic

@@ -33,6 +33,7 @@ from roundabout_env import OUTCOMES, RoundaboutConfig
 from roundabout_env.config import coerce_config
 
 from .parallel import imap_ordered
+from .policy import model_fingerprint
 from .records import RecordFile
 from .registry import make_policy
 
@@ -66,14 +67,19 @@ def parse_specs(text: str | list | tuple) -> list[str]:
     return specs
 
 
-def check_specs(specs: list[str]) -> None:
+def check_specs(specs: list[str]) -> dict[str, str]:
     """Build each policy once, so that an unknown name or a missing/corrupt model file fails
-    before any encounter is played (the error lists the known names)."""
+    before any encounter is played (the error lists the known names). Returns the model file
+    checksum of each policy that drives with one (:func:`agents.policy.model_fingerprint`)."""
+    models = {}
     for spec in specs:
         try:
-            make_spec_policy(spec)
+            fingerprint = model_fingerprint(make_spec_policy(spec))
         except (ValueError, TypeError, FileNotFoundError, ImportError) as error:
             raise type(error)(f"tournament policy {spec!r}: {error}") from None
+        if fingerprint is not None:
+            models[spec] = fingerprint
+    return models
 
 
 @dataclass(frozen=True)
@@ -181,10 +187,10 @@ def run_tournament(
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     config = coerce_config(config)
-    check_specs(list(dict.fromkeys(policies + opponents)))  # fails before any work starts
+    models = check_specs(list(dict.fromkeys(policies + opponents)))  # fails before any work starts
     out = Path(out)
     settings = {"episodes": episodes, "seed": seed, "scenario": scenario, "config_hash": config.config_hash(),
-                "package_version": roundabout_env.__version__}
+                "package_version": roundabout_env.__version__, "models": models}
     store = RecordFile(out / "pairings.jsonl", settings, key=_pairing_key, overwrite=overwrite)
     done = store.load()  # a pairing of other settings fails here, before anything is written
     out.mkdir(parents=True, exist_ok=True)

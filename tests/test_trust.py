@@ -190,7 +190,7 @@ def test_reproduce_refuses_records_of_another_ego(tmp_path, capsys):
 def test_records_carry_their_settings(tmp_path):
     record = run_encounters("level0", [0], tmp_path / "e.jsonl")[0]
     assert record["settings"] == {"ego": "level0", "opponent": "mixed", "config_hash": roundabout_env.RoundaboutConfig().config_hash(),
-                                  "package_version": roundabout_env.__version__}
+                                  "package_version": roundabout_env.__version__, "model": None}
 
 
 # -- 4. lines that are not records -----------------------------------------------------------
@@ -265,3 +265,26 @@ def test_the_license_file_matches_pyproject():
     root = Path(__file__).resolve().parent.parent
     declared = re.search(r'^license = \{ text = "([^"]+)" \}', (root / "pyproject.toml").read_text(), re.MULTILINE).group(1)
     assert (root / "LICENSE").read_text().splitlines()[0] == f"{declared} License"
+
+
+def test_saved_results_carry_the_model_file_they_were_played_with():
+    """A reproduce record of a policy that drives with a model file names that file's checksum."""
+    from agents.experiments import encounter_settings
+
+    assert encounter_settings("explicit")["model"] == load_model().payload["sha256"]
+    assert encounter_settings("level1")["model"] is None
+
+
+def test_tournament_refuses_pairings_played_with_other_weights_at_the_same_path(tmp_path):
+    """The same spec ``sb3:PATH`` with another model file behind it is another run: refused."""
+    from agents.rl import shipped_model_path
+
+    model = tmp_path / "model.zip"
+    shutil.copy(shipped_model_path("ppo"), model)
+    out = tmp_path / "run"
+    spec = f"sb3:{model}"
+    run_tournament(spec, 1, out, opponents="random", progress=False)
+    shutil.copy(shipped_model_path("dqn"), model)  # other weights, same name
+    with pytest.raises(ValueError, match="models"):
+        run_tournament(spec, 1, out, opponents="random", progress=False)
+    assert run_tournament(spec, 1, out, opponents="random", progress=False, overwrite=True)["rows"][0]["episodes"] == 1

@@ -40,6 +40,7 @@ class ExplicitPolicy(AdaptivePolicy):
         super().__init__(beta=beta, prior=prior)
         self.nets = load_model(path)
         self.path = self.nets.path
+        self.fingerprint = self.nets.payload["sha256"]  # the weights' checksum (agents.policy.model_fingerprint)
         self._builder: FeatureBuilder | None = None
         self._buffer = np.empty(STATE_SIZE)
 
