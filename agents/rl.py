@@ -57,6 +57,7 @@ import time
 import warnings
 import zipfile
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -549,7 +550,11 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     make_policy(settings.opponent)  # an unknown opponent or teacher fails before any worker starts
     if settings.demo_episodes:
         make_policy(settings.teacher)
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import (
+        BaseCallback,
+        CallbackList,
+        CheckpointCallback,
+    )
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -818,16 +823,20 @@ class SB3Policy:
         if not isinstance(deterministic, bool):
             raise TypeError(f"the sb3 policy's deterministic must be True or False, got {deterministic!r}")
         self.path = Path(path)
-        self.model = load_model(self.path, algo, allow_pickle=allow_pickle)
-        self.fingerprint = sha256_file(self.path)  # agents.policy.model_fingerprint
         if not isinstance(allow_other_config, bool):
             raise TypeError(f"the sb3 policy's allow_other_config must be True or False, got {allow_other_config!r}")
+        self.model = load_model(self.path, algo, allow_pickle=allow_pickle)
         self.deterministic = deterministic
         self.allow_other_config = allow_other_config
         self.name = label or f"sb3:{self.path.name}"
         self.metadata = dict(getattr(self.model, "roundabout", None) or {})
         self._warned = False
         self._ready = False
+
+    @cached_property
+    def fingerprint(self) -> str:
+        """SHA-256 of the model file (:func:`agents.policy.model_fingerprint`), hashed when first asked."""
+        return sha256_file(self.path)
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)

@@ -4,7 +4,7 @@ A scenario is two poses (x [m], y [m], θ [rad], v [m/s]) and two routes (entry_
 Random encounters (docs/design.md section 2): each car starts on the entry lane of a different arm,
 heading in, ``start_distance_range`` before the ring's outer radius, at a speed drawn from
 ``start_speed_range``, bound for a random exit other than its own arm. Drawn independently, two
-cars at a 1-s look-ahead mostly chase each other round the ring and never interact; so by default
+cars mostly chase each other round the ring and never interact; so by default
 (``meet_time_window``) car_1's distance is solved for so that the two cars meet.
 """
 
@@ -153,6 +153,13 @@ DISTURBED_SPEED_RANGE = (0.0, 2.5)
 DISTURBED_HEADING_SPREAD_DEG = 60.0
 
 
+@lru_cache(maxsize=8)
+def _road(config: RoundaboutConfig) -> RoadGeometry:
+    """The road of a config, built once (the hand-placed start checks and the disturbed draws
+    run at every reset)."""
+    return RoadGeometry(config)
+
+
 def parked_pose(config: RoundaboutConfig, arm: int) -> tuple[float, float, float, float]:
     """A car at rest on ``arm``'s exit lane, halfway between its objective point and the arm's
     end, heading out: it has passed its objective and leaves the road at the first step."""
@@ -202,17 +209,18 @@ def disturbed_scenario(
     """car_0 at a random on-road state of the circulating area, car_1 parked out of the way.
 
     The position is uniform over the ``region`` (one of DISTURBED_REGIONS; None: uniform over
-    the whole circulating area, ring and mouths, by area); the heading within DISTURBED_HEADING_SPREAD_DEG of the counter-clockwise
-    tangent there; the speed uniform in ``speed_range`` [m/s]; the route one of those that pass
+    the whole circulating area, ring and mouths, by area); the heading within
+    DISTURBED_HEADING_SPREAD_DEG of the counter-clockwise tangent there; the speed uniform in ``speed_range`` [m/s]; the route one of those that pass
     the car's polar angle before their exit turn begins (a car past its exit turn would have to
     go round again, which a route does not do). States whose c-zone is off the road or
     violates φ5 (crosses a marking, overlaps another exit lane, drives the wrong way), or from
-    which even a hard stop runs the c-zone off the road, are drawn again. car_1 is parked by :func:`parked_pose` on the arm opposite car_0's exit (its route
-    ends there), so it cannot be in car_0's way.
+    which even a hard stop runs the c-zone off the road, are drawn again. car_1 is parked by
+    :func:`parked_pose` on the arm opposite car_0's exit (its route ends there), so it cannot be
+    in car_0's way.
     """
     if region is not None and region not in DISTURBED_REGIONS:
         raise ValueError(f"region must be one of {DISTURBED_REGIONS} or None, got {region!r}")
-    road = RoadGeometry(config)
+    road = _road(config)
     reach = road.lane_start
     hl, hw = config.czone_length / 2, config.czone_width / 2
     spread = math.radians(DISTURBED_HEADING_SPREAD_DEG)
@@ -293,7 +301,7 @@ def start_problems(config: RoundaboutConfig, poses: np.ndarray, routes: tuple[tu
     """What makes hand-placed cars an invalid start, one line per problem (empty if none): a
     car's c-zone off the road (on the island, over a kerb, beyond an arm's end), a car not on
     its route (:func:`_off_route`), or the two cars' c-zones overlapping."""
-    road = RoadGeometry(config)
+    road = _road(config)
     hl, hw = config.czone_length / 2, config.czone_width / 2
     problems = []
     for car, ((x, y, heading, _), route) in enumerate(zip(poses, routes)):
