@@ -13,7 +13,7 @@ def register(subparsers) -> None:
         "seeded encounters (seeds SEED..SEED+EPISODES-1). Writes OUT/results.csv, results.json, results.md "
         "(markdown tables) and heatmap.png (success rate); finished pairings are kept in OUT/pairings.jsonl and "
         "skipped when the command is run again with the same settings (episodes, seed, scenario, config, package "
-        "version); pairings of other settings stop the run with an error (--overwrite starts afresh). Outcome columns are identical for any worker count and "
+        "version, model files); pairings of other settings stop the run with an error (--overwrite starts afresh). Outcome columns are identical for any worker count and "
         "backend; the decision-time columns are wall-clock measurements. A policy is a name known to "
         "agents.make_policy, or sb3:PATH for a saved stable-baselines3 model.",
         formatter_class=DefaultsHelpFormatter,
