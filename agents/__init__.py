@@ -1,7 +1,7 @@
 """Drivers for roundabout-env and what runs them: level-k, adaptive, episode runner, CLI.
 
-    from agents import make_policy, run_episode
-    policy = make_policy("adaptive")
+from agents import make_policy, run_episode
+policy = make_policy("adaptive")
 """
 
 from .adaptive import AdaptivePolicy

@@ -141,7 +141,9 @@ def distance_to_go_bound(x: float, y: float, radius: float, route, gate: int) ->
 
 
 @njit(cache=True)
-def remaining_reward_bound(x, y, cos_h, sin_h, speed, route_index, depth, horizon, route, dt, v_max, a_max, weights, powers):
+def remaining_reward_bound(
+    x, y, cos_h, sin_h, speed, route_index, depth, horizon, route, dt, v_max, a_max, weights, powers
+):
     """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below a node of ``depth`` at pose
     (x, y), heading (cos_h, sin_h), speed [m/s], with ``route_index``; ``powers`` (n,) holds λ^j,
     a_max the largest acceleration of the action set [m/s²]. The discs grow with j around the
@@ -176,15 +178,40 @@ def _add_step(depth, parent_value, own_reward_value, pair_value, other_present, 
 def _pair_value(poses, node, other_trajectory, depth, zones, weights):
     """w1·φ1 + w4·φ4 of a node against the other car's predicted pose after step depth + 1."""
     collision, safety = pair_features(
-        poses[node, 0], poses[node, 1], poses[node, 2],
-        other_trajectory[depth, 0], other_trajectory[depth, 1], other_trajectory[depth, 2], zones,
+        poses[node, 0],
+        poses[node, 1],
+        poses[node, 2],
+        other_trajectory[depth, 0],
+        other_trajectory[depth, 1],
+        other_trajectory[depth, 2],
+        zones,
     )
     return pair_reward(collision, safety, weights)
 
 
 @njit(cache=True)
-def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, table, zones, weights, discount,
-           other_trajectory, other_present, per_first_action, poses, node_route_index, own, stamp, generation):
+def search(
+    pose,
+    route,
+    route_index,
+    exit_arm,
+    controls,
+    dt,
+    v_max,
+    horizon,
+    table,
+    zones,
+    weights,
+    discount,
+    other_trajectory,
+    other_present,
+    per_first_action,
+    poses,
+    node_route_index,
+    own,
+    stamp,
+    generation,
+):
     """Exact best leaf by branch and bound.
 
     pose (4,), route (K, 6), route_index, exit_arm, controls (A, 2), horizon n and the road arrays
@@ -222,13 +249,40 @@ def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, tab
         local = 0
         px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
         for depth in range(horizon):
-            expand_children(offsets[depth] + local * n_actions, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
-                            table, zones, weights, poses, node_route_index, own, stamp, generation, scratch)
+            expand_children(
+                offsets[depth] + local * n_actions,
+                px,
+                py,
+                ph,
+                pv,
+                pk,
+                route,
+                exit_arm,
+                controls,
+                twins,
+                dt,
+                v_max,
+                table,
+                zones,
+                weights,
+                poses,
+                node_route_index,
+                own,
+                stamp,
+                generation,
+                scratch,
+            )
             local = local * n_actions + action
             node = offsets[depth] + local
             pair = _pair_value(poses, node, other_trajectory, depth, zones, weights) if other_present else 0.0
             value = _add_step(depth, value, own[node], pair, other_present, powers)
-            px, py, ph, pv, pk = poses[node, 0], poses[node, 1], poses[node, 2], poses[node, 3], node_route_index[node]
+            px, py, ph, pv, pk = (
+                poses[node, 0],
+                poses[node, 1],
+                poses[node, 2],
+                poses[node, 3],
+                node_route_index[node],
+            )
         group = action if per_first_action else 0
         if value > best_value[group] or (value == best_value[group] and local < best_leaf[group]):
             best_value[group] = value
@@ -253,10 +307,37 @@ def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, tab
                 px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
             else:
                 parent = offsets[level - 1] + path_local[level]
-                px, py, ph, pv, pk = poses[parent, 0], poses[parent, 1], poses[parent, 2], poses[parent, 3], node_route_index[parent]
+                px, py, ph, pv, pk = (
+                    poses[parent, 0],
+                    poses[parent, 1],
+                    poses[parent, 2],
+                    poses[parent, 3],
+                    node_route_index[parent],
+                )
             first_child = offsets[level] + path_local[level] * n_actions
-            expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
-                            table, zones, weights, poses, node_route_index, own, stamp, generation, scratch)
+            expand_children(
+                first_child,
+                px,
+                py,
+                ph,
+                pv,
+                pk,
+                route,
+                exit_arm,
+                controls,
+                twins,
+                dt,
+                v_max,
+                table,
+                zones,
+                weights,
+                poses,
+                node_route_index,
+                own,
+                stamp,
+                generation,
+                scratch,
+            )
             for action in range(n_actions):
                 local = path_local[level] * n_actions + action
                 node = first_child + action
@@ -274,8 +355,20 @@ def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, tab
                 bound = value
                 if level + 1 < horizon:
                     bound += remaining_reward_bound(
-                        poses[node, 0], poses[node, 1], heading_cos[action], heading_sin[action], poses[node, 3],
-                        node_route_index[node], level + 1, horizon, route, dt, v_max, a_max, weights, powers,
+                        poses[node, 0],
+                        poses[node, 1],
+                        heading_cos[action],
+                        heading_sin[action],
+                        poses[node, 3],
+                        node_route_index[node],
+                        level + 1,
+                        horizon,
+                        route,
+                        dt,
+                        v_max,
+                        a_max,
+                        weights,
+                        powers,
                     ) + BOUND_MARGIN * (1.0 + abs(value))
                 # insertion sort, descending bound, stable (smaller action first on equal bounds)
                 slot = action
@@ -314,8 +407,25 @@ def search(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, tab
 
 
 @njit(cache=True)
-def path_poses(leaf, pose, route, route_index, exit_arm, controls, dt, v_max, horizon, table, zones, weights,
-               poses, node_route_index, own, stamp, generation):
+def path_poses(
+    leaf,
+    pose,
+    route,
+    route_index,
+    exit_arm,
+    controls,
+    dt,
+    v_max,
+    horizon,
+    table,
+    zones,
+    weights,
+    poses,
+    node_route_index,
+    own,
+    stamp,
+    generation,
+):
     """Poses (n, 4) after steps 1..n along a leaf's sequence, from (and into) the node cache."""
     n_actions = controls.shape[0]
     twins = heading_twins(controls)
@@ -328,11 +438,38 @@ def path_poses(leaf, pose, route, route_index, exit_arm, controls, dt, v_max, ho
     for depth in range(horizon):
         width *= n_actions
         local = leaf // (n_actions ** (horizon - 1 - depth))
-        expand_children(offset + parent_local * n_actions, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
-                        table, zones, weights, poses, node_route_index, own, stamp, generation, scratch)
+        expand_children(
+            offset + parent_local * n_actions,
+            px,
+            py,
+            ph,
+            pv,
+            pk,
+            route,
+            exit_arm,
+            controls,
+            twins,
+            dt,
+            v_max,
+            table,
+            zones,
+            weights,
+            poses,
+            node_route_index,
+            own,
+            stamp,
+            generation,
+            scratch,
+        )
         node = offset + local
         out[depth] = poses[node]
-        px, py, ph, pv, pk = poses[node, 0], poses[node, 1], poses[node, 2], poses[node, 3], node_route_index[node]
+        px, py, ph, pv, pk = (
+            poses[node, 0],
+            poses[node, 1],
+            poses[node, 2],
+            poses[node, 3],
+            node_route_index[node],
+        )
         parent_local = local
         offset += width
     return out

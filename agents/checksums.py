@@ -101,7 +101,9 @@ def _verify(path: str, mtime_ns: int, size: int) -> None:
         return
     recorded = read_manifest(manifest).get(Path(path).name)
     if recorded is None:
-        raise ChecksumError(f"{path} is not listed in {manifest}; files beside a manifest are checked against it")
+        raise ChecksumError(
+            f"{path} is not listed in {manifest}; files beside a manifest are checked against it"
+        )
     actual = sha256_file(path)
     if actual != recorded:
         raise ChecksumError(

@@ -31,8 +31,14 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="roundabout", description="roundabout-env: the two-car roundabout game of Tian et al. (CDC 2018)")
-    parser.add_argument("--traceback", action="store_true", help="on an error in the input, show the traceback instead of one line")
+    parser = argparse.ArgumentParser(
+        prog="roundabout", description="roundabout-env: the two-car roundabout game of Tian et al. (CDC 2018)"
+    )
+    parser.add_argument(
+        "--traceback",
+        action="store_true",
+        help="on an error in the input, show the traceback instead of one line",
+    )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module_info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         importlib.import_module(f"{commands.__name__}.{module_info.name}").register(subparsers)

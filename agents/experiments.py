@@ -28,8 +28,19 @@ from .records import RecordFile
 OPPONENT = "mixed"
 FAILURES = tuple(outcome for outcome in OUTCOMES if outcome != "success")
 #: The fields of an encounter record (besides its settings).
-RECORD_FIELDS = ("ego", "seed", "opponent_type", "outcome", "results", "finish_step", "steps", "interactive",
-                 "critical_steps", "final_belief", "decision_ms")
+RECORD_FIELDS = (
+    "ego",
+    "seed",
+    "opponent_type",
+    "outcome",
+    "results",
+    "finish_step",
+    "steps",
+    "interactive",
+    "critical_steps",
+    "final_belief",
+    "decision_ms",
+)
 
 
 @lru_cache(maxsize=4)
@@ -78,8 +89,13 @@ def encounter_settings(ego: str, config: RoundaboutConfig | None = None) -> dict
     from . import make_policy
 
     config = config or RoundaboutConfig()
-    return {"ego": ego, "opponent": OPPONENT, "config_hash": config.config_hash(),
-            "package_version": roundabout_env.__version__, "model": model_fingerprint(make_policy(ego))}
+    return {
+        "ego": ego,
+        "opponent": OPPONENT,
+        "config_hash": config.config_hash(),
+        "package_version": roundabout_env.__version__,
+        "model": model_fingerprint(make_policy(ego)),
+    }
 
 
 def _seed_of(record: dict) -> int:
@@ -93,7 +109,9 @@ def _seed_of(record: dict) -> int:
     return seed
 
 
-def encounter_file(path: Path, ego: str, overwrite: bool = False, config: RoundaboutConfig | None = None) -> RecordFile:
+def encounter_file(
+    path: Path, ego: str, overwrite: bool = False, config: RoundaboutConfig | None = None
+) -> RecordFile:
     """The results file of ``ego``'s encounters."""
     return RecordFile(path, encounter_settings(ego, config), key=_seed_of, overwrite=overwrite)
 
@@ -105,8 +123,14 @@ def load_records(path: Path, ego: str, config: RoundaboutConfig | None = None) -
     return encounter_file(path, ego, config=config).load()
 
 
-def run_encounters(ego: str, seeds: list[int], path: Path, workers: int = 1, overwrite: bool = False,
-                   config: RoundaboutConfig | None = None) -> list[dict]:
+def run_encounters(
+    ego: str,
+    seeds: list[int],
+    path: Path,
+    workers: int = 1,
+    overwrite: bool = False,
+    config: RoundaboutConfig | None = None,
+) -> list[dict]:
     """Records of ``ego`` on ``seeds`` in ``config`` (default: the default config): loaded from
     ``path`` where finished, run (and appended) otherwise; ``overwrite`` deletes ``path`` first."""
     config = config or RoundaboutConfig()
@@ -168,7 +192,11 @@ def summarise(ego: str, records: list[dict], interactive_seeds: set[int] | None 
 
 def markdown_table(summaries: list[Summary]) -> str:
     """The results as a markdown table, one row per ego policy."""
-    header = "| ego (car_0) | encounters | success | 95 % Wilson | " + " | ".join(FAILURES) + " | interactive | ms/decision |"
+    header = (
+        "| ego (car_0) | encounters | success | 95 % Wilson | "
+        + " | ".join(FAILURES)
+        + " | interactive | ms/decision |"
+    )
     rule = "|---|---:|---:|---|" + "---:|" * len(FAILURES) + "---:|---:|"
     rows = [header, rule]
     for s in summaries:
@@ -212,35 +240,49 @@ class PairedComparison:
         return {**self.__dict__, "p_value": self.p_value}
 
 
-def paired_comparisons(first: str, first_records: list[dict], second: str, second_records: list[dict]) -> list[PairedComparison]:
+def paired_comparisons(
+    first: str, first_records: list[dict], second: str, second_records: list[dict]
+) -> list[PairedComparison]:
     """The comparison of two egos' records over their common seeds: all encounters, and split by
     the opponent's type (type-1, type-2)."""
     a = {r["seed"]: r for r in first_records}
     b = {r["seed"]: r for r in second_records}
     seeds = sorted(set(a) & set(b))
     out = []
-    for subset, keep in (("all", lambda r: True), ("vs type-1", lambda r: r["opponent_type"] == 1),
-                         ("vs type-2", lambda r: r["opponent_type"] == 2)):
+    for subset, keep in (
+        ("all", lambda r: True),
+        ("vs type-1", lambda r: r["opponent_type"] == 1),
+        ("vs type-2", lambda r: r["opponent_type"] == 2),
+    ):
         chosen = [seed for seed in seeds if keep(a[seed])]
         wins_a = [a[seed]["outcome"] == "success" for seed in chosen]
         wins_b = [b[seed]["outcome"] == "success" for seed in chosen]
-        out.append(PairedComparison(
-            first, second, subset, len(chosen),
-            both=sum(x and y for x, y in zip(wins_a, wins_b)),
-            only_first=sum(x and not y for x, y in zip(wins_a, wins_b)),
-            only_second=sum(y and not x for x, y in zip(wins_a, wins_b)),
-        ))
+        out.append(
+            PairedComparison(
+                first,
+                second,
+                subset,
+                len(chosen),
+                both=sum(x and y for x, y in zip(wins_a, wins_b)),
+                only_first=sum(x and not y for x, y in zip(wins_a, wins_b)),
+                only_second=sum(y and not x for x, y in zip(wins_a, wins_b)),
+            )
+        )
     return out
 
 
 def paired_table(comparisons: list[PairedComparison]) -> str:
     """Paired comparisons as a markdown table: success of each ego on the same encounters, the
     encounters only one of them wins, and the exact binomial p-value of that split."""
-    rows = ["| A | B | encounters | A success | B success | only A | only B | p (exact binomial) |",
-            "|---|---|---|---:|---:|---:|---:|---:|"]
+    rows = [
+        "| A | B | encounters | A success | B success | only A | only B | p (exact binomial) |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
+    ]
     for c in comparisons:
         rate_a = 100 * (c.both + c.only_first) / max(1, c.encounters)
         rate_b = 100 * (c.both + c.only_second) / max(1, c.encounters)
-        rows.append(f"| {c.first} | {c.second} | {c.encounters} ({c.subset}) | {rate_a:.1f} % | {rate_b:.1f} % | "
-                    f"{c.only_first} | {c.only_second} | {c.p_value:.3g} |")
+        rows.append(
+            f"| {c.first} | {c.second} | {c.encounters} ({c.subset}) | {rate_a:.1f} % | {rate_b:.1f} % | "
+            f"{c.only_first} | {c.only_second} | {c.p_value:.3g} |"
+        )
     return "\n".join(rows)

@@ -31,7 +31,7 @@ so a test can post key events under ``SDL_VIDEODRIVER=dummy``), or from an injec
 from __future__ import annotations
 
 import os
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 from roundabout_env import Action, RoundaboutConfig
 
@@ -49,7 +49,9 @@ KEY_ACTIONS = {
 PRIORITY = ("space", "left", "right", "down", "up")
 QUIT_KEY = "escape"
 KEY_NAMES = (*KEY_ACTIONS, QUIT_KEY)
-CONTROLS_HELP = "arrows: up accelerate, down decelerate, left/right turn; space: hard brake; no key: maintain; Esc: end"
+CONTROLS_HELP = (
+    "arrows: up accelerate, down decelerate, left/right turn; space: hard brake; no key: maintain; Esc: end"
+)
 
 
 def _pygame_key_names(pygame) -> dict[int, str]:
@@ -114,7 +116,9 @@ class KeyboardPolicy:
             keys = {str(key).lower() for key in self._key_state()}
             unknown = keys - set(KEY_NAMES)
             if unknown:
-                raise ValueError(f"keyboard: key_state returned unknown key names {sorted(unknown)}; known: {list(KEY_NAMES)}")
+                raise ValueError(
+                    f"keyboard: key_state returned unknown key names {sorted(unknown)}; known: {list(KEY_NAMES)}"
+                )
             if QUIT_KEY in keys:
                 self.quit_requested = True
             self._held = keys - {QUIT_KEY}

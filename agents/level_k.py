@@ -58,8 +58,13 @@ class GameSnapshot:
             so no other snapshot may use them while this one is in use. Default: fresh ones.
     """
 
-    def __init__(self, model: RoundaboutModel, info: dict, exhaustive: bool = False,
-                 caches: tuple[NodeCache, NodeCache] | None = None):
+    def __init__(
+        self,
+        model: RoundaboutModel,
+        info: dict,
+        exhaustive: bool = False,
+        caches: tuple[NodeCache, NodeCache] | None = None,
+    ):
         cfg = model.config
         self.model = model
         self.exhaustive = exhaustive
@@ -74,8 +79,10 @@ class GameSnapshot:
         if caches is not None:
             for car, cache in enumerate(caches):
                 if (cache.n_actions, cache.horizon) != (self.n_actions, self.horizon):
-                    raise ValueError(f"node cache for {cache.n_actions} actions and n = {cache.horizon}, "
-                                     f"but the config has {self.n_actions} actions and n = {self.horizon}")
+                    raise ValueError(
+                        f"node cache for {cache.n_actions} actions and n = {cache.horizon}, "
+                        f"but the config has {self.n_actions} actions and n = {self.horizon}"
+                    )
                 cache.reset()
                 self._caches[car] = cache
         self._leaves: dict[tuple[int, int], int] = {}
@@ -91,7 +98,14 @@ class GameSnapshot:
         if car not in self._trees:
             cfg, model = self.model.config, self.model
             self._trees[car] = expand_tree(
-                *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones, model.weights,
+                *self._car_problem(car),
+                model.controls,
+                cfg.dt,
+                cfg.v_max,
+                self.horizon,
+                model.table,
+                model.zones,
+                model.weights,
             )
         return self._trees[car]
 
@@ -111,8 +125,16 @@ class GameSnapshot:
             return sequence_trajectory(self.tree(car)[0], self.offsets, leaf, self.n_actions, self.horizon)
         cfg, model, cache = self.model.config, self.model, self.node_cache(car)
         return path_poses(
-            leaf, *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones,
-            model.weights, *cache.arrays,
+            leaf,
+            *self._car_problem(car),
+            model.controls,
+            cfg.dt,
+            cfg.v_max,
+            self.horizon,
+            model.table,
+            model.zones,
+            model.weights,
+            *cache.arrays,
         )
 
     def first_action_values(self, car: int, other_trajectory: np.ndarray | None) -> np.ndarray:
@@ -122,7 +144,15 @@ class GameSnapshot:
             present, trajectory = self._other(other_trajectory)
             cfg = self.model.config
             return exhaustive_first_action_values(
-                poses, own, self.n_actions, self.horizon, trajectory, present, self.model.zones, self.model.weights, cfg.discount
+                poses,
+                own,
+                self.n_actions,
+                self.horizon,
+                trajectory,
+                present,
+                self.model.zones,
+                self.model.weights,
+                cfg.discount,
             )
         return self._search(car, other_trajectory, per_first_action=True)[1]
 
@@ -132,7 +162,17 @@ class GameSnapshot:
             poses, own = self.tree(car)
             present, trajectory = self._other(other_trajectory)
             cfg = self.model.config
-            return best_response(poses, own, self.n_actions, self.horizon, trajectory, present, self.model.zones, self.model.weights, cfg.discount)
+            return best_response(
+                poses,
+                own,
+                self.n_actions,
+                self.horizon,
+                trajectory,
+                present,
+                self.model.zones,
+                self.model.weights,
+                cfg.discount,
+            )
         leaves, values = self._search(car, other_trajectory, per_first_action=False)
         return int(leaves[0]), float(values[0])
 
@@ -140,12 +180,24 @@ class GameSnapshot:
         present = other_trajectory is not None
         return present, (other_trajectory if present else np.zeros((self.horizon, 4)))
 
-    def _search(self, car: int, other_trajectory: np.ndarray | None, per_first_action: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _search(
+        self, car: int, other_trajectory: np.ndarray | None, per_first_action: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
         present, trajectory = self._other(other_trajectory)
         cfg, model, cache = self.model.config, self.model, self.node_cache(car)
         return search(
-            *self._car_problem(car), model.controls, cfg.dt, cfg.v_max, self.horizon, model.table, model.zones,
-            model.weights, cfg.discount, trajectory, present, per_first_action,
+            *self._car_problem(car),
+            model.controls,
+            cfg.dt,
+            cfg.v_max,
+            self.horizon,
+            model.table,
+            model.zones,
+            model.weights,
+            cfg.discount,
+            trajectory,
+            present,
+            per_first_action,
             *cache.arrays,
         )
 

@@ -39,7 +39,9 @@ def _import_ray():
     try:
         import ray
     except ImportError as error:
-        raise ImportError(f"backend='ray' needs Ray: pip install 'roundabout-env[distributed]' ({error})") from error
+        raise ImportError(
+            f"backend='ray' needs Ray: pip install 'roundabout-env[distributed]' ({error})"
+        ) from error
     return ray
 
 
@@ -52,7 +54,13 @@ def _ray_imap(function, items, workers: int, address: str | None) -> Iterator:
     if not ray.is_initialized():
         if address is None:
             # address="local": a new local Ray, even when a cluster started by `ray start` is running here
-            ray.init(address="local", num_cpus=workers, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
+            ray.init(
+                address="local",
+                num_cpus=workers,
+                include_dashboard=False,
+                logging_level=logging.WARNING,
+                log_to_driver=False,
+            )
         else:
             ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
         started_here = True

@@ -68,7 +68,9 @@ def _check_labels(labels, count: int, what: str) -> list[str]:
     return labels
 
 
-def plot_filmstrip(results, path, times=FIG3_TIMES, config=None, names=None, row_labels=None, title=None, size: int = 360) -> Path:
+def plot_filmstrip(
+    results, path, times=FIG3_TIMES, config=None, names=None, row_labels=None, title=None, size: int = 360
+) -> Path:
     """The encounter(s) at chosen times: one row per episode, one column per time.
 
     Args:
@@ -108,7 +110,11 @@ def plot_filmstrip(results, path, times=FIG3_TIMES, config=None, names=None, row
             ax = axes[row, column]
             ax.imshow(frames[min(step, result.steps)])
             ended = " (ended)" if step > result.steps else ""
-            panel = f"{label[:-1]}-{column + 1})" if label.startswith("(") and label.endswith(")") else f"{label},"
+            panel = (
+                f"{label[:-1]}-{column + 1})"
+                if label.startswith("(") and label.endswith(")")
+                else f"{label},"
+            )
             ax.set_title(f"{panel} t = {t:g} s{ended}", fontsize=9)
             ax.set_axis_off()
     if title:
@@ -130,7 +136,11 @@ def _belief_histories(results, labels, agent: str | None) -> list[tuple[str, str
         return [(str(label), None, [float(v) for v in values]) for label, values in items]
     if isinstance(results, (list, tuple)) and results and all(isinstance(v, numbers.Real) for v in results):
         results = [list(results)]  # one bare history
-    if isinstance(results, (list, tuple)) and results and all(isinstance(v, (list, tuple, np.ndarray)) for v in results):
+    if (
+        isinstance(results, (list, tuple))
+        and results
+        and all(isinstance(v, (list, tuple, np.ndarray)) for v in results)
+    ):
         labels = _check_labels(labels, len(results), "labels")
         return [(label, None, [float(v) for v in values]) for label, values in zip(labels, results)]
     episodes = _as_list(results)
@@ -140,12 +150,18 @@ def _belief_histories(results, labels, agent: str | None) -> list[tuple[str, str
         who = agent if agent is not None else next((a for a, v in result.beliefs.items() if v), None)
         values = result.beliefs.get(who) if who is not None else None
         if not values:
-            raise ValueError(f"episode {i} has no belief history" + (f" for {agent}" if agent else "") + "; drive a car with the adaptive controller")
+            raise ValueError(
+                f"episode {i} has no belief history"
+                + (f" for {agent}" if agent else "")
+                + "; drive a car with the adaptive controller"
+            )
         panels.append((label, who, [float(v) for v in values]))
     return panels
 
 
-def plot_beliefs(results, path, labels=None, agent: str | None = None, dt: float | None = None, title=None) -> Path:
+def plot_beliefs(
+    results, path, labels=None, agent: str | None = None, dt: float | None = None, title=None
+) -> Path:
     """Belief histories P2(t), one panel per episode (the paper's Fig. 4).
 
     Args:
@@ -178,7 +194,14 @@ def plot_beliefs(results, path, labels=None, agent: str | None = None, dt: float
     axes = figure.subplots(1, len(panels), squeeze=False, sharey=True)[0]
     for i, ((label, who, values), ax) in enumerate(zip(panels, axes)):
         t = np.arange(len(values)) * dt
-        ax.step(t, values, where="post", color="tab:blue", linewidth=2, label="P2(t)" if who is None else f"{who}: P2(t)")
+        ax.step(
+            t,
+            values,
+            where="post",
+            color="tab:blue",
+            linewidth=2,
+            label="P2(t)" if who is None else f"{who}: P2(t)",
+        )
         ax.axhline(0.5, color="0.5", linestyle="--", linewidth=1)
         ax.set_ylim(-0.05, 1.05)
         ax.set_xlim(0.0, max(t[-1], dt))
@@ -231,7 +254,9 @@ def plot_heatmap(
     matrix = np.asarray(matrix, dtype=np.float64)
     row_labels, col_labels = [str(r) for r in row_labels], [str(c) for c in col_labels]
     if matrix.ndim != 2 or matrix.shape != (len(row_labels), len(col_labels)):
-        raise ValueError(f"matrix must have shape (rows, columns) = ({len(row_labels)}, {len(col_labels)}), got {matrix.shape}")
+        raise ValueError(
+            f"matrix must have shape (rows, columns) = ({len(row_labels)}, {len(col_labels)}), got {matrix.shape}"
+        )
     if np.isinf(matrix).any():
         raise ValueError("matrix has infinite values; use NaN for missing cells")
     rows, cols = matrix.shape
@@ -278,7 +303,14 @@ def fig3_episodes(opponents=("level1", "level2"), scenario: str = "fig3", seed: 
     env = roundabout_env.parallel_env()
     results, names = [], []
     for opponent in opponents:
-        results.append(run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy(opponent)}, seed=seed, scenario=scenario))
+        results.append(
+            run_episode(
+                env,
+                {"car_0": make_policy("adaptive"), "car_1": make_policy(opponent)},
+                seed=seed,
+                scenario=scenario,
+            )
+        )
         names.append({"car_0": "adaptive", "car_1": opponent})
     env.close()
     return results, names
@@ -297,10 +329,14 @@ def main(argv: list[str] | None = None) -> int:
         "write the paper's Fig. 3 (filmstrip) and Fig. 4 (belief histories) as PNG.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--out-dir", default="docs", help="folder for fig3_filmstrip.png and fig4_beliefs.png")
+    parser.add_argument(
+        "--out-dir", default="docs", help="folder for fig3_filmstrip.png and fig4_beliefs.png"
+    )
     parser.add_argument("--scenario", default="fig3", help="scenario name")
     parser.add_argument("--seed", type=int, default=0, help="reset seed")
-    parser.add_argument("--times", type=float, nargs="+", default=list(FIG3_TIMES), help="filmstrip times [s]")
+    parser.add_argument(
+        "--times", type=float, nargs="+", default=list(FIG3_TIMES), help="filmstrip times [s]"
+    )
     args = parser.parse_args(argv)
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -308,9 +344,17 @@ def main(argv: list[str] | None = None) -> int:
     rows = ["(a) vs type-1 (level1)", "(b) vs type-2 (level2)"]
     dt = roundabout_env.RoundaboutConfig().dt
     for result, row in zip(results, rows):
-        print(f"{row}: {result.outcome} after {result.steps * dt:.2f} s; final P2 {result.beliefs['car_0'][-1]:.2f}")
-    strip = plot_filmstrip(results, out / "fig3_filmstrip.png", times=args.times, names=names, row_labels=["(a)", "(b)"],
-                           title=f"adaptive controller (blue) vs type-1 (a) and type-2 (b), scenario {args.scenario!r}")
+        print(
+            f"{row}: {result.outcome} after {result.steps * dt:.2f} s; final P2 {result.beliefs['car_0'][-1]:.2f}"
+        )
+    strip = plot_filmstrip(
+        results,
+        out / "fig3_filmstrip.png",
+        times=args.times,
+        names=names,
+        row_labels=["(a)", "(b)"],
+        title=f"adaptive controller (blue) vs type-1 (a) and type-2 (b), scenario {args.scenario!r}",
+    )
     beliefs = plot_beliefs(results, out / "fig4_beliefs.png", labels=rows, title="controller's belief P2(t)")
     print(f"wrote {strip} and {beliefs}")
     return 0

@@ -52,10 +52,14 @@ def check_info(info, policy_name: str) -> None:
         raise TypeError(f"{policy_name}: info must be the env's info dict, got {type(info).__name__}")
     missing = [key for key in ("state", "active", "objective") if key not in info]
     if missing:
-        raise ValueError(f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car")
+        raise ValueError(
+            f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car"
+        )
     state = np.asarray(info["state"], dtype=np.float64)
     if state.shape != (len(AGENTS), 4) or not np.all(np.isfinite(state)):
-        raise ValueError(f"{policy_name}: info['state'] must be finite (2, 4) of (x, y, θ, v), got {state.tolist()}")
+        raise ValueError(
+            f"{policy_name}: info['state'] must be finite (2, 4) of (x, y, θ, v), got {state.tolist()}"
+        )
 
 
 def model_fingerprint(policy) -> str | None:
@@ -71,7 +75,9 @@ def check_observation(observation, policy_name: str) -> np.ndarray:
     if array.shape != (OBS_SIZE,):
         raise ValueError(f"{policy_name}: observation must have shape ({OBS_SIZE},), got {array.shape}")
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{policy_name}: observation contains NaN or inf at indices {np.flatnonzero(~np.isfinite(array)).tolist()}")
+        raise ValueError(
+            f"{policy_name}: observation contains NaN or inf at indices {np.flatnonzero(~np.isfinite(array)).tolist()}"
+        )
     return array
 
 

@@ -39,7 +39,9 @@ class RecordFile:
         overwrite: delete the file now, so that nothing of an earlier run is kept.
     """
 
-    def __init__(self, path: str | Path, settings: dict, key: Callable[[dict], Hashable], overwrite: bool = False):
+    def __init__(
+        self, path: str | Path, settings: dict, key: Callable[[dict], Hashable], overwrite: bool = False
+    ):
         self.path = Path(path)
         self.settings = dict(settings)
         self.key = key
@@ -62,8 +64,11 @@ class RecordFile:
             kept.append(line)
         if dropped or (data and not data.endswith(b"\n")):
             if dropped:
-                warnings.warn(f"{self.path}: dropped line(s) {dropped}, which are not complete records (an interrupted "
-                              "write?); their work is done again", stacklevel=2)
+                warnings.warn(
+                    f"{self.path}: dropped line(s) {dropped}, which are not complete records (an interrupted "
+                    "write?); their work is done again",
+                    stacklevel=2,
+                )
             self._rewrite(kept)
         return records
 

@@ -56,5 +56,7 @@ def recovery_sample(env, count: int, at_rest: bool, first_seed: int = 0) -> list
         scenario = disturbed_start(env.config, seed, at_rest)
         policies = {"car_0": make_policy("level0"), "car_1": make_policy("level0")}
         result = run_episode(env, policies, seed=0, scenario=scenario.reset_options()).results["car_0"]
-        runs.append(RecoveryRun(seed, disturbed_region(env.config, *scenario.poses[0, :2]), scenario.poses[0], result))
+        runs.append(
+            RecoveryRun(seed, disturbed_region(env.config, *scenario.poses[0, :2]), scenario.poses[0], result)
+        )
     return runs

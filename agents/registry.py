@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 import re
-from typing import Callable
+from collections.abc import Callable
 
 from .adaptive import AdaptivePolicy
 from .level_k import LevelKPolicy, MixedLevelKPolicy
@@ -26,12 +26,18 @@ _FACTORIES: dict[str, Callable[..., object]] = {
     "level-k": lambda k=1, exhaustive=False: LevelKPolicy(k, exhaustive),
     "mixed": MixedLevelKPolicy,
     "adaptive": AdaptivePolicy,
-    "keyboard": lambda **kwargs: __import__("agents.keyboard", fromlist=["KeyboardPolicy"]).KeyboardPolicy(**kwargs),
+    "keyboard": lambda **kwargs: __import__("agents.keyboard", fromlist=["KeyboardPolicy"]).KeyboardPolicy(
+        **kwargs
+    ),
     "sb3": lambda **kwargs: _rl().SB3Policy(**kwargs),
     "ppo": lambda **kwargs: _rl().shipped_policy("ppo", **kwargs),
     "dqn": lambda **kwargs: _rl().shipped_policy("dqn", **kwargs),
-    "explicit": lambda **kwargs: __import__("agents.explicit.policy", fromlist=["ExplicitPolicy"]).ExplicitPolicy(**kwargs),
-    "distilled": lambda **kwargs: __import__("agents.explicit.policy", fromlist=["ExplicitPolicy"]).ExplicitPolicy(**kwargs),
+    "explicit": lambda **kwargs: __import__(
+        "agents.explicit.policy", fromlist=["ExplicitPolicy"]
+    ).ExplicitPolicy(**kwargs),
+    "distilled": lambda **kwargs: __import__(
+        "agents.explicit.policy", fromlist=["ExplicitPolicy"]
+    ).ExplicitPolicy(**kwargs),
 }
 
 
@@ -54,7 +60,9 @@ def make_policy(name: str, **kwargs):
     if match and name not in _FACTORIES:
         return make_policy("level-k", k=int(match.group(1)), **kwargs)
     if name not in _FACTORIES:
-        raise ValueError(f"unknown policy {name!r}; known policies: {policy_names()} (and 'levelK' for any K >= 0)")
+        raise ValueError(
+            f"unknown policy {name!r}; known policies: {policy_names()} (and 'levelK' for any K >= 0)"
+        )
     factory = _FACTORIES[name]
     try:
         inspect.signature(factory).bind(**kwargs)

@@ -78,7 +78,9 @@ try:
     from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 except ImportError as _error:  # pragma: no cover - depends on the installed extras
-    raise ImportError(f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({_error})") from _error
+    raise ImportError(
+        f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({_error})"
+    ) from _error
 
 ALGOS = ("ppo", "dqn")
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
@@ -102,10 +104,20 @@ class TrainingReward(gym.Wrapper):
         progress: replace the level of φ3 by its change (True), or keep the paper's reward.
     """
 
-    def __init__(self, env: gym.Env, objective_bonus: float = 500.0, failure_penalty: float = 1000.0, scale: float = 0.01,
-                 progress: bool = True):
+    def __init__(
+        self,
+        env: gym.Env,
+        objective_bonus: float = 500.0,
+        failure_penalty: float = 1000.0,
+        scale: float = 0.01,
+        progress: bool = True,
+    ):
         super().__init__(env)
-        for label, value in (("objective_bonus", objective_bonus), ("failure_penalty", failure_penalty), ("scale", scale)):
+        for label, value in (
+            ("objective_bonus", objective_bonus),
+            ("failure_penalty", failure_penalty),
+            ("scale", scale),
+        ):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"TrainingReward: {label} must be a finite number, got {value!r}")
         if scale <= 0:
@@ -161,7 +173,9 @@ class RoundaboutFeatures(BaseFeaturesExtractor):
 
     def __init__(self, observation_space: gym.spaces.Box):
         if observation_space.shape != (OBS_SIZE,):
-            raise ValueError(f"RoundaboutFeatures needs the roundabout's Box({OBS_SIZE}) observations, got {observation_space}")
+            raise ValueError(
+                f"RoundaboutFeatures needs the roundabout's Box({OBS_SIZE}) observations, got {observation_space}"
+            )
         super().__init__(observation_space, features_dim=OBS_SIZE + self.EXTRA)
         bound = np.maximum(np.abs(observation_space.low), np.abs(observation_space.high)).astype(np.float32)
         bound[bound == 0] = 1.0
@@ -178,17 +192,26 @@ class RoundaboutFeatures(BaseFeaturesExtractor):
         ref_ahead, ref_left = own_frame(obs[:, 13] - x, obs[:, 14] - y)
         centre_ahead, centre_left = own_frame(-x, -y)
         oc, os_ = obs[:, 7], obs[:, 8]
-        extra = torch.stack([
-            torch.tanh(ref_ahead / 5.0), torch.tanh(ref_left / 5.0),
-            centre_ahead / self.position_bound, centre_left / self.position_bound,
-            torch.sqrt(x * x + y * y) / self.position_bound,
-            (oc * c + os_ * s) * present, (os_ * c - oc * s) * present,
-            torch.tanh(obs[:, 11] / 10.0) * present, torch.tanh(obs[:, 12] / 10.0) * present,
-        ], dim=1)
+        extra = torch.stack(
+            [
+                torch.tanh(ref_ahead / 5.0),
+                torch.tanh(ref_left / 5.0),
+                centre_ahead / self.position_bound,
+                centre_left / self.position_bound,
+                torch.sqrt(x * x + y * y) / self.position_bound,
+                (oc * c + os_ * s) * present,
+                (os_ * c - oc * s) * present,
+                torch.tanh(obs[:, 11] / 10.0) * present,
+                torch.tanh(obs[:, 12] / 10.0) * present,
+            ],
+            dim=1,
+        )
         return torch.cat([obs * self.scale, extra], dim=1)
 
 
-def make_env(opponent="mixed", config: RoundaboutConfig | dict | None = None, threads: int | None = 1) -> gym.Env:
+def make_env(
+    opponent="mixed", config: RoundaboutConfig | dict | None = None, threads: int | None = 1
+) -> gym.Env:
     """The Gymnasium view (car_0 vs ``opponent``); also sets torch to ``threads`` threads in the
     process that makes it (a ``SubprocVecEnv`` worker). Module-level, so it pickles."""
     import roundabout_env  # noqa: F401  (registers ENV_ID in this process)
@@ -198,11 +221,22 @@ def make_env(opponent="mixed", config: RoundaboutConfig | dict | None = None, th
     return gym.make(ENV_ID, opponent=opponent, config=config)
 
 
-def make_training_env(opponent="mixed", config: RoundaboutConfig | dict | None = None, objective_bonus: float = 500.0,
-                      failure_penalty: float = 1000.0, scale: float = 0.01, progress: bool = True) -> gym.Env:
+def make_training_env(
+    opponent="mixed",
+    config: RoundaboutConfig | dict | None = None,
+    objective_bonus: float = 500.0,
+    failure_penalty: float = 1000.0,
+    scale: float = 0.01,
+    progress: bool = True,
+) -> gym.Env:
     """:func:`make_env` inside :class:`TrainingReward`: what ``train`` hands to ``make_vec_env``."""
-    return TrainingReward(make_env(opponent, config), objective_bonus=objective_bonus, failure_penalty=failure_penalty,
-                          scale=scale, progress=progress)
+    return TrainingReward(
+        make_env(opponent, config),
+        objective_bonus=objective_bonus,
+        failure_penalty=failure_penalty,
+        scale=scale,
+        progress=progress,
+    )
 
 
 # -- training ---------------------------------------------------------------------------------
@@ -251,16 +285,37 @@ class TrainSettings:
 def _algo_kwargs(settings: TrainSettings) -> dict:
     """Hyper-parameters per algorithm (defaults shown by ``roundabout train-rl --help``)."""
     policy_kwargs = {"features_extractor_class": RoundaboutFeatures, "net_arch": list(settings.net_arch)}
-    common = {"learning_rate": settings.learning_rate, "gamma": settings.gamma, "seed": settings.seed,
-              "policy_kwargs": policy_kwargs, "device": "cpu", "verbose": 0}
+    common = {
+        "learning_rate": settings.learning_rate,
+        "gamma": settings.gamma,
+        "seed": settings.seed,
+        "policy_kwargs": policy_kwargs,
+        "device": "cpu",
+        "verbose": 0,
+    }
     if settings.algo == "ppo":
         n_steps = max(64, 2048 // settings.n_envs)
-        specific = {"n_steps": n_steps, "batch_size": 256, "n_epochs": 10, "gae_lambda": 0.95, "ent_coef": 0.01, "clip_range": 0.2}
+        specific = {
+            "n_steps": n_steps,
+            "batch_size": 256,
+            "n_epochs": 10,
+            "gae_lambda": 0.95,
+            "ent_coef": 0.01,
+            "clip_range": 0.2,
+        }
     else:
-        specific = {"buffer_size": 100_000, "learning_starts": 2_000, "batch_size": 64, "train_freq": 4, "gradient_steps": 1,
-                    "target_update_interval": 2_000, "exploration_fraction": 0.3, "exploration_final_eps": 0.05,
-                    # after a warm start, explore around the pretrained greedy policy instead of at random
-                    "exploration_initial_eps": 0.3 if settings.demo_episodes else 1.0}
+        specific = {
+            "buffer_size": 100_000,
+            "learning_starts": 2_000,
+            "batch_size": 64,
+            "train_freq": 4,
+            "gradient_steps": 1,
+            "target_update_interval": 2_000,
+            "exploration_fraction": 0.3,
+            "exploration_final_eps": 0.05,
+            # after a warm start, explore around the pretrained greedy policy instead of at random
+            "exploration_initial_eps": 0.3 if settings.demo_episodes else 1.0,
+        }
     return {**common, **specific, **settings.algo_kwargs}
 
 
@@ -334,7 +389,17 @@ def _demo_job(job: _DemoJob) -> tuple[list[tuple], list[str]]:
             label = int(teacher.act(observation, info))
             action = label if student is None else student.act(observation, info)
             next_observation, reward, terminated, truncated, info = env.step(action)
-            steps.append((observation, action, label, float(reward), next_observation, bool(terminated), bool(truncated)))
+            steps.append(
+                (
+                    observation,
+                    action,
+                    label,
+                    float(reward),
+                    next_observation,
+                    bool(terminated),
+                    bool(truncated),
+                )
+            )
             observation = next_observation
             if terminated or truncated:
                 outcomes.append(info["outcome"])
@@ -343,7 +408,9 @@ def _demo_job(job: _DemoJob) -> tuple[list[tuple], list[str]]:
     return steps, outcomes
 
 
-def collect_demonstrations(settings: TrainSettings, reward: dict, student: str | None = None, round_index: int = 0) -> dict:
+def collect_demonstrations(
+    settings: TrainSettings, reward: dict, student: str | None = None, round_index: int = 0
+) -> dict:
     """``settings.demo_episodes`` episodes against the training opponent, with the training
     reward, on seeds apart from the training and evaluation ones (and from other rounds): the
     teacher drives, or with ``student`` (a saved model) the student drives and the teacher
@@ -353,15 +420,29 @@ def collect_demonstrations(settings: TrainSettings, reward: dict, student: str |
 
     first = settings.seed + 2_000_003 + round_index * settings.demo_episodes
     seeds = list(range(first, first + settings.demo_episodes))
-    jobs = [_DemoJob(settings.teacher, settings.opponent, tuple(seeds[i:i + 5]), tuple(sorted(reward.items())), student)
-            for i in range(0, len(seeds), 5)]
+    jobs = [
+        _DemoJob(
+            settings.teacher,
+            settings.opponent,
+            tuple(seeds[i : i + 5]),
+            tuple(sorted(reward.items())),
+            student,
+        )
+        for i in range(0, len(seeds), 5)
+    ]
     label = "demonstrations" if student is None else f"DAgger round {round_index}"
     steps, outcomes = [], []
-    for chunk_steps, chunk_outcomes in imap_ordered(_demo_job, jobs, workers=min(settings.n_envs, len(jobs)),
-                                                    description=label if settings.progress_bar else None):
+    for chunk_steps, chunk_outcomes in imap_ordered(
+        _demo_job,
+        jobs,
+        workers=min(settings.n_envs, len(jobs)),
+        description=label if settings.progress_bar else None,
+    ):
         steps.extend(chunk_steps)
         outcomes.extend(chunk_outcomes)
-    obs, actions, labels, rewards, next_obs, terminated, truncated = (np.array(column) for column in zip(*steps))
+    obs, actions, labels, rewards, next_obs, terminated, truncated = (
+        np.array(column) for column in zip(*steps)
+    )
     returns = np.zeros(len(rewards))
     running = 0.0
     for i in range(len(rewards) - 1, -1, -1):
@@ -369,10 +450,17 @@ def collect_demonstrations(settings: TrainSettings, reward: dict, student: str |
             running = 0.0
         running = rewards[i] + settings.gamma * running
         returns[i] = running
-    return {"obs": obs.astype(np.float32), "actions": actions.astype(np.int64), "labels": labels.astype(np.int64),
-            "rewards": rewards.astype(np.float32), "next_obs": next_obs.astype(np.float32), "terminated": terminated,
-            "truncated": truncated, "returns": returns.astype(np.float32),
-            "success_rate": float(np.mean([o == "success" for o in outcomes]))}
+    return {
+        "obs": obs.astype(np.float32),
+        "actions": actions.astype(np.int64),
+        "labels": labels.astype(np.int64),
+        "rewards": rewards.astype(np.float32),
+        "next_obs": next_obs.astype(np.float32),
+        "terminated": terminated,
+        "truncated": truncated,
+        "returns": returns.astype(np.float32),
+        "success_rate": float(np.mean([o == "success" for o in outcomes])),
+    }
 
 
 def _concat(first: dict, second: dict) -> dict:
@@ -387,10 +475,16 @@ def warm_start(model, settings: TrainSettings, reward: dict, out: Path) -> dict:
     into the replay buffer). Returns a summary (per round: data size, the driving network's
     success rate, the fit)."""
     data = collect_demonstrations(settings, reward)
-    summary = {"teacher": settings.teacher, "episodes_per_round": settings.demo_episodes,
-               "teacher_success_rate": data["success_rate"], "rounds": []}
+    summary = {
+        "teacher": settings.teacher,
+        "episodes_per_round": settings.demo_episodes,
+        "teacher_success_rate": data["success_rate"],
+        "rounds": [],
+    }
     pretrain = pretrain_ppo if settings.algo == "ppo" else pretrain_dqn
-    summary["rounds"].append({"transitions": len(data["actions"]), **pretrain(model, data, settings.demo_epochs, settings.seed)})
+    summary["rounds"].append(
+        {"transitions": len(data["actions"]), **pretrain(model, data, settings.demo_epochs, settings.seed)}
+    )
     student = out / "warm_start.zip"
     for round_index in range(1, settings.dagger_rounds + 1):
         model.save(student)
@@ -398,10 +492,14 @@ def warm_start(model, settings: TrainSettings, reward: dict, out: Path) -> dict:
         new = collect_demonstrations(settings, reward, student=str(student), round_index=round_index)
         data = _concat(data, new)
         fit = pretrain(model, data, settings.demo_epochs, settings.seed + round_index)
-        summary["rounds"].append({"transitions": len(data["actions"]), "driving_success_rate": new["success_rate"], **fit})
+        summary["rounds"].append(
+            {"transitions": len(data["actions"]), "driving_success_rate": new["success_rate"], **fit}
+        )
         if settings.verbose:
-            print(f"DAgger round {round_index}: the network drove to {new['success_rate']:.0%} success; "
-                  f"{len(data['actions'])} labelled states, fit accuracy {fit['accuracy']:.1%}")
+            print(
+                f"DAgger round {round_index}: the network drove to {new['success_rate']:.0%} success; "
+                f"{len(data['actions'])} labelled states, fit accuracy {fit['accuracy']:.1%}"
+            )
     model.save(student)
     if settings.algo == "dqn":
         summary["replay_buffer_transitions"] = fill_replay_buffer(model, data)
@@ -412,7 +510,7 @@ def warm_start(model, settings: TrainSettings, reward: dict, out: Path) -> dict:
 def _minibatches(count: int, size: int, rng: np.random.Generator):
     order = rng.permutation(count)
     for start in range(0, count, size):
-        yield torch.as_tensor(order[start:start + size])
+        yield torch.as_tensor(order[start : start + size])
 
 
 def pretrain_ppo(model, demos: dict, epochs: int, seed: int) -> dict:
@@ -434,7 +532,10 @@ def pretrain_ppo(model, demos: dict, epochs: int, seed: int) -> dict:
     with torch.no_grad():
         predicted = policy.get_distribution(obs).distribution.probs.argmax(dim=1)
         values = policy.predict_values(obs).flatten()
-    return {"accuracy": float((predicted == actions).float().mean()), "value_mse": float(((values - returns) ** 2).mean())}
+    return {
+        "accuracy": float((predicted == actions).float().mean()),
+        "value_mse": float(((values - returns) ** 2).mean()),
+    }
 
 
 class DQfD(stable_baselines3.DQN):
@@ -448,7 +549,9 @@ class DQfD(stable_baselines3.DQN):
     _demo_obs = None
     _demo_labels = None
 
-    def set_demonstrations(self, obs: np.ndarray, labels: np.ndarray, margin: float = 0.8, margin_weight: float = 1.0) -> None:
+    def set_demonstrations(
+        self, obs: np.ndarray, labels: np.ndarray, margin: float = 0.8, margin_weight: float = 1.0
+    ) -> None:
         self._demo_obs = torch.as_tensor(obs, dtype=torch.float32)
         self._demo_labels = torch.as_tensor(labels, dtype=torch.int64)
         self.margin, self.margin_weight = float(margin), float(margin_weight)
@@ -502,18 +605,28 @@ def fill_replay_buffer(model, demos: dict) -> int:
     for start in range(0, count, n_envs):
         part = slice(start, start + n_envs)
         infos = [{"TimeLimit.truncated": bool(t)} for t in demos["truncated"][part]]
-        buffer.add(demos["obs"][part], demos["next_obs"][part], demos["actions"][part].reshape(n_envs, 1),
-                   demos["rewards"][part], demos["terminated"][part] | demos["truncated"][part], infos)
+        buffer.add(
+            demos["obs"][part],
+            demos["next_obs"][part],
+            demos["actions"][part].reshape(n_envs, 1),
+            demos["rewards"][part],
+            demos["terminated"][part] | demos["truncated"][part],
+            infos,
+        )
     return count
 
 
-def pretrain_dqn(model, demos: dict, epochs: int, seed: int, margin: float = 0.8, margin_weight: float = 1.0) -> dict:
+def pretrain_dqn(
+    model, demos: dict, epochs: int, seed: int, margin: float = 0.8, margin_weight: float = 1.0
+) -> dict:
     """DQfD-style pretraining of the Q-network on the demonstrations: the one-step TD loss on the
     applied actions plus a large-margin loss that puts the teacher's action at least ``margin``
     above the others. Returns the final accuracy (greedy action = teacher's)."""
     q_net, target = model.q_net, model.q_net_target
     optimizer = torch.optim.Adam(q_net.parameters(), lr=5e-4)
-    obs, actions, labels, rewards, next_obs = (torch.as_tensor(demos[key]) for key in ("obs", "actions", "labels", "rewards", "next_obs"))
+    obs, actions, labels, rewards, next_obs = (
+        torch.as_tensor(demos[key]) for key in ("obs", "actions", "labels", "rewards", "next_obs")
+    )
     not_done = torch.as_tensor(~demos["terminated"]).float()
     rng = np.random.default_rng(seed)
     q_net.set_training_mode(True)
@@ -524,7 +637,9 @@ def pretrain_dqn(model, demos: dict, epochs: int, seed: int, margin: float = 0.8
             with torch.no_grad():
                 bootstrap = target(next_obs[index]).max(dim=1).values
                 td_target = rewards[index] + model.gamma * not_done[index] * bootstrap
-            loss = torch.nn.functional.smooth_l1_loss(q_taken, td_target) + margin_weight * margin_loss(q, labels[index], margin)
+            loss = torch.nn.functional.smooth_l1_loss(q_taken, td_target) + margin_weight * margin_loss(
+                q, labels[index], margin
+            )
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -561,16 +676,32 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     set_torch_threads(1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    reward = {"objective_bonus": settings.objective_bonus, "failure_penalty": settings.failure_penalty, "scale": settings.reward_scale, "progress": settings.progress_reward}
+    reward = {
+        "objective_bonus": settings.objective_bonus,
+        "failure_penalty": settings.failure_penalty,
+        "scale": settings.reward_scale,
+        "progress": settings.progress_reward,
+    }
     env_kwargs = {"opponent": settings.opponent, **reward}
     vec_cls = SubprocVecEnv if settings.n_envs > 1 else DummyVecEnv
-    env = make_vec_env(make_training_env, n_envs=settings.n_envs, seed=settings.seed, vec_env_cls=vec_cls, env_kwargs=env_kwargs)
+    env = make_vec_env(
+        make_training_env,
+        n_envs=settings.n_envs,
+        seed=settings.seed,
+        vec_env_cls=vec_cls,
+        env_kwargs=env_kwargs,
+    )
     eval_env = make_vec_env(make_training_env, n_envs=1, vec_env_cls=DummyVecEnv, env_kwargs=env_kwargs)
     algo_class = {"ppo": stable_baselines3.PPO, "dqn": DQfD}[settings.algo]
     model = algo_class("MlpPolicy", env, **_algo_kwargs(settings))
     model.roundabout = {  # saved inside every zip of the run, read back by SB3Policy
-        "algo": settings.algo, "opponent": settings.opponent, "timesteps": settings.timesteps, "seed": settings.seed,
-        "training_reward": reward, "command": command, "versions": _versions(),
+        "algo": settings.algo,
+        "opponent": settings.opponent,
+        "timesteps": settings.timesteps,
+        "seed": settings.seed,
+        "training_reward": reward,
+        "command": command,
+        "versions": _versions(),
         "config_hash": RoundaboutConfig().config_hash(),  # training envs use the default config
     }
 
@@ -604,9 +735,13 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
             evaluations.append(row)
             with open(out / "eval.csv", "w") as handle:
                 handle.write(",".join(row) + "\n")
-                handle.writelines(",".join(f"{v:.6g}" for v in entry.values()) + "\n" for entry in evaluations)
-            message = (f"eval @ {row['timesteps']} steps: success rate {row['success_rate']:.0%} over {len(successes)} "
-                       f"episodes, mean training return {row['mean_training_return']:.2f}, mean length {row['mean_episode_length']:.0f}")
+                handle.writelines(
+                    ",".join(f"{v:.6g}" for v in entry.values()) + "\n" for entry in evaluations
+                )
+            message = (
+                f"eval @ {row['timesteps']} steps: success rate {row['success_rate']:.0%} over {len(successes)} "
+                f"episodes, mean training return {row['mean_training_return']:.2f}, mean length {row['mean_episode_length']:.0f}"
+            )
             if settings.progress_bar:
                 from tqdm.auto import tqdm
 
@@ -619,11 +754,26 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     if settings.progress_bar:
         callbacks.append(_progress_callback(settings.timesteps))
     if settings.checkpoint_freq:
-        callbacks.append(CheckpointCallback(max(1, settings.checkpoint_freq // settings.n_envs), str(out / "checkpoints"), name_prefix=settings.algo))
+        callbacks.append(
+            CheckpointCallback(
+                max(1, settings.checkpoint_freq // settings.n_envs),
+                str(out / "checkpoints"),
+                name_prefix=settings.algo,
+            )
+        )
     if settings.eval_freq:
-        callbacks.append(SameEncountersEval(eval_env, settings.seed + EVAL_SEED_OFFSET, callback_after_eval=EvalLog(),
-                                            n_eval_episodes=settings.eval_episodes, eval_freq=max(1, settings.eval_freq // settings.n_envs),
-                                            deterministic=True, log_path=str(out / "eval"), verbose=0))
+        callbacks.append(
+            SameEncountersEval(
+                eval_env,
+                settings.seed + EVAL_SEED_OFFSET,
+                callback_after_eval=EvalLog(),
+                n_eval_episodes=settings.eval_episodes,
+                eval_freq=max(1, settings.eval_freq // settings.n_envs),
+                deterministic=True,
+                log_path=str(out / "eval"),
+                verbose=0,
+            )
+        )
     start = time.perf_counter()
     try:
         warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
@@ -652,8 +802,12 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
 def _versions() -> dict:
     import roundabout_env
 
-    return {"roundabout_env": roundabout_env.__version__, "stable_baselines3": stable_baselines3.__version__,
-            "torch": torch.__version__, "gymnasium": gym.__version__}
+    return {
+        "roundabout_env": roundabout_env.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gym.__version__,
+    }
 
 
 # -- saved models as policies -----------------------------------------------------------------
@@ -664,18 +818,41 @@ def _versions() -> dict:
 # weights (policy.pth, ...) SB3 reads with torch.load(weights_only=True).
 #: Modules whose classes (and only classes) a saved model's objects may be built from.
 _SAFE_CLASS_MODULES = (
-    "gymnasium.spaces", "stable_baselines3.common.policies", "stable_baselines3.ppo.policies",
-    "stable_baselines3.dqn.policies", "stable_baselines3.common.torch_layers", "stable_baselines3.common.utils",
-    "stable_baselines3.common.type_aliases", "stable_baselines3.common.buffers", "torch.nn.modules.activation",
-    "torch.optim", "numpy.random", "collections", "agents.rl",
+    "gymnasium.spaces",
+    "stable_baselines3.common.policies",
+    "stable_baselines3.ppo.policies",
+    "stable_baselines3.dqn.policies",
+    "stable_baselines3.common.torch_layers",
+    "stable_baselines3.common.utils",
+    "stable_baselines3.common.type_aliases",
+    "stable_baselines3.common.buffers",
+    "torch.nn.modules.activation",
+    "torch.optim",
+    "numpy.random",
+    "collections",
+    "agents.rl",
 )
 #: Functions numpy's and numpy.random's pickles call to rebuild arrays, scalars and generators.
-_SAFE_FUNCTIONS = {
-    (f"numpy.{core}.{module}", name) for core in ("core", "_core")
-    for module, name in (("numeric", "_frombuffer"), ("multiarray", "_reconstruct"), ("multiarray", "scalar"))
-} | {("numpy.random._pickle", name) for name in ("__generator_ctor", "__bit_generator_ctor", "__randomstate_ctor")} | {
-    ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"), ("numpy", "dtype"), ("numpy", "ndarray"),
-}
+_SAFE_FUNCTIONS = (
+    {
+        (f"numpy.{core}.{module}", name)
+        for core in ("core", "_core")
+        for module, name in (
+            ("numeric", "_frombuffer"),
+            ("multiarray", "_reconstruct"),
+            ("multiarray", "scalar"),
+        )
+    }
+    | {
+        ("numpy.random._pickle", name)
+        for name in ("__generator_ctor", "__bit_generator_ctor", "__randomstate_ctor")
+    }
+    | {
+        ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
+        ("numpy", "dtype"),
+        ("numpy", "ndarray"),
+    }
+)
 
 
 def _in_safe_module(module: str) -> bool:
@@ -690,7 +867,9 @@ class _ModelObjectUnpickler(pickle.Unpickler):
             return super().find_class(module, name)
         if "." not in name and _in_safe_module(module):
             found = super().find_class(module, name)
-            if isinstance(found, type) and _in_safe_module(found.__module__):  # not a class merely imported there
+            if isinstance(found, type) and _in_safe_module(
+                found.__module__
+            ):  # not a class merely imported there
                 return found
         raise pickle.UnpicklingError(f"{module}.{name}")
 
@@ -701,9 +880,13 @@ def _read_data(path: Path) -> dict:
         with zipfile.ZipFile(path) as archive:
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise ValueError(f"{path} is not a stable-baselines3 model file (a zip with a 'data' entry): {error}") from None
+        raise ValueError(
+            f"{path} is not a stable-baselines3 model file (a zip with a 'data' entry): {error}"
+        ) from None
     if not isinstance(data, dict):
-        raise ValueError(f"{path} is not a stable-baselines3 model file: its 'data' entry is not a JSON object")
+        raise ValueError(
+            f"{path} is not a stable-baselines3 model file: its 'data' entry is not a JSON object"
+        )
     return data
 
 
@@ -724,12 +907,14 @@ def safe_objects(path: Path, data: dict) -> dict:
                 "allow_pickle=True to let stable-baselines3 unpickle it"
             ) from None
         except Exception as error:  # noqa: BLE001 - truncated or garbled pickle bytes
-            raise ValueError(f"{path}: the entry {key!r} of its 'data' is damaged ({type(error).__name__}: {error})") from None
+            raise ValueError(
+                f"{path}: the entry {key!r} of its 'data' is damaged ({type(error).__name__}: {error})"
+            ) from None
     return objects
 
 
 def detect_algo(path: Path) -> str:
-    """"ppo" or "dqn" from a saved SB3 zip's policy class; a ValueError if it is neither."""
+    """ "ppo" or "dqn" from a saved SB3 zip's policy class; a ValueError if it is neither."""
     data = _read_data(path)
     meta = data.get("roundabout")
     if isinstance(meta, dict) and meta.get("algo") in ALGOS:
@@ -740,7 +925,9 @@ def detect_algo(path: Path) -> str:
         return "dqn"
     if module.startswith("stable_baselines3.common.policies"):
         return "ppo"
-    raise ValueError(f"{path}: cannot tell the algorithm from the policy class {module or policy!r}; pass algo='ppo' or algo='dqn'")
+    raise ValueError(
+        f"{path}: cannot tell the algorithm from the policy class {module or policy!r}; pass algo='ppo' or algo='dqn'"
+    )
 
 
 _MODEL_CACHE: dict[tuple, object] = {}
@@ -773,10 +960,14 @@ def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False)
     try:
         model = algo_class.load(path, device="cpu", custom_objects=objects)
     except Exception as error:  # noqa: BLE001 - SB3 raises many kinds on a damaged file
-        raise ValueError(f"{path} could not be loaded as a stable-baselines3 {chosen.upper()} model: {type(error).__name__}: {error}") from None
+        raise ValueError(
+            f"{path} could not be loaded as a stable-baselines3 {chosen.upper()} model: {type(error).__name__}: {error}"
+        ) from None
     space = model.observation_space
     if getattr(space, "shape", None) != (OBS_SIZE,) or getattr(model.action_space, "n", None) != 6:
-        raise ValueError(f"{path}: the model's spaces ({space}, {model.action_space}) are not the roundabout's (Box({OBS_SIZE}), Discrete(6))")
+        raise ValueError(
+            f"{path}: the model's spaces ({space}, {model.action_space}) are not the roundabout's (Box({OBS_SIZE}), Discrete(6))"
+        )
     _MODEL_CACHE[key] = model
     return model
 
@@ -787,7 +978,9 @@ def shipped_model_path(name: str) -> Path:
         raise ValueError(f"no shipped model {name!r}; shipped: {sorted(SHIPPED_MODELS)}")
     path = Path(str(resources.files("agents") / "models" / SHIPPED_MODELS[name]))
     if not path.is_file():
-        raise FileNotFoundError(f"the shipped {name} model {path} is missing from this installation of roundabout-env; reinstall it")
+        raise FileNotFoundError(
+            f"the shipped {name} model {path} is missing from this installation of roundabout-env; reinstall it"
+        )
     return path
 
 
@@ -816,15 +1009,24 @@ class SB3Policy:
             was trained on (warns instead of refusing; expect it to drive worse).
     """
 
-    def __init__(self, path: str | Path | None = None, algo: str = "auto", deterministic: bool = True, label: str | None = None,
-                 allow_pickle: bool = False, allow_other_config: bool = False):
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        algo: str = "auto",
+        deterministic: bool = True,
+        label: str | None = None,
+        allow_pickle: bool = False,
+        allow_other_config: bool = False,
+    ):
         if path is None:
             raise ValueError("the sb3 policy needs path=FILE, a saved stable-baselines3 model (.zip)")
         if not isinstance(deterministic, bool):
             raise TypeError(f"the sb3 policy's deterministic must be True or False, got {deterministic!r}")
         self.path = Path(path)
         if not isinstance(allow_other_config, bool):
-            raise TypeError(f"the sb3 policy's allow_other_config must be True or False, got {allow_other_config!r}")
+            raise TypeError(
+                f"the sb3 policy's allow_other_config must be True or False, got {allow_other_config!r}"
+            )
         self.model = load_model(self.path, algo, allow_pickle=allow_pickle)
         self.deterministic = deterministic
         self.allow_other_config = allow_other_config
@@ -841,14 +1043,20 @@ class SB3Policy:
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
         if config.n_actions != self.model.action_space.n:
-            raise ValueError(f"{self.name}: the model has {self.model.action_space.n} actions, the config {config.n_actions}")
+            raise ValueError(
+                f"{self.name}: the model has {self.model.action_space.n} actions, the config {config.n_actions}"
+            )
         trained_on = self.metadata.get("config_hash")
         if trained_on and trained_on != config.config_hash():
-            message = (f"{self.name} ({self.path}) was trained on another RoundaboutConfig (hash {trained_on}; this env's is "
-                       f"{config.config_hash()}, e.g. older defaults)")
+            message = (
+                f"{self.name} ({self.path}) was trained on another RoundaboutConfig (hash {trained_on}; this env's is "
+                f"{config.config_hash()}, e.g. older defaults)"
+            )
             if not self.allow_other_config:
-                raise ValueError(f"{message}: retrain it for this config (roundabout train-rl), or pass "
-                                 "allow_other_config=True to drive it anyway")
+                raise ValueError(
+                    f"{message}: retrain it for this config (roundabout train-rl), or pass "
+                    "allow_other_config=True to drive it anyway"
+                )
             if not self._warned:
                 warnings.warn(f"{message}; expect it to drive worse", stacklevel=2)
                 self._warned = True
@@ -868,6 +1076,8 @@ def shipped_policy(name: str, **kwargs) -> SB3Policy:
     """A shipped model ("ppo" or "dqn") as a policy; takes SB3Policy's ``deterministic`` and ``label``."""
     fixed = sorted(set(kwargs) & {"path", "algo", "allow_pickle"})
     if fixed:
-        raise TypeError(f"policy {name!r} is the shipped model and takes no {fixed}; for a model file of your own use "
-                        "make_policy('sb3', path=FILE)")
+        raise TypeError(
+            f"policy {name!r} is the shipped model and takes no {fixed}; for a model file of your own use "
+            "make_policy('sb3', path=FILE)"
+        )
     return SB3Policy(shipped_model_path(name), **{"algo": name, "label": name, **kwargs})

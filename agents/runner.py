@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -103,9 +103,13 @@ def run_episode(
     unknown = set(policies) - set(AGENTS)
     missing = set(AGENTS) - set(policies)
     if unknown or missing:
-        raise ValueError(f"policies must map exactly {list(AGENTS)} to policies; unknown {sorted(unknown)}, missing {sorted(missing)}")
+        raise ValueError(
+            f"policies must map exactly {list(AGENTS)} to policies; unknown {sorted(unknown)}, missing {sorted(missing)}"
+        )
     if record and env.render_mode != "rgb_array":
-        raise ValueError(f"record=True needs an env made with render_mode='rgb_array', got {env.render_mode!r}")
+        raise ValueError(
+            f"record=True needs an env made with render_mode='rgb_array', got {env.render_mode!r}"
+        )
     options = {"scenario": scenario} if isinstance(scenario, str) else scenario
     observations, infos = env.reset(seed=seed, options=options)
     for agent, policy_seed in zip(AGENTS, encounter_seeds(seed).policies):
@@ -168,5 +172,7 @@ class _EpisodeLog:
             decision_times={agent: list(times) for agent, times in self.times.items()},
             seed=self.seed,
             frames=self.frames,
-            names={agent: getattr(policy, "name", type(policy).__name__) for agent, policy in policies.items()},
+            names={
+                agent: getattr(policy, "name", type(policy).__name__) for agent, policy in policies.items()
+            },
         )

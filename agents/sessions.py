@@ -37,7 +37,19 @@ SESSION_FILMSTRIP = "session.png"
 QUIT = "quit"  # outcome of a session the person ended with Escape before the episode ended
 FORMAT_VERSION = 1
 #: The fields of a saved EpisodeResult; everything else in the JSON is the session's facts.
-RESULT_KEYS = ("outcome", "results", "finish_step", "trajectory", "active", "actions", "rewards", "beliefs", "critical", "decision_times", "seed")
+RESULT_KEYS = (
+    "outcome",
+    "results",
+    "finish_step",
+    "trajectory",
+    "active",
+    "actions",
+    "rewards",
+    "beliefs",
+    "critical",
+    "decision_times",
+    "seed",
+)
 
 
 # -- EpisodeResult <-> JSON -------------------------------------------------------------------
@@ -160,7 +172,9 @@ def frame_annotations(result: EpisodeResult, names: dict, frame: int) -> tuple[d
     return labels, beliefs
 
 
-def episode_frames(result, config, names: dict | None = None, size=(600, 600), hold: int = 0, banner: bool = True) -> list[np.ndarray]:
+def episode_frames(
+    result, config, names: dict | None = None, size=(600, 600), hold: int = 0, banner: bool = True
+) -> list[np.ndarray]:
     """The encounter drawn again from its trajectory, one annotated frame per step 0..T.
 
     Args:
@@ -189,7 +203,16 @@ def episode_frames(result, config, names: dict | None = None, size=(600, 600), h
     for k in range(last + 1):
         labels, beliefs = frame_annotations(result, names, k)
         text = outcome_text(result, config.dt) if banner and k == last else None
-        frames.append(renderer.draw(result.trajectory[k], result.active[k], k * config.dt, labels=labels, beliefs=beliefs, banner=text))
+        frames.append(
+            renderer.draw(
+                result.trajectory[k],
+                result.active[k],
+                k * config.dt,
+                labels=labels,
+                beliefs=beliefs,
+                banner=text,
+            )
+        )
     frames.extend(frames[-1].copy() for _ in range(int(hold)))
     renderer.close()
     return frames
@@ -221,7 +244,17 @@ def new_session_folder(root, seed: int | None) -> Path:
     return folder
 
 
-def save_session(folder, result: EpisodeResult, config, names: dict, human_agent: str, scenario, fps: float, video: bool = True, size=(600, 600)) -> dict:
+def save_session(
+    folder,
+    result: EpisodeResult,
+    config,
+    names: dict,
+    human_agent: str,
+    scenario,
+    fps: float,
+    video: bool = True,
+    size=(600, 600),
+) -> dict:
     """Write a play session into ``folder``: session.json and the annotated video.
 
     Args:
@@ -258,7 +291,9 @@ def save_session(folder, result: EpisodeResult, config, names: dict, human_agent
     if video:
         target = folder / (SESSION_VIDEO if video_backend_available() else SESSION_FILMSTRIP)
         video_fps = 1.0 / float(config.dt)
-        frames = episode_frames(result, config, names, size=size, hold=int(round(video_fps)) if target.suffix == ".mp4" else 0)
+        frames = episode_frames(
+            result, config, names, size=size, hold=int(round(video_fps)) if target.suffix == ".mp4" else 0
+        )
         paths["video"] = write_video(frames, target, fps=video_fps)
     return paths
 
@@ -335,13 +370,18 @@ def format_scores(score: SessionScore) -> str:
         for row in score.rows
     ]
     widths = [max(len(cells[i]) for cells in [header, *body]) for i in range(len(header))]
-    lines = ["  ".join(cell.ljust(width) for cell, width in zip(cells, widths)).rstrip() for cells in [header, *body]]
+    lines = [
+        "  ".join(cell.ljust(width) for cell, width in zip(cells, widths)).rstrip()
+        for cells in [header, *body]
+    ]
     lines.insert(1, "  ".join("-" * width for width in widths))
     quit_count = score.counts.get(QUIT, 0)
     lines.append("")
     lines.append(f"sessions: {len(score.rows)} ({score.finished} finished, {quit_count} ended with Escape)")
     if score.finished:
-        lines.append(f"success rate: {score.successes}/{score.finished} = {100 * score.success_rate:.1f} % of finished sessions (paper: 88.6 % of 70)")
+        lines.append(
+            f"success rate: {score.successes}/{score.finished} = {100 * score.success_rate:.1f} % of finished sessions (paper: 88.6 % of 70)"
+        )
     else:
         lines.append("success rate: - (no finished sessions)")
     breakdown = ", ".join(f"{outcome} {n}" for outcome, n in score.counts.items() if n)
@@ -349,5 +389,7 @@ def format_scores(score: SessionScore) -> str:
     finals = [row["final_belief"] for row in score.rows if row["final_belief"] is not None]
     if finals:
         type2 = sum(1 for p in finals if p >= 0.5)
-        lines.append(f"controller's final belief P2: mean {np.mean(finals):.2f}; judged type-2 (P2 >= 0.5) in {type2} of {len(finals)}")
+        lines.append(
+            f"controller's final belief P2: mean {np.mean(finals):.2f}; judged type-2 (P2 >= 0.5) in {type2} of {len(finals)}"
+        )
     return "\n".join(lines)

@@ -26,8 +26,10 @@ def import_torch():
     try:
         import torch
     except ImportError:  # pragma: no cover - torch is installed wherever the tests run
-        raise ImportError("this part of roundabout-env runs neural networks with torch: pip install torch==2.13.0 "
-                          "(the CPU build) first, or the 'rl' / 'explicit' extra") from None
+        raise ImportError(
+            "this part of roundabout-env runs neural networks with torch: pip install torch==2.13.0 "
+            "(the CPU build) first, or the 'rl' / 'explicit' extra"
+        ) from None
     if not _limited:
         _limited = True
         torch.set_num_threads(1)

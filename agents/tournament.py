@@ -106,14 +106,19 @@ def run_job(job: Job) -> list[dict]:
     try:
         for seed in job.seeds:
             result = run_episode(env, policies, seed=seed, scenario=job.scenario)
-            records.append({
-                "seed": seed,
-                "outcome": result.outcome,
-                "steps": result.steps,
-                "finish_step": [result.finish_step["car_0"], result.finish_step["car_1"]],
-                "decision_seconds": [sum(result.decision_times["car_0"]), sum(result.decision_times["car_1"])],
-                "decisions": [len(result.decision_times["car_0"]), len(result.decision_times["car_1"])],
-            })
+            records.append(
+                {
+                    "seed": seed,
+                    "outcome": result.outcome,
+                    "steps": result.steps,
+                    "finish_step": [result.finish_step["car_0"], result.finish_step["car_1"]],
+                    "decision_seconds": [
+                        sum(result.decision_times["car_0"]),
+                        sum(result.decision_times["car_1"]),
+                    ],
+                    "decisions": [len(result.decision_times["car_0"]), len(result.decision_times["car_1"])],
+                }
+            )
     finally:
         env.close()
     return records
@@ -183,14 +188,25 @@ def run_tournament(
     """
     policies = parse_specs(policies)
     opponents = policies if opponents is None else parse_specs(opponents)
-    for name, value, low in (("episodes", episodes, 1), ("chunk", chunk, 1), ("workers", workers, 1), ("seed", seed, 0)):
+    for name, value, low in (
+        ("episodes", episodes, 1),
+        ("chunk", chunk, 1),
+        ("workers", workers, 1),
+        ("seed", seed, 0),
+    ):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     config = coerce_config(config)
     models = check_specs(list(dict.fromkeys(policies + opponents)))  # fails before any work starts
     out = Path(out)
-    settings = {"episodes": episodes, "seed": seed, "scenario": scenario, "config_hash": config.config_hash(),
-                "package_version": roundabout_env.__version__, "models": models}
+    settings = {
+        "episodes": episodes,
+        "seed": seed,
+        "scenario": scenario,
+        "config_hash": config.config_hash(),
+        "package_version": roundabout_env.__version__,
+        "models": models,
+    }
     store = RecordFile(out / "pairings.jsonl", settings, key=_pairing_key, overwrite=overwrite)
     done = store.load()  # a pairing of other settings fails here, before anything is written
     out.mkdir(parents=True, exist_ok=True)
@@ -201,16 +217,23 @@ def run_tournament(
     seeds = [seed + i for i in range(episodes)]
     config_dict = None if config == RoundaboutConfig() else config.to_dict()
     jobs = [
-        Job(index, a, b, tuple(seeds[start:start + chunk]), scenario, config_dict)
+        Job(index, a, b, tuple(seeds[start : start + chunk]), scenario, config_dict)
         for index, (a, b) in enumerate(pending)
         for start in range(0, episodes, chunk)
     ]
     jobs_per_pairing = math.ceil(episodes / chunk)
     start_time = time.perf_counter()
     records: list[dict] = []
-    for job_index, job_records in enumerate(imap_ordered(run_job, jobs, workers=workers, backend=backend,
-                                                         description="tournament" if progress else None,
-                                                         address=address)):
+    for job_index, job_records in enumerate(
+        imap_ordered(
+            run_job,
+            jobs,
+            workers=workers,
+            backend=backend,
+            description="tournament" if progress else None,
+            address=address,
+        )
+    ):
         records.extend(job_records)
         if (job_index + 1) % jobs_per_pairing == 0:
             a, b = pending[job_index // jobs_per_pairing]
@@ -254,23 +277,41 @@ def markdown(results: dict) -> str:
     rows = {(r["car_0"], r["car_1"]): r for r in results["rows"]}
     opponents = results["opponents"]
     lines = [
-        (f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded encounters per pairing "
-         f"(seeds {results['settings']['seed']}..{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
-         "rows drive car_0, columns car_1."),
+        (
+            f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded encounters per pairing "
+            f"(seeds {results['settings']['seed']}..{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
+            "rows drive car_0, columns car_1."
+        ),
         "",
         "| car_0 \\ car_1 | " + " | ".join(opponents) + " |",
         "|---|" + "---|" * len(opponents),
     ]
     for a in results["policies"]:
-        cells = [f"{100 * rows[(a, b)]['success']:.1f} / {100 * rows[(a, b)]['collision']:.1f} / {100 * rows[(a, b)]['deadlock']:.1f}" for b in opponents]
+        cells = [
+            f"{100 * rows[(a, b)]['success']:.1f} / {100 * rows[(a, b)]['collision']:.1f} / {100 * rows[(a, b)]['deadlock']:.1f}"
+            for b in opponents
+        ]
         lines.append(f"| {a} | " + " | ".join(cells) + " |")
-    headers = ["car_0", "car_1", "episodes", *(f"{o} %" for o in OUTCOMES), "t_obj car_0 [s]", "t_obj car_1 [s]",
-               "decision car_0 [ms]", "decision car_1 [ms]"]
+    headers = [
+        "car_0",
+        "car_1",
+        "episodes",
+        *(f"{o} %" for o in OUTCOMES),
+        "t_obj car_0 [s]",
+        "t_obj car_1 [s]",
+        "decision car_0 [ms]",
+        "decision car_1 [ms]",
+    ]
     lines += ["", "| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for row in results["rows"]:
         lines.append("| " + " | ".join(_format(row[key], key) for key in COLUMNS) + " |")
-    lines += ["", ("Times to objective are means over the encounters in which that car reached it; decision times are "
-                   "wall-clock means per decision (machine-dependent, not reproducible).")]
+    lines += [
+        "",
+        (
+            "Times to objective are means over the encounters in which that car reached it; decision times are "
+            "wall-clock means per decision (machine-dependent, not reproducible)."
+        ),
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -285,7 +326,10 @@ def heatmap(results: dict, path: Path) -> None:
     rows = {(r["car_0"], r["car_1"]): r for r in results["rows"]}
     policies, opponents = results["policies"], results["opponents"]
     matrix = np.array([[rows[(a, b)]["success"] for b in opponents] for a in policies])
-    figure, axes = plt.subplots(figsize=(max(4.5, 1.6 + 0.9 * len(opponents)), max(3.0, 1.4 + 0.6 * len(policies))), layout="constrained")
+    figure, axes = plt.subplots(
+        figsize=(max(4.5, 1.6 + 0.9 * len(opponents)), max(3.0, 1.4 + 0.6 * len(policies))),
+        layout="constrained",
+    )
     image = axes.imshow(matrix * 100, vmin=0, vmax=100, cmap="viridis")
     axes.set_xticks(range(len(opponents)), opponents, rotation=30, ha="right")
     axes.set_yticks(range(len(policies)), policies)
@@ -294,7 +338,15 @@ def heatmap(results: dict, path: Path) -> None:
     axes.set_title(f"success rate [%]\n{results['settings']['episodes']} encounters per pairing", fontsize=9)
     for i in range(len(policies)):
         for j in range(len(opponents)):
-            axes.text(j, i, f"{100 * matrix[i, j]:.0f}", ha="center", va="center", color="white" if matrix[i, j] < 0.6 else "black", fontsize=8)
+            axes.text(
+                j,
+                i,
+                f"{100 * matrix[i, j]:.0f}",
+                ha="center",
+                va="center",
+                color="white" if matrix[i, j] < 0.6 else "black",
+                fontsize=8,
+            )
     figure.colorbar(image, ax=axes, shrink=0.8)
     figure.savefig(path, dpi=120)
     plt.close(figure)

@@ -53,8 +53,29 @@ def heading_twins(controls) -> np.ndarray:
 
 
 @njit(cache=True)
-def expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max, table, zones, weights,
-                    poses, route_index, own, stamp, generation, scratch):
+def expand_children(
+    first_child,
+    px,
+    py,
+    ph,
+    pv,
+    pk,
+    route,
+    exit_arm,
+    controls,
+    twins,
+    dt,
+    v_max,
+    table,
+    zones,
+    weights,
+    poses,
+    route_index,
+    own,
+    stamp,
+    generation,
+    scratch,
+):
     """Compute the A children ``first_child .. first_child + A − 1`` of a node at pose
     (px, py, ph, pv) with route index pk into the node arrays (poses (N, 4), route_index (N,),
     own (N,)), unless ``stamp[first_child] == generation`` says they are there already; mark them
@@ -77,9 +98,15 @@ def expand_children(first_child, px, py, ph, pv, pk, route, exit_arm, controls, 
         route_index[node] = k
         twin = twins[action]
         if twin == action:
-            scratch[action, 0], scratch[action, 1], scratch[action, 2], _ = own_features(x, y, h, v, route, k, exit_arm, table, zones)
+            scratch[action, 0], scratch[action, 1], scratch[action, 2], _ = own_features(
+                x, y, h, v, route, k, exit_arm, table, zones
+            )
         else:
-            scratch[action, 0], scratch[action, 1], scratch[action, 2] = scratch[twin, 0], scratch[twin, 1], scratch[twin, 2]
+            scratch[action, 0], scratch[action, 1], scratch[action, 2] = (
+                scratch[twin, 0],
+                scratch[twin, 1],
+                scratch[twin, 2],
+            )
         own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
         stamp[node] = generation
 
@@ -114,9 +141,36 @@ def expand_tree(pose, route, route_index, exit_arm, controls, dt, v_max, horizon
                 px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
             else:
                 node = parent_start + parent
-                px, py, ph, pv, pk = poses[node, 0], poses[node, 1], poses[node, 2], poses[node, 3], indices[node]
-            expand_children(start + parent * n_actions, px, py, ph, pv, pk, route, exit_arm, controls, twins, dt, v_max,
-                            table, zones, weights, poses, indices, own, stamp, 1, scratch)
+                px, py, ph, pv, pk = (
+                    poses[node, 0],
+                    poses[node, 1],
+                    poses[node, 2],
+                    poses[node, 3],
+                    indices[node],
+                )
+            expand_children(
+                start + parent * n_actions,
+                px,
+                py,
+                ph,
+                pv,
+                pk,
+                route,
+                exit_arm,
+                controls,
+                twins,
+                dt,
+                v_max,
+                table,
+                zones,
+                weights,
+                poses,
+                indices,
+                own,
+                stamp,
+                1,
+                scratch,
+            )
         parent_start = start
         start += width * n_actions
         width *= n_actions
@@ -141,7 +195,9 @@ def path_values(poses, own, n_actions, horizon, other_trajectory, other_present,
         for node in range(start, start + width * n_actions):
             reward = own[node]
             if other_present:
-                collision, safety = pair_features(poses[node, 0], poses[node, 1], poses[node, 2], ox, oy, oh, zones)
+                collision, safety = pair_features(
+                    poses[node, 0], poses[node, 1], poses[node, 2], ox, oy, oh, zones
+                )
                 reward += pair_reward(collision, safety, weights)
             if depth == 0:
                 path_value[node] = weight * reward
@@ -158,7 +214,9 @@ def path_values(poses, own, n_actions, horizon, other_trajectory, other_present,
 def best_response(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
     """The best leaf of a tree from :func:`expand_tree` against the other car's trajectory
     (see :func:`path_values`). Returns (leaf index in 0..A^n−1, its cumulative reward)."""
-    path_value = path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount)
+    path_value = path_values(
+        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
+    )
     width = n_actions**horizon
     leaf_start = path_value.shape[0] - width
     best = 0
@@ -171,10 +229,14 @@ def best_response(poses, own, n_actions, horizon, other_trajectory, other_presen
 
 
 @njit(cache=True)
-def first_action_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+def first_action_values(
+    poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
+):
     """The best cumulative reward below each first action, (n_actions,), from
     :func:`path_values`, so that its argmax (first on ties) is :func:`best_response`'s first action."""
-    path_value = path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount)
+    path_value = path_values(
+        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
+    )
     width = n_actions**horizon
     leaf_start = path_value.shape[0] - width
     per_first = width // n_actions
@@ -196,7 +258,9 @@ def leaf_sequence(leaf: int, n_actions: int, horizon: int) -> tuple[int, ...]:
     return tuple(reversed(digits))
 
 
-def sequence_trajectory(poses: np.ndarray, offsets: np.ndarray, leaf: int, n_actions: int, horizon: int) -> np.ndarray:
+def sequence_trajectory(
+    poses: np.ndarray, offsets: np.ndarray, leaf: int, n_actions: int, horizon: int
+) -> np.ndarray:
     """Poses (n, 4) along a leaf's path in a tree: the car's predicted states after steps 1..n."""
     nodes = [offsets[d] + leaf // n_actions ** (horizon - 1 - d) for d in range(horizon)]
     return poses[nodes]

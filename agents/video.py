@@ -28,19 +28,34 @@ _INSTALL_VIDEO = 'pip install "roundabout-env[video]"'
 def _check_frames(frames) -> list[np.ndarray]:
     """The frames as a list of uint8 (H, W, 3) arrays of one size, or a ValueError saying what is wrong."""
     if isinstance(frames, np.ndarray) and frames.ndim == 3:
-        raise ValueError(f"frames must be a list of uint8 (height, width, 3) arrays, got one array of shape {frames.shape}")
+        raise ValueError(
+            f"frames must be a list of uint8 (height, width, 3) arrays, got one array of shape {frames.shape}"
+        )
     frames = list(frames)
     if not frames:
         raise ValueError("frames is empty; give at least one uint8 (height, width, 3) array")
     shape = None
     for k, frame in enumerate(frames):
-        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
-            described = f"{frame.dtype} array of shape {frame.shape}" if isinstance(frame, np.ndarray) else type(frame).__name__
-            raise ValueError(f"frames[{k}] must be a uint8 array of shape (height, width, 3), got a {described}")
+        if (
+            not isinstance(frame, np.ndarray)
+            or frame.dtype != np.uint8
+            or frame.ndim != 3
+            or frame.shape[2] != 3
+        ):
+            described = (
+                f"{frame.dtype} array of shape {frame.shape}"
+                if isinstance(frame, np.ndarray)
+                else type(frame).__name__
+            )
+            raise ValueError(
+                f"frames[{k}] must be a uint8 array of shape (height, width, 3), got a {described}"
+            )
         if shape is None:
             shape = frame.shape
         elif frame.shape != shape:
-            raise ValueError(f"all frames must have one size; frames[0] is {shape}, frames[{k}] is {frame.shape}")
+            raise ValueError(
+                f"all frames must have one size; frames[0] is {shape}, frames[{k}] is {frame.shape}"
+            )
     return frames
 
 
@@ -61,7 +76,9 @@ def _import_imageio(extension: str):
         if extension == ".mp4":
             import imageio_ffmpeg  # noqa: F401  (imageio's ffmpeg plugin needs it)
     except ImportError as error:
-        raise DependencyNotInstalled(f"writing {extension} needs imageio and imageio-ffmpeg: run `{_INSTALL_VIDEO}`") from error
+        raise DependencyNotInstalled(
+            f"writing {extension} needs imageio and imageio-ffmpeg: run `{_INSTALL_VIDEO}`"
+        ) from error
     return imageio_v2, imageio_v3
 
 
@@ -101,14 +118,22 @@ def write_video(frames, path, fps: float = 4) -> Path:
     imageio_v2, imageio_v3 = _import_imageio(extension)
     if extension == ".mp4":
         writer = imageio_v2.get_writer(
-            path, format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p",
-            macro_block_size=1, ffmpeg_log_level="error",
+            path,
+            format="FFMPEG",
+            mode="I",
+            fps=fps,
+            codec="libx264",
+            pixelformat="yuv420p",
+            macro_block_size=1,
+            ffmpeg_log_level="error",
         )
         with writer:
             for frame in frames:
                 writer.append_data(_pad_to_even(frame))
     else:
-        imageio_v3.imwrite(path, np.stack(frames), plugin="pillow", extension=".gif", duration=1000.0 / fps, loop=0)
+        imageio_v3.imwrite(
+            path, np.stack(frames), plugin="pillow", extension=".gif", duration=1000.0 / fps, loop=0
+        )
     return path
 
 

@@ -78,12 +78,18 @@ def time_policy(name: str, config, episodes_states, **kwargs) -> np.ndarray:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--horizons", default="4,5,6,7,8", help="comma-separated horizons n")
     parser.add_argument("--episodes", type=int, default=10, help="encounters whose states are replayed")
     parser.add_argument("--max-states", type=int, default=600, help="cap on recorded states per horizon")
-    parser.add_argument("--exhaustive-states", type=int, default=150,
-                        help="states the exhaustive search is timed on at n <= 6 (n = 7: a fifth, n = 8: a fortieth)")
+    parser.add_argument(
+        "--exhaustive-states",
+        type=int,
+        default=150,
+        help="states the exhaustive search is timed on at n <= 6 (n = 7: a fifth, n = 8: a fortieth)",
+    )
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
@@ -93,14 +99,22 @@ def main() -> None:
     for horizon in [int(h) for h in args.horizons.split(",")]:
         config = roundabout_env.RoundaboutConfig(horizon=horizon)
         states = recorded_states(config, args.episodes, args.max_states)
-        exhaustive_cap = max(1, {7: args.exhaustive_states // 5, 8: args.exhaustive_states // 40}.get(horizon, args.exhaustive_states))
+        exhaustive_cap = max(
+            1,
+            {7: args.exhaustive_states // 5, 8: args.exhaustive_states // 40}.get(
+                horizon, args.exhaustive_states
+            ),
+        )
         for name in POLICIES:
             for search, subset in (("pruned", states), ("exhaustive", capped(states, exhaustive_cap))):
                 kwargs = {"exhaustive": search == "exhaustive"}
                 time_policy(name, config, [states[0][:2]], **kwargs)  # compile and warm up
                 seconds = 1000 * time_policy(name, config, subset, **kwargs)
-                print(f"| {name} | {horizon} | {search} | {len(seconds)} | {np.median(seconds):.3f} | "
-                      f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} |", flush=True)
+                print(
+                    f"| {name} | {horizon} | {search} | {len(seconds)} | {np.median(seconds):.3f} | "
+                    f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} |",
+                    flush=True,
+                )
 
 
 # -------------------------------------------------------------------------------------------------
@@ -133,14 +147,19 @@ def explicit_section() -> None:
     config = roundabout_env.RoundaboutConfig()
     states = recorded_states(config, args.episodes, args.max_states)
     print()
-    print(f"explicit controller ({model.path}) and the shipped PPO and DQN, default config (n = {config.horizon}), the same recorded states; "
-          f"torch threads {torch.get_num_threads()}")
+    print(
+        f"explicit controller ({model.path}) and the shipped PPO and DQN, default config (n = {config.horizon}), the same recorded states; "
+        f"torch threads {torch.get_num_threads()}"
+    )
     print("| what | calls | median ms | p90 ms |")
     print("|---|---:|---:|---:|")
     for name in ("adaptive", "explicit", "ppo", "dqn"):
         time_policy(name, config, [states[0][:3]])
         seconds = time_policy(name, config, states)
-        print(f"| {name} act() | {len(seconds)} | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |", flush=True)
+        print(
+            f"| {name} act() | {len(seconds)} | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |",
+            flush=True,
+        )
     x = np.random.default_rng(0).normal(size=model.mean.shape).astype(np.float32)
     entry = model.payload["nets"]["A"]
     net = build_torch_net("A", entry["arch"], entry["hyper"])
@@ -150,7 +169,9 @@ def explicit_section() -> None:
     extra[0, 0] = 1.0
     forward = {"NN_A forward, numpy": lambda: model.action(x, 1)}
     with torch.inference_mode():
-        forward["NN_A forward, torch inference_mode"] = lambda: net(state, extra)[0, : N_CLASSES["A"]].argmax()
+        forward["NN_A forward, torch inference_mode"] = lambda: net(state, extra)[
+            0, : N_CLASSES["A"]
+        ].argmax()
         for name, call in forward.items():
             for _ in range(200):
                 call()
@@ -159,7 +180,9 @@ def explicit_section() -> None:
                 start = time.perf_counter()
                 call()
                 seconds.append(time.perf_counter() - start)
-            print(f"| {name} | 5000 | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |")
+            print(
+                f"| {name} | 5000 | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |"
+            )
 
 
 if __name__ == "__main__":

@@ -35,12 +35,26 @@ import roundabout_env  # noqa: E402
 
 
 def parse_args() -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--steps", type=int, default=20000, help="timed steps for each of the two step-rate figures")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (later episodes use seed+1, seed+2, ...) and of the random actions")
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    parser.add_argument(
+        "--steps", type=int, default=20000, help="timed steps for each of the two step-rate figures"
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the first episode (later episodes use seed+1, seed+2, ...) and of the random actions",
+    )
     parser.add_argument("--frames", type=int, default=300, help="timed render() calls")
     parser.add_argument("--resets", type=int, default=200, help="timed reset() calls")
-    parser.add_argument("--warmup", type=int, default=200, help="untimed steps (parallel with rendering, and Gymnasium) run once first, to load the compiled functions")
+    parser.add_argument(
+        "--warmup",
+        type=int,
+        default=200,
+        help="untimed steps (parallel with rendering, and Gymnasium) run once first, to load the compiled functions",
+    )
     args = parser.parse_args()
     for name in ("steps", "frames", "resets"):
         if getattr(args, name) < 1:
@@ -127,13 +141,17 @@ def main() -> None:
     frames_ms = np.array(frames) * 1e3
     resets_ms = np.array(reset_times(args.resets, args.seed)) * 1e3
 
-    print(f"roundabout-env {roundabout_env.__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
-          f"{platform.machine()}; single process, not pinned to a core; seed {args.seed}")
+    print(
+        f"roundabout-env {roundabout_env.__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
+        f"{platform.machine()}; single process, not pinned to a core; seed {args.seed}"
+    )
     print()
     print("| measure | value | calls |")
     print("|---|---:|---:|")
-    print(f"| parallel env steps/s (both cars random, no render) | {args.steps / step_seconds:,.0f} | {args.steps} |")
-    print(f"| Gymnasium view steps/s (opponent=\"random\") | {args.steps / gym_seconds:,.0f} | {args.steps} |")
+    print(
+        f"| parallel env steps/s (both cars random, no render) | {args.steps / step_seconds:,.0f} | {args.steps} |"
+    )
+    print(f'| Gymnasium view steps/s (opponent="random") | {args.steps / gym_seconds:,.0f} | {args.steps} |')
     print(f"| render() rgb_array 600×600, median [ms] | {np.median(frames_ms):.3f} | {len(frames_ms)} |")
     print(f"| render() rgb_array 600×600, p90 [ms] | {np.percentile(frames_ms, 90):.3f} | {len(frames_ms)} |")
     print(f"| first render() incl. drawing the road [ms] | {first_frame * 1e3:.1f} | 1 |")

@@ -44,12 +44,24 @@ def draw_failures(road, failures, path: str) -> None:
     ax.fill(*road.island_polygon.exterior.xy, color="0.45")
     for line in road.marking_lines:
         ax.plot(*line.xy, color="white", lw=1.5)
-    colours = {"off_road": "tab:red", "deadlock": "tab:blue", "timeout": "tab:orange", "collision": "tab:purple"}
+    colours = {
+        "off_road": "tab:red",
+        "deadlock": "tab:blue",
+        "timeout": "tab:orange",
+        "collision": "tab:purple",
+    }
     cfg = road.config
-    for result, (x, y, heading, speed) in failures:
+    for result, (x, y, heading, _speed) in failures:
         corners = box_corners(x, y, heading, cfg.czone_length / 2, cfg.czone_width / 2)
         ax.fill(corners[:, 0], corners[:, 1], fill=False, ec=colours.get(result, "k"), lw=1.2)
-        ax.arrow(x, y, 1.5 * math.cos(heading), 1.5 * math.sin(heading), head_width=0.5, color=colours.get(result, "k"))
+        ax.arrow(
+            x,
+            y,
+            1.5 * math.cos(heading),
+            1.5 * math.sin(heading),
+            head_width=0.5,
+            color=colours.get(result, "k"),
+        )
     for result, colour in colours.items():
         ax.plot([], [], color=colour, label=result)
     ax.legend(loc="upper right")
@@ -63,17 +75,25 @@ def draw_failures(road, failures, path: str) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--count", type=int, default=300, help="moving disturbed states (speed 0-2.5 m/s)")
     parser.add_argument("--rest-count", type=int, default=150, help="disturbed states at rest (v = 0)")
-    parser.add_argument("--horizon", type=int, default=roundabout_env.RoundaboutConfig().horizon,
-                        help="planning horizon n of the level-0 car")
+    parser.add_argument(
+        "--horizon",
+        type=int,
+        default=roundabout_env.RoundaboutConfig().horizon,
+        help="planning horizon n of the level-0 car",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the first state")
     parser.add_argument("--png", default=None, help="draw the failing start states into this PNG")
     args = parser.parse_args()
     env = roundabout_env.parallel_env(config={"horizon": args.horizon})
-    samples = {"moving (0-2.5 m/s)": recovery_sample(env, args.count, at_rest=False, first_seed=args.seed),
-               "at rest (v = 0)": recovery_sample(env, args.rest_count, at_rest=True, first_seed=args.seed)}
+    samples = {
+        "moving (0-2.5 m/s)": recovery_sample(env, args.count, at_rest=False, first_seed=args.seed),
+        "at rest (v = 0)": recovery_sample(env, args.rest_count, at_rest=True, first_seed=args.seed),
+    }
     print(f"horizon n = {args.horizon}, level0, seeds from {args.seed}\n")
     print("| sample | states | recovered | rate | failures: ring | failures: mouth | failure results |")
     print("|---|---|---|---|---|---|---|")
@@ -82,12 +102,18 @@ def main() -> None:
         failed = [run for run in runs if not run.recovered]
         failures += [(run.result, run.start) for run in failed]
         by_region = Counter(run.region for run in failed)
-        by_result = ", ".join(f"{result} {n}" for result, n in Counter(run.result for run in failed).most_common())
+        by_result = ", ".join(
+            f"{result} {n}" for result, n in Counter(run.result for run in failed).most_common()
+        )
         rate = (len(runs) - len(failed)) / max(len(runs), 1)
-        print(f"| {name} | {len(runs)} | {len(runs) - len(failed)} | {100 * rate:.1f} % | {by_region['ring']} | {by_region['mouth']} | {by_result or '-'} |")
+        print(
+            f"| {name} | {len(runs)} | {len(runs) - len(failed)} | {100 * rate:.1f} % | {by_region['ring']} | {by_region['mouth']} | {by_result or '-'} |"
+        )
     for run in (run for runs in samples.values() for run in runs if not run.recovered):
         x, y, heading, speed = run.start
-        print(f"failed ({run.result}): seed {run.seed}, x={x:.2f} y={y:.2f} heading={heading:.3f} v={speed:.2f}")
+        print(
+            f"failed ({run.result}): seed {run.seed}, x={x:.2f} y={y:.2f} heading={heading:.3f} v={speed:.2f}"
+        )
     if args.png:
         draw_failures(env.model.road, failures, args.png)
         print(f"\nwrote {args.png}")

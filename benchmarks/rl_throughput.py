@@ -20,7 +20,9 @@ import time
 
 
 def parse_args() -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     parser.add_argument("--algo", choices=("ppo", "dqn"), default="ppo", help="algorithm")
     parser.add_argument("--steps", type=int, default=8192, help="timed training steps per env count")
     parser.add_argument("--n-envs", default="1,2", help="comma-separated env counts to measure")
@@ -46,8 +48,13 @@ def measure(algo: str, steps: int, n_envs: int, opponent: str, seed: int) -> flo
 
     set_torch_threads(1)
     settings = TrainSettings(algo=algo, timesteps=steps, opponent=opponent, seed=seed, n_envs=n_envs)
-    env = make_vec_env(make_training_env, n_envs=n_envs, seed=seed, vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
-                       env_kwargs={"opponent": opponent})
+    env = make_vec_env(
+        make_training_env,
+        n_envs=n_envs,
+        seed=seed,
+        vec_env_cls=SubprocVecEnv if n_envs > 1 else DummyVecEnv,
+        env_kwargs={"opponent": opponent},
+    )
     try:
         algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[algo]
         model = algo_class("MlpPolicy", env, **_algo_kwargs(settings))
@@ -63,8 +70,10 @@ def measure(algo: str, steps: int, n_envs: int, opponent: str, seed: int) -> flo
 def main() -> None:
     args = parse_args()
     counts = [int(n) for n in args.n_envs.split(",")]
-    print(f"{args.algo.upper()} training vs {args.opponent}, {args.steps} steps per run; {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cores, torch threads 1 per process\n")
+    print(
+        f"{args.algo.upper()} training vs {args.opponent}, {args.steps} steps per run; {platform.processor() or platform.machine()}, "
+        f"{os.cpu_count()} cores, torch threads 1 per process\n"
+    )
     print("| n_envs | env steps/s |")
     print("|---|---|")
     for n_envs in counts:

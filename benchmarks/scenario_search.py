@@ -31,7 +31,10 @@ ROUTES = [(3, 1), (0, 2)]
 
 def _options(config, start) -> dict:
     d0, v0, d1, v1 = start
-    return {"initial_state": [list(entry_pose(config, 3, d0, v0)), list(entry_pose(config, 0, d1, v1))], "routes": ROUTES}
+    return {
+        "initial_state": [list(entry_pose(config, 3, d0, v0)), list(entry_pose(config, 0, d1, v1))],
+        "routes": ROUTES,
+    }
 
 
 def level2_first(start: tuple[float, float, float, float]) -> dict | None:
@@ -41,7 +44,12 @@ def level2_first(start: tuple[float, float, float, float]) -> dict | None:
     margins = []
     for aggressive in ("car_0", "car_1"):
         names = {agent: ("level2" if agent == aggressive else "level1") for agent in ("car_0", "car_1")}
-        result = run_episode(env, {agent: make_policy(name) for agent, name in names.items()}, seed=0, scenario=_options(env.config, start))
+        result = run_episode(
+            env,
+            {agent: make_policy(name) for agent, name in names.items()},
+            seed=0,
+            scenario=_options(env.config, start),
+        )
         yielding = "car_1" if aggressive == "car_0" else "car_0"
         if result.outcome != "success" or result.finish_step[aggressive] >= result.finish_step[yielding]:
             return None
@@ -55,7 +63,12 @@ def contrast(start: tuple[float, float, float, float]) -> dict | None:
     options = _options(env.config, start)
     results = {}
     for k in (1, 2):
-        result = run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy(f"level{k}")}, seed=0, scenario=options)
+        result = run_episode(
+            env,
+            {"car_0": make_policy("adaptive"), "car_1": make_policy(f"level{k}")},
+            seed=0,
+            scenario=options,
+        )
         if result.outcome != "success":
             return None
         results[k] = result
@@ -64,17 +77,30 @@ def contrast(start: tuple[float, float, float, float]) -> dict | None:
     beliefs1, beliefs2 = results[1].beliefs["car_0"], results[2].beliefs["car_0"]
     if not (ego1 < opp1 and ego2 > opp2 and beliefs1[-1] < 0.5 and beliefs2[-1] >= 0.5):
         return None
-    return {"start": start, "vs type-1": (ego1, opp1, beliefs1[-1]), "vs type-2": (ego2, opp2, beliefs2[-1]),
-            "margin": min(opp1 - ego1, ego2 - opp2)}
+    return {
+        "start": start,
+        "vs type-1": (ego1, opp1, beliefs1[-1]),
+        "vs type-2": (ego2, opp2, beliefs2[-1]),
+        "margin": min(opp1 - ego1, ego2 - opp2),
+    }
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--contrast", choices=("fig3", "level2-first"), default="fig3", help="which start to search for")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--contrast", choices=("fig3", "level2-first"), default="fig3", help="which start to search for"
+    )
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--show", type=int, default=10, help="rows to print")
     args = parser.parse_args()
-    grid = (np.arange(4.0, 21.0, 4.0).tolist(), [2.0, 3.5, 5.0], np.arange(10.0, 25.5, 3.0).tolist(), [2.0, 3.5, 5.0])
+    grid = (
+        np.arange(4.0, 21.0, 4.0).tolist(),
+        [2.0, 3.5, 5.0],
+        np.arange(10.0, 25.5, 3.0).tolist(),
+        [2.0, 3.5, 5.0],
+    )
     starts = list(itertools.product(*grid))
     check = contrast if args.contrast == "fig3" else level2_first
     rows = [row for row in imap_ordered(check, starts, workers=args.workers, description="starts") if row]

@@ -11,7 +11,7 @@ import roundabout_env  # noqa: F401  (registers "roundabout_env/Roundabout-v0")
 env = gymnasium.make("roundabout_env/Roundabout-v0")  # opponent="mixed" by default
 observation, info = env.reset(seed=0)
 print("observation", observation.shape, "actions", env.action_space)
-print("car_1 is a level-%d driver this episode" % env.unwrapped.opponent.k)
+print(f"car_1 is a level-{env.unwrapped.opponent.k} driver this episode")
 done, episode_return = False, 0.0
 while not done:
     action = env.action_space.sample()

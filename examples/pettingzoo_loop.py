@@ -1,6 +1,6 @@
 """Both cars through PettingZoo's parallel API: the adaptive controller against a type-2 driver.
 
-    python examples/pettingzoo_loop.py
+python examples/pettingzoo_loop.py
 """
 
 import roundabout_env

@@ -1,7 +1,7 @@
 """The paper's experiments from Python, on fewer encounters than the CLI's 1000 (fast to run).
 
-    python examples/reproduce_paper.py            # 100 encounters
-    roundabout reproduce --episodes 1000          # the full run, resumable, with --workers
+python examples/reproduce_paper.py            # 100 encounters
+roundabout reproduce --episodes 1000          # the full run, resumable, with --workers
 """
 
 import sys

@@ -1,8 +1,8 @@
 """roundabout-env: the two-car roundabout game of Tian et al. (CDC 2018) for PettingZoo and Gymnasium.
 
-    import roundabout_env
-    env = roundabout_env.parallel_env()                        # PettingZoo, both cars
-    env = gymnasium.make("roundabout_env/Roundabout-v0")       # Gymnasium, car_0 vs a policy
+import roundabout_env
+env = roundabout_env.parallel_env()                        # PettingZoo, both cars
+env = gymnasium.make("roundabout_env/Roundabout-v0")       # Gymnasium, car_0 vs a policy
 """
 
 from gymnasium.envs.registration import register, registry

@@ -157,7 +157,9 @@ class RoundaboutConfig:
             )
         for pair in self.actions:
             if not isinstance(pair, tuple) or len(pair) != 2:
-                raise ValueError(f"RoundaboutConfig.actions: each action must be an (a, omega) pair, got {pair!r}")
+                raise ValueError(
+                    f"RoundaboutConfig.actions: each action must be an (a, omega) pair, got {pair!r}"
+                )
             _check_range("actions (a)", pair[0], -20.0, 20.0)
             _check_range("actions (omega)", pair[1], -math.pi, math.pi)
         _check_range("czone_length", self.czone_length, 0.0, 20.0, low_open=True)
@@ -178,7 +180,12 @@ class RoundaboutConfig:
         outer = self.island_radius + self.ring_width
         _check_range("lane_width", self.lane_width, self.czone_width, outer / 2.0)
         _check_range("arm_length", self.arm_length, self.czone_length, 500.0)
-        _check_range("flare_length", self.flare_length, 0.0, outer * (math.pi / 4.0 - math.asin(self.lane_width / outer)))
+        _check_range(
+            "flare_length",
+            self.flare_length,
+            0.0,
+            outer * (math.pi / 4.0 - math.asin(self.lane_width / outer)),
+        )
         # The entry arc must meet the ring before the next arm's exit arc leaves it: the arc's
         # centre (x_c, w/2 + ρ), x_c = sqrt((r_c + ρ)² − (w/2 + ρ)²), lies below the diagonal,
         # i.e. r_c + ρ > √2 (w/2 + ρ).
@@ -192,11 +199,16 @@ class RoundaboutConfig:
         rho = self.turn_path_radius
         arc_end = math.sqrt((ring_centre + rho) ** 2 - (self.lane_width / 2.0 + rho) ** 2) - outer
         _check_range(
-            "exit_reference_distance", self.exit_reference_distance, max(1.0, arc_end), self.arm_length - self.czone_length / 2.0,
+            "exit_reference_distance",
+            self.exit_reference_distance,
+            max(1.0, arc_end),
+            self.arm_length - self.czone_length / 2.0,
             low_open=arc_end >= 1.0,
         )
         _check_range("wrong_way_angle_deg", self.wrong_way_angle_deg, 90.0, 180.0)
-        _check_interval("start_distance_range", self.start_distance_range, 0.0, self.arm_length - self.czone_length)
+        _check_interval(
+            "start_distance_range", self.start_distance_range, 0.0, self.arm_length - self.czone_length
+        )
         _check_interval("start_speed_range", self.start_speed_range, 0.0, self.v_max)
         if self.meet_time_window is not None:
             _check_range("meet_time_window", self.meet_time_window, 0.0, 60.0)
@@ -213,11 +225,13 @@ class RoundaboutConfig:
     def n_actions(self) -> int:
         return len(self.actions)
 
-    def replace(self, **changes) -> "RoundaboutConfig":
+    def replace(self, **changes) -> RoundaboutConfig:
         """A copy with some fields changed (validated again)."""
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
-            raise ValueError(f"unknown RoundaboutConfig field(s) {sorted(unknown)}; known: {[f.name for f in dataclasses.fields(self)]}")
+            raise ValueError(
+                f"unknown RoundaboutConfig field(s) {sorted(unknown)}; known: {[f.name for f in dataclasses.fields(self)]}"
+            )
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -229,7 +243,7 @@ class RoundaboutConfig:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def coerce_config(config: "RoundaboutConfig | dict | None") -> RoundaboutConfig:
+def coerce_config(config: RoundaboutConfig | dict | None) -> RoundaboutConfig:
     """Accept None (the default), a RoundaboutConfig, or a dict of field overrides."""
     if config is None:
         return RoundaboutConfig()
@@ -241,4 +255,6 @@ def coerce_config(config: "RoundaboutConfig | dict | None") -> RoundaboutConfig:
             return tuple(as_tuple(item) for item in value) if isinstance(value, list) else value
 
         return RoundaboutConfig().replace(**{name: as_tuple(value) for name, value in config.items()})
-    raise TypeError(f"config must be a RoundaboutConfig, a dict of overrides or None, got {type(config).__name__}")
+    raise TypeError(
+        f"config must be a RoundaboutConfig, a dict of overrides or None, got {type(config).__name__}"
+    )

@@ -96,11 +96,18 @@ class RoundaboutParallelEnv(ParallelEnv):
     (25,)
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4, "name": "roundabout_v0", "is_parallelizable": True}
+    metadata = {
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 4,
+        "name": "roundabout_v0",
+        "is_parallelizable": True,
+    }
 
     def __init__(self, render_mode: str | None = None, config: RoundaboutConfig | dict | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
         self.render_mode = render_mode
         self.model = RoundaboutModel(config)
         self.config: RoundaboutConfig = self.model.config
@@ -169,15 +176,21 @@ class RoundaboutParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended; call env.reset() to start a new one")
         if not isinstance(actions, dict):
-            raise TypeError(f"actions must be a dict mapping each agent in env.agents {self.agents} to an action, got {type(actions).__name__}")
+            raise TypeError(
+                f"actions must be a dict mapping each agent in env.agents {self.agents} to an action, got {type(actions).__name__}"
+            )
         for agent in actions:
             if agent not in AGENTS:
                 raise ValueError(f"unknown agent {agent!r} in actions; agents are {list(AGENTS)}")
             if agent not in self.agents:
-                raise ValueError(f"agent {agent!r} has finished its episode; give actions only for env.agents = {self.agents}")
+                raise ValueError(
+                    f"agent {agent!r} has finished its episode; give actions only for env.agents = {self.agents}"
+                )
         missing = [agent for agent in self.agents if agent not in actions]
         if missing:
-            raise ValueError(f"missing action for agent(s) {missing}; give one for each of env.agents = {self.agents}")
+            raise ValueError(
+                f"missing action for agent(s) {missing}; give one for each of env.agents = {self.agents}"
+            )
         return [validate_action(actions[agent], agent, self.config.n_actions) for agent in self.agents]
 
     def step(self, actions):
@@ -189,7 +202,9 @@ class RoundaboutParallelEnv(ParallelEnv):
             i = AGENTS.index(agent)
             accel, yaw_rate = self.model.controls[action]
             self._poses[i] = step_pose(*self._poses[i], accel, yaw_rate, cfg.dt, cfg.v_max)
-            self._route_index[i] = advance_route(self._poses[i, 0], self._poses[i, 1], self._routes[i], self._route_index[i])
+            self._route_index[i] = advance_route(
+                self._poses[i, 0], self._poses[i, 1], self._routes[i], self._route_index[i]
+            )
             self._last_action[agent] = action
         self._step += 1
         features = {}
@@ -197,8 +212,14 @@ class RoundaboutParallelEnv(ParallelEnv):
             i = AGENTS.index(agent)
             j = 1 - i
             features[agent] = car_features(
-                self._poses[i], self._routes[i], self._route_index[i], self._arms[i][1],
-                self._poses[j], bool(self._active[j]), self.model.table, self.model.zones,
+                self._poses[i],
+                self._routes[i],
+                self._route_index[i],
+                self._arms[i][1],
+                self._poses[j],
+                bool(self._active[j]),
+                self.model.table,
+                self.model.zones,
             )
         self._features[:] = 0.0
         rewards, terminations, truncations = {}, {}, {}
@@ -262,8 +283,13 @@ class RoundaboutParallelEnv(ParallelEnv):
     def _observe(self, i: int) -> np.ndarray:
         j = 1 - i
         return build_observation(
-            self._poses[i], self._current_reference(i), self._arms[i][1],
-            self._poses[j], self._current_reference(j), self._arms[j][1], bool(self._active[j]),
+            self._poses[i],
+            self._current_reference(i),
+            self._arms[i][1],
+            self._poses[j],
+            self._current_reference(j),
+            self._arms[j][1],
+            bool(self._active[j]),
         )
 
     def _infos(self, agents, ended=()) -> dict:
@@ -342,7 +368,9 @@ class RoundaboutParallelEnv(ParallelEnv):
         if self._renderer is None:
             from .rendering import RoundaboutRenderer
 
-            self._renderer = RoundaboutRenderer(self.model, mode=self.render_mode, fps=self.metadata["render_fps"])
+            self._renderer = RoundaboutRenderer(
+                self.model, mode=self.render_mode, fps=self.metadata["render_fps"]
+            )
         return self._renderer.draw(self._poses, self._active, self._step * self.config.dt, labels=labels)
 
     def close(self):
@@ -368,13 +396,17 @@ def validate_action(action, agent: str, n_actions: int) -> int:
     if isinstance(action, np.ndarray) and action.size == 1 and action.ndim <= 1:
         action = action.reshape(()).item() if np.issubdtype(action.dtype, np.integer) else action
     if isinstance(action, (bool, np.bool_)) or not isinstance(action, numbers.Integral):
-        raise TypeError(f"action for {agent} must be {allowed}, got {action!r} of type {type(action).__name__}")
+        raise TypeError(
+            f"action for {agent} must be {allowed}, got {action!r} of type {type(action).__name__}"
+        )
     if not 0 <= action < n_actions:
         raise ValueError(f"action for {agent} is {action!r}, out of range; allowed {allowed}")
     return int(action)
 
 
-def parallel_env(render_mode: str | None = None, config: RoundaboutConfig | dict | None = None) -> RoundaboutParallelEnv:
+def parallel_env(
+    render_mode: str | None = None, config: RoundaboutConfig | dict | None = None
+) -> RoundaboutParallelEnv:
     """The PettingZoo ParallelEnv of the roundabout game."""
     return RoundaboutParallelEnv(render_mode=render_mode, config=config)
 

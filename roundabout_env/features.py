@@ -78,7 +78,9 @@ def car_features(pose, route, route_index, exit_arm, other_pose, other_present, 
         pose[0], pose[1], pose[2], pose[3], route, route_index, exit_arm, table, zones
     )
     if other_present:
-        phi[0], phi[3] = pair_features(pose[0], pose[1], pose[2], other_pose[0], other_pose[1], other_pose[2], zones)
+        phi[0], phi[3] = pair_features(
+            pose[0], pose[1], pose[2], other_pose[0], other_pose[1], other_pose[2], zones
+        )
     return phi
 
 
@@ -87,7 +89,9 @@ def features_batch(poses, route, route_indices, exit_arm, other_poses, other_pre
     """Φ (N, 6) for a batch of poses (N, 4) of one car (one route) against other poses (N, 4)."""
     out = np.empty((poses.shape[0], 6))
     for i in range(poses.shape[0]):
-        out[i] = car_features(poses[i], route, route_indices[i], exit_arm, other_poses[i], other_present[i], table, zones)
+        out[i] = car_features(
+            poses[i], route, route_indices[i], exit_arm, other_poses[i], other_present[i], table, zones
+        )
     return out
 
 

@@ -150,7 +150,11 @@ class RoadGeometry:
         from shapely.ops import unary_union
 
         e, w = self.arm_end, self.lane_width
-        pieces = [Point(0.0, 0.0).buffer(self.outer_radius, quad_segs=64), box(-e, -w, e, w), box(-w, -e, w, e)]
+        pieces = [
+            Point(0.0, 0.0).buffer(self.outer_radius, quad_segs=64),
+            box(-e, -w, e, w),
+            box(-w, -e, w, e),
+        ]
         a, m, b = self.flare_points
         # Each flare triangle (A, M, B) is drawn with the centre O as a fourth vertex: the triangle
         # M, O, B lies inside the disc anyway, and without it the chord MB leaves sliver holes

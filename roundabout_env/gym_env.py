@@ -17,7 +17,9 @@ def resolve_policy(policy):
         try:
             from agents import make_policy
         except ImportError as error:  # pragma: no cover - agents ships in the same distribution
-            raise ImportError(f"opponent={policy!r} needs the 'agents' package of roundabout-env: {error}") from error
+            raise ImportError(
+                f"opponent={policy!r} needs the 'agents' package of roundabout-env: {error}"
+            ) from error
         return make_policy(policy)
     if not (callable(getattr(policy, "reset", None)) and callable(getattr(policy, "act", None))):
         raise TypeError(
@@ -47,7 +49,9 @@ class RoundaboutGymEnv(gym.Env):
 
     metadata = RoundaboutParallelEnv.metadata
 
-    def __init__(self, opponent="mixed", render_mode: str | None = None, config: RoundaboutConfig | dict | None = None):
+    def __init__(
+        self, opponent="mixed", render_mode: str | None = None, config: RoundaboutConfig | dict | None = None
+    ):
         self.parallel = RoundaboutParallelEnv(render_mode=render_mode, config=config)
         self.config = self.parallel.config
         self.render_mode = render_mode
@@ -77,7 +81,9 @@ class RoundaboutGymEnv(gym.Env):
             if saved_state is not None:
                 self._np_random.bit_generator.state = saved_state
             raise
-        self.opponent.reset(OPPONENT, self.config, seed=encounter_seeds(encounter).policies[AGENTS.index(OPPONENT)])
+        self.opponent.reset(
+            OPPONENT, self.config, seed=encounter_seeds(encounter).policies[AGENTS.index(OPPONENT)]
+        )
         self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
         self._done = False
         return observations[EGO], {**infos[EGO], "encounter_seed": encounter}
@@ -90,7 +96,9 @@ class RoundaboutGymEnv(gym.Env):
 
     def step(self, action):
         if self._done:
-            raise RuntimeError("step() called on a finished episode (or before reset()); call env.reset() first")
+            raise RuntimeError(
+                "step() called on a finished episode (or before reset()); call env.reset() first"
+            )
         actions = {EGO: validate_action(action, EGO, self.config.n_actions), **self._opponent_action()}
         observations, rewards, terminations, truncations, infos = self.parallel.step(actions)
         if OPPONENT in observations:
@@ -116,7 +124,9 @@ class RoundaboutGymEnv(gym.Env):
 
     def render(self):
         """The parallel env's frame, the cars labelled "agent" and the opponent policy's name."""
-        return self.parallel.render(labels={EGO: "agent", OPPONENT: getattr(self.opponent, "name", type(self.opponent).__name__)})
+        return self.parallel.render(
+            labels={EGO: "agent", OPPONENT: getattr(self.opponent, "name", type(self.opponent).__name__)}
+        )
 
     def close(self):
         self.parallel.close()

@@ -26,7 +26,9 @@ class RoundaboutModel:
         cfg = self.config
         self.road = RoadGeometry(cfg)
         self.table = self.road.table
-        self.zones = np.array([cfg.czone_length / 2, cfg.czone_width / 2, cfg.szone_length / 2, cfg.szone_width / 2])
+        self.zones = np.array(
+            [cfg.czone_length / 2, cfg.czone_width / 2, cfg.szone_length / 2, cfg.szone_width / 2]
+        )
         self.weights = np.array(cfg.weights, dtype=np.float64)
         self.controls = np.array(cfg.actions, dtype=np.float64)
         self._routes: dict[tuple[int, int], np.ndarray] = {}

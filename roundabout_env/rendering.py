@@ -103,12 +103,21 @@ class RoundaboutRenderer:
         ValueError: an unknown mode, a non-positive fps or a size below 64 px.
     """
 
-    def __init__(self, model, mode: str = "rgb_array", fps: float = 4, size: tuple[int, int] = (600, 600), show_szones: bool = False):
+    def __init__(
+        self,
+        model,
+        mode: str = "rgb_array",
+        fps: float = 4,
+        size: tuple[int, int] = (600, 600),
+        show_szones: bool = False,
+    ):
         if mode not in RENDER_MODES:
             raise ValueError(f"mode must be one of {list(RENDER_MODES)}, got {mode!r}")
         if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
             raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
-        if len(size) != 2 or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 64 for s in size):
+        if len(size) != 2 or any(
+            isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 64 for s in size
+        ):
             raise ValueError(f"size must be (width, height) in whole pixels, each at least 64, got {size!r}")
         self._pygame = pygame = _import_pygame()
         if not pygame.font.get_init():
@@ -182,7 +191,13 @@ class RoundaboutRenderer:
         e, w = road.arm_end, road.lane_width
         reach = e + 2.0 * EDGE_LINE_INSET_M + 1.0
         extended = unary_union(
-            [drivable, box(e - 1.0, -w, reach, w), box(-reach, -w, 1.0 - e, w), box(-w, e - 1.0, w, reach), box(-w, -reach, w, 1.0 - e)]
+            [
+                drivable,
+                box(e - 1.0, -w, reach, w),
+                box(-reach, -w, 1.0 - e, w),
+                box(-w, e - 1.0, w, reach),
+                box(-w, -reach, w, 1.0 - e),
+            ]
         )
         inset = extended.buffer(-EDGE_LINE_INSET_M, quad_segs=32)
         for part in getattr(inset, "geoms", [inset]):  # a Polygon, or a MultiPolygon if a neck closes
@@ -214,12 +229,16 @@ class RoundaboutRenderer:
     def _draw_arrow(self, surface, centre: np.ndarray, direction: np.ndarray, colour) -> None:
         """A filled arrow 3 m long at ``centre`` [m] pointing along the unit vector ``direction``."""
         # Outline in arrow coordinates (along, across) [m], tip at +1.5 m.
-        shape = np.array([(1.5, 0.0), (0.3, 0.8), (0.3, 0.3), (-1.5, 0.3), (-1.5, -0.3), (0.3, -0.3), (0.3, -0.8)])
+        shape = np.array(
+            [(1.5, 0.0), (0.3, 0.8), (0.3, 0.3), (-1.5, 0.3), (-1.5, -0.3), (0.3, -0.3), (0.3, -0.8)]
+        )
         normal = np.array([-direction[1], direction[0]])
         world = centre + shape[:, :1] * direction + shape[:, 1:] * normal
         self._pygame.draw.polygon(surface, colour, self.to_pixels(world, SUPERSAMPLE).tolist())
 
-    def _dash_pattern(self, half_len: float, half_wid: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _dash_pattern(
+        self, half_len: float, half_wid: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The c-zone's dashed outline: for every dash, the corner indices (i, j) of its edge in
         ``box_corners`` order and its start and end fractions along that edge."""
         lengths = (2 * half_wid, 2 * half_len, 2 * half_wid, 2 * half_len)  # front, left, rear, right
@@ -267,7 +286,9 @@ class RoundaboutRenderer:
         poses = np.asarray(poses, dtype=np.float64)
         active = np.asarray(active, dtype=bool)
         if poses.shape != (len(AGENTS), 4):
-            raise ValueError(f"poses must have shape ({len(AGENTS)}, 4) as (x, y, heading, speed) per car, got {poses.shape}")
+            raise ValueError(
+                f"poses must have shape ({len(AGENTS)}, 4) as (x, y, heading, speed) per car, got {poses.shape}"
+            )
         if active.shape != (len(AGENTS),):
             raise ValueError(f"active must have shape ({len(AGENTS)},), got {active.shape}")
         labels = {} if labels is None else labels
@@ -279,7 +300,11 @@ class RoundaboutRenderer:
         if unknown:
             raise ValueError(f"beliefs has unknown agent(s) {sorted(unknown)}; agents are {list(AGENTS)}")
         for agent, value in beliefs.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not 0.0 <= value <= 1.0:
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.floating, np.integer))
+                or not 0.0 <= value <= 1.0
+            ):
                 raise ValueError(f"beliefs[{agent!r}] must be a probability in [0, 1], got {value!r}")
         if banner is not None and not isinstance(banner, str):
             raise TypeError(f"banner must be a string or None, got {type(banner).__name__}")

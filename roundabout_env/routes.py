@@ -79,20 +79,26 @@ def reference_path(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> n
     merge = merge_angle(config)
     turn = ((exit_arm - entry_arm) % N_ARMS) * math.pi / 2
     entry_centre = np.array([x_c, w / 2 + rho])
-    entry_part = np.vstack([
-        _line((arm_end, w / 2), (x_c, w / 2)),
-        _arc(entry_centre, rho, 1.5 * math.pi, merge + math.pi),
-        _arc((0.0, 0.0), ring_centre, merge, turn - merge),
-    ])
+    entry_part = np.vstack(
+        [
+            _line((arm_end, w / 2), (x_c, w / 2)),
+            _arc(entry_centre, rho, 1.5 * math.pi, merge + math.pi),
+            _arc((0.0, 0.0), ring_centre, merge, turn - merge),
+        ]
+    )
     exit_centre = np.array([x_c, -(w / 2 + rho)])
-    exit_part = np.vstack([
-        _arc(exit_centre, rho, math.pi - merge, math.pi / 2),
-        _line((x_c, -w / 2), (config.outer_radius + config.exit_reference_distance, -w / 2)),
-    ])
-    return np.vstack([
-        _rotate(entry_part, entry_arm * math.pi / 2),
-        _rotate(exit_part, exit_arm * math.pi / 2),
-    ])
+    exit_part = np.vstack(
+        [
+            _arc(exit_centre, rho, math.pi - merge, math.pi / 2),
+            _line((x_c, -w / 2), (config.outer_radius + config.exit_reference_distance, -w / 2)),
+        ]
+    )
+    return np.vstack(
+        [
+            _rotate(entry_part, entry_arm * math.pi / 2),
+            _rotate(exit_part, exit_arm * math.pi / 2),
+        ]
+    )
 
 
 def build_route(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> np.ndarray:
@@ -108,15 +114,21 @@ def build_route(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> np.n
     count = int(math.ceil(arc_length[-1] / config.route_spacing))
     stations = np.linspace(arc_length[-1] - count * config.route_spacing, arc_length[-1], count + 1)
     stations = stations[stations >= 0.0]
-    points = np.column_stack([np.interp(stations, arc_length, path[:, 0]), np.interp(stations, arc_length, path[:, 1])])
-    ahead = np.column_stack([
-        np.interp(np.minimum(stations + _PATH_RESOLUTION, arc_length[-1]), arc_length, path[:, 0]),
-        np.interp(np.minimum(stations + _PATH_RESOLUTION, arc_length[-1]), arc_length, path[:, 1]),
-    ])
-    behind = np.column_stack([
-        np.interp(np.maximum(stations - _PATH_RESOLUTION, 0.0), arc_length, path[:, 0]),
-        np.interp(np.maximum(stations - _PATH_RESOLUTION, 0.0), arc_length, path[:, 1]),
-    ])
+    points = np.column_stack(
+        [np.interp(stations, arc_length, path[:, 0]), np.interp(stations, arc_length, path[:, 1])]
+    )
+    ahead = np.column_stack(
+        [
+            np.interp(np.minimum(stations + _PATH_RESOLUTION, arc_length[-1]), arc_length, path[:, 0]),
+            np.interp(np.minimum(stations + _PATH_RESOLUTION, arc_length[-1]), arc_length, path[:, 1]),
+        ]
+    )
+    behind = np.column_stack(
+        [
+            np.interp(np.maximum(stations - _PATH_RESOLUTION, 0.0), arc_length, path[:, 0]),
+            np.interp(np.maximum(stations - _PATH_RESOLUTION, 0.0), arc_length, path[:, 1]),
+        ]
+    )
     directions = ahead - behind
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     route = np.zeros((len(points), 6))

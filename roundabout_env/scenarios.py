@@ -11,9 +11,9 @@ cars mostly chase each other round the ring and never interact; so by default
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 from gymnasium import logger
@@ -49,7 +49,9 @@ class Scenario:
         return {"initial_state": self.poses.tolist(), "routes": [list(route) for route in self.routes]}
 
 
-def entry_pose(config: RoundaboutConfig, arm: int, distance: float, speed: float) -> tuple[float, float, float, float]:
+def entry_pose(
+    config: RoundaboutConfig, arm: int, distance: float, speed: float
+) -> tuple[float, float, float, float]:
     """Pose on ``arm``'s entry lane centre line, ``distance`` [m] before the ring, heading in."""
     u, n = arm_axes(arm)
     x, y = (config.outer_radius + distance) * u + n * config.lane_width / 2
@@ -59,7 +61,11 @@ def entry_pose(config: RoundaboutConfig, arm: int, distance: float, speed: float
 def _draw_car(config: RoundaboutConfig, rng: np.random.Generator, entry: int) -> tuple[int, float, float]:
     """(exit_arm, start distance [m], start speed [m/s]) drawn from the config's ranges."""
     exit_arm = (entry + int(rng.integers(1, N_ARMS))) % N_ARMS
-    return exit_arm, float(rng.uniform(*config.start_distance_range)), float(rng.uniform(*config.start_speed_range))
+    return (
+        exit_arm,
+        float(rng.uniform(*config.start_distance_range)),
+        float(rng.uniform(*config.start_speed_range)),
+    )
 
 
 def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
@@ -76,14 +82,20 @@ def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scena
         if config.meet_time_window is not None:
             offset = float(rng.uniform(-config.meet_time_window, config.meet_time_window))
             (exit0, distance0, speed0), (exit1, _, speed1) = cars
-            distance1 = meeting_distance(config, (entries[0], exit0), distance0, speed0, (entries[1], exit1), speed1, offset)
+            distance1 = meeting_distance(
+                config, (entries[0], exit0), distance0, speed0, (entries[1], exit1), speed1, offset
+            )
             if distance1 is None:
                 continue
             cars[1] = (exit1, distance1, speed1)
-        poses = [entry_pose(config, entry, distance, speed) for entry, (_, distance, speed) in zip(entries, cars)]
+        poses = [
+            entry_pose(config, entry, distance, speed) for entry, (_, distance, speed) in zip(entries, cars)
+        ]
         routes = tuple((entry, exit_arm) for entry, (exit_arm, _, _) in zip(entries, cars))
         return Scenario(np.array(poses), routes)
-    raise RuntimeError("could not draw an encounter in 1000 tries; widen start_distance_range or meet_time_window")
+    raise RuntimeError(
+        "could not draw an encounter in 1000 tries; widen start_distance_range or meet_time_window"
+    )
 
 
 def _travel_time(distance: float, speed: float, accel: float, v_max: float) -> float:
@@ -102,7 +114,9 @@ def _travel_distance(time: float, speed: float, accel: float, v_max: float) -> f
 
 
 @lru_cache(maxsize=1024)  # 12 x 12 route pairs per config
-def _meeting_point(config: RoundaboutConfig, route0: tuple[int, int], route1: tuple[int, int]) -> tuple[float, float] | None:
+def _meeting_point(
+    config: RoundaboutConfig, route0: tuple[int, int], route1: tuple[int, int]
+) -> tuple[float, float] | None:
     """Arc lengths [m], from each reference path's start at the arm's end, of the earliest pair
     of points of the two paths closer than a c-zone width; None if the paths never come close."""
     paths = [reference_path(config, *route)[::10] for route in (route0, route1)]
@@ -170,7 +184,7 @@ def parked_pose(config: RoundaboutConfig, arm: int) -> tuple[float, float, float
 
 
 def disturbed_region(config: RoundaboutConfig, x: float, y: float) -> str:
-    """"ring" or "mouth" for a point (x, y) [m] of the circulating area: the ring is within the
+    """ "ring" or "mouth" for a point (x, y) [m] of the circulating area: the ring is within the
     outer circle, the mouths (and the rounded corners beside them) beyond it."""
     return "ring" if math.hypot(x, y) <= config.outer_radius else "mouth"
 
@@ -240,7 +254,10 @@ def disturbed_scenario(
         if not _stops_on_road(config, road, (x, y, heading, speed)):
             continue
         parked_arm = (exit_arm + 2) % N_ARMS
-        poses = [(float(x), float(y), float((heading + math.pi) % (2 * math.pi) - math.pi), speed), parked_pose(config, parked_arm)]
+        poses = [
+            (float(x), float(y), float((heading + math.pi) % (2 * math.pi) - math.pi), speed),
+            parked_pose(config, parked_arm),
+        ]
         return Scenario(np.array(poses), ((entry, exit_arm), ((parked_arm + 1) % N_ARMS, parked_arm)))
     raise RuntimeError(f"could not draw a disturbed state ({region or 'anywhere'}) in 100000 tries")
 
@@ -255,7 +272,9 @@ SCENARIOS: dict[str, Callable[[RoundaboutConfig, np.random.Generator], Scenario]
 
 def _as_route(item, car: int) -> tuple[int, int]:
     if not isinstance(item, (tuple, list)) or len(item) != 2:
-        raise ValueError(f"routes[{car}] must be an (entry_arm, exit_arm) pair of arm indices 0..3, got {item!r}")
+        raise ValueError(
+            f"routes[{car}] must be an (entry_arm, exit_arm) pair of arm indices 0..3, got {item!r}"
+        )
     pair = []
     for value in item:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= value < N_ARMS:
@@ -292,12 +311,16 @@ def _off_route(road: RoadGeometry, x: float, y: float, route: tuple[int, int]) -
         past_entry = (math.atan2(y, x) - entry * math.pi / 2 + math.pi / 4) % (2 * math.pi) - math.pi / 4
         sweep = ((exit_arm - entry) % N_ARMS) * math.pi / 2
         if past_entry > sweep + math.pi / 4:
-            return (f"is on the ring at {math.degrees(math.atan2(y, x)):.0f}°, where its route {route} from {_arm(entry)} "
-                    f"to {_arm(exit_arm)} does not go (it drives counter-clockwise from {entry * 90}° to {exit_arm * 90}°)")
+            return (
+                f"is on the ring at {math.degrees(math.atan2(y, x)):.0f}°, where its route {route} from {_arm(entry)} "
+                f"to {_arm(exit_arm)} does not go (it drives counter-clockwise from {entry * 90}° to {exit_arm * 90}°)"
+            )
     return None
 
 
-def start_problems(config: RoundaboutConfig, poses: np.ndarray, routes: tuple[tuple[int, int], ...]) -> list[str]:
+def start_problems(
+    config: RoundaboutConfig, poses: np.ndarray, routes: tuple[tuple[int, int], ...]
+) -> list[str]:
     """What makes hand-placed cars an invalid start, one line per problem (empty if none): a
     car's c-zone off the road (on the island, over a kerb, beyond an arm's end), a car not on
     its route (:func:`_off_route`), or the two cars' c-zones overlapping."""
@@ -310,7 +333,9 @@ def start_problems(config: RoundaboutConfig, poses: np.ndarray, routes: tuple[tu
             from shapely.geometry import Polygon
 
             on_island = road.island_polygon.intersects(Polygon(box_corners(x, y, heading, hl, hw)))
-            problems.append(f"{where}: its c-zone {'overlaps the central island' if on_island else 'is off the road'}")
+            problems.append(
+                f"{where}: its c-zone {'overlaps the central island' if on_island else 'is off the road'}"
+            )
             continue
         reason = _off_route(road, x, y, route)
         if reason is not None:
@@ -321,7 +346,9 @@ def start_problems(config: RoundaboutConfig, poses: np.ndarray, routes: tuple[tu
     return problems
 
 
-def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: np.random.Generator) -> Scenario:
+def scenario_from_options(
+    config: RoundaboutConfig, options: dict | None, rng: np.random.Generator
+) -> Scenario:
     """Resolve ``reset`` options into a Scenario, or raise a ValueError naming the bad option.
 
     Options: ``{"scenario": NAME}`` (one of SCENARIOS; default "random"), or
@@ -356,15 +383,21 @@ def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: n
     try:
         poses = np.array(options["initial_state"], dtype=np.float64)
     except (TypeError, ValueError) as error:
-        raise ValueError(f"initial_state must be numbers shaped (2, 4) as [[x, y, θ, v], [x, y, θ, v]]: {error}") from None
+        raise ValueError(
+            f"initial_state must be numbers shaped (2, 4) as [[x, y, θ, v], [x, y, θ, v]]: {error}"
+        ) from None
     if poses.shape != (2, 4):
-        raise ValueError(f"initial_state must have shape (2, 4) as [[x, y, θ, v], [x, y, θ, v]], got shape {poses.shape}")
+        raise ValueError(
+            f"initial_state must have shape (2, 4) as [[x, y, θ, v], [x, y, θ, v]], got shape {poses.shape}"
+        )
     if not np.all(np.isfinite(poses)):
         raise ValueError(f"initial_state must be finite, got {poses.tolist()}")
     limit = config.outer_radius + config.arm_length
     for car, (x, y, _, v) in enumerate(poses):
         if abs(x) > limit or abs(y) > limit:
-            raise ValueError(f"initial_state[{car}] position ({x}, {y}) is outside the map; |x| and |y| must be <= {limit}")
+            raise ValueError(
+                f"initial_state[{car}] position ({x}, {y}) is outside the map; |x| and |y| must be <= {limit}"
+            )
         if not 0.0 <= v <= config.v_max:
             raise ValueError(f"initial_state[{car}] speed {v} is out of range; allowed [0, {config.v_max}]")
     poses[:, 2] = (poses[:, 2] + math.pi) % (2 * math.pi) - math.pi
@@ -378,6 +411,8 @@ def scenario_from_options(config: RoundaboutConfig, options: dict | None, rng: n
         pairs = tuple((entry, (entry + 2) % N_ARMS) for entry in entries)
     problems = [] if allow_invalid else start_problems(config, poses, pairs)
     if problems:
-        raise ValueError(f"initial_state is not a valid start: {'; '.join(problems)}. Place the cars apart, on the road and "
-                         "on their routes, or pass reset option 'allow_invalid_start': True to start there anyway")
+        raise ValueError(
+            f"initial_state is not a valid start: {'; '.join(problems)}. Place the cars apart, on the road and "
+            "on their routes, or pass reset option 'allow_invalid_start': True to start there anyway"
+        )
     return Scenario(poses, pairs)

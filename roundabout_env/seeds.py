@@ -50,7 +50,9 @@ class EncounterSeeds:
 def encounter_seeds(seed: int | None) -> EncounterSeeds:
     """The scenario seed and both policies' seeds of encounter ``seed`` (None: all unseeded)."""
     if seed is not None and not (isinstance(seed, int) and seed >= 0):
-        raise ValueError(f"an encounter seed must be a non-negative int or None, got {seed!r} of type {type(seed).__name__}")
+        raise ValueError(
+            f"an encounter seed must be a non-negative int or None, got {seed!r} of type {type(seed).__name__}"
+        )
     if seed is None:
         return EncounterSeeds(scenario=None, policies=(None,) * _CARS)
     policies = tuple(int(word) for word in np.random.SeedSequence(seed).generate_state(_CARS))

@@ -45,7 +45,9 @@ class Poses:
         """On ``arm``'s exit-lane centre line, ``distance`` beyond the ring's outer radius, heading out."""
         return self.arm(arm, self.config.outer_radius + distance, -self.config.lane_width / 2, 0.0, speed)
 
-    def ring(self, angle: float, radius: float | None = None, speed: float = 0.0, clockwise: bool = False) -> list:
+    def ring(
+        self, angle: float, radius: float | None = None, speed: float = 0.0, clockwise: bool = False
+    ) -> list:
         """On the ring at polar ``angle`` [rad] (default radius: the ring's centre line), heading
         along the circulation (counter-clockwise), or against it."""
         cfg = self.config
@@ -67,8 +69,11 @@ def placed_env():
 
     def make(cars, routes, config=None, seed=0, allow_invalid_start=False):
         env = roundabout_env.parallel_env(config=config)
-        options = {"initial_state": [list(p) for p in cars], "routes": [tuple(r) for r in routes],
-                   "allow_invalid_start": allow_invalid_start}
+        options = {
+            "initial_state": [list(p) for p in cars],
+            "routes": [tuple(r) for r in routes],
+            "allow_invalid_start": allow_invalid_start,
+        }
         observations, infos = env.reset(seed=seed, options=options)
         return env, observations, infos
 

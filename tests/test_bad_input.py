@@ -87,10 +87,15 @@ def test_bad_action(agent, action, error, assert_same):
     assert_untouched(env, twin, assert_same)
 
 
-@pytest.mark.parametrize("action", [np.int64(1), np.int32(1), np.array(1), np.array([1]), int(Action.ACCELERATE), Action.ACCELERATE])
+@pytest.mark.parametrize(
+    "action",
+    [np.int64(1), np.int32(1), np.array(1), np.array([1]), int(Action.ACCELERATE), Action.ACCELERATE],
+)
 def test_integer_like_actions_are_accepted(action, assert_same):
     env, twin = twins()
-    assert_same(env.step({"car_0": action, "car_1": GOOD["car_1"]}), twin.step({"car_0": 1, "car_1": GOOD["car_1"]}))
+    assert_same(
+        env.step({"car_0": action, "car_1": GOOD["car_1"]}), twin.step({"car_0": 1, "car_1": GOOD["car_1"]})
+    )
 
 
 def test_missing_agent_key(assert_same):
@@ -148,7 +153,10 @@ def test_step_before_reset():
 
 
 def test_step_after_the_episode_ended(assert_same):
-    env, twin = roundabout_env.parallel_env(config={"max_steps": 2}), roundabout_env.parallel_env(config={"max_steps": 2})
+    env, twin = (
+        roundabout_env.parallel_env(config={"max_steps": 2}),
+        roundabout_env.parallel_env(config={"max_steps": 2}),
+    )
     for e in (env, twin):
         e.reset(seed=3)
         while e.agents:
@@ -175,16 +183,52 @@ BAD_OPTIONS = [
     ({"scenario": "fig4"}, ValueError, ["'fig4'", "fig3", "random"]),
     ({"scenario": ["fig3"]}, ValueError, ["scenario", "fig3", "random"]),
     ({"scenario": None}, ValueError, ["scenario", "fig3", "random"]),
-    ({"initial_state": VALID_STATE[:1], "routes": VALID_ROUTES}, ValueError, ["initial_state", "(2, 4)", "(1, 4)"]),
-    ({"initial_state": [p[:3] for p in VALID_STATE], "routes": VALID_ROUTES}, ValueError, ["initial_state", "(2, 4)", "(2, 3)"]),
-    ({"initial_state": [[0, 0, 0, 0], [1, 2, 3]], "routes": VALID_ROUTES}, ValueError, ["initial_state", "(2, 4)"]),
+    (
+        {"initial_state": VALID_STATE[:1], "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state", "(2, 4)", "(1, 4)"],
+    ),
+    (
+        {"initial_state": [p[:3] for p in VALID_STATE], "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state", "(2, 4)", "(2, 3)"],
+    ),
+    (
+        {"initial_state": [[0, 0, 0, 0], [1, 2, 3]], "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state", "(2, 4)"],
+    ),
     ({"initial_state": "abc", "routes": VALID_ROUTES}, ValueError, ["initial_state", "(2, 4)"]),
-    ({"initial_state": _state(0, 0, float("nan")), "routes": VALID_ROUTES}, ValueError, ["initial_state", "finite"]),
-    ({"initial_state": _state(1, 2, float("inf")), "routes": VALID_ROUTES}, ValueError, ["initial_state", "finite"]),
-    ({"initial_state": _state(0, 0, LIMIT + 1.0), "routes": VALID_ROUTES}, ValueError, ["initial_state[0]", "outside the map", f"<= {LIMIT}"]),
-    ({"initial_state": _state(1, 1, -LIMIT - 1.0), "routes": VALID_ROUTES}, ValueError, ["initial_state[1]", "outside the map", f"<= {LIMIT}"]),
-    ({"initial_state": _state(1, 3, -0.5), "routes": VALID_ROUTES}, ValueError, ["initial_state[1]", "speed", f"[0, {CFG.v_max}]"]),
-    ({"initial_state": _state(0, 3, CFG.v_max + 0.1), "routes": VALID_ROUTES}, ValueError, ["initial_state[0]", "speed", f"[0, {CFG.v_max}]"]),
+    (
+        {"initial_state": _state(0, 0, float("nan")), "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state", "finite"],
+    ),
+    (
+        {"initial_state": _state(1, 2, float("inf")), "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state", "finite"],
+    ),
+    (
+        {"initial_state": _state(0, 0, LIMIT + 1.0), "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state[0]", "outside the map", f"<= {LIMIT}"],
+    ),
+    (
+        {"initial_state": _state(1, 1, -LIMIT - 1.0), "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state[1]", "outside the map", f"<= {LIMIT}"],
+    ),
+    (
+        {"initial_state": _state(1, 3, -0.5), "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state[1]", "speed", f"[0, {CFG.v_max}]"],
+    ),
+    (
+        {"initial_state": _state(0, 3, CFG.v_max + 0.1), "routes": VALID_ROUTES},
+        ValueError,
+        ["initial_state[0]", "speed", f"[0, {CFG.v_max}]"],
+    ),
     ({"initial_state": VALID_STATE, "routes": [(0, 0), (2, 1)]}, ValueError, ["routes[0]", "differ"]),
     ({"initial_state": VALID_STATE, "routes": [(0, 2), (3, 3)]}, ValueError, ["routes[1]", "differ"]),
     ({"initial_state": VALID_STATE, "routes": [(0, 4), (2, 1)]}, ValueError, ["routes[0]", "0..3"]),
@@ -192,14 +236,20 @@ BAD_OPTIONS = [
     ({"initial_state": VALID_STATE, "routes": [(0, 1.5), (2, 1)]}, ValueError, ["routes[0]", "0..3"]),
     ({"initial_state": VALID_STATE, "routes": [(True, 2), (2, 1)]}, ValueError, ["routes[0]", "0..3"]),
     ({"initial_state": VALID_STATE, "routes": [(0, 2)]}, ValueError, ["routes", "two"]),
-    ({"initial_state": VALID_STATE, "routes": [(0, 2, 1), (2, 1)]}, ValueError, ["routes[0]", "(entry_arm, exit_arm)"]),
+    (
+        {"initial_state": VALID_STATE, "routes": [(0, 2, 1), (2, 1)]},
+        ValueError,
+        ["routes[0]", "(entry_arm, exit_arm)"],
+    ),
     ({"routes": VALID_ROUTES}, ValueError, ["routes", "initial_state"]),
     ({"scenario": "fig3", "initial_state": VALID_STATE}, ValueError, ["scenario", "initial_state"]),
     ([("scenario", "fig3")], TypeError, ["options", "dict"]),
 ]
 
 
-@pytest.mark.parametrize(("options", "error", "fragments"), BAD_OPTIONS, ids=[str(i) for i in range(len(BAD_OPTIONS))])
+@pytest.mark.parametrize(
+    ("options", "error", "fragments"), BAD_OPTIONS, ids=[str(i) for i in range(len(BAD_OPTIONS))]
+)
 def test_bad_reset_options(options, error, fragments, assert_same):
     env, twin = twins()
     for seed in (None, 11):
@@ -264,7 +314,10 @@ def test_gym_bad_action(action, error, assert_same):
         assert_same(env.step(1), twin.step(1))
 
 
-@pytest.mark.parametrize(("options", "error", "fragments"), BAD_OPTIONS[:1] + BAD_OPTIONS[3:4] + BAD_OPTIONS[11:12] + BAD_OPTIONS[-1:])
+@pytest.mark.parametrize(
+    ("options", "error", "fragments"),
+    BAD_OPTIONS[:1] + BAD_OPTIONS[3:4] + BAD_OPTIONS[11:12] + BAD_OPTIONS[-1:],
+)
 def test_gym_bad_reset_options(options, error, fragments, assert_same):
     env, twin = gym_twins()
     for seed in (None, 9):
@@ -291,7 +344,9 @@ def test_gym_step_after_the_episode_ended():
 
 def test_gym_bad_construction():
     with pytest.raises(ValueError, match=r"RoundaboutConfig\.dt"):
-        gymnasium.make("roundabout_env/Roundabout-v0", opponent=make_gym().unwrapped.opponent, config={"dt": -1.0})
+        gymnasium.make(
+            "roundabout_env/Roundabout-v0", opponent=make_gym().unwrapped.opponent, config={"dt": -1.0}
+        )
     with pytest.raises(TypeError, match=re.escape("reset(agent, config, seed=None)")):
         gymnasium.make("roundabout_env/Roundabout-v0", opponent=42)
     with pytest.raises(ValueError, match="render_mode"):

@@ -28,8 +28,12 @@ def random_problem(rng, model):
     horizon = cfg.horizon
     radius = rng.uniform(cfg.island_radius - 1.0, model.road.lane_start + 12.0)
     angle = rng.uniform(-math.pi, math.pi)
-    heading = angle + math.pi / 2 + rng.normal(0.0, 0.6) if rng.random() < 0.7 else rng.uniform(-math.pi, math.pi)
-    pose = np.array([radius * math.cos(angle), radius * math.sin(angle), heading, rng.uniform(0.0, cfg.v_max)])
+    heading = (
+        angle + math.pi / 2 + rng.normal(0.0, 0.6) if rng.random() < 0.7 else rng.uniform(-math.pi, math.pi)
+    )
+    pose = np.array(
+        [radius * math.cos(angle), radius * math.sin(angle), heading, rng.uniform(0.0, cfg.v_max)]
+    )
     entry = int(rng.integers(4))
     exit_arm = (entry + int(rng.integers(1, 4))) % 4
     route = model.route(entry, exit_arm)
@@ -38,7 +42,9 @@ def random_problem(rng, model):
     start = pose[:2] + rng.normal(0.0, 4.0, size=2)
     other_heading = rng.uniform(-math.pi, math.pi)
     steps = np.arange(1, horizon + 1)[:, None] * rng.uniform(0.0, 1.25)
-    other = np.column_stack([start + steps * [math.cos(other_heading), math.sin(other_heading)], np.full(horizon, other_heading)])
+    other = np.column_stack(
+        [start + steps * [math.cos(other_heading), math.sin(other_heading)], np.full(horizon, other_heading)]
+    )
     return pose, route, route_index, exit_arm, other, present
 
 
@@ -54,10 +60,20 @@ def both_searches(model, problem):
     pruned = []
     for per_first in (False, True):
         cache = NodeCache(cfg.n_actions, cfg.horizon)
-        pruned.append(search(
-            pose, route, route_index, exit_arm, *common, cfg.discount, other, present, per_first,
-            *cache.arrays,
-        ))
+        pruned.append(
+            search(
+                pose,
+                route,
+                route_index,
+                exit_arm,
+                *common,
+                cfg.discount,
+                other,
+                present,
+                per_first,
+                *cache.arrays,
+            )
+        )
         if not per_first:
             assert cache.computed <= poses.shape[0]
     return (leaf, value, values), (int(pruned[0][0][0]), float(pruned[0][1][0]), pruned[1][1])
@@ -115,9 +131,13 @@ def test_pruned_and_exhaustive_drive_the_same_encounters(horizon):
                     assert pruned.level_leaf(car, k) == exhaustive.level_leaf(car, k)
             if info["active"][1]:
                 predicted = pruned.trajectory(1, pruned.level_leaf(1, 2))
-                np.testing.assert_array_equal(predicted, exhaustive.trajectory(1, exhaustive.level_leaf(1, 2)))
+                np.testing.assert_array_equal(
+                    predicted, exhaustive.trajectory(1, exhaustive.level_leaf(1, 2))
+                )
                 assert pruned.best_response(0, predicted) == exhaustive.best_response(0, predicted)
-                np.testing.assert_array_equal(pruned.first_action_values(0, predicted), exhaustive.first_action_values(0, predicted))
+                np.testing.assert_array_equal(
+                    pruned.first_action_values(0, predicted), exhaustive.first_action_values(0, predicted)
+                )
             self.decisions += 1
             return self.inner.act(observation, info)
 

@@ -17,7 +17,14 @@ def test_defaults_are_the_design_numbers():
     cfg = RoundaboutConfig()
     assert cfg.dt == 0.25
     assert cfg.v_max == 5.0
-    assert cfg.actions == ((0.0, 0.0), (2.5, 0.0), (-2.5, 0.0), (-5.0, 0.0), (0.0, math.pi / 4), (0.0, -math.pi / 4))
+    assert cfg.actions == (
+        (0.0, 0.0),
+        (2.5, 0.0),
+        (-2.5, 0.0),
+        (-5.0, 0.0),
+        (0.0, math.pi / 4),
+        (0.0, -math.pi / 4),
+    )
     assert cfg.n_actions == 6
     assert (cfg.czone_length, cfg.czone_width) == (5.0, 2.0)
     assert (cfg.szone_length, cfg.szone_width) == (8.0, 2.4)
@@ -74,7 +81,11 @@ BAD_VALUES = [
     ("island_radius", 0.5, "[1.0, 200.0]"),
     ("ring_width", 1.0, "[2.0, 50.0]"),
     # two lanes must fit the outer circle: w <= R_o / 2
-    ("lane_width", RoundaboutConfig().outer_radius / 2 + 0.5, f"[2.0, {RoundaboutConfig().outer_radius / 2}]"),
+    (
+        "lane_width",
+        RoundaboutConfig().outer_radius / 2 + 0.5,
+        f"[2.0, {RoundaboutConfig().outer_radius / 2}]",
+    ),
     ("arm_length", 3.0, "[5.0, 500.0]"),
     ("route_gate_half_width", 1.0, "[2.0, 50.0]"),  # a gate spans at least the lane
     ("wrong_way_angle_deg", 45.0, "[90.0, 180.0]"),
@@ -87,7 +98,9 @@ BAD_VALUES = [
 ]
 
 
-@pytest.mark.parametrize(("field", "value", "allowed"), BAD_VALUES, ids=[f"{f}={v!r}" for f, v, _ in BAD_VALUES])
+@pytest.mark.parametrize(
+    ("field", "value", "allowed"), BAD_VALUES, ids=[f"{f}={v!r}" for f, v, _ in BAD_VALUES]
+)
 def test_bad_value_raises_naming_field_and_range(field, value, allowed):
     with pytest.raises(ValueError) as caught:
         RoundaboutConfig(**{field: value})
@@ -113,7 +126,12 @@ def test_objective_must_lie_beyond_the_exit_turn():
     rho, ring_centre = cfg.turn_path_radius, cfg.island_radius + cfg.ring_width / 2
     arc_end = math.sqrt((ring_centre + rho) ** 2 - (cfg.lane_width / 2 + rho) ** 2) - cfg.outer_radius
     assert cfg.exit_reference_distance > arc_end > 1.0  # the default objective lies beyond the arc
-    with pytest.raises(ValueError, match=re.escape(f"RoundaboutConfig.exit_reference_distance = {arc_end - 0.1!r}") + ".*" + re.escape(f"allowed ({arc_end},")):
+    with pytest.raises(
+        ValueError,
+        match=re.escape(f"RoundaboutConfig.exit_reference_distance = {arc_end - 0.1!r}")
+        + ".*"
+        + re.escape(f"allowed ({arc_end},"),
+    ):
         RoundaboutConfig(exit_reference_distance=arc_end - 0.1)
     assert RoundaboutConfig(exit_reference_distance=arc_end + 0.1).exit_reference_distance == arc_end + 0.1
 
@@ -154,7 +172,9 @@ def test_dict_overrides_reach_the_env():
     env.reset(seed=1)
     for _ in range(3):
         # ACCELERATE for the whole episode: speed saturates at the overridden v_max
-        _, _, terminations, truncations, infos = env.step({agent: int(Action.ACCELERATE) for agent in env.agents})
+        _, _, terminations, truncations, infos = env.step(
+            {agent: int(Action.ACCELERATE) for agent in env.agents}
+        )
     assert env.agents == []  # the overridden step limit ended the episode (no car can finish in 3 steps)
     assert all(truncations.values()) and not any(terminations.values())
     assert {info["result"] for info in infos.values()} == {"timeout"}

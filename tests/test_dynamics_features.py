@@ -36,13 +36,27 @@ def on_arm(arm, along, lateral, heading_offset, speed=0.0):
 
 def on_ring(angle, radius=RING_MID, speed=0.0, heading_offset=0.0):
     """A pose on the ring at polar ``angle``, heading counter-clockwise (plus an offset)."""
-    return np.array([radius * math.cos(angle), radius * math.sin(angle), wrap_angle(angle + math.pi / 2 + heading_offset), speed])
+    return np.array(
+        [
+            radius * math.cos(angle),
+            radius * math.sin(angle),
+            wrap_angle(angle + math.pi / 2 + heading_offset),
+            speed,
+        ]
+    )
 
 
 def relative(pose, ahead, left, heading_offset, speed=0.0):
     """The pose ``ahead`` and ``left`` of ``pose`` in its own frame, turned by heading_offset."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.array([pose[0] + ahead * c - left * s, pose[1] + ahead * s + left * c, wrap_angle(pose[2] + heading_offset), speed])
+    return np.array(
+        [
+            pose[0] + ahead * c - left * s,
+            pose[1] + ahead * s + left * c,
+            wrap_angle(pose[2] + heading_offset),
+            speed,
+        ]
+    )
 
 
 def phi(pose, route=(0, 2), other=None, index=None):
@@ -51,7 +65,16 @@ def phi(pose, route=(0, 2), other=None, index=None):
     if index is None:
         index = start_route_index(pose, path)
     other_pose = np.zeros(4) if other is None else np.asarray(other, dtype=np.float64)
-    return car_features(np.asarray(pose, dtype=np.float64), path, index, route[1], other_pose, other is not None, MODEL.table, MODEL.zones)
+    return car_features(
+        np.asarray(pose, dtype=np.float64),
+        path,
+        index,
+        route[1],
+        other_pose,
+        other is not None,
+        MODEL.table,
+        MODEL.zones,
+    )
 
 
 LANE_START = float(np.dot(MODEL.table[G.ROW_MARKINGS, :2], (1.0, 0.0)) - MODEL.table[G.ROW_MARKINGS, 4])
@@ -102,14 +125,21 @@ def test_speed_saturates(speed, action, expected):
     a, omega = CFG.actions[action]
     x, y, _, v = step_pose(1.0, 1.0, 0.3, speed, a, omega, CFG.dt, CFG.v_max)
     assert v == expected
-    assert (x, y) == (pytest.approx(1.0 + speed * math.cos(0.3) * CFG.dt), pytest.approx(1.0 + speed * math.sin(0.3) * CFG.dt))
+    assert (x, y) == (
+        pytest.approx(1.0 + speed * math.cos(0.3) * CFG.dt),
+        pytest.approx(1.0 + speed * math.sin(0.3) * CFG.dt),
+    )
 
 
 def test_heading_wraps():
     turn = CFG.actions[Action.TURN_LEFT][1] * CFG.dt
-    _, _, heading, _ = step_pose(0.0, 0.0, math.pi - 0.1, 1.0, 0.0, CFG.actions[Action.TURN_LEFT][1], CFG.dt, CFG.v_max)
+    _, _, heading, _ = step_pose(
+        0.0, 0.0, math.pi - 0.1, 1.0, 0.0, CFG.actions[Action.TURN_LEFT][1], CFG.dt, CFG.v_max
+    )
     assert heading == pytest.approx(math.pi - 0.1 + turn - 2 * math.pi)
-    _, _, heading, _ = step_pose(0.0, 0.0, -math.pi + 0.05, 1.0, 0.0, CFG.actions[Action.TURN_RIGHT][1], CFG.dt, CFG.v_max)
+    _, _, heading, _ = step_pose(
+        0.0, 0.0, -math.pi + 0.05, 1.0, 0.0, CFG.actions[Action.TURN_RIGHT][1], CFG.dt, CFG.v_max
+    )
     assert heading == pytest.approx(-math.pi + 0.05 - turn + 2 * math.pi)
     assert wrap_angle(math.pi) == pytest.approx(-math.pi)
     assert wrap_angle(-math.pi) == pytest.approx(-math.pi)
@@ -126,7 +156,14 @@ def test_wrap_angle_range(angle):
 
 def test_step_poses_is_the_batch_of_step_pose():
     rng = np.random.default_rng(3)
-    poses = np.column_stack([rng.uniform(-30, 30, 50), rng.uniform(-30, 30, 50), rng.uniform(-4, 4, 50), rng.uniform(0, CFG.v_max, 50)])
+    poses = np.column_stack(
+        [
+            rng.uniform(-30, 30, 50),
+            rng.uniform(-30, 30, 50),
+            rng.uniform(-4, 4, 50),
+            rng.uniform(0, CFG.v_max, 50),
+        ]
+    )
     controls = MODEL.controls[rng.integers(0, 6, 50)]
     out = step_poses(poses, controls, CFG.dt, CFG.v_max)
     for pose, control, row in zip(poses, controls, out):
@@ -141,7 +178,12 @@ def test_env_step_applies_eq1(placed_env):
     for i, agent in enumerate(("car_0", "car_1")):
         x, y, heading, speed = start[i]
         a, omega = CFG.actions[actions[agent]]
-        expected = [x + speed * math.cos(heading) * CFG.dt, y + speed * math.sin(heading) * CFG.dt, wrap_angle(heading + omega * CFG.dt), min(speed + a * CFG.dt, CFG.v_max)]
+        expected = [
+            x + speed * math.cos(heading) * CFG.dt,
+            y + speed * math.sin(heading) * CFG.dt,
+            wrap_angle(heading + omega * CFG.dt),
+            min(speed + a * CFG.dt, CFG.v_max),
+        ]
         np.testing.assert_allclose(env.state()[i], expected, atol=1e-12)
 
 
@@ -200,7 +242,9 @@ def test_pair_features_leave_own_features_alone():
     alone = phi(own)
     crowded = phi(own, other=relative(own, 0.0, 0.5, 0.0))
     assert crowded[COLLISION] == -1.0 and crowded[SAFETY] == -1.0
-    np.testing.assert_array_equal(alone[[OFF_ROAD, DISTANCE, MARKING, SPEED]], crowded[[OFF_ROAD, DISTANCE, MARKING, SPEED]])
+    np.testing.assert_array_equal(
+        alone[[OFF_ROAD, DISTANCE, MARKING, SPEED]], crowded[[OFF_ROAD, DISTANCE, MARKING, SPEED]]
+    )
 
 
 # -- φ2: off road -------------------------------------------------------------------------------------
@@ -271,7 +315,10 @@ def _distance_to_go(pose, route, index):
     if index >= len(points):
         return 0.0
     k = index
-    rest = sum(abs(points[j + 1, 0] - points[j, 0]) + abs(points[j + 1, 1] - points[j, 1]) for j in range(k, len(points) - 1))
+    rest = sum(
+        abs(points[j + 1, 0] - points[j, 0]) + abs(points[j + 1, 1] - points[j, 1])
+        for j in range(k, len(points) - 1)
+    )
     return abs(points[k, 0] - pose[0]) + abs(points[k, 1] - pose[1]) + rest
 
 
@@ -334,7 +381,17 @@ def test_feature_names_and_weights():
 def test_stage_reward_is_w_dot_phi():
     rng = np.random.default_rng(5)
     for _ in range(100):
-        f = np.array([-rng.integers(2), -rng.integers(2), -rng.uniform(0, 200), -rng.integers(2), -rng.integers(2), rng.uniform(0, 5)], dtype=np.float64)
+        f = np.array(
+            [
+                -rng.integers(2),
+                -rng.integers(2),
+                -rng.uniform(0, 200),
+                -rng.integers(2),
+                -rng.integers(2),
+                rng.uniform(0, 5),
+            ],
+            dtype=np.float64,
+        )
         assert stage_reward(f, MODEL.weights) == pytest.approx(float(np.dot(MODEL.weights, f)), abs=1e-9)
 
 
@@ -342,7 +399,9 @@ def test_features_batch_is_the_batch_of_car_features():
     rng = np.random.default_rng(11)
     route = MODEL.route(1, 3)
     n = 200
-    poses = np.column_stack([rng.uniform(-E, E, n), rng.uniform(-E, E, n), rng.uniform(-4, 4, n), rng.uniform(0, CFG.v_max, n)])
+    poses = np.column_stack(
+        [rng.uniform(-E, E, n), rng.uniform(-E, E, n), rng.uniform(-4, 4, n), rng.uniform(0, CFG.v_max, n)]
+    )
     others = poses + np.column_stack([rng.normal(0, 3, (n, 2)), rng.uniform(-4, 4, n), np.zeros(n)])
     present = rng.random(n) < 0.7
     indices = rng.integers(0, len(route) + 1, n)
@@ -350,7 +409,9 @@ def test_features_batch_is_the_batch_of_car_features():
     for i in range(n):
         one = car_features(poses[i], route, indices[i], 3, others[i], present[i], MODEL.table, MODEL.zones)
         np.testing.assert_array_equal(batch[i], one)
-    assert (batch[:, COLLISION] < 0).any() and (batch[:, OFF_ROAD] < 0).any() and (batch[:, MARKING] < 0).any()
+    assert (
+        (batch[:, COLLISION] < 0).any() and (batch[:, OFF_ROAD] < 0).any() and (batch[:, MARKING] < 0).any()
+    )
 
 
 # -- the env's features and reward: R = wᵀΦ of the state the actions lead to -----------------------
@@ -358,11 +419,20 @@ def test_features_batch_is_the_batch_of_car_features():
 
 ENV_CASES = {
     "apart": (on_arm(0, MID_ARM, W / 2, math.pi), on_arm(2, MID_ARM, W / 2, math.pi)),
-    "c-zones overlap": (on_ring(math.radians(135)), relative(on_ring(math.radians(135)), 2 * HL - 0.5, 0.0, 0.0)),
+    "c-zones overlap": (
+        on_ring(math.radians(135)),
+        relative(on_ring(math.radians(135)), 2 * HL - 0.5, 0.0, 0.0),
+    ),
     "c-zones touch": (on_ring(math.radians(135)), relative(on_ring(math.radians(135)), 2 * HL, 0.0, 0.0)),
-    "s-zones only": (on_ring(math.radians(135)), relative(on_ring(math.radians(135)), 0.0, 2 * HW + 0.2, 0.0)),
+    "s-zones only": (
+        on_ring(math.radians(135)),
+        relative(on_ring(math.radians(135)), 0.0, 2 * HW + 0.2, 0.0),
+    ),
     "off the road": (on_arm(0, MID_ARM, W - HW + 0.3, math.pi), on_arm(2, MID_ARM, W / 2, math.pi)),
-    "across the island edge": (on_ring(math.radians(45), radius=R_I + HW - 0.1), on_arm(2, MID_ARM, W / 2, math.pi)),
+    "across the island edge": (
+        on_ring(math.radians(45), radius=R_I + HW - 0.1),
+        on_arm(2, MID_ARM, W / 2, math.pi),
+    ),
     "across a marking": (on_arm(0, MID_ARM, 0.2, math.pi), on_arm(2, MID_ARM, W / 2, math.pi)),
     "wrong exit lane": (on_arm(3, MID_ARM, -W / 2, 0.0), on_arm(2, MID_ARM, W / 2, math.pi)),
 }
@@ -374,7 +444,9 @@ def test_env_features_and_reward_of_stationary_cars(case, placed_env):
     """One MAINTAIN step at v = 0 leaves the cars where they were placed: the env's features and
     rewards are those of the placement."""
     cars = ENV_CASES[case]
-    env, _, infos = placed_env(cars, ENV_ROUTES, allow_invalid_start=True)  # some cases start in a collision or off the road
+    env, _, infos = placed_env(
+        cars, ENV_ROUTES, allow_invalid_start=True
+    )  # some cases start in a collision or off the road
     np.testing.assert_array_equal(infos["car_0"]["features"], np.zeros(6))  # zeros at reset
     _, rewards, _, _, infos = env.step({"car_0": int(Action.MAINTAIN), "car_1": int(Action.MAINTAIN)})
     np.testing.assert_allclose(env.state(), np.array(cars), atol=1e-12)
@@ -396,22 +468,36 @@ def test_env_features_and_reward_of_stationary_cars(case, placed_env):
     }
     assert checks[case]()
     assert f0[SPEED] == 0.0
-    assert f0[DISTANCE] == pytest.approx(-_distance_to_go(cars[0], MODEL.route(*ENV_ROUTES[0]), infos["car_0"]["objective"]["car_0"]["route_index"]))
+    assert f0[DISTANCE] == pytest.approx(
+        -_distance_to_go(
+            cars[0], MODEL.route(*ENV_ROUTES[0]), infos["car_0"]["objective"]["car_0"]["route_index"]
+        )
+    )
 
 
 def test_env_reward_is_of_the_state_after_the_step(placed_env):
     start = [on_arm(0, R_O + 6.0, W / 2, math.pi, 4.0), on_arm(1, R_O + 6.0, W / 2, math.pi, 5.0)]
     routes = [(0, 2), (1, 3)]
     env, _, _ = placed_env(start, routes)
-    for actions in ({"car_0": int(Action.TURN_RIGHT), "car_1": int(Action.HARD_BRAKE)}, {"car_0": int(Action.ACCELERATE), "car_1": int(Action.TURN_LEFT)}):
+    for actions in (
+        {"car_0": int(Action.TURN_RIGHT), "car_1": int(Action.HARD_BRAKE)},
+        {"car_0": int(Action.ACCELERATE), "car_1": int(Action.TURN_LEFT)},
+    ):
         before = env.state()
         _, rewards, _, _, infos = env.step(actions)
-        after = np.array([step_pose(*before[i], *CFG.actions[actions[a]], CFG.dt, CFG.v_max) for i, a in enumerate(("car_0", "car_1"))])
+        after = np.array(
+            [
+                step_pose(*before[i], *CFG.actions[actions[a]], CFG.dt, CFG.v_max)
+                for i, a in enumerate(("car_0", "car_1"))
+            ]
+        )
         np.testing.assert_array_equal(env.state(), after)
         for i, agent in enumerate(("car_0", "car_1")):
             index = infos[agent]["objective"][agent]["route_index"]
             route = env.car_routes[i]
-            expected = car_features(after[i], route, index, routes[i][1], after[1 - i], True, MODEL.table, MODEL.zones)
+            expected = car_features(
+                after[i], route, index, routes[i][1], after[1 - i], True, MODEL.table, MODEL.zones
+            )
             np.testing.assert_array_equal(infos[agent]["features"], expected)
             assert rewards[agent] == pytest.approx(float(np.dot(CFG.weights, expected)), abs=1e-9)
             assert infos[agent]["features"][SPEED] == after[i, 3]

@@ -38,7 +38,9 @@ def _quiet_unknown_option_warning():
 
 
 def run_subprocess(code: str) -> str:
-    result = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120, cwd="/tmp")
+    result = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120, cwd="/tmp"
+    )
     assert result.returncode == 0, result.stderr
     return result.stdout
 
@@ -184,7 +186,12 @@ def test_different_seeds_give_different_scenarios():
     for seed in range(20):
         _, infos = env.reset(seed=seed)
         objective = infos["car_0"]["objective"]
-        starts.append((tuple(np.round(env.state().ravel(), 9)), tuple((objective[a]["entry_arm"], objective[a]["exit_arm"]) for a in AGENTS)))
+        starts.append(
+            (
+                tuple(np.round(env.state().ravel(), 9)),
+                tuple((objective[a]["entry_arm"], objective[a]["exit_arm"]) for a in AGENTS),
+            )
+        )
     assert len(set(starts)) == 20
     assert len({routes for _, routes in starts}) > 3
     # a repeated seed repeats the scenario; no seed continues the generator
@@ -216,7 +223,9 @@ def test_random_scenarios_follow_the_design(seed):
         distance = float(np.dot((x, y), u)) - R_O
         low, high = CFG.start_distance_range
         assert low - 1e-9 <= distance <= high + 1e-9
-        assert math.cos(heading) == pytest.approx(-u[0], abs=1e-9) and math.sin(heading) == pytest.approx(-u[1], abs=1e-9)
+        assert math.cos(heading) == pytest.approx(-u[0], abs=1e-9) and math.sin(heading) == pytest.approx(
+            -u[1], abs=1e-9
+        )
         assert CFG.start_speed_range[0] <= speed <= CFG.start_speed_range[1]
         assert objective[agent]["reference_point"] == pytest.approx(tuple(MODEL.route(entry, exit_)[-1, :2]))
 
@@ -240,7 +249,9 @@ def test_infos_at_reset_and_after_a_step():
         for other in AGENTS:
             objective = info["objective"][other]
             route = env.car_routes[AGENTS.index(other)]
-            assert {"entry_arm", "exit_arm", "reference_point", "current_reference", "route_index"} <= set(objective)
+            assert {"entry_arm", "exit_arm", "reference_point", "current_reference", "route_index"} <= set(
+                objective
+            )
             assert objective["reference_point"] == pytest.approx(tuple(route[-1, :2]))
             assert objective["current_reference"] == pytest.approx(tuple(route[objective["route_index"], :2]))
     actions = {"car_0": int(Action.TURN_LEFT), "car_1": int(Action.DECELERATE)}
@@ -254,8 +265,12 @@ def test_infos_at_reset_and_after_a_step():
         # the observation is the ego-centric view of the same state
         i = AGENTS.index(agent)
         x, y, heading, speed = env.state()[i]
-        np.testing.assert_allclose(observations[agent][:5], [x, y, math.cos(heading), math.sin(heading), speed], rtol=1e-6, atol=1e-5)
-        np.testing.assert_allclose(observations[agent][13:15], infos[agent]["objective"][agent]["current_reference"], atol=1e-5)
+        np.testing.assert_allclose(
+            observations[agent][:5], [x, y, math.cos(heading), math.sin(heading), speed], rtol=1e-6, atol=1e-5
+        )
+        np.testing.assert_allclose(
+            observations[agent][13:15], infos[agent]["objective"][agent]["current_reference"], atol=1e-5
+        )
         assert observations[agent][17 + infos[agent]["objective"][agent]["exit_arm"]] == 1.0
 
 
@@ -397,7 +412,9 @@ def test_gates_advance_as_a_car_drives(placed_env):
         x, y, heading, _ = env.state()[0]
         index = infos["car_0"]["objective"]["car_0"]["route_index"]
         indices.append(index)
-        ahead = np.einsum("ij,ij->i", route[:, :2] - (x, y), route[:, 2:4])  # of each point, along its direction
+        ahead = np.einsum(
+            "ij,ij->i", route[:, :2] - (x, y), route[:, 2:4]
+        )  # of each point, along its direction
         assert ahead[index] > 0 and (index == 0 or ahead[index - 1] <= 0)
         _, _, _, _, infos = env.step({"car_0": MAINTAIN, "car_1": HARD_BRAKE})
     assert indices == sorted(indices)

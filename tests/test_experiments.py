@@ -32,7 +32,9 @@ def test_same_encounter_for_every_ego_and_run():
     first = run_encounter(("level1", 5))
     again = run_encounter(("level1", 5))
     other_ego = run_encounter(("level2", 5))
-    assert {k: v for k, v in first.items() if k != "decision_ms"} == {k: v for k, v in again.items() if k != "decision_ms"}
+    assert {k: v for k, v in first.items() if k != "decision_ms"} == {
+        k: v for k, v in again.items() if k != "decision_ms"
+    }
     assert first["opponent_type"] == other_ego["opponent_type"]  # the opponent comes from the seed
 
 
@@ -59,14 +61,19 @@ def test_summary_and_table_give_the_numbers_a_user_reads():
     """Ten made-up records with known outcomes: the row of the results table is worked out by hand
     (7 of 10: Wilson 95 % interval 39.7–89.2 %; median of 1..10 ms is 5.5 ms)."""
     outcomes = ["success"] * 7 + ["collision", "collision", "timeout"]
-    records = [{"seed": seed, "outcome": outcome, "interactive": seed < 4, "decision_ms": float(seed + 1)}
-               for seed, outcome in enumerate(outcomes)]
+    records = [
+        {"seed": seed, "outcome": outcome, "interactive": seed < 4, "decision_ms": float(seed + 1)}
+        for seed, outcome in enumerate(outcomes)
+    ]
     summary = summarise("ego", records)
     assert (summary.encounters, summary.successes, summary.success_rate) == (10, 7, 0.7)
     assert summary.failures == {"collision": 2, "off_road": 0, "marking": 0, "deadlock": 0, "timeout": 1}
     assert summary.interval == pytest.approx((0.3968, 0.8922), abs=1e-4)
     assert summary.interactive == 4 and summary.median_decision_ms == 5.5
-    assert markdown_table([summary]).splitlines()[2] == "| ego | 10 | 70.0 % | 39.7–89.2 % | 2 | 0 | 0 | 0 | 1 | 40 % | 5.50 |"
+    assert (
+        markdown_table([summary]).splitlines()[2]
+        == "| ego | 10 | 70.0 % | 39.7–89.2 % | 2 | 0 | 0 | 0 | 1 | 40 % | 5.50 |"
+    )
     # interactive counted from the adaptive run's seeds, as reproduce does
     assert summarise("ego", records, interactive_seeds={0, 9, 42}).interactive == 2
 
@@ -81,7 +88,21 @@ def test_summary_of_a_real_run(tmp_path):
 
 
 def test_reproduce_command_writes_its_tables(tmp_path, capsys):
-    assert main(["reproduce", "--episodes", "3", "--ego", "adaptive,level1", "--out", str(tmp_path), "--skip-fig3"]) == 0
+    assert (
+        main(
+            [
+                "reproduce",
+                "--episodes",
+                "3",
+                "--ego",
+                "adaptive,level1",
+                "--out",
+                str(tmp_path),
+                "--skip-fig3",
+            ]
+        )
+        == 0
+    )
     results = json.loads((tmp_path / "results.json").read_text())
     assert [row["ego"] for row in results["summaries"]] == ["adaptive", "level1"]
     assert all(row["encounters"] == 3 for row in results["summaries"])
@@ -89,7 +110,9 @@ def test_reproduce_command_writes_its_tables(tmp_path, capsys):
     assert [c["subset"] for c in results["paired"]] == ["all", "vs type-1", "vs type-2"]
     assert "95 % Wilson" in (tmp_path / "results.md").read_text()
     assert "only A" in (tmp_path / "results.md").read_text()
-    assert main(["reproduce", "--episodes", "1", "--ego", "nope", "--out", str(tmp_path)]) == 2  # one line: tests/test_trust.py
+    assert (
+        main(["reproduce", "--episodes", "1", "--ego", "nope", "--out", str(tmp_path)]) == 2
+    )  # one line: tests/test_trust.py
 
 
 def test_reproduce_with_config_overrides_plays_other_encounters(tmp_path, capsys):
@@ -111,15 +134,28 @@ def test_sign_test_matches_the_binomial_distribution():
     assert sign_test_p_value(5, 5) == 1.0
     assert sign_test_p_value(6, 0) == pytest.approx(2 / 64)
     assert sign_test_p_value(0, 6) == sign_test_p_value(6, 0)
-    assert sign_test_p_value(20, 16) == pytest.approx(0.6177, abs=1e-4)  # scipy.stats.binomtest(20, 36).pvalue
+    assert sign_test_p_value(20, 16) == pytest.approx(
+        0.6177, abs=1e-4
+    )  # scipy.stats.binomtest(20, 36).pvalue
 
 
 def test_paired_comparison_counts_the_encounters_only_one_side_wins():
     def record(seed, outcome, k):
         return {"seed": seed, "outcome": outcome, "opponent_type": k}
 
-    first = [record(0, "success", 1), record(1, "success", 2), record(2, "collision", 2), record(3, "success", 2)]
-    second = [record(0, "success", 1), record(1, "deadlock", 2), record(2, "success", 2), record(3, "off_road", 2), record(9, "success", 1)]
+    first = [
+        record(0, "success", 1),
+        record(1, "success", 2),
+        record(2, "collision", 2),
+        record(3, "success", 2),
+    ]
+    second = [
+        record(0, "success", 1),
+        record(1, "deadlock", 2),
+        record(2, "success", 2),
+        record(3, "off_road", 2),
+        record(9, "success", 1),
+    ]
     overall, type1, type2 = paired_comparisons("adaptive", first, "level2", second)
     assert (overall.encounters, overall.both, overall.only_first, overall.only_second) == (4, 1, 2, 1)
     assert (type1.encounters, type1.both) == (1, 1) and (type2.only_first, type2.only_second) == (2, 1)

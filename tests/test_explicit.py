@@ -37,8 +37,29 @@ def small(tmp_path_factory):
     """A data set of 240 records (4 shards) and weights trained on it for 2 epochs."""
     root = tmp_path_factory.mktemp("explicit")
     data, weights = root / "data", root / "small.pt"
-    assert cli(["distill", "dataset", "--states", "240", "--out", str(data), "--shard-size", "80", "--seed", "3"]) == 0
-    assert cli(["distill", "train", "--data", str(data), "--out", str(weights), "--epochs", "2", "--batch-size", "64"]) == 0
+    assert (
+        cli(
+            ["distill", "dataset", "--states", "240", "--out", str(data), "--shard-size", "80", "--seed", "3"]
+        )
+        == 0
+    )
+    assert (
+        cli(
+            [
+                "distill",
+                "train",
+                "--data",
+                str(data),
+                "--out",
+                str(weights),
+                "--epochs",
+                "2",
+                "--batch-size",
+                "64",
+            ]
+        )
+        == 0
+    )
     return data, weights
 
 
@@ -46,11 +67,18 @@ def test_dataset_shards_metadata_and_resume(small, capsys):
     data, _ = small
     meta = json.loads((data / "meta.json").read_text())
     assert meta["config_hash"] == RoundaboutConfig().config_hash()
-    assert meta["solver"]["horizon"] == RoundaboutConfig().horizon and meta["package_version"] == roundabout_env.__version__
+    assert (
+        meta["solver"]["horizon"] == RoundaboutConfig().horizon
+        and meta["package_version"] == roundabout_env.__version__
+    )
     shards = sorted(data.glob("*/shard_*.npz"))
     assert [p.parent.name for p in shards] == ["closed", "closed", "random", "random"]
     shard_meta, arrays = read_shard(shards[0])
-    assert shard_meta["config_hash"] == meta["config_hash"] and "shard_seed" in shard_meta and shard_meta["records"] == len(arrays["ego"])
+    assert (
+        shard_meta["config_hash"] == meta["config_hash"]
+        and "shard_seed" in shard_meta
+        and shard_meta["records"] == len(arrays["ego"])
+    )
     records = load_dataset(data)
     assert len(records["ego"]) == 240
     # an interrupted run: one shard lost, a half-written temporary left behind; the rerun makes only that one
@@ -85,7 +113,9 @@ def _env_states(seed: int, steps: int):
         if len(env.agents) < 2:
             break
         out.append((observations, infos))
-        observations, _, _, _, infos = env.step({a: policies[a].act(observations[a], infos[a]) for a in env.agents})
+        observations, _, _, _, infos = env.step(
+            {a: policies[a].act(observations[a], infos[a]) for a in env.agents}
+        )
     return env, out
 
 
@@ -104,7 +134,10 @@ def test_labels_equal_the_exact_solver(seed):
                 driver.reset(opponent, env.config)
                 assert labels[key] == driver.act(observations[opponent], infos[opponent])
             assert labels["zeta"] == (labels["opp_type1"] != labels["opp_type2"])
-            for eta, prior in ((1, 0.0), (2, 1.0)):  # a fresh adaptive controller predicts type-2 iff P2 >= 0.5
+            for eta, prior in (
+                (1, 0.0),
+                (2, 1.0),
+            ):  # a fresh adaptive controller predicts type-2 iff P2 >= 0.5
                 exact = AdaptivePolicy(prior=prior)
                 exact.reset(agent, env.config)
                 assert labels["ego_best"][eta - 1] == exact.act(observations[agent], infos[agent])
@@ -264,10 +297,36 @@ def test_dataset_on_ray_equals_the_local_one(small, tmp_path):
     import logging
 
     data, _ = small
-    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
+    ray.init(
+        address="local",
+        num_cpus=2,
+        include_dashboard=False,
+        logging_level=logging.WARNING,
+        log_to_driver=False,
+    )
     try:
         on_ray = tmp_path / "on_ray"
-        assert cli(["distill", "dataset", "--states", "240", "--out", str(on_ray), "--shard-size", "80", "--seed", "3", "--backend", "ray", "--workers", "2"]) == 0
+        assert (
+            cli(
+                [
+                    "distill",
+                    "dataset",
+                    "--states",
+                    "240",
+                    "--out",
+                    str(on_ray),
+                    "--shard-size",
+                    "80",
+                    "--seed",
+                    "3",
+                    "--backend",
+                    "ray",
+                    "--workers",
+                    "2",
+                ]
+            )
+            == 0
+        )
     finally:
         ray.shutdown()
     local, remote = load_dataset(data), load_dataset(on_ray)

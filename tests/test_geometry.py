@@ -90,7 +90,12 @@ def _whole_map(x, y, heading):
 
 
 # c-zone anchors in its own frame: the 4 corners and the 4 edge midpoints
-_ANCHORS = [(sx * HL, sy * HW) for sx in (1, -1) for sy in (1, -1)] + [(HL, 0.0), (-HL, 0.0), (0.0, HW), (0.0, -HW)]
+_ANCHORS = [(sx * HL, sy * HW) for sx in (1, -1) for sy in (1, -1)] + [
+    (HL, 0.0),
+    (-HL, 0.0),
+    (0.0, HW),
+    (0.0, -HW),
+]
 
 
 def _anchored(lines):
@@ -117,8 +122,14 @@ def _near_line(lines):
 
 ROAD_EDGES = [DRIVABLE.exterior, DRIVABLE.interiors[0]]
 # the markings, the lanes' edges, and the arm mouths (where the markings and the lanes begin)
-LANE_START = [float(np.dot(TABLE[G.ROW_MARKINGS + arm, :2], G.arm_axes(arm)[0]) - TABLE[G.ROW_MARKINGS + arm, 4]) for arm in range(G.N_ARMS)]
-MOUTHS = [LineString([LANE_START[arm] * G.arm_axes(arm)[0] + t * W * G.arm_axes(arm)[1] for t in (-1.0, 1.0)]) for arm in range(G.N_ARMS)]
+LANE_START = [
+    float(np.dot(TABLE[G.ROW_MARKINGS + arm, :2], G.arm_axes(arm)[0]) - TABLE[G.ROW_MARKINGS + arm, 4])
+    for arm in range(G.N_ARMS)
+]
+MOUTHS = [
+    LineString([LANE_START[arm] * G.arm_axes(arm)[0] + t * W * G.arm_axes(arm)[1] for t in (-1.0, 1.0)])
+    for arm in range(G.N_ARMS)
+]
 LANE_EDGES = list(MARKINGS) + [lane.exterior for lane in EXITS + ENTRIES] + MOUTHS * 4
 
 
@@ -149,7 +160,9 @@ def _strategy(region):
 def _sample(region, count, seed):
     func, params = REGIONS[region]
     rng = np.random.default_rng(seed)
-    columns = [rng.integers(0, p[1], count) if p[0] == "int" else rng.uniform(p[0], p[1], count) for p in params]
+    columns = [
+        rng.integers(0, p[1], count) if p[0] == "int" else rng.uniform(p[0], p[1], count) for p in params
+    ]
     return np.array([func(*args) for args in zip(*columns)], dtype=np.float64)
 
 
@@ -261,9 +274,13 @@ def test_lanes_and_marking_of_each_arm(arm):
 
 def test_box_corners():
     corners = G.box_corners(1.0, 2.0, 0.0, HL, HW)
-    np.testing.assert_allclose(corners, [[1 + HL, 2 - HW], [1 + HL, 2 + HW], [1 - HL, 2 + HW], [1 - HL, 2 - HW]])
+    np.testing.assert_allclose(
+        corners, [[1 + HL, 2 - HW], [1 + HL, 2 + HW], [1 - HL, 2 + HW], [1 - HL, 2 - HW]]
+    )
     turned = G.box_corners(1.0, 2.0, math.pi / 2, HL, HW)  # front-right is now east of the nose
-    np.testing.assert_allclose(turned, [[1 + HW, 2 + HL], [1 - HW, 2 + HL], [1 - HW, 2 - HL], [1 + HW, 2 - HL]], atol=1e-12)
+    np.testing.assert_allclose(
+        turned, [[1 + HW, 2 + HL], [1 - HW, 2 + HL], [1 - HW, 2 - HL], [1 + HW, 2 - HL]], atol=1e-12
+    )
     poly = Polygon(G.box_corners(3.0, -4.0, 0.7, HL, HW))
     assert poly.is_valid and poly.exterior.is_ccw
     assert poly.area == pytest.approx(4 * HL * HW)
@@ -294,7 +311,13 @@ def test_box_off_road_at_the_road_edge(pose):
 
 @PROPERTY
 @given(
-    pose=st.one_of(_strategy("whole_map"), _strategy("outer_edge"), _strategy("flares"), _strategy("island_edge"), _strategy("road_edge")),
+    pose=st.one_of(
+        _strategy("whole_map"),
+        _strategy("outer_edge"),
+        _strategy("flares"),
+        _strategy("island_edge"),
+        _strategy("road_edge"),
+    ),
     half_len=st.floats(0.2, 6.0),
     half_wid=st.floats(0.1, 3.0),
 )
@@ -348,8 +371,13 @@ def test_other_layouts_match_shapely(overrides):
     hl, hw = config.czone_length / 2, config.czone_width / 2
     rng = np.random.default_rng(zlib.crc32(repr(overrides).encode()))
     n = 3000
-    radius, angle = rng.uniform(config.island_radius - 2, config.outer_radius + 8, n), rng.uniform(-math.pi, math.pi, n)
-    poses = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), rng.uniform(-math.pi, math.pi, n)])
+    radius, angle = (
+        rng.uniform(config.island_radius - 2, config.outer_radius + 8, n),
+        rng.uniform(-math.pi, math.pi, n),
+    )
+    poses = np.column_stack(
+        [radius * np.cos(angle), radius * np.sin(angle), rng.uniform(-math.pi, math.pi, n)]
+    )
     polygons = shapely.polygons(np.array([G.box_corners(x, y, t, hl, hw) for x, y, t in poses]))
     expected, clear = _vectorised_reference(lambda p: ~shapely.contains(drivable, p), polygons)
     fast = road.czone_off_road(poses)
@@ -385,7 +413,9 @@ def _check_locate(x, y):
     assert (int(regions[0]), int(arms[0])) == expected
 
 
-@pytest.mark.parametrize("region", ["whole_map", "island_edge", "outer_edge", "arm_mouths", "arm_ends", "flares", "markings"])
+@pytest.mark.parametrize(
+    "region", ["whole_map", "island_edge", "outer_edge", "arm_mouths", "arm_ends", "flares", "markings"]
+)
 @PROPERTY
 @given(data=st.data())
 def test_locate_matches_shapely(region, data):
@@ -421,7 +451,9 @@ def test_locate_batch_covers_every_region():
     np.testing.assert_array_equal(regions[clear], expected_region[clear])
     np.testing.assert_array_equal(arms[clear], expected_arm[clear])
     found = set(zip(regions.tolist(), arms.tolist()))
-    expected = {(G.OFF_ROAD, -1), (G.RING, -1)} | {(kind, arm) for kind in (G.ENTRY_LANE, G.EXIT_LANE) for arm in range(4)}
+    expected = {(G.OFF_ROAD, -1), (G.RING, -1)} | {
+        (kind, arm) for kind in (G.ENTRY_LANE, G.EXIT_LANE) for arm in range(4)
+    }
     assert found == expected
 
 
@@ -453,7 +485,12 @@ def test_marking_batch_holds_both_answers(region):
     poses = _sample(region, 3000, seed=7)
     exit_arms = np.random.default_rng(8).integers(0, 4, len(poses))
     polygons = shapely.polygons(np.array([G.box_corners(x, y, t, HL, HW) for x, y, t in poses]))
-    fast = np.array([G.box_direction_violation(x, y, t, HL, HW, int(e), NO_WRONG_WAY) for (x, y, t), e in zip(poses, exit_arms)])
+    fast = np.array(
+        [
+            G.box_direction_violation(x, y, t, HL, HW, int(e), NO_WRONG_WAY)
+            for (x, y, t), e in zip(poses, exit_arms)
+        ]
+    )
     lines = shapely.union_all(MARKINGS)
     exits = np.array(EXITS, dtype=object)
 
@@ -529,13 +566,25 @@ def test_wrong_way_on_arm_lanes(arm):
 
 # -- oriented boxes ------------------------------------------------------------------------------
 
-BOX = st.tuples(st.floats(-6, 6), st.floats(-6, 6), st.floats(*ANGLE), st.floats(0.1, 5.0), st.floats(0.1, 3.0))
+BOX = st.tuples(
+    st.floats(-6, 6), st.floats(-6, 6), st.floats(*ANGLE), st.floats(0.1, 5.0), st.floats(0.1, 3.0)
+)
 
 
 def _overlap(a, b):
     return G.boxes_overlap(
-        a[0], a[1], math.cos(a[2]), math.sin(a[2]), a[3], a[4],
-        b[0], b[1], math.cos(b[2]), math.sin(b[2]), b[3], b[4],
+        a[0],
+        a[1],
+        math.cos(a[2]),
+        math.sin(a[2]),
+        a[3],
+        a[4],
+        b[0],
+        b[1],
+        math.cos(b[2]),
+        math.sin(b[2]),
+        b[3],
+        b[4],
     )
 
 
@@ -553,7 +602,9 @@ def test_boxes_overlap_matches_shapely(a, b):
 def test_box_against_segment_matches_shapely(a, segment):
     """A zero half-width box is a segment (how the markings are stored)."""
     x, y, t, half = segment
-    line = LineString([(x - half * math.cos(t), y - half * math.sin(t)), (x + half * math.cos(t), y + half * math.sin(t))])
+    line = LineString(
+        [(x - half * math.cos(t), y - half * math.sin(t)), (x + half * math.cos(t), y + half * math.sin(t))]
+    )
     expected = robust(lambda p: p.intersects(line), Polygon(G.box_corners(*a)))
     assert _overlap(a, (x, y, t, half, 0.0)) == expected
 
@@ -606,7 +657,9 @@ def test_route_shape(entry, exit_):
     assert turn - 45.0 < math.degrees(angles[-1] - angles[0]) < turn
     # unit directions, each one counter-clockwise about the centre and along the route's order
     np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0)
-    tangential = (-points[:, 1] * directions[:, 0] + points[:, 0] * directions[:, 1]) / np.linalg.norm(points, axis=1)
+    tangential = (-points[:, 1] * directions[:, 0] + points[:, 0] * directions[:, 1]) / np.linalg.norm(
+        points, axis=1
+    )
     assert np.all(tangential > 0)
     steps = np.diff(points, axis=0)
     assert np.all(np.einsum("ij,ij->i", steps, directions[1:]) > 0)
@@ -664,7 +717,11 @@ def test_routes_of_other_layouts_go_forward(overrides):
         steps = np.diff(points, axis=0)
         assert np.all(np.einsum("ij,ij->i", steps, directions[1:]) > 0), (entry, exit_)
         u, n = G.arm_axes(exit_)
-        np.testing.assert_allclose(points[-1], (config.outer_radius + config.exit_reference_distance) * u - n * config.lane_width / 2, atol=1e-9)
+        np.testing.assert_allclose(
+            points[-1],
+            (config.outer_radius + config.exit_reference_distance) * u - n * config.lane_width / 2,
+            atol=1e-9,
+        )
 
 
 @pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)

@@ -12,7 +12,7 @@ import roundabout_env
 from agents import AdaptivePolicy, LevelKPolicy, make_policy, policy_names, run_episode
 from agents.adaptive import nearest_type
 from agents.level_k import GameSnapshot, shared_model
-from agents.tree_search import expand_tree, best_response, leaf_sequence
+from agents.tree_search import best_response, expand_tree, leaf_sequence
 from roundabout_env import Action
 from roundabout_env.dynamics import step_pose
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
@@ -36,10 +36,15 @@ def brute_force_best(model, pose, route, route_index, exit_arm, other_trajectory
             accel, yaw_rate = model.controls[action]
             x, y, heading, speed = step_pose(x, y, heading, speed, accel, yaw_rate, cfg.dt, cfg.v_max)
             index = advance_route(x, y, route, index)
-            reward = own_reward(*own_features(x, y, heading, speed, route, index, exit_arm, model.table, model.zones), model.weights)
+            reward = own_reward(
+                *own_features(x, y, heading, speed, route, index, exit_arm, model.table, model.zones),
+                model.weights,
+            )
             if other_trajectory is not None:
                 ox, oy, oheading = other_trajectory[depth, :3]
-                reward += pair_reward(*pair_features(x, y, heading, ox, oy, oheading, model.zones), model.weights)
+                reward += pair_reward(
+                    *pair_features(x, y, heading, ox, oy, oheading, model.zones), model.weights
+                )
             total += weight * reward
             weight *= cfg.discount
         if total > best_value:  # strict: the first (smallest) sequence wins ties
@@ -51,7 +56,14 @@ def random_road_pose(rng, model):
     """A pose near the ring, on the road's scale (it may be off the road: features show it)."""
     radius = rng.uniform(model.config.island_radius, model.road.lane_start + 6.0)
     angle = rng.uniform(-math.pi, math.pi)
-    return np.array([radius * math.cos(angle), radius * math.sin(angle), rng.uniform(-math.pi, math.pi), rng.uniform(0, 5)])
+    return np.array(
+        [
+            radius * math.cos(angle),
+            radius * math.sin(angle),
+            rng.uniform(-math.pi, math.pi),
+            rng.uniform(0, 5),
+        ]
+    )
 
 
 @pytest.mark.parametrize("horizon", [2, 3])
@@ -70,11 +82,37 @@ def test_tree_search_equals_brute_force_on_random_states(horizon):
             start = pose[:2] + rng.normal(0, 4, size=2)
             heading = rng.uniform(-math.pi, math.pi)
             steps = np.arange(1, horizon + 1)[:, None] * rng.uniform(0, 1.25)
-            other = np.column_stack([start + steps * [math.cos(heading), math.sin(heading)], np.full(horizon, heading)])
-        poses, own = expand_tree(pose, route, route_index, exit_arm, model.controls, cfg.dt, cfg.v_max, horizon, model.table, model.zones, model.weights)
+            other = np.column_stack(
+                [start + steps * [math.cos(heading), math.sin(heading)], np.full(horizon, heading)]
+            )
+        poses, own = expand_tree(
+            pose,
+            route,
+            route_index,
+            exit_arm,
+            model.controls,
+            cfg.dt,
+            cfg.v_max,
+            horizon,
+            model.table,
+            model.zones,
+            model.weights,
+        )
         trajectory = other if other is not None else np.zeros((horizon, 3))
-        leaf, value = best_response(poses, own, cfg.n_actions, horizon, trajectory, other is not None, model.zones, model.weights, cfg.discount)
-        expected_sequence, expected_value = brute_force_best(model, pose, route, route_index, exit_arm, other, horizon)
+        leaf, value = best_response(
+            poses,
+            own,
+            cfg.n_actions,
+            horizon,
+            trajectory,
+            other is not None,
+            model.zones,
+            model.weights,
+            cfg.discount,
+        )
+        expected_sequence, expected_value = brute_force_best(
+            model, pose, route, route_index, exit_arm, other, horizon
+        )
         assert leaf_sequence(leaf, cfg.n_actions, horizon) == expected_sequence
         assert value == pytest.approx(expected_value, abs=1e-9)
 
@@ -83,7 +121,19 @@ def test_tree_evaluates_each_node_once():
     model = shared_model(roundabout_env.RoundaboutConfig())
     cfg = model.config
     route = model.route(3, 1)
-    poses, own = expand_tree(np.array([2.0, -25.0, math.pi / 2, 3.0]), route, 0, 1, model.controls, cfg.dt, cfg.v_max, 4, model.table, model.zones, model.weights)
+    poses, own = expand_tree(
+        np.array([2.0, -25.0, math.pi / 2, 3.0]),
+        route,
+        0,
+        1,
+        model.controls,
+        cfg.dt,
+        cfg.v_max,
+        4,
+        model.table,
+        model.zones,
+        model.weights,
+    )
     assert poses.shape == (6 + 36 + 216 + 1296, 4)
     # The node of sequence (accelerate, accelerate) is the child 1 of node 1 of depth 1.
     x, y, heading, speed = step_pose(2.0, -25.0, math.pi / 2, 3.0, 2.5, 0.0, cfg.dt, cfg.v_max)
@@ -95,7 +145,10 @@ def test_tree_evaluates_each_node_once():
 # counter-clockwise towards car_0's merge point (it will pass in front of car_0).
 _RING_Y = -math.sqrt(12.25**2 - 2.0**2)  # on the ring's centre circle, just before the south point
 CROSSING = {
-    "initial_state": [[2.0, -18.0, math.pi / 2, 5.0], [-2.0, _RING_Y, math.atan2(_RING_Y, -2.0) + math.pi / 2, 5.0]],
+    "initial_state": [
+        [2.0, -18.0, math.pi / 2, 5.0],
+        [-2.0, _RING_Y, math.atan2(_RING_Y, -2.0) + math.pi / 2, 5.0],
+    ],
     "routes": [(3, 1), (2, 0)],
 }
 SLOWING = {Action.DECELERATE, Action.HARD_BRAKE}
@@ -112,7 +165,10 @@ def test_level0_does_not_slow_for_a_crossing_car(env):
     moving = first_action(env, "level0", CROSSING)
     assert moving not in SLOWING
     # level-0 holds the other car still, so its speed cannot change level-0's choice
-    stopped = {**CROSSING, "initial_state": [CROSSING["initial_state"][0], CROSSING["initial_state"][1][:3] + [0.0]]}
+    stopped = {
+        **CROSSING,
+        "initial_state": [CROSSING["initial_state"][0], CROSSING["initial_state"][1][:3] + [0.0]],
+    }
     assert first_action(env, "level0", stopped) == moving
 
 
@@ -126,12 +182,17 @@ def test_level2_goes_first_against_level1_whichever_car_it_drives(env):
     # car_0 comes from the south, 12 m out at 5 m/s; car_1 from the east, 25 m out at 3.5 m/s:
     # they meet where car_1 enters the ring (found by benchmarks/scenario_search.py --contrast level2-first).
     options = {
-        "initial_state": [list(entry_pose(env.config, 3, 12.0, 5.0)), list(entry_pose(env.config, 0, 25.0, 3.5))],
+        "initial_state": [
+            list(entry_pose(env.config, 3, 12.0, 5.0)),
+            list(entry_pose(env.config, 0, 25.0, 3.5)),
+        ],
         "routes": [(3, 1), (0, 2)],
     }
     for aggressive in ("car_0", "car_1"):
         names = {agent: ("level2" if agent == aggressive else "level1") for agent in ("car_0", "car_1")}
-        result = run_episode(env, {agent: make_policy(name) for agent, name in names.items()}, seed=0, scenario=options)
+        result = run_episode(
+            env, {agent: make_policy(name) for agent, name in names.items()}, seed=0, scenario=options
+        )
         assert result.outcome == "success"
         yielding = "car_1" if aggressive == "car_0" else "car_0"
         assert result.finish_step[aggressive] < result.finish_step[yielding]
@@ -151,7 +212,9 @@ def test_level_k_recursion_matches_its_definition(env):
 
 
 def fig3(env, opponent):
-    return run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy(opponent)}, seed=0, scenario="fig3")
+    return run_episode(
+        env, {"car_0": make_policy("adaptive"), "car_1": make_policy(opponent)}, seed=0, scenario="fig3"
+    )
 
 
 def test_fig3_adaptive_passes_first_against_type1_and_yields_to_type2(env):
@@ -176,13 +239,18 @@ def test_fig3_beliefs_identify_the_opponent_type(env):
 def test_belief_update_rule():
     controls = np.array(roundabout_env.RoundaboutConfig().actions)
     assert nearest_type(Action.ACCELERATE, Action.ACCELERATE, Action.HARD_BRAKE, controls) == 1
-    assert nearest_type(Action.DECELERATE, Action.MAINTAIN, Action.HARD_BRAKE, controls) is None  # 2.5 from both
+    assert (
+        nearest_type(Action.DECELERATE, Action.MAINTAIN, Action.HARD_BRAKE, controls) is None
+    )  # 2.5 from both
     assert nearest_type(Action.HARD_BRAKE, Action.MAINTAIN, Action.DECELERATE, controls) == 2
 
 
 @pytest.mark.parametrize("name", ["random", "level0", "level1", "level2", "mixed", "adaptive"])
 def test_same_seed_same_episode_for_every_policy(env, name):
-    runs = [run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=11) for _ in range(2)]
+    runs = [
+        run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=11)
+        for _ in range(2)
+    ]
     np.testing.assert_array_equal(runs[0].trajectory, runs[1].trajectory)
     assert runs[0].actions == runs[1].actions
     assert runs[0].beliefs == runs[1].beliefs

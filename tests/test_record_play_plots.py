@@ -35,7 +35,10 @@ from roundabout_env.scenarios import entry_pose  # noqa: E402
 
 CFG = RoundaboutConfig()
 #: Both cars standing far out on their entry lanes: nothing ends within a few steps.
-STANDING = {"initial_state": [list(entry_pose(CFG, 3, 20.0, 0.0)), list(entry_pose(CFG, 0, 20.0, 0.0))], "routes": [[3, 1], [0, 2]]}
+STANDING = {
+    "initial_state": [list(entry_pose(CFG, 3, 20.0, 0.0)), list(entry_pose(CFG, 0, 20.0, 0.0))],
+    "routes": [[3, 1], [0, 2]],
+}
 
 
 def assert_not_blank(frame: np.ndarray) -> None:
@@ -46,7 +49,9 @@ def assert_not_blank(frame: np.ndarray) -> None:
 def adaptive_episode():
     """The adaptive controller (car_0) against level-2 in the fig3 scenario."""
     env = roundabout_env.parallel_env()
-    result = run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy("level2")}, seed=0, scenario="fig3")
+    result = run_episode(
+        env, {"car_0": make_policy("adaptive"), "car_1": make_policy("level2")}, seed=0, scenario="fig3"
+    )
     env.close()
     return result
 
@@ -83,7 +88,9 @@ def test_belief_bar_fills_to_the_belief_and_banner_marks_the_bottom():
 
 
 def test_episode_frames_annotate_every_step(adaptive_episode):
-    frames = episode_frames(adaptive_episode, CFG, {"car_0": "adaptive", "car_1": "level2"}, size=(160, 120), hold=3)
+    frames = episode_frames(
+        adaptive_episode, CFG, {"car_0": "adaptive", "car_1": "level2"}, size=(160, 120), hold=3
+    )
     assert len(frames) == adaptive_episode.steps + 1 + 3
     assert all(f.shape == (120, 160, 3) and f.dtype == np.uint8 for f in frames)
     assert np.array_equal(frames[-1], frames[-4])  # the held copies of the last frame
@@ -97,7 +104,28 @@ def test_record_mp4_reads_back_with_every_frame_at_an_odd_size(tmp_path, capsys)
     imageio = pytest.importorskip("imageio.v2")
     pytest.importorskip("imageio_ffmpeg")
     out = tmp_path / "rollout.mp4"
-    assert main(["record", "--car0", "adaptive", "--car1", "level2", "--scenario", "fig3", "--seed", "0", "--size", "301x203", "--hold", "1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--car0",
+                "adaptive",
+                "--car1",
+                "level2",
+                "--scenario",
+                "fig3",
+                "--seed",
+                "0",
+                "--size",
+                "301x203",
+                "--hold",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     steps = int(re.search(r"after (\d+) steps", printed).group(1))
     written = int(re.search(r"wrote (\d+) frames", printed).group(1))
@@ -114,7 +142,27 @@ def test_record_mp4_reads_back_with_every_frame_at_an_odd_size(tmp_path, capsys)
 def test_record_gif_side_by_side(tmp_path, capsys):
     imageio = pytest.importorskip("imageio.v3")
     out = tmp_path / "fig3.gif"
-    assert main(["record", "--scenario", "fig3", "--car0", "adaptive", "--car1", "level1", "level2", "--size", "128", "--hold", "1", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "record",
+                "--scenario",
+                "fig3",
+                "--car0",
+                "adaptive",
+                "--car1",
+                "level1",
+                "level2",
+                "--size",
+                "128",
+                "--hold",
+                "1",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     steps = max(int(s) for s in re.findall(r"after (\d+) steps", printed))
     read = imageio.imread(out, index=None)
@@ -131,7 +179,11 @@ def test_record_video_wrapper_on_the_single_agent_view(tmp_path):
     from gymnasium.wrappers import RecordVideo
 
     folder = tmp_path / "videos"
-    env = RecordVideo(gymnasium.make(roundabout_env.ENV_ID, render_mode="rgb_array", opponent="level1"), str(folder), disable_logger=True)
+    env = RecordVideo(
+        gymnasium.make(roundabout_env.ENV_ID, render_mode="rgb_array", opponent="level1"),
+        str(folder),
+        disable_logger=True,
+    )
     env.reset(seed=0)
     for _ in range(8):
         _, _, terminated, truncated, _ = env.step(int(Action.ACCELERATE))
@@ -168,7 +220,11 @@ def test_injected_key_state_and_escape():
     env = roundabout_env.parallel_env()
     observations, infos = env.reset(seed=0, options=STANDING)
     policy.reset("car_1", env.config)
-    for keys, action in [({"up"}, Action.ACCELERATE), (set(), Action.MAINTAIN), ({"space"}, Action.HARD_BRAKE)]:
+    for keys, action in [
+        ({"up"}, Action.ACCELERATE),
+        (set(), Action.MAINTAIN),
+        ({"space"}, Action.HARD_BRAKE),
+    ]:
         held[0] = keys
         assert policy.act(observations["car_1"], infos["car_1"]) == int(action)
     assert not policy.quit_requested
@@ -209,13 +265,35 @@ SCRIPT = {
     7: [(UP, pygame.K_DOWN)],
     8: [(DOWN, pygame.K_ESCAPE)],  # read in this decision: the step is finished, then the loop ends
 }
-EXPECTED = [Action.ACCELERATE, Action.ACCELERATE, Action.MAINTAIN, Action.HARD_BRAKE, Action.TURN_LEFT, Action.TURN_RIGHT, Action.DECELERATE, Action.MAINTAIN, Action.MAINTAIN]
+EXPECTED = [
+    Action.ACCELERATE,
+    Action.ACCELERATE,
+    Action.MAINTAIN,
+    Action.HARD_BRAKE,
+    Action.TURN_LEFT,
+    Action.TURN_RIGHT,
+    Action.DECELERATE,
+    Action.MAINTAIN,
+    Action.MAINTAIN,
+]
 
 
 def test_headless_play_session_applies_posted_keys_and_saves_it(tmp_path, capsys):
     keyboard = PostingKeyboard(SCRIPT)
     lines = []
-    folders = play(opponent="adaptive", human_agent="car_1", scenario=STANDING, seed=3, fps=1000, out_dir=tmp_path, countdown=0, linger=0, size=160, keyboard=keyboard, log=lines.append)
+    folders = play(
+        opponent="adaptive",
+        human_agent="car_1",
+        scenario=STANDING,
+        seed=3,
+        fps=1000,
+        out_dir=tmp_path,
+        countdown=0,
+        linger=0,
+        size=160,
+        keyboard=keyboard,
+        log=lines.append,
+    )
     assert pygame.display.get_surface() is None  # the window was closed
     assert len(folders) == 1
     folder = folders[0]
@@ -236,11 +314,31 @@ def test_headless_play_session_applies_posted_keys_and_saves_it(tmp_path, capsys
 
 
 def test_sessions_are_scored(tmp_path, capsys):
-    play(scenario=STANDING, seed=3, fps=1000, out_dir=tmp_path, countdown=0, linger=0, size=128, video=False,
-         keyboard=PostingKeyboard({0: [(DOWN, pygame.K_ESCAPE)]}), log=lambda _: None)
+    play(
+        scenario=STANDING,
+        seed=3,
+        fps=1000,
+        out_dir=tmp_path,
+        countdown=0,
+        linger=0,
+        size=128,
+        video=False,
+        keyboard=PostingKeyboard({0: [(DOWN, pygame.K_ESCAPE)]}),
+        log=lambda _: None,
+    )
     # A person who holds "up": car_1 drives straight at the island, and the episode ends.
-    play(scenario=STANDING, seed=4, fps=1000, out_dir=tmp_path, countdown=0, linger=0, size=128, video=False,
-         keyboard=KeyboardPolicy(key_state=lambda: {"up"}), log=lambda _: None)
+    play(
+        scenario=STANDING,
+        seed=4,
+        fps=1000,
+        out_dir=tmp_path,
+        countdown=0,
+        linger=0,
+        size=128,
+        video=False,
+        keyboard=KeyboardPolicy(key_state=lambda: {"up"}),
+        log=lambda _: None,
+    )
     score = score_sessions(tmp_path)
     assert len(score.rows) == 2 and score.counts["quit"] == 1 and score.finished == 1
     finished = next(row for row in score.rows if row["outcome"] != "quit")
@@ -259,7 +357,9 @@ def test_sessions_are_scored(tmp_path, capsys):
 
 
 def test_result_json_round_trip(tmp_path, adaptive_episode, assert_same):
-    path = save_result(adaptive_episode, tmp_path / "episode.json", policies={"car_0": "adaptive", "car_1": "level2"})
+    path = save_result(
+        adaptive_episode, tmp_path / "episode.json", policies={"car_0": "adaptive", "car_1": "level2"}
+    )
     loaded = load_result(path)
     assert_same(result_to_dict(loaded), result_to_dict(adaptive_episode))
     np.testing.assert_array_equal(loaded.trajectory, adaptive_episode.trajectory)
@@ -281,10 +381,24 @@ def read_png(path) -> np.ndarray:
 
 def test_plots_are_written_and_not_empty(tmp_path, adaptive_episode):
     saved = save_result(adaptive_episode, tmp_path / "episode.json")
-    strip = plot_filmstrip([adaptive_episode, saved], tmp_path / "fig3.png", times=(1.75, 2.5, 99.0), row_labels=["(a)", "(b)"], size=120)
-    beliefs = plot_beliefs([adaptive_episode, saved], tmp_path / "fig4.png", labels=["vs type-1", "vs type-2"])
+    strip = plot_filmstrip(
+        [adaptive_episode, saved],
+        tmp_path / "fig3.png",
+        times=(1.75, 2.5, 99.0),
+        row_labels=["(a)", "(b)"],
+        size=120,
+    )
+    beliefs = plot_beliefs(
+        [adaptive_episode, saved], tmp_path / "fig4.png", labels=["vs type-1", "vs type-2"]
+    )
     matrix = np.array([[0.9, 0.8, np.nan], [0.7, 1.0, 0.5]])
-    heatmap = plot_heatmap(matrix, ["adaptive", "level1"], ["level0", "level1", "level2"], tmp_path / "heatmap.png", "success rate")
+    heatmap = plot_heatmap(
+        matrix,
+        ["adaptive", "level1"],
+        ["level0", "level1", "level2"],
+        tmp_path / "heatmap.png",
+        "success rate",
+    )
     for path in (strip, beliefs, heatmap):
         assert path.exists() and path.stat().st_size > 5000
         image = read_png(path)
@@ -302,4 +416,3 @@ def test_plots_are_written_and_not_empty(tmp_path, adaptive_episode):
     no_beliefs = result_from_dict({**result_to_dict(adaptive_episode), "beliefs": {}})
     with pytest.raises(ValueError, match="belief history"):
         plot_beliefs(no_beliefs, tmp_path / "none.png")
-

@@ -75,9 +75,13 @@ def test_the_parked_car_leaves_at_the_first_step(env):
     assert env.results["car_1"] == "objective" and env.agents == ["car_0"]
 
 
-@pytest.mark.parametrize(("at_rest", "count"), [(False, MOVING_STATES), (True, RESTING_STATES)], ids=["moving", "at_rest"])
+@pytest.mark.parametrize(
+    ("at_rest", "count"), [(False, MOVING_STATES), (True, RESTING_STATES)], ids=["moving", "at_rest"]
+)
 def test_a_lone_level0_car_recovers_from_disturbed_states(env, at_rest, count):
     runs = recovery_sample(env, count, at_rest)
     rate = sum(run.recovered for run in runs) / count
     failures = [(run.seed, run.result, run.start.round(2).tolist()) for run in runs if not run.recovered]
-    assert rate >= REQUIRED_RATE[at_rest], f"{100 * rate:.1f} % of {count} recovered; failures (seed, result, start): {failures}"
+    assert rate >= REQUIRED_RATE[at_rest], (
+        f"{100 * rate:.1f} % of {count} recovered; failures (seed, result, start): {failures}"
+    )

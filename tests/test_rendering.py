@@ -42,7 +42,9 @@ def pixel(frame: np.ndarray, model, x: float, y: float) -> tuple[int, ...]:
 
 def placed_env(poses, routes, render_mode="rgb_array", allow_invalid_start=False):
     env = roundabout_env.parallel_env(render_mode=render_mode)
-    env.reset(seed=0, options={"initial_state": poses, "routes": routes, "allow_invalid_start": allow_invalid_start})
+    env.reset(
+        seed=0, options={"initial_state": poses, "routes": routes, "allow_invalid_start": allow_invalid_start}
+    )
     return env
 
 
@@ -115,7 +117,9 @@ def test_world_y_is_up_in_the_picture(model):
 
 def test_a_car_that_left_is_not_drawn(model):
     on_grass = (30.0, 30.0, 0.0, 0.0)  # off the road: car_1 terminates on its first step
-    env = placed_env([entry_pose(model.config, 3, 10.0, 2.0), on_grass], [(3, 1), (0, 2)], allow_invalid_start=True)
+    env = placed_env(
+        [entry_pose(model.config, 3, 10.0, 2.0), on_grass], [(3, 1), (0, 2)], allow_invalid_start=True
+    )
     assert count_colour(env.render(), CAR_COLOURS[1]) > 50
     _, _, terminations, _, infos = env.step({"car_0": 0, "car_1": 0})
     assert terminations["car_1"] and infos["car_1"]["result"] == "off_road"
@@ -144,7 +148,9 @@ def test_labels_szones_and_input_checks(model):
     poses = np.array([[3.0, -25.0, np.pi / 2, 4.0], [25.0, 2.0, np.pi, 2.0]])
     active = np.array([True, True])
     plain = RoundaboutRenderer(model, mode="rgb_array", fps=4).draw(poses, active, 1.0)
-    labelled = RoundaboutRenderer(model, mode="rgb_array", fps=4).draw(poses, active, 1.0, labels={"car_0": "level2: ACCELERATE"})
+    labelled = RoundaboutRenderer(model, mode="rgb_array", fps=4).draw(
+        poses, active, 1.0, labels={"car_0": "level2: ACCELERATE"}
+    )
     szones = RoundaboutRenderer(model, mode="rgb_array", fps=4, show_szones=True).draw(poses, active, 1.0)
     assert not np.array_equal(plain[:60], labelled[:60])  # the text panel at the top
     assert np.array_equal(plain[100:], labelled[100:])

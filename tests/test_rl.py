@@ -27,9 +27,20 @@ def test_import_agents_does_not_import_torch():
 
 
 def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
-    settings = rl.TrainSettings(algo="ppo", timesteps=2048, opponent="random", seed=3, n_envs=2, eval_freq=1024,
-                                eval_episodes=2, checkpoint_freq=1024, demo_episodes=0, net_arch=(64, 64),
-                                progress_bar=False, verbose=0)
+    settings = rl.TrainSettings(
+        algo="ppo",
+        timesteps=2048,
+        opponent="random",
+        seed=3,
+        n_envs=2,
+        eval_freq=1024,
+        eval_episodes=2,
+        checkpoint_freq=1024,
+        demo_episodes=0,
+        net_arch=(64, 64),
+        progress_bar=False,
+        verbose=0,
+    )
     summary = rl.train(settings, tmp_path / "run")
     run = tmp_path / "run"
     for name in ("model.zip", "best_model.zip", "eval.csv", "train.json"):
@@ -47,7 +58,9 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
     result = run_episode(env, {"car_0": policy, "car_1": make_policy("level0")}, seed=5)
     assert result.outcome in roundabout_env.OUTCOMES
     assert all(0 <= a < 6 for a in result.actions["car_0"])
-    again = run_episode(env, {"car_0": make_policy("sb3", path=run / "model.zip"), "car_1": make_policy("level0")}, seed=5)
+    again = run_episode(
+        env, {"car_0": make_policy("sb3", path=run / "model.zip"), "car_1": make_policy("level0")}, seed=5
+    )
     assert again.actions == result.actions  # deterministic greedy actions
     assert policy.metadata["config_hash"] == env.config.config_hash()
     with pytest.raises(ValueError, match="trained on another RoundaboutConfig.*retrain"):
@@ -58,9 +71,22 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
 
 
 def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
-    settings = rl.TrainSettings(algo="dqn", timesteps=300, opponent="random", seed=1, n_envs=1, eval_freq=0, checkpoint_freq=0,
-                                demo_episodes=2, dagger_rounds=1, demo_epochs=2, teacher="level0", progress_bar=False, verbose=0,
-                                algo_kwargs={"learning_starts": 100})
+    settings = rl.TrainSettings(
+        algo="dqn",
+        timesteps=300,
+        opponent="random",
+        seed=1,
+        n_envs=1,
+        eval_freq=0,
+        checkpoint_freq=0,
+        demo_episodes=2,
+        dagger_rounds=1,
+        demo_epochs=2,
+        teacher="level0",
+        progress_bar=False,
+        verbose=0,
+        algo_kwargs={"learning_starts": 100},
+    )
     summary = rl.train(settings, tmp_path)
     warm = summary["warm_start"]
     assert warm["teacher"] == "level0" and len(warm["rounds"]) == 2
@@ -68,7 +94,9 @@ def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
     assert warm["replay_buffer_transitions"] == warm["rounds"][1]["transitions"]
     policy = make_policy("sb3", path=tmp_path / "model.zip")
     assert policy.metadata["algo"] == "dqn" and policy.metadata["warm_start"]["teacher"] == "level0"
-    result = run_episode(roundabout_env.parallel_env(), {"car_0": policy, "car_1": make_policy("random")}, seed=2)
+    result = run_episode(
+        roundabout_env.parallel_env(), {"car_0": policy, "car_1": make_policy("random")}, seed=2
+    )
     assert result.outcome in roundabout_env.OUTCOMES
 
 
@@ -94,7 +122,10 @@ SHIPPED_SUCCESS_FLOOR = {"ppo": 16, "dqn": 8}
 @pytest.mark.parametrize("name", ["ppo", "dqn"])
 def test_shipped_models_reach_their_measured_success_rate(name):
     env = roundabout_env.parallel_env()
-    outcomes = [run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=seed).outcome for seed in range(20)]
+    outcomes = [
+        run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=seed).outcome
+        for seed in range(20)
+    ]
     assert outcomes.count("success") >= SHIPPED_SUCCESS_FLOOR[name], outcomes
 
 
@@ -130,7 +161,12 @@ def test_sb3_policy_needs_a_path_and_unknown_names_list_the_known_ones():
 
 def test_training_reward_is_progress_plus_the_paper_terms():
     base = gym.make(roundabout_env.ENV_ID, opponent="level0")
-    wrapped = rl.TrainingReward(gym.make(roundabout_env.ENV_ID, opponent="level0"), objective_bonus=500.0, failure_penalty=1000.0, scale=0.01)
+    wrapped = rl.TrainingReward(
+        gym.make(roundabout_env.ENV_ID, opponent="level0"),
+        objective_bonus=500.0,
+        failure_penalty=1000.0,
+        scale=0.01,
+    )
     base.reset(seed=11)
     wrapped.reset(seed=11)
     w = np.array(base.unwrapped.config.weights)

@@ -48,15 +48,21 @@ def gym_episode(opponent: str, seed: int | None, actions: list[int], env=None) -
         if terminated or truncated:
             break
     parallel = env.unwrapped.parallel
-    return {"states": np.array(states), "rewards": rewards, "info": info, "terminated": terminated or truncated,
-            "final_state": parallel.state(), "final_step": parallel.step_count}
+    return {
+        "states": np.array(states),
+        "rewards": rewards,
+        "info": info,
+        "terminated": terminated or truncated,
+        "final_state": parallel.state(),
+        "final_step": parallel.step_count,
+    }
 
 
 def assert_same_encounter(result, gym: dict) -> None:
     """A run_episode result and a Gymnasium replay of its car_0 actions are the same encounter."""
     car_0_steps = len(result.actions["car_0"])
     assert gym["terminated"] and len(gym["rewards"]) == car_0_steps
-    np.testing.assert_array_equal(gym["states"], result.trajectory[:car_0_steps + 1])
+    np.testing.assert_array_equal(gym["states"], result.trajectory[: car_0_steps + 1])
     assert gym["rewards"] == result.rewards["car_0"]
     assert gym["info"]["result"] == result.results["car_0"]
     assert gym["info"]["outcome"] == result.outcome
@@ -100,7 +106,11 @@ def test_an_unseeded_reset_continues_the_stream_and_names_its_encounter():
     assert first == encounters_after(3) and len(set(first + [3])) == 4
 
     env.reset(seed=3)
-    result = run_episode(roundabout_env.parallel_env(), {"car_0": make_policy("level1"), "car_1": make_policy("mixed")}, seed=first[0])
+    result = run_episode(
+        roundabout_env.parallel_env(),
+        {"car_0": make_policy("level1"), "car_1": make_policy("mixed")},
+        seed=first[0],
+    )
     env.reset(seed=3)
     assert_same_encounter(result, gym_episode("mixed", None, result.actions["car_0"], env=env))
 
@@ -108,9 +118,13 @@ def test_an_unseeded_reset_continues_the_stream_and_names_its_encounter():
 def test_the_rule():
     seeds = roundabout_env.encounter_seeds(7)
     assert seeds.scenario == 7
-    assert seeds.policies == tuple(int(s) for s in np.random.SeedSequence(7).generate_state(len(roundabout_env.AGENTS)))
+    assert seeds.policies == tuple(
+        int(s) for s in np.random.SeedSequence(7).generate_state(len(roundabout_env.AGENTS))
+    )
     assert roundabout_env.encounter_seeds(7) == seeds and roundabout_env.encounter_seeds(8) != seeds
-    assert roundabout_env.encounter_seeds(None).scenario is None and roundabout_env.encounter_seeds(None).policies == (None, None)
+    assert roundabout_env.encounter_seeds(None).scenario is None and roundabout_env.encounter_seeds(
+        None
+    ).policies == (None, None)
 
 
 def test_every_train_rl_evaluation_plays_the_same_encounters():

@@ -28,14 +28,21 @@ def serial(tmp_path_factory):
 def test_tables_are_written_and_consistent(serial):
     out, results = serial
     rows = results["rows"]
-    assert [(r["car_0"], r["car_1"]) for r in rows] == [(a, b) for a in POLICIES.split(",") for b in POLICIES.split(",")]
+    assert [(r["car_0"], r["car_1"]) for r in rows] == [
+        (a, b) for a in POLICIES.split(",") for b in POLICIES.split(",")
+    ]
     for row in rows:
         rates = [row[o] for o in ("success", "collision", "off_road", "marking", "deadlock", "timeout")]
         assert row["episodes"] == EPISODES and abs(sum(rates) - 1.0) < 1e-9
         assert 0 < row["decision_ms_0"] < 1000 and 0 < row["decision_ms_1"] < 1000
-    ms = {name: [r["decision_ms_0"] for r in rows if r["car_0"] == name] + [r["decision_ms_1"] for r in rows if r["car_1"] == name]
-          for name in POLICIES.split(",")}
-    assert min(ms["level1"]) > 5 * max(ms["random"])  # the tree search is timed, not a constant: it costs far more than a draw
+    ms = {
+        name: [r["decision_ms_0"] for r in rows if r["car_0"] == name]
+        + [r["decision_ms_1"] for r in rows if r["car_1"] == name]
+        for name in POLICIES.split(",")
+    }
+    assert min(ms["level1"]) > 5 * max(
+        ms["random"]
+    )  # the tree search is timed, not a constant: it costs far more than a draw
     with open(out / "results.csv") as handle:
         table = list(csv.DictReader(handle))
     assert list(table[0]) == list(COLUMNS) and len(table) == len(rows)
@@ -50,7 +57,6 @@ def test_tables_are_written_and_consistent(serial):
     assert len(lines) == 9 and all(len(json.loads(line)["outcomes"]) == EPISODES for line in lines)
 
 
-
 def test_decision_ms_is_the_mean_time_of_every_decision_of_that_car():
     """A car makes one decision per step it is on the road, and decision_ms_c is the time of all
     of car c's decisions over their number (not a mean of per-encounter means)."""
@@ -60,8 +66,20 @@ def test_decision_ms_is_the_mean_time_of_every_decision_of_that_car():
             if record["finish_step"][car] is not None:
                 assert record["decisions"][car] == record["finish_step"][car]
         assert max(record["decisions"]) == record["steps"]
-    made_up = [{"outcome": "success", "finish_step": [None, None], "decisions": [10, 1], "decision_seconds": [0.01, 0.002]},
-               {"outcome": "success", "finish_step": [None, None], "decisions": [30, 1], "decision_seconds": [0.09, 0.004]}]
+    made_up = [
+        {
+            "outcome": "success",
+            "finish_step": [None, None],
+            "decisions": [10, 1],
+            "decision_seconds": [0.01, 0.002],
+        },
+        {
+            "outcome": "success",
+            "finish_step": [None, None],
+            "decisions": [30, 1],
+            "decision_seconds": [0.09, 0.004],
+        },
+    ]
     row = summarize("a", "b", made_up, dt=0.25)
     assert (row["decision_ms_0"], row["decision_ms_1"]) == (2.5, 3.0)
 
@@ -79,7 +97,13 @@ def local_ray():
     ray = pytest.importorskip("ray")
     import logging
 
-    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False)
+    ray.init(
+        address="local",
+        num_cpus=2,
+        include_dashboard=False,
+        logging_level=logging.WARNING,
+        log_to_driver=False,
+    )
     yield ray
     ray.shutdown()
 
@@ -87,7 +111,9 @@ def local_ray():
 def test_ray_backend_gives_the_same_outcome_table(serial, tmp_path, local_ray):
     _, results = serial
     assert list(imap_ordered(operator.neg, range(7), workers=2, backend="ray")) == [-x for x in range(7)]
-    on_ray = run_tournament(POLICIES, EPISODES, tmp_path, workers=2, chunk=2, seed=7, backend="ray", progress=False)
+    on_ray = run_tournament(
+        POLICIES, EPISODES, tmp_path, workers=2, chunk=2, seed=7, backend="ray", progress=False
+    )
     assert outcome_table(on_ray["rows"]) == outcome_table(results["rows"])
 
 
@@ -101,17 +127,26 @@ def test_resume_keeps_finished_pairings_and_checks_settings(serial, tmp_path):
         resumed = run_tournament(POLICIES, EPISODES, tmp_path, workers=1, chunk=2, seed=7, progress=False)
     assert resumed["resumed_pairings"] == 4 and resumed["encounters_played"] == 5 * EPISODES
     assert outcome_table(resumed["rows"]) == outcome_table(results["rows"])
-    entries = [json.loads(line) for line in (tmp_path / "pairings.jsonl").read_text().splitlines()]  # the torn line is gone
-    assert sorted((e["row"]["car_0"], e["row"]["car_1"]) for e in entries) == sorted((r["car_0"], r["car_1"]) for r in results["rows"])
+    entries = [
+        json.loads(line) for line in (tmp_path / "pairings.jsonl").read_text().splitlines()
+    ]  # the torn line is gone
+    assert sorted((e["row"]["car_0"], e["row"]["car_1"]) for e in entries) == sorted(
+        (r["car_0"], r["car_1"]) for r in results["rows"]
+    )
     again = run_tournament(POLICIES, EPISODES, tmp_path, workers=1, chunk=2, seed=7, progress=False)
     assert again["resumed_pairings"] == 9 and again["encounters_played"] == 0
-    with pytest.raises(ValueError, match=r"line 1 holds results of another run \(episodes: 3 in the file, 4 now\)"):
+    with pytest.raises(
+        ValueError, match=r"line 1 holds results of another run \(episodes: 3 in the file, 4 now\)"
+    ):
         run_tournament(POLICIES, 4, tmp_path, seed=7, progress=False)
 
 
 def test_unknown_policy_fails_before_any_work(tmp_path):
     out = tmp_path / "t"
-    with pytest.raises(ValueError, match=r"tournament policy 'nobody': unknown policy 'nobody'; known policies: \[.*'level1'.*\]"):
+    with pytest.raises(
+        ValueError,
+        match=r"tournament policy 'nobody': unknown policy 'nobody'; known policies: \[.*'level1'.*\]",
+    ):
         run_tournament("level0,nobody", 2, out, progress=False)
     assert not out.exists()
     with pytest.raises(FileNotFoundError, match="no stable-baselines3 model file"):

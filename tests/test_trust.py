@@ -33,7 +33,7 @@ def flip_middle(path: Path, count: int = 500) -> None:
     """Invert ``count`` bytes in the middle of a file (in the weights, not the zip directory)."""
     data = bytearray(path.read_bytes())
     middle = len(data) // 2
-    data[middle:middle + count] = bytes(b ^ 0xFF for b in data[middle:middle + count])
+    data[middle : middle + count] = bytes(b ^ 0xFF for b in data[middle : middle + count])
     path.write_bytes(bytes(data))
 
 
@@ -54,7 +54,9 @@ def test_explicit_weights_without_a_checksum_are_refused(tmp_path):
         load_model(unsealed)
     old = tmp_path / "old.pt"
     torch.save({**payload, "format": "roundabout-explicit-controller/1"}, old)
-    with pytest.raises(ExplicitModelError, match=f"{old} was written before weights files carried a checksum"):
+    with pytest.raises(
+        ExplicitModelError, match=f"{old} was written before weights files carried a checksum"
+    ):
         load_model(old)
 
 
@@ -130,7 +132,9 @@ def evil_copy(tmp_path: Path, marker: Path) -> Path:
             content = source.read(item)
             if item.filename == "data":
                 data = json.loads(content)
-                data["policy_kwargs"] = {":serialized:": base64.b64encode(pickle.dumps(_RunsACommand(f"touch {marker}"))).decode()}
+                data["policy_kwargs"] = {
+                    ":serialized:": base64.b64encode(pickle.dumps(_RunsACommand(f"touch {marker}"))).decode()
+                }
                 content = json.dumps(data).encode()
             target.writestr(item, content)
     return evil
@@ -139,10 +143,27 @@ def evil_copy(tmp_path: Path, marker: Path) -> Path:
 def test_a_pickled_call_in_an_sb3_zip_is_refused_not_run(tmp_path, capsys):
     marker = tmp_path / "ran"
     evil = evil_copy(tmp_path, marker)
-    with pytest.raises(ValueError, match=f"{evil}: the entry 'policy_kwargs' .* asks to call (posix|os)\\.system.*trust"):
+    with pytest.raises(
+        ValueError, match=f"{evil}: the entry 'policy_kwargs' .* asks to call (posix|os)\\.system.*trust"
+    ):
         make_policy("sb3", path=evil)
-    assert main(["tournament", "--policies", f"sb3:{evil}", "--opponents", "random", "--episodes", "1",
-                 "--out", str(tmp_path / "t"), "--no-progress-bar"]) == 2
+    assert (
+        main(
+            [
+                "tournament",
+                "--policies",
+                f"sb3:{evil}",
+                "--opponents",
+                "random",
+                "--episodes",
+                "1",
+                "--out",
+                str(tmp_path / "t"),
+                "--no-progress-bar",
+            ]
+        )
+        == 2
+    )
     assert "asks to call" in capsys.readouterr().err
     assert not marker.exists()
 
@@ -155,7 +176,10 @@ def test_the_restricted_loader_gives_the_same_model(tmp_path):
     safe, trusted = rl.load_model(copy), rl.load_model(copy, allow_pickle=True)
     for key, value in safe.policy.state_dict().items():
         assert torch.equal(value, trusted.policy.state_dict()[key])
-    assert safe.observation_space == trusted.observation_space and safe.policy_kwargs.keys() == trusted.policy_kwargs.keys()
+    assert (
+        safe.observation_space == trusted.observation_space
+        and safe.policy_kwargs.keys() == trusted.policy_kwargs.keys()
+    )
 
 
 # -- 3. resume refuses results of other settings ---------------------------------------------
@@ -163,12 +187,44 @@ def test_tournament_refuses_pairings_of_other_settings(tmp_path, capsys):
     run_tournament("random", 3, tmp_path, progress=False)
     (tmp_path / "tournament.json").unlink()
     before = (tmp_path / "pairings.jsonl").read_bytes()
-    with pytest.raises(ValueError, match=r"pairings.jsonl line 1 holds results of another run \(episodes: 3 in the file, 2 now\).*--overwrite"):
+    with pytest.raises(
+        ValueError,
+        match=r"pairings.jsonl line 1 holds results of another run \(episodes: 3 in the file, 2 now\).*--overwrite",
+    ):
         run_tournament("random", 2, tmp_path, progress=False)
     assert (tmp_path / "pairings.jsonl").read_bytes() == before
-    assert main(["tournament", "--policies", "random", "--episodes", "2", "--out", str(tmp_path), "--no-progress-bar"]) == 2
+    assert (
+        main(
+            [
+                "tournament",
+                "--policies",
+                "random",
+                "--episodes",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--no-progress-bar",
+            ]
+        )
+        == 2
+    )
     assert "episodes: 3 in the file, 2 now" in capsys.readouterr().err
-    assert main(["tournament", "--policies", "random", "--episodes", "2", "--out", str(tmp_path), "--no-progress-bar", "--overwrite"]) == 0
+    assert (
+        main(
+            [
+                "tournament",
+                "--policies",
+                "random",
+                "--episodes",
+                "2",
+                "--out",
+                str(tmp_path),
+                "--no-progress-bar",
+                "--overwrite",
+            ]
+        )
+        == 0
+    )
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["resumed_pairings"] == 0 and results["rows"][0]["episodes"] == 2
 
@@ -180,8 +236,13 @@ def test_reproduce_refuses_records_of_another_ego(tmp_path, capsys):
     command = ["reproduce", "--episodes", "2", "--ego", "level1", "--out", str(tmp_path), "--skip-fig3"]
     assert main(command) == 2
     error = capsys.readouterr().err
-    assert "encounters_level1.jsonl line 1 holds results of another run (ego: 'level0' in the file, 'level1' now)" in error
-    assert (tmp_path / "encounters_level1.jsonl").read_bytes() == before and not (tmp_path / "results.json").exists()
+    assert (
+        "encounters_level1.jsonl line 1 holds results of another run (ego: 'level0' in the file, 'level1' now)"
+        in error
+    )
+    assert (tmp_path / "encounters_level1.jsonl").read_bytes() == before and not (
+        tmp_path / "results.json"
+    ).exists()
     assert main(command + ["--overwrite"]) == 0
     lines = [json.loads(line) for line in (tmp_path / "encounters_level1.jsonl").read_text().splitlines()]
     assert [(r["ego"], r["seed"]) for r in lines] == [("level1", 0), ("level1", 1)]
@@ -189,8 +250,13 @@ def test_reproduce_refuses_records_of_another_ego(tmp_path, capsys):
 
 def test_records_carry_their_settings(tmp_path):
     record = run_encounters("level0", [0], tmp_path / "e.jsonl")[0]
-    assert record["settings"] == {"ego": "level0", "opponent": "mixed", "config_hash": roundabout_env.RoundaboutConfig().config_hash(),
-                                  "package_version": roundabout_env.__version__, "model": None}
+    assert record["settings"] == {
+        "ego": "level0",
+        "opponent": "mixed",
+        "config_hash": roundabout_env.RoundaboutConfig().config_hash(),
+        "package_version": roundabout_env.__version__,
+        "model": None,
+    }
 
 
 # -- 4. lines that are not records -----------------------------------------------------------
@@ -207,10 +273,13 @@ def test_a_line_that_is_not_a_record_is_dropped_with_a_warning(tmp_path, junk):
 
 
 # -- 5. one torch thread ----------------------------------------------------------------------
-@pytest.mark.parametrize("code", [
-    "import gymnasium, roundabout_env; gymnasium.make(roundabout_env.ENV_ID, opponent='ppo')",
-    "import agents; agents.make_policy('explicit')",
-])
+@pytest.mark.parametrize(
+    "code",
+    [
+        "import gymnasium, roundabout_env; gymnasium.make(roundabout_env.ENV_ID, opponent='ppo')",
+        "import agents; agents.make_policy('explicit')",
+    ],
+)
 def test_a_policy_that_runs_a_net_holds_torch_to_one_thread(code):
     environment = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     check = f"{code}; import torch; assert torch.get_num_threads() == 1, torch.get_num_threads()"
@@ -219,7 +288,10 @@ def test_a_policy_that_runs_a_net_holds_torch_to_one_thread(code):
 
 # -- 7. the sb3 policies' arguments and calls -------------------------------------------------
 def test_sb3_policy_arguments_and_calls_are_checked():
-    with pytest.raises(TypeError, match=r"policy 'ppo' is the shipped model and takes no \['path'\].*make_policy\('sb3', path=FILE\)"):
+    with pytest.raises(
+        TypeError,
+        match=r"policy 'ppo' is the shipped model and takes no \['path'\].*make_policy\('sb3', path=FILE\)",
+    ):
         make_policy("ppo", path="x")
     with pytest.raises(TypeError, match="deterministic must be True or False, got 'no'"):
         make_policy("dqn", deterministic="no")
@@ -237,11 +309,14 @@ def test_sb3_policy_arguments_and_calls_are_checked():
 
 
 # -- 9. reproduce / tournament options ------------------------------------------------------
-@pytest.mark.parametrize("options, message", [
-    (["--workers", "0"], "--workers must be >= 1, got 0"),
-    (["--ego", "level1,level1"], "--ego must name each ego policy once"),
-    (["--ego", "nobody"], "unknown policy 'nobody'"),
-])
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        (["--workers", "0"], "--workers must be >= 1, got 0"),
+        (["--ego", "level1,level1"], "--ego must name each ego policy once"),
+        (["--ego", "nobody"], "unknown policy 'nobody'"),
+    ],
+)
 def test_bad_reproduce_options_are_one_line_errors_before_any_file(tmp_path, capsys, options, message):
     out = tmp_path / "out"
     assert main(["reproduce", "--episodes", "1", "--out", str(out), "--skip-fig3", *options]) == 2
@@ -263,7 +338,9 @@ def test_the_license_file_matches_pyproject():
     import re
 
     root = Path(__file__).resolve().parent.parent
-    declared = re.search(r'^license = \{ text = "([^"]+)" \}', (root / "pyproject.toml").read_text(), re.MULTILINE).group(1)
+    declared = re.search(
+        r'^license = \{ text = "([^"]+)" \}', (root / "pyproject.toml").read_text(), re.MULTILINE
+    ).group(1)
     assert (root / "LICENSE").read_text().splitlines()[0] == f"{declared} License"
 
 
@@ -287,4 +364,9 @@ def test_tournament_refuses_pairings_played_with_other_weights_at_the_same_path(
     shutil.copy(shipped_model_path("dqn"), model)  # other weights, same name
     with pytest.raises(ValueError, match="models"):
         run_tournament(spec, 1, out, opponents="random", progress=False)
-    assert run_tournament(spec, 1, out, opponents="random", progress=False, overwrite=True)["rows"][0]["episodes"] == 1
+    assert (
+        run_tournament(spec, 1, out, opponents="random", progress=False, overwrite=True)["rows"][0][
+            "episodes"
+        ]
+        == 1
+    )

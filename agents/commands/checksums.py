@@ -16,7 +16,9 @@ def register(subparsers) -> None:
         "shipped model, run with --update to rewrite the manifest from the files.",
         formatter_class=DefaultsHelpFormatter,
     )
-    parser.add_argument("--update", action="store_true", help="rewrite SHA256SUMS from the model files as they are now")
+    parser.add_argument(
+        "--update", action="store_true", help="rewrite SHA256SUMS from the model files as they are now"
+    )
     parser.set_defaults(func=run)
 
 

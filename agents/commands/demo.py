@@ -39,15 +39,22 @@ def run(args) -> int:
             import imageio_ffmpeg  # noqa: F401
         except ImportError:
             out = out.with_suffix(".png")
-            print(f"imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a filmstrip to {out}")
+            print(
+                f"imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a filmstrip to {out}"
+            )
     env = roundabout_env.parallel_env(render_mode="rgb_array")
     policies = {"car_0": make_policy(args.car0), "car_1": make_policy(args.car1)}
     result = run_episode(env, policies, seed=args.seed, scenario=args.scenario, record=True)
     env.close()
     write_video(result.frames, out, fps=env.metadata["render_fps"])
     opponent_type = getattr(policies["car_1"], "k", None)
-    print(f"car_0: {args.car0}, car_1: {args.car1}" + (f" (level-{opponent_type})" if opponent_type is not None and args.car1 == "mixed" else ""))
-    print(f"outcome: {result.outcome} after {result.steps} steps ({result.steps * env.config.dt:.2f} s); results {result.results}")
+    print(
+        f"car_0: {args.car0}, car_1: {args.car1}"
+        + (f" (level-{opponent_type})" if opponent_type is not None and args.car1 == "mixed" else "")
+    )
+    print(
+        f"outcome: {result.outcome} after {result.steps} steps ({result.steps * env.config.dt:.2f} s); results {result.results}"
+    )
     if "car_0" in result.beliefs and result.beliefs["car_0"]:
         print(f"car_0 final belief P2 (opponent is type-2): {result.beliefs['car_0'][-1]:.2f}")
     print(f"wrote {len(result.frames)} frames to {out}")

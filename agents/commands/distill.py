@@ -1,10 +1,10 @@
 """``roundabout distill``: the explicit (neural-network) controller's data, training and checks.
 
-    roundabout distill dataset   --states N --out DIR        label states with the exact solver
-    roundabout distill dagger    --data DIR --model FILE --states N --round R
-    roundabout distill train     --data DIR --out FILE       train NN_A, NN_B, NN_C
-    roundabout distill build     --data DIR --out FILE ...   all of the above, with DAgger rounds
-    roundabout distill agreement --episodes N [--model FILE] action agreement with the exact controller
+roundabout distill dataset   --states N --out DIR        label states with the exact solver
+roundabout distill dagger    --data DIR --model FILE --states N --round R
+roundabout distill train     --data DIR --out FILE       train NN_A, NN_B, NN_C
+roundabout distill build     --data DIR --out FILE ...   all of the above, with DAgger rounds
+roundabout distill agreement --episodes N [--model FILE] action agreement with the exact controller
 """
 
 from __future__ import annotations
@@ -27,19 +27,34 @@ def register(subparsers) -> None:
     sub = parser.add_subparsers(dest="distill_command", metavar="STEP")
     fmt = DefaultsHelpFormatter
 
-    p = sub.add_parser("dataset", help="label random and closed-loop states with the exact solver (sharded, resumable)", formatter_class=fmt,
-                       description="Label N traffic states with the exact solver: random states over the roadway and states "
-                       "visited in closed-loop encounters (adaptive vs mixed, mixed vs mixed; both cars' views). Written as "
-                       "shards with metadata in DIR; a rerun skips finished shards.")
-    p.add_argument("--states", type=int, required=True, help="number of labelled records (states seen by one car)")
+    p = sub.add_parser(
+        "dataset",
+        help="label random and closed-loop states with the exact solver (sharded, resumable)",
+        formatter_class=fmt,
+        description="Label N traffic states with the exact solver: random states over the roadway and states "
+        "visited in closed-loop encounters (adaptive vs mixed, mixed vs mixed; both cars' views). Written as "
+        "shards with metadata in DIR; a rerun skips finished shards.",
+    )
+    p.add_argument(
+        "--states", type=int, required=True, help="number of labelled records (states seen by one car)"
+    )
     p.add_argument("--out", required=True, help="data set directory")
-    p.add_argument("--closed-loop-fraction", type=float, default=0.5, help="fraction of records from closed-loop encounters")
+    p.add_argument(
+        "--closed-loop-fraction",
+        type=float,
+        default=0.5,
+        help="fraction of records from closed-loop encounters",
+    )
     _labelling_arguments(p)
     p.set_defaults(func=run_dataset)
 
-    p = sub.add_parser("dagger", help="one DAgger round: roll out a trained controller, label what it visits", formatter_class=fmt,
-                       description="Roll out the explicit controller of FILE (car_0, against the mixed level-k opponent), label "
-                       "every state visited with the exact solver, and add the shards to DIR as round R.")
+    p = sub.add_parser(
+        "dagger",
+        help="one DAgger round: roll out a trained controller, label what it visits",
+        formatter_class=fmt,
+        description="Roll out the explicit controller of FILE (car_0, against the mixed level-k opponent), label "
+        "every state visited with the exact solver, and add the shards to DIR as round R.",
+    )
     p.add_argument("--data", required=True, help="data set directory")
     p.add_argument("--model", required=True, help="weights file that drives")
     p.add_argument("--states", type=int, required=True, help="number of records to add")
@@ -47,22 +62,35 @@ def register(subparsers) -> None:
     _labelling_arguments(p)
     p.set_defaults(func=run_dagger)
 
-    p = sub.add_parser("train", help="train NN_A, NN_B, NN_C and save the weights", formatter_class=fmt,
-                       description="Train the three nets (torch, CPU, seeded) on an 8:2 split of DIR and save FILE; prints the "
-                       "validation accuracies beside the paper's.")
+    p = sub.add_parser(
+        "train",
+        help="train NN_A, NN_B, NN_C and save the weights",
+        formatter_class=fmt,
+        description="Train the three nets (torch, CPU, seeded) on an 8:2 split of DIR and save FILE; prints the "
+        "validation accuracies beside the paper's.",
+    )
     p.add_argument("--data", required=True, help="data set directory")
     p.add_argument("--out", required=True, help="weights file to write (.pt)")
     _train_arguments(p)
     p.set_defaults(func=run_train)
 
-    p = sub.add_parser("build", help="dataset, train, then DAgger rounds (dagger + train) in one go", formatter_class=fmt,
-                       description="The whole recipe of the shipped weights: label --states records, train, then for each "
-                       "DAgger round roll out the last weights, label --dagger-states more records and retrain on all. "
-                       "Resumable: finished shards are kept.")
+    p = sub.add_parser(
+        "build",
+        help="dataset, train, then DAgger rounds (dagger + train) in one go",
+        formatter_class=fmt,
+        description="The whole recipe of the shipped weights: label --states records, train, then for each "
+        "DAgger round roll out the last weights, label --dagger-states more records and retrain on all. "
+        "Resumable: finished shards are kept.",
+    )
     p.add_argument("--data", required=True, help="data set directory")
     p.add_argument("--out", required=True, help="final weights file")
     p.add_argument("--states", type=int, required=True, help="records of the initial data set")
-    p.add_argument("--closed-loop-fraction", type=float, default=0.5, help="fraction of closed-loop records in the initial set")
+    p.add_argument(
+        "--closed-loop-fraction",
+        type=float,
+        default=0.5,
+        help="fraction of closed-loop records in the initial set",
+    )
     p.add_argument("--dagger-rounds", type=int, default=2, help="DAgger rounds after the first training")
     p.add_argument("--dagger-states", type=int, default=50000, help="records added per DAgger round")
     p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
@@ -71,15 +99,23 @@ def register(subparsers) -> None:
     _train_arguments(p)
     p.set_defaults(func=run_build)
 
-    p = sub.add_parser("agreement", help="how often the explicit controller acts as the exact one would, along its own trajectories", formatter_class=fmt,
-                       description="Drive car_0 with the explicit controller against the mixed level-k opponent on encounters "
-                       "FIRST..FIRST+N-1 (the encounters of `roundabout reproduce`), ask the exact solver at every decision what "
-                       "the adaptive controller would do with the same belief, and print the agreement rates and outcomes.")
+    p = sub.add_parser(
+        "agreement",
+        help="how often the explicit controller acts as the exact one would, along its own trajectories",
+        formatter_class=fmt,
+        description="Drive car_0 with the explicit controller against the mixed level-k opponent on encounters "
+        "FIRST..FIRST+N-1 (the encounters of `roundabout reproduce`), ask the exact solver at every decision what "
+        "the adaptive controller would do with the same belief, and print the agreement rates and outcomes.",
+    )
     p.add_argument("--episodes", type=int, default=100, help="number of encounters")
     p.add_argument("--model", default=None, help="weights file (default: the shipped weights)")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--first-seed", type=int, default=0, help="seed of the first encounter")
-    p.add_argument("--compare-exact", action="store_true", help="also run the exact adaptive controller on the same encounters")
+    p.add_argument(
+        "--compare-exact",
+        action="store_true",
+        help="also run the exact adaptive controller on the same encounters",
+    )
     p.set_defaults(func=run_agreement)
     parser.set_defaults(func=lambda args: parser.print_help() or 2)
 
@@ -93,8 +129,15 @@ def _labelling_arguments(p) -> None:
 
 
 def _backend_arguments(p) -> None:
-    p.add_argument("--backend", choices=("local", "ray"), default="local", help="where labelling runs: local processes or Ray")
-    p.add_argument("--address", default=None, help="with --backend ray: the cluster to join (default: start a local Ray)")
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="where labelling runs: local processes or Ray",
+    )
+    p.add_argument(
+        "--address", default=None, help="with --backend ray: the cluster to join (default: start a local Ray)"
+    )
 
 
 def _pool(args) -> dict:
@@ -103,14 +146,28 @@ def _pool(args) -> dict:
 
 
 def _train_arguments(p) -> None:
-    p.add_argument("--arch", choices=("paper", "mlp"), default="paper", help="paper: 2 conv + 6 FC layers; mlp: plain MLP")
-    p.add_argument("--epochs", type=int, default=30, help="epochs per net (each keeps its best validation epoch)")
+    p.add_argument(
+        "--arch",
+        choices=("paper", "mlp"),
+        default="paper",
+        help="paper: 2 conv + 6 FC layers; mlp: plain MLP",
+    )
+    p.add_argument(
+        "--epochs", type=int, default=30, help="epochs per net (each keeps its best validation epoch)"
+    )
     p.add_argument("--batch-size", type=int, default=512, help="minibatch size")
     p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (AdamW, one-cycle schedule)")
     p.add_argument("--weight-decay", type=float, default=1e-4, help="AdamW weight decay")
-    p.add_argument("--seed", type=int, default=0, help="seed of the split, the initialisation and the batches")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the split, the initialisation and the batches"
+    )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    p.add_argument("--aux-weight", type=float, default=1.0, help="weight of the auxiliary advantage regression (0: labels only)")
+    p.add_argument(
+        "--aux-weight",
+        type=float,
+        default=1.0,
+        help="weight of the auxiliary advantage regression (0: labels only)",
+    )
 
 
 def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
@@ -122,11 +179,26 @@ def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
     if not 0.0 <= fraction <= 1.0:
         raise ValueError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
     closed = round(states * fraction)
-    jobs = plan_jobs(out, "random", states - closed, shard_size, seed) + plan_jobs(out, "closed", closed, shard_size, seed)
-    write_meta(out, RoundaboutConfig(), {"command": command, "states": states, "closed_loop_fraction": fraction, "shard_size": shard_size, "seed": seed, "time": time.strftime("%Y-%m-%d %H:%M:%S")})
+    jobs = plan_jobs(out, "random", states - closed, shard_size, seed) + plan_jobs(
+        out, "closed", closed, shard_size, seed
+    )
+    write_meta(
+        out,
+        RoundaboutConfig(),
+        {
+            "command": command,
+            "states": states,
+            "closed_loop_fraction": fraction,
+            "shard_size": shard_size,
+            "seed": seed,
+            "time": time.strftime("%Y-%m-%d %H:%M:%S"),
+        },
+    )
     start = time.perf_counter()
     summary = run_jobs(jobs, description="labelling shards", **pool)
-    print(f"{out}: {summary['shards']} shards ({states - closed} random, {closed} closed-loop records); made {summary['made']}, kept {summary['skipped']} finished; {time.perf_counter() - start:.0f} s")
+    print(
+        f"{out}: {summary['shards']} shards ({states - closed} random, {closed} closed-loop records); made {summary['made']}, kept {summary['skipped']} finished; {time.perf_counter() - start:.0f} s"
+    )
     return summary
 
 
@@ -139,21 +211,48 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
         raise ValueError(f"--round must be >= 1, got {round_}")
     load_model(model, RoundaboutConfig())  # fail early on a bad file
     jobs = plan_jobs(data, "dagger", states, shard_size, seed, round_, model_path=model)
-    write_meta(data, RoundaboutConfig(), {"command": command, "dagger_round": round_, "model": str(model), "model_sha256": jobs[0].model_sha256 if jobs else None, "states": states, "seed": seed, "time": time.strftime("%Y-%m-%d %H:%M:%S")})
+    write_meta(
+        data,
+        RoundaboutConfig(),
+        {
+            "command": command,
+            "dagger_round": round_,
+            "model": str(model),
+            "model_sha256": jobs[0].model_sha256 if jobs else None,
+            "states": states,
+            "seed": seed,
+            "time": time.strftime("%Y-%m-%d %H:%M:%S"),
+        },
+    )
     start = time.perf_counter()
     summary = run_jobs(jobs, description=f"DAgger round {round_}", **pool)
-    print(f"{data}: DAgger round {round_}: {summary['shards']} shards; made {summary['made']}, kept {summary['skipped']}; {time.perf_counter() - start:.0f} s")
+    print(
+        f"{data}: DAgger round {round_}: {summary['shards']} shards; made {summary['made']}, kept {summary['skipped']}; {time.perf_counter() - start:.0f} s"
+    )
     return summary
 
 
 def _train(data, out, args) -> dict:
     from agents.explicit.train import train
 
-    return train(data, out, arch=args.arch, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay, seed=args.seed, threads=args.threads, aux_weight=args.aux_weight)
+    return train(
+        data,
+        out,
+        arch=args.arch,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        weight_decay=args.weight_decay,
+        seed=args.seed,
+        threads=args.threads,
+        aux_weight=args.aux_weight,
+    )
 
 
 def run_dataset(args) -> int:
-    _dataset(args.out, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "dataset")
+    _dataset(
+        args.out, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "dataset"
+    )
     return 0
 
 
@@ -169,13 +268,19 @@ def run_train(args) -> int:
 
 def run_build(args) -> int:
     out = Path(args.out)
-    _dataset(args.data, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "build")
+    _dataset(
+        args.data, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "build"
+    )
     current = out if args.dagger_rounds == 0 else out.with_name(f"{out.stem}.round0{out.suffix}")
     print(f"training on the initial data set -> {current}")
     _train(args.data, current, args)
     for round_ in range(1, args.dagger_rounds + 1):
-        _dagger(args.data, current, args.dagger_states, round_, args.shard_size, _pool(args), args.seed, "build")
-        current = out if round_ == args.dagger_rounds else out.with_name(f"{out.stem}.round{round_}{out.suffix}")
+        _dagger(
+            args.data, current, args.dagger_states, round_, args.shard_size, _pool(args), args.seed, "build"
+        )
+        current = (
+            out if round_ == args.dagger_rounds else out.with_name(f"{out.stem}.round{round_}{out.suffix}")
+        )
         print(f"training on the data set with {round_} DAgger round(s) -> {current}")
         _train(args.data, current, args)
     return 0
@@ -194,9 +299,13 @@ def run_agreement(args) -> int:
 
         seeds = list(range(args.first_seed, args.first_seed + args.episodes))
         outcomes = {}
-        for outcome in imap_ordered(_exact_outcome, seeds, workers=args.workers, description="exact adaptive"):
+        for outcome in imap_ordered(
+            _exact_outcome, seeds, workers=args.workers, description="exact adaptive"
+        ):
             outcomes[outcome] = outcomes.get(outcome, 0) + 1
-        print(f"closed-loop success of the exact adaptive controller on the same encounters: {100 * outcomes.get('success', 0) / args.episodes:.1f} %  outcomes {dict(sorted(outcomes.items()))}")
+        print(
+            f"closed-loop success of the exact adaptive controller on the same encounters: {100 * outcomes.get('success', 0) / args.episodes:.1f} %  outcomes {dict(sorted(outcomes.items()))}"
+        )
     return 0
 
 
@@ -205,4 +314,6 @@ def _exact_outcome(seed: int) -> str:
     from agents import make_policy, run_episode
 
     env = roundabout_env.parallel_env()
-    return run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy("mixed")}, seed=seed).outcome
+    return run_episode(
+        env, {"car_0": make_policy("adaptive"), "car_1": make_policy("mixed")}, seed=seed
+    ).outcome

@@ -32,21 +32,60 @@ def register(subparsers) -> None:
         "folder under --out-dir; score a set with `roundabout score-sessions DIR`.",
         formatter_class=DefaultsHelpFormatter,
     )
-    parser.add_argument("--opponent", default="adaptive", help="policy name of the controller you play against")
-    parser.add_argument("--car", default="car_1", choices=["car_0", "car_1"], help="the car you drive (the paper's operators drove the opponent, car_1)")
-    parser.add_argument("--scenario", default="random", help="scenario name (random: a seeded random encounter)")
-    parser.add_argument("--seed", type=int, default=None, help="reset seed of the first round (default: from the clock; saved with the session)")
-    parser.add_argument("--rounds", type=int, default=1, help="sessions to play one after another (seeds seed, seed+1, ...); Esc stops them all")
-    parser.add_argument("--fps", type=float, default=None, help="decisions per second (default: the env's render_fps, 4, i.e. real time at dt = 0.25 s)")
-    parser.add_argument("--out-dir", default="sessions", help="folder that receives one sub-folder per session")
-    parser.add_argument("--countdown", type=float, default=3.0, help="seconds the start is shown before the cars move")
+    parser.add_argument(
+        "--opponent", default="adaptive", help="policy name of the controller you play against"
+    )
+    parser.add_argument(
+        "--car",
+        default="car_1",
+        choices=["car_0", "car_1"],
+        help="the car you drive (the paper's operators drove the opponent, car_1)",
+    )
+    parser.add_argument(
+        "--scenario", default="random", help="scenario name (random: a seeded random encounter)"
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="reset seed of the first round (default: from the clock; saved with the session)",
+    )
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="sessions to play one after another (seeds seed, seed+1, ...); Esc stops them all",
+    )
+    parser.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        help="decisions per second (default: the env's render_fps, 4, i.e. real time at dt = 0.25 s)",
+    )
+    parser.add_argument(
+        "--out-dir", default="sessions", help="folder that receives one sub-folder per session"
+    )
+    parser.add_argument(
+        "--countdown", type=float, default=3.0, help="seconds the start is shown before the cars move"
+    )
     parser.add_argument("--linger", type=float, default=2.0, help="seconds the outcome is shown at the end")
     parser.add_argument("--size", type=int, default=600, help="window width and height [px]")
     parser.add_argument("--no-video", action="store_true", help="save only session.json")
     parser.set_defaults(func=run)
 
 
-def play_session(env, policies: dict, human_agent: str, seed: int | None, scenario, renderer, fps: float, countdown: float = 0.0, linger: float = 0.0, names: dict | None = None):
+def play_session(
+    env,
+    policies: dict,
+    human_agent: str,
+    seed: int | None,
+    scenario,
+    renderer,
+    fps: float,
+    countdown: float = 0.0,
+    linger: float = 0.0,
+    names: dict | None = None,
+):
     """Play one encounter in the window at ``fps`` decisions per second.
 
     Args:
@@ -67,14 +106,20 @@ def play_session(env, policies: dict, human_agent: str, seed: int | None, scenar
     from roundabout_env import AGENTS
 
     human = policies[human_agent]
-    names = {agent: getattr(policy, "name", agent) for agent, policy in policies.items()} if names is None else names
+    names = (
+        {agent: getattr(policy, "name", agent) for agent, policy in policies.items()}
+        if names is None
+        else names
+    )
     shown = {agent: (f"{names[agent]} (you)" if agent == human_agent else names[agent]) for agent in AGENTS}
     dt = env.config.dt
 
     def draw(result, banner=None):
         k = result.steps
         labels, beliefs = frame_annotations(result, shown, k)
-        renderer.draw(result.trajectory[k], result.active[k], k * dt, labels=labels, beliefs=beliefs, banner=banner)
+        renderer.draw(
+            result.trajectory[k], result.active[k], k * dt, labels=labels, beliefs=beliefs, banner=banner
+        )
 
     def poll() -> bool:
         if hasattr(human, "poll"):
@@ -162,13 +207,21 @@ def play(
             policies = {human_agent: keyboard, controller_agent: make_policy(opponent)}
             names = {human_agent: getattr(keyboard, "name", "keyboard"), controller_agent: opponent}
             renderer.reset()
-            result = play_session(env, policies, human_agent, round_seed, scenario, renderer, fps, countdown, linger, names)
+            result = play_session(
+                env, policies, human_agent, round_seed, scenario, renderer, fps, countdown, linger, names
+            )
             folder = new_session_folder(out_dir, round_seed)
-            paths = save_session(folder, result, env.config, names, human_agent, scenario, fps, video=video, size=(size, size))
+            paths = save_session(
+                folder, result, env.config, names, human_agent, scenario, fps, video=video, size=(size, size)
+            )
             folders.append(folder)
             beliefs = result.beliefs.get(controller_agent)
-            belief = f"; {opponent}'s final belief P2 that you are type-2: {beliefs[-1]:.2f}" if beliefs else ""
-            log(f"round {round_index + 1}/{rounds} (seed {round_seed}): {result.outcome} after {result.steps * env.config.dt:.2f} s{belief}")
+            belief = (
+                f"; {opponent}'s final belief P2 that you are type-2: {beliefs[-1]:.2f}" if beliefs else ""
+            )
+            log(
+                f"round {round_index + 1}/{rounds} (seed {round_seed}): {result.outcome} after {result.steps * env.config.dt:.2f} s{belief}"
+            )
             log(f"saved {paths['json']}" + (f" and {paths['video']}" if paths["video"] else ""))
             if result.outcome == QUIT:
                 break
@@ -183,12 +236,24 @@ def run(args) -> int:
 
     try:
         folders = play(
-            opponent=args.opponent, human_agent=args.car, scenario=args.scenario, seed=args.seed, rounds=args.rounds,
-            fps=args.fps, out_dir=args.out_dir, countdown=args.countdown, linger=args.linger, size=args.size,
+            opponent=args.opponent,
+            human_agent=args.car,
+            scenario=args.scenario,
+            seed=args.seed,
+            rounds=args.rounds,
+            fps=args.fps,
+            out_dir=args.out_dir,
+            countdown=args.countdown,
+            linger=args.linger,
+            size=args.size,
             video=not args.no_video,
         )
     except pygame.error as error:
-        print(f"could not open the game window ({error}); play needs a display (SDL_VIDEODRIVER=dummy runs it headless, without keys)")
+        print(
+            f"could not open the game window ({error}); play needs a display (SDL_VIDEODRIVER=dummy runs it headless, without keys)"
+        )
         return 1
-    print(f"{len(folders)} session(s) in {args.out_dir}; score them with: roundabout score-sessions {args.out_dir}")
+    print(
+        f"{len(folders)} session(s) in {args.out_dir}; score them with: roundabout score-sessions {args.out_dir}"
+    )
     return 0

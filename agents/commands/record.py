@@ -25,7 +25,7 @@ PANEL_GAP = 4  # white pixels between side-by-side recordings
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    """"600" -> (600, 600); "301x203" -> (301, 203) as (width, height)."""
+    """ "600" -> (600, 600); "301x203" -> (301, 203) as (width, height)."""
     parts = text.lower().split("x")
     try:
         values = [int(p) for p in parts]
@@ -50,12 +50,23 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--out", default="rollout.mp4", help="output file: .mp4, .gif or .png (filmstrip)")
     parser.add_argument("--car0", default="adaptive", help="policy name of car_0")
-    parser.add_argument("--car1", nargs="+", default=["level2"], help="policy name(s) of car_1; several are recorded side by side")
+    parser.add_argument(
+        "--car1",
+        nargs="+",
+        default=["level2"],
+        help="policy name(s) of car_1; several are recorded side by side",
+    )
     parser.add_argument("--seed", type=int, default=0, help="reset seed of the encounter")
     parser.add_argument("--scenario", default="random", help="scenario name (random, fig3, ...)")
-    parser.add_argument("--size", type=parse_size, default=(600, 600), help="frame size of one recording: N or WxH [px]")
-    parser.add_argument("--fps", type=float, default=None, help="frames per second (default: the env's render_fps, real time)")
-    parser.add_argument("--hold", type=float, default=1.0, help="seconds the last frame (with the outcome banner) is held")
+    parser.add_argument(
+        "--size", type=parse_size, default=(600, 600), help="frame size of one recording: N or WxH [px]"
+    )
+    parser.add_argument(
+        "--fps", type=float, default=None, help="frames per second (default: the env's render_fps, real time)"
+    )
+    parser.add_argument(
+        "--hold", type=float, default=1.0, help="seconds the last frame (with the outcome banner) is held"
+    )
     parser.set_defaults(func=run)
 
 
@@ -65,7 +76,15 @@ def describe(policy, name: str) -> str:
     return f"{name} (level{k})" if name == "mixed" and k is not None else name
 
 
-def record(car0: str, car1: list, seed: int, scenario: str, size=(600, 600), fps: float | None = None, hold: float = 1.0):
+def record(
+    car0: str,
+    car1: list,
+    seed: int,
+    scenario: str,
+    size=(600, 600),
+    fps: float | None = None,
+    hold: float = 1.0,
+):
     """Run ``car0`` against each of ``car1`` from one initial condition.
 
     Returns:
@@ -120,9 +139,13 @@ def run(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() in (".mp4", ".gif") and not video_backend_available():
         out = out.with_suffix(".png")
-        print(f"imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a filmstrip to {out}")
+        print(
+            f"imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a filmstrip to {out}"
+        )
     fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if args.fps is None else args.fps)
-    frames, results, names = record(args.car0, args.car1, args.seed, args.scenario, size=args.size, fps=fps, hold=args.hold)
+    frames, results, names = record(
+        args.car0, args.car1, args.seed, args.scenario, size=args.size, fps=fps, hold=args.hold
+    )
     dt = roundabout_env.RoundaboutConfig().dt
     for result, label in zip(results, names):
         line = f"car_0 {label['car_0']} vs car_1 {label['car_1']}: {result.outcome} after {result.steps} steps ({result.steps * dt:.2f} s)"
@@ -132,5 +155,7 @@ def run(args) -> int:
         print(line)
     write_video(frames, out, fps=fps)
     size_kb = out.stat().st_size / 1024
-    print(f"wrote {len(frames)} frames ({frames[0].shape[1]}x{frames[0].shape[0]}) to {out} ({size_kb:.0f} kB)")
+    print(
+        f"wrote {len(frames)} frames ({frames[0].shape[1]}x{frames[0].shape[0]}) to {out} ({size_kb:.0f} kB)"
+    )
     return 0

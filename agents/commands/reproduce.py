@@ -22,14 +22,24 @@ def register(subparsers) -> None:
         "other settings stop the run with an error (--overwrite starts afresh).",
         formatter_class=DefaultsHelpFormatter,
     )
-    parser.add_argument("--episodes", type=int, default=1000, help="number of random encounters (seeds 0..N-1)")
+    parser.add_argument(
+        "--episodes", type=int, default=1000, help="number of random encounters (seeds 0..N-1)"
+    )
     parser.add_argument("--ego", default="adaptive,level1,level2", help="comma-separated ego policy names")
     parser.add_argument("--workers", type=int, default=1, help="worker processes")
     parser.add_argument("--out", default="reproduce_out", help="output folder")
-    parser.add_argument("--config", default=None, metavar="JSON",
-                        help='RoundaboutConfig overrides as a JSON object, e.g. \'{"meet_time_window": null}\' for '
-                        "independently drawn encounters (the fig3 encounter always uses the default config)")
-    parser.add_argument("--overwrite", action="store_true", help="delete the finished encounters of these egos in OUT and start afresh")
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="JSON",
+        help="RoundaboutConfig overrides as a JSON object, e.g. '{\"meet_time_window\": null}' for "
+        "independently drawn encounters (the fig3 encounter always uses the default config)",
+    )
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="delete the finished encounters of these egos in OUT and start afresh",
+    )
     parser.add_argument("--skip-fig3", action="store_true", help="skip the Fig. 3 / Fig. 4 encounter")
     parser.set_defaults(func=run)
 
@@ -41,7 +51,10 @@ def _egos(text: str) -> list[str]:
     egos = [name.strip() for name in text.split(",") if name.strip()]
     repeated = sorted({name for name in egos if egos.count(name) > 1})
     if not egos or repeated:
-        raise ValueError(f"--ego must name each ego policy once, got {text!r}" + (f" ({repeated} repeated)" if repeated else ""))
+        raise ValueError(
+            f"--ego must name each ego policy once, got {text!r}"
+            + (f" ({repeated} repeated)" if repeated else "")
+        )
     for name in egos:
         make_policy(name)  # an unknown name fails before any work
     return egos
@@ -54,7 +67,9 @@ def _config_overrides(text: str | None) -> dict | None:
     try:
         overrides = json.loads(text)
     except json.JSONDecodeError as error:
-        raise ValueError(f"--config must be a JSON object of RoundaboutConfig fields, got {text!r} ({error})") from None
+        raise ValueError(
+            f"--config must be a JSON object of RoundaboutConfig fields, got {text!r} ({error})"
+        ) from None
     if not isinstance(overrides, dict):
         raise ValueError(f"--config must be a JSON object of RoundaboutConfig fields, got {text!r}")
     return overrides
@@ -81,10 +96,16 @@ def run(args) -> int:
     paths = {ego: out / f"encounters_{ego}.jsonl" for ego in egos}
     if not args.overwrite:
         for ego in egos:
-            load_records(paths[ego], ego, config)  # records of other settings fail before any encounter is played
+            load_records(
+                paths[ego], ego, config
+            )  # records of other settings fail before any encounter is played
     seeds = list(range(args.episodes))
-    records = {ego: run_encounters(ego, seeds, paths[ego], workers=args.workers, overwrite=args.overwrite, config=config)
-               for ego in egos}
+    records = {
+        ego: run_encounters(
+            ego, seeds, paths[ego], workers=args.workers, overwrite=args.overwrite, config=config
+        )
+        for ego in egos
+    }
     adaptive = records.get("adaptive")
     if adaptive is None:
         try:
@@ -96,17 +117,31 @@ def run(args) -> int:
     table = markdown_table(summaries)
     print(table)
     if interactive_seeds is None:
-        print("(interactive: counted from each ego's own critical states; run the adaptive ego to count them the paper's way)")
-    comparisons = [c for ego in egos if ego != "adaptive" and "adaptive" in records
-                   for c in paired_comparisons("adaptive", records["adaptive"], ego, records[ego])]
+        print(
+            "(interactive: counted from each ego's own critical states; run the adaptive ego to count them the paper's way)"
+        )
+    comparisons = [
+        c
+        for ego in egos
+        if ego != "adaptive" and "adaptive" in records
+        for c in paired_comparisons("adaptive", records["adaptive"], ego, records[ego])
+    ]
     if comparisons:
         paired = paired_table(comparisons)
         print("\npaired on the same encounters:\n" + paired)
         table += "\n\n" + paired
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.md").write_text(table + "\n")
-    (out / "results.json").write_text(json.dumps({"config": config.to_dict(), "summaries": [s.to_dict() for s in summaries],
-                                                  "paired": [c.to_dict() for c in comparisons]}, indent=2))
+    (out / "results.json").write_text(
+        json.dumps(
+            {
+                "config": config.to_dict(),
+                "summaries": [s.to_dict() for s in summaries],
+                "paired": [c.to_dict() for c in comparisons],
+            },
+            indent=2,
+        )
+    )
     print(f"wrote {out / 'results.md'} and {out / 'results.json'}")
     if not args.skip_fig3:
         reproduce_fig3(out)
@@ -121,7 +156,12 @@ def reproduce_fig3(out: Path) -> None:
     env = roundabout_env.parallel_env()
     histories = {}
     for k in (1, 2):
-        result = run_episode(env, {"car_0": make_policy("adaptive"), "car_1": make_policy(f"level{k}")}, seed=0, scenario="fig3")
+        result = run_episode(
+            env,
+            {"car_0": make_policy("adaptive"), "car_1": make_policy(f"level{k}")},
+            seed=0,
+            scenario="fig3",
+        )
         ego, opponent = result.finish_step["car_0"], result.finish_step["car_1"]
         order = "ego first" if ego is not None and (opponent is None or ego < opponent) else "opponent first"
         print(

@@ -17,7 +17,9 @@ def register(subparsers) -> None:
         "are listed but not counted in the success rate.",
         formatter_class=DefaultsHelpFormatter,
     )
-    parser.add_argument("dir", metavar="DIR", help="folder of sessions (searched recursively for session.json)")
+    parser.add_argument(
+        "dir", metavar="DIR", help="folder of sessions (searched recursively for session.json)"
+    )
     parser.add_argument("--json", action="store_true", help="print the scores as JSON instead of a table")
     parser.set_defaults(func=run)
 

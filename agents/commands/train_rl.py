@@ -16,7 +16,9 @@ def _layers(text: str) -> tuple[int, ...]:
     try:
         layers = tuple(int(part) for part in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--net-arch must be comma-separated layer sizes such as 64,64, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"--net-arch must be comma-separated layer sizes such as 64,64, got {text!r}"
+        ) from None
     if not layers or min(layers) < 1:
         raise argparse.ArgumentTypeError(f"--net-arch layer sizes must be >= 1, got {text!r}")
     return layers
@@ -40,23 +42,74 @@ def register(subparsers) -> None:
     parser.add_argument("--opponent", choices=OPPONENTS, default="mixed", help="policy driving car_1")
     parser.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of the training envs")
     parser.add_argument("--out", default="runs/rl", help="output directory")
-    parser.add_argument("--n-envs", type=int, default=2, help="parallel envs (SubprocVecEnv worker processes when > 1)")
-    parser.add_argument("--eval-freq", type=int, default=10_000, help="evaluate every this many steps (0: never)")
-    parser.add_argument("--eval-episodes", type=int, default=20, help="episodes per evaluation: the same encounters at "
-                        "every evaluation, derived from --seed and apart from the training ones")
-    parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="save a checkpoint every this many steps (0: never)")
+    parser.add_argument(
+        "--n-envs", type=int, default=2, help="parallel envs (SubprocVecEnv worker processes when > 1)"
+    )
+    parser.add_argument(
+        "--eval-freq", type=int, default=10_000, help="evaluate every this many steps (0: never)"
+    )
+    parser.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=20,
+        help="episodes per evaluation: the same encounters at "
+        "every evaluation, derived from --seed and apart from the training ones",
+    )
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=int,
+        default=50_000,
+        help="save a checkpoint every this many steps (0: never)",
+    )
     parser.add_argument("--learning-rate", type=float, default=1e-4, help="optimiser learning rate")
     parser.add_argument("--gamma", type=float, default=0.99, help="discount factor")
-    parser.add_argument("--net-arch", type=_layers, default=(256, 256), help="hidden layer sizes, e.g. 256,256")
-    parser.add_argument("--objective-bonus", type=float, default=500.0, help="training reward: bonus for reaching the objective (paper units)")
-    parser.add_argument("--failure-penalty", type=float, default=1000.0, help="training reward: penalty when car_0 ends without reaching its objective (paper units)")
-    parser.add_argument("--reward-scale", type=float, default=0.01, help="training reward: scale applied to the shaped reward")
-    parser.add_argument("--paper-reward", action="store_true", help="train on the paper's reward R = wᵀΦ (times --reward-scale, plus the bonus) instead of the progress form")
-    parser.add_argument("--demo-episodes", type=int, default=100, help="warm start: episodes of --teacher driving car_0 per round (0: no warm start, pure RL)")
-    parser.add_argument("--teacher", choices=OPPONENTS, default="level1", help="warm start: the demonstrating policy")
-    parser.add_argument("--demo-epochs", type=int, default=30, help="warm start: passes over the demonstrations (behaviour cloning for PPO, DQfD-style for DQN)")
-    parser.add_argument("--dagger-rounds", type=int, default=3, help="warm start: rounds in which the network drives and the teacher labels the states it visits")
-    parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar (evaluations are printed)")
+    parser.add_argument(
+        "--net-arch", type=_layers, default=(256, 256), help="hidden layer sizes, e.g. 256,256"
+    )
+    parser.add_argument(
+        "--objective-bonus",
+        type=float,
+        default=500.0,
+        help="training reward: bonus for reaching the objective (paper units)",
+    )
+    parser.add_argument(
+        "--failure-penalty",
+        type=float,
+        default=1000.0,
+        help="training reward: penalty when car_0 ends without reaching its objective (paper units)",
+    )
+    parser.add_argument(
+        "--reward-scale", type=float, default=0.01, help="training reward: scale applied to the shaped reward"
+    )
+    parser.add_argument(
+        "--paper-reward",
+        action="store_true",
+        help="train on the paper's reward R = wᵀΦ (times --reward-scale, plus the bonus) instead of the progress form",
+    )
+    parser.add_argument(
+        "--demo-episodes",
+        type=int,
+        default=100,
+        help="warm start: episodes of --teacher driving car_0 per round (0: no warm start, pure RL)",
+    )
+    parser.add_argument(
+        "--teacher", choices=OPPONENTS, default="level1", help="warm start: the demonstrating policy"
+    )
+    parser.add_argument(
+        "--demo-epochs",
+        type=int,
+        default=30,
+        help="warm start: passes over the demonstrations (behaviour cloning for PPO, DQfD-style for DQN)",
+    )
+    parser.add_argument(
+        "--dagger-rounds",
+        type=int,
+        default=3,
+        help="warm start: rounds in which the network drives and the teacher labels the states it visits",
+    )
+    parser.add_argument(
+        "--no-progress-bar", action="store_true", help="no progress bar (evaluations are printed)"
+    )
     parser.set_defaults(func=run)
 
 
@@ -64,23 +117,47 @@ def run(args) -> int:
     from agents.rl import TrainSettings, train
 
     settings = TrainSettings(
-        algo=args.algo, timesteps=args.timesteps, opponent=args.opponent, seed=args.seed, n_envs=args.n_envs,
-        eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
-        learning_rate=args.learning_rate, gamma=args.gamma, net_arch=tuple(args.net_arch),
-        objective_bonus=args.objective_bonus, failure_penalty=args.failure_penalty, reward_scale=args.reward_scale, progress_reward=not args.paper_reward,
-        demo_episodes=args.demo_episodes, teacher=args.teacher, demo_epochs=args.demo_epochs,
-        dagger_rounds=args.dagger_rounds, progress_bar=not args.no_progress_bar,
+        algo=args.algo,
+        timesteps=args.timesteps,
+        opponent=args.opponent,
+        seed=args.seed,
+        n_envs=args.n_envs,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq,
+        learning_rate=args.learning_rate,
+        gamma=args.gamma,
+        net_arch=tuple(args.net_arch),
+        objective_bonus=args.objective_bonus,
+        failure_penalty=args.failure_penalty,
+        reward_scale=args.reward_scale,
+        progress_reward=not args.paper_reward,
+        demo_episodes=args.demo_episodes,
+        teacher=args.teacher,
+        demo_epochs=args.demo_epochs,
+        dagger_rounds=args.dagger_rounds,
+        progress_bar=not args.no_progress_bar,
     )
-    command = "roundabout " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv and sys.argv[0].endswith("roundabout") else None
+    command = (
+        "roundabout " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        if sys.argv and sys.argv[0].endswith("roundabout")
+        else None
+    )
     summary = train(settings, args.out, command=command)
     if summary["warm_start"]:
         warm = summary["warm_start"]
-        print(f"warm start: {len(warm['rounds'])} round(s) of {warm['episodes_per_round']} {warm['teacher']}-labelled episodes in "
-              f"{warm['seconds']:.0f} s (teacher success {warm['teacher_success_rate']:.0%})")
-    print(f"trained {args.algo} for {summary['timesteps_done']} steps in {summary['train_seconds']:.1f} s "
-          f"({summary['steps_per_second']:.0f} env steps/s, {args.n_envs} env(s))")
+        print(
+            f"warm start: {len(warm['rounds'])} round(s) of {warm['episodes_per_round']} {warm['teacher']}-labelled episodes in "
+            f"{warm['seconds']:.0f} s (teacher success {warm['teacher_success_rate']:.0%})"
+        )
+    print(
+        f"trained {args.algo} for {summary['timesteps_done']} steps in {summary['train_seconds']:.1f} s "
+        f"({summary['steps_per_second']:.0f} env steps/s, {args.n_envs} env(s))"
+    )
     if summary["last_eval"]:
         best = max(summary["evaluations"], key=lambda e: e["success_rate"])
-        print(f"last evaluation: success rate {summary['last_eval']['success_rate']:.0%}; best {best['success_rate']:.0%} at {best['timesteps']} steps")
+        print(
+            f"last evaluation: success rate {summary['last_eval']['success_rate']:.0%}; best {best['success_rate']:.0%} at {best['timesteps']} steps"
+        )
     print(f"wrote {args.out}/model.zip, best_model.zip, eval.csv, train.json")
     return 0

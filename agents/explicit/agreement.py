@@ -57,20 +57,26 @@ class ShadowedExplicitPolicy(ExplicitPolicy):
         present = type1 >= 0
         exact_critical = present and type1 != type2
         opponent = 1 - self._car
-        predicted = None if not present else game.trajectory(opponent, game.level_leaf(opponent, 2 if p2 >= 0.5 else 1))
+        predicted = (
+            None
+            if not present
+            else game.trajectory(opponent, game.level_leaf(opponent, 2 if p2 >= 0.5 else 1))
+        )
         q = action_values(game, self._car, predicted)
         regret = float(q.max() - q[action])
         self._exact_pending = (type1, type2) if exact_critical else None
-        self.log.append({
-            "action": int(action),
-            "exact_action": int(best2 if p2 >= 0.5 else best1),
-            "regret": regret,
-            "critical": bool(self.critical[-1]),
-            "exact_critical": bool(exact_critical),
-            "present": bool(present),
-            "eta": nn_eta,
-            "exact_eta": exact_eta,
-        })
+        self.log.append(
+            {
+                "action": int(action),
+                "exact_action": int(best2 if p2 >= 0.5 else best1),
+                "regret": regret,
+                "critical": bool(self.critical[-1]),
+                "exact_critical": bool(exact_critical),
+                "present": bool(present),
+                "eta": nn_eta,
+                "exact_eta": exact_eta,
+            }
+        )
         return action
 
     def _observed_type(self, info):
@@ -116,13 +122,17 @@ def _episode(job) -> dict:
     return {"seed": seed, "outcome": result.outcome, "log": ego.log}
 
 
-def agreement(episodes: int = 100, path=None, workers: int = 1, first_seed: int = 0, progress: bool = True) -> AgreementSummary:
+def agreement(
+    episodes: int = 100, path=None, workers: int = 1, first_seed: int = 0, progress: bool = True
+) -> AgreementSummary:
     """Run the explicit controller on encounters first_seed..first_seed+episodes-1 and count."""
     from ..parallel import imap_ordered
 
     jobs = [(seed, None if path is None else str(path)) for seed in range(first_seed, first_seed + episodes)]
     rows, outcomes = [], {}
-    for result in imap_ordered(_episode, jobs, workers=workers, description="agreement" if progress else None):
+    for result in imap_ordered(
+        _episode, jobs, workers=workers, description="agreement" if progress else None
+    ):
         rows.extend(result["log"])
         outcomes[result["outcome"]] = outcomes.get(result["outcome"], 0) + 1
     action = np.array([r["action"] == r["exact_action"] for r in rows])

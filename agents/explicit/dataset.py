@@ -119,10 +119,14 @@ def read_shard(path) -> tuple[dict, dict]:
             meta = json.loads(str(data["meta"]))
             arrays = {name: data[name] for name in RECORD_FIELDS}
     except Exception as error:  # noqa: BLE001 - zipfile, KeyError, ValueError, EOFError, json: all mean a bad shard
-        raise DatasetError(f"shard {path} is unreadable ({type(error).__name__}: {error}); delete it and rerun the command to remake it") from None
+        raise DatasetError(
+            f"shard {path} is unreadable ({type(error).__name__}: {error}); delete it and rerun the command to remake it"
+        ) from None
     counts = {len(a) for a in arrays.values()}
     if counts != {meta.get("records")}:
-        raise DatasetError(f"shard {path} holds {sorted(counts)} records, its metadata says {meta.get('records')}")
+        raise DatasetError(
+            f"shard {path} holds {sorted(counts)} records, its metadata says {meta.get('records')}"
+        )
     return meta, arrays
 
 
@@ -153,19 +157,38 @@ def make_shard(job: ShardJob) -> dict:
         arrays, episodes = closed_loop_records(model, job.size, job.shard_seed())
     elif job.source == "dagger":
         pairings = ((("explicit", "mixed"), 1.0),)
-        arrays, episodes = closed_loop_records(model, job.size, job.shard_seed(), pairings=pairings, policy_kwargs={"explicit": {"path": job.model_path}})
+        arrays, episodes = closed_loop_records(
+            model,
+            job.size,
+            job.shard_seed(),
+            pairings=pairings,
+            policy_kwargs={"explicit": {"path": job.model_path}},
+        )
     else:
         raise ValueError(f"unknown source {job.source!r}; known: {SOURCES}")
     meta = job.expected_meta(config)
-    meta.update({"package_version": roundabout_env.__version__, "road_fingerprint": road_fingerprint(model), "episodes": len(episodes)})
+    meta.update(
+        {
+            "package_version": roundabout_env.__version__,
+            "road_fingerprint": road_fingerprint(model),
+            "episodes": len(episodes),
+        }
+    )
     job.path.parent.mkdir(parents=True, exist_ok=True)
     temporary = job.path.with_name(f".{job.path.stem}.{os.getpid()}.tmp.npz")
     np.savez_compressed(temporary, meta=np.array(json.dumps(meta)), **arrays)
     os.replace(temporary, job.path)
-    return {"path": str(job.path), "records": job.size, "skipped": False, "seconds": time.perf_counter() - start}
+    return {
+        "path": str(job.path),
+        "records": job.size,
+        "skipped": False,
+        "seconds": time.perf_counter() - start,
+    }
 
 
-def plan_jobs(directory, source: str, states: int, shard_size: int, seed: int, round_: int = 0, model_path=None) -> list[ShardJob]:
+def plan_jobs(
+    directory, source: str, states: int, shard_size: int, seed: int, round_: int = 0, model_path=None
+) -> list[ShardJob]:
     """The shards of ``states`` records of one source (the last shard may be smaller)."""
     if states < 0 or shard_size < 1:
         raise ValueError(f"need states >= 0 and shard_size >= 1, got {states}, {shard_size}")
@@ -173,7 +196,18 @@ def plan_jobs(directory, source: str, states: int, shard_size: int, seed: int, r
     jobs = []
     for index, start in enumerate(range(0, states, shard_size)):
         size = min(shard_size, states - start)
-        jobs.append(ShardJob(str(directory), source, index, size, int(seed), int(round_), None if model_path is None else str(model_path), sha))
+        jobs.append(
+            ShardJob(
+                str(directory),
+                source,
+                index,
+                size,
+                int(seed),
+                int(round_),
+                None if model_path is None else str(model_path),
+                sha,
+            )
+        )
     return jobs
 
 
@@ -189,7 +223,9 @@ def write_meta(directory, config: RoundaboutConfig, run: dict) -> dict:
     if path.exists():
         meta = read_meta(directory)
         if meta["config_hash"] != config.config_hash():
-            raise DatasetError(f"data set {directory} was made for config {meta['config_hash']}, this config is {config.config_hash()}; use another --out directory")
+            raise DatasetError(
+                f"data set {directory} was made for config {meta['config_hash']}, this config is {config.config_hash()}; use another --out directory"
+            )
         if meta.get("road_fingerprint") != fingerprint:
             raise DatasetError(
                 f"data set {directory} was labelled on a road with fingerprint {meta.get('road_fingerprint')}, the installed "
@@ -215,7 +251,9 @@ def write_meta(directory, config: RoundaboutConfig, run: dict) -> dict:
 def read_meta(directory) -> dict:
     path = Path(directory) / "meta.json"
     if not path.exists():
-        raise DatasetError(f"{directory} is not a data set directory (no meta.json); make one with `roundabout distill dataset`")
+        raise DatasetError(
+            f"{directory} is not a data set directory (no meta.json); make one with `roundabout distill dataset`"
+        )
     try:
         meta = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as error:
@@ -225,7 +263,13 @@ def read_meta(directory) -> dict:
     return meta
 
 
-def run_jobs(jobs: list[ShardJob], workers: int = 1, description: str = "shards", backend: str = "local", address: str | None = None) -> dict:
+def run_jobs(
+    jobs: list[ShardJob],
+    workers: int = 1,
+    description: str = "shards",
+    backend: str = "local",
+    address: str | None = None,
+) -> dict:
     """Make the shards not yet finished, on ``workers`` processes (``backend="ray"``: Ray tasks,
     on the cluster at ``address`` or a local Ray), with a progress bar."""
     from ..parallel import imap_ordered
@@ -235,10 +279,18 @@ def run_jobs(jobs: list[ShardJob], workers: int = 1, description: str = "shards"
     skipped = len(jobs) - len(todo)
     made, seconds = 0, 0.0
     count = min(workers, max(1, len(todo)))
-    for summary in imap_ordered(make_shard, todo, workers=count, backend=backend, address=address, description=description):
+    for summary in imap_ordered(
+        make_shard, todo, workers=count, backend=backend, address=address, description=description
+    ):
         made += summary["records"]
         seconds += summary["seconds"]
-    return {"shards": len(jobs), "skipped": skipped, "made": len(todo), "records_made": made, "label_seconds": seconds}
+    return {
+        "shards": len(jobs),
+        "skipped": skipped,
+        "made": len(todo),
+        "records_made": made,
+        "label_seconds": seconds,
+    }
 
 
 def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str, np.ndarray]:
@@ -247,7 +299,9 @@ def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str,
     config = config or RoundaboutConfig()
     meta = read_meta(directory)
     if meta["config_hash"] != config.config_hash():
-        raise DatasetError(f"data set {directory} was made for config {meta['config_hash']}, not {config.config_hash()}")
+        raise DatasetError(
+            f"data set {directory} was made for config {meta['config_hash']}, not {config.config_hash()}"
+        )
     paths = sorted(Path(directory).glob("*/shard_*.npz"))
     if not paths:
         raise DatasetError(f"data set {directory} holds no shards yet")
@@ -255,7 +309,9 @@ def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str,
     for path in paths:
         shard_meta, arrays = read_shard(path)
         if shard_meta.get("config_hash") != config.config_hash():
-            raise DatasetError(f"shard {path} was made for config {shard_meta.get('config_hash')}, not {config.config_hash()}")
+            raise DatasetError(
+                f"shard {path} was made for config {shard_meta.get('config_hash')}, not {config.config_hash()}"
+            )
         for name, values in arrays.items():
             parts[name].append(values)
         count = shard_meta["records"]

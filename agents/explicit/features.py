@@ -91,7 +91,28 @@ def _rotate(x, y, c, s):
 
 
 @njit(cache=True)
-def _token(out, base, pose, route, route_index, entry, exit_arm, other, other_present, rot_c, rot_s, rot_angle, ego_entry, v_max, half_length, half_width, controls, dt, table, zones):
+def _token(
+    out,
+    base,
+    pose,
+    route,
+    route_index,
+    entry,
+    exit_arm,
+    other,
+    other_present,
+    rot_c,
+    rot_s,
+    rot_angle,
+    ego_entry,
+    v_max,
+    half_length,
+    half_width,
+    controls,
+    dt,
+    table,
+    zones,
+):
     x, y = _rotate(pose[0], pose[1], rot_c, rot_s)
     heading = pose[2] + rot_angle
     v = pose[3]
@@ -216,14 +237,76 @@ def _token(out, base, pose, route, route_index, entry, exit_arm, other, other_pr
 
 
 @njit(cache=True)
-def state_features(out, ego_pose, opp_pose, ego_route, opp_route, ego_index, opp_index, ego_entry, ego_exit, opp_entry, opp_exit, opp_present, v_max, half_length, half_width, controls, dt, table, zones):
+def state_features(
+    out,
+    ego_pose,
+    opp_pose,
+    ego_route,
+    opp_route,
+    ego_index,
+    opp_index,
+    ego_entry,
+    ego_exit,
+    opp_entry,
+    opp_exit,
+    opp_present,
+    v_max,
+    half_length,
+    half_width,
+    controls,
+    dt,
+    table,
+    zones,
+):
     """Fill ``out`` (STATE_SIZE,) with the feature vector; see the module docstring."""
     out[:] = 0.0
     angle = -ego_entry * _QUARTER
     c, s = math.cos(angle), math.sin(angle)
-    _token(out, 0, ego_pose, ego_route, ego_index, ego_entry, ego_exit, opp_pose, opp_present, c, s, angle, ego_entry, v_max, half_length, half_width, controls, dt, table, zones)
+    _token(
+        out,
+        0,
+        ego_pose,
+        ego_route,
+        ego_index,
+        ego_entry,
+        ego_exit,
+        opp_pose,
+        opp_present,
+        c,
+        s,
+        angle,
+        ego_entry,
+        v_max,
+        half_length,
+        half_width,
+        controls,
+        dt,
+        table,
+        zones,
+    )
     if opp_present:
-        _token(out, TOKEN_SIZE, opp_pose, opp_route, opp_index, opp_entry, opp_exit, ego_pose, True, c, s, angle, ego_entry, v_max, half_length, half_width, controls, dt, table, zones)
+        _token(
+            out,
+            TOKEN_SIZE,
+            opp_pose,
+            opp_route,
+            opp_index,
+            opp_entry,
+            opp_exit,
+            ego_pose,
+            True,
+            c,
+            s,
+            angle,
+            ego_entry,
+            v_max,
+            half_length,
+            half_width,
+            controls,
+            dt,
+            table,
+            zones,
+        )
 
 
 class FeatureBuilder:
@@ -252,12 +335,36 @@ class FeatureBuilder:
         opp_route = self.model.route(other["entry_arm"], other["exit_arm"]) if present else ego_route
         poses = np.asarray(state, dtype=np.float64)
         state_features(
-            out, poses[ego], poses[opp], ego_route, opp_route, int(own["route_index"]), int(other["route_index"]) if present else 0,
-            int(own["entry_arm"]), int(own["exit_arm"]), int(other["entry_arm"]), int(other["exit_arm"]), present, self.v_max, self.half_length, self.half_width, self.controls, self.dt, self.table, self.zones,
+            out,
+            poses[ego],
+            poses[opp],
+            ego_route,
+            opp_route,
+            int(own["route_index"]),
+            int(other["route_index"]) if present else 0,
+            int(own["entry_arm"]),
+            int(own["exit_arm"]),
+            int(other["entry_arm"]),
+            int(other["exit_arm"]),
+            present,
+            self.v_max,
+            self.half_length,
+            self.half_width,
+            self.controls,
+            self.dt,
+            self.table,
+            self.zones,
         )
         return out
 
-    def from_records(self, poses: np.ndarray, arms: np.ndarray, route_index: np.ndarray, active: np.ndarray, ego: np.ndarray) -> np.ndarray:
+    def from_records(
+        self,
+        poses: np.ndarray,
+        arms: np.ndarray,
+        route_index: np.ndarray,
+        active: np.ndarray,
+        ego: np.ndarray,
+    ) -> np.ndarray:
         """float32 (N, STATE_SIZE) from record arrays: poses (N, 2, 4), arms (N, 2, 2) of
         (entry, exit), route_index (N, 2), active (N, 2), ego (N,)."""
         count = len(ego)
@@ -270,8 +377,25 @@ class FeatureBuilder:
             ego_route = self.model.route(int(arms[i, e, 0]), int(arms[i, e, 1]))
             opp_route = self.model.route(int(arms[i, o, 0]), int(arms[i, o, 1])) if present else ego_route
             state_features(
-                row, poses[i, e], poses[i, o], ego_route, opp_route, int(route_index[i, e]), int(route_index[i, o]) if present else 0,
-                int(arms[i, e, 0]), int(arms[i, e, 1]), int(arms[i, o, 0]), int(arms[i, o, 1]), present, self.v_max, self.half_length, self.half_width, self.controls, self.dt, self.table, self.zones,
+                row,
+                poses[i, e],
+                poses[i, o],
+                ego_route,
+                opp_route,
+                int(route_index[i, e]),
+                int(route_index[i, o]) if present else 0,
+                int(arms[i, e, 0]),
+                int(arms[i, e, 1]),
+                int(arms[i, o, 0]),
+                int(arms[i, o, 1]),
+                present,
+                self.v_max,
+                self.half_length,
+                self.half_width,
+                self.controls,
+                self.dt,
+                self.table,
+                self.zones,
             )
             out[i] = row
         return out

@@ -59,7 +59,11 @@ def record_info(poses, arms, route_index, active) -> dict:
         agent: {"entry_arm": int(arms[i][0]), "exit_arm": int(arms[i][1]), "route_index": int(route_index[i])}
         for i, agent in enumerate(AGENTS)
     }
-    return {"state": np.asarray(poses, dtype=np.float64), "active": np.asarray(active, dtype=bool), "objective": objective}
+    return {
+        "state": np.asarray(poses, dtype=np.float64),
+        "active": np.asarray(active, dtype=bool),
+        "objective": objective,
+    }
 
 
 def info_state(info: dict) -> tuple:
@@ -67,7 +71,12 @@ def info_state(info: dict) -> tuple:
     objective = info["objective"]
     arms = [(objective[a]["entry_arm"], objective[a]["exit_arm"]) for a in AGENTS]
     index = [objective[a]["route_index"] for a in AGENTS]
-    return np.array(info["state"], dtype=np.float64), np.array(arms), np.array(index), np.array(info["active"], dtype=bool)
+    return (
+        np.array(info["state"], dtype=np.float64),
+        np.array(arms),
+        np.array(index),
+        np.array(info["active"], dtype=bool),
+    )
 
 
 def action_values(game: GameSnapshot, car: int, other_trajectory) -> np.ndarray:
@@ -85,7 +94,12 @@ def label_snapshot(game: GameSnapshot, ego: int) -> tuple[int, int, int, int]:
     type2 = game.level_leaf(opponent, 2)
     best1, _ = game.best_response(ego, game.trajectory(opponent, type1))
     best2, _ = game.best_response(ego, game.trajectory(opponent, type2))
-    return game.first_action(type1), game.first_action(type2), game.first_action(best1), game.first_action(best2)
+    return (
+        game.first_action(type1),
+        game.first_action(type2),
+        game.first_action(best1),
+        game.first_action(best2),
+    )
 
 
 def snapshot_values(game: GameSnapshot, ego: int) -> tuple[np.ndarray, np.ndarray]:
@@ -95,15 +109,24 @@ def snapshot_values(game: GameSnapshot, ego: int) -> tuple[np.ndarray, np.ndarra
     if not game.other_present(ego):
         alone = action_values(game, ego, None)
         return np.stack([alone, alone]), np.zeros((2, n))
-    ego_q = np.stack([action_values(game, ego, game.trajectory(opponent, game.level_leaf(opponent, k))) for k in (1, 2)])
-    opp_q = np.stack([action_values(game, opponent, game.trajectory(ego, game.level_leaf(ego, k))) for k in (0, 1)])
+    ego_q = np.stack(
+        [action_values(game, ego, game.trajectory(opponent, game.level_leaf(opponent, k))) for k in (1, 2)]
+    )
+    opp_q = np.stack(
+        [action_values(game, opponent, game.trajectory(ego, game.level_leaf(ego, k))) for k in (0, 1)]
+    )
     return ego_q, opp_q
 
 
 def label_info(model: RoundaboutModel, info: dict, ego: int) -> dict:
     """The labels of one state (an env info dict, or :func:`record_info`) for ego car ``ego``."""
     type1, type2, best1, best2 = label_snapshot(GameSnapshot(model, info), ego)
-    return {"opp_type1": type1, "opp_type2": type2, "zeta": type1 >= 0 and type1 != type2, "ego_best": (best1, best2)}
+    return {
+        "opp_type1": type1,
+        "opp_type2": type2,
+        "zeta": type1 >= 0 and type1 != type2,
+        "ego_best": (best1, best2),
+    }
 
 
 class RecordBuffer:
@@ -126,8 +149,16 @@ class RecordBuffer:
             type1, type2, best1, best2 = label_snapshot(game, ego)
             ego_q, opp_q = snapshot_values(game, ego)
             for name, value in (
-                ("poses", poses), ("arms", arms), ("route_index", route_index), ("active", active), ("ego", ego),
-                ("opp_type1", type1), ("opp_type2", type2), ("ego_best", (best1, best2)), ("ego_q", ego_q), ("opp_q", opp_q),
+                ("poses", poses),
+                ("arms", arms),
+                ("route_index", route_index),
+                ("active", active),
+                ("ego", ego),
+                ("opp_type1", type1),
+                ("opp_type2", type2),
+                ("ego_best", (best1, best2)),
+                ("ego_q", ego_q),
+                ("opp_q", opp_q),
             ):
                 self.rows[name].append(value)
 
@@ -135,7 +166,15 @@ class RecordBuffer:
         out = {}
         for name, dtype in RECORD_FIELDS.items():
             values = self.rows[name][:limit]
-            shape = {"poses": (0, 2, 4), "arms": (0, 2, 2), "route_index": (0, 2), "active": (0, 2), "ego_best": (0, 2), "ego_q": (0, 2, 6), "opp_q": (0, 2, 6)}.get(name, (0,))
+            shape = {
+                "poses": (0, 2, 4),
+                "arms": (0, 2, 2),
+                "route_index": (0, 2),
+                "active": (0, 2),
+                "ego_best": (0, 2),
+                "ego_q": (0, 2, 6),
+                "opp_q": (0, 2, 6),
+            }.get(name, (0,))
             out[name] = np.array(values, dtype=dtype) if values else np.zeros(shape, dtype=dtype)
         return out
 
@@ -180,7 +219,12 @@ def _sample_car(model: RoundaboutModel, rng: np.random.Generator, entry: int | N
     return pose, (entry, exit_arm), index
 
 
-def random_state(model: RoundaboutModel, rng: np.random.Generator, absent_probability: float = 0.1, near_probability: float = 0.5):
+def random_state(
+    model: RoundaboutModel,
+    rng: np.random.Generator,
+    absent_probability: float = 0.1,
+    near_probability: float = 0.5,
+):
     """One random decision state over the roadway: (poses, arms, route_index, active).
 
     Each car lies on a random route at a random point (60 %: on or near the ring), within a
@@ -205,7 +249,16 @@ def random_state(model: RoundaboutModel, rng: np.random.Generator, absent_probab
             if near and gap > 20.0:
                 continue
             if present:
-                phi = car_features(first[0], model.route(*first[1]), first[2], first[1][1], second[0], True, model.table, model.zones)
+                phi = car_features(
+                    first[0],
+                    model.route(*first[1]),
+                    first[2],
+                    first[1][1],
+                    second[0],
+                    True,
+                    model.table,
+                    model.zones,
+                )
                 if phi[0] < 0:
                     continue
             break
@@ -216,7 +269,12 @@ def random_state(model: RoundaboutModel, rng: np.random.Generator, absent_probab
         index = np.array([first[2], second[2]])
         active = np.array([True, present])
         if rng.random() < 0.5:  # either car may be the ego
-            poses, arms, index, active = poses[::-1].copy(), arms[::-1].copy(), index[::-1].copy(), active[::-1].copy()
+            poses, arms, index, active = (
+                poses[::-1].copy(),
+                arms[::-1].copy(),
+                index[::-1].copy(),
+                active[::-1].copy(),
+            )
         _ = cfg
         return poses, arms, index, active
 
@@ -252,7 +310,9 @@ def visit_states(env, policies: dict, seed: int):
         infos = {agent: step_infos[agent] for agent in env.agents}
 
 
-def closed_loop_records(model: RoundaboutModel, count: int, seed, pairings=CLOSED_LOOP_PAIRINGS, policy_kwargs: dict | None = None) -> tuple[dict, list[int]]:
+def closed_loop_records(
+    model: RoundaboutModel, count: int, seed, pairings=CLOSED_LOOP_PAIRINGS, policy_kwargs: dict | None = None
+) -> tuple[dict, list[int]]:
     """Labelled states visited in seeded encounters until ``count`` records are gathered.
 
     Encounter seeds are drawn from ``seed`` in [10^6, 2^31) so that they never coincide with the

@@ -97,7 +97,12 @@ class ExplicitModel:
         self.mean = np.asarray(norm["mean"], dtype=np.float32)
         self.scale = (1.0 / np.asarray(norm["std"], dtype=np.float32)).astype(np.float32)
         self.nets = {
-            name: NumpyNet(payload["nets"][name]["arch"], {k: v.numpy() for k, v in payload["nets"][name]["state_dict"].items()}, EXTRA_SIZE[name], N_CLASSES[name])
+            name: NumpyNet(
+                payload["nets"][name]["arch"],
+                {k: v.numpy() for k, v in payload["nets"][name]["state_dict"].items()},
+                EXTRA_SIZE[name],
+                N_CLASSES[name],
+            )
             for name in NETS
         }
         self._a, self._b, self._c = self.nets["A"], self.nets["B"], self.nets["C"]
@@ -142,7 +147,9 @@ class ExplicitModel:
         return 2 if logits[1] > logits[0] else 1
 
     def summary(self) -> dict:
-        return {name: {k: v for k, v in self.payload["nets"][name].items() if k != "state_dict"} for name in NETS}
+        return {
+            name: {k: v for k, v in self.payload["nets"][name].items() if k != "state_dict"} for name in NETS
+        }
 
 
 @lru_cache(maxsize=4)
@@ -155,14 +162,20 @@ def _road_fingerprint(config: RoundaboutConfig) -> str:
 
 def _validate(payload, path: str) -> None:
     if isinstance(payload, dict) and payload.get("format") == UNCHECKED_FORMAT:
-        raise ExplicitModelError(f"{path} was written before weights files carried a checksum (format {UNCHECKED_FORMAT!r}), "
-                                 "so damage to it cannot be detected; retrain it with `roundabout distill train`")
+        raise ExplicitModelError(
+            f"{path} was written before weights files carried a checksum (format {UNCHECKED_FORMAT!r}), "
+            "so damage to it cannot be detected; retrain it with `roundabout distill train`"
+        )
     if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise ExplicitModelError(f"{path} is not an explicit-controller weights file (format {found!r}, expected {MODEL_FORMAT!r})")
+        raise ExplicitModelError(
+            f"{path} is not an explicit-controller weights file (format {found!r}, expected {MODEL_FORMAT!r})"
+        )
     if payload.get("sha256") != payload_digest(payload):
-        raise ExplicitModelError(f"{path} is corrupt: its contents do not match the SHA-256 stored in it "
-                                 f"({payload.get('sha256')!r}); retrain it or reinstall roundabout-env for the shipped file")
+        raise ExplicitModelError(
+            f"{path} is corrupt: its contents do not match the SHA-256 stored in it "
+            f"({payload.get('sha256')!r}); retrain it or reinstall roundabout-env for the shipped file"
+        )
     if payload.get("feature_version") != FEATURE_VERSION:
         raise ExplicitModelError(
             f"{path} was trained on feature version {payload.get('feature_version')}, this package builds version {FEATURE_VERSION}; retrain it"
@@ -170,14 +183,18 @@ def _validate(payload, path: str) -> None:
     try:
         norm = payload["normalisation"]
         if np.asarray(norm["mean"]).shape != (STATE_SIZE,) or np.asarray(norm["std"]).shape != (STATE_SIZE,):
-            raise ExplicitModelError(f"{path}: input normalisation has the wrong size (expected {STATE_SIZE} features)")
+            raise ExplicitModelError(
+                f"{path}: input normalisation has the wrong size (expected {STATE_SIZE} features)"
+            )
         for name in NETS:
             entry = payload["nets"][name]
             if entry["arch"] not in ("paper", "mlp") or not entry["state_dict"]:
                 raise ExplicitModelError(f"{path}: net {name} has no usable weights")
         _ = payload["config_hash"], payload["package_version"]
     except (KeyError, TypeError) as error:
-        raise ExplicitModelError(f"{path} is missing part of an explicit-controller weights file ({error!r}); retrain or re-download it") from None
+        raise ExplicitModelError(
+            f"{path} is missing part of an explicit-controller weights file ({error!r}); retrain or re-download it"
+        ) from None
 
 
 @lru_cache(maxsize=8)
@@ -190,14 +207,21 @@ def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # noqa: BLE001 - zip, pickle, EOF, RuntimeError: all mean a bad file
-        raise ExplicitModelError(f"cannot read explicit-controller weights {path}: the file is corrupt or not a torch file ({type(error).__name__}: {error})") from None
+        raise ExplicitModelError(
+            f"cannot read explicit-controller weights {path}: the file is corrupt or not a torch file ({type(error).__name__}: {error})"
+        ) from None
     _validate(payload, path)
     try:
         model = ExplicitModel(payload, path)
     except (KeyError, ValueError, IndexError, AttributeError) as error:
-        raise ExplicitModelError(f"{path}: the weights do not fit the networks ({type(error).__name__}: {error}); retrain the file") from None
+        raise ExplicitModelError(
+            f"{path}: the weights do not fit the networks ({type(error).__name__}: {error}); retrain the file"
+        ) from None
     if model.package_version != roundabout_env.__version__:
-        warnings.warn(f"{path} was trained with roundabout-env {model.package_version}, this is {roundabout_env.__version__}", stacklevel=3)
+        warnings.warn(
+            f"{path} was trained with roundabout-env {model.package_version}, this is {roundabout_env.__version__}",
+            stacklevel=3,
+        )
     return model
 
 
@@ -206,7 +230,9 @@ def load_model(path=None, config: RoundaboutConfig | None = None) -> ExplicitMod
     against ``config`` when given. Cached per file (path, modification time, size)."""
     path = Path(path) if path is not None else DEFAULT_MODEL_PATH
     if not path.is_file():
-        raise ExplicitModelError(f"no explicit-controller weights at {path}; train some with `roundabout distill train` or pass path=...")
+        raise ExplicitModelError(
+            f"no explicit-controller weights at {path}; train some with `roundabout distill train` or pass path=..."
+        )
     stat = path.stat()
     model = _load_cached(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
     if config is not None:

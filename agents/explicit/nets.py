@@ -69,7 +69,9 @@ def build_torch_net(net: str, arch: str = "paper", hyper: dict | None = None, au
         def __init__(self):
             super().__init__()
             c1, c2 = hyper["conv"]
-            self.conv = nn.Sequential(nn.Conv1d(TOKEN_SIZE, c1, 1), nn.ReLU(), nn.Conv1d(c1, c2, 1), nn.ReLU())
+            self.conv = nn.Sequential(
+                nn.Conv1d(TOKEN_SIZE, c1, 1), nn.ReLU(), nn.Conv1d(c1, c2, 1), nn.ReLU()
+            )
             self.fc = fully_connected(c2 * N_TOKENS + extra)
 
         def forward(self, state, extra_input):
@@ -112,7 +114,10 @@ class NumpyNet:
             weights[-1] = (np.ascontiguousarray(last_w[:, :classes]), last_b[:classes].copy())
         first_w, first_b = weights[0]
         if arch == "paper":
-            self.conv = [(sd["conv.0.weight"][:, :, 0].T.copy(), sd["conv.0.bias"]), (sd["conv.2.weight"][:, :, 0].T.copy(), sd["conv.2.bias"])]
+            self.conv = [
+                (sd["conv.0.weight"][:, :, 0].T.copy(), sd["conv.0.bias"]),
+                (sd["conv.2.weight"][:, :, 0].T.copy(), sd["conv.2.bias"]),
+            ]
             width = first_w.shape[0] - extra
         else:
             self.conv = []
@@ -161,4 +166,3 @@ class NumpyNet:
         for w, b in self.layers:
             out = np.maximum(out, 0.0) @ w + b
         return out
-

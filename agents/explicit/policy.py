@@ -40,7 +40,9 @@ class ExplicitPolicy(AdaptivePolicy):
         super().__init__(beta=beta, prior=prior)
         self.nets = load_model(path)
         self.path = self.nets.path
-        self.fingerprint = self.nets.payload["sha256"]  # the weights' checksum (agents.policy.model_fingerprint)
+        self.fingerprint = self.nets.payload[
+            "sha256"
+        ]  # the weights' checksum (agents.policy.model_fingerprint)
         self._builder: FeatureBuilder | None = None
         self._buffer = np.empty(STATE_SIZE)
 
@@ -70,4 +72,3 @@ class ExplicitPolicy(AdaptivePolicy):
         self.critical.append(is_critical)
         self._pending = x if is_critical else None
         return self.nets.action(x, 2 if p2 >= 0.5 else 1)
-

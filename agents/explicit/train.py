@@ -24,7 +24,6 @@ tiny data set leaves a net no validation samples).
 from __future__ import annotations
 
 import math
-
 import time
 from dataclasses import dataclass
 
@@ -87,9 +86,12 @@ def build_samples(records: dict, controls: np.ndarray) -> dict[str, Samples]:
     ego_adv = advantages(records["ego_q"].astype(np.float64))  # (N, 2, 6)
     opp_adv = advantages(records["opp_q"].astype(np.float64)).reshape(count, -1)  # (N, 12)
     samples = {
-        "B": Samples(index[present], np.full(present.sum(), -1), zeta[present].astype(np.int64), opp_adv[present]),
+        "B": Samples(
+            index[present], np.full(present.sum(), -1), zeta[present].astype(np.int64), opp_adv[present]
+        ),
         "A": Samples(
-            np.concatenate([index, index]), np.repeat([0, 1], count),
+            np.concatenate([index, index]),
+            np.repeat([0, 1], count),
             np.concatenate([records["ego_best"][:, 0], records["ego_best"][:, 1]]).astype(np.int64),
             np.concatenate([ego_adv[:, 0], ego_adv[:, 1]]),
         ),
@@ -97,7 +99,9 @@ def build_samples(records: dict, controls: np.ndarray) -> dict[str, Samples]:
     critical = index[zeta]
     rec = np.repeat(critical, controls.shape[0])
     applied = np.tile(np.arange(controls.shape[0]), len(critical))
-    eta = eta_labels(applied, records["opp_type1"][rec].astype(int), records["opp_type2"][rec].astype(int), controls)
+    eta = eta_labels(
+        applied, records["opp_type1"][rec].astype(int), records["opp_type2"][rec].astype(int), controls
+    )
     keep = eta > 0
     samples["C"] = Samples(rec[keep], applied[keep], (eta[keep] - 1).astype(np.int64), opp_adv[rec[keep]])
     return samples
@@ -136,7 +140,21 @@ def _one_hot(positions: np.ndarray, size: int):
     return out
 
 
-def train_net(name: str, x, train: Samples, val: Samples, arch: str, hyper: dict | None, epochs: int, batch_size: int, lr: float, weight_decay: float, seed: int, progress: bool = True, aux_weight: float = 1.0) -> tuple[object, dict]:
+def train_net(
+    name: str,
+    x,
+    train: Samples,
+    val: Samples,
+    arch: str,
+    hyper: dict | None,
+    epochs: int,
+    batch_size: int,
+    lr: float,
+    weight_decay: float,
+    seed: int,
+    progress: bool = True,
+    aux_weight: float = 1.0,
+) -> tuple[object, dict]:
     """Train one net; returns (module with the best validation weights, history dict)."""
     import torch
     from tqdm.auto import tqdm
@@ -145,7 +163,9 @@ def train_net(name: str, x, train: Samples, val: Samples, arch: str, hyper: dict
     module = build_torch_net(name, arch, hyper, aux=True)
     optimiser = torch.optim.AdamW(module.parameters(), lr=lr, weight_decay=weight_decay)
     steps_per_epoch = max(1, int(np.ceil(len(train.label) / batch_size)))
-    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=epochs * steps_per_epoch, pct_start=0.15)
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(
+        optimiser, max_lr=lr, total_steps=epochs * steps_per_epoch, pct_start=0.15
+    )
     loss_fn = torch.nn.CrossEntropyLoss()
     aux_fn = torch.nn.SmoothL1Loss()
     classes = N_CLASSES[name]
@@ -174,14 +194,30 @@ def train_net(name: str, x, train: Samples, val: Samples, arch: str, hyper: dict
         val_acc = _accuracy(module, x, val, name)
         history.append({"epoch": epoch + 1, "loss": total / len(order), "val_accuracy": val_acc})
         bar.set_postfix(loss=f"{total / len(order):.4f}", val=f"{val_acc:.2f}%")
-        if val_acc > best[0] or (math.isnan(val_acc) and epoch + 1 == epochs):  # no validation samples: the last epoch
+        if val_acc > best[0] or (
+            math.isnan(val_acc) and epoch + 1 == epochs
+        ):  # no validation samples: the last epoch
             best = (val_acc, {k: v.detach().clone() for k, v in module.state_dict().items()}, epoch + 1)
     bar.close()
     module.load_state_dict(best[1])
     return module, {"history": history, "best_epoch": best[2]}
 
 
-def train(data_dir, out, arch: str = "paper", epochs: int | dict = 30, batch_size: int = 512, lr: float = 2e-3, weight_decay: float = 1e-4, seed: int = 0, threads: int = 1, hyper: dict | None = None, aux_weight: float = 1.0, progress: bool = True, log=print) -> dict:
+def train(
+    data_dir,
+    out,
+    arch: str = "paper",
+    epochs: int | dict = 30,
+    batch_size: int = 512,
+    lr: float = 2e-3,
+    weight_decay: float = 1e-4,
+    seed: int = 0,
+    threads: int = 1,
+    hyper: dict | None = None,
+    aux_weight: float = 1.0,
+    progress: bool = True,
+    log=print,
+) -> dict:
     """Train the three nets on ``data_dir`` and save them to ``out``; returns the payload saved."""
     import torch
 
@@ -193,12 +229,18 @@ def train(data_dir, out, arch: str = "paper", epochs: int | dict = 30, batch_siz
     meta = read_meta(data_dir)
     records = load_dataset(data_dir, config)
     if meta.get("road_fingerprint") != road_fingerprint(model):
-        log(f"warning: {data_dir} was labelled on road fingerprint {meta.get('road_fingerprint')}, the installed geometry gives {road_fingerprint(model)}")
+        log(
+            f"warning: {data_dir} was labelled on road fingerprint {meta.get('road_fingerprint')}, the installed geometry gives {road_fingerprint(model)}"
+        )
     count = len(records["ego"])
     start = time.perf_counter()
-    features = FeatureBuilder(model).from_records(records["poses"], records["arms"], records["route_index"], records["active"], records["ego"])
+    features = FeatureBuilder(model).from_records(
+        records["poses"], records["arms"], records["route_index"], records["active"], records["ego"]
+    )
     sources = source_counts(records)
-    log(f"{count} records from {data_dir} ({', '.join(f'{k}: {n}' for k, n in sources.items())}); features in {time.perf_counter() - start:.1f} s")
+    log(
+        f"{count} records from {data_dir} ({', '.join(f'{k}: {n}' for k, n in sources.items())}); features in {time.perf_counter() - start:.1f} s"
+    )
     is_train = split_records(count, seed)
     mean = features[is_train].mean(axis=0)
     std = features[is_train].std(axis=0)
@@ -211,7 +253,21 @@ def train(data_dir, out, arch: str = "paper", epochs: int | dict = 30, batch_siz
         s = samples[name]
         train_mask, val_mask = is_train[s.record], ~is_train[s.record]
         t0 = time.perf_counter()
-        module, info = train_net(name, x, s.subset(train_mask), s.subset(val_mask), arch, hyper, epochs_for[name], batch_size, lr, weight_decay, seed + NETS.index(name), progress, aux_weight)
+        module, info = train_net(
+            name,
+            x,
+            s.subset(train_mask),
+            s.subset(val_mask),
+            arch,
+            hyper,
+            epochs_for[name],
+            batch_size,
+            lr,
+            weight_decay,
+            seed + NETS.index(name),
+            progress,
+            aux_weight,
+        )
         val = s.subset(val_mask)
         result = {
             "task": TASKS[name],
@@ -232,7 +288,9 @@ def train(data_dir, out, arch: str = "paper", epochs: int | dict = 30, batch_siz
             **{k: v for k, v in result.items()},
             "history": info["history"],
         }
-        log(f"NN_{name}: validation accuracy {result['val_accuracy']:.2f} % ({result['n_val']} samples), best epoch {info['best_epoch']}, {result['seconds']:.0f} s")
+        log(
+            f"NN_{name}: validation accuracy {result['val_accuracy']:.2f} % ({result['n_val']} samples), best epoch {info['best_epoch']}, {result['seconds']:.0f} s"
+        )
     payload = {
         "format": MODEL_FORMAT,
         "config_hash": config.config_hash(),
@@ -242,8 +300,25 @@ def train(data_dir, out, arch: str = "paper", epochs: int | dict = 30, batch_siz
         "solver": solver_settings(config),
         "normalisation": {"mean": torch.from_numpy(mean.astype(np.float32)), "std": torch.from_numpy(std)},
         "nets": payload_nets,
-        "data": {"directory": str(data_dir), "records": count, "sources": sources, "runs": meta.get("runs", [])},
-        "training": {"arch": arch, "aux_weight": aux_weight, "adv_clip": ADV_CLIP, "adv_scale": ADV_SCALE, "epochs": epochs_for, "batch_size": batch_size, "lr": lr, "weight_decay": weight_decay, "seed": seed, "threads": threads, "split": "8:2 by record"},
+        "data": {
+            "directory": str(data_dir),
+            "records": count,
+            "sources": sources,
+            "runs": meta.get("runs", []),
+        },
+        "training": {
+            "arch": arch,
+            "aux_weight": aux_weight,
+            "adv_clip": ADV_CLIP,
+            "adv_scale": ADV_SCALE,
+            "epochs": epochs_for,
+            "batch_size": batch_size,
+            "lr": lr,
+            "weight_decay": weight_decay,
+            "seed": seed,
+            "threads": threads,
+            "split": "8:2 by record",
+        },
         "created": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
     save_model(out, payload)
@@ -254,8 +329,13 @@ def train(data_dir, out, arch: str = "paper", epochs: int | dict = 30, batch_siz
 
 def source_counts(records) -> dict[str, int]:
     """Records per source ("random", "closed", "dagger1", ...)."""
-    keys, counts = np.unique(np.stack([records["source"], records["round"]], axis=1), axis=0, return_counts=True)
-    return {SOURCES[int(s)] + (str(int(r)) if SOURCES[int(s)] == "dagger" else ""): int(n) for (s, r), n in zip(keys, counts)}
+    keys, counts = np.unique(
+        np.stack([records["source"], records["round"]], axis=1), axis=0, return_counts=True
+    )
+    return {
+        SOURCES[int(s)] + (str(int(r)) if SOURCES[int(s)] == "dagger" else ""): int(n)
+        for (s, r), n in zip(keys, counts)
+    }
 
 
 def _breakdown(name, module, x, val: Samples, records) -> dict:
@@ -271,11 +351,15 @@ def _breakdown(name, module, x, val: Samples, records) -> dict:
         regret = _regret(module, x, val, records)
         out["val_optimal_rate"] = float(100.0 * np.mean(regret <= 0.0))
         out["val_regret_below_1"] = float(100.0 * np.mean(regret < 1.0))
-        out["val_median_regret_of_errors"] = float(np.median(regret[regret > 0])) if np.any(regret > 0) else 0.0
+        out["val_median_regret_of_errors"] = (
+            float(np.median(regret[regret > 0])) if np.any(regret > 0) else 0.0
+        )
     if name == "B":
         out["majority_class_accuracy"] = float(100.0 * max(np.mean(val.label == 0), np.mean(val.label == 1)))
     if name == "C":
-        paper = (val.extra == records["opp_type1"][val.record]) | (val.extra == records["opp_type2"][val.record])
+        paper = (val.extra == records["opp_type1"][val.record]) | (
+            val.extra == records["opp_type2"][val.record]
+        )
         out["val_accuracy_paper_pairs"] = _accuracy(module, x, val.subset(paper), name)
     return out
 
@@ -291,7 +375,11 @@ def _regret(module, x, samples: Samples, records, batch: int = 8192) -> np.ndarr
         for start in range(0, len(samples.label), batch):
             rec = samples.record[start : start + batch]
             eta = samples.extra[start : start + batch]
-            pred = module(x[torch.from_numpy(rec)], _one_hot(eta, EXTRA_SIZE["A"]))[:, : N_CLASSES["A"]].argmax(1).numpy()
+            pred = (
+                module(x[torch.from_numpy(rec)], _one_hot(eta, EXTRA_SIZE["A"]))[:, : N_CLASSES["A"]]
+                .argmax(1)
+                .numpy()
+            )
             q = records["ego_q"][rec, eta].astype(np.float64)
             out.append(q.max(axis=1) - q[np.arange(len(rec)), pred])
     return np.concatenate(out) if out else np.zeros(0)
