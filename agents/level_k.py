@@ -15,11 +15,10 @@ decision (the adaptive controller needs six) share their work.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 
 from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
+from roundabout_env.model import shared_model
 
 from .branch_and_bound import NodeCache, path_poses, search
 from .policy import check_config, check_flag, check_info, check_observation, check_reset
@@ -31,12 +30,6 @@ from .tree_search import (
     sequence_trajectory,
 )
 from .tree_search import first_action_values as exhaustive_first_action_values
-
-
-@lru_cache(maxsize=8)
-def shared_model(config: RoundaboutConfig) -> RoundaboutModel:
-    """One RoundaboutModel per config, shared by all policies in a process."""
-    return RoundaboutModel(config)
 
 
 def node_caches(config: RoundaboutConfig) -> tuple[NodeCache, NodeCache]:

@@ -188,9 +188,8 @@ def episode_frames(
     Returns:
         steps + 1 + hold uint8 frames (height, width, 3).
     """
+    from roundabout_env.model import shared_model
     from roundabout_env.rendering import RoundaboutRenderer
-
-    from .level_k import shared_model
 
     result = load_result(result)
     names = {} if names is None else dict(names)

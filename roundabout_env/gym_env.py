@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
+from importlib.metadata import entry_points
+
 import gymnasium as gym
 
 from .config import RoundaboutConfig
@@ -11,20 +14,44 @@ from .seeds import encounter_seeds
 EGO, OPPONENT = AGENTS
 
 
+POLICY_PROVIDERS = "roundabout_env.policy_makers"
+"""The entry-point group of policy providers: callables ``make(name) -> policy``. The package's own
+drivers register ``agents.registry:make_policy`` there (pyproject.toml), so this module resolves a
+policy name without importing any driver code itself (docs/design.md section 3)."""
+
+
 def resolve_policy(policy):
-    """A policy object, or a policy name resolved by ``agents.make_policy`` (imported only then)."""
+    """A policy object as given; a ``"module:attr"`` entry point (a policy class or factory,
+    called with no arguments); or a registered policy name, made by the installed provider."""
     if isinstance(policy, str):
-        try:
-            from agents import make_policy
-        except ImportError as error:  # pragma: no cover - agents ships in the same distribution
-            raise ImportError(
-                f"opponent={policy!r} needs the 'agents' package of roundabout-env: {error}"
-            ) from error
-        return make_policy(policy)
+        if ":" in policy and not policy.startswith("sb3:"):
+            return _check_policy_object(load_entry_point(policy)(), policy)
+        providers = entry_points(group=POLICY_PROVIDERS)
+        if not providers:
+            raise ValueError(
+                f"opponent={policy!r} is a policy name, but no policy provider is installed (entry-point "
+                f"group {POLICY_PROVIDERS!r}); install roundabout-env with its drivers, or pass a policy "
+                "object or a 'module:attr' entry point"
+            )
+        make = sorted(providers, key=lambda provider: provider.name)[0].load()
+        return make(policy)
+    return _check_policy_object(policy, policy)
+
+
+def load_entry_point(spec: str):
+    """The object named by ``"package.module:attr"`` (Gymnasium's entry-point form)."""
+    module_name, _, attr = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f"cannot load policy entry point {spec!r} ('module:attr'): {error}") from error
+
+
+def _check_policy_object(policy, given):
     if not (callable(getattr(policy, "reset", None)) and callable(getattr(policy, "act", None))):
         raise TypeError(
-            f"opponent must be a policy name or an object with reset(agent, config, seed=None) and "
-            f"act(observation, info) -> int, got {policy!r}"
+            "opponent must be a policy name, a 'module:attr' entry point or an object with "
+            f"reset(agent, config, seed=None) and act(observation, info) -> int, got {given!r}"
         )
     return policy
 

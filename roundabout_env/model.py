@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
+from functools import lru_cache
+
 import numpy as np
 
 from .config import RoundaboutConfig, coerce_config
@@ -41,3 +44,20 @@ class RoundaboutModel:
             route.setflags(write=False)
             self._routes[key] = route
         return self._routes[key]
+
+
+@lru_cache(maxsize=8)
+def shared_model(config: RoundaboutConfig) -> RoundaboutModel:
+    """One RoundaboutModel per config, shared by everything in a process (policies, renderers)."""
+    return RoundaboutModel(config)
+
+
+def road_fingerprint(model: RoundaboutModel) -> str:
+    """SHA-256 (16 hex) of the compiled road table and all twelve routes: what a planner sees of
+    the geometry code, which the config hash does not cover (saved weights carry it)."""
+    digest = hashlib.sha256(np.ascontiguousarray(model.table).tobytes())
+    for entry in range(4):
+        for exit_arm in range(4):
+            if entry != exit_arm:
+                digest.update(np.ascontiguousarray(model.route(entry, exit_arm)).tobytes())
+    return digest.hexdigest()[:16]

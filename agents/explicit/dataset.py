@@ -30,6 +30,7 @@ import numpy as np
 
 import roundabout_env
 from roundabout_env import RoundaboutConfig
+from roundabout_env.model import road_fingerprint, shared_model
 
 from .labels import RECORD_FIELDS, closed_loop_records, random_records
 
@@ -54,17 +55,6 @@ def solver_settings(config: RoundaboutConfig) -> dict:
         "v_max": config.v_max,
         "opponent_types": [1, 2],
     }
-
-
-def road_fingerprint(model) -> str:
-    """SHA-256 (16 hex) of the compiled road table and all twelve routes: what the labels see of
-    the geometry code, which the config hash does not cover."""
-    digest = hashlib.sha256(np.ascontiguousarray(model.table).tobytes())
-    for entry in range(4):
-        for exit_arm in range(4):
-            if entry != exit_arm:
-                digest.update(np.ascontiguousarray(model.route(entry, exit_arm)).tobytes())
-    return digest.hexdigest()[:16]
 
 
 def file_sha256(path) -> str:
@@ -143,7 +133,6 @@ def _finished(job: ShardJob, config: RoundaboutConfig) -> bool:
 
 def make_shard(job: ShardJob) -> dict:
     """Label and write one shard (runs in a worker process). Returns a short summary."""
-    from ..level_k import shared_model
 
     config = RoundaboutConfig()
     if _finished(job, config):
@@ -213,7 +202,6 @@ def plan_jobs(
 
 def write_meta(directory, config: RoundaboutConfig, run: dict) -> dict:
     """Create or extend DIR/meta.json; DatasetError if the directory was made for another config."""
-    from ..level_k import shared_model
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

@@ -154,8 +154,7 @@ class ExplicitModel:
 
 @lru_cache(maxsize=4)
 def _road_fingerprint(config: RoundaboutConfig) -> str:
-    from ..level_k import shared_model
-    from .dataset import road_fingerprint
+    from roundabout_env.model import road_fingerprint, shared_model
 
     return road_fingerprint(shared_model(config))
 

@@ -223,7 +223,7 @@ def train(
 
     torch.set_num_threads(threads)
     config = RoundaboutConfig()
-    from ..level_k import shared_model
+    from roundabout_env.model import shared_model
 
     model = shared_model(config)
     meta = read_meta(data_dir)
