@@ -54,12 +54,14 @@ def _folder(directory: str | Path | None) -> Path:
 
 
 def manifest_text(directory: str | Path | None = None) -> str:
-    """The manifest of the shipped files in ``directory`` (default: :data:`MODELS_DIR`) as it should read now."""
+    """The manifest of the shipped files in ``directory`` (default: :data:`MODELS_DIR`), as it should
+    read now."""
     return "".join(f"{sha256_file(_folder(directory) / name)}  {name}\n" for name in sorted(SHIPPED_FILES))
 
 
 def write_manifest(directory: str | Path | None = None) -> Path:
-    """(Re)write ``directory/SHA256SUMS`` (default: :data:`MODELS_DIR`) from the files there; returns its path."""
+    """(Re)write ``directory/SHA256SUMS`` (default: :data:`MODELS_DIR`) from the files there; returns
+    its path."""
     path = _folder(directory) / MANIFEST_NAME
     path.write_text(manifest_text(directory))
     _verify.cache_clear()
@@ -107,6 +109,7 @@ def _verify(path: str, mtime_ns: int, size: int) -> None:
     actual = sha256_file(path)
     if actual != recorded:
         raise ChecksumError(
-            f"{path} is damaged or was replaced: its SHA-256 is {actual}, {manifest} records {recorded}; reinstall "
+            f"{path} is damaged or was replaced: its SHA-256 is {actual}, {manifest} records {recorded}; "
+            "reinstall "
             "roundabout-env (or, after retraining it yourself, run `roundabout checksums --update`)"
         )

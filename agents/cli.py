@@ -14,7 +14,7 @@ import importlib
 import pkgutil
 import sys
 
-from . import commands
+from agents import commands
 
 #: What a command raises for input it cannot use (and for a missing optional extra).
 USER_ERRORS = (ValueError, TypeError, FileNotFoundError, ImportError)

@@ -76,7 +76,8 @@ def check_observation(observation, policy_name: str) -> np.ndarray:
         raise ValueError(f"{policy_name}: observation must have shape ({OBS_SIZE},), got {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError(
-            f"{policy_name}: observation contains NaN or inf at indices {np.flatnonzero(~np.isfinite(array)).tolist()}"
+            f"{policy_name}: observation contains NaN or inf at indices "
+            f"{np.flatnonzero(~np.isfinite(array)).tolist()}"
         )
     return array
 

@@ -1,54 +1,87 @@
-"""Policies by name: ``make_policy(name, **kwargs)``."""
+"""Policies by name: ``make_policy(name, **kwargs)``.
+
+Each name maps to an entry point, a ``"package.module:attr"`` string naming a policy class or
+factory, and to the arguments the name fixes (``"level2"`` is ``LevelKPolicy`` with ``k=2``), as
+Gymnasium's environment registry does. Registering a name imports nothing: the module is imported
+when a policy of that name is first made, so ``import agents`` stays free of torch and
+stable-baselines3, and no driver module has to import the registry (docs/design.md section 3).
+"""
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import re
 from collections.abc import Callable
-
-from .adaptive import AdaptivePolicy
-from .level_k import LevelKPolicy, MixedLevelKPolicy
-from .policy import RandomPolicy
+from dataclasses import dataclass, field
 
 
-def _rl():
-    """agents.rl, imported on first use (it imports torch and stable-baselines3)."""
-    from . import rl
+@dataclass(frozen=True)
+class PolicySpec:
+    """A registered policy name.
 
-    return rl
+    Attributes:
+        name: the name ``make_policy`` takes.
+        entry_point: ``"package.module:attr"`` of a policy class or factory, or the callable.
+        fixed: keyword arguments the name fixes; a caller may not pass them again.
+    """
+
+    name: str
+    entry_point: str | Callable[..., object]
+    fixed: dict = field(default_factory=dict)
+
+    def load(self) -> Callable[..., object]:
+        """The factory, importing its module now if it is given as a string."""
+        if callable(self.entry_point):
+            return self.entry_point
+        module_name, _, attr = self.entry_point.partition(":")
+        return getattr(importlib.import_module(module_name), attr)
 
 
-_FACTORIES: dict[str, Callable[..., object]] = {
-    "random": RandomPolicy,
-    "level0": lambda exhaustive=False: LevelKPolicy(0, exhaustive),
-    "level1": lambda exhaustive=False: LevelKPolicy(1, exhaustive),
-    "level2": lambda exhaustive=False: LevelKPolicy(2, exhaustive),
-    "level-k": lambda k=1, exhaustive=False: LevelKPolicy(k, exhaustive),
-    "mixed": MixedLevelKPolicy,
-    "adaptive": AdaptivePolicy,
-    "keyboard": lambda **kwargs: __import__("agents.keyboard", fromlist=["KeyboardPolicy"]).KeyboardPolicy(
-        **kwargs
-    ),
-    "sb3": lambda **kwargs: _rl().SB3Policy(**kwargs),
-    "ppo": lambda **kwargs: _rl().shipped_policy("ppo", **kwargs),
-    "dqn": lambda **kwargs: _rl().shipped_policy("dqn", **kwargs),
-    "explicit": lambda **kwargs: __import__(
-        "agents.explicit.policy", fromlist=["ExplicitPolicy"]
-    ).ExplicitPolicy(**kwargs),
-    "distilled": lambda **kwargs: __import__(
-        "agents.explicit.policy", fromlist=["ExplicitPolicy"]
-    ).ExplicitPolicy(**kwargs),
-}
+_REGISTRY: dict[str, PolicySpec] = {}
+
+
+def register_policy(name: str, entry_point: str | Callable[..., object], fixed: dict | None = None) -> None:
+    """Add (or replace) a policy name.
+
+    Args:
+        name: the policy name.
+        entry_point: ``"package.module:attr"`` (imported on first use) or a callable returning a
+            policy object (``reset(agent, config, seed=None)``, ``act(observation, info) -> int``).
+        fixed: arguments the name fixes, passed to the factory on every call.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a policy name must be a non-empty string, got {name!r}")
+    if isinstance(entry_point, str):
+        module_name, colon, attr = entry_point.partition(":")
+        if not (module_name and colon and attr):
+            raise ValueError(f"entry_point must read 'package.module:attr', got {entry_point!r}")
+    elif not callable(entry_point):
+        raise TypeError(f"entry_point must be a 'module:attr' string or a callable, got {entry_point!r}")
+    _REGISTRY[name] = PolicySpec(name, entry_point, dict(fixed or {}))
+
+
+for _name, _entry_point, _fixed in (
+    ("random", "agents.policy:RandomPolicy", {}),
+    ("level0", "agents.drivers.level_k:LevelKPolicy", {"k": 0}),
+    ("level1", "agents.drivers.level_k:LevelKPolicy", {"k": 1}),
+    ("level2", "agents.drivers.level_k:LevelKPolicy", {"k": 2}),
+    ("level-k", "agents.drivers.level_k:LevelKPolicy", {}),
+    ("mixed", "agents.drivers.level_k:MixedLevelKPolicy", {}),
+    ("adaptive", "agents.drivers.adaptive:AdaptivePolicy", {}),
+    ("keyboard", "agents.media.keyboard:KeyboardPolicy", {}),
+    ("sb3", "agents.rl.policy:SB3Policy", {}),
+    ("ppo", "agents.rl.policy:shipped_policy", {"name": "ppo"}),
+    ("dqn", "agents.rl.policy:shipped_policy", {"name": "dqn"}),
+    ("explicit", "agents.explicit.policy:ExplicitPolicy", {}),
+    ("distilled", "agents.explicit.policy:ExplicitPolicy", {}),
+):
+    register_policy(_name, _entry_point, _fixed)
 
 
 def policy_names() -> list[str]:
     """The known policy names."""
-    return sorted(_FACTORIES)
-
-
-def register_policy(name: str, factory: Callable[..., object]) -> None:
-    """Add a policy name (for the explicit and RL policies, and for users' own)."""
-    _FACTORIES[name] = factory
+    return sorted(_REGISTRY)
 
 
 def make_policy(name: str, **kwargs):
@@ -57,15 +90,19 @@ def make_policy(name: str, **kwargs):
     if not isinstance(name, str):
         raise TypeError(f"policy name must be a string, got {name!r}; known: {policy_names()}")
     match = re.fullmatch(r"level(\d+)", name)
-    if match and name not in _FACTORIES:
+    if match and name not in _REGISTRY:
         return make_policy("level-k", k=int(match.group(1)), **kwargs)
-    if name not in _FACTORIES:
+    if name not in _REGISTRY:
         raise ValueError(
             f"unknown policy {name!r}; known policies: {policy_names()} (and 'levelK' for any K >= 0)"
         )
-    factory = _FACTORIES[name]
+    spec = _REGISTRY[name]
+    fixed_again = sorted(set(kwargs) & set(spec.fixed))
+    if fixed_again:
+        raise TypeError(f"policy {name!r} fixes {spec.fixed}; do not pass {fixed_again}")
+    factory = spec.load()
     try:
-        inspect.signature(factory).bind(**kwargs)
+        inspect.signature(factory).bind(**spec.fixed, **kwargs)
     except TypeError as error:
         raise TypeError(f"policy {name!r} does not take {sorted(kwargs)}: {error}") from None
-    return factory(**kwargs)
+    return factory(**spec.fixed, **kwargs)

@@ -17,7 +17,7 @@ from collections import Counter
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
-from agents.experiments import FAILURES, run_encounters, wilson_interval
+from agents.experiments.encounters import FAILURES, run_encounters, wilson_interval
 from roundabout_env import RoundaboutConfig
 
 
@@ -32,7 +32,8 @@ def main() -> None:
     args = parser.parse_args()
     seeds = list(range(args.episodes))
     print(
-        f"| n | success | 95 % Wilson | {' | '.join(FAILURES)} | won only here | won only at the first n | seconds |"
+        f"| n | success | 95 % Wilson | {' | '.join(FAILURES)} | won only here | won only at the first n | "
+        "seconds |"
     )
     print("|---:|---:|---|" + "---:|" * len(FAILURES) + "---:|---:|---:|")
     first = None

@@ -11,7 +11,7 @@ episode ends; it recovers when its result is "objective". Prints a markdown tabl
 states, states at rest, and failures by region and by result) and, with ``--png``, draws the
 failing start states on the road (docs/road.md explains the road they are measured on).
 
-Seeds: those of :mod:`agents.recovery` (moving state i: ``--seed + i``; at rest:
+Seeds: those of :mod:`agents.experiments.recovery` (moving state i: ``--seed + i``; at rest:
 ``--seed + 100000 + i``), the same as tests/test_recovery.py, so a failure found here can be
 replayed there.
 """
@@ -27,7 +27,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 import roundabout_env  # noqa: E402
-from agents.recovery import recovery_sample  # noqa: E402
+from agents.experiments.recovery import recovery_sample
 
 
 def draw_failures(road, failures, path: str) -> None:
@@ -107,7 +107,8 @@ def main() -> None:
         )
         rate = (len(runs) - len(failed)) / max(len(runs), 1)
         print(
-            f"| {name} | {len(runs)} | {len(runs) - len(failed)} | {100 * rate:.1f} % | {by_region['ring']} | {by_region['mouth']} | {by_result or '-'} |"
+            f"| {name} | {len(runs)} | {len(runs) - len(failed)} | {100 * rate:.1f} % | {by_region['ring']} "
+            f"| {by_region['mouth']} | {by_result or '-'} |"
         )
     for run in (run for runs in samples.values() for run in runs if not run.recovered):
         x, y, heading, speed = run.start

@@ -39,12 +39,10 @@ def measure(algo: str, steps: int, n_envs: int, opponent: str, seed: int) -> flo
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from agents.rl import (
-        TrainSettings,
-        _algo_kwargs,
-        make_training_env,
-        set_torch_threads,
-    )
+    from agents.rl.settings import TrainSettings
+    from agents.rl.training import algo_kwargs
+    from agents.rl.training_env import make_training_env
+    from agents.torch_threads import set_torch_threads
 
     set_torch_threads(1)
     settings = TrainSettings(algo=algo, timesteps=steps, opponent=opponent, seed=seed, n_envs=n_envs)
@@ -57,7 +55,7 @@ def measure(algo: str, steps: int, n_envs: int, opponent: str, seed: int) -> flo
     )
     try:
         algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[algo]
-        model = algo_class("MlpPolicy", env, **_algo_kwargs(settings))
+        model = algo_class("MlpPolicy", env, **algo_kwargs(settings))
         env.reset()  # workers up and compiled functions loaded before the clock starts
         start = time.perf_counter()
         model.learn(total_timesteps=steps)
@@ -71,7 +69,8 @@ def main() -> None:
     args = parse_args()
     counts = [int(n) for n in args.n_envs.split(",")]
     print(
-        f"{args.algo.upper()} training vs {args.opponent}, {args.steps} steps per run; {platform.processor() or platform.machine()}, "
+        f"{args.algo.upper()} training vs {args.opponent}, {args.steps} steps per run; "
+        f"{platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, torch threads 1 per process\n"
     )
     print("| n_envs | env steps/s |")

@@ -22,7 +22,7 @@ import numpy as np
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.parallel import imap_ordered
+from agents.experiments.parallel import imap_ordered
 from roundabout_env.scenarios import entry_pose
 
 #: (entry arm, exit arm) of car_0 (south to north) and car_1 (east to west), as in Fig. 3.

@@ -1,6 +1,6 @@
 """Measure tournament throughput: encounters per second for 1 and 2 workers (and on Ray).
 
-    python benchmarks/tournament_throughput.py                 # level0,level1,adaptive, 20 encounters per pairing
+    python benchmarks/tournament_throughput.py   # level0,level1,adaptive, 20 encounters per pairing
     python benchmarks/tournament_throughput.py --policies level1,level2,ppo --episodes 30 --workers 1,2 --ray
 
 Each run plays the full tournament (every ordered pairing) into a fresh temporary directory and
@@ -17,7 +17,7 @@ import os
 import tempfile
 import time
 
-from agents.tournament import outcome_table, parse_specs, run_tournament
+from agents.experiments.tournament import outcome_table, parse_specs, run_tournament
 
 
 def parse_args() -> argparse.Namespace:
@@ -43,7 +43,8 @@ def main() -> None:
     runs = [("local", n) for n in counts] + ([("ray", max(counts))] if args.ray else [])
     pairings = len(parse_specs(args.policies)) ** 2
     print(
-        f"tournament {args.policies}: {pairings} pairings x {args.episodes} encounters = {pairings * args.episodes} encounters; "
+        f"tournament {args.policies}: {pairings} pairings x {args.episodes} encounters = "
+        f"{pairings * args.episodes} encounters; "
         f"{os.cpu_count()} cores\n"
     )
     print("| backend | workers | seconds | encounters/s |")

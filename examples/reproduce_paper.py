@@ -7,7 +7,7 @@ roundabout reproduce --episodes 1000          # the full run, resumable, with --
 import sys
 from pathlib import Path
 
-from agents.experiments import markdown_table, run_encounters, summarise
+from agents.experiments.encounters import markdown_table, run_encounters, summarise
 
 episodes = int(sys.argv[1]) if len(sys.argv) > 1 else 100
 out = Path("reproduce_out")

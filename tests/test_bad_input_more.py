@@ -150,7 +150,7 @@ def test_every_policy_refuses_an_info_that_is_not_the_envs(name):
 
 
 def test_level_k_check_info_is_still_importable():
-    from agents.level_k import check_info
+    from agents.drivers.level_k import check_info
     from agents.policy import check_info as shared
 
     assert check_info is shared

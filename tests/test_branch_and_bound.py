@@ -9,14 +9,9 @@ import pytest
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.branch_and_bound import (
-    NodeCache,
-    disc_l1_distance,
-    distance_to_go_bound,
-    search,
-)
-from agents.level_k import GameSnapshot, shared_model
-from agents.tree_search import best_response, expand_tree, first_action_values
+from agents.drivers.branch_and_bound import NodeCache, disc_l1_distance, distance_to_go_bound, search
+from agents.drivers.level_k import GameSnapshot, shared_model
+from agents.drivers.tree_search import best_response, expand_tree, first_action_values
 from roundabout_env.routes import advance_route, distance_to_go
 
 
@@ -79,6 +74,7 @@ def both_searches(model, problem):
     return (leaf, value, values), (int(pruned[0][0][0]), float(pruned[0][1][0]), pruned[1][1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("horizon, count", [(3, 3000), (4, 7000), (6, 150)])
 def test_pruned_search_equals_exhaustive_on_random_states(horizon, count):
     """10,000 random problems at n = 3 and 4, 150 at n = 6: same leaf (tie-break included),
@@ -106,6 +102,7 @@ def test_ties_go_to_the_smallest_sequence_as_in_the_exhaustive_search():
     np.testing.assert_array_equal(pruned_values, values)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("horizon", [5, 6])
 def test_pruned_and_exhaustive_drive_the_same_encounters(horizon):
     """Along closed-loop encounters every level-k and adaptive decision is the same."""

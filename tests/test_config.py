@@ -1,4 +1,5 @@
-"""RoundaboutConfig: the defaults of docs/design.md, validation with useful messages, immutability, overrides."""
+"""RoundaboutConfig: the defaults of docs/design.md, validation with useful messages, immutability,
+overrides."""
 
 from __future__ import annotations
 

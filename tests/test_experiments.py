@@ -8,7 +8,7 @@ import pytest
 
 import roundabout_env
 from agents.cli import main
-from agents.experiments import (
+from agents.experiments.encounters import (
     load_records,
     markdown_table,
     paired_comparisons,
@@ -38,6 +38,7 @@ def test_same_encounter_for_every_ego_and_run():
     assert first["opponent_type"] == other_ego["opponent_type"]  # the opponent comes from the seed
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_worker_count(tmp_path):
     seeds = [0, 1, 2, 3]
     one = run_encounters("level1", seeds, tmp_path / "one.jsonl", workers=1)
@@ -87,6 +88,7 @@ def test_summary_of_a_real_run(tmp_path):
     assert row.startswith("| level1 | 3 | 100.0 % | 43.9–100.0 % | 0 | 0 | 0 | 0 | 0 | 0 % | ")
 
 
+@pytest.mark.slow
 def test_reproduce_command_writes_its_tables(tmp_path, capsys):
     assert (
         main(

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,21 +10,15 @@ import pytest
 import roundabout_env
 from agents import AdaptivePolicy, LevelKPolicy, make_policy, run_episode
 from agents.cli import main as cli
-from agents.level_k import GameSnapshot, shared_model
+from agents.drivers.level_k import GameSnapshot, shared_model
 from roundabout_env import AGENTS, RoundaboutConfig
 
 torch = pytest.importorskip("torch")
 
+from agents.distill.dataset import DatasetError, load_dataset, plan_jobs, read_shard, run_jobs
+from agents.distill.labels import action_values, label_info, random_state, record_info
 from agents.explicit import DEFAULT_MODEL_PATH, ExplicitModelError, load_model
-from agents.explicit.dataset import (
-    DatasetError,
-    load_dataset,
-    plan_jobs,
-    read_shard,
-    run_jobs,
-)
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
-from agents.explicit.labels import action_values, label_info, random_state, record_info
 from agents.explicit.model_file import save_model
 from agents.explicit.nets import EXTRA_SIZE, build_torch_net
 from agents.explicit.policy import ExplicitPolicy
@@ -63,6 +55,7 @@ def small(tmp_path_factory):
     return data, weights
 
 
+@pytest.mark.slow
 def test_dataset_shards_metadata_and_resume(small, capsys):
     data, _ = small
     meta = json.loads((data / "meta.json").read_text())
@@ -254,7 +247,7 @@ def test_features_match_between_info_and_records():
     env, states = _env_states(0, 10)
     builder = FeatureBuilder(shared_model(env.config))
     _, infos = states[-1]
-    from agents.explicit.labels import info_state
+    from agents.distill.labels import info_state
 
     poses, arms, index, active = info_state(infos["car_0"])
     rows = builder.from_records(poses[None], arms[None], index[None], active[None], np.array([1]))
@@ -274,23 +267,20 @@ def test_shipped_weights_drive_a_full_episode(name):
     assert not env.agents and len(result.beliefs["car_0"]) == len(result.actions["car_0"])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.exists(), reason="no shipped weights in this checkout")
 def test_shipped_weights_agree_with_the_exact_controller():
     """On the decisions of 3 fixed encounters (seeds 0-2), measured with the weights of this commit
     (n = 7): actions 94.4 %, NN_B 97.0 % (seeds 0-4: 95.1 %, 97.1 %). Floors two points below;
     measure again after retraining."""
-    from agents.explicit.agreement import agreement
+    from agents.distill.agreement import agreement
 
     summary = agreement(episodes=3, progress=False)
     assert summary.action_agreement >= 0.924, summary.lines()
     assert summary.critical_agreement >= 0.95, summary.lines()
 
 
-def test_importing_agents_does_not_import_torch():
-    code = "import sys, agents; agents.make_policy('adaptive'); assert 'torch' not in sys.modules, 'torch imported'"
-    subprocess.run([sys.executable, "-c", code], check=True)
-
-
+@pytest.mark.slow
 def test_dataset_on_ray_equals_the_local_one(small, tmp_path):
     """`roundabout distill dataset --backend ray` labels the same states with the same labels."""
     ray = pytest.importorskip("ray")

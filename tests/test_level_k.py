@@ -10,9 +10,9 @@ import pytest
 
 import roundabout_env
 from agents import AdaptivePolicy, LevelKPolicy, make_policy, policy_names, run_episode
-from agents.adaptive import nearest_type
-from agents.level_k import GameSnapshot, shared_model
-from agents.tree_search import best_response, expand_tree, leaf_sequence
+from agents.drivers.adaptive import nearest_type
+from agents.drivers.level_k import GameSnapshot, shared_model
+from agents.drivers.tree_search import best_response, expand_tree, leaf_sequence
 from roundabout_env import Action
 from roundabout_env.dynamics import step_pose
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward

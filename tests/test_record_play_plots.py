@@ -17,9 +17,9 @@ import roundabout_env  # noqa: E402
 from agents import make_policy, run_episode  # noqa: E402
 from agents.cli import main  # noqa: E402
 from agents.commands.play import play  # noqa: E402
-from agents.keyboard import KeyboardPolicy, action_for_keys  # noqa: E402
-from agents.plots import plot_beliefs, plot_filmstrip, plot_heatmap  # noqa: E402
-from agents.sessions import (  # noqa: E402
+from agents.media.keyboard import KeyboardPolicy, action_for_keys
+from agents.media.plots import plot_beliefs, plot_filmstrip, plot_heatmap
+from agents.media.sessions import (
     episode_frames,
     format_scores,
     load_meta,
@@ -139,6 +139,7 @@ def test_record_mp4_reads_back_with_every_frame_at_an_odd_size(tmp_path, capsys)
     assert "car_0 final P2" in printed
 
 
+@pytest.mark.slow
 def test_record_gif_side_by_side(tmp_path, capsys):
     imageio = pytest.importorskip("imageio.v3")
     out = tmp_path / "fig3.gif"
@@ -379,6 +380,7 @@ def read_png(path) -> np.ndarray:
     return matplotlib.image.imread(str(path))
 
 
+@pytest.mark.slow
 def test_plots_are_written_and_not_empty(tmp_path, adaptive_episode):
     saved = save_result(adaptive_episode, tmp_path / "episode.json")
     strip = plot_filmstrip(

@@ -11,7 +11,7 @@ and pivots its box about its centre stops nose-in at a kerb or at the start of a
 not cross, and cannot leave), so this test holds today's figures (94.3 % moving, 95.3 % at rest)
 as floors against regressions, one point below each.
 
-The sample is :mod:`agents.recovery`'s, which benchmarks/recovery.py also prints and draws.
+The sample is :mod:`agents.experiments.recovery`'s, which benchmarks/recovery.py also prints and draws.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 import roundabout_env
-from agents.recovery import disturbed_start, recovery_sample
+from agents.experiments.recovery import disturbed_start, recovery_sample
 from roundabout_env.geometry import (
     RING,
     box_direction_violation,
@@ -78,6 +78,7 @@ def test_the_parked_car_leaves_at_the_first_step(env):
 @pytest.mark.parametrize(
     ("at_rest", "count"), [(False, MOVING_STATES), (True, RESTING_STATES)], ids=["moving", "at_rest"]
 )
+@pytest.mark.slow
 def test_a_lone_level0_car_recovers_from_disturbed_states(env, at_rest, count):
     runs = recovery_sample(env, count, at_rest)
     rate = sum(run.recovered for run in runs) / count

@@ -19,7 +19,7 @@ with warnings.catch_warnings():  # pettingzoo.test imports an env through Pettin
     from pettingzoo.test import render_test
 
 import roundabout_env  # noqa: E402
-from agents.video import write_filmstrip, write_video  # noqa: E402
+from agents.media.video import write_filmstrip, write_video
 from roundabout_env import Action, RoundaboutModel, RoundaboutParallelEnv  # noqa: E402
 from roundabout_env.rendering import CAR_COLOURS, GRASS, RoundaboutRenderer  # noqa: E402
 from roundabout_env.scenarios import entry_pose  # noqa: E402

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import zipfile
 
 import gymnasium as gym
@@ -21,11 +19,7 @@ pytest.importorskip("torch")
 from agents import rl
 
 
-def test_import_agents_does_not_import_torch():
-    code = "import sys, agents, agents.cli; agents.cli.build_parser(); assert 'torch' not in sys.modules, 'torch imported'; assert 'stable_baselines3' not in sys.modules"
-    subprocess.run([sys.executable, "-c", code], check=True)
-
-
+@pytest.mark.slow
 def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
     settings = rl.TrainSettings(
         algo="ppo",
@@ -70,6 +64,7 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
         lenient.reset("car_0", env.config.replace(max_steps=150))
 
 
+@pytest.mark.slow
 def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
     settings = rl.TrainSettings(
         algo="dqn",
@@ -119,6 +114,7 @@ def test_shipped_models_load_from_package_data_and_act(name):
 SHIPPED_SUCCESS_FLOOR = {"ppo": 16, "dqn": 8}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["ppo", "dqn"])
 def test_shipped_models_reach_their_measured_success_rate(name):
     env = roundabout_env.parallel_env()

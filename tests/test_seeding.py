@@ -71,6 +71,7 @@ def assert_same_encounter(result, gym: dict) -> None:
         assert gym["final_step"] == result.steps
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("opponent", ["level2", "mixed", "random"])
 def test_gymnasium_view_and_run_episode_play_the_same_encounter(opponent):
     env = roundabout_env.parallel_env()

@@ -8,8 +8,16 @@ import operator
 
 import pytest
 
-from agents.parallel import imap_ordered
-from agents.tournament import COLUMNS, OUTCOME_COLUMNS, Job, outcome_table, run_job, run_tournament, summarize
+from agents.experiments.parallel import imap_ordered
+from agents.experiments.tournament import (
+    COLUMNS,
+    OUTCOME_COLUMNS,
+    Job,
+    outcome_table,
+    run_job,
+    run_tournament,
+    summarize,
+)
 
 POLICIES = "random,level0,level1"
 EPISODES = 3  # with chunk=2 each pairing is two jobs of unequal size
@@ -25,6 +33,7 @@ def serial(tmp_path_factory):
     return out, run_tournament(POLICIES, EPISODES, out, workers=1, chunk=2, seed=7, progress=False)
 
 
+@pytest.mark.slow
 def test_tables_are_written_and_consistent(serial):
     out, results = serial
     rows = results["rows"]
@@ -57,6 +66,7 @@ def test_tables_are_written_and_consistent(serial):
     assert len(lines) == 9 and all(len(json.loads(line)["outcomes"]) == EPISODES for line in lines)
 
 
+@pytest.mark.slow
 def test_decision_ms_is_the_mean_time_of_every_decision_of_that_car():
     """A car makes one decision per step it is on the road, and decision_ms_c is the time of all
     of car c's decisions over their number (not a mean of per-encounter means)."""
@@ -84,6 +94,7 @@ def test_decision_ms_is_the_mean_time_of_every_decision_of_that_car():
     assert (row["decision_ms_0"], row["decision_ms_1"]) == (2.5, 3.0)
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_same_outcome_table(serial, tmp_path):
     _, results = serial
     parallel = run_tournament(POLICIES, EPISODES, tmp_path, workers=2, chunk=2, seed=7, progress=False)
@@ -108,6 +119,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_outcome_table(serial, tmp_path, local_ray):
     _, results = serial
     assert list(imap_ordered(operator.neg, range(7), workers=2, backend="ray")) == [-x for x in range(7)]
@@ -117,6 +129,7 @@ def test_ray_backend_gives_the_same_outcome_table(serial, tmp_path, local_ray):
     assert outcome_table(on_ray["rows"]) == outcome_table(results["rows"])
 
 
+@pytest.mark.slow
 def test_resume_keeps_finished_pairings_and_checks_settings(serial, tmp_path):
     _, results = serial
     first = run_tournament("random,level0", EPISODES, tmp_path, workers=1, chunk=2, seed=7, progress=False)

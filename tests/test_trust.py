@@ -19,9 +19,9 @@ import pytest
 import roundabout_env
 from agents import make_policy
 from agents.cli import main
-from agents.experiments import run_encounters
+from agents.experiments.encounters import run_encounters
+from agents.experiments.tournament import run_tournament
 from agents.explicit import DEFAULT_MODEL_PATH, ExplicitModelError, load_model
-from agents.tournament import run_tournament
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
@@ -189,7 +189,8 @@ def test_tournament_refuses_pairings_of_other_settings(tmp_path, capsys):
     before = (tmp_path / "pairings.jsonl").read_bytes()
     with pytest.raises(
         ValueError,
-        match=r"pairings.jsonl line 1 holds results of another run \(episodes: 3 in the file, 2 now\).*--overwrite",
+        match=r"pairings.jsonl line 1 holds results of another run "
+        r"\(episodes: 3 in the file, 2 now\).*--overwrite",
     ):
         run_tournament("random", 2, tmp_path, progress=False)
     assert (tmp_path / "pairings.jsonl").read_bytes() == before
@@ -237,8 +238,8 @@ def test_reproduce_refuses_records_of_another_ego(tmp_path, capsys):
     assert main(command) == 2
     error = capsys.readouterr().err
     assert (
-        "encounters_level1.jsonl line 1 holds results of another run (ego: 'level0' in the file, 'level1' now)"
-        in error
+        "encounters_level1.jsonl line 1 holds results of another run (ego: 'level0' in the file, 'level1' "
+        "now)" in error
     )
     assert (tmp_path / "encounters_level1.jsonl").read_bytes() == before and not (
         tmp_path / "results.json"
@@ -280,6 +281,7 @@ def test_a_line_that_is_not_a_record_is_dropped_with_a_warning(tmp_path, junk):
         "import agents; agents.make_policy('explicit')",
     ],
 )
+@pytest.mark.slow
 def test_a_policy_that_runs_a_net_holds_torch_to_one_thread(code):
     environment = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     check = f"{code}; import torch; assert torch.get_num_threads() == 1, torch.get_num_threads()"
@@ -346,7 +348,7 @@ def test_the_license_file_matches_pyproject():
 
 def test_saved_results_carry_the_model_file_they_were_played_with():
     """A reproduce record of a policy that drives with a model file names that file's checksum."""
-    from agents.experiments import encounter_settings
+    from agents.experiments.encounters import encounter_settings
 
     assert encounter_settings("explicit")["model"] == load_model().payload["sha256"]
     assert encounter_settings("level1")["model"] is None
@@ -354,7 +356,7 @@ def test_saved_results_carry_the_model_file_they_were_played_with():
 
 def test_tournament_refuses_pairings_played_with_other_weights_at_the_same_path(tmp_path):
     """The same spec ``sb3:PATH`` with another model file behind it is another run: refused."""
-    from agents.rl import shipped_model_path
+    from agents.rl.model_file import shipped_model_path
 
     model = tmp_path / "model.zip"
     shutil.copy(shipped_model_path("ppo"), model)

@@ -11,8 +11,10 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "checksums",
         help="check the shipped models against agents/models/SHA256SUMS (--update: rewrite it)",
-        description="Check that the shipped models (explicit.pt, ppo_mixed.zip, dqn_mixed.zip) match the SHA-256 "
-        "checksums in agents/models/SHA256SUMS, which every load of a shipped model checks. After retraining a "
+        description="Check that the shipped models (explicit.pt, ppo_mixed.zip, dqn_mixed.zip) match the "
+        "SHA-256 "
+        "checksums in agents/models/SHA256SUMS, which every load of a shipped model checks. After retraining "
+        "a "
         "shipped model, run with --update to rewrite the manifest from the files.",
         formatter_class=DefaultsHelpFormatter,
     )

@@ -29,8 +29,9 @@ def run(args) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
-    from agents import make_policy, run_episode
-    from agents.video import write_video
+    from agents.experiments.runner import run_episode
+    from agents.media.video import write_video
+    from agents.registry import make_policy
 
     out = Path(args.out)
     if out.suffix.lower() in (".mp4", ".gif"):
@@ -40,7 +41,8 @@ def run(args) -> int:
         except ImportError:
             out = out.with_suffix(".png")
             print(
-                f"imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a filmstrip to {out}"
+                "imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a "
+                f"filmstrip to {out}"
             )
     env = roundabout_env.parallel_env(render_mode="rgb_array")
     policies = {"car_0": make_policy(args.car0), "car_1": make_policy(args.car1)}
@@ -53,7 +55,8 @@ def run(args) -> int:
         + (f" (level-{opponent_type})" if opponent_type is not None and args.car1 == "mixed" else "")
     )
     print(
-        f"outcome: {result.outcome} after {result.steps} steps ({result.steps * env.config.dt:.2f} s); results {result.results}"
+        f"outcome: {result.outcome} after {result.steps} steps ({result.steps * env.config.dt:.2f} s); "
+        f"results {result.results}"
     )
     if "car_0" in result.beliefs and result.beliefs["car_0"]:
         print(f"car_0 final belief P2 (opponent is type-2): {result.beliefs['car_0'][-1]:.2f}")

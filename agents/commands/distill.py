@@ -19,7 +19,8 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "distill",
         help="the explicit (distilled NN) controller: data sets, training, DAgger, agreement",
-        description="Make the explicit controller of the paper (section IV-B): label traffic states with the exact "
+        description="Make the explicit controller of the paper (section IV-B): label traffic states with the "
+        "exact "
         "solver, train NN_A, NN_B, NN_C, aggregate DAgger rounds, and measure how often it acts as the exact "
         "adaptive controller would.",
         formatter_class=DefaultsHelpFormatter,
@@ -52,7 +53,8 @@ def register(subparsers) -> None:
         "dagger",
         help="one DAgger round: roll out a trained controller, label what it visits",
         formatter_class=fmt,
-        description="Roll out the explicit controller of FILE (car_0, against the mixed level-k opponent), label "
+        description="Roll out the explicit controller of FILE (car_0, against the mixed level-k opponent), "
+        "label "
         "every state visited with the exact solver, and add the shards to DIR as round R.",
     )
     p.add_argument("--data", required=True, help="data set directory")
@@ -66,7 +68,8 @@ def register(subparsers) -> None:
         "train",
         help="train NN_A, NN_B, NN_C and save the weights",
         formatter_class=fmt,
-        description="Train the three nets (torch, CPU, seeded) on an 8:2 split of DIR and save FILE; prints the "
+        description="Train the three nets (torch, CPU, seeded) on an 8:2 split of DIR and save FILE; prints "
+        "the "
         "validation accuracies beside the paper's.",
     )
     p.add_argument("--data", required=True, help="data set directory")
@@ -103,8 +106,10 @@ def register(subparsers) -> None:
         "agreement",
         help="how often the explicit controller acts as the exact one would, along its own trajectories",
         formatter_class=fmt,
-        description="Drive car_0 with the explicit controller against the mixed level-k opponent on encounters "
-        "FIRST..FIRST+N-1 (the encounters of `roundabout reproduce`), ask the exact solver at every decision what "
+        description="Drive car_0 with the explicit controller against the mixed level-k opponent on "
+        "encounters "
+        "FIRST..FIRST+N-1 (the encounters of `roundabout reproduce`), ask the exact solver at every decision "
+        "what "
         "the adaptive controller would do with the same belief, and print the agreement rates and outcomes.",
     )
     p.add_argument("--episodes", type=int, default=100, help="number of encounters")
@@ -171,7 +176,7 @@ def _train_arguments(p) -> None:
 
 
 def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
-    from agents.explicit.dataset import plan_jobs, run_jobs, write_meta
+    from agents.distill.dataset import plan_jobs, run_jobs, write_meta
     from roundabout_env import RoundaboutConfig
 
     if states < 1:
@@ -197,14 +202,15 @@ def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
     start = time.perf_counter()
     summary = run_jobs(jobs, description="labelling shards", **pool)
     print(
-        f"{out}: {summary['shards']} shards ({states - closed} random, {closed} closed-loop records); made {summary['made']}, kept {summary['skipped']} finished; {time.perf_counter() - start:.0f} s"
+        f"{out}: {summary['shards']} shards ({states - closed} random, {closed} closed-loop records); made "
+        f"{summary['made']}, kept {summary['skipped']} finished; {time.perf_counter() - start:.0f} s"
     )
     return summary
 
 
 def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dict:
+    from agents.distill.dataset import plan_jobs, run_jobs, write_meta
     from agents.explicit import load_model
-    from agents.explicit.dataset import plan_jobs, run_jobs, write_meta
     from roundabout_env import RoundaboutConfig
 
     if round_ < 1:
@@ -227,13 +233,14 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
     start = time.perf_counter()
     summary = run_jobs(jobs, description=f"DAgger round {round_}", **pool)
     print(
-        f"{data}: DAgger round {round_}: {summary['shards']} shards; made {summary['made']}, kept {summary['skipped']}; {time.perf_counter() - start:.0f} s"
+        f"{data}: DAgger round {round_}: {summary['shards']} shards; made {summary['made']}, kept "
+        f"{summary['skipped']}; {time.perf_counter() - start:.0f} s"
     )
     return summary
 
 
 def _train(data, out, args) -> dict:
-    from agents.explicit.train import train
+    from agents.distill.train import train
 
     return train(
         data,
@@ -287,7 +294,7 @@ def run_build(args) -> int:
 
 
 def run_agreement(args) -> int:
-    from agents.explicit.agreement import agreement
+    from agents.distill.agreement import agreement
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
@@ -295,7 +302,7 @@ def run_agreement(args) -> int:
     for line in summary.lines():
         print(line)
     if args.compare_exact:
-        from agents.parallel import imap_ordered
+        from agents.experiments.parallel import imap_ordered
 
         seeds = list(range(args.first_seed, args.first_seed + args.episodes))
         outcomes = {}
@@ -304,14 +311,17 @@ def run_agreement(args) -> int:
         ):
             outcomes[outcome] = outcomes.get(outcome, 0) + 1
         print(
-            f"closed-loop success of the exact adaptive controller on the same encounters: {100 * outcomes.get('success', 0) / args.episodes:.1f} %  outcomes {dict(sorted(outcomes.items()))}"
+            "closed-loop success of the exact adaptive controller on the same encounters: "
+            f"{100 * outcomes.get('success', 0) / args.episodes:.1f} %  outcomes "
+            f"{dict(sorted(outcomes.items()))}"
         )
     return 0
 
 
 def _exact_outcome(seed: int) -> str:
     import roundabout_env
-    from agents import make_policy, run_episode
+    from agents.experiments.runner import run_episode
+    from agents.registry import make_policy
 
     env = roundabout_env.parallel_env()
     return run_episode(

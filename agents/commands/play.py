@@ -4,9 +4,9 @@ As in the paper's human-operator experiment (section V-B: 70 runs by 7 operators
 controller (default: the adaptive controller) drives car_0 and the person drives car_1; the
 window shows the controller's live belief P2 that the person drives like a type-2 (aggressive)
 driver. The game runs at real-time pace (``--fps``, default the env's 4 decisions per second, the
-paper's Δt = 0.25 s). Keys: see :mod:`agents.keyboard`; Escape ends the session cleanly.
+paper's Δt = 0.25 s). Keys: see :mod:`agents.media.keyboard`; Escape ends the session cleanly.
 
-Each session is saved in its own folder under ``--out-dir`` (see :mod:`agents.sessions`);
+Each session is saved in its own folder under ``--out-dir`` (see :mod:`agents.media.sessions`);
 ``roundabout score-sessions DIR`` scores a set of them.
 """
 
@@ -26,9 +26,11 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "play",
         help="drive a car with the keyboard against the controller",
-        description="Drive one car with the keyboard (arrow up/down: accelerate/decelerate, left/right: turn, "
+        description="Drive one car with the keyboard (arrow up/down: accelerate/decelerate, left/right: "
+        "turn, "
         "space: hard brake, no key: maintain, Esc: end) against a controller in a window, in real time; the "
-        "controller's live belief about you is shown. Every session is saved (session.json and a video) in its own "
+        "controller's live belief about you is shown. Every session is saved (session.json and a video) in "
+        "its own "
         "folder under --out-dir; score a set with `roundabout score-sessions DIR`.",
         formatter_class=DefaultsHelpFormatter,
     )
@@ -101,8 +103,8 @@ def play_session(
     Returns:
         The EpisodeResult; its outcome is "quit" if the person pressed Escape before the end.
     """
-    from agents.runner import run_episode
-    from agents.sessions import QUIT, frame_annotations, outcome_text
+    from agents.experiments.runner import run_episode
+    from agents.media.sessions import QUIT, frame_annotations, outcome_text
     from roundabout_env import AGENTS
 
     human = policies[human_agent]
@@ -177,12 +179,12 @@ def play(
     log=print,
 ) -> list[Path]:
     """Play ``rounds`` sessions and save each; return their folders. ``keyboard`` replaces the
-    :class:`~agents.keyboard.KeyboardPolicy` (for tests, or another input device)."""
+    :class:`~agents.media.keyboard.KeyboardPolicy` (for tests, or another input device)."""
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
-    from agents import make_policy
-    from agents.keyboard import CONTROLS_HELP, KeyboardPolicy
-    from agents.sessions import QUIT, new_session_folder, save_session
+    from agents.media.keyboard import CONTROLS_HELP, KeyboardPolicy
+    from agents.media.sessions import QUIT, new_session_folder, save_session
+    from agents.registry import make_policy
     from roundabout_env import AGENTS
     from roundabout_env.rendering import RoundaboutRenderer
 
@@ -220,7 +222,8 @@ def play(
                 f"; {opponent}'s final belief P2 that you are type-2: {beliefs[-1]:.2f}" if beliefs else ""
             )
             log(
-                f"round {round_index + 1}/{rounds} (seed {round_seed}): {result.outcome} after {result.steps * env.config.dt:.2f} s{belief}"
+                f"round {round_index + 1}/{rounds} (seed {round_seed}): {result.outcome} after "
+                f"{result.steps * env.config.dt:.2f} s{belief}"
             )
             log(f"saved {paths['json']}" + (f" and {paths['video']}" if paths["video"] else ""))
             if result.outcome == QUIT:
@@ -250,10 +253,12 @@ def run(args) -> int:
         )
     except pygame.error as error:
         print(
-            f"could not open the game window ({error}); play needs a display (SDL_VIDEODRIVER=dummy runs it headless, without keys)"
+            f"could not open the game window ({error}); play needs a display (SDL_VIDEODRIVER=dummy runs it "
+            "headless, without keys)"
         )
         return 1
     print(
-        f"{len(folders)} session(s) in {args.out_dir}; score them with: roundabout score-sessions {args.out_dir}"
+        f"{len(folders)} session(s) in {args.out_dir}; score them with: roundabout score-sessions "
+        f"{args.out_dir}"
     )
     return 0

@@ -42,9 +42,12 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "record",
         help="record an encounter as an annotated video (mp4/gif)",
-        description="Run one seeded encounter and write it as a video annotated with the time, each car's policy "
-        "and action, a belief bar for adaptive cars and an outcome banner. Several --car1 policies are recorded "
-        "from the same initial condition side by side. Writes .mp4/.gif with the 'video' extra installed, else a "
+        description="Run one seeded encounter and write it as a video annotated with the time, each car's "
+        "policy "
+        "and action, a belief bar for adaptive cars and an outcome banner. Several --car1 policies are "
+        "recorded "
+        "from the same initial condition side by side. Writes .mp4/.gif with the 'video' extra installed, "
+        "else a "
         ".png filmstrip.",
         formatter_class=DefaultsHelpFormatter,
     )
@@ -95,8 +98,9 @@ def record(
     import numpy as np
 
     import roundabout_env
-    from agents import make_policy, run_episode
-    from agents.sessions import episode_frames
+    from agents.experiments.runner import run_episode
+    from agents.media.sessions import episode_frames
+    from agents.registry import make_policy
 
     fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if fps is None else fps)
     if not fps > 0:
@@ -133,14 +137,15 @@ def run(args) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
-    from agents.sessions import video_backend_available
-    from agents.video import write_video
+    from agents.media.sessions import video_backend_available
+    from agents.media.video import write_video
 
     out = Path(args.out)
     if out.suffix.lower() in (".mp4", ".gif") and not video_backend_available():
         out = out.with_suffix(".png")
         print(
-            f"imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a filmstrip to {out}"
+            "imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a "
+            f"filmstrip to {out}"
         )
     fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if args.fps is None else args.fps)
     frames, results, names = record(
@@ -148,7 +153,10 @@ def run(args) -> int:
     )
     dt = roundabout_env.RoundaboutConfig().dt
     for result, label in zip(results, names):
-        line = f"car_0 {label['car_0']} vs car_1 {label['car_1']}: {result.outcome} after {result.steps} steps ({result.steps * dt:.2f} s)"
+        line = (
+            f"car_0 {label['car_0']} vs car_1 {label['car_1']}: {result.outcome} after {result.steps} steps "
+            f"({result.steps * dt:.2f} s)"
+        )
         for agent, values in result.beliefs.items():
             if values:
                 line += f"; {agent} final P2 {values[-1]:.2f}"

@@ -46,7 +46,7 @@ def register(subparsers) -> None:
 
 def _egos(text: str) -> list[str]:
     """The ego policy names of ``--ego``, each known to make_policy and given once; a ValueError otherwise."""
-    from agents import make_policy
+    from agents.registry import make_policy
 
     egos = [name.strip() for name in text.split(",") if name.strip()]
     repeated = sorted({name for name in egos if egos.count(name) > 1})
@@ -76,7 +76,7 @@ def _config_overrides(text: str | None) -> dict | None:
 
 
 def run(args) -> int:
-    from agents.experiments import (
+    from agents.experiments.encounters import (
         load_records,
         markdown_table,
         paired_comparisons,
@@ -84,7 +84,7 @@ def run(args) -> int:
         run_encounters,
         summarise,
     )
-    from agents.records import StaleResultsError
+    from agents.experiments.records import StaleResultsError
     from roundabout_env.config import coerce_config
 
     for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
@@ -151,7 +151,8 @@ def run(args) -> int:
 def reproduce_fig3(out: Path) -> None:
     """The Fig. 3 encounter against a type-1 and a type-2 opponent, and the Fig. 4 beliefs."""
     import roundabout_env
-    from agents import make_policy, run_episode
+    from agents.experiments.runner import run_episode
+    from agents.registry import make_policy
 
     env = roundabout_env.parallel_env()
     histories = {}
@@ -171,9 +172,9 @@ def reproduce_fig3(out: Path) -> None:
         histories[f"type-{k} opponent"] = result.beliefs["car_0"]
     (out / "fig4_beliefs.json").write_text(json.dumps(histories))
     try:
-        from agents.plots import plot_beliefs
+        from agents.media.plots import plot_beliefs
     except ImportError:
-        print("agents.plots is not available; belief histories written as JSON only")
+        print("agents.media.plots is not available; belief histories written as JSON only")
         return
     path = plot_beliefs(histories, out / "fig4_beliefs.png", dt=env.config.dt)
     print(f"wrote {path}")

@@ -25,7 +25,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from agents.sessions import format_scores, score_sessions
+    from agents.media.sessions import format_scores, score_sessions
 
     score = score_sessions(args.dir)
     if not score.rows:

@@ -9,11 +9,15 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "tournament",
         help="play every ordered pairing of policies and write the results tables",
-        description="Play every ordered pairing (A drives car_0, B drives car_1) of the given policies on the same "
+        description="Play every ordered pairing (A drives car_0, B drives car_1) of the given policies on "
+        "the same "
         "seeded encounters (seeds SEED..SEED+EPISODES-1). Writes OUT/results.csv, results.json, results.md "
-        "(markdown tables) and heatmap.png (success rate); finished pairings are kept in OUT/pairings.jsonl and "
-        "skipped when the command is run again with the same settings (episodes, seed, scenario, config, package "
-        "version, model files); pairings of other settings stop the run with an error (--overwrite starts afresh). Outcome columns are identical for any worker count and "
+        "(markdown tables) and heatmap.png (success rate); finished pairings are kept in OUT/pairings.jsonl "
+        "and "
+        "skipped when the command is run again with the same settings (episodes, seed, scenario, config, "
+        "package "
+        "version, model files); pairings of other settings stop the run with an error (--overwrite starts "
+        "afresh). Outcome columns are identical for any worker count and "
         "backend; the decision-time columns are wall-clock measurements. A policy is a name known to "
         "agents.make_policy, or sb3:PATH for a saved stable-baselines3 model.",
         formatter_class=DefaultsHelpFormatter,
@@ -48,7 +52,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from agents.tournament import run_tournament
+    from agents.experiments.tournament import run_tournament
 
     if args.address is not None and args.backend != "ray":
         raise ValueError("--address needs --backend ray")
@@ -66,13 +70,14 @@ def run(args) -> int:
         progress=not args.no_progress_bar,
         overwrite=args.overwrite,
     )
-    from agents.tournament import markdown
+    from agents.experiments.tournament import markdown
 
     print(markdown(results))
     if results["encounters_played"]:
         print(
             f"played {results['encounters_played']} encounters in {results['seconds']:.1f} s "
-            f"({results['encounters_per_second']:.2f} encounters/s, {args.workers} worker(s), backend {args.backend})"
+            f"({results['encounters_per_second']:.2f} encounters/s, {args.workers} worker(s), backend "
+            f"{args.backend})"
         )
     if results["resumed_pairings"]:
         print(f"kept {results['resumed_pairings']} finished pairing(s) from {args.out}/pairings.jsonl")

@@ -28,12 +28,17 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "train-rl",
         help="train a stable-baselines3 PPO/DQN agent against a policy",
-        description="Train a stable-baselines3 agent as car_0 of roundabout_env/Roundabout-v0 against an opponent "
-        "policy, with make_vec_env worker processes (one torch thread each), a progress bar, checkpoints and an "
+        description="Train a stable-baselines3 agent as car_0 of roundabout_env/Roundabout-v0 against an "
+        "opponent "
+        "policy, with make_vec_env worker processes (one torch thread each), a progress bar, checkpoints and "
+        "an "
         "evaluation callback that logs the success rate. Writes OUT/model.zip (load it with "
-        "agents.make_policy('sb3', path=...)), OUT/best_model.zip, OUT/checkpoints/, OUT/eval.csv and OUT/train.json. "
-        "Trains on a shaped reward (agents.rl.TrainingReward). By default the network is first warm-started by "
-        "imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, which in a few minutes only "
+        "agents.make_policy('sb3', path=...)), OUT/best_model.zip, OUT/checkpoints/, OUT/eval.csv and "
+        "OUT/train.json. "
+        "Trains on a shaped reward (agents.rl.TrainingReward). By default the network is first warm-started "
+        "by "
+        "imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, which in a few "
+        "minutes only "
         "learns to stop). Needs the 'rl' extra.",
         formatter_class=DefaultsHelpFormatter,
     )
@@ -84,7 +89,8 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--paper-reward",
         action="store_true",
-        help="train on the paper's reward R = wᵀΦ (times --reward-scale, plus the bonus) instead of the progress form",
+        help="train on the paper's reward R = wᵀΦ (times --reward-scale, plus the bonus) instead of the "
+        "progress form",
     )
     parser.add_argument(
         "--demo-episodes",
@@ -114,7 +120,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from agents.rl import TrainSettings, train
+    from agents.rl.settings import TrainSettings
+    from agents.rl.training import train
 
     settings = TrainSettings(
         algo=args.algo,
@@ -147,7 +154,8 @@ def run(args) -> int:
     if summary["warm_start"]:
         warm = summary["warm_start"]
         print(
-            f"warm start: {len(warm['rounds'])} round(s) of {warm['episodes_per_round']} {warm['teacher']}-labelled episodes in "
+            f"warm start: {len(warm['rounds'])} round(s) of {warm['episodes_per_round']} "
+            f"{warm['teacher']}-labelled episodes in "
             f"{warm['seconds']:.0f} s (teacher success {warm['teacher_success_rate']:.0%})"
         )
     print(
@@ -157,7 +165,8 @@ def run(args) -> int:
     if summary["last_eval"]:
         best = max(summary["evaluations"], key=lambda e: e["success_rate"])
         print(
-            f"last evaluation: success rate {summary['last_eval']['success_rate']:.0%}; best {best['success_rate']:.0%} at {best['timesteps']} steps"
+            f"last evaluation: success rate {summary['last_eval']['success_rate']:.0%}; best "
+            f"{best['success_rate']:.0%} at {best['timesteps']} steps"
         )
     print(f"wrote {args.out}/model.zip, best_model.zip, eval.csv, train.json")
     return 0

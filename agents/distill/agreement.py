@@ -24,12 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.distill.labels import action_values, label_snapshot
+from agents.drivers.adaptive import nearest_type
+from agents.drivers.level_k import GameSnapshot
+from agents.explicit.policy import ExplicitPolicy
 from roundabout_env import AGENTS
-
-from ..adaptive import nearest_type
-from ..level_k import GameSnapshot
-from .labels import action_values, label_snapshot
-from .policy import ExplicitPolicy
 
 
 class ShadowedExplicitPolicy(ExplicitPolicy):
@@ -101,20 +100,23 @@ class AgreementSummary:
     def lines(self) -> list[str]:
         return [
             f"episodes: {self.episodes}, decisions of the explicit controller: {self.decisions}",
-            f"action agreement with the exact adaptive controller (same belief history): {100 * self.action_agreement:.2f} %",
-            f"  an optimal action (exact ties count): {100 * self.optimal_rate:.2f} %; regret below 1 reward unit (0.2 m of distance): {100 * self.regret_below_1:.2f} %",
-            f"critical-state (NN_B) agreement: {100 * self.critical_agreement:.2f} % (exact critical states: {self.critical_decisions})",
+            "action agreement with the exact adaptive controller (same belief history): "
+            f"{100 * self.action_agreement:.2f} %",
+            f"  an optimal action (exact ties count): {100 * self.optimal_rate:.2f} %; regret below 1 reward "
+            f"unit (0.2 m of distance): {100 * self.regret_below_1:.2f} %",
+            f"critical-state (NN_B) agreement: {100 * self.critical_agreement:.2f} % (exact critical states: "
+            f"{self.critical_decisions})",
             f"η (NN_C) agreement at belief updates: {100 * self.eta_agreement:.2f} % of {self.eta_updates}",
-            f"closed-loop success of the explicit controller: {100 * self.success_rate:.1f} %  outcomes {self.outcomes}",
+            f"closed-loop success of the explicit controller: {100 * self.success_rate:.1f} %  outcomes "
+            f"{self.outcomes}",
         ]
 
 
 def _episode(job) -> dict:
     seed, path = job
     import roundabout_env
-
-    from ..registry import make_policy
-    from ..runner import run_episode
+    from agents.experiments.runner import run_episode
+    from agents.registry import make_policy
 
     env = roundabout_env.parallel_env()
     ego = ShadowedExplicitPolicy(path=path)
@@ -126,7 +128,7 @@ def agreement(
     episodes: int = 100, path=None, workers: int = 1, first_seed: int = 0, progress: bool = True
 ) -> AgreementSummary:
     """Run the explicit controller on encounters first_seed..first_seed+episodes-1 and count."""
-    from ..parallel import imap_ordered
+    from agents.experiments.parallel import imap_ordered
 
     jobs = [(seed, None if path is None else str(path)) for seed in range(first_seed, first_seed + episodes)]
     rows, outcomes = [], {}

@@ -8,7 +8,7 @@ Layout of a data set directory::
     DIR/closed/shard_00000.npz     states visited in closed-loop encounters (exact drivers)
     DIR/dagger1/shard_00000.npz    states visited by the explicit controller, DAgger round 1, ...
 
-Each shard holds the :data:`~agents.explicit.labels.RECORD_FIELDS` arrays and a JSON ``meta``
+Each shard holds the :data:`~agents.distill.labels.RECORD_FIELDS` arrays and a JSON ``meta``
 string (config hash, solver settings, source, round, shard index, seed, record count, and for
 DAgger shards the SHA-256 of the weights that drove). A shard is written to a temporary file and
 renamed when complete, so an interrupted run keeps its finished shards; a rerun with the same
@@ -29,10 +29,9 @@ from pathlib import Path
 import numpy as np
 
 import roundabout_env
+from agents.distill.labels import RECORD_FIELDS, closed_loop_records, random_records
 from roundabout_env import RoundaboutConfig
 from roundabout_env.model import road_fingerprint, shared_model
-
-from .labels import RECORD_FIELDS, closed_loop_records, random_records
 
 DATASET_FORMAT = "roundabout-explicit-dataset/2"
 SOURCES = ("random", "closed", "dagger")
@@ -46,7 +45,12 @@ class DatasetError(ValueError):
 def solver_settings(config: RoundaboutConfig) -> dict:
     """What the labels depend on besides the road: the exact solver and its parameters."""
     return {
-        "solver": "agents.level_k.GameSnapshot (exact branch and bound, equal to the exhaustive tree search; ties to the smallest sequence index)",
+        # The text names the solver in every data set's metadata (a resumed data set must match it),
+        # so it keeps the module path the solver had when the shipped data sets were labelled.
+        "solver": (
+            "agents.level_k.GameSnapshot (exact branch and bound, equal to the exhaustive tree search; "
+            "ties to the smallest sequence index)"
+        ),
         "horizon": config.horizon,
         "discount": config.discount,
         "weights": list(config.weights),
@@ -110,7 +114,8 @@ def read_shard(path) -> tuple[dict, dict]:
             arrays = {name: data[name] for name in RECORD_FIELDS}
     except Exception as error:  # noqa: BLE001 - zipfile, KeyError, ValueError, EOFError, json: all mean a bad shard
         raise DatasetError(
-            f"shard {path} is unreadable ({type(error).__name__}: {error}); delete it and rerun the command to remake it"
+            f"shard {path} is unreadable ({type(error).__name__}: {error}); delete it and rerun the command "
+            "to remake it"
         ) from None
     counts = {len(a) for a in arrays.values()}
     if counts != {meta.get("records")}:
@@ -212,11 +217,13 @@ def write_meta(directory, config: RoundaboutConfig, run: dict) -> dict:
         meta = read_meta(directory)
         if meta["config_hash"] != config.config_hash():
             raise DatasetError(
-                f"data set {directory} was made for config {meta['config_hash']}, this config is {config.config_hash()}; use another --out directory"
+                f"data set {directory} was made for config {meta['config_hash']}, this config is "
+                f"{config.config_hash()}; use another --out directory"
             )
         if meta.get("road_fingerprint") != fingerprint:
             raise DatasetError(
-                f"data set {directory} was labelled on a road with fingerprint {meta.get('road_fingerprint')}, the installed "
+                f"data set {directory} was labelled on a road with fingerprint "
+                f"{meta.get('road_fingerprint')}, the installed "
                 f"geometry gives {fingerprint} (the road or route code changed); use another --out directory"
             )
     else:
@@ -240,7 +247,8 @@ def read_meta(directory) -> dict:
     path = Path(directory) / "meta.json"
     if not path.exists():
         raise DatasetError(
-            f"{directory} is not a data set directory (no meta.json); make one with `roundabout distill dataset`"
+            f"{directory} is not a data set directory (no meta.json); make one with `roundabout distill "
+            "dataset`"
         )
     try:
         meta = json.loads(path.read_text())
@@ -260,7 +268,7 @@ def run_jobs(
 ) -> dict:
     """Make the shards not yet finished, on ``workers`` processes (``backend="ray"``: Ray tasks,
     on the cluster at ``address`` or a local Ray), with a progress bar."""
-    from ..parallel import imap_ordered
+    from agents.experiments.parallel import imap_ordered
 
     config = RoundaboutConfig()
     todo = [job for job in jobs if not _finished(job, config)]
@@ -298,7 +306,8 @@ def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str,
         shard_meta, arrays = read_shard(path)
         if shard_meta.get("config_hash") != config.config_hash():
             raise DatasetError(
-                f"shard {path} was made for config {shard_meta.get('config_hash')}, not {config.config_hash()}"
+                f"shard {path} was made for config {shard_meta.get('config_hash')}, not "
+                f"{config.config_hash()}"
             )
         for name, values in arrays.items():
             parts[name].append(values)

@@ -2,7 +2,7 @@
 
 A *record* is one traffic state seen by one car (the ego): both poses, both routes (entry and
 exit arm), both route indices, which cars are on the road, and the ego's index. Its labels come
-from :class:`agents.level_k.GameSnapshot` only, exactly as :class:`agents.adaptive.AdaptivePolicy`
+from :class:`agents.drivers.level_k.GameSnapshot` only, exactly as :class:`agents.drivers.adaptive.AdaptivePolicy`
 computes them (ego e, opponent o):
 
 * ``opp_type1``, ``opp_type2``: the opponent's first action as a type-1 (level-1) and as a type-2
@@ -12,7 +12,7 @@ computes them (ego e, opponent o):
 * ``ego_q``, ``opp_q``: the best cumulative reward of each first action (the maximum over the
   leaves below it) in the same searches; auxiliary training targets only (the labels are the
   solver's own argmax);
-* η(X, γ_opp) (NN_C's label) is :func:`agents.adaptive.nearest_type` of γ_opp against the two
+* η(X, γ_opp) (NN_C's label) is :func:`agents.drivers.adaptive.nearest_type` of γ_opp against the two
   opponent actions, on critical states only; it is derived from the two stored actions when the
   data set is loaded.
 
@@ -30,12 +30,11 @@ import math
 
 import numpy as np
 
+from agents.drivers.level_k import GameSnapshot
 from roundabout_env import AGENTS, RoundaboutModel
 from roundabout_env.features import car_features
 from roundabout_env.routes import advance_route
 from roundabout_env.seeds import encounter_seeds
-
-from ..level_k import GameSnapshot
 
 #: The record arrays and their dtypes (first axis: records).
 RECORD_FIELDS = {
@@ -320,8 +319,7 @@ def closed_loop_records(
     encounter seeds used.
     """
     import roundabout_env
-
-    from ..registry import make_policy
+    from agents.registry import make_policy
 
     rng = np.random.default_rng(seed)
     env = roundabout_env.parallel_env(config=model.config)

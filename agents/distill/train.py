@@ -1,11 +1,11 @@
 """Training NN_A, NN_B and NN_C on a labelled data set (torch, CPU, seeded).
 
-Samples per net, from the records of :mod:`agents.explicit.labels`:
+Samples per net, from the records of :mod:`agents.distill.labels`:
 
 * NN_B: every record with the opponent on the road; label ζ = (opp_type1 != opp_type2).
 * NN_A: every record twice, with η = 1 and η = 2; label ``ego_best[η-1]``.
 * NN_C: every critical record six times, once per applied opponent action γ_opp; label the type
-  whose predicted action is nearest to γ_opp in (a, ω) (:func:`agents.adaptive.nearest_type`),
+  whose predicted action is nearest to γ_opp in (a, ω) (:func:`agents.drivers.adaptive.nearest_type`),
   samples with an exact tie dropped. The paper's NN_C samples are the subset γ_opp ∈ {γ^(1), γ^(2)};
   its accuracy is reported separately.
 
@@ -30,19 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 
 import roundabout_env
+from agents.distill.dataset import SOURCES, load_dataset, read_meta, road_fingerprint, solver_settings
+from agents.explicit.features import FEATURE_VERSION, FeatureBuilder
+from agents.explicit.model_file import MODEL_FORMAT, save_model
+from agents.explicit.nets import DEFAULT_HYPER, EXTRA_SIZE, N_CLASSES, NETS, PAPER_ACCURACY, build_torch_net
 from roundabout_env import RoundaboutConfig
-
-from .dataset import SOURCES, load_dataset, read_meta, road_fingerprint, solver_settings
-from .features import FEATURE_VERSION, FeatureBuilder
-from .model_file import MODEL_FORMAT, save_model
-from .nets import (
-    DEFAULT_HYPER,
-    EXTRA_SIZE,
-    N_CLASSES,
-    NETS,
-    PAPER_ACCURACY,
-    build_torch_net,
-)
 
 ADV_CLIP = 25.0
 ADV_SCALE = 5.0
@@ -230,7 +222,8 @@ def train(
     records = load_dataset(data_dir, config)
     if meta.get("road_fingerprint") != road_fingerprint(model):
         log(
-            f"warning: {data_dir} was labelled on road fingerprint {meta.get('road_fingerprint')}, the installed geometry gives {road_fingerprint(model)}"
+            f"warning: {data_dir} was labelled on road fingerprint {meta.get('road_fingerprint')}, the "
+            f"installed geometry gives {road_fingerprint(model)}"
         )
     count = len(records["ego"])
     start = time.perf_counter()
@@ -239,7 +232,8 @@ def train(
     )
     sources = source_counts(records)
     log(
-        f"{count} records from {data_dir} ({', '.join(f'{k}: {n}' for k, n in sources.items())}); features in {time.perf_counter() - start:.1f} s"
+        f"{count} records from {data_dir} ({', '.join(f'{k}: {n}' for k, n in sources.items())}); features "
+        f"in {time.perf_counter() - start:.1f} s"
     )
     is_train = split_records(count, seed)
     mean = features[is_train].mean(axis=0)
@@ -289,7 +283,8 @@ def train(
             "history": info["history"],
         }
         log(
-            f"NN_{name}: validation accuracy {result['val_accuracy']:.2f} % ({result['n_val']} samples), best epoch {info['best_epoch']}, {result['seconds']:.0f} s"
+            f"NN_{name}: validation accuracy {result['val_accuracy']:.2f} % ({result['n_val']} samples), "
+            f"best epoch {info['best_epoch']}, {result['seconds']:.0f} s"
         )
     payload = {
         "format": MODEL_FORMAT,
@@ -397,12 +392,16 @@ def accuracy_table(results: dict) -> str:
         r = results[name]
         note = ""
         if "val_accuracy_critical" in r:
-            note = f" (critical states: {r['val_accuracy_critical']:.2f} %; an optimal action, ties included: {r['val_optimal_rate']:.2f} %)"
+            note = (
+                f" (critical states: {r['val_accuracy_critical']:.2f} %; an optimal action, ties included: "
+                f"{r['val_optimal_rate']:.2f} %)"
+            )
         if "majority_class_accuracy" in r:
             note = f" (always 'not critical': {r['majority_class_accuracy']:.2f} %)"
         if "val_accuracy_paper_pairs" in r:
             note = f" (paper's pairs γ_opp ∈ {{γ^(1), γ^(2)}}: {r['val_accuracy_paper_pairs']:.2f} %)"
         lines.append(
-            f"| NN_{name} | {r['task']} | {r['val_accuracy']:.2f} %{note} | {r['paper_accuracy']:.1f} % | {r['n_val']} | {r['val_accuracy_closed_loop']:.2f} % |"
+            f"| NN_{name} | {r['task']} | {r['val_accuracy']:.2f} %{note} | {r['paper_accuracy']:.1f} % | "
+            f"{r['n_val']} | {r['val_accuracy_closed_loop']:.2f} % |"
         )
     return "\n".join(lines)

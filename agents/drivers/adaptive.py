@@ -19,10 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.drivers.level_k import GameSnapshot, agent_index, node_caches, shared_model
+from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
 from roundabout_env import AGENTS, RoundaboutConfig
-
-from .level_k import GameSnapshot, agent_index, node_caches, shared_model
-from .policy import check_config, check_flag, check_info, check_observation, check_reset
 
 
 def nearest_type(applied: int, type1_action: int, type2_action: int, controls: np.ndarray) -> int | None:

@@ -1,4 +1,4 @@
-"""Exact branch-and-bound search over the same tree as :mod:`agents.tree_search`, compiled with numba.
+"""Exact branch-and-bound search over the same tree as :mod:`agents.drivers.tree_search`, compiled with numba.
 
 It returns exactly what the exhaustive search returns: the same best leaf, the bit-identical
 cumulative reward Σ_{j=0}^{n−1} λ^j R(X(t+j+1)), and the same tie-break (among equal values the
@@ -8,8 +8,9 @@ not visiting subtrees that provably cannot beat the best leaf found so far.
 How, and why it is exact:
 
 * **Same arithmetic.** A node's pose, route index and own reward are computed by the very function
-  :func:`agents.tree_search.expand_tree` uses (:func:`agents.tree_search.expand_children`), and a path's value is accumulated as
-  ``parent + λ^d · (own + pair)`` from the root down, as :func:`agents.tree_search.path_values`
+  :func:`agents.drivers.tree_search.expand_tree` uses (:func:`agents.drivers.tree_search.expand_children`), and a path's
+  value is accumulated as
+  ``parent + λ^d · (own + pair)`` from the root down, as :func:`agents.drivers.tree_search.path_values`
   does, so every visited leaf carries the exhaustive search's value to the last bit.
 * **Admissible bounds.** Below a node of depth d the remaining reward Σ_{j=d}^{n−1} λ^j R(X(t+j+1))
   is bounded from above (:func:`remaining_reward_bound`) using three facts of the model:
@@ -43,9 +44,8 @@ import math
 import numpy as np
 from numba import njit
 
+from agents.drivers.tree_search import expand_children, heading_twins
 from roundabout_env.features import pair_features, pair_reward
-
-from .tree_search import expand_children, heading_twins
 
 #: Absolute slack [reward units] added to every bound, far above the rounding error of the bound's
 #: few dozen floating-point operations on values of magnitude < 1e6, far below any reward step.
@@ -56,7 +56,7 @@ _SQRT2 = math.sqrt(2.0)
 
 class NodeCache:
     """One car's search tree at one traffic state, filled lazily, in the depth-major layout of
-    :func:`agents.tree_search.expand_tree` (node ``offsets[d−1] + i`` is sequence ``i`` of depth d).
+    :func:`agents.drivers.tree_search.expand_tree` (node ``offsets[d−1] + i`` is sequence ``i`` of depth d).
 
     A node is computed when ``stamp[node] == generation``; :meth:`reset` starts a new traffic
     state by advancing the generation, so a policy reuses one cache per car from decision to
@@ -215,13 +215,13 @@ def search(
     """Exact best leaf by branch and bound.
 
     pose (4,), route (K, 6), route_index, exit_arm, controls (A, 2), horizon n and the road arrays
-    as in :func:`agents.tree_search.expand_tree`; other_trajectory (n, ≥3) and other_present as in
-    :func:`agents.tree_search.path_values`; poses/node_route_index/own/stamp/generation the
+    as in :func:`agents.drivers.tree_search.expand_tree`; other_trajectory (n, ≥3) and other_present as in
+    :func:`agents.drivers.tree_search.path_values`; poses/node_route_index/own/stamp/generation the
     arrays of a :class:`NodeCache` (``NodeCache.arrays``; read and filled).
 
     Returns (leaves int64 (A,), values float64 (A,)). With ``per_first_action`` False, entry 0
     holds the best leaf over the whole tree and its value (what
-    :func:`agents.tree_search.best_response` returns); with it True, entry a holds the best leaf
+    :func:`agents.drivers.tree_search.best_response` returns); with it True, entry a holds the best leaf
     and value among the sequences starting with action a (every first action searched exactly).
     """
     n_actions = controls.shape[0]

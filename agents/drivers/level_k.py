@@ -17,19 +17,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
-from roundabout_env.model import shared_model
-
-from .branch_and_bound import NodeCache, path_poses, search
-from .policy import check_config, check_flag, check_info, check_observation, check_reset
-from .tree_search import (
+from agents.drivers.branch_and_bound import NodeCache, path_poses, search
+from agents.drivers.tree_search import (
     best_response,
     expand_tree,
     layer_offsets,
     leaf_sequence,
     sequence_trajectory,
 )
-from .tree_search import first_action_values as exhaustive_first_action_values
+from agents.drivers.tree_search import first_action_values as exhaustive_first_action_values
+from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
+from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
+from roundabout_env.model import shared_model
 
 
 def node_caches(config: RoundaboutConfig) -> tuple[NodeCache, NodeCache]:
@@ -43,10 +42,10 @@ class GameSnapshot:
     Args:
         model: the shared RoundaboutModel.
         info: a car's info dict from the env (``state``, ``active``, ``objective``).
-        exhaustive: search every node (:mod:`agents.tree_search`, the reference) instead of the
-            exact branch and bound (:mod:`agents.branch_and_bound`, the default). Both give the
+        exhaustive: search every node (:mod:`agents.drivers.tree_search`, the reference) instead of the
+            exact branch and bound (:mod:`agents.drivers.branch_and_bound`, the default). Both give the
             same leaves and bit-identical values.
-        caches: a (car_0, car_1) pair of :class:`~agents.branch_and_bound.NodeCache` for this
+        caches: a (car_0, car_1) pair of :class:`~agents.drivers.branch_and_bound.NodeCache` for this
             config to reuse (a policy keeps one pair across its decisions); they are reset here,
             so no other snapshot may use them while this one is in use. Default: fresh ones.
     """
@@ -229,7 +228,7 @@ def agent_index(agent: str) -> int:
 class LevelKPolicy:
     """A level-k driver (k ≥ 0): level-0, type-1 (k = 1), type-2 (k = 2), or deeper.
 
-    Deterministic: the same state gives the same action (ties as in :mod:`agents.tree_search`).
+    Deterministic: the same state gives the same action (ties as in :mod:`agents.drivers.tree_search`).
     ``exhaustive=True`` searches every node (the reference) instead of branch and bound; the
     actions are the same, only slower.
     """

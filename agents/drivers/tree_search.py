@@ -7,8 +7,9 @@ parent is node ``i // 6`` of depth d−1. At n = 4 that is 6 + 36 + 216 + 1296 =
 The work splits in two, following the features (:mod:`roundabout_env.features`):
 
 * :func:`expand_tree` applies the dynamics once per node (:func:`expand_children`, the node
-  builder the branch and bound of :mod:`agents.branch_and_bound` shares) and evaluates the
-  features that depend on the car alone (φ2 off road, φ3 distance to go, φ5 marking, φ6 speed). This does not depend on
+  builder the branch and bound of :mod:`agents.drivers.branch_and_bound` shares) and evaluates the
+  features that depend on the car alone (φ2 off road, φ3 distance to go, φ5 marking, φ6 speed). This does not
+  depend on
   what the other car does, so a decision that needs several searches for the same car (a level-k
   or adaptive decision) expands each car's tree once.
 * :func:`best_response` adds the pair features (φ1 collision, φ4 safety) against a predicted
@@ -82,7 +83,7 @@ def expand_children(
     with ``generation``. eq. (1) and the own features (φ2, φ3, φ5, φ6), the route index advanced
     once (every child has the same position), the position-and-heading features evaluated once per
     distinct heading (:func:`heading_twins`). ``scratch`` float64 (A, 3). Both the exhaustive
-    search and the branch and bound (:mod:`agents.branch_and_bound`) build their nodes here."""
+    search and the branch and bound (:mod:`agents.drivers.branch_and_bound`) build their nodes here."""
     if stamp[first_child] == generation:
         return
     k = pk

@@ -3,7 +3,7 @@ paper's test opponent (a level-k driver of random type), summarised as success r
 
 Each encounter is one seed: the scenario, the opponent's type and every policy seed derive from
 it, so the same seed is the same encounter for every ego policy and any worker count. Finished
-encounters are appended to a JSON-lines file as they complete (:class:`agents.records.RecordFile`,
+encounters are appended to a JSON-lines file as they complete (:class:`agents.experiments.records.RecordFile`,
 each record with its settings: ego, opponent, config hash, package version); a rerun keeps those
 of the same settings and plays only the missing seeds (resume), and stops on records of other
 settings rather than mix them in.
@@ -19,11 +19,10 @@ from pathlib import Path
 import numpy as np
 
 import roundabout_env
+from agents.experiments.parallel import imap_ordered
+from agents.experiments.records import RecordFile
+from agents.policy import model_fingerprint
 from roundabout_env import OUTCOMES, RoundaboutConfig
-
-from .parallel import imap_ordered
-from .policy import model_fingerprint
-from .records import RecordFile
 
 OPPONENT = "mixed"
 FAILURES = tuple(outcome for outcome in OUTCOMES if outcome != "success")
@@ -51,7 +50,8 @@ def _env(config: RoundaboutConfig):
 def run_encounter(job: tuple) -> dict:
     """Play encounter ``seed`` with ``ego`` as car_0 against the mixed opponent; a JSON-able record.
     ``job`` is (ego, seed) or (ego, seed, config) (default: the default RoundaboutConfig)."""
-    from . import make_policy, run_episode
+    from agents.experiments.runner import run_episode
+    from agents.registry import make_policy
 
     ego, seed = job[:2]
     config = job[2] if len(job) > 2 else RoundaboutConfig()
@@ -86,7 +86,7 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
 def encounter_settings(ego: str, config: RoundaboutConfig | None = None) -> dict:
     """What an encounter record of ``ego`` depends on besides its seed (the ego's model file too,
     for a policy that drives with one: other weights are other results)."""
-    from . import make_policy
+    from agents.registry import make_policy
 
     config = config or RoundaboutConfig()
     return {
@@ -119,7 +119,7 @@ def encounter_file(
 def load_records(path: Path, ego: str, config: RoundaboutConfig | None = None) -> dict[int, dict]:
     """Finished encounters of ``ego`` in a JSON-lines file, by seed (lines that are not complete
     records are dropped with a warning; records of other settings raise
-    :class:`agents.records.StaleResultsError`)."""
+    :class:`agents.experiments.records.StaleResultsError`)."""
     return encounter_file(path, ego, config=config).load()
 
 

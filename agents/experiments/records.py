@@ -99,9 +99,12 @@ class RecordFile:
         for name in sorted(set(found) | set(self.settings)):
             if found.get(name) != self.settings.get(name):
                 raise StaleResultsError(
-                    f"{self.path} line {number} holds results of another run ({name}: {found.get(name)!r} in the file, "
-                    f"{self.settings.get(name)!r} now); results of different runs are never mixed: rerun with "
-                    "--overwrite (overwrite=True) to delete them and start afresh, or choose another output directory"
+                    f"{self.path} line {number} holds results of another run ({name}: {found.get(name)!r} in "
+                    "the file, "
+                    f"{self.settings.get(name)!r} now); results of different runs are never mixed: rerun "
+                    "with "
+                    "--overwrite (overwrite=True) to delete them and start afresh, or choose another output "
+                    "directory"
                 )
 
     def _rewrite(self, lines: list[str]) -> None:

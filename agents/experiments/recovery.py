@@ -13,15 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.experiments.runner import run_episode
+from agents.registry import make_policy
 from roundabout_env.scenarios import (
     DISTURBED_SPEED_RANGE,
     Scenario,
     disturbed_region,
     disturbed_scenario,
 )
-
-from .registry import make_policy
-from .runner import run_episode
 
 #: Offset of the at-rest seeds from the moving ones.
 REST_SEED_OFFSET = 100_000

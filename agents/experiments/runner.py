@@ -104,7 +104,8 @@ def run_episode(
     missing = set(AGENTS) - set(policies)
     if unknown or missing:
         raise ValueError(
-            f"policies must map exactly {list(AGENTS)} to policies; unknown {sorted(unknown)}, missing {sorted(missing)}"
+            f"policies must map exactly {list(AGENTS)} to policies; unknown {sorted(unknown)}, missing "
+            f"{sorted(missing)}"
         )
     if record and env.render_mode != "rgb_array":
         raise ValueError(

@@ -8,14 +8,15 @@ outcomes (success, collision, off_road, marking, deadlock, timeout), each car's 
 objective (over the encounters in which it reached it) and each car's mean time per decision.
 
 The work is cut into jobs of ``chunk`` encounters of one pairing, run by
-:func:`agents.parallel.imap_ordered` on worker processes or on Ray, in order; a chunk's outcomes
+:func:`agents.experiments.parallel.imap_ordered` on worker processes or on Ray, in order; a chunk's outcomes
 depend only on its seeds, so the outcome columns are identical for any worker count and either
 backend. The timing columns (``decision_ms_*``) are wall-clock measurements and are not.
 
 Written under ``out``: ``pairings.jsonl`` (one line per finished pairing, with every encounter's
 outcome and the settings; a rerun keeps the pairings of the same settings and plays only the
 missing ones, and stops on pairings of other settings rather than mix them in: see
-:mod:`agents.records`), ``tournament.json`` (the settings, for reading), and, once all pairings are done, ``results.csv``,
+:mod:`agents.experiments.records`), ``tournament.json`` (the settings, for reading), and, once all pairings are done,
+``results.csv``,
 ``results.json``, ``results.md`` (markdown tables) and ``heatmap.png`` (success rate).
 """
 
@@ -29,13 +30,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import roundabout_env
+from agents.experiments.parallel import imap_ordered
+from agents.experiments.records import RecordFile
+from agents.policy import model_fingerprint
+from agents.registry import make_policy
 from roundabout_env import OUTCOMES, RoundaboutConfig
 from roundabout_env.config import coerce_config
-
-from .parallel import imap_ordered
-from .policy import model_fingerprint
-from .records import RecordFile
-from .registry import make_policy
 
 #: Columns of a pairing's summary that depend only on the seeds (identical for any worker count).
 OUTCOME_COLUMNS = ("car_0", "car_1", "episodes", *OUTCOMES, "time_to_objective_0", "time_to_objective_1")
@@ -97,8 +97,7 @@ class Job:
 def run_job(job: Job) -> list[dict]:
     """Play a job's encounters; one record per encounter (module level, for worker processes)."""
     import roundabout_env
-
-    from .runner import run_episode
+    from agents.experiments.runner import run_episode
 
     env = roundabout_env.parallel_env(config=job.config)
     policies = {"car_0": make_spec_policy(job.car_0), "car_1": make_spec_policy(job.car_1)}
@@ -154,6 +153,34 @@ def _pairing_key(entry: dict) -> tuple[str, str]:
     return row["car_0"], row["car_1"]
 
 
+def _check_counts(**counts: tuple[int, int]) -> None:
+    """Each ``name=(value, least)`` must be an int >= least (a ValueError naming it otherwise)."""
+    for name, (value, low) in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+def _jobs(pending: list[tuple[str, str]], seeds: list[int], chunk: int, scenario, config) -> list[Job]:
+    """The jobs of the pending pairings, ``chunk`` encounters each, pairing after pairing."""
+    config_dict = None if config == RoundaboutConfig() else config.to_dict()
+    return [
+        Job(index, a, b, tuple(seeds[start : start + chunk]), scenario, config_dict)
+        for index, (a, b) in enumerate(pending)
+        for start in range(0, len(seeds), chunk)
+    ]
+
+
+def _by_pairing(finished_jobs, jobs_per_pairing: int):
+    """The records of finished jobs (in job order) grouped into one list per pairing, each list
+    yielded as soon as its pairing's last job is done (so a pairing is saved when it finishes)."""
+    records: list[dict] = []
+    for job_index, job_records in enumerate(finished_jobs):
+        records.extend(job_records)
+        if (job_index + 1) % jobs_per_pairing == 0:
+            yield records
+            records = []
+
+
 def run_tournament(
     policies: list[str] | str,
     episodes: int,
@@ -181,21 +208,14 @@ def run_tournament(
         chunk: encounters per job (does not change the results).
         scenario: None (seeded random encounters) or a scenario name.
         config: the env's config (None: defaults).
-        backend, address: see :func:`agents.parallel.imap_ordered`.
+        backend, address: see :func:`agents.experiments.parallel.imap_ordered`.
         progress: show a progress bar.
         overwrite: delete the finished pairings in ``out`` first (otherwise pairings of the same
             settings are kept, and pairings of other settings are an error).
     """
     policies = parse_specs(policies)
     opponents = policies if opponents is None else parse_specs(opponents)
-    for name, value, low in (
-        ("episodes", episodes, 1),
-        ("chunk", chunk, 1),
-        ("workers", workers, 1),
-        ("seed", seed, 0),
-    ):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    _check_counts(episodes=(episodes, 1), chunk=(chunk, 1), workers=(workers, 1), seed=(seed, 0))
     config = coerce_config(config)
     models = check_specs(list(dict.fromkeys(policies + opponents)))  # fails before any work starts
     out = Path(out)
@@ -214,32 +234,19 @@ def run_tournament(
 
     wanted = [(a, b) for a in policies for b in opponents]
     pending = [pair for pair in wanted if pair not in done]
-    seeds = [seed + i for i in range(episodes)]
-    config_dict = None if config == RoundaboutConfig() else config.to_dict()
-    jobs = [
-        Job(index, a, b, tuple(seeds[start : start + chunk]), scenario, config_dict)
-        for index, (a, b) in enumerate(pending)
-        for start in range(0, episodes, chunk)
-    ]
-    jobs_per_pairing = math.ceil(episodes / chunk)
+    jobs = _jobs(pending, [seed + i for i in range(episodes)], chunk, scenario, config)
     start_time = time.perf_counter()
-    records: list[dict] = []
-    for job_index, job_records in enumerate(
-        imap_ordered(
-            run_job,
-            jobs,
-            workers=workers,
-            backend=backend,
-            description="tournament" if progress else None,
-            address=address,
-        )
-    ):
-        records.extend(job_records)
-        if (job_index + 1) % jobs_per_pairing == 0:
-            a, b = pending[job_index // jobs_per_pairing]
-            row = summarize(a, b, records, config.dt)
-            done[(a, b)] = store.append({"row": row, "outcomes": [r["outcome"] for r in records]})
-            records = []
+    finished = imap_ordered(
+        run_job,
+        jobs,
+        workers=workers,
+        backend=backend,
+        description="tournament" if progress else None,
+        address=address,
+    )
+    for pairing, records in zip(pending, _by_pairing(finished, math.ceil(episodes / chunk))):
+        row = summarize(*pairing, records, config.dt)
+        done[pairing] = store.append({"row": row, "outcomes": [r["outcome"] for r in records]})
     elapsed = time.perf_counter() - start_time
     rows = [done[pair]["row"] for pair in wanted]
     played = len(pending) * episodes
@@ -278,7 +285,8 @@ def markdown(results: dict) -> str:
     opponents = results["opponents"]
     lines = [
         (
-            f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded encounters per pairing "
+            f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded "
+            "encounters per pairing "
             f"(seeds {results['settings']['seed']}..{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
             "rows drive car_0, columns car_1."
         ),
@@ -288,7 +296,8 @@ def markdown(results: dict) -> str:
     ]
     for a in results["policies"]:
         cells = [
-            f"{100 * rows[(a, b)]['success']:.1f} / {100 * rows[(a, b)]['collision']:.1f} / {100 * rows[(a, b)]['deadlock']:.1f}"
+            f"{100 * rows[(a, b)]['success']:.1f} / {100 * rows[(a, b)]['collision']:.1f} / "
+            f"{100 * rows[(a, b)]['deadlock']:.1f}"
             for b in opponents
         ]
         lines.append(f"| {a} | " + " | ".join(cells) + " |")
@@ -308,7 +317,8 @@ def markdown(results: dict) -> str:
     lines += [
         "",
         (
-            "Times to objective are means over the encounters in which that car reached it; decision times are "
+            "Times to objective are means over the encounters in which that car reached it; decision times "
+            "are "
             "wall-clock means per decision (machine-dependent, not reproducible)."
         ),
     ]

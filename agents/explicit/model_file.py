@@ -23,12 +23,11 @@ from pathlib import Path
 import numpy as np
 
 import roundabout_env
+from agents.checksums import ChecksumError, check_model_file
+from agents.explicit.features import FEATURE_VERSION, STATE_SIZE
+from agents.explicit.nets import EXTRA_SIZE, N_CLASSES, NETS, NumpyNet
+from agents.torch_threads import import_torch
 from roundabout_env import RoundaboutConfig
-
-from ..checksums import ChecksumError, check_model_file
-from ..torch_threads import import_torch
-from .features import FEATURE_VERSION, STATE_SIZE
-from .nets import EXTRA_SIZE, N_CLASSES, NETS, NumpyNet
 
 MODEL_FORMAT = "roundabout-explicit-controller/2"
 #: The format before the payload carried its checksum (refused on load).
@@ -72,7 +71,7 @@ def payload_digest(payload: dict) -> str:
 
 
 def save_model(path, payload: dict) -> Path:
-    """Write a payload built by :func:`agents.explicit.train.train` (atomically), with its checksum."""
+    """Write a payload built by :func:`agents.distill.train.train` (atomically), with its checksum."""
     torch = import_torch()
     payload = dict(payload)
     payload["sha256"] = payload_digest(payload)
@@ -113,16 +112,20 @@ class ExplicitModel:
         another geometry than the one the labels were computed on."""
         if config.config_hash() != self.config_hash:
             raise ExplicitModelError(
-                f"explicit controller weights {self.path} were trained for config {self.config_hash}, but the env's config is "
-                f"{config.config_hash()}; train weights for this config (roundabout distill dataset / train) and pass path=..."
+                f"explicit controller weights {self.path} were trained for config {self.config_hash}, but "
+                "the env's config is "
+                f"{config.config_hash()}; train weights for this config (roundabout distill dataset / train) "
+                "and pass path=..."
             )
         trained_on = self.payload.get("road_fingerprint")
         if not self._road_checked and trained_on is not None:
             now = _road_fingerprint(config)
             if now != trained_on:
                 raise ExplicitModelError(
-                    f"explicit controller weights {self.path} were trained on road geometry {trained_on}, the installed "
-                    f"road/route code gives {now} for the same config; retrain them (roundabout distill build)"
+                    f"explicit controller weights {self.path} were trained on road geometry {trained_on}, "
+                    "the installed "
+                    f"road/route code gives {now} for the same config; retrain them (roundabout distill "
+                    "build)"
                 )
             self._road_checked = True
 
@@ -177,7 +180,8 @@ def _validate(payload, path: str) -> None:
         )
     if payload.get("feature_version") != FEATURE_VERSION:
         raise ExplicitModelError(
-            f"{path} was trained on feature version {payload.get('feature_version')}, this package builds version {FEATURE_VERSION}; retrain it"
+            f"{path} was trained on feature version {payload.get('feature_version')}, this package builds "
+            f"version {FEATURE_VERSION}; retrain it"
         )
     try:
         norm = payload["normalisation"]
@@ -192,7 +196,8 @@ def _validate(payload, path: str) -> None:
         _ = payload["config_hash"], payload["package_version"]
     except (KeyError, TypeError) as error:
         raise ExplicitModelError(
-            f"{path} is missing part of an explicit-controller weights file ({error!r}); retrain or re-download it"
+            f"{path} is missing part of an explicit-controller weights file ({error!r}); retrain or "
+            "re-download it"
         ) from None
 
 
@@ -207,7 +212,8 @@ def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # noqa: BLE001 - zip, pickle, EOF, RuntimeError: all mean a bad file
         raise ExplicitModelError(
-            f"cannot read explicit-controller weights {path}: the file is corrupt or not a torch file ({type(error).__name__}: {error})"
+            f"cannot read explicit-controller weights {path}: the file is corrupt or not a torch file "
+            f"({type(error).__name__}: {error})"
         ) from None
     _validate(payload, path)
     try:
@@ -218,7 +224,8 @@ def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
         ) from None
     if model.package_version != roundabout_env.__version__:
         warnings.warn(
-            f"{path} was trained with roundabout-env {model.package_version}, this is {roundabout_env.__version__}",
+            f"{path} was trained with roundabout-env {model.package_version}, this is "
+            f"{roundabout_env.__version__}",
             stacklevel=3,
         )
     return model
@@ -230,7 +237,8 @@ def load_model(path=None, config: RoundaboutConfig | None = None) -> ExplicitMod
     path = Path(path) if path is not None else DEFAULT_MODEL_PATH
     if not path.is_file():
         raise ExplicitModelError(
-            f"no explicit-controller weights at {path}; train some with `roundabout distill train` or pass path=..."
+            f"no explicit-controller weights at {path}; train some with `roundabout distill train` or pass "
+            "path=..."
         )
     stat = path.stat()
     model = _load_cached(str(path.resolve()), stat.st_mtime_ns, stat.st_size)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .features import N_TOKENS, STATE_SIZE, TOKEN_SIZE
+from agents.explicit.features import N_TOKENS, STATE_SIZE, TOKEN_SIZE
 
 NETS = ("A", "B", "C")
 EXTRA_SIZE = {"A": 2, "B": 0, "C": 6}

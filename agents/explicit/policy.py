@@ -1,6 +1,6 @@
 """The explicit (distilled) adaptive controller: the paper's online scheme with three networks.
 
-At every step, as :class:`agents.adaptive.AdaptivePolicy` does, and with its belief logic (the
+At every step, as :class:`agents.drivers.adaptive.AdaptivePolicy` does, and with its belief logic (the
 same ``_update_belief``; only the η estimate is a network here):
 
 1. Belief update: if NN_B found the previous state critical, NN_C maps (previous state, the
@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.drivers.adaptive import AdaptivePolicy
+from agents.explicit.features import STATE_SIZE, FeatureBuilder
+from agents.explicit.model_file import load_model
+from agents.policy import check_config
 from roundabout_env import AGENTS, RoundaboutConfig
-
-from ..adaptive import AdaptivePolicy
-from ..policy import check_config
-from .features import STATE_SIZE, FeatureBuilder
-from .model_file import load_model
 
 
 class ExplicitPolicy(AdaptivePolicy):
@@ -31,7 +30,7 @@ class ExplicitPolicy(AdaptivePolicy):
 
     Args:
         path: weights file (default: the weights shipped in ``agents/models/explicit.pt``).
-        beta, prior: as for :class:`~agents.adaptive.AdaptivePolicy`.
+        beta, prior: as for :class:`~agents.drivers.adaptive.AdaptivePolicy`.
     """
 
     name = "explicit"

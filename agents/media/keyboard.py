@@ -33,9 +33,8 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable
 
+from agents.policy import check_observation
 from roundabout_env import Action, RoundaboutConfig
-
-from .policy import check_observation
 
 #: key name -> action.
 KEY_ACTIONS = {
@@ -117,7 +116,8 @@ class KeyboardPolicy:
             unknown = keys - set(KEY_NAMES)
             if unknown:
                 raise ValueError(
-                    f"keyboard: key_state returned unknown key names {sorted(unknown)}; known: {list(KEY_NAMES)}"
+                    f"keyboard: key_state returned unknown key names {sorted(unknown)}; known: "
+                    f"{list(KEY_NAMES)}"
                 )
             if QUIT_KEY in keys:
                 self.quit_requested = True

@@ -7,12 +7,12 @@
 * :func:`plot_heatmap`: a results table (for instance the tournament's success rates, rows
   car_0's policy, columns car_1's) as an annotated heatmap.
 
-Episodes are :class:`~agents.runner.EpisodeResult` objects or their saved JSON (a file written
-by :func:`agents.sessions.save_result`, or a play-session folder). The figures are made with
+Episodes are :class:`~agents.experiments.runner.EpisodeResult` objects or their saved JSON (a file written
+by :func:`agents.media.sessions.save_result`, or a play-session folder). The figures are made with
 ``matplotlib.figure.Figure`` and ``FigureCanvasAgg`` directly, so that importing this module
 never switches pyplot's backend in the caller's process.
 
-``python -m agents.plots --out-dir docs`` runs the Fig. 3 scenario and writes
+``python -m agents.media.plots --out-dir docs`` runs the Fig. 3 scenario and writes
 ``fig3_filmstrip.png`` and ``fig4_beliefs.png``.
 """
 
@@ -48,8 +48,8 @@ def _save(figure, path) -> Path:
 
 
 def _as_list(results) -> list:
-    from .runner import EpisodeResult
-    from .sessions import load_result
+    from agents.experiments.runner import EpisodeResult
+    from agents.media.sessions import load_result
 
     if isinstance(results, (EpisodeResult, dict, str, Path)):
         results = [results]
@@ -87,9 +87,8 @@ def plot_filmstrip(
     Returns:
         ``path`` as a Path.
     """
+    from agents.media.sessions import episode_frames
     from roundabout_env import RoundaboutConfig
-
-    from .sessions import episode_frames
 
     results = _as_list(results)
     config = RoundaboutConfig() if config is None else config
@@ -255,7 +254,8 @@ def plot_heatmap(
     row_labels, col_labels = [str(r) for r in row_labels], [str(c) for c in col_labels]
     if matrix.ndim != 2 or matrix.shape != (len(row_labels), len(col_labels)):
         raise ValueError(
-            f"matrix must have shape (rows, columns) = ({len(row_labels)}, {len(col_labels)}), got {matrix.shape}"
+            f"matrix must have shape (rows, columns) = ({len(row_labels)}, {len(col_labels)}), got "
+            f"{matrix.shape}"
         )
     if np.isinf(matrix).any():
         raise ValueError("matrix has infinite values; use NaN for missing cells")
@@ -296,9 +296,8 @@ def fig3_episodes(opponents=("level1", "level2"), scenario: str = "fig3", seed: 
     """The adaptive controller (car_0) against each opponent from the named scenario; returns
     (results, names)."""
     import roundabout_env
-
-    from .registry import make_policy
-    from .runner import run_episode
+    from agents.experiments.runner import run_episode
+    from agents.registry import make_policy
 
     env = roundabout_env.parallel_env()
     results, names = [], []
@@ -324,8 +323,9 @@ def main(argv: list[str] | None = None) -> int:
     import roundabout_env
 
     parser = argparse.ArgumentParser(
-        prog="python -m agents.plots",
-        description="Run the adaptive controller against a type-1 and a type-2 opponent from one initial condition and "
+        prog="python -m agents.media.plots",
+        description="Run the adaptive controller against a type-1 and a type-2 opponent from one initial "
+        "condition and "
         "write the paper's Fig. 3 (filmstrip) and Fig. 4 (belief histories) as PNG.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -345,7 +345,8 @@ def main(argv: list[str] | None = None) -> int:
     dt = roundabout_env.RoundaboutConfig().dt
     for result, row in zip(results, rows):
         print(
-            f"{row}: {result.outcome} after {result.steps * dt:.2f} s; final P2 {result.beliefs['car_0'][-1]:.2f}"
+            f"{row}: {result.outcome} after {result.steps * dt:.2f} s; final P2 "
+            f"{result.beliefs['car_0'][-1]:.2f}"
         )
     strip = plot_filmstrip(
         results,

@@ -1,6 +1,6 @@
 """Episodes on disk and as annotated pictures; play sessions saved and scored.
 
-An :class:`~agents.runner.EpisodeResult` goes to JSON and back (:func:`save_result`,
+An :class:`~agents.experiments.runner.EpisodeResult` goes to JSON and back (:func:`save_result`,
 :func:`load_result`), and is drawn again from its trajectory as annotated frames
 (:func:`episode_frames`): the time, each car's policy and action, a belief bar for adaptive cars
 and an outcome banner at the end. ``roundabout record`` writes those frames as a video.
@@ -27,9 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.experiments.runner import EpisodeResult
 from roundabout_env import AGENTS, OUTCOMES, Action
-
-from .runner import EpisodeResult
 
 SESSION_FILE = "session.json"
 SESSION_VIDEO = "session.mp4"
@@ -271,7 +270,7 @@ def save_session(
     Returns:
         {"json": path, "video": path or None}.
     """
-    from .video import write_video
+    from agents.media.video import write_video
 
     folder = Path(folder)
     controllers = [agent for agent in AGENTS if agent != human_agent]

@@ -1,0 +1,69 @@
+"""The network's input layer (no trainable weights), saved with every model."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from roundabout_env.observations import OBS_SIZE
+
+
+class RoundaboutFeatures(BaseFeaturesExtractor):
+    """The network's input layer (no trainable weights): the 25 observation values divided by
+    their Box bounds (so each is in [-1, 1]), followed by 9 values computed from them in the
+    car's own frame, which a small MLP would otherwise have to learn to compute:
+
+    ======  =================================================================================
+    25, 26  own route reference point, ahead and left of the car: tanh(d / 5 m)
+    27, 28  the roundabout centre, ahead and left of the car, / bound
+    29      distance of the car from the centre, / bound
+    30, 31  other car's heading relative to own, cos and sin (0 when it has left)
+    32, 33  other car's position ahead and left of the car: tanh(d / 10 m) (0 when it has left)
+    ======  =================================================================================
+
+    The scale is a buffer of the network, saved and loaded with it: a saved model takes the env's
+    raw observations. Saved models (the shipped ones too) refer to this class as
+    ``agents.rl.RoundaboutFeatures``: renaming or moving it breaks them.
+    """
+
+    EXTRA = 9
+
+    def __init__(self, observation_space: gym.spaces.Box):
+        if observation_space.shape != (OBS_SIZE,):
+            raise ValueError(
+                f"RoundaboutFeatures needs the roundabout's Box({OBS_SIZE}) observations, got "
+                f"{observation_space}"
+            )
+        super().__init__(observation_space, features_dim=OBS_SIZE + self.EXTRA)
+        bound = np.maximum(np.abs(observation_space.low), np.abs(observation_space.high)).astype(np.float32)
+        bound[bound == 0] = 1.0
+        self.register_buffer("scale", torch.as_tensor(1.0 / bound))
+        self.position_bound = float(bound[0])
+
+    def forward(self, obs):
+        x, y, c, s = obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3]
+        present = obs[:, 10]
+
+        def own_frame(dx, dy):
+            return dx * c + dy * s, -dx * s + dy * c
+
+        ref_ahead, ref_left = own_frame(obs[:, 13] - x, obs[:, 14] - y)
+        centre_ahead, centre_left = own_frame(-x, -y)
+        oc, os_ = obs[:, 7], obs[:, 8]
+        extra = torch.stack(
+            [
+                torch.tanh(ref_ahead / 5.0),
+                torch.tanh(ref_left / 5.0),
+                centre_ahead / self.position_bound,
+                centre_left / self.position_bound,
+                torch.sqrt(x * x + y * y) / self.position_bound,
+                (oc * c + os_ * s) * present,
+                (os_ * c - oc * s) * present,
+                torch.tanh(obs[:, 11] / 10.0) * present,
+                torch.tanh(obs[:, 12] / 10.0) * present,
+            ],
+            dim=1,
+        )
+        return torch.cat([obs * self.scale, extra], dim=1)

@@ -1,0 +1,115 @@
+"""A saved stable-baselines3 model as a policy: ``make_policy("sb3", path=FILE)``, ``"ppo"``, ``"dqn"``."""
+
+from __future__ import annotations
+
+import warnings
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from agents.checksums import sha256_file
+from agents.policy import check_config, check_info, check_observation, check_reset
+from agents.rl.model_file import load_model, shipped_model_path
+from roundabout_env import RoundaboutConfig
+
+
+class SB3Policy:
+    """A saved stable-baselines3 model driving a car: ``make_policy("sb3", path=FILE)``.
+
+    **Load only models you trust.** An SB3 zip stores part of the model as Python pickles, and
+    stable-baselines3 loads it by unpickling them, which can run any code the file's author
+    chose. By default this policy does not let it: the pickles are rebuilt by an unpickler that
+    only makes gymnasium spaces, SB3 policy classes and schedules, torch activations and
+    optimisers, numpy arrays and this package's input layer, and refuses a file that asks for
+    anything else (see :func:`safe_objects`); SB3 reads the weights with
+    ``torch.load(weights_only=True)``. What remains: those classes are still constructed with
+    arguments from the file (a huge buffer size can exhaust memory), and ``allow_pickle=True``
+    hands the file to SB3's own, unrestricted unpickling. The shipped ``ppo`` and ``dqn`` models are
+    checked against the package's SHA-256 manifest before any of this (:mod:`agents.checksums`).
+
+    Args:
+        path: the model's .zip (as written by ``model.save`` or ``roundabout train-rl``).
+        algo: "auto" (read from the file), "ppo" or "dqn".
+        deterministic: greedy actions (True) or sampled ones (seeded by ``reset``).
+        label: the policy's name in tables (default ``sb3:FILENAME``).
+        allow_pickle: let SB3 unpickle the file without restriction (runs code from the file;
+            only for a file you trust that the restricted loader refuses).
+        allow_other_config: drive an env whose RoundaboutConfig differs from the one the model
+            was trained on (warns instead of refusing; expect it to drive worse).
+    """
+
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        algo: str = "auto",
+        deterministic: bool = True,
+        label: str | None = None,
+        allow_pickle: bool = False,
+        allow_other_config: bool = False,
+    ):
+        if path is None:
+            raise ValueError("the sb3 policy needs path=FILE, a saved stable-baselines3 model (.zip)")
+        if not isinstance(deterministic, bool):
+            raise TypeError(f"the sb3 policy's deterministic must be True or False, got {deterministic!r}")
+        self.path = Path(path)
+        if not isinstance(allow_other_config, bool):
+            raise TypeError(
+                f"the sb3 policy's allow_other_config must be True or False, got {allow_other_config!r}"
+            )
+        self.model = load_model(self.path, algo, allow_pickle=allow_pickle)
+        self.deterministic = deterministic
+        self.allow_other_config = allow_other_config
+        self.name = label or f"sb3:{self.path.name}"
+        self.metadata = dict(getattr(self.model, "roundabout", None) or {})
+        self._warned = False
+        self._ready = False
+
+    @cached_property
+    def fingerprint(self) -> str:
+        """SHA-256 of the model file (:func:`agents.policy.model_fingerprint`), hashed when first asked."""
+        return sha256_file(self.path)
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
+        if config.n_actions != self.model.action_space.n:
+            raise ValueError(
+                f"{self.name}: the model has {self.model.action_space.n} actions, the config "
+                f"{config.n_actions}"
+            )
+        trained_on = self.metadata.get("config_hash")
+        if trained_on and trained_on != config.config_hash():
+            message = (
+                f"{self.name} ({self.path}) was trained on another RoundaboutConfig (hash {trained_on}; this "
+                "env's is "
+                f"{config.config_hash()}, e.g. older defaults)"
+            )
+            if not self.allow_other_config:
+                raise ValueError(
+                    f"{message}: retrain it for this config (roundabout train-rl), or pass "
+                    "allow_other_config=True to drive it anyway"
+                )
+            if not self._warned:
+                warnings.warn(f"{message}; expect it to drive worse", stacklevel=2)
+                self._warned = True
+        if not self.deterministic:
+            self.model.set_random_seed(seed)
+        self._ready = True
+
+    def act(self, observation, info) -> int:
+        check_reset(self._ready, self.name)
+        array = check_observation(observation, self.name).astype(np.float32)
+        check_info(info, self.name)
+        action, _ = self.model.predict(array, deterministic=self.deterministic)
+        return int(action)
+
+
+def shipped_policy(name: str, **kwargs) -> SB3Policy:
+    """A shipped model ("ppo" or "dqn") as a policy; takes SB3Policy's ``deterministic`` and ``label``."""
+    fixed = sorted(set(kwargs) & {"path", "algo", "allow_pickle"})
+    if fixed:
+        raise TypeError(
+            f"policy {name!r} is the shipped model and takes no {fixed}; for a model file of your own use "
+            "make_policy('sb3', path=FILE)"
+        )
+    return SB3Policy(shipped_model_path(name), **{"algo": name, "label": name, **kwargs})
