@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import re
 import subprocess
 import sys
 import warnings
@@ -212,3 +213,44 @@ def test_readme_names_still_work():
         [sys.executable, "-m", "agents.plots", "--help"], capture_output=True, text=True, cwd=ROOT
     )
     assert done.returncode == 0 and "--out-dir" in done.stdout, done.stderr
+
+
+def resolve_dotted(name: str):
+    """The object a dotted name such as ``agents.rl.TrainingReward`` names: the longest importable
+    module prefix, then attributes."""
+    parts = name.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ModuleNotFoundError:
+            continue
+        for attr in parts[cut:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ModuleNotFoundError(name)
+
+
+def readme_names() -> list[str]:
+    """Every dotted ``agents.*`` / ``roundabout_env.*`` name the README mentions, and every name of
+    its ``from ... import ...`` lines."""
+    text = (ROOT / "README.md").read_text()
+    names = set(re.findall(r"(?<![\w/.])((?:agents|roundabout_env)(?:\.[A-Za-z_]\w*)+)", text))
+    for module, imported in re.findall(r"from ((?:agents|roundabout_env)[\w.]*) import ([\w, ]+)", text):
+        names.update(f"{module}.{name.strip()}" for name in imported.split(",") if name.strip())
+    from roundabout_env.gym_env import POLICY_PROVIDERS
+
+    return sorted(names - {POLICY_PROVIDERS})  # an entry-point group, not a Python name
+
+
+def test_every_name_in_the_readme_resolves():
+    names = readme_names()
+    assert "agents.rl.RoundaboutFeatures" in names and "agents.make_policy" in names  # the parser works
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        unresolved = []
+        for name in names:
+            try:
+                resolve_dotted(name)
+            except (ImportError, AttributeError) as error:
+                unresolved.append(f"{name}: {error}")
+    assert not unresolved

@@ -112,6 +112,7 @@ def _env_states(seed: int, steps: int):
     return env, out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 4])
 def test_labels_equal_the_exact_solver(seed):
     """The stored labels are what the level-k drivers and the adaptive controller decide."""
@@ -155,6 +156,7 @@ def test_random_states_are_valid_decision_states():
         GameSnapshot(model, info).level_leaf(int(np.flatnonzero(active)[0]), 1)  # the solver accepts it
 
 
+@pytest.mark.slow
 def test_trained_weights_load_and_drive_an_episode(small):
     _, weights = small
     policy = make_policy("explicit", path=weights)
@@ -168,6 +170,7 @@ def test_trained_weights_load_and_drive_an_episode(small):
     assert all(0 <= a < 6 for a in result.actions["car_0"])
 
 
+@pytest.mark.slow
 def test_numpy_forward_equals_torch(small):
     _, weights = small
     model = load_model(weights)
@@ -189,6 +192,7 @@ def test_numpy_forward_equals_torch(small):
         np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_belief_logic_is_the_adaptive_controllers(small, monkeypatch):
     """NN_B says critical, NN_C says type-2: P2 follows (1-β)P2 + β exactly as the adaptive one."""
     _, weights = small
@@ -206,6 +210,7 @@ def test_belief_logic_is_the_adaptive_controllers(small, monkeypatch):
     assert result.critical["car_0"] == [bool(a) for a in opponent_on_road[: len(beliefs)]]
 
 
+@pytest.mark.slow
 def test_corrupt_or_mismatched_weights_raise_a_clear_error(small, tmp_path):
     _, weights = small
     truncated = tmp_path / "truncated.pt"
