@@ -83,6 +83,16 @@ N_TOKENS = 2
 STATE_SIZE = N_TOKENS * TOKEN_SIZE
 
 _QUARTER = math.pi / 2.0
+#: Scales of the table above [m, or m/s for speeds]: positions in the canonical frame, reference
+#: points, offsets from the current reference point, the distance still to go, the other car.
+POSITION_SCALE = 25.0
+REFERENCE_SCALE = 10.0
+OFFSET_SCALE = 5.0
+DISTANCE_TO_GO_SCALE = 100.0
+OTHER_CAR_SCALE = 20.0
+#: Longest time of closest approach counted [s].
+CLOSEST_APPROACH_HORIZON = 4.0
+_CONTINUATIONS = np.array(OTHER_CONTINUATIONS, dtype=np.int64)
 
 
 @njit(cache=True)
@@ -91,37 +101,15 @@ def _rotate(x, y, c, s):
 
 
 @njit(cache=True)
-def _token(
-    out,
-    base,
-    pose,
-    route,
-    route_index,
-    entry,
-    exit_arm,
-    other,
-    other_present,
-    rot_c,
-    rot_s,
-    rot_angle,
-    ego_entry,
-    v_max,
-    half_length,
-    half_width,
-    controls,
-    dt,
-    table,
-    zones,
-):
-    x, y = _rotate(pose[0], pose[1], rot_c, rot_s)
-    heading = pose[2] + rot_angle
-    v = pose[3]
+def _pose_values(out, base, x, y, heading, v, v_max):
+    """Values 0..11: position, polar position, heading, heading against the tangent, speed, the
+    position along and across the nearest arm's axis. Returns that arm's axis (cos, sin)."""
     ch, sh = math.cos(heading), math.sin(heading)
     r = math.sqrt(x * x + y * y)
     polar = math.atan2(y, x)
-    out[base + 0] = x / 25.0
-    out[base + 1] = y / 25.0
-    out[base + 2] = r / 25.0
+    out[base + 0] = x / POSITION_SCALE
+    out[base + 1] = y / POSITION_SCALE
+    out[base + 2] = r / POSITION_SCALE
     out[base + 3] = math.cos(polar)
     out[base + 4] = math.sin(polar)
     out[base + 5] = ch
@@ -132,32 +120,48 @@ def _token(
     out[base + 9] = v / v_max
     arm = math.floor(polar / _QUARTER + 0.5) % 4
     ua, na = math.cos(arm * _QUARTER), math.sin(arm * _QUARTER)
-    out[base + 10] = (x * ua + y * na) / 25.0
-    out[base + 11] = (-x * na + y * ua) / 25.0
+    out[base + 10] = (x * ua + y * na) / POSITION_SCALE
+    out[base + 11] = (-x * na + y * ua) / POSITION_SCALE
+    return ua, na
+
+
+@njit(cache=True)
+def _route_values(out, base, x, y, heading, route, route_index, rot_c, rot_s):
+    """Values 12..23 and 44..49: the next reference points in the car's frame and in the
+    canonical frame, the route direction and the offset from the current point, the distance
+    still to go and the progress."""
+    ch, sh = math.cos(heading), math.sin(heading)
     count = route.shape[0]
     for j in range(3):
         k = min(route_index + j, count - 1)
         rx, ry = _rotate(route[k, 0], route[k, 1], rot_c, rot_s)
         dx, dy = rx - x, ry - y
-        out[base + 12 + 2 * j] = (dx * ch + dy * sh) / 10.0
-        out[base + 13 + 2 * j] = (-dx * sh + dy * ch) / 10.0
+        out[base + 12 + 2 * j] = (dx * ch + dy * sh) / REFERENCE_SCALE
+        out[base + 13 + 2 * j] = (-dx * sh + dy * ch) / REFERENCE_SCALE
     k = min(route_index, count - 1)
     rx, ry = _rotate(route[k, 0], route[k, 1], rot_c, rot_s)
     dirx, diry = _rotate(route[k, 2], route[k, 3], rot_c, rot_s)
     out[base + 18] = dirx * ch + diry * sh
     out[base + 19] = -dirx * sh + diry * ch
     px, py = x - rx, y - ry
-    out[base + 20] = (px * dirx + py * diry) / 5.0
-    out[base + 21] = (-px * diry + py * dirx) / 5.0
-    out[base + 22] = (abs(rx - x) + abs(ry - y) + route[k, 5]) / 100.0
+    out[base + 20] = (px * dirx + py * diry) / OFFSET_SCALE
+    out[base + 21] = (-px * diry + py * dirx) / OFFSET_SCALE
+    out[base + 22] = (abs(rx - x) + abs(ry - y) + route[k, 5]) / DISTANCE_TO_GO_SCALE
     out[base + 23] = route_index / count
     for j in range(2):
         k = min(route_index + j, count - 1)
         rx, ry = _rotate(route[k, 0], route[k, 1], rot_c, rot_s)
         dx, dy = rx - x, ry - y
-        out[base + 44 + 2 * j] = dx / 10.0
-        out[base + 45 + 2 * j] = dy / 10.0
+        out[base + 44 + 2 * j] = dx / REFERENCE_SCALE
+        out[base + 45 + 2 * j] = dy / REFERENCE_SCALE
         out[base + 48 + j] = math.copysign(1.0, dx) * ch + math.copysign(1.0, dy) * sh
+
+
+@njit(cache=True)
+def _czone_extent(out, base, x, y, heading, ua, na, half_length, half_width):
+    """Values 50..53: the c-zone corners' largest and smallest distance from the centre and
+    offset across the nearest arm's axis (ua, na)."""
+    ch, sh = math.cos(heading), math.sin(heading)
     r_max, r_min, lat_max, lat_min = 0.0, 1e9, -1e9, 1e9
     for corner in range(4):
         fx = half_length if corner < 2 else -half_length
@@ -168,11 +172,16 @@ def _token(
         lat = -cx * na + cy * ua
         r_max, r_min = max(r_max, rc), min(r_min, rc)
         lat_max, lat_min = max(lat_max, lat), min(lat_min, lat)
-    out[base + 50] = r_max / 25.0
-    out[base + 51] = r_min / 25.0
-    out[base + 52] = lat_max / 25.0
-    out[base + 53] = lat_min / 25.0
-    # look-ahead in the world frame (flags and distances do not depend on the rotation)
+    out[base + 50] = r_max / POSITION_SCALE
+    out[base + 51] = r_min / POSITION_SCALE
+    out[base + 52] = lat_max / POSITION_SCALE
+    out[base + 53] = lat_min / POSITION_SCALE
+
+
+@njit(cache=True)
+def _own_lookahead(out, base, pose, route, route_index, exit_arm, controls, dt, v_max, table, zones):
+    """Values LOOKAHEAD_BASE..: per action, apply it and then maintain for LOOKAHEAD_STEPS steps
+    (world frame: the flags and distances do not depend on the rotation)."""
     d0 = distance_to_go(pose[0], pose[1], route, route_index)
     for a in range(controls.shape[0]):
         px, py, ph, pv = pose[0], pose[1], pose[2], pose[3]
@@ -186,53 +195,89 @@ def _token(
             out[slot + 2 * step] = off_road
             out[slot + 2 * step + 1] = marking
             if step > 0:
-                out[slot + 6 + step - 1] = (-distance - d0) / 5.0
+                out[slot + 6 + step - 1] = (-distance - d0) / OFFSET_SCALE
+
+
+@njit(cache=True)
+def _other_car_values(out, base, x, y, heading, v, other, rot_c, rot_s, rot_angle, v_max):
+    """Values 35..42 and 54..57: where the other car is and how it moves in this car's frame, and
+    the constant-velocity extrapolation (position after 1 s, time and distance of closest
+    approach)."""
+    ch, sh = math.cos(heading), math.sin(heading)
+    ox, oy = _rotate(other[0], other[1], rot_c, rot_s)
+    oheading = other[2] + rot_angle
+    dx, dy = ox - x, oy - y
+    out[base + 35] = (dx * ch + dy * sh) / OTHER_CAR_SCALE
+    out[base + 36] = (-dx * sh + dy * ch) / OTHER_CAR_SCALE
+    out[base + 37] = math.sqrt(dx * dx + dy * dy) / OTHER_CAR_SCALE
+    rel = oheading - heading
+    out[base + 38] = math.cos(rel)
+    out[base + 39] = math.sin(rel)
+    out[base + 40] = (other[3] * math.cos(rel) - v) / v_max
+    out[base + 41] = other[3] * math.sin(rel) / v_max
+    out[base + 42] = 1.0
+    rvx = other[3] * math.cos(rel) - v
+    rvy = other[3] * math.sin(rel)
+    ahead = dx * ch + dy * sh
+    left = -dx * sh + dy * ch
+    out[base + 54] = (ahead + rvx) / OTHER_CAR_SCALE
+    out[base + 55] = (left + rvy) / OTHER_CAR_SCALE
+    speed2 = rvx * rvx + rvy * rvy
+    horizon = CLOSEST_APPROACH_HORIZON
+    t_close = 0.0 if speed2 < 1e-9 else min(horizon, max(0.0, -(ahead * rvx + left * rvy) / speed2))
+    cxa, cya = ahead + rvx * t_close, left + rvy * t_close
+    out[base + 56] = t_close / horizon
+    out[base + 57] = math.sqrt(cxa * cxa + cya * cya) / OTHER_CAR_SCALE
+
+
+@njit(cache=True)
+def _pair_lookahead(out, base, pose, other, controls, continuations, dt, v_max, zones):
+    """Values PAIR_BASE..: per own action a (then maintain) and other car's continuation b, over
+    PAIR_STEPS steps: the fraction of steps with c-zones and with s-zones overlapping, and the
+    smallest centre distance."""
+    for a in range(controls.shape[0]):
+        for bi in range(continuations.shape[0]):
+            b = continuations[bi]
+            px, py, ph, pv = pose[0], pose[1], pose[2], pose[3]
+            qx, qy, qh, qv = other[0], other[1], other[2], other[3]
+            collide, near, closest = 0.0, 0.0, 1e9
+            for step in range(PAIR_STEPS):
+                act = a if step == 0 else 0
+                px, py, ph, pv = step_pose(px, py, ph, pv, controls[act, 0], controls[act, 1], dt, v_max)
+                qx, qy, qh, qv = step_pose(qx, qy, qh, qv, controls[b, 0], controls[b, 1], dt, v_max)
+                collision, safety = pair_features(px, py, ph, qx, qy, qh, zones)
+                collide -= collision
+                near -= safety
+                closest = min(closest, math.sqrt((px - qx) ** 2 + (py - qy) ** 2))
+            slot = base + PAIR_BASE + 9 * a + 3 * bi
+            out[slot] = collide / PAIR_STEPS
+            out[slot + 1] = near / PAIR_STEPS
+            out[slot + 2] = closest / OTHER_CAR_SCALE
+
+
+@njit(cache=True)
+def _token(out, base, car, other, other_present, frame, ego_entry, controls, continuations, dt, table, zones):
+    """Fill ``out[base : base + TOKEN_SIZE]`` with one car's token (the table above).
+
+    car: (pose (4,), route (K, 6), route_index, entry_arm, exit_arm) of this car; other: the other
+    car's pose (4,), used when other_present; frame: (cos, sin, angle) of the rotation onto the
+    canonical frame; zones: (v_max, c-zone half length, c-zone half width, zones (4,)).
+    """
+    pose, route, route_index, entry, exit_arm = car
+    rot_c, rot_s, rot_angle = frame
+    v_max, half_length, half_width, zone_sizes = zones
+    x, y = _rotate(pose[0], pose[1], rot_c, rot_s)
+    heading = pose[2] + rot_angle
+    ua, na = _pose_values(out, base, x, y, heading, pose[3], v_max)
+    _route_values(out, base, x, y, heading, route, route_index, rot_c, rot_s)
+    _czone_extent(out, base, x, y, heading, ua, na, half_length, half_width)
+    _own_lookahead(out, base, pose, route, route_index, exit_arm, controls, dt, v_max, table, zone_sizes)
     out[base + 24 + (entry - ego_entry) % 4] = 1.0
     out[base + 28 + (exit_arm - ego_entry) % 4] = 1.0
     out[base + 32 + ((exit_arm - entry) % 4) - 1] = 1.0
     if other_present:
-        ox, oy = _rotate(other[0], other[1], rot_c, rot_s)
-        oheading = other[2] + rot_angle
-        dx, dy = ox - x, oy - y
-        out[base + 35] = (dx * ch + dy * sh) / 20.0
-        out[base + 36] = (-dx * sh + dy * ch) / 20.0
-        out[base + 37] = math.sqrt(dx * dx + dy * dy) / 20.0
-        rel = oheading - heading
-        out[base + 38] = math.cos(rel)
-        out[base + 39] = math.sin(rel)
-        out[base + 40] = (other[3] * math.cos(rel) - v) / v_max
-        out[base + 41] = other[3] * math.sin(rel) / v_max
-        out[base + 42] = 1.0
-        # constant-velocity extrapolation: relative position and velocity in this car's frame
-        rvx = other[3] * math.cos(rel) - v
-        rvy = other[3] * math.sin(rel)
-        ahead = dx * ch + dy * sh
-        left = -dx * sh + dy * ch
-        out[base + 54] = (ahead + rvx) / 20.0
-        out[base + 55] = (left + rvy) / 20.0
-        speed2 = rvx * rvx + rvy * rvy
-        t_close = 0.0 if speed2 < 1e-9 else min(4.0, max(0.0, -(ahead * rvx + left * rvy) / speed2))
-        cxa, cya = ahead + rvx * t_close, left + rvy * t_close
-        out[base + 56] = t_close / 4.0
-        out[base + 57] = math.sqrt(cxa * cxa + cya * cya) / 20.0
-        for a in range(controls.shape[0]):
-            for bi in range(3):
-                b = 0 if bi == 0 else (3 if bi == 1 else 1)
-                px, py, ph, pv = pose[0], pose[1], pose[2], pose[3]
-                qx, qy, qh, qv = other[0], other[1], other[2], other[3]
-                collide, near, closest = 0.0, 0.0, 1e9
-                for step in range(PAIR_STEPS):
-                    act = a if step == 0 else 0
-                    px, py, ph, pv = step_pose(px, py, ph, pv, controls[act, 0], controls[act, 1], dt, v_max)
-                    qx, qy, qh, qv = step_pose(qx, qy, qh, qv, controls[b, 0], controls[b, 1], dt, v_max)
-                    collision, safety = pair_features(px, py, ph, qx, qy, qh, zones)
-                    collide -= collision
-                    near -= safety
-                    closest = min(closest, math.sqrt((px - qx) ** 2 + (py - qy) ** 2))
-                slot = base + PAIR_BASE + 9 * a + 3 * bi
-                out[slot] = collide / PAIR_STEPS
-                out[slot + 1] = near / PAIR_STEPS
-                out[slot + 2] = closest / 20.0
+        _other_car_values(out, base, x, y, heading, pose[3], other, rot_c, rot_s, rot_angle, v_max)
+        _pair_lookahead(out, base, pose, other, controls, continuations, dt, v_max, zone_sizes)
     out[base + 43] = 1.0
 
 
@@ -261,51 +306,25 @@ def state_features(
     """Fill ``out`` (STATE_SIZE,) with the feature vector; see the module docstring."""
     out[:] = 0.0
     angle = -ego_entry * _QUARTER
-    c, s = math.cos(angle), math.sin(angle)
-    _token(
-        out,
-        0,
-        ego_pose,
-        ego_route,
-        ego_index,
-        ego_entry,
-        ego_exit,
-        opp_pose,
-        opp_present,
-        c,
-        s,
-        angle,
-        ego_entry,
-        v_max,
-        half_length,
-        half_width,
-        controls,
-        dt,
-        table,
-        zones,
-    )
+    frame = (math.cos(angle), math.sin(angle), angle)
+    sizes = (v_max, half_length, half_width, zones)
+    ego = (ego_pose, ego_route, ego_index, ego_entry, ego_exit)
+    _token(out, 0, ego, opp_pose, opp_present, frame, ego_entry, controls, _CONTINUATIONS, dt, table, sizes)
     if opp_present:
+        opponent = (opp_pose, opp_route, opp_index, opp_entry, opp_exit)
         _token(
             out,
             TOKEN_SIZE,
-            opp_pose,
-            opp_route,
-            opp_index,
-            opp_entry,
-            opp_exit,
+            opponent,
             ego_pose,
             True,
-            c,
-            s,
-            angle,
+            frame,
             ego_entry,
-            v_max,
-            half_length,
-            half_width,
             controls,
+            _CONTINUATIONS,
             dt,
             table,
-            zones,
+            sizes,
         )
 
 
