@@ -38,6 +38,18 @@ _FACTORIES: dict[str, Callable[..., object]] = {
     "distilled": lambda **kwargs: __import__(
         "agents.explicit.policy", fromlist=["ExplicitPolicy"]
     ).ExplicitPolicy(**kwargs),
+    "quantal": lambda **kwargs: __import__(
+        "agents.drivers.quantal", fromlist=["QuantalLevelKPolicy"]
+    ).QuantalLevelKPolicy(**kwargs),
+    "noisy": lambda **kwargs: __import__(
+        "agents.drivers.noisy", fromlist=["NoisyLevelKPolicy"]
+    ).NoisyLevelKPolicy(**kwargs),
+    "switching": lambda **kwargs: __import__(
+        "agents.drivers.switching", fromlist=["SwitchingPolicy"]
+    ).SwitchingPolicy(**kwargs),
+    "gap-acceptance": lambda **kwargs: __import__(
+        "agents.drivers.gap_acceptance", fromlist=["GapAcceptancePolicy"]
+    ).GapAcceptancePolicy(**kwargs),
 }
 
 

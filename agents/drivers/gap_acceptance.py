@@ -1,0 +1,243 @@
+"""The gap-acceptance driver: the rule-based, non-game driver of traffic simulators.
+
+It follows its route's reference path (:func:`roundabout_env.routes.reference_path`: entry lane,
+turn arc, counter-clockwise round the ring, turn arc, exit lane) at a comfortable speed, and at the
+entry it yields: it stops before the ring while a circulating car would reach the **conflict
+point** (where its own path joins the ring's centre circle) within the **critical gap**, and
+otherwise goes. 4 s is the usual critical gap of a single-lane roundabout entry in traffic
+engineering (the HCM 2010 roundabout model: critical headway 4.1–4.6 s, follow-up 2.6–3.1 s).
+No tree search: a few closed-form tests per decision.
+
+Each decision, in order:
+
+1. **Where am I.** The nearest point of the path (resampled every 0.25 m) within a window ahead of
+   the last one gives the car's station s along its path.
+2. **Brake for a car ahead.** Both cars are rolled forward at their current speed for 1.5 s (the
+   driver along its path, the other car straight on); if the driver's s-zone (8 m × 2.4 m) would
+   overlap the other car's c-zone while the other car is ahead of it, it brakes (the hard brake
+   when that is 0.5 s away or less).
+3. **Yield.** Before it has passed its stop point (where its centre is 0.5 m plus half a car
+   length outside the ring's outer circle), the gap is refused while the other car is circulating
+   (its centre inside the ring's outer circle), will pass the conflict point before it leaves the
+   ring (its exit arm, as a turn signal tells), and reaches that point in less than
+   ``critical_gap`` at its current speed, or is within a car length and a metre of it (before or
+   past it). A refused gap caps the speed at what stops the car at the stop point, braking at
+   2 m/s².
+4. **Steer.** It aims at the path point ``max(3 m, 1.2 s · v)`` ahead (pure pursuit) and turns
+   when the heading error exceeds half a turn step (ω·Δt/2); a turn takes the step (an action is
+   a turn or a speed change, not both).
+5. **Speed.** Otherwise it accelerates, holds or decelerates towards its target speed (``speed``,
+   or the yield cap).
+
+Deterministic (no randomness): the seed is not used.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from roundabout_env import AGENTS, RoundaboutConfig
+from roundabout_env.geometry import boxes_overlap
+from roundabout_env.routes import merge_angle, reference_path
+
+from ..level_k import agent_index, shared_model
+from ..policy import check_config, check_info, check_observation, check_reset
+from .params import check_number
+
+#: Spacing of the resampled path [m].
+PATH_SPACING = 0.25
+#: How far the driver looks ahead for a car to brake for [steps].
+BRAKE_LOOKAHEAD_STEPS = 6
+#: Braking for a stop at the stop point [m/s²].
+STOP_DECELERATION = 2.0
+#: Margin between the car's front and the ring's outer circle at the stop point [m].
+STOP_MARGIN = 0.5
+#: Speed band around the target inside which the driver holds its speed [m/s].
+SPEED_BAND = 0.3
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % _TWO_PI - math.pi
+
+
+def _action_indices(controls: np.ndarray) -> dict[str, int]:
+    """The indices of the moves the driver uses among the config's actions (a ValueError if one
+    is missing): maintain (0, 0), accelerate and decelerate (the gentlest a > 0, a < 0 with ω = 0),
+    the hard brake (the strongest a < 0), turn left and right (the largest ω > 0, ω < 0 with a = 0)."""
+    straight = [(float(a), i) for i, (a, w) in enumerate(controls) if w == 0.0]
+    turning = [(float(w), i) for i, (a, w) in enumerate(controls) if a == 0.0 and w != 0.0]
+    found = {
+        "maintain": next((i for a, i in straight if a == 0.0), None),
+        "accelerate": min(((a, i) for a, i in straight if a > 0), default=(None, None))[1],
+        "decelerate": max(((a, i) for a, i in straight if a < 0), default=(None, None))[1],
+        "hard_brake": min(((a, i) for a, i in straight if a < 0), default=(None, None))[1],
+        "left": max(((w, i) for w, i in turning if w > 0), default=(None, None))[1],
+        "right": min(((w, i) for w, i in turning if w < 0), default=(None, None))[1],
+    }
+    missing = [name for name, index in found.items() if index is None]
+    if missing:
+        raise ValueError(f"gap-acceptance policy: the config's actions lack the moves {missing}")
+    return found
+
+
+class GapAcceptancePolicy:
+    """Follows its route and yields at the entry by gap acceptance (see the module docstring).
+
+    Args:
+        critical_gap: the smallest time gap [s] (> 0) to a circulating car it enters in front of
+            (default 4 s).
+        speed: the comfortable speed [m/s] (> 0, at most the config's v_max) it drives at.
+    """
+
+    def __init__(self, critical_gap: float = 4.0, speed: float = 4.0):
+        self.critical_gap = check_number(
+            "gap-acceptance",
+            "critical_gap",
+            critical_gap,
+            0.0,
+            low_open=True,
+            allowed="a time in seconds > 0",
+        )
+        self.speed = check_number(
+            "gap-acceptance", "speed", speed, 0.0, low_open=True, allowed="a speed in m/s > 0"
+        )
+        self.name = "gap-acceptance"
+        self.params = {"critical_gap": self.critical_gap, "speed": self.speed}
+        self._config: RoundaboutConfig | None = None
+        self.yielding: list[bool] = []
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
+        if self.speed > config.v_max:
+            raise ValueError(
+                f"gap-acceptance policy: speed must be at most the config's v_max = {config.v_max:g} m/s, "
+                f"got speed={self.speed!r}"
+            )
+        self._car = agent_index(agent)
+        self._model = shared_model(config)
+        self._actions = _action_indices(self._model.controls)
+        self._turn_step = float(np.max(np.abs(self._model.controls[:, 1]))) * config.dt
+        self._route_key: tuple[int, int] | None = None
+        self._station = None
+        self._config = config
+        self.yielding = []
+
+    # -- the path ------------------------------------------------------------------------------
+
+    def _set_route(self, entry_arm: int, exit_arm: int, x: float, y: float) -> None:
+        cfg = self._config
+        dense = reference_path(cfg, entry_arm, exit_arm)
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+        stations = np.arange(0.0, arc[-1], PATH_SPACING)
+        self._path = np.column_stack(
+            [np.interp(stations, arc, dense[:, 0]), np.interp(stations, arc, dense[:, 1])]
+        )
+        self._path_x, self._path_y = self._path[:, 0].tolist(), self._path[:, 1].tolist()
+        radius = np.hypot(self._path[:, 0], self._path[:, 1])
+        stop_radius = cfg.outer_radius + cfg.czone_length / 2.0 + STOP_MARGIN
+        self._stop_index = int(np.argmax(radius < stop_radius))
+        self._conflict_angle = entry_arm * math.pi / 2.0 + merge_angle(cfg)
+        self._route_key = (entry_arm, exit_arm)
+        self._station = int(np.argmin((self._path[:, 0] - x) ** 2 + (self._path[:, 1] - y) ** 2))
+
+    def _locate(self, x: float, y: float) -> int:
+        """The index of the nearest path point in a window from the last one (the car moves on)."""
+        low = max(self._station - 8, 0)
+        window = self._path[low : self._station + 60]
+        self._station = low + int(np.argmin((window[:, 0] - x) ** 2 + (window[:, 1] - y) ** 2))
+        return self._station
+
+    # -- the decision --------------------------------------------------------------------------
+
+    def act(self, observation, info) -> int:
+        check_reset(self._config is not None, self.name)
+        check_observation(observation, self.name)
+        check_info(info, self.name)
+        moves = self._actions
+        state = info["state"]
+        x, y, heading, v = (float(value) for value in state[self._car])
+        objective = info["objective"][AGENTS[self._car]]
+        key = (int(objective["entry_arm"]), int(objective["exit_arm"]))
+        if key != self._route_key:
+            self._set_route(*key, x, y)
+        station = self._locate(x, y)
+        other = 1 - self._car
+        present = bool(info["active"][other])
+        ox, oy, oheading, ov = (float(value) for value in state[other])
+
+        # 2. a car ahead to brake for
+        if present and v > 0.0:
+            steps = self._steps_to_contact(x, y, heading, v, station, ox, oy, oheading, ov)
+            if steps is not None:
+                self.yielding.append(False)
+                return moves["hard_brake"] if steps <= 2 else moves["decelerate"]
+
+        # 3. the yield at the entry
+        target = self.speed
+        refused = False
+        if present and station < self._stop_index:
+            exit_other = int(info["objective"][AGENTS[other]]["exit_arm"])
+            refused = self._gap_refused(ox, oy, ov, exit_other)
+            if refused:
+                to_stop = max((self._stop_index - station) * PATH_SPACING - 0.2, 0.0)
+                target = min(target, math.sqrt(2.0 * STOP_DECELERATION * to_stop))
+        self.yielding.append(refused)
+
+        # 4. steer by pure pursuit
+        ahead = min(station + int(max(3.0, 1.2 * v) / PATH_SPACING), len(self._path_x) - 1)
+        error = _wrap(math.atan2(self._path_y[ahead] - y, self._path_x[ahead] - x) - heading)
+        if v > 0.0 and abs(error) > self._turn_step / 2.0 and target > 0.0:
+            return moves["left"] if error > 0 else moves["right"]
+
+        # 5. speed
+        if v < target - SPEED_BAND:
+            return moves["accelerate"]
+        if v > target + SPEED_BAND:
+            return moves["hard_brake"] if v - target > 2.0 else moves["decelerate"]
+        return moves["maintain"]
+
+    def _gap_refused(self, ox: float, oy: float, ov: float, exit_other: int) -> bool:
+        """Whether the other car, circulating, is or will be at the conflict point within the critical gap."""
+        cfg = self._config
+        if math.hypot(ox, oy) > cfg.outer_radius:
+            return False  # not circulating (still in its arm, or gone out along its exit)
+        ring = cfg.island_radius + cfg.ring_width / 2.0
+        angle = math.atan2(oy, ox)
+        to_conflict = (self._conflict_angle - angle) % _TWO_PI * ring  # counter-clockwise arc [m]
+        past_conflict = (angle - self._conflict_angle) % _TWO_PI * ring
+        clearance = cfg.czone_length + 1.0
+        if to_conflict < clearance or past_conflict < clearance:
+            return True  # at the conflict point
+        to_exit = (exit_other * math.pi / 2.0 - merge_angle(cfg) - angle) % _TWO_PI * ring
+        if to_exit < to_conflict:
+            return False  # it leaves the ring before it reaches the conflict point
+        return ov > 0.0 and to_conflict / ov < self.critical_gap
+
+    def _steps_to_contact(self, x, y, heading, v, station, ox, oy, oheading, ov) -> int | None:
+        """The first of the next steps at which this car's s-zone (driven along its path at speed
+        v) overlaps the other car's c-zone (driven straight on at its speed) with the other car
+        ahead, or None."""
+        cfg, zones = self._config, self._model.zones
+        dt, last = cfg.dt, len(self._path_x) - 1
+        ocos, osin = math.cos(oheading), math.sin(oheading)
+        for step in range(1, BRAKE_LOOKAHEAD_STEPS + 1):
+            if step == 1:
+                px, py, pc, ps = x + v * dt * math.cos(heading), y + v * dt * math.sin(heading), 0.0, 0.0
+                pc, ps = math.cos(heading), math.sin(heading)
+            else:
+                index = min(station + int(round(v * dt * step / PATH_SPACING)), last)
+                nxt = min(index + 1, last)
+                px, py = self._path_x[index], self._path_y[index]
+                dx, dy = self._path_x[nxt] - px, self._path_y[nxt] - py
+                norm = math.hypot(dx, dy) or 1.0
+                pc, ps = dx / norm, dy / norm
+            qx, qy = ox + ov * dt * step * ocos, oy + ov * dt * step * osin
+            if (qx - px) * pc + (qy - py) * ps <= 0.0:
+                continue  # the other car is not ahead
+            if boxes_overlap(px, py, pc, ps, zones[2], zones[3], qx, qy, ocos, osin, zones[0], zones[1]):
+                return step
+        return None

@@ -1,0 +1,126 @@
+"""The quantal level-k driver: level-k reasoning with a softmax over its first action.
+
+The quantal level-k model of behavioural game theory (Stahl and Wilson; Camerer, Ho and Chong):
+a level-k driver predicts the other car's level-(k−1) sequence exactly as :class:`agents.level_k.LevelKPolicy`
+does, but instead of always applying the first action of its best response it draws the first
+action γ with probability
+
+    P(γ) ∝ exp(Q(γ) / τ),
+
+where Q(γ) is the best cumulative reward Σ λ^j R over the sequences that start with γ against
+the predicted trajectory. Q comes from the same exact search
+(:meth:`agents.level_k.GameSnapshot.first_action_values`, the branch and bound with one exact
+search per first action), no second copy of it.
+
+**What τ means.** Q is in the units of the stage reward R = wᵀΦ with w = [1000, 500, 5, 100, 50, 1]:
+one unit is 1 m/s of speed held for one step, or 0.2 m of distance to go; an s-zone overlap costs
+100, a collision 1000. So τ = 1 is sharp: an action one step of speed control worse (0.625 m/s
+for a step, ≈ 0.6 units) keeps about half the best action's probability, an action that costs an
+s-zone overlap has probability ≈ e^−100. τ → 0 is the exact level-k driver; τ → ∞ is uniform.
+
+**Actions that are the same move count once.** At v = v_max accelerating is maintaining, and
+near v = 0 decelerating is the hard brake: the two give the same next pose, the same subtree and
+bit-identical Q. Such actions form one choice, whose probability goes to its smallest action
+index (the tie-break of the exact search), so that the driver's applied actions at a tiny τ are
+exactly the level-k driver's, and the adaptive controller, which compares the applied action with
+its predictions, sees the move the level-k driver would have reported.
+
+Randomness: one uniform number per decision, from a generator made from the reset seed, so the
+same seed gives the same actions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from roundabout_env import RoundaboutConfig
+from roundabout_env.dynamics import step_pose
+
+from ..level_k import GameSnapshot, agent_index, node_caches, shared_model
+from ..policy import check_config, check_flag, check_info, check_observation, check_reset
+from .params import check_level, check_number
+
+
+def first_action_q(game: GameSnapshot, car: int, k: int) -> np.ndarray:
+    """Q(γ) (A,): the best cumulative reward of each first action of ``car``'s level-k best
+    response, against exactly the prediction the level-k driver makes (the other car held still
+    for k = 0, its level-(k−1) sequence for k ≥ 1, nothing when it has left)."""
+    other = 1 - car
+    if not game.other_present(car):
+        trajectory = None
+    elif k == 0:
+        trajectory = game.stationary_trajectory(other)
+    else:
+        trajectory = game.trajectory(other, game.level_leaf(other, k - 1))
+    return game.first_action_values(car, trajectory)
+
+
+def distinct_actions(pose, controls: np.ndarray, dt: float, v_max: float) -> list[int]:
+    """For each action, the smallest action index that gives the same next pose (the same move)."""
+    x, y, heading, speed = (float(value) for value in pose)
+    seen: dict[tuple, int] = {}
+    out = []
+    for action, (accel, yaw_rate) in enumerate(controls):
+        nxt = step_pose(x, y, heading, speed, float(accel), float(yaw_rate), dt, v_max)
+        out.append(seen.setdefault(tuple(nxt), action))
+    return out
+
+
+def quantal_probabilities(q: np.ndarray, representative: list[int], temperature: float) -> np.ndarray:
+    """P(γ) ∝ exp(Q(γ)/τ) over the distinct moves; each move's probability on its representative
+    action, 0 on the actions that duplicate it."""
+    q = np.asarray(q, dtype=np.float64)
+    chosen = sorted(set(representative))
+    values = q[chosen]
+    weights = np.exp((values - values.max()) / temperature)
+    probabilities = np.zeros(len(q))
+    probabilities[chosen] = weights / weights.sum()
+    return probabilities
+
+
+class QuantalLevelKPolicy:
+    """Quantal level-k driver (see the module docstring).
+
+    Args:
+        k: the level (1 or 2 are the paper's types; any k >= 0 works).
+        temperature: τ > 0 in reward units (τ = 1 is sharp; see the module docstring).
+        exhaustive: search every node (the reference search) instead of branch and bound; the
+            same Q values, only slower.
+
+    ``probabilities`` holds the last decision's P(γ) (A,), for inspection.
+    """
+
+    def __init__(self, k: int = 1, temperature: float = 1.0, exhaustive: bool = False):
+        self.k = check_level("quantal", "k", k)
+        self.temperature = check_number("quantal", "temperature", temperature, 0.0, low_open=True)
+        check_flag("exhaustive", exhaustive, "quantal policy")
+        self.exhaustive = exhaustive
+        self.name = f"quantal{self.k}"
+        self.params = {"k": self.k, "temperature": self.temperature}
+        self._model = None
+        self._rng: np.random.Generator | None = None
+        self.probabilities: np.ndarray | None = None
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
+        self._car = agent_index(agent)
+        self._model = shared_model(config)
+        self._caches = node_caches(config)
+        self._rng = np.random.default_rng(seed)
+
+    def act(self, observation, info) -> int:
+        check_reset(self._model is not None, self.name)
+        check_observation(observation, self.name)
+        check_info(info, self.name)
+        cfg = self._model.config
+        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
+        q = first_action_q(game, self._car, self.k)
+        moves = distinct_actions(game.state[self._car], self._model.controls, cfg.dt, cfg.v_max)
+        self.probabilities = quantal_probabilities(q, moves, self.temperature)
+        u = self._rng.random()
+        cumulative = np.cumsum(self.probabilities)
+        action = int(np.searchsorted(cumulative, u * cumulative[-1], side="right"))
+        action = min(action, len(cumulative) - 1)
+        while self.probabilities[action] == 0.0:  # never land on a duplicate move (rounding at the edge)
+            action -= 1
+        return action
