@@ -48,19 +48,31 @@ def _env(config: RoundaboutConfig):
     return roundabout_env.parallel_env(config=config)
 
 
+def belief_crossings(beliefs: list[float]) -> int:
+    """How often a belief history P2(t) changes side of 0.5 (values of exactly 0.5, like the
+    prior, belong to neither side): 0 for a belief that only ever leaves the prior one way."""
+    sides = [p > 0.5 for p in beliefs if p != 0.5]
+    return sum(a != b for a, b in zip(sides, sides[1:]))
+
+
 def run_encounter(job: tuple) -> dict:
-    """Play encounter ``seed`` with ``ego`` as car_0 against the mixed opponent; a JSON-able record.
-    ``job`` is (ego, seed) or (ego, seed, config) (default: the default RoundaboutConfig)."""
+    """Play encounter ``seed`` with ``ego`` as car_0 against an opponent; a JSON-able record.
+    ``job`` is (ego, seed), (ego, seed, config) or (ego, seed, config, opponent spec) (default:
+    the default RoundaboutConfig and the mixed opponent)."""
     from . import make_policy, run_episode
+    from .opponents import make_opponent
 
     ego, seed = job[:2]
     config = job[2] if len(job) > 2 else RoundaboutConfig()
-    opponent = make_policy(OPPONENT)
+    opponent = make_opponent(job[3] if len(job) > 3 else OPPONENT)
     result = run_episode(_env(config), {"car_0": make_policy(ego), "car_1": opponent}, seed=seed)
+    beliefs = result.beliefs.get("car_0")
     return {
         "ego": ego,
         "seed": seed,
-        "opponent_type": opponent.k,
+        "opponent_type": getattr(opponent, "k", None),
+        "belief_crossings": belief_crossings(beliefs) if beliefs else None,
+        "opponent_switch_step": getattr(opponent, "switch_step", None),
         "outcome": result.outcome,
         "results": result.results,
         "finish_step": result.finish_step,
@@ -83,15 +95,17 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
-def encounter_settings(ego: str, config: RoundaboutConfig | None = None) -> dict:
+def encounter_settings(ego: str, config: RoundaboutConfig | None = None, opponent: str = OPPONENT) -> dict:
     """What an encounter record of ``ego`` depends on besides its seed (the ego's model file too,
-    for a policy that drives with one: other weights are other results)."""
+    for a policy that drives with one: other weights are other results; the opponent by its
+    canonical spec, :func:`agents.opponents.canonical_spec`, parameters included)."""
     from . import make_policy
+    from .opponents import canonical_spec
 
     config = config or RoundaboutConfig()
     return {
         "ego": ego,
-        "opponent": OPPONENT,
+        "opponent": canonical_spec(opponent),
         "config_hash": config.config_hash(),
         "package_version": roundabout_env.__version__,
         "model": model_fingerprint(make_policy(ego)),
@@ -110,17 +124,23 @@ def _seed_of(record: dict) -> int:
 
 
 def encounter_file(
-    path: Path, ego: str, overwrite: bool = False, config: RoundaboutConfig | None = None
+    path: Path,
+    ego: str,
+    overwrite: bool = False,
+    config: RoundaboutConfig | None = None,
+    opponent: str = OPPONENT,
 ) -> RecordFile:
-    """The results file of ``ego``'s encounters."""
-    return RecordFile(path, encounter_settings(ego, config), key=_seed_of, overwrite=overwrite)
+    """The results file of ``ego``'s encounters against ``opponent``."""
+    return RecordFile(path, encounter_settings(ego, config, opponent), key=_seed_of, overwrite=overwrite)
 
 
-def load_records(path: Path, ego: str, config: RoundaboutConfig | None = None) -> dict[int, dict]:
-    """Finished encounters of ``ego`` in a JSON-lines file, by seed (lines that are not complete
-    records are dropped with a warning; records of other settings raise
+def load_records(
+    path: Path, ego: str, config: RoundaboutConfig | None = None, opponent: str = OPPONENT
+) -> dict[int, dict]:
+    """Finished encounters of ``ego`` against ``opponent`` in a JSON-lines file, by seed (lines that
+    are not complete records are dropped with a warning; records of other settings raise
     :class:`agents.records.StaleResultsError`)."""
-    return encounter_file(path, ego, config=config).load()
+    return encounter_file(path, ego, config=config, opponent=opponent).load()
 
 
 def run_encounters(
@@ -130,15 +150,17 @@ def run_encounters(
     workers: int = 1,
     overwrite: bool = False,
     config: RoundaboutConfig | None = None,
+    opponent: str = OPPONENT,
 ) -> list[dict]:
-    """Records of ``ego`` on ``seeds`` in ``config`` (default: the default config): loaded from
+    """Records of ``ego`` against ``opponent`` (a spec, :mod:`agents.opponents`; default: the
+    mixed opponent) on ``seeds`` in ``config`` (default: the default config): loaded from
     ``path`` where finished, run (and appended) otherwise; ``overwrite`` deletes ``path`` first."""
     config = config or RoundaboutConfig()
-    store = encounter_file(path, ego, overwrite, config)
+    store = encounter_file(path, ego, overwrite, config, opponent)
     done = store.load()
-    jobs = [(ego, seed, config) for seed in seeds if seed not in done]
+    jobs = [(ego, seed, config, opponent) for seed in seeds if seed not in done]
     if jobs:
-        for record in imap_ordered(run_encounter, jobs, workers=workers, description=f"{ego} vs {OPPONENT}"):
+        for record in imap_ordered(run_encounter, jobs, workers=workers, description=f"{ego} vs {opponent}"):
             done[record["seed"]] = store.append(record)
     return [done[seed] for seed in seeds]
 
@@ -203,8 +225,9 @@ def markdown_table(summaries: list[Summary]) -> str:
         low, high = s.interval
         failures = " | ".join(str(s.failures[f]) for f in FAILURES)
         rows.append(
-            f"| {s.ego} | {s.encounters} | {100 * s.success_rate:.1f} % | {100 * low:.1f}–{100 * high:.1f} % | "
-            f"{failures} | {100 * s.interactive / max(1, s.encounters):.0f} % | {s.median_decision_ms:.2f} |"
+            f"| {s.ego} | {s.encounters} | {100 * s.success_rate:.1f} % | "
+            f"{100 * low:.1f}–{100 * high:.1f} % | {failures} | "
+            f"{100 * s.interactive / max(1, s.encounters):.0f} % | {s.median_decision_ms:.2f} |"
         )
     return "\n".join(rows)
 
@@ -286,3 +309,32 @@ def paired_table(comparisons: list[PairedComparison]) -> str:
             f"{c.only_first} | {c.only_second} | {c.p_value:.3g} |"
         )
     return "\n".join(rows)
+
+
+def crossing_share(records: list[dict]) -> float | None:
+    """The share of encounters in which the ego's belief P2 crossed 0.5 at least once
+    (:func:`belief_crossings`); None for an ego without a belief (or records without the count)."""
+    counts = [r.get("belief_crossings") for r in records]
+    if not counts or any(count is None for count in counts):
+        return None
+    return sum(count > 0 for count in counts) / len(counts)
+
+
+def versus_table(rows: list[tuple[str, Summary, float | None]]) -> str:
+    """Ego × opponent results as a markdown table: one row per (opponent, summary of an ego,
+    share of encounters whose belief P2 crossed 0.5)."""
+    header = (
+        "| opponent (car_1) | ego (car_0) | encounters | success | 95 % Wilson | "
+        + " | ".join(FAILURES)
+        + " | P2 crossed 0.5 | ms/decision |"
+    )
+    lines = [header, "|---|---|---:|---:|---|" + "---:|" * len(FAILURES) + "---:|---:|"]
+    for opponent, s, crossed in rows:
+        low, high = s.interval
+        failures = " | ".join(str(s.failures[f]) for f in FAILURES)
+        shown = "–" if crossed is None else f"{100 * crossed:.1f} %"
+        lines.append(
+            f"| {opponent} | {s.ego} | {s.encounters} | {100 * s.success_rate:.1f} % | "
+            f"{100 * low:.1f}–{100 * high:.1f} % | {failures} | {shown} | {s.median_decision_ms:.2f} |"
+        )
+    return "\n".join(lines)

@@ -20,9 +20,11 @@ Each decision, in order:
    length outside the ring's outer circle), the gap is refused while the other car is circulating
    (its centre inside the ring's outer circle), will pass the conflict point before it leaves the
    ring (its exit arm, as a turn signal tells), and reaches that point in less than
-   ``critical_gap`` at its current speed, or is within a car length and a metre of it (before or
-   past it). A refused gap caps the speed at what stops the car at the stop point, braking at
-   2 m/s².
+   ``critical_gap`` (from its current speed, allowing it 1.25 m/s² of acceleration up to v_max,
+   so a slow car is not taken to stay slow), or is within a car length and a metre of the point
+   (before or past it), or is moving and within 12 m of it (the entering car's body reaches the
+   ring before its centre reaches the conflict point). A refused gap caps the speed at what
+   stops the car at the stop point, braking at 2 m/s².
 4. **Steer.** It aims at the path point ``max(3 m, 1.2 s · v)`` ahead (pure pursuit) and turns
    when the heading error exceeds half a turn step (ω·Δt/2); a turn takes the step (an action is
    a turn or a speed change, not both).
@@ -54,6 +56,14 @@ BRAKE_LOOKAHEAD_STEPS = 6
 STOP_DECELERATION = 2.0
 #: Margin between the car's front and the ring's outer circle at the stop point [m].
 STOP_MARGIN = 0.5
+#: Length of the straight added beyond the objective [m].
+EXTENSION = 15.0
+#: The acceleration a circulating car is assumed to be capable of when its time to the conflict
+#: point is estimated [m/s²] (a stopped car is not taken to stay stopped).
+ASSUMED_ACCELERATION = 1.25
+#: How far upstream of the conflict point a moving circulating car always blocks the entry [m]
+#: (the entering car's body reaches the ring before its centre reaches the conflict point).
+BLOCKING_UPSTREAM = 12.0
 #: Speed band around the target inside which the driver holds its speed [m/s].
 SPEED_BAND = 0.3
 
@@ -133,9 +143,13 @@ class GapAcceptancePolicy:
         dense = reference_path(cfg, entry_arm, exit_arm)
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
         stations = np.arange(0.0, arc[-1], PATH_SPACING)
-        self._path = np.column_stack(
-            [np.interp(stations, arc, dense[:, 0]), np.interp(stations, arc, dense[:, 1])]
+        path = np.column_stack([np.interp(stations, arc, dense[:, 0]), np.interp(stations, arc, dense[:, 1])])
+        # straight on beyond the objective, so that the pursuit point never closes in at the end
+        direction = (dense[-1] - dense[-20]) / np.linalg.norm(dense[-1] - dense[-20])
+        beyond = dense[-1] + np.outer(
+            np.arange(1, int(EXTENSION / PATH_SPACING) + 1) * PATH_SPACING, direction
         )
+        self._path = np.vstack([path, beyond])
         self._path_x, self._path_y = self._path[:, 0].tolist(), self._path[:, 1].tolist()
         radius = np.hypot(self._path[:, 0], self._path[:, 1])
         stop_radius = cfg.outer_radius + cfg.czone_length / 2.0 + STOP_MARGIN
@@ -215,7 +229,19 @@ class GapAcceptancePolicy:
         to_exit = (exit_other * math.pi / 2.0 - merge_angle(cfg) - angle) % _TWO_PI * ring
         if to_exit < to_conflict:
             return False  # it leaves the ring before it reaches the conflict point
-        return ov > 0.0 and to_conflict / ov < self.critical_gap
+        if ov > 0.5 and to_conflict < BLOCKING_UPSTREAM:
+            return True
+        return self._time_to(to_conflict, ov) < self.critical_gap
+
+    def _time_to(self, distance: float, speed: float) -> float:
+        """Time [s] a car at ``speed`` needs for ``distance`` when it accelerates at
+        ASSUMED_ACCELERATION up to v_max."""
+        a, v_max = ASSUMED_ACCELERATION, self._config.v_max
+        to_top = max(v_max - speed, 0.0) / a
+        reach = speed * to_top + 0.5 * a * to_top**2
+        if distance >= reach:
+            return to_top + (distance - reach) / v_max
+        return (-speed + math.sqrt(speed * speed + 2.0 * a * distance)) / a
 
     def _steps_to_contact(self, x, y, heading, v, station, ox, oy, oheading, ov) -> int | None:
         """The first of the next steps at which this car's s-zone (driven along its path at speed
@@ -224,6 +250,8 @@ class GapAcceptancePolicy:
         cfg, zones = self._config, self._model.zones
         dt, last = cfg.dt, len(self._path_x) - 1
         ocos, osin = math.cos(oheading), math.sin(oheading)
+        if (ox - x) * math.cos(heading) + (oy - y) * math.sin(heading) < -1.0:
+            return None  # the other car is behind: braking would not help
         for step in range(1, BRAKE_LOOKAHEAD_STEPS + 1):
             if step == 1:
                 px, py, pc, ps = x + v * dt * math.cos(heading), y + v * dt * math.sin(heading), 0.0, 0.0
@@ -236,8 +264,6 @@ class GapAcceptancePolicy:
                 norm = math.hypot(dx, dy) or 1.0
                 pc, ps = dx / norm, dy / norm
             qx, qy = ox + ov * dt * step * ocos, oy + ov * dt * step * osin
-            if (qx - px) * pc + (qy - py) * ps <= 0.0:
-                continue  # the other car is not ahead
             if boxes_overlap(px, py, pc, ps, zones[2], zones[3], qx, qy, ocos, osin, zones[0], zones[1]):
                 return step
         return None
