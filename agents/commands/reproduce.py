@@ -13,19 +13,30 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "reproduce",
         help="the paper's experiments: success rate over random encounters, Fig. 3 and Fig. 4",
-        description="Run N seeded random encounters with each ego policy as car_0 against the paper's test "
-        "opponent (a level-k driver of type 1 or 2, drawn from the seed), on the same encounters for every ego; "
-        "print success rates with 95 % Wilson intervals and the failure breakdown; write a markdown table and "
-        "JSON. Then play the named scenario 'fig3' with the adaptive controller against a type-1 and a type-2 "
-        "opponent and plot its belief histories P2(t). Finished encounters are kept in OUT/encounters_EGO.jsonl "
-        "and skipped on a rerun with the same settings (ego, opponent, config, package version); encounters of "
-        "other settings stop the run with an error (--overwrite starts afresh).",
+        description="Run N seeded random encounters with each ego policy as car_0 against the paper's "
+        "test opponent (a level-k driver of type 1 or 2, drawn from the seed), or against each --opponent, "
+        "on the same encounters for every ego; print success rates with 95 % Wilson intervals and the "
+        "failure breakdown; write a markdown table and JSON (with other opponents: one ego x opponent "
+        "table, OUT/versus.md, with the share of encounters whose belief P2 crossed 0.5). Then play the "
+        "named scenario 'fig3' with the adaptive controller against a type-1 and a type-2 opponent and plot "
+        "its belief histories P2(t), and the Fig. 6 encounter against a switching opponent. Finished "
+        "encounters are kept in OUT/encounters_EGO[_vs_OPPONENT].jsonl and skipped on a rerun with the same "
+        "settings (ego, opponent and its parameters, config, package version); encounters of other "
+        "settings stop the run with an error (--overwrite starts afresh).",
         formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument(
         "--episodes", type=int, default=1000, help="number of random encounters (seeds 0..N-1)"
     )
     parser.add_argument("--ego", default="adaptive,level1,level2", help="comma-separated ego policy names")
+    parser.add_argument(
+        "--opponent",
+        default="mixed",
+        help="comma-separated opponent specs NAME[:key=value...] (car_1), e.g. "
+        "mixed,quantal:k=1,quantal:k=2,noisy:epsilon=0.1,switching,gap-acceptance; the same seeded "
+        "encounters against each, one ego x opponent table (default: the paper's mixed level-1/level-2 "
+        "opponent only)",
+    )
     parser.add_argument("--workers", type=int, default=1, help="worker processes")
     parser.add_argument("--out", default="reproduce_out", help="output folder")
     parser.add_argument(
@@ -41,6 +52,9 @@ def register(subparsers) -> None:
         help="delete the finished encounters of these egos in OUT and start afresh",
     )
     parser.add_argument("--skip-fig3", action="store_true", help="skip the Fig. 3 / Fig. 4 encounter")
+    parser.add_argument(
+        "--skip-fig6", action="store_true", help="skip the Fig. 6 encounter (a switching opponent)"
+    )
     parser.set_defaults(func=run)
 
 
@@ -77,6 +91,7 @@ def _config_overrides(text: str | None) -> dict | None:
 
 def run(args) -> int:
     from agents.experiments import (
+        OPPONENT,
         load_records,
         markdown_table,
         paired_comparisons,
@@ -84,6 +99,7 @@ def run(args) -> int:
         run_encounters,
         summarise,
     )
+    from agents.opponents import parse_opponents, spec_slug
     from agents.records import StaleResultsError
     from roundabout_env.config import coerce_config
 
@@ -92,20 +108,36 @@ def run(args) -> int:
             raise ValueError(f"{option} must be >= 1, got {value}")
     config = coerce_config(_config_overrides(args.config))
     egos = _egos(args.ego)
+    opponents = parse_opponents(args.opponent)
     out = Path(args.out)
-    paths = {ego: out / f"encounters_{ego}.jsonl" for ego in egos}
+
+    def path_of(ego: str, opponent: str) -> Path:
+        suffix = "" if opponent == OPPONENT else f"_vs_{spec_slug(opponent)}"
+        return out / f"encounters_{ego}{suffix}.jsonl"
+
     if not args.overwrite:
-        for ego in egos:
-            load_records(
-                paths[ego], ego, config
-            )  # records of other settings fail before any encounter is played
+        for opponent in opponents:
+            for ego in egos:  # records of other settings fail before any encounter is played
+                load_records(path_of(ego, opponent), ego, config, opponent)
     seeds = list(range(args.episodes))
-    records = {
-        ego: run_encounters(
-            ego, seeds, paths[ego], workers=args.workers, overwrite=args.overwrite, config=config
-        )
-        for ego in egos
+    by_opponent = {
+        opponent: {
+            ego: run_encounters(
+                ego,
+                seeds,
+                path_of(ego, opponent),
+                workers=args.workers,
+                overwrite=args.overwrite,
+                config=config,
+                opponent=opponent,
+            )
+            for ego in egos
+        }
+        for opponent in opponents
     }
+    if opponents != [OPPONENT]:
+        return _versus(args, out, config, egos, opponents, by_opponent, path_of)
+    records = by_opponent[OPPONENT]
     adaptive = records.get("adaptive")
     if adaptive is None:
         try:
@@ -118,7 +150,8 @@ def run(args) -> int:
     print(table)
     if interactive_seeds is None:
         print(
-            "(interactive: counted from each ego's own critical states; run the adaptive ego to count them the paper's way)"
+            "(interactive: counted from each ego's own critical states; "
+            "run the adaptive ego to count them the paper's way)"
         )
     comparisons = [
         c
@@ -145,7 +178,82 @@ def run(args) -> int:
     print(f"wrote {out / 'results.md'} and {out / 'results.json'}")
     if not args.skip_fig3:
         reproduce_fig3(out)
+    if not args.skip_fig6:
+        reproduce_fig6(out)
     return 0
+
+
+def _versus(args, out: Path, config, egos, opponents, by_opponent, path_of) -> int:
+    """The ego x opponent table (and, per opponent, the adaptive ego paired with each other ego)."""
+    from agents.experiments import (
+        OPPONENT,
+        crossing_share,
+        load_records,
+        paired_comparisons,
+        paired_table,
+        summarise,
+        versus_table,
+    )
+    from agents.records import StaleResultsError
+
+    rows, comparisons = [], []
+    for opponent in opponents:
+        records = by_opponent[opponent]
+        adaptive = records.get("adaptive")
+        if adaptive is None:
+            try:
+                adaptive = list(
+                    load_records(path_of("adaptive", opponent), "adaptive", config, opponent).values()
+                )
+            except StaleResultsError as error:
+                print(f"not counting interactive encounters from the adaptive ego's old run: {error}")
+        interactive_seeds = {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
+        for ego in egos:
+            rows.append(
+                (opponent, summarise(ego, records[ego], interactive_seeds), crossing_share(records[ego]))
+            )
+        for ego in egos:
+            if ego == "adaptive" or "adaptive" not in records:
+                continue
+            for c in paired_comparisons("adaptive", records["adaptive"], ego, records[ego]):
+                if c.encounters and (c.subset == "all" or opponent == OPPONENT):
+                    c.subset = f"{c.subset}, vs {opponent}"
+                    comparisons.append(c)
+    table = versus_table(rows)
+    print(table)
+    if comparisons:
+        paired = paired_table(comparisons)
+        print("\npaired on the same encounters:\n" + paired)
+        table += "\n\n" + paired
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "versus.md").write_text(table + "\n")
+    (out / "versus.json").write_text(
+        json.dumps(
+            {
+                "config": config.to_dict(),
+                "rows": [
+                    {"opponent": opponent, **s.to_dict(), "p2_crossed_share": crossed}
+                    for opponent, s, crossed in rows
+                ],
+                "paired": [c.to_dict() for c in comparisons],
+            },
+            indent=2,
+        )
+    )
+    print(f"wrote {out / 'versus.md'} and {out / 'versus.json'}")
+    if not args.skip_fig3:
+        reproduce_fig3(out)
+    if not args.skip_fig6:
+        reproduce_fig6(out)
+    return 0
+
+
+def reproduce_fig6(out: Path) -> None:
+    """The Fig. 6 (d) encounter: the adaptive ego against a switching opponent (type-2, then type-1
+    once the s-zones overlap), its belief history beside Fig. 4's and the frames as a filmstrip."""
+    from agents.fig6 import run_fig6
+
+    run_fig6(out)
 
 
 def reproduce_fig3(out: Path) -> None:

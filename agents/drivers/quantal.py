@@ -18,12 +18,15 @@ one unit is 1 m/s of speed held for one step, or 0.2 m of distance to go; an s-z
 for a step, ≈ 0.6 units) keeps about half the best action's probability, an action that costs an
 s-zone overlap has probability ≈ e^−100. τ → 0 is the exact level-k driver; τ → ∞ is uniform.
 
-**Actions that are the same move count once.** At v = v_max accelerating is maintaining, and
-near v = 0 decelerating is the hard brake: the two give the same next pose, the same subtree and
-bit-identical Q. Such actions form one choice, whose probability goes to its smallest action
-index (the tie-break of the exact search), so that the driver's applied actions at a tiny τ are
-exactly the level-k driver's, and the adaptive controller, which compares the applied action with
-its predictions, sees the move the level-k driver would have reported.
+**Actions of equal value count once.** At v = v_max accelerating is maintaining, and near v = 0
+decelerating is the hard brake: the two give the same next pose, the same subtree and
+bit-identical Q. And where every move is worth exactly the same (the objective is reached
+whatever the car does next), several distinct moves tie exactly. Actions whose Q is bit-identical
+form one choice, with the probability exp(Q/τ) of one action, on the smallest of their indices
+(the exact search's tie-break). So at a tiny τ the driver applies exactly the level-k driver's
+action, and the adaptive controller, which compares the applied action with its predictions,
+sees what the level-k driver would have reported; at a large τ the choices (not the actions)
+become equally likely.
 
 Randomness: one uniform number per decision, from a generator made from the reset seed, so the
 same seed gives the same actions.
@@ -34,7 +37,6 @@ from __future__ import annotations
 import numpy as np
 
 from roundabout_env import RoundaboutConfig
-from roundabout_env.dynamics import step_pose
 
 from ..level_k import GameSnapshot, agent_index, node_caches, shared_model
 from ..policy import check_config, check_flag, check_info, check_observation, check_reset
@@ -55,20 +57,15 @@ def first_action_q(game: GameSnapshot, car: int, k: int) -> np.ndarray:
     return game.first_action_values(car, trajectory)
 
 
-def distinct_actions(pose, controls: np.ndarray, dt: float, v_max: float) -> list[int]:
-    """For each action, the smallest action index that gives the same next pose (the same move)."""
-    x, y, heading, speed = (float(value) for value in pose)
-    seen: dict[tuple, int] = {}
-    out = []
-    for action, (accel, yaw_rate) in enumerate(controls):
-        nxt = step_pose(x, y, heading, speed, float(accel), float(yaw_rate), dt, v_max)
-        out.append(seen.setdefault(tuple(nxt), action))
-    return out
+def tie_representatives(q: np.ndarray) -> list[int]:
+    """For each action, the smallest action index of bit-identical Q (its choice)."""
+    seen: dict[float, int] = {}
+    return [seen.setdefault(float(value), action) for action, value in enumerate(q)]
 
 
 def quantal_probabilities(q: np.ndarray, representative: list[int], temperature: float) -> np.ndarray:
-    """P(γ) ∝ exp(Q(γ)/τ) over the distinct moves; each move's probability on its representative
-    action, 0 on the actions that duplicate it."""
+    """P(γ) ∝ exp(Q(γ)/τ) over the choices; each choice's probability on its representative
+    action (:func:`tie_representatives`), 0 on the actions that tie with a smaller one."""
     q = np.asarray(q, dtype=np.float64)
     chosen = sorted(set(representative))
     values = q[chosen]
@@ -112,15 +109,13 @@ class QuantalLevelKPolicy:
         check_reset(self._model is not None, self.name)
         check_observation(observation, self.name)
         check_info(info, self.name)
-        cfg = self._model.config
         game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
         q = first_action_q(game, self._car, self.k)
-        moves = distinct_actions(game.state[self._car], self._model.controls, cfg.dt, cfg.v_max)
-        self.probabilities = quantal_probabilities(q, moves, self.temperature)
+        self.probabilities = quantal_probabilities(q, tie_representatives(q), self.temperature)
         u = self._rng.random()
         cumulative = np.cumsum(self.probabilities)
         action = int(np.searchsorted(cumulative, u * cumulative[-1], side="right"))
         action = min(action, len(cumulative) - 1)
-        while self.probabilities[action] == 0.0:  # never land on a duplicate move (rounding at the edge)
+        while self.probabilities[action] == 0.0:  # never land on a tied action (rounding at the edge)
             action -= 1
         return action
