@@ -9,12 +9,14 @@ The process is pinned to one core where the OS allows.
 
     python benchmarks/decision_latency.py                      # n = 4 .. 8
     python benchmarks/decision_latency.py --horizons 6 --episodes 20
+    python benchmarks/decision_latency.py --opponents-only     # the drivers that are not level-k
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
 import numpy as np
@@ -90,10 +92,15 @@ def main() -> None:
         default=150,
         help="states the exhaustive search is timed on at n <= 6 (n = 7: a fifth, n = 8: a fortieth)",
     )
+    parser.add_argument(
+        "--opponents-only", action="store_true", help="only the table of the drivers that are not level-k"
+    )
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
         print("pinned to one core")
+    if args.opponents_only:
+        return
     print("| policy | n | search | decisions | median ms | p90 ms | max ms |")
     print("|---|---:|---|---:|---:|---:|---:|")
     for horizon in [int(h) for h in args.horizons.split(",")]:
@@ -148,7 +155,8 @@ def explicit_section() -> None:
     states = recorded_states(config, args.episodes, args.max_states)
     print()
     print(
-        f"explicit controller ({model.path}) and the shipped PPO and DQN, default config (n = {config.horizon}), the same recorded states; "
+        f"explicit controller ({model.path}) and the shipped PPO and DQN, default config "
+        f"(n = {config.horizon}), the same recorded states; "
         f"torch threads {torch.get_num_threads()}"
     )
     print("| what | calls | median ms | p90 ms |")
@@ -157,7 +165,8 @@ def explicit_section() -> None:
         time_policy(name, config, [states[0][:3]])
         seconds = time_policy(name, config, states)
         print(
-            f"| {name} act() | {len(seconds)} | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |",
+            f"| {name} act() | {len(seconds)} | {1000 * np.median(seconds):.4f} | "
+            f"{1000 * np.percentile(seconds, 90):.4f} |",
             flush=True,
         )
     x = np.random.default_rng(0).normal(size=model.mean.shape).astype(np.float32)
@@ -181,10 +190,57 @@ def explicit_section() -> None:
                 call()
                 seconds.append(time.perf_counter() - start)
             print(
-                f"| {name} | 5000 | {1000 * np.median(seconds):.4f} | {1000 * np.percentile(seconds, 90):.4f} |"
+                f"| {name} | 5000 | {1000 * np.median(seconds):.4f} | "
+                f"{1000 * np.percentile(seconds, 90):.4f} |"
             )
+
+
+# -------------------------------------------------------------------------------------------------
+# The opponents that are not level-k (agents/drivers), beside the level-k driver of the same k:
+# default config, the same recorded states of car_0, each replayed through a fresh policy.
+# -------------------------------------------------------------------------------------------------
+OPPONENTS = (
+    ("level1", {}, None),
+    ("level2", {}, None),
+    ("quantal", {"k": 1, "temperature": 1.0}, "level1"),
+    ("quantal", {"k": 2, "temperature": 1.0}, "level2"),
+    ("noisy", {"k": 1, "epsilon": 0.1}, "level1"),
+    ("noisy", {"k": 2, "epsilon": 0.1}, "level2"),
+    ("switching", {"at": 3.0}, "level2"),
+    ("switching", {"when": "close"}, "level2"),
+    ("gap-acceptance", {}, None),
+)
+
+
+def opponents_section() -> None:
+    import sys
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--max-states", type=int, default=600)
+    args, _ = parser.parse_known_args(sys.argv[1:])
+    config = roundabout_env.RoundaboutConfig()
+    states = recorded_states(config, args.episodes, args.max_states)
+    print()
+    print(f"drivers that are not level-k, default config (n = {config.horizon}), the same recorded states")
+    print("| policy | decisions | median ms | p90 ms | mean ms | mean / level-k's |")
+    print("|---|---:|---:|---:|---:|---:|")
+    means = {}
+    for name, kwargs, reference in OPPONENTS:
+        time_policy(name, config, [states[0][:3]], **kwargs)  # compile and warm up
+        seconds = 1000 * time_policy(name, config, states, **kwargs)
+        label = name + "".join(f" {key}={value}" for key, value in kwargs.items())
+        means[label if reference else name] = seconds.mean()
+        ratio = f"{seconds.mean() / means[reference]:.2f}" if reference else "–"
+        print(
+            f"| {label} | {len(seconds)} | {np.median(seconds):.4f} | {np.percentile(seconds, 90):.4f} | "
+            f"{seconds.mean():.4f} | {ratio} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":
     main()
-    explicit_section()
+    if "--opponents-only" not in sys.argv:
+        explicit_section()
+    opponents_section()
