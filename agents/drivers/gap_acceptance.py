@@ -64,6 +64,8 @@ ASSUMED_ACCELERATION = 1.25
 #: How far upstream of the conflict point a moving circulating car always blocks the entry [m]
 #: (the entering car's body reaches the ring before its centre reaches the conflict point).
 BLOCKING_UPSTREAM = 12.0
+#: How far past its stop point [path points of PATH_SPACING] a car still yields (it may creep over).
+STOP_GRACE = 2
 #: Speed band around the target inside which the driver holds its speed [m/s].
 SPEED_BAND = 0.3
 
@@ -183,23 +185,25 @@ class GapAcceptancePolicy:
         present = bool(info["active"][other])
         ox, oy, oheading, ov = (float(value) for value in state[other])
 
+        # 3. the yield at the entry (judged first, so that ``yielding`` records it every step)
+        target = self.speed
+        refused = False
+        if present and station < self._stop_index + STOP_GRACE:
+            exit_other = int(info["objective"][AGENTS[other]]["exit_arm"])
+            refused = self._gap_refused(ox, oy, ov, exit_other)
+            if refused:
+                to_stop = (self._stop_index - station) * PATH_SPACING
+                if to_stop - v * self._config.dt < STOP_MARGIN:
+                    target = 0.0
+                else:
+                    target = min(target, math.sqrt(2.0 * STOP_DECELERATION * (to_stop - STOP_MARGIN)))
+        self.yielding.append(refused)
+
         # 2. a car ahead to brake for
         if present and v > 0.0:
             steps = self._steps_to_contact(x, y, heading, v, station, ox, oy, oheading, ov)
             if steps is not None:
-                self.yielding.append(False)
                 return moves["hard_brake"] if steps <= 2 else moves["decelerate"]
-
-        # 3. the yield at the entry
-        target = self.speed
-        refused = False
-        if present and station < self._stop_index:
-            exit_other = int(info["objective"][AGENTS[other]]["exit_arm"])
-            refused = self._gap_refused(ox, oy, ov, exit_other)
-            if refused:
-                to_stop = max((self._stop_index - station) * PATH_SPACING - 0.2, 0.0)
-                target = min(target, math.sqrt(2.0 * STOP_DECELERATION * to_stop))
-        self.yielding.append(refused)
 
         # 4. steer by pure pursuit
         ahead = min(station + int(max(3.0, 1.2 * v) / PATH_SPACING), len(self._path_x) - 1)
