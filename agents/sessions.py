@@ -29,6 +29,7 @@ import numpy as np
 
 from roundabout_env import AGENTS, OUTCOMES, Action
 
+from .experiments import belief_crossings
 from .runner import EpisodeResult
 
 SESSION_FILE = "session.json"
@@ -348,10 +349,45 @@ def score_sessions(root) -> SessionScore:
                 "steps": result.steps,
                 "seconds": result.steps * float(data.get("dt", 0.25)),
                 "final_belief": float(beliefs[-1]) if beliefs else None,
+                "belief_crossings": belief_crossings(beliefs) if beliefs else None,
+                "interactive": any(result.critical.get(controller) or []),
+                "decision_ms": (
+                    float(np.median(result.decision_times[controller]) * 1000.0)
+                    if result.decision_times.get(controller)
+                    else float("nan")
+                ),
             }
         )
     finished = sum(n for outcome, n in counts.items() if outcome != QUIT)
     return SessionScore(rows=rows, counts=counts, finished=finished, successes=counts.get("success", 0))
+
+
+def versus_rows(score: SessionScore) -> list[tuple]:
+    """The finished sessions as rows of :func:`agents.experiments.versus_table` (the columns of
+    ``roundabout reproduce --opponent``), one per controller policy, the person as the opponent:
+    (opponent, Summary, share of sessions whose belief P2 crossed 0.5)."""
+    from .experiments import FAILURES, Summary
+
+    rows = []
+    finished = [row for row in score.rows if row["outcome"] != QUIT]
+    for controller in sorted({row["opponent"] for row in finished}):
+        mine = [row for row in finished if row["opponent"] == controller]
+        outcomes = [row["outcome"] for row in mine]
+        crossings = [row.get("belief_crossings") for row in mine]
+        times = [row.get("decision_ms", float("nan")) for row in mine]
+        summary = Summary(
+            ego=controller,
+            encounters=len(mine),
+            successes=outcomes.count("success"),
+            failures={failure: outcomes.count(failure) for failure in FAILURES},
+            interactive=sum(bool(row.get("interactive")) for row in mine),
+            median_decision_ms=float(np.nanmedian(times))
+            if not all(math.isnan(t) for t in times)
+            else math.nan,
+        )
+        crossed = None if any(c is None for c in crossings) else sum(c > 0 for c in crossings) / len(mine)
+        rows.append(("human (keyboard)", summary, crossed))
+    return rows
 
 
 def format_scores(score: SessionScore) -> str:
@@ -379,7 +415,8 @@ def format_scores(score: SessionScore) -> str:
     lines.append(f"sessions: {len(score.rows)} ({score.finished} finished, {quit_count} ended with Escape)")
     if score.finished:
         lines.append(
-            f"success rate: {score.successes}/{score.finished} = {100 * score.success_rate:.1f} % of finished sessions (paper: 88.6 % of 70)"
+            f"success rate: {score.successes}/{score.finished} = {100 * score.success_rate:.1f} % "
+            "of finished sessions (paper: 88.6 % of 70)"
         )
     else:
         lines.append("success rate: - (no finished sessions)")
@@ -389,6 +426,14 @@ def format_scores(score: SessionScore) -> str:
     if finals:
         type2 = sum(1 for p in finals if p >= 0.5)
         lines.append(
-            f"controller's final belief P2: mean {np.mean(finals):.2f}; judged type-2 (P2 >= 0.5) in {type2} of {len(finals)}"
+            f"controller's final belief P2: mean {np.mean(finals):.2f}; "
+            f"judged type-2 (P2 >= 0.5) in {type2} of {len(finals)}"
         )
+    versus = versus_rows(score)
+    if versus:
+        from .experiments import versus_table
+
+        lines.append("")
+        lines.append("in the columns of `roundabout reproduce --opponent` (the person as the opponent):")
+        lines.append(versus_table(versus))
     return "\n".join(lines)

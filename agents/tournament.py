@@ -15,7 +15,8 @@ backend. The timing columns (``decision_ms_*``) are wall-clock measurements and 
 Written under ``out``: ``pairings.jsonl`` (one line per finished pairing, with every encounter's
 outcome and the settings; a rerun keeps the pairings of the same settings and plays only the
 missing ones, and stops on pairings of other settings rather than mix them in: see
-:mod:`agents.records`), ``tournament.json`` (the settings, for reading), and, once all pairings are done, ``results.csv``,
+:mod:`agents.records`), ``tournament.json`` (the settings, for reading), and, once all pairings are done,
+``results.csv``,
 ``results.json``, ``results.md`` (markdown tables) and ``heatmap.png`` (success rate).
 """
 
@@ -45,12 +46,17 @@ COLUMNS = OUTCOME_COLUMNS + TIMING_COLUMNS
 
 
 def make_spec_policy(spec: str):
-    """A policy from a tournament spec: a name known to ``make_policy``, or ``sb3:PATH`` for a
-    saved stable-baselines3 model."""
+    """A policy from a tournament spec: a name known to ``make_policy``, ``NAME:key=value...`` for
+    one with parameters (:mod:`agents.opponents`, e.g. ``quantal:k=2:temperature=1``), or
+    ``sb3:PATH`` for a saved stable-baselines3 model."""
     if not isinstance(spec, str) or not spec:
         raise ValueError(f"a policy spec must be a non-empty string, got {spec!r}")
     if spec.startswith("sb3:"):
         return make_policy("sb3", path=spec[4:], label=spec)
+    if ":" in spec:
+        from .opponents import make_opponent
+
+        return make_opponent(spec)
     return make_policy(spec)
 
 
@@ -278,8 +284,9 @@ def markdown(results: dict) -> str:
     opponents = results["opponents"]
     lines = [
         (
-            f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded encounters per pairing "
-            f"(seeds {results['settings']['seed']}..{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
+            f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded "
+            f"encounters per pairing (seeds {results['settings']['seed']}.."
+            f"{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
             "rows drive car_0, columns car_1."
         ),
         "",
@@ -288,7 +295,8 @@ def markdown(results: dict) -> str:
     ]
     for a in results["policies"]:
         cells = [
-            f"{100 * rows[(a, b)]['success']:.1f} / {100 * rows[(a, b)]['collision']:.1f} / {100 * rows[(a, b)]['deadlock']:.1f}"
+            f"{100 * rows[(a, b)]['success']:.1f} / {100 * rows[(a, b)]['collision']:.1f} / "
+            f"{100 * rows[(a, b)]['deadlock']:.1f}"
             for b in opponents
         ]
         lines.append(f"| {a} | " + " | ".join(cells) + " |")
@@ -308,8 +316,8 @@ def markdown(results: dict) -> str:
     lines += [
         "",
         (
-            "Times to objective are means over the encounters in which that car reached it; decision times are "
-            "wall-clock means per decision (machine-dependent, not reproducible)."
+            "Times to objective are means over the encounters in which that car reached it; decision times "
+            "are wall-clock means per decision (machine-dependent, not reproducible)."
         ),
     ]
     return "\n".join(lines) + "\n"

@@ -289,3 +289,13 @@ def test_belief_crossings():
     assert belief_crossings([0.5, 0.8, 0.92]) == 0
     assert belief_crossings([0.5, 0.2, 0.5, 0.8, 0.32]) == 2
     assert belief_crossings([0.5, 0.5]) == 0
+
+
+def test_tournament_takes_the_new_names(tmp_path):
+    from agents.tournament import check_specs, run_tournament
+
+    check_specs(["quantal:k=2", "noisy", "switching:at=1.5", "gap-acceptance"])
+    with pytest.raises(ValueError, match="epsilon=2"):
+        check_specs(["noisy:epsilon=2"])
+    results = run_tournament("level1", 2, tmp_path, opponents="gap-acceptance,quantal:k=2", progress=False)
+    assert {row["car_1"] for row in results["rows"]} == {"gap-acceptance", "quantal:k=2"}

@@ -28,6 +28,7 @@ from agents.sessions import (  # noqa: E402
     result_to_dict,
     save_result,
     score_sessions,
+    versus_rows,
 )
 from roundabout_env import Action, RoundaboutConfig, RoundaboutModel  # noqa: E402
 from roundabout_env.rendering import CAR_COLOURS, RoundaboutRenderer  # noqa: E402
@@ -347,6 +348,12 @@ def test_sessions_are_scored(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "sessions: 2 (1 finished, 1 ended with Escape)" in printed and "success rate:" in printed
     assert printed.strip() == format_scores(score)
+    # the finished session sits in the columns of `reproduce --opponent`, the person as the opponent
+    ((opponent, summary, crossed),) = versus_rows(score)
+    assert opponent == "human (keyboard)" and summary.ego == "adaptive" and summary.encounters == 1
+    assert summary.successes == (finished["outcome"] == "success")
+    assert crossed in (0.0, 1.0)
+    assert f"| human (keyboard) | adaptive | 1 | {100.0 * summary.successes:.1f} % |" in printed
     assert main(["score-sessions", str(tmp_path), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["sessions"] == 2
     (tmp_path / "empty").mkdir()
