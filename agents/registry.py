@@ -75,6 +75,10 @@ for _name, _entry_point, _fixed in (
     ("dqn", "agents.rl.policy:shipped_policy", {"name": "dqn"}),
     ("explicit", "agents.explicit.policy:ExplicitPolicy", {}),
     ("distilled", "agents.explicit.policy:ExplicitPolicy", {}),
+    ("quantal", "agents.drivers.quantal:QuantalLevelKPolicy", {}),
+    ("noisy", "agents.drivers.noisy:NoisyLevelKPolicy", {}),
+    ("switching", "agents.drivers.switching:SwitchingPolicy", {}),
+    ("gap-acceptance", "agents.drivers.gap_acceptance:GapAcceptancePolicy", {}),
 ):
     register_policy(_name, _entry_point, _fixed)
 

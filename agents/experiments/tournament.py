@@ -15,7 +15,8 @@ backend. The timing columns (``decision_ms_*``) are wall-clock measurements and 
 Written under ``out``: ``pairings.jsonl`` (one line per finished pairing, with every encounter's
 outcome and the settings; a rerun keeps the pairings of the same settings and plays only the
 missing ones, and stops on pairings of other settings rather than mix them in: see
-:mod:`agents.experiments.records`), ``tournament.json`` (the settings, for reading), and, once all pairings are done,
+:mod:`agents.experiments.records`), ``tournament.json`` (the settings, for reading), and, once all
+pairings are done,
 ``results.csv``,
 ``results.json``, ``results.md`` (markdown tables) and ``heatmap.png`` (success rate).
 """
@@ -45,12 +46,17 @@ COLUMNS = OUTCOME_COLUMNS + TIMING_COLUMNS
 
 
 def make_spec_policy(spec: str):
-    """A policy from a tournament spec: a name known to ``make_policy``, or ``sb3:PATH`` for a
-    saved stable-baselines3 model."""
+    """A policy from a tournament spec: a name known to ``make_policy``, ``NAME:key=value...`` for
+    one with parameters (:mod:`agents.experiments.opponents`, e.g. ``quantal:k=2:temperature=1``), or
+    ``sb3:PATH`` for a saved stable-baselines3 model."""
     if not isinstance(spec, str) or not spec:
         raise ValueError(f"a policy spec must be a non-empty string, got {spec!r}")
     if spec.startswith("sb3:"):
         return make_policy("sb3", path=spec[4:], label=spec)
+    if ":" in spec:
+        from agents.experiments.opponents import make_opponent
+
+        return make_opponent(spec)
     return make_policy(spec)
 
 
@@ -286,8 +292,8 @@ def markdown(results: dict) -> str:
     lines = [
         (
             f"Success / collision / deadlock rate [%] over {results['settings']['episodes']} seeded "
-            "encounters per pairing "
-            f"(seeds {results['settings']['seed']}..{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
+            f"encounters per pairing (seeds {results['settings']['seed']}.."
+            f"{results['settings']['seed'] + results['settings']['episodes'] - 1}); "
             "rows drive car_0, columns car_1."
         ),
         "",
@@ -318,8 +324,7 @@ def markdown(results: dict) -> str:
         "",
         (
             "Times to objective are means over the encounters in which that car reached it; decision times "
-            "are "
-            "wall-clock means per decision (machine-dependent, not reproducible)."
+            "are wall-clock means per decision (machine-dependent, not reproducible)."
         ),
     ]
     return "\n".join(lines) + "\n"
