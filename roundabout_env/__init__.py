@@ -1,7 +1,9 @@
-"""roundabout-env: the two-car roundabout game of Tian et al. (CDC 2018) for PettingZoo and Gymnasium.
+"""roundabout-env: the two-car roundabout game of Tian et al. (CDC 2018) for PettingZoo and Gymnasium,
+and its N-car generalisation (``config={"n_cars": N}``, 1 to 8; docs/traffic_core.md).
 
 import roundabout_env
 env = roundabout_env.parallel_env()                        # PettingZoo, both cars
+env = roundabout_env.parallel_env(config={"n_cars": 4})    # four cars
 env = gymnasium.make("roundabout_env/Roundabout-v0")       # Gymnasium, car_0 vs a policy
 """
 
@@ -9,10 +11,12 @@ from gymnasium.envs.registration import register, registry
 
 from .actions import Action
 from .config import RoundaboutConfig
-from .env import AGENTS, CAR_RESULTS, OUTCOMES, RoundaboutParallelEnv, env, parallel_env, raw_env
-from .features import FEATURE_NAMES
+from .core import Traffic
+from .env import CAR_RESULTS, OUTCOMES, RoundaboutParallelEnv, env, parallel_env, raw_env
+from .features import FEATURE_NAMES, Feature
 from .geometry import RoadGeometry
 from .model import RoundaboutModel
+from .names import AGENTS, agent_names
 from .scenarios import SCENARIOS
 from .seeds import EncounterSeeds, encounter_seeds
 
@@ -30,12 +34,15 @@ __all__ = [
     "ENV_ID",
     "EncounterSeeds",
     "FEATURE_NAMES",
+    "Feature",
     "OUTCOMES",
     "RoadGeometry",
     "RoundaboutConfig",
     "RoundaboutModel",
     "RoundaboutParallelEnv",
     "SCENARIOS",
+    "Traffic",
+    "agent_names",
     "encounter_seeds",
     "env",
     "parallel_env",

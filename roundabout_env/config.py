@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .names import DEFAULT_CARS, MAX_CARS, MIN_CARS
+
 #: The paper's action set (Table I): (acceleration a [m/s^2], yaw rate omega [rad/s]), in the
 #: order maintain, accelerate, decelerate, hard brake, turn left, turn right.
 PAPER_ACTIONS: tuple[tuple[float, float], ...] = (
@@ -87,11 +89,11 @@ class RoundaboutConfig:
     Road (docs/design.md section 2; the default is a single-lane four-arm roundabout)
         island_radius: radius of the central island [m]. ring_width: width of the circulating
         lane [m], so the ring's outer radius is island_radius + ring_width; the default 4.5 m is
-        one lane: two 2 m c-zones fit abreast only at the very edges, s-zones all but touching. lane_width: width of
-        each arm lane [m]; an arm carries an entry and an exit lane. arm_length: length of an arm
-        beyond the ring's outer radius [m]. flare_length: size of the straight flares (chamfers)
-        that round the corners between an arm and the ring [m], measured along the arm edge and
-        along the ring's outer circle.
+        one lane: two 2 m c-zones fit abreast only at the very edges, s-zones all but touching.
+        lane_width: width of each arm lane [m]; an arm carries an entry and an exit lane.
+        arm_length: length of an arm beyond the ring's outer radius [m]. flare_length: size of
+        the straight flares (chamfers) that round the corners between an arm and the ring [m],
+        measured along the arm edge and along the ring's outer circle.
     Routes and objectives
         turn_path_radius: radius of the arcs by which a route turns from the entry lane into the
         ring and from the ring into the exit lane [m]. route_spacing: distance between route
@@ -102,6 +104,9 @@ class RoundaboutConfig:
         outer radius, on the exit lane's centre line [m]; passing it is reaching the objective.
         wrong_way_angle_deg: a car on the ring or a lane whose heading is more than this angle
         away from the direction of travel there drives the wrong way (counts for φ5) [deg].
+    Traffic
+        n_cars: the number of cars, ``car_0`` .. ``car_{n_cars-1}`` (default 2, the paper's game;
+        1 to 8; docs/traffic_core.md).
     Scenarios
         start_distance_range: (min, max) distance of a car's centre before the ring's outer
         radius at the start [m]. start_speed_range: (min, max) initial speed [m/s].
@@ -135,6 +140,8 @@ class RoundaboutConfig:
     route_gate_half_width: float = 4.5
     exit_reference_distance: float = 10.0
     wrong_way_angle_deg: float = 120.0
+
+    n_cars: int = DEFAULT_CARS
 
     start_distance_range: tuple[float, float] = (2.0, 25.0)
     start_speed_range: tuple[float, float] = (0.0, 5.0)
@@ -206,6 +213,7 @@ class RoundaboutConfig:
             low_open=arc_end >= 1.0,
         )
         _check_range("wrong_way_angle_deg", self.wrong_way_angle_deg, 90.0, 180.0)
+        _check_int("n_cars", self.n_cars, MIN_CARS, MAX_CARS)
         _check_interval(
             "start_distance_range", self.start_distance_range, 0.0, self.arm_length - self.czone_length
         )
@@ -229,17 +237,23 @@ class RoundaboutConfig:
         """A copy with some fields changed (validated again)."""
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
-            raise ValueError(
-                f"unknown RoundaboutConfig field(s) {sorted(unknown)}; known: {[f.name for f in dataclasses.fields(self)]}"
-            )
+            known = [f.name for f in dataclasses.fields(self)]
+            raise ValueError(f"unknown RoundaboutConfig field(s) {sorted(unknown)}; known: {known}")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     def config_hash(self) -> str:
-        """A short stable hash of every field, to tie saved models and data to a config."""
-        text = json.dumps(self.to_dict(), sort_keys=True)
+        """A short stable hash of every field, to tie saved models and data to a config.
+
+        ``n_cars`` enters the hash only when it is not the default 2, so that the two-car
+        configs keep the hashes they had before the field existed (saved models and data sets
+        carry them); any other number of cars gives another hash."""
+        fields = self.to_dict()
+        if fields["n_cars"] == DEFAULT_CARS:
+            del fields["n_cars"]
+        text = json.dumps(fields, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -2,14 +2,14 @@
 
     x+ = x + v cos(θ) Δt,   y+ = y + v sin(θ) Δt,   v+ = clip(v + a Δt, 0, v_max),   θ+ = θ + ω Δt
 
-The position update uses the old speed and heading. Headings are wrapped to [-π, π).
+The position update uses the old speed and heading. Headings are wrapped to [-π, π). The traffic
+core (:mod:`roundabout_env.core`) applies it to every car, with the route progress.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
 
 
@@ -26,14 +26,3 @@ def step_pose(x, y, heading, speed, accel, yaw_rate, dt, v_max):
     new_y = y + speed * math.sin(heading) * dt
     new_speed = min(max(speed + accel * dt, 0.0), v_max)
     return new_x, new_y, wrap_angle(heading + yaw_rate * dt), new_speed
-
-
-@njit(cache=True)
-def step_poses(poses, controls, dt, v_max):
-    """Batch of eq. (1): poses (N, 4) of (x, y, θ, v) and controls (N, 2) of (a, ω) -> (N, 4)."""
-    out = np.empty_like(poses)
-    for i in range(poses.shape[0]):
-        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = step_pose(
-            poses[i, 0], poses[i, 1], poses[i, 2], poses[i, 3], controls[i, 0], controls[i, 1], dt, v_max
-        )
-    return out

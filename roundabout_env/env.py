@@ -1,4 +1,5 @@
-"""The two-car roundabout game as a PettingZoo ParallelEnv (and its AEC form)."""
+"""The roundabout game of N cars (the paper's two by default) as a PettingZoo ParallelEnv, and its
+AEC form."""
 
 from __future__ import annotations
 
@@ -10,28 +11,38 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from . import core
 from .actions import Action
 from .config import RoundaboutConfig
-from .dynamics import step_pose
-from .features import FEATURE_NAMES, car_features, stage_reward
+from .core import start_route_index  # noqa: F401  (re-exported: roundabout_env.env.start_route_index)
+from .features import FEATURE_NAMES, Feature
 from .model import RoundaboutModel
-from .observations import build_observation, observation_space
-from .routes import advance_route
+from .names import AGENTS, agent_names
+from .observations import observation_space, observe
 from .scenarios import scenario_from_options
 from .seeds import encounter_seeds
 
-AGENTS = ("car_0", "car_1")
+__all__ = ["AGENTS", "CAR_RESULTS", "OUTCOMES", "RoundaboutParallelEnv", "env", "parallel_env", "raw_env"]
+
 OUTCOMES = ("success", "collision", "off_road", "marking", "deadlock", "timeout")
 CAR_RESULTS = ("objective", "collision", "off_road", "deadlock", "timeout")
+#: A car's result for each end event of :func:`roundabout_env.core.transition`.
+_EVENT_RESULTS = {
+    core.EVENT_COLLISION: "collision",
+    core.EVENT_OFF_ROAD: "off_road",
+    core.EVENT_OBJECTIVE: "objective",
+}
 
 
 class RoundaboutParallelEnv(ParallelEnv):
-    """Two cars at a single-lane four-arm roundabout (Tian et al., CDC 2018).
+    """N cars at a single-lane four-arm roundabout (Tian et al., CDC 2018: N = 2, the default).
 
     ## Description
-    Each car ``car_0``, ``car_1`` enters from its own arm and must leave by its objective exit,
-    driving counter-clockwise around the island, without colliding, leaving the road or crossing
-    the markings between opposite directions. Both cars act at once every Δt = 0.25 s.
+    Each car ``car_0`` .. ``car_{N-1}`` (N = ``config.n_cars``, 1 to 8; 2 by default, the
+    paper's game) enters from an arm and must leave by its objective exit, driving
+    counter-clockwise around the island, without colliding, leaving the road or crossing the
+    markings between opposite directions. All cars act at once every Δt = 0.25 s. The traffic
+    state and its transition are :mod:`roundabout_env.core` (docs/traffic_core.md).
 
     ## Action Space
     ``Discrete(6)``, the paper's action set (``roundabout_env.Action``):
@@ -48,45 +59,49 @@ class RoundaboutParallelEnv(ParallelEnv):
     ===  ===========  ==============  ===============
 
     ## Observation Space
-    A float32 Box of 25 values per car, ego-centric; the table is in
+    A float32 Box per car, ego-centric: 25 values for N ≤ 2, and one slot of 14 more per further
+    other car, nearest first, for N > 2 (25 + 14·(N − 2)); the tables are in
     :mod:`roundabout_env.observations`.
 
     ## Rewards
     The paper's stage reward R = wᵀΦ of the state the actions lead to, with the features φ1..φ6
     (collision, off_road, distance, safety, marking, speed) and w = [1000, 500, 5, 100, 50, 1];
-    see :mod:`roundabout_env.features`.
+    see :mod:`roundabout_env.features`. With N cars φ1 (φ4) is −1 when the car's c-zone (s-zone)
+    overlaps that of any other car on the road.
 
     ## Starting State
-    ``reset(seed=..., options=...)``: a seeded random encounter (both cars on entry lanes of
-    different arms), a named scenario ``options={"scenario": "fig3"}``, or cars placed by hand
-    ``options={"initial_state": [[x, y, θ, v], [x, y, θ, v]], "routes": [(entry, exit), ...]}``.
-    Hand-placed cars must start on the road, on their routes and apart (a ValueError names the
-    car and why; :func:`roundabout_env.scenarios.start_problems`) unless
+    ``reset(seed=..., options=...)``: a seeded random encounter (cars on entry lanes of
+    different arms; with N > 4 two cars on some arms, queued at least 8 m apart), a named
+    scenario ``options={"scenario": "fig3"}`` (two cars), or cars placed by hand
+    ``options={"initial_state": [[x, y, θ, v], ...], "routes": [(entry, exit), ...]}``, one row
+    per car. Hand-placed cars must start on the road, on their routes and apart (a ValueError
+    names the car and why; :func:`roundabout_env.scenarios.start_problems`) unless
     ``options["allow_invalid_start"] = True``.
     What a seed fixes (here the scenario, in ``agents.run_episode`` also the policies' seeds) is
     :func:`roundabout_env.seeds.encounter_seeds`; ``reset()`` without a seed continues the
     generator of the last seeded reset.
 
     ## Episode End
-    A car terminates when its c-zone overlaps the other's (both cars, "collision"), when its
-    c-zone leaves the road ("off_road"), or when it passes its objective reference point
-    ("objective"); it then leaves the road. All remaining cars are truncated at ``max_steps``
-    ("timeout") or when no car has moved for ``deadlock_steps`` ("deadlock"). When the last car
-    is done, ``infos[agent]["outcome"]`` and ``env.outcome`` give the episode's outcome: success
-    (both reached their objectives cleanly), else the first of collision, off_road, marking (a
-    marking was crossed at some step), deadlock, timeout that happened.
+    A car terminates when its c-zone overlaps another car's (every car in the overlap,
+    "collision"), when its c-zone leaves the road ("off_road"), or when it passes its objective
+    reference point ("objective"); it then leaves the road. All remaining cars are truncated at
+    ``max_steps`` ("timeout") or when no car has moved for ``deadlock_steps`` ("deadlock"). When
+    the last car is done, ``infos[agent]["outcome"]`` and ``env.outcome`` give the episode's
+    outcome: success (every car reached its objective cleanly), else the first of collision,
+    off_road, marking (a marking was crossed at some step), deadlock, timeout that happened.
 
     ## Info
     Every step and at reset, ``infos[agent]`` holds ``features`` (φ1..φ6, float64 (6,), zeros at
-    reset), ``state`` (float64 (2, 4): (x, y, θ, v) of car_0 and car_1), ``active`` (bool (2,),
-    which cars are on the road), ``objective`` (per agent: entry_arm, exit_arm, reference_point,
-    current_reference, route_index), ``last_action`` (per agent: the action applied in this step,
-    None at reset and for a car that has left), ``step``; when its episode ends, ``result`` (one of CAR_RESULTS), and
-    when the last car is done, ``outcome``.
+    reset; index it with :class:`roundabout_env.features.Feature`), ``state`` (float64 (N, 4):
+    (x, y, θ, v) of car_0 .. car_{N-1}), ``active`` (bool (N,), which cars are on the road),
+    ``objective`` (per agent: entry_arm, exit_arm, reference_point, current_reference,
+    route_index), ``last_action`` (per agent: the action applied in this step, None at reset and
+    for a car that has left), ``step``; when its episode ends, ``result`` (one of CAR_RESULTS),
+    and when the last car is done, ``outcome``.
 
     ## Arguments
     ``render_mode``: None, "rgb_array" or "human". ``config``: a RoundaboutConfig, a dict of
-    overrides, or None for the defaults.
+    overrides (``{"n_cars": 4}``), or None for the defaults.
 
     ## Examples
     >>> import roundabout_env
@@ -94,6 +109,10 @@ class RoundaboutParallelEnv(ParallelEnv):
     >>> observations, infos = env.reset(seed=0)
     >>> observations["car_0"].shape
     (25,)
+    >>> env = roundabout_env.parallel_env(config={"n_cars": 4})
+    >>> observations, infos = env.reset(seed=0)
+    >>> env.agents, observations["car_0"].shape
+    (['car_0', 'car_1', 'car_2', 'car_3'], (53,))
     """
 
     metadata = {
@@ -111,7 +130,8 @@ class RoundaboutParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.model = RoundaboutModel(config)
         self.config: RoundaboutConfig = self.model.config
-        self.possible_agents = list(AGENTS)
+        self.possible_agents = list(agent_names(self.config.n_cars))
+        self._index = {agent: k for k, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._observation_space = observation_space(self.config)
         self._action_space = spaces.Discrete(self.config.n_actions)
@@ -135,9 +155,9 @@ class RoundaboutParallelEnv(ParallelEnv):
             raise RuntimeError(f"{what} used before reset(); call env.reset() first")
 
     def _check_agent_name(self, agent) -> int:
-        if agent not in AGENTS:
-            raise ValueError(f"unknown agent {agent!r}; agents are {list(AGENTS)}")
-        return AGENTS.index(agent)
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        return self._index[agent]
 
     # -- reset ----------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -147,44 +167,48 @@ class RoundaboutParallelEnv(ParallelEnv):
             rng, rng_seed = self._np_random, self._np_random_seed
         scenario = scenario_from_options(self.config, options, rng)  # raises before any change
         self._np_random, self._np_random_seed = rng, rng_seed
-        self._poses = scenario.poses.astype(np.float64).copy()
+        self._traffic = core.start_traffic(self.model, scenario.poses, scenario.routes)
         self._arms = scenario.routes
-        self._routes = [self.model.route(entry, exit_) for entry, exit_ in scenario.routes]
-        self._objective_points = [(float(route[-1, 0]), float(route[-1, 1])) for route in self._routes]
-        self._route_index = [start_route_index(p, r) for p, r in zip(self._poses, self._routes)]
-        self._active = np.ones(len(AGENTS), dtype=bool)
-        self._results: list[str | None] = [None] * len(AGENTS)
+        # every car's reference points as Python floats, for the infos
+        self._route_points = [
+            [tuple(point) for point in self._traffic.route(k)[:, :2].tolist()]
+            for k in range(self.config.n_cars)
+        ]
+        self._objective_points = [points[-1] for points in self._route_points]
+        self._results: list[str | None] = [None] * self.config.n_cars
         self._marking_crossed = False
-        self._last_action: dict[str, int | None] = {agent: None for agent in AGENTS}
-        self._features = np.zeros((len(AGENTS), len(FEATURE_NAMES)))
+        self._last_action: dict[str, int | None] = dict.fromkeys(self.possible_agents)
+        self._features = np.zeros((self.config.n_cars, len(FEATURE_NAMES)))
         self._stopped_steps = 0
         self._step = 0
         self.outcome = None
         self._has_reset = True
-        self.agents = list(AGENTS)
+        self.agents = list(self.possible_agents)
         if self._renderer is not None:
             self._renderer.reset()
-        observations = {agent: self._observe(i) for i, agent in enumerate(AGENTS)}
-        infos = self._infos(AGENTS)
+        observations = self._observe(self.possible_agents)
+        infos = self._info(self.possible_agents)
         if self.render_mode == "human":
             self.render()
         return observations, infos
 
-    # -- step -----------------------------------------------------------------------------
+    # -- step: _simulate, _rewards, _is_terminated, _is_truncated, _info ------------------------
     def _validate_actions(self, actions) -> list[int]:
         self._check_reset("step()")
         if not self.agents:
             raise RuntimeError("step() called after the episode ended; call env.reset() to start a new one")
         if not isinstance(actions, dict):
             raise TypeError(
-                f"actions must be a dict mapping each agent in env.agents {self.agents} to an action, got {type(actions).__name__}"
+                f"actions must be a dict mapping each agent in env.agents {self.agents} to an action, "
+                f"got {type(actions).__name__}"
             )
         for agent in actions:
-            if agent not in AGENTS:
-                raise ValueError(f"unknown agent {agent!r} in actions; agents are {list(AGENTS)}")
+            if agent not in self._index:
+                raise ValueError(f"unknown agent {agent!r} in actions; agents are {self.possible_agents}")
             if agent not in self.agents:
                 raise ValueError(
-                    f"agent {agent!r} has finished its episode; give actions only for env.agents = {self.agents}"
+                    f"agent {agent!r} has finished its episode; give actions only for "
+                    f"env.agents = {self.agents}"
                 )
         missing = [agent for agent in self.agents if agent not in actions]
         if missing:
@@ -196,70 +220,74 @@ class RoundaboutParallelEnv(ParallelEnv):
     def step(self, actions):
         chosen = self._validate_actions(actions)  # raises before any change
         acting = list(self.agents)
-        cfg = self.config
-        self._last_action = {agent: None for agent in AGENTS}
+        phi, events = self._simulate(acting, chosen)
+        rewards = self._rewards(acting, phi)
+        terminations = self._is_terminated(acting, phi, events)
+        truncations = self._is_truncated(acting, terminations)
+        ended = [agent for agent in acting if terminations[agent] or truncations[agent]]
+        if ended:
+            active = self._traffic.active.copy()
+            active[[self._index[agent] for agent in ended]] = False
+            self._traffic = self._traffic._replace(active=active)
+            self.agents = [agent for agent in acting if agent not in ended]
+        if not self.agents:
+            self.outcome = self._episode_outcome()
+        observations = self._observe(acting)
+        infos = self._info(acting, ended)
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _simulate(self, acting: list[str], chosen: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Apply the actions through the traffic core: (Φ (N, 6), end events (N,)); Φ of cars that
+        are not acting is 0."""
+        action_ids = np.full(self.config.n_cars, core.NO_ACTION, dtype=np.int64)
+        self._last_action = dict.fromkeys(self.possible_agents)
         for agent, action in zip(acting, chosen):
-            i = AGENTS.index(agent)
-            accel, yaw_rate = self.model.controls[action]
-            self._poses[i] = step_pose(*self._poses[i], accel, yaw_rate, cfg.dt, cfg.v_max)
-            self._route_index[i] = advance_route(
-                self._poses[i, 0], self._poses[i, 1], self._routes[i], self._route_index[i]
-            )
+            action_ids[self._index[agent]] = action
             self._last_action[agent] = action
+        self._traffic, phi, events = core.step(self._traffic, action_ids, self.model)
+        self._features = phi
         self._step += 1
-        features = {}
+        return phi, events
+
+    def _rewards(self, acting: list[str], phi: np.ndarray) -> dict[str, float]:
+        """R = wᵀΦ of each acting car."""
+        rewards = core.stage_rewards(phi, self.model.weights)
+        return {agent: float(rewards[self._index[agent]]) for agent in acting}
+
+    def _is_terminated(self, acting: list[str], phi: np.ndarray, events: np.ndarray) -> dict[str, bool]:
+        """Which acting cars end here (collision, off road, objective: their ``result``), and
+        whether a marking was crossed."""
+        terminations = {}
         for agent in acting:
-            i = AGENTS.index(agent)
-            j = 1 - i
-            features[agent] = car_features(
-                self._poses[i],
-                self._routes[i],
-                self._route_index[i],
-                self._arms[i][1],
-                self._poses[j],
-                bool(self._active[j]),
-                self.model.table,
-                self.model.zones,
-            )
-        self._features[:] = 0.0
-        rewards, terminations, truncations = {}, {}, {}
-        for agent in acting:
-            i = AGENTS.index(agent)
-            phi = features[agent]
-            self._features[i] = phi
-            rewards[agent] = float(stage_reward(phi, self.model.weights))
-            if phi[4] < 0:
+            i = self._index[agent]
+            if phi[i, Feature.MARKING] < 0:
                 self._marking_crossed = True
-            if phi[0] < 0:
-                self._results[i] = "collision"
-            elif phi[1] < 0:
-                self._results[i] = "off_road"
-            elif self._route_index[i] >= len(self._routes[i]):
-                self._results[i] = "objective"
+            if events[i] != core.EVENT_NONE:
+                self._results[i] = _EVENT_RESULTS[events[i]]
             terminations[agent] = self._results[i] is not None
+        return terminations
+
+    def _is_truncated(self, acting: list[str], terminations: dict[str, bool]) -> dict[str, bool]:
+        """Truncate every car still on the road on a deadlock (no such car has moved faster than
+        ``stop_speed`` for ``deadlock_steps`` steps) or at ``max_steps``."""
+        cfg = self.config
+        poses = self._traffic.poses
         still_on_road = [agent for agent in acting if not terminations[agent]]
-        moving = any(self._poses[AGENTS.index(agent), 3] > cfg.stop_speed for agent in still_on_road)
+        moving = any(poses[self._index[agent], 3] > cfg.stop_speed for agent in still_on_road)
         self._stopped_steps = 0 if moving else self._stopped_steps + 1
         cut_short = None
         if still_on_road and self._stopped_steps >= cfg.deadlock_steps:
             cut_short = "deadlock"
         elif still_on_road and self._step >= cfg.max_steps:
             cut_short = "timeout"
+        truncations = {}
         for agent in acting:
             truncations[agent] = cut_short is not None and not terminations[agent]
             if truncations[agent]:
-                self._results[AGENTS.index(agent)] = cut_short
-        for agent in acting:
-            if terminations[agent] or truncations[agent]:
-                self._active[AGENTS.index(agent)] = False
-        self.agents = [agent for agent in acting if not (terminations[agent] or truncations[agent])]
-        if not self.agents:
-            self.outcome = self._episode_outcome()
-        observations = {agent: self._observe(AGENTS.index(agent)) for agent in acting}
-        infos = self._infos(acting, ended=[a for a in acting if terminations[a] or truncations[a]])
-        if self.render_mode == "human":
-            self.render()
-        return observations, rewards, terminations, truncations, infos
+                self._results[self._index[agent]] = cut_short
+        return truncations
 
     def _episode_outcome(self) -> str:
         results = self._results
@@ -276,39 +304,28 @@ class RoundaboutParallelEnv(ParallelEnv):
         return "success"
 
     # -- observations and infos -----------------------------------------------------------
-    def _current_reference(self, i: int) -> np.ndarray:
-        route = self._routes[i]
-        return route[min(self._route_index[i], len(route) - 1), :2]
+    def _observe(self, agents) -> dict[str, np.ndarray]:
+        rows = observe(self._traffic)
+        return {agent: rows[self._index[agent]] for agent in agents}
 
-    def _observe(self, i: int) -> np.ndarray:
-        j = 1 - i
-        return build_observation(
-            self._poses[i],
-            self._current_reference(i),
-            self._arms[i][1],
-            self._poses[j],
-            self._current_reference(j),
-            self._arms[j][1],
-            bool(self._active[j]),
-        )
-
-    def _infos(self, agents, ended=()) -> dict:
-        state = self._poses.copy()
-        active = self._active.copy()
+    def _info(self, agents, ended=()) -> dict:
+        traffic = self._traffic
+        state = traffic.poses.copy()
+        active = traffic.active.copy()
         objective = {}
-        for i, agent in enumerate(AGENTS):
-            reference = self._current_reference(i)
+        for i, (agent, route_index) in enumerate(zip(self.possible_agents, traffic.route_index.tolist())):
+            points = self._route_points[i]
             objective[agent] = {
                 "entry_arm": self._arms[i][0],
                 "exit_arm": self._arms[i][1],
                 "reference_point": self._objective_points[i],
-                "current_reference": (float(reference[0]), float(reference[1])),
-                "route_index": int(self._route_index[i]),
+                "current_reference": points[min(route_index, len(points) - 1)],
+                "route_index": route_index,
             }
         last_action = dict(self._last_action)
         infos = {}
         for agent in agents:
-            i = AGENTS.index(agent)
+            i = self._index[agent]
             info = {
                 "features": self._features[i].copy(),
                 "state": state,
@@ -326,20 +343,27 @@ class RoundaboutParallelEnv(ParallelEnv):
 
     # -- read-only views for runners and renderers (each a RuntimeError before the first reset) --
     @property
+    def traffic(self) -> core.Traffic:
+        """The traffic state (:class:`roundabout_env.core.Traffic`; its arrays are not to be
+        written to)."""
+        self._check_reset("traffic")
+        return self._traffic
+
+    @property
     def state_array(self) -> np.ndarray:
-        """A copy of the traffic state: float64 (2, 4) of (x, y, θ, v) per car."""
+        """A copy of the traffic state: float64 (N, 4) of (x, y, θ, v) per car."""
         self._check_reset("state_array")
-        return self._poses.copy()
+        return self._traffic.poses.copy()
 
     def state(self) -> np.ndarray:
-        """PettingZoo's global state: the traffic state, float64 (2, 4)."""
+        """PettingZoo's global state: the traffic state, float64 (N, 4)."""
         self._check_reset("state()")
-        return self._poses.copy()
+        return self._traffic.poses.copy()
 
     @property
     def active(self) -> np.ndarray:
         self._check_reset("active")
-        return self._active.copy()
+        return self._traffic.active.copy()
 
     @property
     def step_count(self) -> int:
@@ -349,12 +373,12 @@ class RoundaboutParallelEnv(ParallelEnv):
     @property
     def car_routes(self) -> list[np.ndarray]:
         self._check_reset("car_routes")
-        return list(self._routes)
+        return [self._traffic.route(k) for k in range(self.config.n_cars)]
 
     @property
     def results(self) -> dict[str, str | None]:
         self._check_reset("results")
-        return dict(zip(AGENTS, self._results))
+        return dict(zip(self.possible_agents, self._results))
 
     # -- rendering ------------------------------------------------------------------------
     def render(self, labels: dict | None = None):
@@ -371,21 +395,13 @@ class RoundaboutParallelEnv(ParallelEnv):
             self._renderer = RoundaboutRenderer(
                 self.model, mode=self.render_mode, fps=self.metadata["render_fps"]
             )
-        return self._renderer.draw(self._poses, self._active, self._step * self.config.dt, labels=labels)
+        traffic = self._traffic
+        return self._renderer.draw(traffic.poses, traffic.active, self._step * self.config.dt, labels=labels)
 
     def close(self):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def start_route_index(pose: np.ndarray, route: np.ndarray) -> int:
-    """The route index of a car starting at ``pose``: every gate up to the route point nearest to
-    it counts as passed, so that a car placed by hand on the ring or its exit lane aims ahead
-    instead of back at the far end of its entry lane (for a car on its entry lane this is the
-    same as passing the gates from the route's start)."""
-    nearest = int(np.argmin(np.hypot(route[:, 0] - pose[0], route[:, 1] - pose[1])))
-    return int(advance_route(pose[0], pose[1], route, nearest))
 
 
 def validate_action(action, agent: str, n_actions: int) -> int:

@@ -30,12 +30,19 @@ Choices where the paper is silent (docs/design.md section 2):
 * A car whose episode has ended (objective reached, off road, collided) is no longer on the road:
   it contributes nothing to the other car's φ1 and φ4.
 
+* With more than two cars (``RoundaboutConfig.n_cars``), φ1 is −1 when the car's c-zone overlaps
+  the c-zone of *any* other car on the road, φ4 likewise for the s-zones: the paper's indicators
+  over every pair (:func:`roundabout_env.core.transition`).
+
 The features split into the ones that depend on the car alone (φ2, φ3, φ5, φ6:
 :func:`own_features`) and the ones that depend on the pair (φ1, φ4: :func:`pair_features`), so a
-tree search can evaluate the first once per node of its own tree.
+tree search can evaluate the first once per node of its own tree. Φ is indexed by name with
+:class:`Feature` (``phi[Feature.COLLISION]`` is φ1).
 """
 
 from __future__ import annotations
+
+from enum import IntEnum
 
 import numpy as np
 from numba import njit
@@ -43,8 +50,20 @@ from numba import njit
 from .geometry import box_direction_violation, box_off_road, boxes_overlap
 from .routes import distance_to_go
 
-FEATURE_NAMES = ("collision", "off_road", "distance", "safety", "marking", "speed")
-N_FEATURES = 6
+
+class Feature(IntEnum):
+    """The index of each feature in Φ (6,): φ1 is ``Φ[Feature.COLLISION]``, ..., φ6 ``Φ[Feature.SPEED]``."""
+
+    COLLISION = 0  #: φ1, −1 or 0
+    OFF_ROAD = 1  #: φ2, −1 or 0
+    DISTANCE = 2  #: φ3 [m], ≤ 0
+    SAFETY = 3  #: φ4, −1 or 0
+    MARKING = 4  #: φ5, −1 or 0
+    SPEED = 5  #: φ6 [m/s]
+
+
+FEATURE_NAMES = tuple(feature.name.lower() for feature in Feature)
+N_FEATURES = len(Feature)
 
 
 @njit(cache=True)
@@ -82,17 +101,6 @@ def car_features(pose, route, route_index, exit_arm, other_pose, other_present, 
             pose[0], pose[1], pose[2], other_pose[0], other_pose[1], other_pose[2], zones
         )
     return phi
-
-
-@njit(cache=True)
-def features_batch(poses, route, route_indices, exit_arm, other_poses, other_present, table, zones):
-    """Φ (N, 6) for a batch of poses (N, 4) of one car (one route) against other poses (N, 4)."""
-    out = np.empty((poses.shape[0], 6))
-    for i in range(poses.shape[0]):
-        out[i] = car_features(
-            poses[i], route, route_indices[i], exit_arm, other_poses[i], other_present[i], table, zones
-        )
-    return out
 
 
 @njit(cache=True)

@@ -1,4 +1,4 @@
-"""The single-agent Gymnasium view: car_0 is yours, car_1 is driven by a policy."""
+"""The single-agent Gymnasium view: car_0 is yours, car_1 .. car_{N-1} are driven by policies."""
 
 from __future__ import annotations
 
@@ -8,9 +8,11 @@ from importlib.metadata import entry_points
 import gymnasium as gym
 
 from .config import RoundaboutConfig
-from .env import AGENTS, RoundaboutParallelEnv, validate_action
+from .env import RoundaboutParallelEnv, validate_action
+from .names import AGENTS
 from .seeds import encounter_seeds
 
+#: The car you drive, and (with the default two cars) the one the opponent policy drives.
 EGO, OPPONENT = AGENTS
 
 
@@ -66,10 +68,19 @@ class RoundaboutGymEnv(gym.Env):
     drawn from the reset seed. ``reset(seed=s)`` is encounter ``s`` of ``agents.run_episode``,
     ``roundabout reproduce`` and ``roundabout tournament`` (same scenario, same opponent seed).
 
+    With ``config={"n_cars": N}`` the other cars car_1 .. car_{N-1} are driven by one fresh
+    policy each: a name or ``"module:attr"`` entry point is made once per other car; a sequence
+    of N − 1 policies (names, entry points or objects) gives each its own; a single policy
+    object can drive only the one other car of N = 2. Car k's policy is reset with the k-th
+    policy seed of :func:`roundabout_env.seeds.encounter_seeds` (N words), so car_1's seed is the
+    same for every N. With N = 1 there is no other car and ``opponent`` is not used.
+
     Action, observation and reward are car_0's in :class:`RoundaboutParallelEnv` (``Discrete(6)``,
-    a float32 Box of 25, R = wᵀΦ). The episode ends when car_0's does: ``terminated`` when it
-    collides, leaves the road or reaches its objective, ``truncated`` at the step limit or on
-    deadlock. When car_0 reaches its objective first, the opponent drives on alone to the end, so
+    a float32 Box of 25 values for N ≤ 2, 25 + 14·(N − 2) for N > 2; R = wᵀΦ). The episode ends
+    when car_0's does: ``terminated`` when it collides, leaves the road or reaches its objective,
+    ``truncated`` at the step limit or on deadlock. When car_0 is done while other cars are on
+    the road, they drive on alone as long as that can change the outcome (car_0 reached its
+    objective; or car_0 left the road and two or more cars remain, who could still collide), so
     that ``info["outcome"]`` is the encounter's outcome (success, collision, off_road, marking,
     deadlock, timeout) by the paper's definition. ``info["result"]`` is car_0's own result.
     """
@@ -82,11 +93,35 @@ class RoundaboutGymEnv(gym.Env):
         self.parallel = RoundaboutParallelEnv(render_mode=render_mode, config=config)
         self.config = self.parallel.config
         self.render_mode = render_mode
-        self.opponent = resolve_policy(opponent)
+        self._others = self.parallel.possible_agents[1:]
+        self.opponents = self._resolve_opponents(opponent)
+        #: The policy of car_1 (None with a single car).
+        self.opponent = self.opponents[0] if self.opponents else None
         self.observation_space = self.parallel.observation_space(EGO)
         self.action_space = self.parallel.action_space(EGO)
-        self._opponent_view = None
+        self._views: dict = {}
         self._done = True
+
+    def _resolve_opponents(self, opponent) -> list:
+        """One policy per other car (see the class docstring), or a ValueError/TypeError naming
+        what was given and what is allowed."""
+        count = len(self._others)
+        if isinstance(opponent, (list, tuple)):
+            if len(opponent) != count:
+                raise ValueError(
+                    f"opponent is a sequence of {len(opponent)} policies, but there are {count} other "
+                    f"car(s) ({self._others}, n_cars = {self.config.n_cars}); give one per other car"
+                )
+            return [resolve_policy(policy) for policy in opponent]
+        if isinstance(opponent, str):
+            return [resolve_policy(opponent) for _ in range(count)]
+        if count > 1:
+            raise ValueError(
+                f"a single policy object cannot drive the {count} other cars of "
+                f"n_cars = {self.config.n_cars} (each needs its own); pass a policy name, a "
+                f"'module:attr' entry point, or a sequence of {count} policies"
+            )
+        return [resolve_policy(opponent)] if count else []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start encounter ``seed``, the same one ``agents.run_episode`` plays for that seed with
@@ -108,52 +143,67 @@ class RoundaboutGymEnv(gym.Env):
             if saved_state is not None:
                 self._np_random.bit_generator.state = saved_state
             raise
-        self.opponent.reset(
-            OPPONENT, self.config, seed=encounter_seeds(encounter).policies[AGENTS.index(OPPONENT)]
-        )
-        self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
+        policy_seeds = encounter_seeds(encounter, self.config.n_cars).policies
+        for k, (agent, policy) in enumerate(zip(self._others, self.opponents), start=1):
+            policy.reset(agent, self.config, seed=policy_seeds[k])
+        self._views = {agent: (observations[agent], infos[agent]) for agent in self._others}
         self._done = False
         return observations[EGO], {**infos[EGO], "encounter_seed": encounter}
 
-    def _opponent_action(self) -> dict:
-        if OPPONENT not in self.parallel.agents:
-            return {}
-        observation, info = self._opponent_view
-        return {OPPONENT: self.opponent.act(observation, info)}
+    def _opponent_actions(self) -> dict:
+        """The action of every other car still on the road, from its policy and last view."""
+        return {
+            agent: policy.act(*self._views[agent])
+            for agent, policy in zip(self._others, self.opponents)
+            if agent in self.parallel.agents
+        }
+
+    def _step_parallel(self, actions: dict):
+        observations, rewards, terminations, truncations, infos = self.parallel.step(actions)
+        for agent in self._others:
+            if agent in observations:
+                self._views[agent] = (observations[agent], infos[agent])
+        return observations, rewards, terminations, truncations, infos
 
     def step(self, action):
         if self._done:
             raise RuntimeError(
                 "step() called on a finished episode (or before reset()); call env.reset() first"
             )
-        actions = {EGO: validate_action(action, EGO, self.config.n_actions), **self._opponent_action()}
-        observations, rewards, terminations, truncations, infos = self.parallel.step(actions)
-        if OPPONENT in observations:
-            self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
+        actions = {EGO: validate_action(action, EGO, self.config.n_actions), **self._opponent_actions()}
+        observations, rewards, terminations, truncations, infos = self._step_parallel(actions)
         info = infos[EGO]
         self._done = terminations[EGO] or truncations[EGO]
         if self._done:
             info["outcome"] = self._finish_episode()
         return observations[EGO], rewards[EGO], terminations[EGO], truncations[EGO], info
 
+    def _outcome_may_change(self) -> bool:
+        """Whether the cars still on the road could change the encounter's outcome, car_0 done:
+        they can after car_0 reached its objective; after car_0 left the road (off_road, or a
+        collision that left the others behind) only a later collision can, which needs two cars
+        and no collision yet."""
+        results = self.parallel.results
+        if results[EGO] == "objective":
+            return True
+        return "collision" not in results.values() and len(self.parallel.agents) >= 2
+
     def _finish_episode(self) -> str:
-        """The encounter's outcome once car_0 is done; the opponent drives on alone if that is
-        needed to know it (car_0 reached its objective while car_1 is still on the road)."""
-        if self.parallel.results[EGO] == "objective":
-            while self.parallel.agents:
-                observations, _, _, _, infos = self.parallel.step(self._opponent_action())
-                if OPPONENT in observations:
-                    self._opponent_view = (observations[OPPONENT], infos[OPPONENT])
+        """The encounter's outcome once car_0 is done; the other cars drive on alone while that
+        can change it."""
+        while self.parallel.agents and self._outcome_may_change():
+            self._step_parallel(self._opponent_actions())
         if self.parallel.outcome is not None:
             return self.parallel.outcome
-        # car_0 left the road while car_1 drives on: no later event can change the outcome.
-        return "off_road"
+        # car_0 left the road while other cars drive on: no later event can change the outcome.
+        return "collision" if "collision" in self.parallel.results.values() else "off_road"
 
     def render(self):
-        """The parallel env's frame, the cars labelled "agent" and the opponent policy's name."""
-        return self.parallel.render(
-            labels={EGO: "agent", OPPONENT: getattr(self.opponent, "name", type(self.opponent).__name__)}
-        )
+        """The parallel env's frame, the cars labelled "agent" and their policies' names."""
+        labels = {EGO: "agent"}
+        for agent, policy in zip(self._others, self.opponents):
+            labels[agent] = getattr(policy, "name", type(policy).__name__)
+        return self.parallel.render(labels=labels)
 
     def close(self):
         self.parallel.close()

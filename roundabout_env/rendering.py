@@ -1,8 +1,9 @@
-"""Top-down pygame drawing of the roundabout and its two cars, off-screen or in a window.
+"""Top-down pygame drawing of the roundabout and its cars, off-screen or in a window.
 
 The picture follows the paper's Fig. 1(a): car_0 (the ego) a blue box, car_1 (the opponent) a
-red one, a double line across each car's front end, each car's c-zone as a dashed box around
-it; blue arrows give the direction of travel on the entry and exit lanes, orange ones the
+red one (further cars of an N-car encounter in the other colours of CAR_COLOURS, each named in the
+panel), a double line across each car's front end, each car's c-zone as a dashed box around it;
+blue arrows give the direction of travel on the entry and exit lanes, orange ones the
 counter-clockwise circulation on the ring. Off-road area is grass, the roadway asphalt with
 white edge lines, a solid white marking between the entry and exit lane of every arm (the marking
 φ5 watches) and a dashed give-way line where each entry lane meets the ring.
@@ -12,8 +13,9 @@ centre, scaled to fit the frame; x grows to the right and y upwards (pixel rows 
 
 The static road is drawn once (supersampled for smooth edges) into a background surface; a frame
 blits it and draws only the cars, their trails and the text, about 0.3 ms at 600×600.
-Optionally a frame also shows belief bars (an adaptive car's P2, bottom left) and an outcome
-banner (a band across the bottom), both from arguments of :meth:`RoundaboutRenderer.draw`.
+Optionally a frame also shows belief bars (an adaptive car's P2, one bar per opponent it holds a
+belief about, bottom left) and an outcome banner (a band across the bottom), both from arguments
+of :meth:`RoundaboutRenderer.draw`.
 """
 
 from __future__ import annotations
@@ -25,12 +27,23 @@ from collections import deque
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
-from .env import AGENTS
 from .geometry import N_ARMS, ROW_MARKINGS, arm_axes, box_corners
+from .names import MAX_CARS, agent_names
 
 RENDER_MODES = ("human", "rgb_array")
 
-CAR_COLOURS = ((30, 90, 220), (215, 35, 35))  # car_0 blue, car_1 red, as in the paper
+#: car_0 blue, car_1 red, as in the paper; then teal, purple, amber, pink, brown, cyan.
+CAR_COLOURS = (
+    (30, 90, 220),
+    (215, 35, 35),
+    (0, 160, 150),
+    (150, 60, 200),
+    (235, 180, 0),
+    (230, 90, 170),
+    (120, 80, 40),
+    (0, 200, 230),
+)
+assert len(CAR_COLOURS) == MAX_CARS
 GRASS = (104, 146, 82)
 ISLAND = (86, 128, 68)
 KERB = (196, 196, 188)
@@ -90,7 +103,7 @@ class RoundaboutRenderer:
     """Draws frames of the roundabout from the traffic state.
 
     Args:
-        model: the RoundaboutModel (road geometry and zone sizes) of the environment.
+        model: the RoundaboutModel (road geometry, zone sizes, ``config.n_cars``) of the environment.
         mode: "rgb_array" (``draw`` returns an H×W×3 uint8 array, no window is opened) or
             "human" (``draw`` shows the frame in a pygame window, ticking at ``fps``, and
             returns None).
@@ -134,7 +147,8 @@ class RoundaboutRenderer:
         self._canvas = self._new_surface(self.width, self.height)
         self._window = None
         self._clock = None
-        self._trails = [deque(maxlen=TRAIL_LENGTH) for _ in AGENTS]
+        self.agents = agent_names(model.config.n_cars)
+        self._trails = [deque(maxlen=TRAIL_LENGTH) for _ in self.agents]
         hl, hw, shl, shw = (float(z) for z in model.zones)
         self._body_half = (hl * BODY_FRACTION[0], hw * BODY_FRACTION[1])
         self._czone_half = (hl, hw)
@@ -147,7 +161,7 @@ class RoundaboutRenderer:
                 "zone": _tint(colour, (255, 255, 255), 0.55),
                 "trail": _tint(colour, (255, 255, 255), 0.35),
             }
-            for colour in CAR_COLOURS
+            for colour in CAR_COLOURS[: len(self.agents)]
         ]
 
     # -- coordinates ----------------------------------------------------------------------
@@ -269,63 +283,60 @@ class RoundaboutRenderer:
         """Draw one frame.
 
         Args:
-            poses: float64 (2, 4), (x [m], y [m], heading [rad], speed [m/s]) of car_0 and car_1.
-            active: bool (2,), which cars are on the road; the others are not drawn.
+            poses: float64 (N, 4), (x [m], y [m], heading [rad], speed [m/s]) of car_0 .. car_{N-1}
+                (N = the model's ``config.n_cars``).
+            active: bool (N,), which cars are on the road; the others are not drawn.
             time_s: the simulated time shown in the corner [s].
             labels: optional {agent name: text}, an extra line shown after that car's name
                 (for instance its policy and last action).
             beliefs: optional {agent name: P2}, a belief in [0, 1] held by that car (the adaptive
                 controller's probability that the other car is type-2), drawn as a bar in the
-                car's colour at the bottom left, with a tick at 0.5.
+                car's colour at the bottom left, with a tick at 0.5; or {agent name: {opponent
+                name: P2}}, a belief per opponent, one bar each ("car_0 on car_2 P2 0.62") in
+                the opponent's colour.
             banner: optional text (an episode outcome) drawn large on a band across the bottom
                 of the frame; green when it starts with "success", red otherwise.
 
         Returns:
             "rgb_array": the frame, uint8 (height, width, 3). "human": None (the window shows it).
         """
+        agents = self.agents
+        n_cars = len(agents)
         poses = np.asarray(poses, dtype=np.float64)
         active = np.asarray(active, dtype=bool)
-        if poses.shape != (len(AGENTS), 4):
+        if poses.shape != (n_cars, 4):
             raise ValueError(
-                f"poses must have shape ({len(AGENTS)}, 4) as (x, y, heading, speed) per car, got {poses.shape}"
+                f"poses must have shape ({n_cars}, 4) as (x, y, heading, speed) per car, got {poses.shape}"
             )
-        if active.shape != (len(AGENTS),):
-            raise ValueError(f"active must have shape ({len(AGENTS)},), got {active.shape}")
+        if active.shape != (n_cars,):
+            raise ValueError(f"active must have shape ({n_cars},), got {active.shape}")
         labels = {} if labels is None else labels
-        unknown = set(labels) - set(AGENTS)
+        unknown = set(labels) - set(agents)
         if unknown:
-            raise ValueError(f"labels has unknown agent(s) {sorted(unknown)}; agents are {list(AGENTS)}")
-        beliefs = {} if beliefs is None else beliefs
-        unknown = set(beliefs) - set(AGENTS)
-        if unknown:
-            raise ValueError(f"beliefs has unknown agent(s) {sorted(unknown)}; agents are {list(AGENTS)}")
-        for agent, value in beliefs.items():
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, (int, float, np.floating, np.integer))
-                or not 0.0 <= value <= 1.0
-            ):
-                raise ValueError(f"beliefs[{agent!r}] must be a probability in [0, 1], got {value!r}")
+            raise ValueError(f"labels has unknown agent(s) {sorted(unknown)}; agents are {list(agents)}")
+        bars = self._belief_bars({} if beliefs is None else beliefs)
         if banner is not None and not isinstance(banner, str):
             raise TypeError(f"banner must be a string or None, got {type(banner).__name__}")
 
         pygame = self._pygame
         canvas = self._canvas
         canvas.blit(self._background, (0, 0))
-        for i in range(len(AGENTS)):
+        for i in range(n_cars):
             if active[i]:
                 self._trails[i].append(self.to_pixels(poses[i, :2]).tolist())
                 if len(self._trails[i]) > 1:
                     pygame.draw.lines(canvas, self._colours[i]["trail"], False, list(self._trails[i]), 2)
-        for i in range(len(AGENTS)):
+        for i in range(n_cars):
             if active[i]:
                 self._draw_car(canvas, poses[i], self._colours[i])
+                if n_cars > 2:
+                    self._draw_car_number(canvas, poses[i], i)
         self._draw_text(canvas, active, time_s, labels)
         bottom = self.height
         if banner:
             bottom = self._draw_banner(canvas, banner)
-        if beliefs:
-            self._draw_beliefs(canvas, beliefs, bottom)
+        if bars:
+            self._draw_beliefs(canvas, bars, bottom)
 
         if self.mode == "human":
             self._show(canvas)
@@ -356,10 +367,17 @@ class RoundaboutRenderer:
             szone = self.to_pixels(box_corners(x, y, heading, *self._szone_half))
             pygame.draw.lines(canvas, colours["zone"], True, szone.tolist(), 1)
 
+    def _draw_car_number(self, canvas, pose: np.ndarray, car: int) -> None:
+        """With more than two cars, car k's number k in white on its body, so that cars of similar
+        colours can be told apart (the panel names car_k in the same colour)."""
+        text = self._font.render(str(car), True, MARKING)
+        x, y = self.to_pixels(pose[:2])
+        canvas.blit(text, (round(x - text.get_width() / 2), round(y - text.get_height() / 2)))
+
     def _draw_text(self, canvas, active: np.ndarray, time_s: float, labels: dict) -> None:
         """The time and one line per car in a panel at the top left."""
         lines = [(f"t = {time_s:.2f} s", TEXT)]
-        for i, agent in enumerate(AGENTS):
+        for i, agent in enumerate(self.agents):
             text = agent if agent not in labels else f"{agent}  {labels[agent]}"
             if not active[i]:
                 text += "  (finished)"
@@ -372,27 +390,61 @@ class RoundaboutRenderer:
         for row, surface in enumerate(rendered):
             canvas.blit(surface, (pad, pad + row * line_height))
 
-    def _draw_beliefs(self, canvas, beliefs: dict, bottom: int) -> None:
-        """One bar per believing car at the bottom left, above pixel row ``bottom``: "car_0 P2 0.62"
-        and the bar filled to P2."""
+    def _belief_bars(self, beliefs: dict) -> list[tuple[str, float, int]]:
+        """The bars of ``beliefs`` (see :meth:`draw`) as (text, P2, colour index) in car order, or a
+        ValueError naming the bad entry."""
+        index = {agent: k for k, agent in enumerate(self.agents)}
+        unknown = set(beliefs) - set(index)
+        if unknown:
+            raise ValueError(
+                f"beliefs has unknown agent(s) {sorted(unknown)}; agents are {list(self.agents)}"
+            )
+
+        def probability(value, where: str) -> float:
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.floating, np.integer))
+                or not 0.0 <= value <= 1.0
+            ):
+                raise ValueError(f"{where} must be a probability in [0, 1], got {value!r}")
+            return float(value)
+
+        bars = []
+        for agent in sorted(beliefs, key=index.get):
+            value = beliefs[agent]
+            if not isinstance(value, dict):
+                p2 = probability(value, f"beliefs[{agent!r}]")
+                bars.append((f"{agent} P2 {p2:.2f}", p2, index[agent]))
+                continue
+            for opponent in sorted(value, key=lambda name: index.get(name, -1)):
+                if opponent not in index or opponent == agent:
+                    raise ValueError(
+                        f"beliefs[{agent!r}] has opponent {opponent!r}; opponents are the other agents "
+                        f"{[a for a in self.agents if a != agent]}"
+                    )
+                p2 = probability(value[opponent], f"beliefs[{agent!r}][{opponent!r}]")
+                bars.append((f"{agent} on {opponent} P2 {p2:.2f}", p2, index[opponent]))
+        return bars
+
+    def _draw_beliefs(self, canvas, bars: list[tuple[str, float, int]], bottom: int) -> None:
+        """One bar per (believing car, opponent) at the bottom left, above pixel row ``bottom``:
+        its text ("car_0 P2 0.62") and the bar filled to P2 in the colour of car ``colour``."""
         pygame = self._pygame
         pad = 4
         line_height = self._font.get_linesize()
         bar_width = max(40, self.width // 4)
-        rows = [(AGENTS.index(agent), float(value)) for agent, value in beliefs.items()]
-        rows.sort()
-        texts = [self._font.render(f"{AGENTS[i]} P2 {value:.2f}", True, TEXT) for i, value in rows]
+        texts = [self._font.render(text, True, TEXT) for text, _, _ in bars]
         text_width = max(t.get_width() for t in texts)
         width = text_width + bar_width + 3 * pad
-        height = len(rows) * line_height + 2 * pad
+        height = len(bars) * line_height + 2 * pad
         top = bottom - height
         canvas.fill(PANEL, (0, top, width, height))
-        for row, ((i, value), text) in enumerate(zip(rows, texts)):
+        for row, ((_, value, colour), text) in enumerate(zip(bars, texts)):
             y = top + pad + row * line_height
             canvas.blit(text, (pad, y))
             bar = pygame.Rect(2 * pad + text_width, y + 2, bar_width, max(4, line_height - 4))
             canvas.fill(BAR_EMPTY, bar)
-            canvas.fill(CAR_COLOURS[i], (bar.x, bar.y, round(bar.width * value), bar.height))
+            canvas.fill(CAR_COLOURS[colour], (bar.x, bar.y, round(bar.width * value), bar.height))
             pygame.draw.rect(canvas, TEXT, bar, 1)
             middle = bar.x + bar.width // 2
             pygame.draw.line(canvas, TEXT, (middle, bar.y - 2), (middle, bar.bottom + 1), 1)

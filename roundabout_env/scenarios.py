@@ -1,11 +1,13 @@
 """Initial conditions: seeded random encounters, named fixed ones, and hand-placed cars.
 
-A scenario is two poses (x [m], y [m], θ [rad], v [m/s]) and two routes (entry_arm, exit_arm).
-Random encounters (docs/design.md section 2): each car starts on the entry lane of a different arm,
-heading in, ``start_distance_range`` before the ring's outer radius, at a speed drawn from
-``start_speed_range``, bound for a random exit other than its own arm. Drawn independently, two
-cars mostly chase each other round the ring and never interact; so by default
-(``meet_time_window``) car_1's distance is solved for so that the two cars meet.
+A scenario is N = ``RoundaboutConfig.n_cars`` poses (x [m], y [m], θ [rad], v [m/s]) and N routes
+(entry_arm, exit_arm). Random encounters (docs/design.md section 2, docs/traffic_core.md): each car
+starts on the entry lane of an arm, heading in, ``start_distance_range`` before the ring's outer
+radius, at a speed drawn from ``start_speed_range``, bound for a random exit other than its own
+arm; up to four cars on different arms, and with N > 4 a second car on some arms, queued at
+least an s-zone length (8 m) apart from the first. Drawn independently, cars mostly chase each
+other round the ring and never interact; so by default (``meet_time_window``) the start distance
+of every car but car_0 is solved for so that it meets one of the cars before it.
 """
 
 from __future__ import annotations
@@ -68,33 +70,86 @@ def _draw_car(config: RoundaboutConfig, rng: np.random.Generator, entry: int) ->
     )
 
 
-def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
-    """Two cars on different arms' entry lanes, random exits, distances and speeds.
+def _draw_entries(rng: np.random.Generator, n_cars: int) -> list[int]:
+    """The entry arms of ``n_cars`` cars: different arms for the first four, and with more than
+    four cars the fifth and later cars on different arms again (so at most two per arm)."""
+    entries = [int(arm) for arm in rng.choice(N_ARMS, size=min(n_cars, N_ARMS), replace=False)]
+    if n_cars > N_ARMS:
+        entries += [int(arm) for arm in rng.choice(N_ARMS, size=n_cars - N_ARMS, replace=False)]
+    return entries
 
-    With ``config.meet_time_window`` set, car_1's start distance is not drawn but solved for, so
-    that both cars would reach the first point their routes share at about the same time
-    (:func:`meeting_distance`); draws whose routes never meet, or whose solved distance falls
-    outside ``start_distance_range``, are drawn again.
+
+def queue_gap(config: RoundaboutConfig) -> float:
+    """The least distance [m] between the centres of two cars starting on the same entry lane:
+    the s-zone length (8 m by default), so that their s-zones do not overlap."""
+    return config.szone_length
+
+
+def _queued_apart(config: RoundaboutConfig, entries: list[int], distances: list[float], car: int) -> bool:
+    """Is car ``car`` at least :func:`queue_gap` from every earlier car on its entry lane?"""
+    gap = queue_gap(config)
+    return all(
+        abs(distances[car] - distances[other]) >= gap
+        for other in range(car)
+        if entries[other] == entries[car]
+    )
+
+
+def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
+    """``config.n_cars`` cars on entry lanes (:func:`_draw_entries`), random exits, distances and
+    speeds; cars on the same entry lane at least :func:`queue_gap` apart.
+
+    With ``config.meet_time_window`` set, the start distance of every car k ≥ 1 is not drawn but
+    solved for, so that car k and one of the cars before it (car_0 for car_1; for later cars the
+    first that works, tried in a random order) would reach the first point their routes share at
+    about the same time (:func:`meeting_distance`); draws in which some car meets none of them,
+    or is solved into a queued car's gap, are drawn again. With two cars this is car_1 meeting
+    car_0, as it always was.
     """
+    n_cars = config.n_cars
     for _ in range(1000):
-        entries = [int(arm) for arm in rng.choice(N_ARMS, size=2, replace=False)]
+        entries = _draw_entries(rng, n_cars)
         cars = [_draw_car(config, rng, entry) for entry in entries]
-        if config.meet_time_window is not None:
-            offset = float(rng.uniform(-config.meet_time_window, config.meet_time_window))
-            (exit0, distance0, speed0), (exit1, _, speed1) = cars
-            distance1 = meeting_distance(
-                config, (entries[0], exit0), distance0, speed0, (entries[1], exit1), speed1, offset
-            )
-            if distance1 is None:
-                continue
-            cars[1] = (exit1, distance1, speed1)
+        distances = [distance for _, distance, _ in cars]
+        placed = True
+        for car in range(1, n_cars):
+            exit_arm, _, speed = cars[car]
+            if config.meet_time_window is not None:
+                offset = float(rng.uniform(-config.meet_time_window, config.meet_time_window))
+                partners = [0] if car == 1 else [int(p) for p in rng.permutation(car)]
+                for partner in partners:
+                    partner_exit, partner_distance, partner_speed = cars[partner]
+                    distance = meeting_distance(
+                        config,
+                        (entries[partner], partner_exit),
+                        partner_distance,
+                        partner_speed,
+                        (entries[car], exit_arm),
+                        speed,
+                        offset,
+                    )
+                    if distance is None:
+                        continue
+                    distances[car] = distance
+                    if _queued_apart(config, entries, distances, car):
+                        break
+                else:
+                    placed = False
+                    break
+                cars[car] = (exit_arm, distances[car], speed)
+            elif not _queued_apart(config, entries, distances, car):
+                placed = False
+                break
+        if not placed:
+            continue
         poses = [
             entry_pose(config, entry, distance, speed) for entry, (_, distance, speed) in zip(entries, cars)
         ]
         routes = tuple((entry, exit_arm) for entry, (exit_arm, _, _) in zip(entries, cars))
         return Scenario(np.array(poses), routes)
     raise RuntimeError(
-        "could not draw an encounter in 1000 tries; widen start_distance_range or meet_time_window"
+        f"could not draw an encounter of {n_cars} cars in 1000 tries; widen start_distance_range or "
+        "meet_time_window"
     )
 
 
@@ -130,9 +185,11 @@ def _meeting_point(
 
 
 def meeting_distance(config, route0, distance0, speed0, route1, speed1, offset) -> float | None:
-    """car_1's start distance before the ring [m] such that it reaches the meeting point of the
-    two routes ``offset`` seconds after car_0 (both accelerating to v_max), or None if the routes
-    never meet or the distance is outside ``start_distance_range``."""
+    """The start distance before the ring [m] of a car on ``route1`` starting at ``speed1`` [m/s]
+    such that it reaches the meeting point of the two routes ``offset`` [s] after a car on
+    ``route0`` that starts ``distance0`` [m] out at ``speed0`` (both accelerating to v_max), or
+    None if the routes never meet or the distance is outside ``start_distance_range``. (With two
+    cars, car_1's distance against car_0.)"""
     meeting = _meeting_point(config, tuple(route0), tuple(route1))
     if meeting is None:
         return None
@@ -153,7 +210,8 @@ def fig3_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenari
     ring. Chosen by a grid search over start distances and speeds, in the default config
     (``python benchmarks/scenario_search.py``), so that the adaptive controller passes first
     against a type-1 opponent and yields, then goes, against a type-2 one (tests/test_level_k.py
-    holds it to that)."""
+    holds it to that). A two-car scenario: ValueError for any other ``n_cars``."""
+    _check_cars("fig3", config, (2,))
     poses = [entry_pose(config, 3, 8.0, 3.5), entry_pose(config, 0, 19.0, 2.0)]
     return Scenario(np.array(poses), ((3, 1), (0, 2)))
 
@@ -224,14 +282,17 @@ def disturbed_scenario(
 
     The position is uniform over the ``region`` (one of DISTURBED_REGIONS; None: uniform over
     the whole circulating area, ring and mouths, by area); the heading within
-    DISTURBED_HEADING_SPREAD_DEG of the counter-clockwise tangent there; the speed uniform in ``speed_range`` [m/s]; the route one of those that pass
+    DISTURBED_HEADING_SPREAD_DEG of the counter-clockwise tangent there; the speed uniform in
+    ``speed_range`` [m/s]; the route one of those that pass
     the car's polar angle before their exit turn begins (a car past its exit turn would have to
     go round again, which a route does not do). States whose c-zone is off the road or
     violates φ5 (crosses a marking, overlaps another exit lane, drives the wrong way), or from
     which even a hard stop runs the c-zone off the road, are drawn again. car_1 is parked by
     :func:`parked_pose` on the arm opposite car_0's exit (its route ends there), so it cannot be
-    in car_0's way.
+    in car_0's way. With ``n_cars = 1`` there is only car_0 (the draws are the same); other
+    ``n_cars`` are a ValueError.
     """
+    _check_cars("disturbed", config, (1, 2))
     if region is not None and region not in DISTURBED_REGIONS:
         raise ValueError(f"region must be one of {DISTURBED_REGIONS} or None, got {region!r}")
     road = _road(config)
@@ -253,13 +314,22 @@ def disturbed_scenario(
         speed = float(rng.uniform(*speed_range))
         if not _stops_on_road(config, road, (x, y, heading, speed)):
             continue
+        car_0 = (float(x), float(y), float((heading + math.pi) % (2 * math.pi) - math.pi), speed)
+        if config.n_cars == 1:
+            return Scenario(np.array([car_0]), ((entry, exit_arm),))
         parked_arm = (exit_arm + 2) % N_ARMS
-        poses = [
-            (float(x), float(y), float((heading + math.pi) % (2 * math.pi) - math.pi), speed),
-            parked_pose(config, parked_arm),
-        ]
+        poses = [car_0, parked_pose(config, parked_arm)]
         return Scenario(np.array(poses), ((entry, exit_arm), ((parked_arm + 1) % N_ARMS, parked_arm)))
     raise RuntimeError(f"could not draw a disturbed state ({region or 'anywhere'}) in 100000 tries")
+
+
+def _check_cars(name: str, config: RoundaboutConfig, allowed: tuple[int, ...]) -> None:
+    if config.n_cars not in allowed:
+        raise ValueError(
+            f"scenario {name!r} places {' or '.join(map(str, allowed))} car(s), but "
+            f"n_cars = {config.n_cars}; use the 'random' scenario or 'initial_state' for other "
+            "numbers of cars"
+        )
 
 
 #: Named scenarios for ``reset(options={"scenario": NAME})``.
@@ -268,6 +338,11 @@ SCENARIOS: dict[str, Callable[[RoundaboutConfig, np.random.Generator], Scenario]
     "fig3": fig3_scenario,
     "disturbed": disturbed_scenario,
 }
+
+
+def _count_word(n: int) -> str:
+    words = ("no", "one", "two", "three", "four", "five", "six", "seven", "eight")
+    return words[n] if n < len(words) else str(n)
 
 
 def _as_route(item, car: int) -> tuple[int, int]:
@@ -312,8 +387,9 @@ def _off_route(road: RoadGeometry, x: float, y: float, route: tuple[int, int]) -
         sweep = ((exit_arm - entry) % N_ARMS) * math.pi / 2
         if past_entry > sweep + math.pi / 4:
             return (
-                f"is on the ring at {math.degrees(math.atan2(y, x)):.0f}°, where its route {route} from {_arm(entry)} "
-                f"to {_arm(exit_arm)} does not go (it drives counter-clockwise from {entry * 90}° to {exit_arm * 90}°)"
+                f"is on the ring at {math.degrees(math.atan2(y, x)):.0f}°, where its route {route} "
+                f"from {_arm(entry)} to {_arm(exit_arm)} does not go (it drives counter-clockwise "
+                f"from {entry * 90}° to {exit_arm * 90}°)"
             )
     return None
 
@@ -323,7 +399,7 @@ def start_problems(
 ) -> list[str]:
     """What makes hand-placed cars an invalid start, one line per problem (empty if none): a
     car's c-zone off the road (on the island, over a kerb, beyond an arm's end), a car not on
-    its route (:func:`_off_route`), or the two cars' c-zones overlapping."""
+    its route (:func:`_off_route`), or the c-zones of two cars overlapping."""
     road = _road(config)
     hl, hw = config.czone_length / 2, config.czone_width / 2
     problems = []
@@ -340,9 +416,14 @@ def start_problems(
         reason = _off_route(road, x, y, route)
         if reason is not None:
             problems.append(f"{where} {reason}")
-    (x0, y0, h0, _), (x1, y1, h1, _) = poses
-    if boxes_overlap(x0, y0, math.cos(h0), math.sin(h0), hl, hw, x1, y1, math.cos(h1), math.sin(h1), hl, hw):
-        problems.append("the c-zones of car_0 and car_1 overlap (the cars would start in a collision)")
+    for a in range(len(poses)):
+        for b in range(a + 1, len(poses)):
+            (x0, y0, h0, _), (x1, y1, h1, _) = poses[a], poses[b]
+            c0, s0, c1, s1 = math.cos(h0), math.sin(h0), math.cos(h1), math.sin(h1)
+            if boxes_overlap(x0, y0, c0, s0, hl, hw, x1, y1, c1, s1, hl, hw):
+                problems.append(
+                    f"the c-zones of car_{a} and car_{b} overlap (the cars would start in a collision)"
+                )
     return problems
 
 
@@ -352,7 +433,8 @@ def scenario_from_options(
     """Resolve ``reset`` options into a Scenario, or raise a ValueError naming the bad option.
 
     Options: ``{"scenario": NAME}`` (one of SCENARIOS; default "random"), or
-    ``{"initial_state": [[x, y, θ, v], [x, y, θ, v]], "routes": [(entry_arm, exit_arm), ...]}``.
+    ``{"initial_state": [[x, y, θ, v], ...], "routes": [(entry_arm, exit_arm), ...]}``, one row
+    per car (``config.n_cars`` rows each).
     Without routes, a hand-placed car enters from the arm nearest to it and leaves by the
     opposite one. Hand-placed cars must be a valid start (:func:`start_problems`: each c-zone on
     the road, each car on its route, the c-zones apart) unless ``"allow_invalid_start": True``
@@ -380,16 +462,14 @@ def scenario_from_options(
     allow_invalid = options.get("allow_invalid_start", False)
     if not isinstance(allow_invalid, bool):
         raise ValueError(f"reset option 'allow_invalid_start' must be True or False, got {allow_invalid!r}")
+    n_cars = config.n_cars
+    rows = f"one [x, y, θ, v] row per car, n_cars = {n_cars}"
     try:
         poses = np.array(options["initial_state"], dtype=np.float64)
     except (TypeError, ValueError) as error:
-        raise ValueError(
-            f"initial_state must be numbers shaped (2, 4) as [[x, y, θ, v], [x, y, θ, v]]: {error}"
-        ) from None
-    if poses.shape != (2, 4):
-        raise ValueError(
-            f"initial_state must have shape (2, 4) as [[x, y, θ, v], [x, y, θ, v]], got shape {poses.shape}"
-        )
+        raise ValueError(f"initial_state must be numbers shaped ({n_cars}, 4), {rows}: {error}") from None
+    if poses.shape != (n_cars, 4):
+        raise ValueError(f"initial_state must have shape ({n_cars}, 4), {rows}; got shape {poses.shape}")
     if not np.all(np.isfinite(poses)):
         raise ValueError(f"initial_state must be finite, got {poses.tolist()}")
     limit = config.outer_radius + config.arm_length
@@ -403,8 +483,11 @@ def scenario_from_options(
     poses[:, 2] = (poses[:, 2] + math.pi) % (2 * math.pi) - math.pi
     if "routes" in options:
         routes = options["routes"]
-        if not isinstance(routes, (tuple, list)) or len(routes) != 2:
-            raise ValueError(f"routes must be two (entry_arm, exit_arm) pairs, got {routes!r}")
+        if not isinstance(routes, (tuple, list)) or len(routes) != n_cars:
+            raise ValueError(
+                f"routes must be {_count_word(n_cars)} (entry_arm, exit_arm) pairs, one per car "
+                f"(n_cars = {n_cars}), got {routes!r}"
+            )
         pairs = tuple(_as_route(item, car) for car, item in enumerate(routes))
     else:
         entries = [nearest_entry_arm(x, y) for x, y, _, _ in poses]
@@ -412,7 +495,7 @@ def scenario_from_options(
     problems = [] if allow_invalid else start_problems(config, poses, pairs)
     if problems:
         raise ValueError(
-            f"initial_state is not a valid start: {'; '.join(problems)}. Place the cars apart, on the road and "
-            "on their routes, or pass reset option 'allow_invalid_start': True to start there anyway"
+            f"initial_state is not a valid start: {'; '.join(problems)}. Place the cars apart, on the "
+            "road and on their routes, or pass reset option 'allow_invalid_start': True to start there anyway"
         )
     return Scenario(poses, pairs)

@@ -5,7 +5,10 @@ Encounter seed ``s`` (a non-negative int) fixes the scenario and every policy's 
 * the scenario (poses, routes): the parallel env draws it from
   ``gymnasium.utils.seeding.np_random(s)``, so ``scenario == s``;
 * the policies: car_0's and car_1's policies are reset with the two words of
-  ``numpy.random.SeedSequence(s).generate_state(2)``, in the order of ``roundabout_env.AGENTS``.
+  ``numpy.random.SeedSequence(s).generate_state(2)``, in the order of ``roundabout_env.AGENTS``;
+  with N cars (``RoundaboutConfig.n_cars``) car_k's policy gets word k of
+  ``generate_state(N)``. The words are a prefix-stable stream, so car_0's and car_1's seeds are
+  the same for every N >= 2 (and car_0's for N = 1).
 
 :func:`encounter_seeds` is that rule. The parallel env, the Gymnasium view (whose opponent is
 car_1), :func:`agents.run_episode` and everything built on it (``roundabout reproduce``,
@@ -31,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_CARS = 2  # len(roundabout_env.AGENTS); the env imports this module, so it cannot be imported here
+from .names import DEFAULT_CARS, agent_names
 
 
 @dataclass(frozen=True)
@@ -40,20 +43,22 @@ class EncounterSeeds:
 
     Attributes:
         scenario: the seed of the parallel env's scenario generator (poses, routes), or None.
-        policies: the reset seed of car_0's and car_1's policy (in ``AGENTS`` order), or Nones.
+        policies: the reset seed of each car's policy (car_0 first), or Nones.
     """
 
     scenario: int | None
     policies: tuple[int | None, ...]
 
 
-def encounter_seeds(seed: int | None) -> EncounterSeeds:
-    """The scenario seed and both policies' seeds of encounter ``seed`` (None: all unseeded)."""
+def encounter_seeds(seed: int | None, n_cars: int = DEFAULT_CARS) -> EncounterSeeds:
+    """The scenario seed and the ``n_cars`` policies' seeds of encounter ``seed`` (None: all unseeded)."""
+    agent_names(n_cars)  # checks n_cars
     if seed is not None and not (isinstance(seed, int) and seed >= 0):
         raise ValueError(
-            f"an encounter seed must be a non-negative int or None, got {seed!r} of type {type(seed).__name__}"
+            f"an encounter seed must be a non-negative int or None, got {seed!r} of type "
+            f"{type(seed).__name__}"
         )
     if seed is None:
-        return EncounterSeeds(scenario=None, policies=(None,) * _CARS)
-    policies = tuple(int(word) for word in np.random.SeedSequence(seed).generate_state(_CARS))
+        return EncounterSeeds(scenario=None, policies=(None,) * n_cars)
+    policies = tuple(int(word) for word in np.random.SeedSequence(seed).generate_state(n_cars))
     return EncounterSeeds(scenario=seed, policies=policies)

@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 
 from roundabout_env import Action, RoundaboutConfig, RoundaboutModel
 from roundabout_env import geometry as G
-from roundabout_env.dynamics import step_pose, step_poses, wrap_angle
+from roundabout_env.dynamics import step_pose, wrap_angle
 from roundabout_env.env import start_route_index
-from roundabout_env.features import FEATURE_NAMES, car_features, features_batch, stage_reward
+from roundabout_env.features import FEATURE_NAMES, car_features, stage_reward
 from roundabout_env.routes import advance_route
 
 CFG = RoundaboutConfig()
@@ -152,22 +152,6 @@ def test_wrap_angle_range(angle):
     assert -math.pi <= wrapped < math.pi
     assert math.cos(wrapped) == pytest.approx(math.cos(angle), abs=1e-9)
     assert math.sin(wrapped) == pytest.approx(math.sin(angle), abs=1e-9)
-
-
-def test_step_poses_is_the_batch_of_step_pose():
-    rng = np.random.default_rng(3)
-    poses = np.column_stack(
-        [
-            rng.uniform(-30, 30, 50),
-            rng.uniform(-30, 30, 50),
-            rng.uniform(-4, 4, 50),
-            rng.uniform(0, CFG.v_max, 50),
-        ]
-    )
-    controls = MODEL.controls[rng.integers(0, 6, 50)]
-    out = step_poses(poses, controls, CFG.dt, CFG.v_max)
-    for pose, control, row in zip(poses, controls, out):
-        assert tuple(row) == step_pose(*pose, *control, CFG.dt, CFG.v_max)
 
 
 def test_env_step_applies_eq1(placed_env):
@@ -393,25 +377,6 @@ def test_stage_reward_is_w_dot_phi():
             dtype=np.float64,
         )
         assert stage_reward(f, MODEL.weights) == pytest.approx(float(np.dot(MODEL.weights, f)), abs=1e-9)
-
-
-def test_features_batch_is_the_batch_of_car_features():
-    rng = np.random.default_rng(11)
-    route = MODEL.route(1, 3)
-    n = 200
-    poses = np.column_stack(
-        [rng.uniform(-E, E, n), rng.uniform(-E, E, n), rng.uniform(-4, 4, n), rng.uniform(0, CFG.v_max, n)]
-    )
-    others = poses + np.column_stack([rng.normal(0, 3, (n, 2)), rng.uniform(-4, 4, n), np.zeros(n)])
-    present = rng.random(n) < 0.7
-    indices = rng.integers(0, len(route) + 1, n)
-    batch = features_batch(poses, route, indices, 3, others, present, MODEL.table, MODEL.zones)
-    for i in range(n):
-        one = car_features(poses[i], route, indices[i], 3, others[i], present[i], MODEL.table, MODEL.zones)
-        np.testing.assert_array_equal(batch[i], one)
-    assert (
-        (batch[:, COLLISION] < 0).any() and (batch[:, OFF_ROAD] < 0).any() and (batch[:, MARKING] < 0).any()
-    )
 
 
 # -- the env's features and reward: R = wᵀΦ of the state the actions lead to -----------------------
