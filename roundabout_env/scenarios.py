@@ -95,53 +95,50 @@ def _queued_apart(config: RoundaboutConfig, entries: list[int], distances: list[
     )
 
 
+#: How often a car after car_1 draws its exit and speed again to meet one of the cars placed.
+LATER_CAR_TRIES = 20
+
+
 def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
     """``config.n_cars`` cars on entry lanes (:func:`_draw_entries`), random exits, distances and
     speeds; cars on the same entry lane at least :func:`queue_gap` apart.
 
-    With ``config.meet_time_window`` set, the start distance of every car k ≥ 1 is not drawn but
-    solved for, so that car k and one of the cars before it (car_0 for car_1; for later cars the
-    first that works, tried in a random order) would reach the first point their routes share at
-    about the same time (:func:`meeting_distance`); draws in which some car meets none of them,
-    or is solved into a queued car's gap, are drawn again. With two cars this is car_1 meeting
-    car_0, as it always was.
+    With ``config.meet_time_window`` set, the start distance of every car but car_0 is not drawn
+    but solved for, so that each car would reach the first point its route shares with some other
+    car's within the window of that car. car_1 meets car_0 (:func:`meeting_distance` with an
+    offset drawn in the window; a draw in which it cannot is drawn again: with two cars this is
+    the rule as it always was). The later cars then join one at a time, each meeting one of the
+    cars already placed (:func:`_join`): the next to join is the first, in a random order, that
+    can, each drawing its own exit and speed again up to LATER_CAR_TRIES times; if none can, the
+    whole encounter is drawn again. Without the window the distances are drawn, and drawn again
+    until queued cars are apart.
     """
     n_cars = config.n_cars
+    window = config.meet_time_window
     for _ in range(1000):
         entries = _draw_entries(rng, n_cars)
         cars = [_draw_car(config, rng, entry) for entry in entries]
         distances = [distance for _, distance, _ in cars]
-        placed = True
-        for car in range(1, n_cars):
-            exit_arm, _, speed = cars[car]
-            if config.meet_time_window is not None:
-                offset = float(rng.uniform(-config.meet_time_window, config.meet_time_window))
-                partners = [0] if car == 1 else [int(p) for p in rng.permutation(car)]
-                for partner in partners:
-                    partner_exit, partner_distance, partner_speed = cars[partner]
-                    distance = meeting_distance(
-                        config,
-                        (entries[partner], partner_exit),
-                        partner_distance,
-                        partner_speed,
-                        (entries[car], exit_arm),
-                        speed,
-                        offset,
-                    )
-                    if distance is None:
-                        continue
-                    distances[car] = distance
-                    if _queued_apart(config, entries, distances, car):
-                        break
-                else:
-                    placed = False
-                    break
-                cars[car] = (exit_arm, distances[car], speed)
-            elif not _queued_apart(config, entries, distances, car):
-                placed = False
-                break
-        if not placed:
-            continue
+        if window is None:
+            if not all(_queued_apart(config, entries, distances, car) for car in range(n_cars)):
+                continue
+        elif n_cars > 1:
+            offset = float(rng.uniform(-window, window))
+            (exit0, _, speed0), (exit1, _, speed1) = cars[:2]
+            route0, route1 = (entries[0], exit0), (entries[1], exit1)
+            distance1 = meeting_distance(config, route0, distances[0], speed0, route1, speed1, offset)
+            if distance1 is None:
+                continue
+            distances[1] = distance1
+            placed, waiting = [0, 1], list(range(2, n_cars))
+            while waiting and (
+                _join(config, rng, entries, cars, distances, placed, waiting)
+                or _join_pair(config, rng, entries, cars, distances, placed, waiting)
+            ):
+                pass
+            if waiting:
+                continue
+        cars = [(exit_arm, distance, speed) for (exit_arm, _, speed), distance in zip(cars, distances)]
         poses = [
             entry_pose(config, entry, distance, speed) for entry, (_, distance, speed) in zip(entries, cars)
         ]
@@ -151,6 +148,112 @@ def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scena
         f"could not draw an encounter of {n_cars} cars in 1000 tries; widen start_distance_range or "
         "meet_time_window"
     )
+
+
+def _join_pair(config, rng, entries, cars, distances, placed, waiting) -> bool:
+    """Place two ``waiting`` cars on different arms that meet each other, when no waiting car can
+    meet a placed one: the first at its drawn start distance (drawn again, up to LATER_CAR_TRIES
+    times, until it is :func:`queue_gap` from the placed cars on its lane), the second joining
+    it as in :func:`_join`. True if some pair could, else False."""
+    gap = queue_gap(config)
+    for first in rng.permutation(waiting).tolist():
+        queued = [distances[other] for other in placed if entries[other] == entries[first]]
+        for _ in range(LATER_CAR_TRIES):
+            if all(abs(cars[first][1] - other) >= gap for other in queued):
+                break
+            cars[first] = _draw_car(config, rng, entries[first])
+        else:
+            continue
+        distances[first] = cars[first][1]
+        partners = [car for car in waiting if car != first and entries[car] != entries[first]]
+        with_first = [*placed, first]
+        if partners and _join(config, rng, entries, cars, distances, with_first, partners):
+            joined = with_first[-1]
+            placed.extend((first, joined))
+            waiting.remove(first)
+            waiting.remove(joined)
+            return True
+    return False
+
+
+def _join(config, rng, entries, cars, distances, placed, waiting) -> bool:
+    """Place one of the ``waiting`` cars so that it meets one of the ``placed`` ones; move it
+    from ``waiting`` to ``placed`` and return True, or return False if none can.
+
+    ``cars`` holds (exit_arm, distance, speed) per car, ``distances`` the start distances [m]
+    (fixed for the placed cars). The waiting cars are tried in a random order; each tries the
+    placed cars in a random order, and for each, draws its offset [s] uniformly among the offsets
+    in ±``meet_time_window`` that give a start distance in ``start_distance_range`` at least
+    :func:`queue_gap` from the placed cars on its entry lane (:func:`_meeting_offsets`); with
+    none, it draws its exit and speed again, up to LATER_CAR_TRIES times. (Drawing the offset as
+    car_1 does and rejecting, most cars after the third fail, and encounters of four or more
+    cars would almost never be accepted.)"""
+    for car in rng.permutation(waiting).tolist():
+        queued = [distances[other] for other in placed if entries[other] == entries[car]]
+        for _ in range(LATER_CAR_TRIES):
+            exit_arm, _, speed = cars[car]
+            for partner in rng.permutation(placed).tolist():
+                partner_exit, _, partner_speed = cars[partner]
+                route0, route1 = (entries[partner], partner_exit), (entries[car], exit_arm)
+                start0 = distances[partner]
+                intervals = _meeting_offsets(config, route0, start0, partner_speed, route1, speed, queued)
+                total = sum(high - low for low, high in intervals)
+                if total <= 0.0:
+                    continue
+                pick = float(rng.uniform(0.0, total))
+                for low, high in intervals:
+                    if pick <= high - low:
+                        break
+                    pick -= high - low
+                offset = min(low + pick, high)
+                distance = meeting_distance(config, route0, start0, partner_speed, route1, speed, offset)
+                if distance is not None and all(
+                    abs(distance - other) >= queue_gap(config) for other in queued
+                ):
+                    distances[car] = distance
+                    placed.append(car)
+                    waiting.remove(car)
+                    return True
+            cars[car] = _draw_car(config, rng, entries[car])
+    return False
+
+
+def _meeting_offsets(config, route0, distance0, speed0, route1, speed1, queued) -> list[tuple[float, float]]:
+    """The offsets [s] in ±``meet_time_window`` for which :func:`meeting_distance` gives a start
+    distance in ``start_distance_range`` at least :func:`queue_gap` from every distance in
+    ``queued`` (the cars already on that entry lane), as disjoint (low, high) intervals. The
+    distance grows with the offset (a later arrival is a start further out), so each allowed
+    interval of distances maps to one interval of offsets."""
+    meeting = _meeting_point(config, tuple(route0), tuple(route1))
+    if meeting is None:
+        return []
+    accel = max(a for a, _ in config.actions)
+    to_go0 = meeting[0] - (config.arm_length - distance0)
+    if to_go0 <= 0:
+        return []
+    arrival0 = _travel_time(to_go0, speed0, accel, config.v_max)
+    allowed = [tuple(config.start_distance_range)]
+    gap = queue_gap(config)
+    for other in queued:
+        allowed = [
+            piece
+            for low, high in allowed
+            for piece in ((low, min(high, other - gap)), (max(low, other + gap), high))
+            if piece[1] > piece[0]
+        ]
+    window = config.meet_time_window
+    offsets = []
+    for low, high in allowed:
+        # the distance to cover up to the meeting point, from a start ``low`` .. ``high`` out
+        cover_low = max(meeting[1] - config.arm_length + low, 0.0)
+        cover_high = meeting[1] - config.arm_length + high
+        if cover_high <= cover_low:
+            continue
+        first = max(_travel_time(cover_low, speed1, accel, config.v_max) - arrival0, -window)
+        last = min(_travel_time(cover_high, speed1, accel, config.v_max) - arrival0, window)
+        if last > first:
+            offsets.append((first, last))
+    return offsets
 
 
 def _travel_time(distance: float, speed: float, accel: float, v_max: float) -> float:
