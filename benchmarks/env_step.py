@@ -1,16 +1,19 @@
 """Measure the environment's speed: steps per second, render frame time and reset time.
 
-    python benchmarks/env_step.py                     # defaults: --steps 20000 --seed 0
-    python benchmarks/env_step.py --steps 50000 --frames 500 --resets 500
+    python benchmarks/env_step.py                     # defaults: --steps 20000 --seed 0 --cars 2,4,8
+    python benchmarks/env_step.py --steps 50000 --frames 500 --resets 500 --cars 2
 
 Prints a markdown table:
 
-* parallel env: ``RoundaboutParallelEnv.step`` per second, both cars random, no rendering;
+* parallel env: ``RoundaboutParallelEnv.step`` per second, every car random, no rendering, for
+  each number of cars in ``--cars`` (``config={"n_cars": N}``; N = 2 is the paper's game);
 * Gymnasium view: ``gymnasium.make("roundabout_env/Roundabout-v0", opponent="random")`` steps
   per second (with Gymnasium's default wrappers, and the opponent policy's ``act`` included);
 * render: median and 90th percentile of ``render()`` in "rgb_array" mode at 600×600 [ms], and the
   first call, which also draws the static road;
-* reset: median ``reset(seed=...)`` time of the parallel env [ms].
+* reset: median ``reset(seed=...)`` time of the parallel env [ms], for each N.
+
+The Gymnasium view and the render figures are for the default two cars.
 
 Only the timed calls are counted (the random actions are drawn beforehand, resets between
 episodes are not in the step figures). Everything runs in this one process, after a warm-up that
@@ -47,13 +50,17 @@ def parse_args() -> argparse.Namespace:
         default=0,
         help="seed of the first episode (later episodes use seed+1, seed+2, ...) and of the random actions",
     )
+    parser.add_argument(
+        "--cars", default="2,4,8", help="comma-separated numbers of cars (1..8) for the parallel-env figures"
+    )
     parser.add_argument("--frames", type=int, default=300, help="timed render() calls")
     parser.add_argument("--resets", type=int, default=200, help="timed reset() calls")
     parser.add_argument(
         "--warmup",
         type=int,
         default=200,
-        help="untimed steps (parallel with rendering, and Gymnasium) run once first, to load the compiled functions",
+        help="untimed steps (parallel with rendering, and Gymnasium) run once first, to load the "
+        "compiled functions",
     )
     args = parser.parse_args()
     for name in ("steps", "frames", "resets"):
@@ -61,15 +68,22 @@ def parse_args() -> argparse.Namespace:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     if args.warmup < 0:
         parser.error(f"--warmup must be >= 0, got {args.warmup}")
+    try:
+        args.cars = [int(n) for n in args.cars.split(",")]
+    except ValueError:
+        parser.error(f"--cars must be comma-separated integers, got {args.cars!r}")
+    if not args.cars or any(not 1 <= n <= 8 for n in args.cars):
+        parser.error(f"--cars must be numbers of cars in 1..8, got {args.cars}")
     return args
 
 
-def parallel_steps(steps: int, seed: int, render: bool = False) -> tuple[float, list[float]]:
-    """Run ``steps`` parallel steps with random actions, resetting as episodes end.
+def parallel_steps(steps: int, seed: int, render: bool = False, n_cars: int = 2) -> tuple[float, list[float]]:
+    """Run ``steps`` parallel steps of ``n_cars`` cars with random actions, resetting as episodes end.
 
     Returns (total seconds spent in step(), per-call render() seconds if ``render``)."""
-    env = roundabout_env.parallel_env(render_mode="rgb_array" if render else None)
-    actions = np.random.default_rng(seed).integers(env.config.n_actions, size=(steps, 2))
+    env = roundabout_env.parallel_env(render_mode="rgb_array" if render else None, config={"n_cars": n_cars})
+    index = {agent: k for k, agent in enumerate(env.possible_agents)}
+    actions = np.random.default_rng(seed).integers(env.config.n_actions, size=(steps, n_cars))
     episode = 0
     env.reset(seed=seed)
     step_time, render_times = 0.0, []
@@ -77,7 +91,7 @@ def parallel_steps(steps: int, seed: int, render: bool = False) -> tuple[float, 
         if not env.agents:
             episode += 1
             env.reset(seed=seed + episode)
-        chosen = {agent: int(actions[k, roundabout_env.AGENTS.index(agent)]) for agent in env.agents}
+        chosen = {agent: int(actions[k, index[agent]]) for agent in env.agents}
         start = time.perf_counter()
         env.step(chosen)
         step_time += time.perf_counter() - start
@@ -118,8 +132,8 @@ def first_render(seed: int) -> float:
     return elapsed
 
 
-def reset_times(resets: int, seed: int) -> list[float]:
-    env = roundabout_env.parallel_env()
+def reset_times(resets: int, seed: int, n_cars: int = 2) -> list[float]:
+    env = roundabout_env.parallel_env(config={"n_cars": n_cars})
     times = []
     for k in range(resets):
         start = time.perf_counter()
@@ -134,28 +148,32 @@ def main() -> None:
         parallel_steps(args.warmup, args.seed, render=True)
         gym_steps(args.warmup, args.seed)
 
-    step_seconds, _ = parallel_steps(args.steps, args.seed)
+    step_seconds = {n: parallel_steps(args.steps, args.seed, n_cars=n)[0] for n in args.cars}
     gym_seconds = gym_steps(args.steps, args.seed)
     first_frame = first_render(args.seed)
     _, frames = parallel_steps(args.frames, args.seed, render=True)
     frames_ms = np.array(frames) * 1e3
-    resets_ms = np.array(reset_times(args.resets, args.seed)) * 1e3
+    resets_ms = {n: np.array(reset_times(args.resets, args.seed, n_cars=n)) * 1e3 for n in args.cars}
 
     print(
-        f"roundabout-env {roundabout_env.__version__}, Python {platform.python_version()}, numpy {np.__version__}, "
-        f"{platform.machine()}; single process, not pinned to a core; seed {args.seed}"
+        f"roundabout-env {roundabout_env.__version__}, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, {platform.machine()}; single process, not pinned to a core; "
+        f"seed {args.seed}"
     )
     print()
     print("| measure | value | calls |")
     print("|---|---:|---:|")
-    print(
-        f"| parallel env steps/s (both cars random, no render) | {args.steps / step_seconds:,.0f} | {args.steps} |"
-    )
+    for n in args.cars:
+        what = "both cars" if n == 2 else f"N = {n} cars, all"
+        rate = args.steps / step_seconds[n]
+        print(f"| parallel env steps/s ({what} random, no render) | {rate:,.0f} | {args.steps} |")
     print(f'| Gymnasium view steps/s (opponent="random") | {args.steps / gym_seconds:,.0f} | {args.steps} |')
     print(f"| render() rgb_array 600×600, median [ms] | {np.median(frames_ms):.3f} | {len(frames_ms)} |")
     print(f"| render() rgb_array 600×600, p90 [ms] | {np.percentile(frames_ms, 90):.3f} | {len(frames_ms)} |")
     print(f"| first render() incl. drawing the road [ms] | {first_frame * 1e3:.1f} | 1 |")
-    print(f"| reset(seed=...) median [ms] | {np.median(resets_ms):.3f} | {args.resets} |")
+    for n in args.cars:
+        what = "" if n == 2 else f", N = {n}"
+        print(f"| reset(seed=...) median{what} [ms] | {np.median(resets_ms[n]):.3f} | {args.resets} |")
 
 
 if __name__ == "__main__":
