@@ -137,6 +137,7 @@ class RoundaboutParallelEnv(ParallelEnv):
         self._action_space = spaces.Discrete(self.config.n_actions)
         self._np_random, self._np_random_seed = seeding.np_random(None)
         self._renderer = None
+        self._point_cache: dict[tuple[int, int], list[tuple[float, float]]] = {}
         self._has_reset = False
         self.outcome: str | None = None
 
@@ -170,10 +171,7 @@ class RoundaboutParallelEnv(ParallelEnv):
         self._traffic = core.start_traffic(self.model, scenario.poses, scenario.routes)
         self._arms = scenario.routes
         # every car's reference points as Python floats, for the infos
-        self._route_points = [
-            [tuple(point) for point in self._traffic.route(k)[:, :2].tolist()]
-            for k in range(self.config.n_cars)
-        ]
+        self._route_points = [self._points_of(route) for route in scenario.routes]
         self._objective_points = [points[-1] for points in self._route_points]
         self._results: list[str | None] = [None] * self.config.n_cars
         self._marking_crossed = False
@@ -191,6 +189,13 @@ class RoundaboutParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, infos
+
+    def _points_of(self, arms: tuple[int, int]) -> list[tuple[float, float]]:
+        """The reference points (x, y) [m] of the route from ``arms`` = (entry, exit), as Python
+        floats (cached: the infos of every step read them)."""
+        if arms not in self._point_cache:
+            self._point_cache[arms] = [tuple(point) for point in self.model.route(*arms)[:, :2].tolist()]
+        return self._point_cache[arms]
 
     # -- step: _simulate, _rewards, _is_terminated, _is_truncated, _info ------------------------
     def _validate_actions(self, actions) -> list[int]:
