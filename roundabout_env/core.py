@@ -43,7 +43,7 @@ from .dynamics import step_pose
 from .features import N_FEATURES, Feature, own_features, pair_features, stage_reward
 from .routes import advance_route
 
-#: End events of :func:`transition`, per car.
+#: End events of :func:`transition`, per car; EVENT_NAMES[event] is the car's result in the env.
 EVENT_NONE, EVENT_COLLISION, EVENT_OFF_ROAD, EVENT_OBJECTIVE = 0, 1, 2, 3
 EVENT_NAMES = ("none", "collision", "off_road", "objective")
 #: The action id of a car that does not act (it is not active) in the actions array.
@@ -62,17 +62,9 @@ class Traffic(NamedTuple):
     routes: np.ndarray
     route_length: np.ndarray
 
-    @property
-    def n_cars(self) -> int:
-        return self.poses.shape[0]
-
     def route(self, car: int) -> np.ndarray:
         """Car ``car``'s route (K_k, 6), a read-only view."""
         return self.routes[car, : self.route_length[car]]
-
-    def current_reference(self, car: int) -> np.ndarray:
-        """(x, y) [m] of the reference point car ``car`` aims at (the objective point once reached)."""
-        return self.routes[car, min(self.route_index[car], self.route_length[car] - 1), :2]
 
 
 def start_traffic(model, poses, arms) -> Traffic:

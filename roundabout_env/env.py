@@ -26,12 +26,6 @@ __all__ = ["AGENTS", "CAR_RESULTS", "OUTCOMES", "RoundaboutParallelEnv", "env", 
 
 OUTCOMES = ("success", "collision", "off_road", "marking", "deadlock", "timeout")
 CAR_RESULTS = ("objective", "collision", "off_road", "deadlock", "timeout")
-#: A car's result for each end event of :func:`roundabout_env.core.transition`.
-_EVENT_RESULTS = {
-    core.EVENT_COLLISION: "collision",
-    core.EVENT_OFF_ROAD: "off_road",
-    core.EVENT_OBJECTIVE: "objective",
-}
 
 
 class RoundaboutParallelEnv(ParallelEnv):
@@ -270,7 +264,7 @@ class RoundaboutParallelEnv(ParallelEnv):
             if phi[i, Feature.MARKING] < 0:
                 self._marking_crossed = True
             if events[i] != core.EVENT_NONE:
-                self._results[i] = _EVENT_RESULTS[events[i]]
+                self._results[i] = core.EVENT_NAMES[events[i]]
             terminations[agent] = self._results[i] is not None
         return terminations
 
