@@ -17,16 +17,12 @@ import roundabout_env  # noqa: E402
 from agents import make_policy, run_episode  # noqa: E402
 from agents.cli import main  # noqa: E402
 from agents.commands.play import play  # noqa: E402
+from agents.media.episode_file import load_meta, load_result, result_from_dict, result_to_dict, save_result
+from agents.media.frames import episode_frames
 from agents.media.keyboard import KeyboardPolicy, action_for_keys
 from agents.media.plots import plot_beliefs, plot_filmstrip, plot_heatmap
 from agents.media.sessions import (
-    episode_frames,
     format_scores,
-    load_meta,
-    load_result,
-    result_from_dict,
-    result_to_dict,
-    save_result,
     score_sessions,
     versus_rows,
 )

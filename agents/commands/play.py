@@ -104,7 +104,8 @@ def play_session(
         The EpisodeResult; its outcome is "quit" if the person pressed Escape before the end.
     """
     from agents.experiments.runner import run_episode
-    from agents.media.sessions import QUIT, frame_annotations, outcome_text
+    from agents.media.episode_file import QUIT
+    from agents.media.frames import frame_annotations, outcome_text
     from roundabout_env import AGENTS
 
     human = policies[human_agent]
@@ -182,8 +183,9 @@ def play(
     :class:`~agents.media.keyboard.KeyboardPolicy` (for tests, or another input device)."""
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
+    from agents.media.episode_file import QUIT
     from agents.media.keyboard import CONTROLS_HELP, KeyboardPolicy
-    from agents.media.sessions import QUIT, new_session_folder, save_session
+    from agents.media.sessions import new_session_folder, save_session
     from agents.registry import make_policy
     from roundabout_env import AGENTS
     from roundabout_env.rendering import RoundaboutRenderer

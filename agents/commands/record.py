@@ -99,7 +99,7 @@ def record(
 
     import roundabout_env
     from agents.experiments.runner import run_episode
-    from agents.media.sessions import episode_frames
+    from agents.media.frames import episode_frames
     from agents.registry import make_policy
 
     fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if fps is None else fps)
@@ -137,7 +137,7 @@ def run(args) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
-    from agents.media.sessions import video_backend_available
+    from agents.media.frames import video_backend_available
     from agents.media.video import write_video
 
     out = Path(args.out)

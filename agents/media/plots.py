@@ -8,7 +8,7 @@
   car_0's policy, columns car_1's) as an annotated heatmap.
 
 Episodes are :class:`~agents.experiments.runner.EpisodeResult` objects or their saved JSON (a file written
-by :func:`agents.media.sessions.save_result`, or a play-session folder). The figures are made with
+by :func:`agents.media.episode_file.save_result`, or a play-session folder). The figures are made with
 ``matplotlib.figure.Figure`` and ``FigureCanvasAgg`` directly, so that importing this module
 never switches pyplot's backend in the caller's process.
 
@@ -49,7 +49,7 @@ def _save(figure, path) -> Path:
 
 def _as_list(results) -> list:
     from agents.experiments.runner import EpisodeResult
-    from agents.media.sessions import load_result
+    from agents.media.episode_file import load_result
 
     if isinstance(results, (EpisodeResult, dict, str, Path)):
         results = [results]
@@ -87,7 +87,7 @@ def plot_filmstrip(
     Returns:
         ``path`` as a Path.
     """
-    from agents.media.sessions import episode_frames
+    from agents.media.frames import episode_frames
     from roundabout_env import RoundaboutConfig
 
     results = _as_list(results)

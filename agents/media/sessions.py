@@ -1,11 +1,6 @@
-"""Episodes on disk and as annotated pictures; play sessions saved and scored.
+"""Play sessions (``roundabout play``, a person against the controller): saved and scored.
 
-An :class:`~agents.experiments.runner.EpisodeResult` goes to JSON and back (:func:`save_result`,
-:func:`load_result`), and is drawn again from its trajectory as annotated frames
-(:func:`episode_frames`): the time, each car's policy and action, a belief bar for adaptive cars
-and an outcome banner at the end. ``roundabout record`` writes those frames as a video.
-
-A play session (``roundabout play``, a person against the controller) is a folder::
+A session is a folder::
 
     sessions/20250101-120000-seed42/
         session.json   the EpisodeResult (trajectory, actions, beliefs, outcome, seed) and the
@@ -15,6 +10,7 @@ A play session (``roundabout play``, a person against the controller) is a folde
 ``roundabout score-sessions DIR`` (:func:`score_sessions`, :func:`format_scores`) reads every
 session below DIR and prints the paper's statistic (70 runs by 7 operators, success rate 88.6 %):
 sessions, success rate, the outcome breakdown and the controller's final belief per session.
+The file format is :mod:`agents.media.episode_file`, the frames :mod:`agents.media.frames`.
 """
 
 from __future__ import annotations
@@ -29,205 +25,12 @@ import numpy as np
 
 from agents.experiments.encounters import belief_crossings
 from agents.experiments.runner import EpisodeResult
-from roundabout_env import AGENTS, OUTCOMES, Action
+from agents.media.episode_file import QUIT, SESSION_FILE, result_from_dict, save_result
+from agents.media.frames import episode_frames, video_backend_available
+from roundabout_env import AGENTS, OUTCOMES
 
-SESSION_FILE = "session.json"
 SESSION_VIDEO = "session.mp4"
 SESSION_FILMSTRIP = "session.png"
-QUIT = "quit"  # outcome of a session the person ended with Escape before the episode ended
-FORMAT_VERSION = 1
-#: The fields of a saved EpisodeResult; everything else in the JSON is the session's facts.
-RESULT_KEYS = (
-    "outcome",
-    "results",
-    "finish_step",
-    "trajectory",
-    "active",
-    "actions",
-    "rewards",
-    "beliefs",
-    "critical",
-    "decision_times",
-    "seed",
-)
-
-
-# -- EpisodeResult <-> JSON -------------------------------------------------------------------
-
-
-def result_to_dict(result: EpisodeResult) -> dict:
-    """The result as plain JSON values (frames are not kept; the trajectory redraws them)."""
-
-    def floats(values):
-        return [float(v) for v in values]
-
-    return {
-        "outcome": result.outcome,
-        "results": {agent: result.results.get(agent) for agent in AGENTS},
-        "finish_step": {agent: result.finish_step.get(agent) for agent in AGENTS},
-        "trajectory": np.asarray(result.trajectory, dtype=np.float64).tolist(),
-        "active": np.asarray(result.active, dtype=bool).tolist(),
-        "actions": {agent: [int(a) for a in result.actions.get(agent, [])] for agent in AGENTS},
-        "rewards": {agent: floats(result.rewards.get(agent, [])) for agent in AGENTS},
-        "beliefs": {agent: floats(values) for agent, values in result.beliefs.items()},
-        "critical": {agent: [bool(c) for c in flags] for agent, flags in result.critical.items()},
-        "decision_times": {agent: floats(values) for agent, values in result.decision_times.items()},
-        "seed": None if result.seed is None else int(result.seed),
-    }
-
-
-def result_from_dict(data: dict) -> EpisodeResult:
-    """The EpisodeResult of :func:`result_to_dict` (or of a saved session's JSON)."""
-    missing = [key for key in ("outcome", "trajectory", "active", "actions") if key not in data]
-    if missing:
-        raise ValueError(f"not a saved episode: the JSON lacks {missing}")
-    trajectory = np.asarray(data["trajectory"], dtype=np.float64)
-    if trajectory.ndim != 3 or trajectory.shape[1:] != (len(AGENTS), 4):
-        raise ValueError(f"trajectory must have shape (T+1, {len(AGENTS)}, 4), got {trajectory.shape}")
-    return EpisodeResult(
-        outcome=data["outcome"],
-        results=dict(data.get("results", {})),
-        finish_step=dict(data.get("finish_step", {})),
-        trajectory=trajectory,
-        active=np.asarray(data["active"], dtype=bool),
-        actions={agent: list(values) for agent, values in data["actions"].items()},
-        rewards={agent: list(values) for agent, values in data.get("rewards", {}).items()},
-        beliefs={agent: list(values) for agent, values in data.get("beliefs", {}).items()},
-        critical={agent: list(values) for agent, values in data.get("critical", {}).items()},
-        decision_times={agent: list(values) for agent, values in data.get("decision_times", {}).items()},
-        seed=data.get("seed"),
-    )
-
-
-def save_result(result: EpisodeResult, path, **meta) -> Path:
-    """Write the result, and any JSON-able facts ``meta`` beside it (policies, scenario, ...), to
-    ``path`` as JSON; return the path."""
-    path = Path(path)
-    clash = set(meta) & set(RESULT_KEYS)
-    if clash:
-        raise ValueError(f"meta keys {sorted(clash)} would overwrite fields of the result")
-    data = {"format_version": FORMAT_VERSION, **meta, **result_to_dict(result)}
-    path.write_text(json.dumps(data, indent=1))
-    return path
-
-
-def load_result(source) -> EpisodeResult:
-    """An EpisodeResult from a JSON file written by :func:`save_result`, a session folder, a dict,
-    or an EpisodeResult (returned as it is)."""
-    if isinstance(source, EpisodeResult):
-        return source
-    if isinstance(source, dict):
-        return result_from_dict(source)
-    path = Path(source)
-    if path.is_dir():
-        path = path / SESSION_FILE
-    if not path.is_file():
-        raise FileNotFoundError(f"no saved episode at {str(path)!r}")
-    return result_from_dict(json.loads(path.read_text()))
-
-
-def load_meta(source) -> dict:
-    """The facts saved beside a result (everything in the JSON but the result's own fields)."""
-    path = Path(source)
-    if path.is_dir():
-        path = path / SESSION_FILE
-    data = json.loads(path.read_text())
-    return {key: value for key, value in data.items() if key not in RESULT_KEYS}
-
-
-# -- annotated frames ------------------------------------------------------------------------
-
-
-def outcome_text(result: EpisodeResult, dt: float) -> str:
-    """The banner of the last frame: "success in 11.00 s", "collision at 5.25 s", ..."""
-    seconds = result.steps * dt
-    if result.outcome == "success":
-        return f"success in {seconds:.2f} s"
-    if result.outcome == QUIT:
-        return f"ended by the player at {seconds:.2f} s"
-    return f"{str(result.outcome).replace('_', ' ')} at {seconds:.2f} s"
-
-
-def _shown_belief(values: list, frame: int) -> float:
-    """The belief behind the action that led to ``frame``: that of decision frame − 1 (the prior
-    at frame 0), held at its last value once the car has stopped deciding."""
-    return float(values[min(max(frame - 1, 0), len(values) - 1)])
-
-
-def frame_annotations(result: EpisodeResult, names: dict, frame: int) -> tuple[dict, dict]:
-    """(labels, beliefs) of frame ``frame`` (0..steps) for :meth:`RoundaboutRenderer.draw`:
-    per car "policy: action  P2=…" (the action applied in the step that led to the frame) and,
-    for cars with a belief history, the belief bar's value."""
-    labels, beliefs = {}, {}
-    for agent in AGENTS:
-        text = str(names.get(agent, agent))
-        actions = result.actions.get(agent, [])
-        if frame >= 1 and frame - 1 < len(actions):
-            text += f": {Action(actions[frame - 1]).name.lower()}"
-        values = result.beliefs.get(agent)
-        if values:
-            beliefs[agent] = _shown_belief(values, frame)
-            text += f"  P2={beliefs[agent]:.2f}"
-        labels[agent] = text
-    return labels, beliefs
-
-
-def episode_frames(
-    result, config, names: dict | None = None, size=(600, 600), hold: int = 0, banner: bool = True
-) -> list[np.ndarray]:
-    """The encounter drawn again from its trajectory, one annotated frame per step 0..T.
-
-    Args:
-        result: an EpisodeResult (or anything :func:`load_result` reads).
-        config: the RoundaboutConfig the episode ran with (road geometry and Δt).
-        names: agent -> the policy name shown on its label (default: the agent names).
-        size: (width, height) of a frame [px]; odd sizes are fine (the mp4 writer pads them).
-        hold: extra copies of the last frame (with its banner), so a video lingers on the outcome.
-        banner: draw the outcome banner on the last frame (and its copies).
-
-    Returns:
-        steps + 1 + hold uint8 frames (height, width, 3).
-    """
-    from roundabout_env.model import shared_model
-    from roundabout_env.rendering import RoundaboutRenderer
-
-    result = load_result(result)
-    names = {} if names is None else dict(names)
-    if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 0:
-        raise ValueError(f"hold must be a whole number of frames >= 0, got {hold!r}")
-    renderer = RoundaboutRenderer(shared_model(config), mode="rgb_array", size=tuple(size))
-    renderer.reset()
-    frames = []
-    last = result.steps
-    for k in range(last + 1):
-        labels, beliefs = frame_annotations(result, names, k)
-        text = outcome_text(result, config.dt) if banner and k == last else None
-        frames.append(
-            renderer.draw(
-                result.trajectory[k],
-                result.active[k],
-                k * config.dt,
-                labels=labels,
-                beliefs=beliefs,
-                banner=text,
-            )
-        )
-    frames.extend(frames[-1].copy() for _ in range(int(hold)))
-    renderer.close()
-    return frames
-
-
-def video_backend_available() -> bool:
-    """imageio and imageio-ffmpeg are installed (mp4 and gif can be written)."""
-    try:
-        import imageio  # noqa: F401
-        import imageio_ffmpeg  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-# -- play sessions ---------------------------------------------------------------------------
 
 
 def new_session_folder(root, seed: int | None) -> Path:
