@@ -11,13 +11,10 @@ import numpy as np
 import pytest
 
 import roundabout_env
-from roundabout_env import AGENTS, Action, RoundaboutConfig
+from roundabout_env import AGENTS, Action
 from roundabout_env import geometry as G
 from roundabout_env.dynamics import wrap_angle
 
-CFG = RoundaboutConfig()
-R_O, W = CFG.outer_radius, CFG.lane_width
-LIMIT = CFG.outer_radius + CFG.arm_length
 ALLOWED_ACTIONS = "0..5"
 GOOD = {"car_0": int(Action.ACCELERATE), "car_1": int(Action.TURN_LEFT)}
 
@@ -28,8 +25,32 @@ def on_arm(arm, along, lateral, heading_offset, speed=0.0):
     return [float(x), float(y), wrap_angle(arm * math.pi / 2 + heading_offset), float(speed)]
 
 
-VALID_STATE = [on_arm(0, R_O + 15.0, W / 2, math.pi, 3.0), on_arm(2, R_O + 15.0, W / 2, math.pi, 2.0)]
+def valid_state(cfg):
+    """Both cars on their entry lanes, 15 m before the ring, driving in."""
+    r_o, w = cfg.outer_radius, cfg.lane_width
+    return [on_arm(0, r_o + 15.0, w / 2, math.pi, 3.0), on_arm(2, r_o + 15.0, w / 2, math.pi, 2.0)]
+
+
+def map_limit(cfg):
+    """The largest |x| or |y| a start may have: the arms' ends."""
+    return cfg.outer_radius + cfg.arm_length
+
+
 VALID_ROUTES = [(0, 2), (2, 1)]
+
+
+class Later:
+    """A parameter that needs the config, which exists only at test time (a fixture), in a table
+    built at import: ``Later(lambda cfg: ...)``, made in the test by ``resolve``. Without a
+    ``__name__``, pytest ids it as it did the value it stands for (argname + index)."""
+
+    def __init__(self, make):
+        self.make = make
+
+
+def resolve(value, cfg):
+    """A Later made from the config; any other value as it is."""
+    return value.make(cfg) if isinstance(value, Later) else value
 
 
 def twins(seed=5, steps=2):
@@ -122,10 +143,12 @@ def test_actions_not_a_dict(assert_same):
     assert_untouched(env, twin, assert_same)
 
 
-def test_action_for_a_finished_agent(assert_same):
+def test_action_for_a_finished_agent(cfg, assert_same):
     """car_0 reaches its objective in the first step; an action for it afterwards is refused."""
-    goal = on_arm(1, R_O + CFG.exit_reference_distance - 0.5, -W / 2, 0.0, CFG.v_max)
-    options = {"initial_state": [goal, VALID_STATE[1]], "routes": [(0, 1), (2, 1)]}
+    goal = on_arm(
+        1, cfg.outer_radius + cfg.exit_reference_distance - 0.5, -cfg.lane_width / 2, 0.0, cfg.v_max
+    )
+    options = {"initial_state": [goal, valid_state(cfg)[1]], "routes": [(0, 1), (2, 1)]}
     env, twin = roundabout_env.parallel_env(), roundabout_env.parallel_env()
     for e in (env, twin):
         e.reset(seed=0, options=options)
@@ -173,8 +196,8 @@ def test_step_after_the_episode_ended(assert_same):
 # -- reset options ---------------------------------------------------------------------------------
 
 
-def _state(car, index, value):
-    state = [list(p) for p in VALID_STATE]
+def _state(cfg, car, index, value):
+    state = [list(p) for p in valid_state(cfg)]
     state[car][index] = value
     return state
 
@@ -184,12 +207,12 @@ BAD_OPTIONS = [
     ({"scenario": ["fig3"]}, ValueError, ["scenario", "fig3", "random"]),
     ({"scenario": None}, ValueError, ["scenario", "fig3", "random"]),
     (
-        {"initial_state": VALID_STATE[:1], "routes": VALID_ROUTES},
+        Later(lambda cfg: {"initial_state": valid_state(cfg)[:1], "routes": VALID_ROUTES}),
         ValueError,
         ["initial_state", "(2, 4)", "(1, 4)"],
     ),
     (
-        {"initial_state": [p[:3] for p in VALID_STATE], "routes": VALID_ROUTES},
+        Later(lambda cfg: {"initial_state": [p[:3] for p in valid_state(cfg)], "routes": VALID_ROUTES}),
         ValueError,
         ["initial_state", "(2, 4)", "(2, 3)"],
     ),
@@ -200,49 +223,83 @@ BAD_OPTIONS = [
     ),
     ({"initial_state": "abc", "routes": VALID_ROUTES}, ValueError, ["initial_state", "(2, 4)"]),
     (
-        {"initial_state": _state(0, 0, float("nan")), "routes": VALID_ROUTES},
+        Later(lambda cfg: {"initial_state": _state(cfg, 0, 0, float("nan")), "routes": VALID_ROUTES}),
         ValueError,
         ["initial_state", "finite"],
     ),
     (
-        {"initial_state": _state(1, 2, float("inf")), "routes": VALID_ROUTES},
+        Later(lambda cfg: {"initial_state": _state(cfg, 1, 2, float("inf")), "routes": VALID_ROUTES}),
         ValueError,
         ["initial_state", "finite"],
     ),
     (
-        {"initial_state": _state(0, 0, LIMIT + 1.0), "routes": VALID_ROUTES},
+        Later(lambda cfg: {"initial_state": _state(cfg, 0, 0, map_limit(cfg) + 1.0), "routes": VALID_ROUTES}),
         ValueError,
-        ["initial_state[0]", "outside the map", f"<= {LIMIT}"],
+        ["initial_state[0]", "outside the map", Later(lambda cfg: f"<= {map_limit(cfg)}")],
     ),
     (
-        {"initial_state": _state(1, 1, -LIMIT - 1.0), "routes": VALID_ROUTES},
+        Later(
+            lambda cfg: {"initial_state": _state(cfg, 1, 1, -map_limit(cfg) - 1.0), "routes": VALID_ROUTES}
+        ),
         ValueError,
-        ["initial_state[1]", "outside the map", f"<= {LIMIT}"],
+        ["initial_state[1]", "outside the map", Later(lambda cfg: f"<= {map_limit(cfg)}")],
     ),
     (
-        {"initial_state": _state(1, 3, -0.5), "routes": VALID_ROUTES},
+        Later(lambda cfg: {"initial_state": _state(cfg, 1, 3, -0.5), "routes": VALID_ROUTES}),
         ValueError,
-        ["initial_state[1]", "speed", f"[0, {CFG.v_max}]"],
+        ["initial_state[1]", "speed", Later(lambda cfg: f"[0, {cfg.v_max}]")],
     ),
     (
-        {"initial_state": _state(0, 3, CFG.v_max + 0.1), "routes": VALID_ROUTES},
+        Later(lambda cfg: {"initial_state": _state(cfg, 0, 3, cfg.v_max + 0.1), "routes": VALID_ROUTES}),
         ValueError,
-        ["initial_state[0]", "speed", f"[0, {CFG.v_max}]"],
+        ["initial_state[0]", "speed", Later(lambda cfg: f"[0, {cfg.v_max}]")],
     ),
-    ({"initial_state": VALID_STATE, "routes": [(0, 0), (2, 1)]}, ValueError, ["routes[0]", "differ"]),
-    ({"initial_state": VALID_STATE, "routes": [(0, 2), (3, 3)]}, ValueError, ["routes[1]", "differ"]),
-    ({"initial_state": VALID_STATE, "routes": [(0, 4), (2, 1)]}, ValueError, ["routes[0]", "0..3"]),
-    ({"initial_state": VALID_STATE, "routes": [(0, 2), (-1, 1)]}, ValueError, ["routes[1]", "0..3"]),
-    ({"initial_state": VALID_STATE, "routes": [(0, 1.5), (2, 1)]}, ValueError, ["routes[0]", "0..3"]),
-    ({"initial_state": VALID_STATE, "routes": [(True, 2), (2, 1)]}, ValueError, ["routes[0]", "0..3"]),
-    ({"initial_state": VALID_STATE, "routes": [(0, 2)]}, ValueError, ["routes", "two"]),
     (
-        {"initial_state": VALID_STATE, "routes": [(0, 2, 1), (2, 1)]},
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(0, 0), (2, 1)]}),
+        ValueError,
+        ["routes[0]", "differ"],
+    ),
+    (
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(0, 2), (3, 3)]}),
+        ValueError,
+        ["routes[1]", "differ"],
+    ),
+    (
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(0, 4), (2, 1)]}),
+        ValueError,
+        ["routes[0]", "0..3"],
+    ),
+    (
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(0, 2), (-1, 1)]}),
+        ValueError,
+        ["routes[1]", "0..3"],
+    ),
+    (
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(0, 1.5), (2, 1)]}),
+        ValueError,
+        ["routes[0]", "0..3"],
+    ),
+    (
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(True, 2), (2, 1)]}),
+        ValueError,
+        ["routes[0]", "0..3"],
+    ),
+    (
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(0, 2)]}),
+        ValueError,
+        ["routes", "two"],
+    ),
+    (
+        Later(lambda cfg: {"initial_state": valid_state(cfg), "routes": [(0, 2, 1), (2, 1)]}),
         ValueError,
         ["routes[0]", "(entry_arm, exit_arm)"],
     ),
     ({"routes": VALID_ROUTES}, ValueError, ["routes", "initial_state"]),
-    ({"scenario": "fig3", "initial_state": VALID_STATE}, ValueError, ["scenario", "initial_state"]),
+    (
+        Later(lambda cfg: {"scenario": "fig3", "initial_state": valid_state(cfg)}),
+        ValueError,
+        ["scenario", "initial_state"],
+    ),
     ([("scenario", "fig3")], TypeError, ["options", "dict"]),
 ]
 
@@ -250,7 +307,8 @@ BAD_OPTIONS = [
 @pytest.mark.parametrize(
     ("options", "error", "fragments"), BAD_OPTIONS, ids=[str(i) for i in range(len(BAD_OPTIONS))]
 )
-def test_bad_reset_options(options, error, fragments, assert_same):
+def test_bad_reset_options(options, error, fragments, cfg, assert_same):
+    options, fragments = resolve(options, cfg), [resolve(fragment, cfg) for fragment in fragments]
     env, twin = twins()
     for seed in (None, 11):
         with pytest.raises(error) as caught:
@@ -261,8 +319,8 @@ def test_bad_reset_options(options, error, fragments, assert_same):
     assert_same(env.reset(), twin.reset())
     assert_same(env.step(GOOD), twin.step(GOOD))
     # and a good hand placement works
-    _, infos = env.reset(options={"initial_state": VALID_STATE, "routes": VALID_ROUTES})
-    np.testing.assert_allclose(env.state(), VALID_STATE)
+    _, infos = env.reset(options={"initial_state": valid_state(cfg), "routes": VALID_ROUTES})
+    np.testing.assert_allclose(env.state(), valid_state(cfg))
     assert infos["car_0"]["objective"]["car_1"]["exit_arm"] == VALID_ROUTES[1][1]
 
 
@@ -318,7 +376,8 @@ def test_gym_bad_action(action, error, assert_same):
     ("options", "error", "fragments"),
     BAD_OPTIONS[:1] + BAD_OPTIONS[3:4] + BAD_OPTIONS[11:12] + BAD_OPTIONS[-1:],
 )
-def test_gym_bad_reset_options(options, error, fragments, assert_same):
+def test_gym_bad_reset_options(options, error, fragments, cfg, assert_same):
+    options, fragments = resolve(options, cfg), [resolve(fragment, cfg) for fragment in fragments]
     env, twin = gym_twins()
     for seed in (None, 9):
         with pytest.raises(error) as caught:
@@ -329,9 +388,9 @@ def test_gym_bad_reset_options(options, error, fragments, assert_same):
     assert_same(env.step(1), twin.step(1))
 
 
-def test_gym_step_after_the_episode_ended():
+def test_gym_step_after_the_episode_ended(cfg):
     env = make_gym()
-    env.reset(seed=0, options={"initial_state": VALID_STATE, "routes": VALID_ROUTES})
+    env.reset(seed=0, options={"initial_state": valid_state(cfg), "routes": VALID_ROUTES})
     done = False
     while not done:
         _, _, terminated, truncated, _ = env.step(int(Action.HARD_BRAKE))

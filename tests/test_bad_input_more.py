@@ -22,7 +22,6 @@ from agents.cli import build_parser, main
 from roundabout_env import RoundaboutConfig
 from roundabout_env.scenarios import disturbed_scenario, fig3_scenario, random_scenario
 
-CFG = RoundaboutConfig()
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -30,14 +29,14 @@ ROOT = Path(__file__).resolve().parent.parent
 INVALID_STARTS = {
     # case: (car_0, car_1, routes, fragments of the message)
     "on the island": (
-        lambda p: p.ring(0.0, radius=CFG.island_radius - 1.0),
+        lambda p: p.ring(0.0, radius=p.config.island_radius - 1.0),
         lambda p: p.entry(2, 15.0),
         [(0, 2), (2, 1)],
         ["car_0", "overlaps the central island"],
     ),
     "over the kerb": (
         lambda p: p.entry(0, 15.0),
-        lambda p: p.arm(2, CFG.outer_radius + 15.0, CFG.lane_width + 0.5, math.pi),
+        lambda p: p.arm(2, p.config.outer_radius + 15.0, p.config.lane_width + 0.5, math.pi),
         [(0, 2), (2, 1)],
         ["car_1", "is off the road"],
     ),
@@ -84,14 +83,14 @@ def test_an_invalid_hand_placed_start_is_refused_naming_the_car(case, place, ass
     np.testing.assert_allclose(env.state()[:, :2], np.array(options["initial_state"])[:, :2])
 
 
-def test_the_named_and_drawn_starts_are_valid_hand_placements():
+def test_the_named_and_drawn_starts_are_valid_hand_placements(cfg):
     """fig3, random and disturbed starts, placed by hand through their reset options, pass."""
     env = roundabout_env.parallel_env()
     rng = np.random.default_rng(0)
     starts = (
-        [fig3_scenario(CFG, rng)]
-        + [random_scenario(CFG, rng) for _ in range(50)]
-        + [disturbed_scenario(CFG, rng) for _ in range(200)]
+        [fig3_scenario(cfg, rng)]
+        + [random_scenario(cfg, rng) for _ in range(50)]
+        + [disturbed_scenario(cfg, rng) for _ in range(200)]
     )
     for scenario in starts:
         env.reset(options=scenario.reset_options())
@@ -102,12 +101,12 @@ def test_the_named_and_drawn_starts_are_valid_hand_placements():
         )  # headings up to 2π
 
 
-def test_allow_invalid_start_is_checked():
+def test_allow_invalid_start_is_checked(cfg):
     env = roundabout_env.parallel_env()
     with pytest.raises(ValueError, match="'allow_invalid_start' must be True or False, got 'yes'"):
         env.reset(
             options={
-                **fig3_scenario(CFG, np.random.default_rng(0)).reset_options(),
+                **fig3_scenario(cfg, np.random.default_rng(0)).reset_options(),
                 "allow_invalid_start": "yes",
             }
         )
@@ -136,7 +135,7 @@ def test_every_policy_refuses_act_before_reset_and_a_reset_without_a_config(name
 
 
 @pytest.mark.parametrize("name", ["random", "level0", "mixed", "adaptive"])  # explicit: its act is adaptive's
-def test_every_policy_refuses_an_info_that_is_not_the_envs(name):
+def test_every_policy_refuses_an_info_that_is_not_the_envs(name, cfg):
     policy = make_policy(name)
     env = roundabout_env.parallel_env()
     observations, infos = env.reset(seed=0)
@@ -146,7 +145,7 @@ def test_every_policy_refuses_an_info_that_is_not_the_envs(name):
         policy.act(observations["car_0"], {})
     with pytest.raises(TypeError, match=f"{named}: info must be the env's info dict"):
         policy.act(observations["car_0"], None)
-    assert 0 <= policy.act(observations["car_0"], infos["car_0"]) < CFG.n_actions
+    assert 0 <= policy.act(observations["car_0"], infos["car_0"]) < cfg.n_actions
 
 
 def test_level_k_check_info_is_still_importable():
@@ -207,23 +206,23 @@ def test_env_views_before_reset_say_call_reset_first(use):
     use(env)
 
 
-def test_the_config_takes_numpy_numbers_as_python_numbers():
+def test_the_config_takes_numpy_numbers_as_python_numbers(cfg):
     config = RoundaboutConfig(
         dt=np.float64(0.25),
         v_max=np.float32(5.0),
-        horizon=np.int64(CFG.horizon),
+        horizon=np.int64(cfg.horizon),
         max_steps=np.int32(200),
-        weights=tuple(np.array(CFG.weights, dtype=np.float32)),
+        weights=tuple(np.array(cfg.weights, dtype=np.float32)),
         start_distance_range=(np.float64(2.0), np.float64(25.0)),
     )
-    assert config == CFG and config.config_hash() == CFG.config_hash()
+    assert config == cfg and config.config_hash() == cfg.config_hash()
     assert (
         type(config.dt) is float
         and type(config.horizon) is int
         and all(type(w) is float for w in config.weights)
     )
     assert roundabout_env.parallel_env(config={"dt": np.float32(0.5)}).config.dt == 0.5
-    assert CFG.replace(max_steps=np.int64(50)).max_steps == 50
+    assert cfg.replace(max_steps=np.int64(50)).max_steps == 50
     with pytest.raises(ValueError, match=r"RoundaboutConfig\.horizon must be an int, got 7\.0"):
         RoundaboutConfig(horizon=np.float64(7.0))
     with pytest.raises(ValueError, match=r"RoundaboutConfig\.dt must be a finite number"):

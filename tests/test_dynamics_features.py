@@ -9,20 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from roundabout_env import Action, RoundaboutConfig, RoundaboutModel
+from roundabout_env import Action
 from roundabout_env import geometry as G
 from roundabout_env.dynamics import step_pose, wrap_angle
 from roundabout_env.env import start_route_index
 from roundabout_env.features import FEATURE_NAMES, car_features, stage_reward
 from roundabout_env.routes import advance_route
 
-CFG = RoundaboutConfig()
-MODEL = RoundaboutModel(CFG)
-HL, HW = CFG.czone_length / 2, CFG.czone_width / 2
-SHL, SHW = CFG.szone_length / 2, CFG.szone_width / 2
-R_I, R_O, W = CFG.island_radius, CFG.outer_radius, CFG.lane_width
-E = MODEL.road.arm_end
-RING_MID = R_I + CFG.ring_width / 2
 COLLISION, OFF_ROAD, DISTANCE, SAFETY, MARKING, SPEED = range(6)
 
 
@@ -34,8 +27,9 @@ def on_arm(arm, along, lateral, heading_offset, speed=0.0):
     return np.array([x, y, wrap_angle(arm * math.pi / 2 + heading_offset), speed])
 
 
-def on_ring(angle, radius=RING_MID, speed=0.0, heading_offset=0.0):
-    """A pose on the ring at polar ``angle``, heading counter-clockwise (plus an offset)."""
+def on_ring(angle, radius, speed=0.0, heading_offset=0.0):
+    """A pose on the ring at polar ``angle``, ``radius`` from the centre, heading counter-clockwise
+    (plus an offset)."""
     return np.array(
         [
             radius * math.cos(angle),
@@ -59,37 +53,78 @@ def relative(pose, ahead, left, heading_offset, speed=0.0):
     )
 
 
-def phi(pose, route=(0, 2), other=None, index=None):
-    """Φ of a car at ``pose`` on ``route`` against ``other`` (None: no other car on the road)."""
-    path = MODEL.route(*route)
-    if index is None:
-        index = start_route_index(pose, path)
-    other_pose = np.zeros(4) if other is None else np.asarray(other, dtype=np.float64)
-    return car_features(
-        np.asarray(pose, dtype=np.float64),
-        path,
-        index,
-        route[1],
-        other_pose,
-        other is not None,
-        MODEL.table,
-        MODEL.zones,
-    )
+class Later:
+    """A parameter that needs the model's sizes or config, which exist only at test time (as
+    fixtures), in a table built at import: ``Later(lambda d: ...)``, made in the test by
+    ``resolve``. Without a ``__name__``, pytest ids it as it did the value it stands for
+    (argname + index)."""
+
+    def __init__(self, make):
+        self.make = make
 
 
-LANE_START = float(np.dot(MODEL.table[G.ROW_MARKINGS, :2], (1.0, 0.0)) - MODEL.table[G.ROW_MARKINGS, 4])
-MID_ARM = (LANE_START + E) / 2  # half-way along an arm's lanes, well clear of flares and ends
+def resolve(value, *args):
+    """A Later made from ``args``; any other value as it is."""
+    return value.make(*args) if isinstance(value, Later) else value
+
+
+class Sizes:
+    """The default layout's sizes under the short names these tests use (the ``d`` of Later)."""
+
+    def __init__(self, model):
+        cfg = model.config
+        self.hl, self.hw = cfg.czone_length / 2, cfg.czone_width / 2
+        self.shl, self.shw = cfg.szone_length / 2, cfg.szone_width / 2
+        self.r_i, self.r_o, self.w = cfg.island_radius, cfg.outer_radius, cfg.lane_width
+        self.e = model.road.arm_end
+        self.ring_mid = self.r_i + cfg.ring_width / 2
+        table = model.table
+        lane_start = float(np.dot(table[G.ROW_MARKINGS, :2], (1.0, 0.0)) - table[G.ROW_MARKINGS, 4])
+        self.mid_arm = (lane_start + self.e) / 2  # half-way along an arm's lanes, clear of flares and ends
+
+    def on_ring(self, angle, radius=None, speed=0.0, heading_offset=0.0):
+        """on_ring, by default on the ring's centre line."""
+        return on_ring(angle, self.ring_mid if radius is None else radius, speed, heading_offset)
+
+
+@pytest.fixture(scope="module")
+def sizes(model) -> Sizes:
+    return Sizes(model)
+
+
+@pytest.fixture(scope="module")
+def phi(model):
+    """phi(pose, route, other, index): Φ of a car at ``pose`` on ``route`` against ``other``
+    (None: no other car on the road)."""
+
+    def phi(pose, route=(0, 2), other=None, index=None):
+        path = model.route(*route)
+        if index is None:
+            index = start_route_index(pose, path)
+        other_pose = np.zeros(4) if other is None else np.asarray(other, dtype=np.float64)
+        return car_features(
+            np.asarray(pose, dtype=np.float64),
+            path,
+            index,
+            route[1],
+            other_pose,
+            other is not None,
+            model.table,
+            model.zones,
+        )
+
+    return phi
 
 
 # -- dynamics -------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("action", list(Action))
-def test_eq1_by_hand(action):
+def test_eq1_by_hand(action, cfg):
     x, y, heading, speed = 3.0, -2.0, 0.7, 3.0
-    a, omega = CFG.actions[action]
-    dt = CFG.dt
-    out = step_pose(x, y, heading, speed, a, omega, dt, CFG.v_max)
+    a, omega = cfg.actions[action]
+    dt = cfg.dt
+    out = step_pose(x, y, heading, speed, a, omega, dt, cfg.v_max)
     expected = (
         x + speed * math.cos(heading) * dt,  # old speed and heading
         y + speed * math.sin(heading) * dt,
@@ -99,15 +134,15 @@ def test_eq1_by_hand(action):
     np.testing.assert_allclose(out, (expected[0], expected[1], expected[2], expected[3]), rtol=0, atol=1e-12)
 
 
-def test_position_uses_the_old_speed_and_heading():
-    a, omega = CFG.actions[Action.ACCELERATE]
-    x, y, _, v = step_pose(0.0, 0.0, 0.0, 2.0, a, omega, CFG.dt, CFG.v_max)
-    assert x == pytest.approx(2.0 * CFG.dt) and v == pytest.approx(2.0 + a * CFG.dt)
-    assert x != pytest.approx(v * CFG.dt)
-    _, omega = CFG.actions[Action.TURN_LEFT]
-    x, y, heading, _ = step_pose(0.0, 0.0, 0.0, 2.0, 0.0, omega, CFG.dt, CFG.v_max)
-    assert (x, y) == (pytest.approx(2.0 * CFG.dt), 0.0)  # moved along the old heading
-    assert heading == pytest.approx(omega * CFG.dt)
+def test_position_uses_the_old_speed_and_heading(cfg):
+    a, omega = cfg.actions[Action.ACCELERATE]
+    x, y, _, v = step_pose(0.0, 0.0, 0.0, 2.0, a, omega, cfg.dt, cfg.v_max)
+    assert x == pytest.approx(2.0 * cfg.dt) and v == pytest.approx(2.0 + a * cfg.dt)
+    assert x != pytest.approx(v * cfg.dt)
+    _, omega = cfg.actions[Action.TURN_LEFT]
+    x, y, heading, _ = step_pose(0.0, 0.0, 0.0, 2.0, 0.0, omega, cfg.dt, cfg.v_max)
+    assert (x, y) == (pytest.approx(2.0 * cfg.dt), 0.0)  # moved along the old heading
+    assert heading == pytest.approx(omega * cfg.dt)
 
 
 @pytest.mark.parametrize(
@@ -116,29 +151,39 @@ def test_position_uses_the_old_speed_and_heading():
         (0.0, Action.HARD_BRAKE, 0.0),
         (0.0, Action.DECELERATE, 0.0),
         (1.0, Action.HARD_BRAKE, 0.0),  # 1 − 5·0.25 < 0
-        (CFG.v_max, Action.ACCELERATE, CFG.v_max),
-        (CFG.v_max - 0.5, Action.ACCELERATE, CFG.v_max),  # 4.5 + 0.625 > 5
-        (CFG.v_max, Action.MAINTAIN, CFG.v_max),
+        pytest.param(
+            Later(lambda cfg: cfg.v_max), Action.ACCELERATE, Later(lambda cfg: cfg.v_max), id="v_max-1-v_max"
+        ),
+        pytest.param(  # 4.5 + 0.625 > 5
+            Later(lambda cfg: cfg.v_max - 0.5),
+            Action.ACCELERATE,
+            Later(lambda cfg: cfg.v_max),
+            id="v_max-0.5-1-v_max",
+        ),
+        pytest.param(
+            Later(lambda cfg: cfg.v_max), Action.MAINTAIN, Later(lambda cfg: cfg.v_max), id="v_max-0-v_max"
+        ),
     ],
 )
-def test_speed_saturates(speed, action, expected):
-    a, omega = CFG.actions[action]
-    x, y, _, v = step_pose(1.0, 1.0, 0.3, speed, a, omega, CFG.dt, CFG.v_max)
+def test_speed_saturates(speed, action, expected, cfg):
+    speed, expected = resolve(speed, cfg), resolve(expected, cfg)
+    a, omega = cfg.actions[action]
+    x, y, _, v = step_pose(1.0, 1.0, 0.3, speed, a, omega, cfg.dt, cfg.v_max)
     assert v == expected
     assert (x, y) == (
-        pytest.approx(1.0 + speed * math.cos(0.3) * CFG.dt),
-        pytest.approx(1.0 + speed * math.sin(0.3) * CFG.dt),
+        pytest.approx(1.0 + speed * math.cos(0.3) * cfg.dt),
+        pytest.approx(1.0 + speed * math.sin(0.3) * cfg.dt),
     )
 
 
-def test_heading_wraps():
-    turn = CFG.actions[Action.TURN_LEFT][1] * CFG.dt
+def test_heading_wraps(cfg):
+    turn = cfg.actions[Action.TURN_LEFT][1] * cfg.dt
     _, _, heading, _ = step_pose(
-        0.0, 0.0, math.pi - 0.1, 1.0, 0.0, CFG.actions[Action.TURN_LEFT][1], CFG.dt, CFG.v_max
+        0.0, 0.0, math.pi - 0.1, 1.0, 0.0, cfg.actions[Action.TURN_LEFT][1], cfg.dt, cfg.v_max
     )
     assert heading == pytest.approx(math.pi - 0.1 + turn - 2 * math.pi)
     _, _, heading, _ = step_pose(
-        0.0, 0.0, -math.pi + 0.05, 1.0, 0.0, CFG.actions[Action.TURN_RIGHT][1], CFG.dt, CFG.v_max
+        0.0, 0.0, -math.pi + 0.05, 1.0, 0.0, cfg.actions[Action.TURN_RIGHT][1], cfg.dt, cfg.v_max
     )
     assert heading == pytest.approx(-math.pi + 0.05 - turn + 2 * math.pi)
     assert wrap_angle(math.pi) == pytest.approx(-math.pi)
@@ -154,19 +199,22 @@ def test_wrap_angle_range(angle):
     assert math.sin(wrapped) == pytest.approx(math.sin(angle), abs=1e-9)
 
 
-def test_env_step_applies_eq1(placed_env):
-    start = [on_arm(0, R_O + 20, W / 2, math.pi, 3.0), on_arm(2, R_O + 20, W / 2, math.pi, 4.0)]
+def test_env_step_applies_eq1(cfg, sizes, placed_env):
+    start = [
+        on_arm(0, sizes.r_o + 20, sizes.w / 2, math.pi, 3.0),
+        on_arm(2, sizes.r_o + 20, sizes.w / 2, math.pi, 4.0),
+    ]
     env, _, _ = placed_env(start, [(0, 2), (2, 1)])
     actions = {"car_0": int(Action.TURN_LEFT), "car_1": int(Action.ACCELERATE)}
     env.step(actions)
     for i, agent in enumerate(("car_0", "car_1")):
         x, y, heading, speed = start[i]
-        a, omega = CFG.actions[actions[agent]]
+        a, omega = cfg.actions[actions[agent]]
         expected = [
-            x + speed * math.cos(heading) * CFG.dt,
-            y + speed * math.sin(heading) * CFG.dt,
-            wrap_angle(heading + omega * CFG.dt),
-            min(speed + a * CFG.dt, CFG.v_max),
+            x + speed * math.cos(heading) * cfg.dt,
+            y + speed * math.sin(heading) * cfg.dt,
+            wrap_angle(heading + omega * cfg.dt),
+            min(speed + a * cfg.dt, cfg.v_max),
         ]
         np.testing.assert_allclose(env.state()[i], expected, atol=1e-12)
 
@@ -177,38 +225,42 @@ def test_env_step_applies_eq1(placed_env):
 # whose zones touch exactly are exact only in an axis-aligned frame, elsewhere they are moved
 # apart by 1e-9 m against rounding.
 PAIRS = [
-    ((0.0, 2 * HW - 0.1, 0.0), (-1.0, -1.0)),  # side by side, c-zones overlap
-    ((0.0, 2 * HW, 0.0), (0.0, -1.0)),  # side by side, c-zones touch: only the s-zones overlap
-    ((0.0, 2 * SHW - 0.01, 0.0), (0.0, -1.0)),
-    ((0.0, 2 * SHW, 0.0), (0.0, 0.0)),  # s-zones touch
-    ((2 * HL - 0.1, 0.0, 0.0), (-1.0, -1.0)),  # in line
-    ((2 * HL, 0.0, 0.0), (0.0, -1.0)),
-    ((2 * SHL - 0.1, 0.0, 0.0), (0.0, -1.0)),
-    ((2 * SHL, 0.0, 0.0), (0.0, 0.0)),
-    ((-(2 * HL - 0.1), 0.0, math.pi), (-1.0, -1.0)),  # head-on from behind
-    ((HL + HW - 0.05, 0.0, math.pi / 2), (-1.0, -1.0)),  # T-bone
-    ((HL + HW, 0.0, math.pi / 2), (0.0, -1.0)),  # T-bone, touching c-zones
-    ((SHL + SHW, 0.0, math.pi / 2), (0.0, 0.0)),  # T-bone, touching s-zones
-    ((HL + HW + 0.05, 0.0, math.pi / 2), (0.0, -1.0)),
+    (Later(lambda d: (0.0, 2 * d.hw - 0.1, 0.0)), (-1.0, -1.0)),  # side by side, c-zones overlap
+    (  # side by side, c-zones touch: only the s-zones overlap
+        Later(lambda d: (0.0, 2 * d.hw, 0.0)),
+        (0.0, -1.0),
+    ),
+    (Later(lambda d: (0.0, 2 * d.shw - 0.01, 0.0)), (0.0, -1.0)),
+    (Later(lambda d: (0.0, 2 * d.shw, 0.0)), (0.0, 0.0)),  # s-zones touch
+    (Later(lambda d: (2 * d.hl - 0.1, 0.0, 0.0)), (-1.0, -1.0)),  # in line
+    (Later(lambda d: (2 * d.hl, 0.0, 0.0)), (0.0, -1.0)),
+    (Later(lambda d: (2 * d.shl - 0.1, 0.0, 0.0)), (0.0, -1.0)),
+    (Later(lambda d: (2 * d.shl, 0.0, 0.0)), (0.0, 0.0)),
+    (Later(lambda d: (-(2 * d.hl - 0.1), 0.0, math.pi)), (-1.0, -1.0)),  # head-on from behind
+    (Later(lambda d: (d.hl + d.hw - 0.05, 0.0, math.pi / 2)), (-1.0, -1.0)),  # T-bone
+    (Later(lambda d: (d.hl + d.hw, 0.0, math.pi / 2)), (0.0, -1.0)),  # T-bone, touching c-zones
+    (Later(lambda d: (d.shl + d.shw, 0.0, math.pi / 2)), (0.0, 0.0)),  # T-bone, touching s-zones
+    (Later(lambda d: (d.hl + d.hw + 0.05, 0.0, math.pi / 2)), (0.0, -1.0)),
 ]
 
 
-def _touching(placement):
+def _touching(d, placement):
     ahead, left, turn = placement
     if turn == 0.0 or turn == math.pi:
-        return left in (2 * HW, 2 * SHW) or abs(ahead) in (2 * HL, 2 * SHL)
-    return ahead in (HL + HW, SHL + SHW)
+        return left in (2 * d.hw, 2 * d.shw) or abs(ahead) in (2 * d.hl, 2 * d.shl)
+    return ahead in (d.hl + d.hw, d.shl + d.shw)
 
 
 @pytest.mark.parametrize(("placement", "expected"), PAIRS)
 @pytest.mark.parametrize("where", ["axis_aligned", "ring", "entry_lane"])
-def test_zone_overlap_features(placement, expected, where):
+def test_zone_overlap_features(placement, expected, where, sizes, phi):
+    placement = resolve(placement, sizes)
     own = {
-        "axis_aligned": np.array([MID_ARM, -W / 2, 0.0, 0.0]),  # east exit lane, heading east
-        "ring": on_ring(math.radians(135)),
-        "entry_lane": on_arm(1, MID_ARM, W / 2, math.pi),
+        "axis_aligned": np.array([sizes.mid_arm, -sizes.w / 2, 0.0, 0.0]),  # east exit lane, heading east
+        "ring": sizes.on_ring(math.radians(135)),
+        "entry_lane": on_arm(1, sizes.mid_arm, sizes.w / 2, math.pi),
     }[where]
-    if where != "axis_aligned" and _touching(placement):
+    if where != "axis_aligned" and _touching(sizes, placement):
         ahead, left, turn = placement
         placement = (ahead + math.copysign(1e-9, ahead) * (ahead != 0), left + 1e-9 * (left != 0), turn)
     other = relative(own, *placement)
@@ -221,8 +273,8 @@ def test_zone_overlap_features(placement, expected, where):
     assert (h[COLLISION], h[SAFETY]) == (0.0, 0.0)
 
 
-def test_pair_features_leave_own_features_alone():
-    own = on_ring(math.radians(135))
+def test_pair_features_leave_own_features_alone(sizes, phi):
+    own = sizes.on_ring(math.radians(135))
     alone = phi(own)
     crowded = phi(own, other=relative(own, 0.0, 0.5, 0.0))
     assert crowded[COLLISION] == -1.0 and crowded[SAFETY] == -1.0
@@ -237,31 +289,49 @@ def test_pair_features_leave_own_features_alone():
 @pytest.mark.parametrize(
     ("pose", "expected"),
     [
-        (on_arm(0, MID_ARM, W / 2, math.pi), 0.0),  # entry lane centre
-        (on_arm(0, MID_ARM, -W / 2, 0.0), 0.0),  # exit lane centre
-        (on_ring(math.radians(45)), 0.0),  # ring centre line
-        (on_ring(math.radians(45), radius=R_I + HW + 0.05), 0.0),  # inner side just clear of the island
-        (on_ring(math.radians(45), radius=R_I + HW - 0.05), -1.0),  # across the island edge
-        (np.array([0.0, 0.0, 0.0, 0.0]), -1.0),  # on the island
-        (on_arm(0, MID_ARM, W - HW - 0.05, math.pi), 0.0),  # side of the c-zone just inside the arm
-        (on_arm(0, MID_ARM, W - HW + 0.05, math.pi), -1.0),  # ... just over the arm's edge
-        (on_arm(0, E - HL - 0.05, W / 2, math.pi), 0.0),  # rear just inside the arm's end
-        (on_arm(0, E - HL + 0.05, W / 2, math.pi), -1.0),
-        (on_ring(math.radians(45), radius=R_O + 3.0), -1.0),  # in a corner between two arms
+        (Later(lambda d: on_arm(0, d.mid_arm, d.w / 2, math.pi)), 0.0),  # entry lane centre
+        (Later(lambda d: on_arm(0, d.mid_arm, -d.w / 2, 0.0)), 0.0),  # exit lane centre
+        (Later(lambda d: d.on_ring(math.radians(45))), 0.0),  # ring centre line
+        (  # inner side just clear of the island
+            Later(lambda d: d.on_ring(math.radians(45), radius=d.r_i + d.hw + 0.05)),
+            0.0,
+        ),
+        (  # across the island edge
+            Later(lambda d: d.on_ring(math.radians(45), radius=d.r_i + d.hw - 0.05)),
+            -1.0,
+        ),
+        (Later(lambda d: np.array([0.0, 0.0, 0.0, 0.0])), -1.0),  # on the island
+        (  # side of the c-zone just inside the arm
+            Later(lambda d: on_arm(0, d.mid_arm, d.w - d.hw - 0.05, math.pi)),
+            0.0,
+        ),
+        (  # ... just over the arm's edge
+            Later(lambda d: on_arm(0, d.mid_arm, d.w - d.hw + 0.05, math.pi)),
+            -1.0,
+        ),
+        (  # rear just inside the arm's end
+            Later(lambda d: on_arm(0, d.e - d.hl - 0.05, d.w / 2, math.pi)),
+            0.0,
+        ),
+        (Later(lambda d: on_arm(0, d.e - d.hl + 0.05, d.w / 2, math.pi)), -1.0),
+        (  # in a corner between two arms
+            Later(lambda d: d.on_ring(math.radians(45), radius=d.r_o + 3.0)),
+            -1.0,
+        ),
     ],
 )
-def test_off_road_feature(pose, expected):
-    assert phi(pose)[OFF_ROAD] == expected
+def test_off_road_feature(pose, expected, sizes, phi):
+    assert phi(resolve(pose, sizes))[OFF_ROAD] == expected
 
 
-def test_outer_edge_of_the_ring():
+def test_outer_edge_of_the_ring(model, sizes, phi):
     """Tangent to the ring half-way between two arms, where the outer circle is the road's edge
     (the property tests of test_geometry.py cover the flares on either side): the middle of the
     c-zone's outer side leaves the road as soon as it passes R_o."""
-    _, _, b = MODEL.road.flare_points
+    _, _, b = model.road.flare_points
     assert math.degrees(math.atan2(b[1], b[0])) < 45.0  # the flares end before 45°
-    assert phi(on_ring(math.radians(45), radius=R_O - HW + 0.02))[OFF_ROAD] == -1.0
-    assert phi(on_ring(math.radians(45), radius=R_O - HW - 0.3))[OFF_ROAD] == 0.0
+    assert phi(sizes.on_ring(math.radians(45), radius=sizes.r_o - sizes.hw + 0.02))[OFF_ROAD] == -1.0
+    assert phi(sizes.on_ring(math.radians(45), radius=sizes.r_o - sizes.hw - 0.3))[OFF_ROAD] == 0.0
 
 
 # -- φ5: markings, wrong exit lanes, wrong way ----------------------------------------------------------
@@ -270,21 +340,37 @@ def test_outer_edge_of_the_ring():
 @pytest.mark.parametrize(
     ("pose", "route", "expected"),
     [
-        (on_arm(0, MID_ARM, W / 2, math.pi), (0, 2), 0.0),  # own entry lane, heading in
-        (on_arm(0, MID_ARM, 0.0, math.pi), (0, 2), -1.0),  # straddling the marking
-        (on_arm(0, MID_ARM, HW + 0.05, math.pi), (0, 2), 0.0),  # c-zone side just clear of it
-        (on_arm(0, MID_ARM, HW - 0.05, math.pi), (0, 2), -1.0),  # ... just across it
-        (on_arm(1, MID_ARM, -W / 2, 0.0), (0, 2), -1.0),  # in the north exit lane, bound west
-        (on_arm(1, MID_ARM, -W / 2, 0.0), (0, 1), 0.0),  # ... bound north: its objective lane
-        (on_arm(0, MID_ARM, -W / 2, 0.0), (0, 2), -1.0),  # back out of its own arm
-        (on_ring(math.radians(100)), (0, 2), 0.0),  # counter-clockwise on the ring
-        (on_ring(math.radians(100), heading_offset=math.pi), (0, 2), -1.0),  # clockwise
-        (on_arm(0, MID_ARM, W / 2, 0.0), (0, 2), -1.0),  # out along an entry lane
-        (on_arm(2, MID_ARM, -W / 2, math.pi), (0, 2), -1.0),  # in along its objective exit lane
+        (Later(lambda d: on_arm(0, d.mid_arm, d.w / 2, math.pi)), (0, 2), 0.0),  # own entry lane, heading in
+        (Later(lambda d: on_arm(0, d.mid_arm, 0.0, math.pi)), (0, 2), -1.0),  # straddling the marking
+        (  # c-zone side just clear of it
+            Later(lambda d: on_arm(0, d.mid_arm, d.hw + 0.05, math.pi)),
+            (0, 2),
+            0.0,
+        ),
+        (Later(lambda d: on_arm(0, d.mid_arm, d.hw - 0.05, math.pi)), (0, 2), -1.0),  # ... just across it
+        (  # in the north exit lane, bound west
+            Later(lambda d: on_arm(1, d.mid_arm, -d.w / 2, 0.0)),
+            (0, 2),
+            -1.0,
+        ),
+        (  # ... bound north: its objective lane
+            Later(lambda d: on_arm(1, d.mid_arm, -d.w / 2, 0.0)),
+            (0, 1),
+            0.0,
+        ),
+        (Later(lambda d: on_arm(0, d.mid_arm, -d.w / 2, 0.0)), (0, 2), -1.0),  # back out of its own arm
+        (Later(lambda d: d.on_ring(math.radians(100))), (0, 2), 0.0),  # counter-clockwise on the ring
+        (Later(lambda d: d.on_ring(math.radians(100), heading_offset=math.pi)), (0, 2), -1.0),  # clockwise
+        (Later(lambda d: on_arm(0, d.mid_arm, d.w / 2, 0.0)), (0, 2), -1.0),  # out along an entry lane
+        (  # in along its objective exit lane
+            Later(lambda d: on_arm(2, d.mid_arm, -d.w / 2, math.pi)),
+            (0, 2),
+            -1.0,
+        ),
     ],
 )
-def test_marking_feature(pose, route, expected):
-    f = phi(pose, route=route)
+def test_marking_feature(pose, route, expected, sizes, phi):
+    f = phi(resolve(pose, sizes), route=route)
     assert f[MARKING] == expected
     assert f[OFF_ROAD] == 0.0  # all of these are on the road
 
@@ -309,17 +395,18 @@ def _distance_to_go(pose, route, index):
 @pytest.mark.parametrize(
     ("pose", "route"),
     [
-        (on_arm(3, R_O + 20.0, W / 2, math.pi), (3, 2)),  # south entry lane, bound west
-        (on_arm(3, R_O + 3.0, W / 2, math.pi), (3, 2)),
-        (on_ring(math.radians(-30)), (3, 2)),
-        (on_ring(math.radians(60)), (3, 2)),
-        (on_ring(math.radians(150)), (3, 2)),
-        (on_arm(2, R_O + 4.0, -W / 2, 0.0), (3, 2)),  # west exit lane
-        (on_arm(0, R_O + 15.0, W / 2, math.pi), (0, 1)),
+        (Later(lambda d: on_arm(3, d.r_o + 20.0, d.w / 2, math.pi)), (3, 2)),  # south entry lane, bound west
+        (Later(lambda d: on_arm(3, d.r_o + 3.0, d.w / 2, math.pi)), (3, 2)),
+        (Later(lambda d: d.on_ring(math.radians(-30))), (3, 2)),
+        (Later(lambda d: d.on_ring(math.radians(60))), (3, 2)),
+        (Later(lambda d: d.on_ring(math.radians(150))), (3, 2)),
+        (Later(lambda d: on_arm(2, d.r_o + 4.0, -d.w / 2, 0.0)), (3, 2)),  # west exit lane
+        (Later(lambda d: on_arm(0, d.r_o + 15.0, d.w / 2, math.pi)), (0, 1)),
     ],
 )
-def test_distance_feature(pose, route):
-    path = MODEL.route(*route)
+def test_distance_feature(pose, route, model, sizes, phi):
+    pose = resolve(pose, sizes)
+    path = model.route(*route)
     index = start_route_index(pose, path)
     assert 0 <= index < len(path)
     # the current reference point is ahead of the car, the one before it behind
@@ -330,9 +417,9 @@ def test_distance_feature(pose, route):
     assert f[DISTANCE] == pytest.approx(-_distance_to_go(pose, path, index), abs=1e-9)
 
 
-def test_distance_decreases_along_the_route():
+def test_distance_decreases_along_the_route(model, phi):
     """Driving the route point to point, φ3 rises to minus zero at the objective."""
-    path = MODEL.route(3, 2)
+    path = model.route(3, 2)
     values = []
     index = 0
     for x, y, dx, dy, _, _ in path:
@@ -351,18 +438,19 @@ def test_distance_decreases_along_the_route():
 # -- φ6 and the reward ------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("speed", [0.0, 1.3, CFG.v_max])
-def test_speed_feature(speed):
-    assert phi(on_ring(1.0, speed=speed))[SPEED] == speed
+@pytest.mark.parametrize("speed", [0.0, 1.3, pytest.param(Later(lambda cfg: cfg.v_max), id="v_max")])
+def test_speed_feature(speed, cfg, sizes, phi):
+    speed = resolve(speed, cfg)
+    assert phi(sizes.on_ring(1.0, speed=speed))[SPEED] == speed
 
 
-def test_feature_names_and_weights():
+def test_feature_names_and_weights(model, cfg, sizes):
     assert FEATURE_NAMES == ("collision", "off_road", "distance", "safety", "marking", "speed")
-    np.testing.assert_array_equal(MODEL.weights, CFG.weights)
-    np.testing.assert_array_equal(MODEL.zones, [HL, HW, SHL, SHW])
+    np.testing.assert_array_equal(model.weights, cfg.weights)
+    np.testing.assert_array_equal(model.zones, [sizes.hl, sizes.hw, sizes.shl, sizes.shw])
 
 
-def test_stage_reward_is_w_dot_phi():
+def test_stage_reward_is_w_dot_phi(model):
     rng = np.random.default_rng(5)
     for _ in range(100):
         f = np.array(
@@ -376,39 +464,51 @@ def test_stage_reward_is_w_dot_phi():
             ],
             dtype=np.float64,
         )
-        assert stage_reward(f, MODEL.weights) == pytest.approx(float(np.dot(MODEL.weights, f)), abs=1e-9)
+        assert stage_reward(f, model.weights) == pytest.approx(float(np.dot(model.weights, f)), abs=1e-9)
 
 
 # -- the env's features and reward: R = wᵀΦ of the state the actions lead to -----------------------
 
 
 ENV_CASES = {
-    "apart": (on_arm(0, MID_ARM, W / 2, math.pi), on_arm(2, MID_ARM, W / 2, math.pi)),
-    "c-zones overlap": (
-        on_ring(math.radians(135)),
-        relative(on_ring(math.radians(135)), 2 * HL - 0.5, 0.0, 0.0),
+    "apart": lambda d: (on_arm(0, d.mid_arm, d.w / 2, math.pi), on_arm(2, d.mid_arm, d.w / 2, math.pi)),
+    "c-zones overlap": lambda d: (
+        d.on_ring(math.radians(135)),
+        relative(d.on_ring(math.radians(135)), 2 * d.hl - 0.5, 0.0, 0.0),
     ),
-    "c-zones touch": (on_ring(math.radians(135)), relative(on_ring(math.radians(135)), 2 * HL, 0.0, 0.0)),
-    "s-zones only": (
-        on_ring(math.radians(135)),
-        relative(on_ring(math.radians(135)), 0.0, 2 * HW + 0.2, 0.0),
+    "c-zones touch": lambda d: (
+        d.on_ring(math.radians(135)),
+        relative(d.on_ring(math.radians(135)), 2 * d.hl, 0.0, 0.0),
     ),
-    "off the road": (on_arm(0, MID_ARM, W - HW + 0.3, math.pi), on_arm(2, MID_ARM, W / 2, math.pi)),
-    "across the island edge": (
-        on_ring(math.radians(45), radius=R_I + HW - 0.1),
-        on_arm(2, MID_ARM, W / 2, math.pi),
+    "s-zones only": lambda d: (
+        d.on_ring(math.radians(135)),
+        relative(d.on_ring(math.radians(135)), 0.0, 2 * d.hw + 0.2, 0.0),
     ),
-    "across a marking": (on_arm(0, MID_ARM, 0.2, math.pi), on_arm(2, MID_ARM, W / 2, math.pi)),
-    "wrong exit lane": (on_arm(3, MID_ARM, -W / 2, 0.0), on_arm(2, MID_ARM, W / 2, math.pi)),
+    "off the road": lambda d: (
+        on_arm(0, d.mid_arm, d.w - d.hw + 0.3, math.pi),
+        on_arm(2, d.mid_arm, d.w / 2, math.pi),
+    ),
+    "across the island edge": lambda d: (
+        d.on_ring(math.radians(45), radius=d.r_i + d.hw - 0.1),
+        on_arm(2, d.mid_arm, d.w / 2, math.pi),
+    ),
+    "across a marking": lambda d: (
+        on_arm(0, d.mid_arm, 0.2, math.pi),
+        on_arm(2, d.mid_arm, d.w / 2, math.pi),
+    ),
+    "wrong exit lane": lambda d: (
+        on_arm(3, d.mid_arm, -d.w / 2, 0.0),
+        on_arm(2, d.mid_arm, d.w / 2, math.pi),
+    ),
 }
 ENV_ROUTES = [(0, 2), (2, 1)]
 
 
 @pytest.mark.parametrize("case", list(ENV_CASES))
-def test_env_features_and_reward_of_stationary_cars(case, placed_env):
+def test_env_features_and_reward_of_stationary_cars(case, model, cfg, sizes, phi, placed_env):
     """One MAINTAIN step at v = 0 leaves the cars where they were placed: the env's features and
     rewards are those of the placement."""
-    cars = ENV_CASES[case]
+    cars = ENV_CASES[case](sizes)
     env, _, infos = placed_env(
         cars, ENV_ROUTES, allow_invalid_start=True
     )  # some cases start in a collision or off the road
@@ -419,7 +519,7 @@ def test_env_features_and_reward_of_stationary_cars(case, placed_env):
         other = cars[1 - i]
         expected = phi(cars[i], route=ENV_ROUTES[i], other=other)
         np.testing.assert_array_equal(infos[agent]["features"], expected)
-        assert rewards[agent] == pytest.approx(float(np.dot(CFG.weights, expected)), abs=1e-9)
+        assert rewards[agent] == pytest.approx(float(np.dot(cfg.weights, expected)), abs=1e-9)
     f0 = infos["car_0"]["features"]
     checks = {
         "apart": lambda: f0[COLLISION] == f0[SAFETY] == f0[OFF_ROAD] == f0[MARKING] == 0.0,
@@ -435,13 +535,16 @@ def test_env_features_and_reward_of_stationary_cars(case, placed_env):
     assert f0[SPEED] == 0.0
     assert f0[DISTANCE] == pytest.approx(
         -_distance_to_go(
-            cars[0], MODEL.route(*ENV_ROUTES[0]), infos["car_0"]["objective"]["car_0"]["route_index"]
+            cars[0], model.route(*ENV_ROUTES[0]), infos["car_0"]["objective"]["car_0"]["route_index"]
         )
     )
 
 
-def test_env_reward_is_of_the_state_after_the_step(placed_env):
-    start = [on_arm(0, R_O + 6.0, W / 2, math.pi, 4.0), on_arm(1, R_O + 6.0, W / 2, math.pi, 5.0)]
+def test_env_reward_is_of_the_state_after_the_step(model, cfg, sizes, placed_env):
+    start = [
+        on_arm(0, sizes.r_o + 6.0, sizes.w / 2, math.pi, 4.0),
+        on_arm(1, sizes.r_o + 6.0, sizes.w / 2, math.pi, 5.0),
+    ]
     routes = [(0, 2), (1, 3)]
     env, _, _ = placed_env(start, routes)
     for actions in (
@@ -452,7 +555,7 @@ def test_env_reward_is_of_the_state_after_the_step(placed_env):
         _, rewards, _, _, infos = env.step(actions)
         after = np.array(
             [
-                step_pose(*before[i], *CFG.actions[actions[a]], CFG.dt, CFG.v_max)
+                step_pose(*before[i], *cfg.actions[actions[a]], cfg.dt, cfg.v_max)
                 for i, a in enumerate(("car_0", "car_1"))
             ]
         )
@@ -461,8 +564,8 @@ def test_env_reward_is_of_the_state_after_the_step(placed_env):
             index = infos[agent]["objective"][agent]["route_index"]
             route = env.car_routes[i]
             expected = car_features(
-                after[i], route, index, routes[i][1], after[1 - i], True, MODEL.table, MODEL.zones
+                after[i], route, index, routes[i][1], after[1 - i], True, model.table, model.zones
             )
             np.testing.assert_array_equal(infos[agent]["features"], expected)
-            assert rewards[agent] == pytest.approx(float(np.dot(CFG.weights, expected)), abs=1e-9)
+            assert rewards[agent] == pytest.approx(float(np.dot(cfg.weights, expected)), abs=1e-9)
             assert infos[agent]["features"][SPEED] == after[i, 3]

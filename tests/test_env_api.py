@@ -13,14 +13,9 @@ import numpy as np
 import pytest
 
 import roundabout_env
-from roundabout_env import AGENTS, CAR_RESULTS, OUTCOMES, Action, RoundaboutConfig, RoundaboutModel
+from roundabout_env import AGENTS, CAR_RESULTS, OUTCOMES, Action
 from roundabout_env import geometry as G
 
-CFG = RoundaboutConfig()
-MODEL = RoundaboutModel(CFG)
-HL, HW = CFG.czone_length / 2, CFG.czone_width / 2
-R_I, R_O, W = CFG.island_radius, CFG.outer_radius, CFG.lane_width
-RING_MID = R_I + CFG.ring_width / 2
 MAINTAIN, ACCELERATE, HARD_BRAKE = int(Action.MAINTAIN), int(Action.ACCELERATE), int(Action.HARD_BRAKE)
 
 
@@ -205,7 +200,7 @@ def test_different_seeds_give_different_scenarios():
 
 
 @pytest.mark.parametrize("seed", range(12))
-def test_random_scenarios_follow_the_design(seed):
+def test_random_scenarios_follow_the_design(seed, model, cfg):
     """Each car on the entry lane of a different arm, heading in, in the configured ranges."""
     env = roundabout_env.parallel_env()
     _, infos = env.reset(seed=seed)
@@ -218,23 +213,23 @@ def test_random_scenarios_follow_the_design(seed):
         assert exit_ != entry and 0 <= exit_ < 4
         u, n = G.arm_axes(entry)
         # on the entry lane, or (close to the ring) in the arm's mouth, which counts as ring
-        assert G.locate_point(x, y, MODEL.table) in ((G.ENTRY_LANE, entry), (G.RING, -1))
-        assert math.hypot(x, y) > R_O
-        assert float(np.dot((x, y), n)) == pytest.approx(W / 2)  # on the lane's centre line
-        distance = float(np.dot((x, y), u)) - R_O
-        low, high = CFG.start_distance_range
+        assert G.locate_point(x, y, model.table) in ((G.ENTRY_LANE, entry), (G.RING, -1))
+        assert math.hypot(x, y) > cfg.outer_radius
+        assert float(np.dot((x, y), n)) == pytest.approx(cfg.lane_width / 2)  # on the lane's centre line
+        distance = float(np.dot((x, y), u)) - cfg.outer_radius
+        low, high = cfg.start_distance_range
         assert low - 1e-9 <= distance <= high + 1e-9
         assert math.cos(heading) == pytest.approx(-u[0], abs=1e-9) and math.sin(heading) == pytest.approx(
             -u[1], abs=1e-9
         )
-        assert CFG.start_speed_range[0] <= speed <= CFG.start_speed_range[1]
-        assert objective[agent]["reference_point"] == pytest.approx(tuple(MODEL.route(entry, exit_)[-1, :2]))
+        assert cfg.start_speed_range[0] <= speed <= cfg.start_speed_range[1]
+        assert objective[agent]["reference_point"] == pytest.approx(tuple(model.route(entry, exit_)[-1, :2]))
 
 
 # -- infos ---------------------------------------------------------------------------------------
 
 
-def test_infos_at_reset_and_after_a_step():
+def test_infos_at_reset_and_after_a_step(cfg):
     env = roundabout_env.parallel_env()
     observations, infos = env.reset(seed=4)
     assert set(infos) == set(AGENTS) == set(observations)
@@ -262,7 +257,7 @@ def test_infos_at_reset_and_after_a_step():
         assert infos[agent]["step"] == 1
         np.testing.assert_array_equal(infos[agent]["state"], env.state())
         assert infos[agent]["features"].shape == (6,)
-        assert rewards[agent] == pytest.approx(float(np.dot(CFG.weights, infos[agent]["features"])))
+        assert rewards[agent] == pytest.approx(float(np.dot(cfg.weights, infos[agent]["features"])))
         # the observation is the ego-centric view of the same state
         i = AGENTS.index(agent)
         x, y, heading, speed = env.state()[i]
@@ -278,26 +273,16 @@ def test_infos_at_reset_and_after_a_step():
 # -- outcomes ---------------------------------------------------------------------------------
 
 
-def on_arm(arm, along, lateral, heading_offset, speed=0.0):
-    u, n = G.arm_axes(arm)
-    x, y = along * u + lateral * n
-    return [float(x), float(y), arm * math.pi / 2 + heading_offset, float(speed)]
-
-
-def ring_pose(angle, speed=0.0, radius=RING_MID):
-    return [radius * math.cos(angle), radius * math.sin(angle), angle + math.pi / 2, float(speed)]
-
-
-def waiting(arm, distance=15.0):
+def waiting(place, arm, distance=15.0):
     """Stationary on ``arm``'s entry lane, ``distance`` before the ring."""
-    return on_arm(arm, R_O + distance, W / 2, math.pi, 0.0)
+    return place.entry(arm, distance)
 
 
-def test_head_on_collision(placed_env):
-    car_0 = ring_pose(math.pi / 2, speed=CFG.v_max)
-    gap = 2 * HL + 1.5  # apart now; each car drives v·Δt = 1.25 m towards the other
+def test_head_on_collision(cfg, place, placed_env):
+    car_0 = place.ring(math.pi / 2, speed=cfg.v_max)
+    gap = cfg.czone_length + 1.5  # apart now; each car drives v·Δt = 1.25 m towards the other
     c, s = math.cos(car_0[2]), math.sin(car_0[2])
-    car_1 = [car_0[0] + gap * c, car_0[1] + gap * s, car_0[2] + math.pi, CFG.v_max]
+    car_1 = [car_0[0] + gap * c, car_0[1] + gap * s, car_0[2] + math.pi, cfg.v_max]
     # car_1, straight ahead of car_0 on the curved ring, starts with its c-zone over the outer kerb
     env, _, infos = placed_env([car_0, car_1], [(0, 2), (2, 0)], allow_invalid_start=True)
     observations, rewards, terminations, truncations, infos = env.step({"car_0": MAINTAIN, "car_1": MAINTAIN})
@@ -307,14 +292,15 @@ def test_head_on_collision(placed_env):
         assert infos[agent]["features"][0] == -1.0
         assert infos[agent]["result"] == "collision"
         assert infos[agent]["outcome"] == "collision"
-        assert rewards[agent] <= -CFG.weights[0]
+        assert rewards[agent] <= -cfg.weights[0]
     assert env.agents == [] and env.outcome == "collision"
 
 
-def test_off_road_and_the_agents_list_shrinks(placed_env):
+def test_off_road_and_the_agents_list_shrinks(cfg, place, placed_env):
     # car_0 on the east arm, turned to face the arm's north edge, its front 0.5 m from it
-    car_0 = on_arm(0, R_O + 15.0, W - HL - 0.5, math.pi / 2, CFG.v_max)
-    env, _, _ = placed_env([car_0, waiting(2)], [(0, 2), (2, 1)])
+    front = cfg.lane_width - cfg.czone_length / 2 - 0.5
+    car_0 = place.arm(0, cfg.outer_radius + 15.0, front, math.pi / 2, cfg.v_max)
+    env, _, _ = placed_env([car_0, waiting(place, 2)], [(0, 2), (2, 1)])
     _, _, terminations, truncations, infos = env.step({"car_0": MAINTAIN, "car_1": HARD_BRAKE})
     assert terminations == {"car_0": True, "car_1": False} and not any(truncations.values())
     assert infos["car_0"]["result"] == "off_road" and infos["car_0"]["features"][1] == -1.0
@@ -331,22 +317,22 @@ def test_off_road_and_the_agents_list_shrinks(placed_env):
     assert infos["car_1"]["outcome"] == "off_road" == env.outcome  # the first event decides
 
 
-def test_deadlock(placed_env):
-    env, _, _ = placed_env([waiting(0), waiting(2)], [(0, 2), (2, 1)])
-    for step in range(1, CFG.deadlock_steps + 1):
+def test_deadlock(cfg, place, placed_env):
+    env, _, _ = placed_env([waiting(place, 0), waiting(place, 2)], [(0, 2), (2, 1)])
+    for step in range(1, cfg.deadlock_steps + 1):
         _, _, terminations, truncations, infos = env.step({agent: HARD_BRAKE for agent in env.agents})
         assert not any(terminations.values())
-        if step < CFG.deadlock_steps:
+        if step < cfg.deadlock_steps:
             assert not any(truncations.values()) and env.agents == list(AGENTS)
     assert truncations == {"car_0": True, "car_1": True}
     assert {infos[a]["result"] for a in AGENTS} == {"deadlock"}
     assert env.outcome == "deadlock" == infos["car_0"]["outcome"]
-    assert env.step_count == CFG.deadlock_steps
+    assert env.step_count == cfg.deadlock_steps
 
 
-def test_timeout():
+def test_timeout(place):
     env = roundabout_env.parallel_env(config={"max_steps": 5})
-    cars = [on_arm(0, R_O + 20.0, W / 2, math.pi, 1.0), on_arm(2, R_O + 20.0, W / 2, math.pi, 1.0)]
+    cars = [place.entry(0, 20.0, 1.0), place.entry(2, 20.0, 1.0)]
     env.reset(options={"initial_state": cars, "routes": [(0, 2), (2, 1)]})
     for step in range(1, 6):
         _, _, terminations, truncations, infos = env.step({agent: MAINTAIN for agent in env.agents})
@@ -356,25 +342,30 @@ def test_timeout():
     assert env.outcome == "timeout" and env.agents == []
 
 
-def test_marking():
+def test_marking(cfg, place):
     env = roundabout_env.parallel_env(config={"max_steps": 3})
-    straddling = on_arm(0, R_O + 20.0, 0.2, math.pi, 1.0)  # on the east arm's marking, heading in
-    env.reset(options={"initial_state": [straddling, waiting(2)], "routes": [(0, 2), (2, 1)]})
+    # on the east arm's marking, heading in
+    straddling = place.arm(0, cfg.outer_radius + 20.0, 0.2, math.pi, 1.0)
+    env.reset(options={"initial_state": [straddling, waiting(place, 2)], "routes": [(0, 2), (2, 1)]})
     while env.agents:
         _, _, _, _, infos = env.step({agent: MAINTAIN for agent in env.agents})
         assert infos["car_0"]["features"][4] == -1.0 and infos["car_1"]["features"][4] == 0.0
     assert env.outcome == "marking"  # before the timeout that ended it
 
 
-def _about_to_leave(arm, before_goal, lateral=-W / 2, speed=CFG.v_max):
-    """On ``arm``'s exit lane heading out, ``before_goal`` metres before the objective point."""
-    return on_arm(arm, R_O + CFG.exit_reference_distance - before_goal, lateral, 0.0, speed)
+def _about_to_leave(place, arm, before_goal, lateral=None, speed=None):
+    """On ``arm``'s exit lane heading out, ``before_goal`` metres before the objective point
+    (by default on the lane's centre line, at full speed)."""
+    cfg = place.config
+    lateral = -cfg.lane_width / 2 if lateral is None else lateral
+    speed = cfg.v_max if speed is None else speed
+    return place.arm(arm, cfg.outer_radius + cfg.exit_reference_distance - before_goal, lateral, 0.0, speed)
 
 
-def test_objective_and_success(placed_env):
-    step_length = CFG.v_max * CFG.dt
-    car_0 = _about_to_leave(1, before_goal=0.5 * step_length)  # passes in step 1
-    car_1 = _about_to_leave(3, before_goal=2.5 * step_length)  # passes in step 3
+def test_objective_and_success(cfg, place, placed_env):
+    step_length = cfg.v_max * cfg.dt
+    car_0 = _about_to_leave(place, 1, before_goal=0.5 * step_length)  # passes in step 1
+    car_1 = _about_to_leave(place, 3, before_goal=2.5 * step_length)  # passes in step 3
     env, _, infos = placed_env([car_0, car_1], [(0, 1), (2, 3)])
     route_0 = env.car_routes[0]
     assert infos["car_0"]["objective"]["car_0"]["route_index"] == len(route_0) - 1  # aiming at the objective
@@ -390,10 +381,11 @@ def test_objective_and_success(placed_env):
     assert env.outcome == "success" == infos["car_1"]["outcome"]
 
 
-def test_objective_with_a_crossed_marking_is_not_success(placed_env):
-    step_length = CFG.v_max * CFG.dt
-    car_0 = _about_to_leave(1, before_goal=0.5 * step_length, lateral=-HW + 0.2)  # c-zone over the marking
-    car_1 = _about_to_leave(3, before_goal=0.5 * step_length)
+def test_objective_with_a_crossed_marking_is_not_success(cfg, place, placed_env):
+    step_length = cfg.v_max * cfg.dt
+    over_the_marking = -cfg.czone_width / 2 + 0.2  # the c-zone's side over the marking
+    car_0 = _about_to_leave(place, 1, before_goal=0.5 * step_length, lateral=over_the_marking)
+    car_1 = _about_to_leave(place, 3, before_goal=0.5 * step_length)
     env, _, _ = placed_env([car_0, car_1], [(0, 1), (2, 3)])
     _, _, terminations, _, infos = env.step({"car_0": MAINTAIN, "car_1": MAINTAIN})
     assert terminations == {"car_0": True, "car_1": True}
@@ -402,11 +394,11 @@ def test_objective_with_a_crossed_marking_is_not_success(placed_env):
     assert env.outcome == "marking"
 
 
-def test_gates_advance_as_a_car_drives(placed_env):
+def test_gates_advance_as_a_car_drives(cfg, place, placed_env):
     """A car driving in along its entry lane passes its route's reference points one by one: the
     current reference is always the first one still ahead of it."""
-    start = on_arm(3, R_O + CFG.start_distance_range[1], W / 2, math.pi, CFG.v_max)
-    env, _, infos = placed_env([start, waiting(1)], [(3, 2), (1, 0)])
+    start = place.entry(3, cfg.start_distance_range[1], cfg.v_max)
+    env, _, infos = placed_env([start, waiting(place, 1)], [(3, 2), (1, 0)])
     route = env.car_routes[0]
     indices = []
     for _ in range(12):
@@ -419,15 +411,16 @@ def test_gates_advance_as_a_car_drives(placed_env):
         assert ahead[index] > 0 and (index == 0 or ahead[index - 1] <= 0)
         _, _, _, _, infos = env.step({"car_0": MAINTAIN, "car_1": HARD_BRAKE})
     assert indices == sorted(indices)
-    travelled = 11 * CFG.v_max * CFG.dt
+    travelled = 11 * cfg.v_max * cfg.dt
     gaps = np.linalg.norm(np.diff(route[:, :2], axis=0), axis=1)
     assert indices[-1] - indices[0] >= int(travelled // gaps.max())
 
 
-def test_gym_view_outcome_when_the_ego_finishes_first():
+def test_gym_view_outcome_when_the_ego_finishes_first(place):
     env = gymnasium.make("roundabout_env/Roundabout-v0", opponent=random_policy())
-    car_0 = _about_to_leave(1, before_goal=0.1)
-    _, info = env.reset(seed=0, options={"initial_state": [car_0, waiting(2)], "routes": [(0, 1), (2, 0)]})
+    car_0 = _about_to_leave(place, 1, before_goal=0.1)
+    options = {"initial_state": [car_0, waiting(place, 2)], "routes": [(0, 1), (2, 0)]}
+    _, info = env.reset(seed=0, options=options)
     assert info["last_action"] == {"car_0": None, "car_1": None}
     _, reward, terminated, truncated, info = env.step(MAINTAIN)
     assert terminated and not truncated

@@ -27,31 +27,14 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon
 
-from roundabout_env import RoundaboutConfig, RoundaboutModel
+from roundabout_env import RoundaboutModel
 from roundabout_env import geometry as G
 from roundabout_env.routes import advance_route
 
-CFG = RoundaboutConfig()
-MODEL = RoundaboutModel(CFG)
-ROAD = MODEL.road
-TABLE = MODEL.table
-HL, HW = CFG.czone_length / 2, CFG.czone_width / 2
-R_I, R_O, W, E = ROAD.island_radius, ROAD.outer_radius, ROAD.lane_width, ROAD.arm_end
 EPS = 1e-2
-
-DRIVABLE = ROAD.drivable_polygon
-shapely.prepare(DRIVABLE)
-MARKINGS = ROAD.marking_lines
-ENTRIES = ROAD.entry_lane_polygons
-EXITS = ROAD.exit_lane_polygons
-
-# φ5's marking / wrong-exit-lane part alone: the road table with a wrong-way cosine no heading
-# can fall below (row 0, column 4 of the documented table layout).
-NO_WRONG_WAY = TABLE.copy()
-NO_WRONG_WAY[G.ROW_ROAD, 4] = -2.0
-
 PROPERTY = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 EDGE_PROPERTY = settings(PROPERTY, max_examples=600)  # for the strategies aimed at boundaries
+ANGLE = (-math.pi, math.pi)
 
 
 # -- pose generators: one function per region, fed by hypothesis or by numpy --------------------
@@ -77,37 +60,8 @@ def _symmetry(k, x, y, heading):
     return c * x - s * y, s * x + c * y, heading + angle
 
 
-def _near_flare(k, t, offset, heading):
-    """Near the flare A-B of the east arm's north edge, moved by symmetry k onto any of the 8."""
-    a, _, b = ROAD.flare_points
-    d = (b - a) / np.linalg.norm(b - a)
-    p = a + t * (b - a) + offset * np.array([-d[1], d[0]])
-    return _symmetry(k, float(p[0]), float(p[1]), heading)
-
-
 def _whole_map(x, y, heading):
     return x, y, heading
-
-
-# c-zone anchors in its own frame: the 4 corners and the 4 edge midpoints
-_ANCHORS = [(sx * HL, sy * HW) for sx in (1, -1) for sy in (1, -1)] + [
-    (HL, 0.0),
-    (-HL, 0.0),
-    (0.0, HW),
-    (0.0, -HW),
-]
-
-
-def _anchored(lines):
-    """Poses whose c-zone has a corner or edge midpoint within 0.3 m of a point on ``lines``."""
-
-    def pose(which, t, anchor, heading, dx, dy):
-        p = lines[int(which)].interpolate(t, normalized=True)
-        ax, ay = _ANCHORS[int(anchor)]
-        c, s = math.cos(heading), math.sin(heading)
-        return p.x + dx - (c * ax - s * ay), p.y + dy - (s * ax + c * ay), heading
-
-    return pose, [("int", len(lines)), (0.0, 1.0), ("int", len(_ANCHORS)), ANGLE, (-0.3, 0.3), (-0.3, 0.3)]
 
 
 def _near_line(lines):
@@ -120,57 +74,7 @@ def _near_line(lines):
     return point, [("int", len(lines)), (0.0, 1.0), (-0.3, 0.3), (-0.3, 0.3)]
 
 
-ROAD_EDGES = [DRIVABLE.exterior, DRIVABLE.interiors[0]]
-# the markings, the lanes' edges, and the arm mouths (where the markings and the lanes begin)
-LANE_START = [
-    float(np.dot(TABLE[G.ROW_MARKINGS + arm, :2], G.arm_axes(arm)[0]) - TABLE[G.ROW_MARKINGS + arm, 4])
-    for arm in range(G.N_ARMS)
-]
-MOUTHS = [
-    LineString([LANE_START[arm] * G.arm_axes(arm)[0] + t * W * G.arm_axes(arm)[1] for t in (-1.0, 1.0)])
-    for arm in range(G.N_ARMS)
-]
-LANE_EDGES = list(MARKINGS) + [lane.exterior for lane in EXITS + ENTRIES] + MOUTHS * 4
-
-
-ANGLE = (-math.pi, math.pi)
-# name -> (generator, parameter ranges: (lo, hi) floats or ("int", n) integers 0..n-1)
-REGIONS = {
-    "whole_map": (_whole_map, [(-E - 3, E + 3), (-E - 3, E + 3), ANGLE]),
-    "island_edge": (_polar, [(R_I - 1.0, R_I + HL + 1.0), ANGLE, ANGLE]),
-    "outer_edge": (_polar, [(R_O - HL - 1.0, R_O + HL + 1.0), ANGLE, ANGLE]),
-    "arm_mouths": (_on_arm, [("int", 4), (R_O - 6.0, R_O + 10.0), (-W - 3.0, W + 3.0), ANGLE]),
-    "arm_ends": (_on_arm, [("int", 4), (E - HL - 1.0, E + 1.0), (-W - 3.0, W + 3.0), ANGLE]),
-    "flares": (_near_flare, [("int", 8), (-0.3, 1.3), (-3.0, 3.0), ANGLE]),
-    "markings": (_on_arm, [("int", 4), (R_O - 4.0, E + 3.0), (-HL - 1.0, HL + 1.0), ANGLE]),
-    "road_edge": _anchored(ROAD_EDGES),  # a c-zone corner or side at the road's edge
-    "lane_edge": _anchored(LANE_EDGES),  # ... at a marking or a lane's edge
-    "points_near_road_edge": _near_line(ROAD_EDGES),
-    "points_near_lane_edge": _near_line(LANE_EDGES),
-}
 OFF_ROAD_REGIONS = ["whole_map", "island_edge", "outer_edge", "arm_mouths", "arm_ends", "flares", "road_edge"]
-
-
-def _strategy(region):
-    func, params = REGIONS[region]
-    parts = [st.integers(0, p[1] - 1) if p[0] == "int" else st.floats(p[0], p[1]) for p in params]
-    return st.tuples(*parts).map(lambda args: func(*args))
-
-
-def _sample(region, count, seed):
-    func, params = REGIONS[region]
-    rng = np.random.default_rng(seed)
-    columns = [
-        rng.integers(0, p[1], count) if p[0] == "int" else rng.uniform(p[0], p[1], count) for p in params
-    ]
-    return np.array([func(*args) for args in zip(*columns)], dtype=np.float64)
-
-
-# -- shapely references ------------------------------------------------------------------------
-
-
-def czone(pose, hl=HL, hw=HW) -> Polygon:
-    return Polygon(G.box_corners(pose[0], pose[1], pose[2], hl, hw))
 
 
 def robust(pred, poly):
@@ -182,76 +86,186 @@ def robust(pred, poly):
     return answer
 
 
-def off_road_ref(poly) -> bool:
-    return not DRIVABLE.contains(poly)
+class Layout:
+    """The default model's road under the names these tests use: its sizes, its shapely polygons
+    and lines (the references), the pose generators aimed at its regions, and the references'
+    answers."""
+
+    def __init__(self, model):
+        cfg = model.config
+        self.road = road = model.road
+        self.table = table = model.table
+        self.hl, self.hw = cfg.czone_length / 2, cfg.czone_width / 2
+        self.r_i, self.r_o = road.island_radius, road.outer_radius
+        self.w, self.e = road.lane_width, road.arm_end
+        self.ring_mid = self.r_i + cfg.ring_width / 2
+        self.wrong_way_limit = math.radians(cfg.wrong_way_angle_deg)
+
+        self.drivable = road.drivable_polygon
+        shapely.prepare(self.drivable)
+        self.markings = road.marking_lines
+        self.entries = road.entry_lane_polygons
+        self.exits = road.exit_lane_polygons
+
+        # φ5's marking / wrong-exit-lane part alone: the road table with a wrong-way cosine no
+        # heading can fall below (row 0, column 4 of the documented table layout).
+        self.no_wrong_way = table.copy()
+        self.no_wrong_way[G.ROW_ROAD, 4] = -2.0
+
+        # c-zone anchors in its own frame: the 4 corners and the 4 edge midpoints
+        hl, hw = self.hl, self.hw
+        self.anchors = [(sx * hl, sy * hw) for sx in (1, -1) for sy in (1, -1)] + [
+            (hl, 0.0),
+            (-hl, 0.0),
+            (0.0, hw),
+            (0.0, -hw),
+        ]
+
+        self.road_edges = [self.drivable.exterior, self.drivable.interiors[0]]
+        # the markings, the lanes' edges, and the arm mouths (where the markings and the lanes begin)
+        self.lane_start, mouths = [], []
+        for arm in range(G.N_ARMS):
+            row, (u, n) = table[G.ROW_MARKINGS + arm], G.arm_axes(arm)
+            self.lane_start.append(float(np.dot(row[:2], u) - row[4]))
+            mouths.append(LineString([self.lane_start[arm] * u + t * self.w * n for t in (-1.0, 1.0)]))
+        self.lane_edges = (
+            list(self.markings) + [lane.exterior for lane in self.exits + self.entries] + mouths * 4
+        )
+
+        r_i, r_o, w, e = self.r_i, self.r_o, self.w, self.e
+        # name -> (generator, parameter ranges: (lo, hi) floats or ("int", n) integers 0..n-1)
+        self.regions = {
+            "whole_map": (_whole_map, [(-e - 3, e + 3), (-e - 3, e + 3), ANGLE]),
+            "island_edge": (_polar, [(r_i - 1.0, r_i + hl + 1.0), ANGLE, ANGLE]),
+            "outer_edge": (_polar, [(r_o - hl - 1.0, r_o + hl + 1.0), ANGLE, ANGLE]),
+            "arm_mouths": (_on_arm, [("int", 4), (r_o - 6.0, r_o + 10.0), (-w - 3.0, w + 3.0), ANGLE]),
+            "arm_ends": (_on_arm, [("int", 4), (e - hl - 1.0, e + 1.0), (-w - 3.0, w + 3.0), ANGLE]),
+            "flares": (self._near_flare, [("int", 8), (-0.3, 1.3), (-3.0, 3.0), ANGLE]),
+            "markings": (_on_arm, [("int", 4), (r_o - 4.0, e + 3.0), (-hl - 1.0, hl + 1.0), ANGLE]),
+            "road_edge": self._anchored(self.road_edges),  # a c-zone corner or side at the road's edge
+            "lane_edge": self._anchored(self.lane_edges),  # ... at a marking or a lane's edge
+            "points_near_road_edge": _near_line(self.road_edges),
+            "points_near_lane_edge": _near_line(self.lane_edges),
+        }
+        self._strategies = {}
+
+    def _near_flare(self, k, t, offset, heading):
+        """Near the flare A-B of the east arm's north edge, moved by symmetry k onto any of the 8."""
+        a, _, b = self.road.flare_points
+        d = (b - a) / np.linalg.norm(b - a)
+        p = a + t * (b - a) + offset * np.array([-d[1], d[0]])
+        return _symmetry(k, float(p[0]), float(p[1]), heading)
+
+    def _anchored(self, lines):
+        """Poses whose c-zone has a corner or edge midpoint within 0.3 m of a point on ``lines``."""
+        anchors = self.anchors
+
+        def pose(which, t, anchor, heading, dx, dy):
+            p = lines[int(which)].interpolate(t, normalized=True)
+            ax, ay = anchors[int(anchor)]
+            c, s = math.cos(heading), math.sin(heading)
+            return p.x + dx - (c * ax - s * ay), p.y + dy - (s * ax + c * ay), heading
+
+        return pose, [("int", len(lines)), (0.0, 1.0), ("int", len(anchors)), ANGLE, (-0.3, 0.3), (-0.3, 0.3)]
+
+    def strategy(self, region):
+        """The hypothesis strategy of a region's poses (built once)."""
+        if region not in self._strategies:
+            func, params = self.regions[region]
+            parts = [st.integers(0, p[1] - 1) if p[0] == "int" else st.floats(p[0], p[1]) for p in params]
+            self._strategies[region] = st.tuples(*parts).map(lambda args: func(*args))
+        return self._strategies[region]
+
+    def sample(self, region, count, seed):
+        func, params = self.regions[region]
+        rng = np.random.default_rng(seed)
+        columns = [
+            rng.integers(0, p[1], count) if p[0] == "int" else rng.uniform(p[0], p[1], count) for p in params
+        ]
+        return np.array([func(*args) for args in zip(*columns)], dtype=np.float64)
+
+    # -- shapely references ----------------------------------------------------------------------
+
+    def czone(self, pose, hl=None, hw=None) -> Polygon:
+        hl, hw = self.hl if hl is None else hl, self.hw if hw is None else hw
+        return Polygon(G.box_corners(pose[0], pose[1], pose[2], hl, hw))
+
+    def off_road_ref(self, poly) -> bool:
+        return not self.drivable.contains(poly)
+
+    def marking_ref(self, poly, exit_arm) -> bool:
+        if any(poly.intersects(line) for line in self.markings):
+            return True
+        return any(poly.intersection(self.exits[arm]).area > 0 for arm in range(G.N_ARMS) if arm != exit_arm)
+
+    def locate_ref(self, x, y):
+        point = Point(x, y)
+        boundaries = [self.drivable.boundary] + [lane.boundary for lane in self.entries + self.exits]
+        assume(min(boundary.distance(point) for boundary in boundaries) > EPS)
+        if not self.drivable.contains(point):
+            return G.OFF_ROAD, -1
+        for arm in range(G.N_ARMS):
+            if self.entries[arm].contains(point):
+                return G.ENTRY_LANE, arm
+            if self.exits[arm].contains(point):
+                return G.EXIT_LANE, arm
+        return G.RING, -1
 
 
-def marking_ref(poly, exit_arm) -> bool:
-    if any(poly.intersects(line) for line in MARKINGS):
-        return True
-    return any(poly.intersection(EXITS[arm]).area > 0 for arm in range(G.N_ARMS) if arm != exit_arm)
-
-
-def locate_ref(x, y):
-    point = Point(x, y)
-    boundaries = [DRIVABLE.boundary] + [lane.boundary for lane in ENTRIES + EXITS]
-    assume(min(boundary.distance(point) for boundary in boundaries) > EPS)
-    if not DRIVABLE.contains(point):
-        return G.OFF_ROAD, -1
-    for arm in range(G.N_ARMS):
-        if ENTRIES[arm].contains(point):
-            return G.ENTRY_LANE, arm
-        if EXITS[arm].contains(point):
-            return G.EXIT_LANE, arm
-    return G.RING, -1
+@pytest.fixture(scope="module")
+def layout(model) -> Layout:
+    return Layout(model)
 
 
 # -- the layout itself ---------------------------------------------------------------------------
 
 
-def test_flares_are_the_configured_chamfers():
-    a, m, b = ROAD.flare_points
-    f = CFG.flare_length
-    assert m[1] == pytest.approx(W) and np.hypot(*m) == pytest.approx(R_O)  # edge meets circle
-    assert a[1] == pytest.approx(W) and a[0] - m[0] == pytest.approx(f)  # f along the arm edge
-    assert np.hypot(*b) == pytest.approx(R_O)  # f along the outer circle
-    assert (math.atan2(b[1], b[0]) - math.atan2(m[1], m[0])) * R_O == pytest.approx(f)
+def test_flares_are_the_configured_chamfers(cfg, layout):
+    r_o, w = layout.r_o, layout.w
+    a, m, b = layout.road.flare_points
+    f = cfg.flare_length
+    assert m[1] == pytest.approx(w) and np.hypot(*m) == pytest.approx(r_o)  # edge meets circle
+    assert a[1] == pytest.approx(w) and a[0] - m[0] == pytest.approx(f)  # f along the arm edge
+    assert np.hypot(*b) == pytest.approx(r_o)  # f along the outer circle
+    assert (math.atan2(b[1], b[0]) - math.atan2(m[1], m[0])) * r_o == pytest.approx(f)
 
 
-def test_drivable_polygon_is_the_layout():
+def test_drivable_polygon_is_the_layout(cfg, layout):
     """One polygon whose only hole is the island, with the area of ring + arms + 8 flares."""
-    assert DRIVABLE.is_valid and DRIVABLE.geom_type == "Polygon"
-    assert len(DRIVABLE.interiors) == 1  # no slivers between the flares and the polygonal circle
-    assert Polygon(DRIVABLE.interiors[0]).symmetric_difference(ROAD.island_polygon).area < 1e-9
-    assert ROAD.island_polygon.area == pytest.approx(math.pi * R_I**2, rel=1e-3)
-    ring = math.pi * (R_O**2 - R_I**2)
+    r_i, r_o, w, e = layout.r_i, layout.r_o, layout.w, layout.e
+    assert layout.drivable.is_valid and layout.drivable.geom_type == "Polygon"
+    assert len(layout.drivable.interiors) == 1  # no slivers between the flares and the polygonal circle
+    assert Polygon(layout.drivable.interiors[0]).symmetric_difference(layout.road.island_polygon).area < 1e-9
+    assert layout.road.island_polygon.area == pytest.approx(math.pi * r_i**2, rel=1e-3)
+    ring = math.pi * (r_o**2 - r_i**2)
     # one arm beyond the outer circle: ∫_{-w}^{w} (E - sqrt(R_o² - y²)) dy
-    arm = 2 * W * E - (W * math.sqrt(R_O**2 - W**2) + R_O**2 * math.asin(W / R_O))
-    a, m, b = ROAD.flare_points
+    arm = 2 * w * e - (w * math.sqrt(r_o**2 - w**2) + r_o**2 * math.asin(w / r_o))
+    a, m, b = layout.road.flare_points
     triangle = 0.5 * abs((m[0] - a[0]) * (b[1] - a[1]) - (m[1] - a[1]) * (b[0] - a[0]))
-    phi = CFG.flare_length / R_O
-    flare = triangle - 0.5 * R_O**2 * (phi - math.sin(phi))  # minus the circular segment M-B
-    assert DRIVABLE.area == pytest.approx(ring + 4 * arm + 8 * flare, rel=1e-3)
+    phi = cfg.flare_length / r_o
+    flare = triangle - 0.5 * r_o**2 * (phi - math.sin(phi))  # minus the circular segment M-B
+    assert layout.drivable.area == pytest.approx(ring + 4 * arm + 8 * flare, rel=1e-3)
     # the bounding box is the arms' ends
-    assert DRIVABLE.bounds == pytest.approx((-E, -E, E, E))
+    assert layout.drivable.bounds == pytest.approx((-e, -e, e, e))
 
 
 @pytest.mark.parametrize("arm", range(G.N_ARMS))
-def test_lanes_and_marking_of_each_arm(arm):
+def test_lanes_and_marking_of_each_arm(arm, layout):
     """Two lanes of lane_width × arm_length on the arm, right-hand traffic, the marking between."""
+    r_o, w, e, table = layout.r_o, layout.w, layout.e, layout.table
     u, n = G.arm_axes(arm)
-    entry, exit_, marking = ENTRIES[arm], EXITS[arm], MARKINGS[arm]
+    entry, exit_, marking = layout.entries[arm], layout.exits[arm], layout.markings[arm]
     # the lanes and the marking begin where the arm leaves the ring (at the latest where the
     # flares end) and run to the arm's end
-    row = TABLE[G.ROW_MARKINGS + arm]
-    lane_start = LANE_START[arm]
+    row = table[G.ROW_MARKINGS + arm]
+    lane_start = layout.lane_start[arm]
     assert lane_start == pytest.approx(float(np.dot(row[:2], u) - row[4]))
-    flare_end = ROAD.flare_points[0][0]
-    assert R_O <= lane_start <= flare_end + 1e-9
-    lane_length = E - lane_start
+    flare_end = layout.road.flare_points[0][0]
+    assert r_o <= lane_start <= flare_end + 1e-9
+    lane_length = e - lane_start
     for lane in (entry, exit_):
-        assert lane.area == pytest.approx(W * lane_length)
-        assert DRIVABLE.buffer(1e-9).contains(lane)  # (up to rounding of the box corners)
+        assert lane.area == pytest.approx(w * lane_length)
+        assert layout.drivable.buffer(1e-9).contains(lane)  # (up to rounding of the box corners)
     # right-hand traffic: each lane lies to the right of its direction of travel
     inward, outward = -u, u
 
@@ -266,65 +280,58 @@ def test_lanes_and_marking_of_each_arm(arm):
     for lane in (entry, exit_):
         assert lane.exterior.buffer(1e-9).contains(marking)
     ends = sorted(marking.coords, key=lambda p: np.hypot(*p))
-    np.testing.assert_allclose(ends, [lane_start * u, E * u], atol=1e-9)
+    np.testing.assert_allclose(ends, [lane_start * u, e * u], atol=1e-9)
     # compiled lane boxes carry the direction of travel
-    np.testing.assert_allclose(TABLE[G.ROW_ENTRY_LANES + arm, 2:4], inward, atol=1e-12)
-    np.testing.assert_allclose(TABLE[G.ROW_EXIT_LANES + arm, 2:4], outward, atol=1e-12)
+    np.testing.assert_allclose(table[G.ROW_ENTRY_LANES + arm, 2:4], inward, atol=1e-12)
+    np.testing.assert_allclose(table[G.ROW_EXIT_LANES + arm, 2:4], outward, atol=1e-12)
 
 
-def test_box_corners():
-    corners = G.box_corners(1.0, 2.0, 0.0, HL, HW)
+def test_box_corners(layout):
+    hl, hw = layout.hl, layout.hw
+    corners = G.box_corners(1.0, 2.0, 0.0, hl, hw)
     np.testing.assert_allclose(
-        corners, [[1 + HL, 2 - HW], [1 + HL, 2 + HW], [1 - HL, 2 + HW], [1 - HL, 2 - HW]]
+        corners, [[1 + hl, 2 - hw], [1 + hl, 2 + hw], [1 - hl, 2 + hw], [1 - hl, 2 - hw]]
     )
-    turned = G.box_corners(1.0, 2.0, math.pi / 2, HL, HW)  # front-right is now east of the nose
+    turned = G.box_corners(1.0, 2.0, math.pi / 2, hl, hw)  # front-right is now east of the nose
     np.testing.assert_allclose(
-        turned, [[1 + HW, 2 + HL], [1 - HW, 2 + HL], [1 - HW, 2 - HL], [1 + HW, 2 - HL]], atol=1e-12
+        turned, [[1 + hw, 2 + hl], [1 - hw, 2 + hl], [1 - hw, 2 - hl], [1 + hw, 2 - hl]], atol=1e-12
     )
-    poly = Polygon(G.box_corners(3.0, -4.0, 0.7, HL, HW))
+    poly = Polygon(G.box_corners(3.0, -4.0, 0.7, hl, hw))
     assert poly.is_valid and poly.exterior.is_ccw
-    assert poly.area == pytest.approx(4 * HL * HW)
+    assert poly.area == pytest.approx(4 * hl * hw)
     assert poly.centroid.coords[0] == pytest.approx((3.0, -4.0))
 
 
 # -- off-road ------------------------------------------------------------------------------------
 
 
-def _check_off_road(pose):
-    expected = robust(off_road_ref, czone(pose))
-    assert G.box_off_road(pose[0], pose[1], pose[2], HL, HW, TABLE) == expected
-    assert bool(ROAD.czone_off_road(np.array([pose]))[0]) == expected
+def _check_off_road(layout, pose):
+    expected = robust(layout.off_road_ref, layout.czone(pose))
+    assert G.box_off_road(pose[0], pose[1], pose[2], layout.hl, layout.hw, layout.table) == expected
+    assert bool(layout.road.czone_off_road(np.array([pose]))[0]) == expected
 
 
 @pytest.mark.parametrize("region", [r for r in OFF_ROAD_REGIONS if r != "road_edge"])
 @PROPERTY
 @given(data=st.data())
-def test_box_off_road_matches_shapely(region, data):
-    _check_off_road(data.draw(_strategy(region), label="pose"))
+def test_box_off_road_matches_shapely(region, data, layout):
+    _check_off_road(layout, data.draw(layout.strategy(region), label="pose"))
 
 
 @EDGE_PROPERTY
-@given(pose=_strategy("road_edge"))
-def test_box_off_road_at_the_road_edge(pose):
-    _check_off_road(pose)
+@given(data=st.data())
+def test_box_off_road_at_the_road_edge(data, layout):
+    _check_off_road(layout, data.draw(layout.strategy("road_edge"), label="pose"))
 
 
 @PROPERTY
-@given(
-    pose=st.one_of(
-        _strategy("whole_map"),
-        _strategy("outer_edge"),
-        _strategy("flares"),
-        _strategy("island_edge"),
-        _strategy("road_edge"),
-    ),
-    half_len=st.floats(0.2, 6.0),
-    half_wid=st.floats(0.1, 3.0),
-)
-def test_box_off_road_any_box_size(pose, half_len, half_wid):
+@given(data=st.data(), half_len=st.floats(0.2, 6.0), half_wid=st.floats(0.1, 3.0))
+def test_box_off_road_any_box_size(data, half_len, half_wid, layout):
     """The compiled query is exact for any box, not only the default c-zone (e.g. the s-zone)."""
-    expected = robust(off_road_ref, czone(pose, half_len, half_wid))
-    assert G.box_off_road(pose[0], pose[1], pose[2], half_len, half_wid, TABLE) == expected
+    regions = ["whole_map", "outer_edge", "flares", "island_edge", "road_edge"]
+    pose = data.draw(st.one_of(*[layout.strategy(region) for region in regions]), label="pose")
+    expected = robust(layout.off_road_ref, layout.czone(pose, half_len, half_wid))
+    assert G.box_off_road(pose[0], pose[1], pose[2], half_len, half_wid, layout.table) == expected
 
 
 def _vectorised_reference(predicate, polygons):
@@ -336,22 +343,22 @@ def _vectorised_reference(predicate, polygons):
 
 
 @pytest.mark.parametrize("region", OFF_ROAD_REGIONS)
-def test_czone_off_road_batch(region):
+def test_czone_off_road_batch(region, layout):
     """The batch query over many poses at once; each focused region holds both answers."""
-    poses = _sample(region, 4000, seed=zlib.crc32(region.encode()))  # stable across runs
-    fast = ROAD.czone_off_road(poses)
+    poses = layout.sample(region, 4000, seed=zlib.crc32(region.encode()))  # stable across runs
+    fast = layout.road.czone_off_road(poses)
     assert fast.shape == (len(poses),) and fast.dtype == bool
-    polygons = shapely.polygons(np.array([G.box_corners(x, y, t, HL, HW) for x, y, t in poses]))
-    expected, clear = _vectorised_reference(lambda p: ~shapely.contains(DRIVABLE, p), polygons)
+    polygons = shapely.polygons(np.array([G.box_corners(x, y, t, layout.hl, layout.hw) for x, y, t in poses]))
+    expected, clear = _vectorised_reference(lambda p: ~shapely.contains(layout.drivable, p), polygons)
     assert clear.mean() > 0.9
     mismatches = np.flatnonzero(clear & (fast != expected))
     assert mismatches.size == 0, f"off-road mismatch at poses {poses[mismatches[:5]].tolist()}"
     assert 0.03 < expected[clear].mean() < 0.97, "the region must exercise both answers"
     # extra columns (speed) are ignored; a list of poses or one pose work too
     with_speed = np.column_stack([poses, np.full(len(poses), 3.0)])
-    np.testing.assert_array_equal(ROAD.czone_off_road(with_speed), fast)
-    np.testing.assert_array_equal(ROAD.czone_off_road(with_speed[:20].tolist()), fast[:20])
-    assert ROAD.czone_off_road(poses[0]).tolist() == [fast[0]]
+    np.testing.assert_array_equal(layout.road.czone_off_road(with_speed), fast)
+    np.testing.assert_array_equal(layout.road.czone_off_road(with_speed[:20].tolist()), fast[:20])
+    assert layout.road.czone_off_road(poses[0]).tolist() == [fast[0]]
 
 
 @pytest.mark.parametrize(
@@ -362,9 +369,9 @@ def test_czone_off_road_batch(region):
         {"czone_length": 3.0, "czone_width": 1.0, "szone_length": 4.0, "szone_width": 1.5},
     ],
 )
-def test_other_layouts_match_shapely(overrides):
+def test_other_layouts_match_shapely(overrides, cfg):
     """The layout and its compiled queries follow the config, not the default numbers."""
-    config = CFG.replace(**overrides)
+    config = cfg.replace(**overrides)
     road = RoundaboutModel(config).road
     drivable = road.drivable_polygon
     assert drivable.geom_type == "Polygon" and len(drivable.interiors) == 1
@@ -385,31 +392,33 @@ def test_other_layouts_match_shapely(overrides):
     np.testing.assert_array_equal(fast[clear], expected[clear])
 
 
-def test_off_road_hand_cases():
-    on_ring = (R_I + HW + 0.05, 0.0, math.pi / 2)  # inner long side 0.05 m clear of the island
-    assert not G.box_off_road(*on_ring, HL, HW, TABLE)
-    into_island = (R_I + HW - 0.05, 0.0, math.pi / 2)
-    assert G.box_off_road(*into_island, HL, HW, TABLE)
-    over_edge = _on_arm(0, E - HL + 0.05, W / 2, math.pi)  # rear 0.05 m beyond the arm's end
-    assert G.box_off_road(*over_edge, HL, HW, TABLE)
-    assert not G.box_off_road(*_on_arm(0, E - HL - 0.05, W / 2, math.pi), HL, HW, TABLE)
+def test_off_road_hand_cases(layout):
+    hl, hw, table = layout.hl, layout.hw, layout.table
+    r_i, r_o, w, e = layout.r_i, layout.r_o, layout.w, layout.e
+    on_ring = (r_i + hw + 0.05, 0.0, math.pi / 2)  # inner long side 0.05 m clear of the island
+    assert not G.box_off_road(*on_ring, hl, hw, table)
+    into_island = (r_i + hw - 0.05, 0.0, math.pi / 2)
+    assert G.box_off_road(*into_island, hl, hw, table)
+    over_edge = _on_arm(0, e - hl + 0.05, w / 2, math.pi)  # rear 0.05 m beyond the arm's end
+    assert G.box_off_road(*over_edge, hl, hw, table)
+    assert not G.box_off_road(*_on_arm(0, e - hl - 0.05, w / 2, math.pi), hl, hw, table)
     # a corner between two arms, beyond the flares, is off the road
-    corner = _polar(R_O + 3.0, math.pi / 4, 0.0)
-    assert G.box_off_road(*corner, HL, HW, TABLE)
+    corner = _polar(r_o + 3.0, math.pi / 4, 0.0)
+    assert G.box_off_road(*corner, hl, hw, table)
     # the middle of a flare triangle is road
-    a, m, b = ROAD.flare_points
+    a, m, b = layout.road.flare_points
     centroid = (a + m + b) / 3
-    assert DRIVABLE.contains(Point(centroid)) and np.hypot(*centroid) > R_O
-    assert G.locate_point(centroid[0], centroid[1], TABLE) == (G.RING, -1)
+    assert layout.drivable.contains(Point(centroid)) and np.hypot(*centroid) > r_o
+    assert G.locate_point(centroid[0], centroid[1], table) == (G.RING, -1)
 
 
 # -- locate --------------------------------------------------------------------------------------
 
 
-def _check_locate(x, y):
-    expected = locate_ref(x, y)
-    assert G.locate_point(x, y, TABLE) == expected
-    regions, arms = ROAD.locate(np.array([[x, y]]))
+def _check_locate(layout, x, y):
+    expected = layout.locate_ref(x, y)
+    assert G.locate_point(x, y, layout.table) == expected
+    regions, arms = layout.road.locate(np.array([[x, y]]))
     assert (int(regions[0]), int(arms[0])) == expected
 
 
@@ -418,33 +427,33 @@ def _check_locate(x, y):
 )
 @PROPERTY
 @given(data=st.data())
-def test_locate_matches_shapely(region, data):
-    x, y, _ = data.draw(_strategy(region), label="point")
-    _check_locate(x, y)
+def test_locate_matches_shapely(region, data, layout):
+    x, y, _ = data.draw(layout.strategy(region), label="point")
+    _check_locate(layout, x, y)
 
 
 @pytest.mark.parametrize("region", ["points_near_road_edge", "points_near_lane_edge"])
 @EDGE_PROPERTY
 @given(data=st.data())
-def test_locate_at_edges(region, data):
-    x, y, _ = data.draw(_strategy(region), label="point")
-    _check_locate(x, y)
+def test_locate_at_edges(region, data, layout):
+    x, y, _ = data.draw(layout.strategy(region), label="point")
+    _check_locate(layout, x, y)
 
 
-def test_locate_batch_covers_every_region():
-    points = np.vstack([_sample(name, 1500, seed=i)[:, :2] for i, name in enumerate(REGIONS)])
-    regions, arms = ROAD.locate(points)
+def test_locate_batch_covers_every_region(layout):
+    points = np.vstack([layout.sample(name, 1500, seed=i)[:, :2] for i, name in enumerate(layout.regions)])
+    regions, arms = layout.road.locate(points)
     assert regions.shape == arms.shape == (len(points),)
     for i in range(0, len(points), 7):
-        assert (regions[i], arms[i]) == G.locate_point(points[i, 0], points[i, 1], TABLE)
+        assert (regions[i], arms[i]) == G.locate_point(points[i, 0], points[i, 1], layout.table)
     # the shapely reference, vectorised
     geoms = shapely.points(points)
-    edges = [DRIVABLE.boundary] + [lane.boundary for lane in ENTRIES + EXITS]
+    edges = [layout.drivable.boundary] + [lane.boundary for lane in layout.entries + layout.exits]
     clear = np.min([shapely.distance(edge, geoms) for edge in edges], axis=0) > EPS
-    expected_region = np.where(shapely.contains(DRIVABLE, geoms), G.RING, G.OFF_ROAD)
+    expected_region = np.where(shapely.contains(layout.drivable, geoms), G.RING, G.OFF_ROAD)
     expected_arm = np.full(len(points), -1)
     for arm in range(G.N_ARMS):
-        for kind, lane in ((G.ENTRY_LANE, ENTRIES[arm]), (G.EXIT_LANE, EXITS[arm])):
+        for kind, lane in ((G.ENTRY_LANE, layout.entries[arm]), (G.EXIT_LANE, layout.exits[arm])):
             inside = shapely.contains(lane, geoms)
             expected_region[inside], expected_arm[inside] = kind, arm
     assert clear.mean() > 0.8
@@ -460,39 +469,45 @@ def test_locate_batch_covers_every_region():
 # -- markings and wrong exit lanes ------------------------------------------------------------
 
 
-def _check_marking(pose, exit_arm):
-    expected = robust(lambda poly: marking_ref(poly, exit_arm), czone(pose))
-    assert G.box_direction_violation(pose[0], pose[1], pose[2], HL, HW, exit_arm, NO_WRONG_WAY) == expected
+def _check_marking(layout, pose, exit_arm):
+    hl, hw, table, no_wrong_way = layout.hl, layout.hw, layout.table, layout.no_wrong_way
+    expected = robust(lambda poly: layout.marking_ref(poly, exit_arm), layout.czone(pose))
+    assert G.box_direction_violation(pose[0], pose[1], pose[2], hl, hw, exit_arm, no_wrong_way) == expected
     if expected:  # the full φ5 test adds the wrong-way condition to this one
-        assert G.box_direction_violation(pose[0], pose[1], pose[2], HL, HW, exit_arm, TABLE)
+        assert G.box_direction_violation(pose[0], pose[1], pose[2], hl, hw, exit_arm, table)
 
 
 @pytest.mark.parametrize("region", ["markings", "arm_mouths", "whole_map", "outer_edge"])
 @PROPERTY
 @given(data=st.data())
-def test_marking_and_exit_lane_match_shapely(region, data):
-    _check_marking(data.draw(_strategy(region), label="pose"), data.draw(st.integers(0, 3), label="exit_arm"))
+def test_marking_and_exit_lane_match_shapely(region, data, layout):
+    _check_marking(
+        layout,
+        data.draw(layout.strategy(region), label="pose"),
+        data.draw(st.integers(0, 3), label="exit_arm"),
+    )
 
 
 @EDGE_PROPERTY
-@given(pose=_strategy("lane_edge"), exit_arm=st.integers(0, 3))
-def test_marking_and_exit_lane_at_lane_edges(pose, exit_arm):
-    _check_marking(pose, exit_arm)
+@given(data=st.data(), exit_arm=st.integers(0, 3))
+def test_marking_and_exit_lane_at_lane_edges(data, exit_arm, layout):
+    _check_marking(layout, data.draw(layout.strategy("lane_edge"), label="pose"), exit_arm)
 
 
 @pytest.mark.parametrize("region", ["markings", "lane_edge"])
-def test_marking_batch_holds_both_answers(region):
-    poses = _sample(region, 3000, seed=7)
+def test_marking_batch_holds_both_answers(region, layout):
+    hl, hw = layout.hl, layout.hw
+    poses = layout.sample(region, 3000, seed=7)
     exit_arms = np.random.default_rng(8).integers(0, 4, len(poses))
-    polygons = shapely.polygons(np.array([G.box_corners(x, y, t, HL, HW) for x, y, t in poses]))
+    polygons = shapely.polygons(np.array([G.box_corners(x, y, t, hl, hw) for x, y, t in poses]))
     fast = np.array(
         [
-            G.box_direction_violation(x, y, t, HL, HW, int(e), NO_WRONG_WAY)
+            G.box_direction_violation(x, y, t, hl, hw, int(e), layout.no_wrong_way)
             for (x, y, t), e in zip(poses, exit_arms)
         ]
     )
-    lines = shapely.union_all(MARKINGS)
-    exits = np.array(EXITS, dtype=object)
+    lines = shapely.union_all(layout.markings)
+    exits = np.array(layout.exits, dtype=object)
 
     def reference(polys):
         crossing = shapely.intersects(polys, lines)
@@ -507,61 +522,63 @@ def test_marking_batch_holds_both_answers(region):
 
 
 @pytest.mark.parametrize("arm", range(G.N_ARMS))
-def test_exit_lane_of_the_objective_is_allowed(arm):
+def test_exit_lane_of_the_objective_is_allowed(arm, layout):
+    hl, hw, r_o, w, table = layout.hl, layout.hw, layout.r_o, layout.w, layout.table
     outward = arm * math.pi / 2
-    out = _on_arm(arm, R_O + 8.0, -W / 2, outward)
+    out = _on_arm(arm, r_o + 8.0, -w / 2, outward)
     for exit_arm in range(G.N_ARMS):
-        assert G.box_direction_violation(*out, HL, HW, exit_arm, TABLE) == (exit_arm != arm)
-    straddling = _on_arm(arm, R_O + 8.0, 0.0, outward)  # on the marking: never allowed
-    assert all(G.box_direction_violation(*straddling, HL, HW, e, TABLE) for e in range(G.N_ARMS))
+        assert G.box_direction_violation(*out, hl, hw, exit_arm, table) == (exit_arm != arm)
+    straddling = _on_arm(arm, r_o + 8.0, 0.0, outward)  # on the marking: never allowed
+    assert all(G.box_direction_violation(*straddling, hl, hw, e, table) for e in range(G.N_ARMS))
     # a c-zone whose side just reaches the marking touches it without crossing it
-    touching = _on_arm(arm, R_O + 8.0, -HW - 1e-9, outward)
-    assert not G.box_direction_violation(*touching, HL, HW, arm, TABLE)
-    assert G.box_direction_violation(*_on_arm(arm, R_O + 8.0, -HW + 0.01, outward), HL, HW, arm, TABLE)
+    touching = _on_arm(arm, r_o + 8.0, -hw - 1e-9, outward)
+    assert not G.box_direction_violation(*touching, hl, hw, arm, table)
+    assert G.box_direction_violation(*_on_arm(arm, r_o + 8.0, -hw + 0.01, outward), hl, hw, arm, table)
 
 
 # -- wrong way -------------------------------------------------------------------------------------
 
-LIMIT = math.radians(CFG.wrong_way_angle_deg)
-RING_MID = R_I + CFG.ring_width / 2
-
 
 @pytest.mark.parametrize("angle_deg", [0, 45, 100, 135, 200, 225, 280, 315])
-def test_clockwise_on_the_ring_is_flagged(angle_deg):
+def test_clockwise_on_the_ring_is_flagged(angle_deg, layout):
+    hl, hw, table = layout.hl, layout.hw, layout.table
     angle = math.radians(angle_deg)
-    ccw = _polar(RING_MID, angle, angle + math.pi / 2)
-    cw = _polar(RING_MID, angle, angle - math.pi / 2)
+    ccw = _polar(layout.ring_mid, angle, angle + math.pi / 2)
+    cw = _polar(layout.ring_mid, angle, angle - math.pi / 2)
     for exit_arm in range(G.N_ARMS):
-        assert not G.box_direction_violation(*ccw, HL, HW, exit_arm, TABLE)
-        assert G.box_direction_violation(*cw, HL, HW, exit_arm, TABLE)
+        assert not G.box_direction_violation(*ccw, hl, hw, exit_arm, table)
+        assert G.box_direction_violation(*cw, hl, hw, exit_arm, table)
 
 
 @pytest.mark.parametrize("delta", [0.0, 0.5, 1.0, -1.0])
-def test_wrong_way_threshold_on_the_ring(delta):
+def test_wrong_way_threshold_on_the_ring(delta, layout):
     """Flagged exactly beyond wrong_way_angle_deg off the counter-clockwise direction."""
+    hl, hw, table = layout.hl, layout.hw, layout.table
+    ring_mid, limit = layout.ring_mid, layout.wrong_way_limit
     angle = math.radians(135)
     tangent = angle + math.pi / 2
     for side in (1.0, -1.0):
-        within = _polar(RING_MID, angle, tangent + side * (LIMIT - math.radians(1.0) - abs(delta) * 0.3))
-        beyond = _polar(RING_MID, angle, tangent + side * (LIMIT + math.radians(1.0) + abs(delta) * 0.3))
-        assert not G.box_direction_violation(*within, HL, HW, 0, TABLE)
-        assert G.box_direction_violation(*beyond, HL, HW, 0, TABLE)
+        within = _polar(ring_mid, angle, tangent + side * (limit - math.radians(1.0) - abs(delta) * 0.3))
+        beyond = _polar(ring_mid, angle, tangent + side * (limit + math.radians(1.0) + abs(delta) * 0.3))
+        assert not G.box_direction_violation(*within, hl, hw, 0, table)
+        assert G.box_direction_violation(*beyond, hl, hw, 0, table)
 
 
 @pytest.mark.parametrize("arm", range(G.N_ARMS))
-def test_wrong_way_on_arm_lanes(arm):
+def test_wrong_way_on_arm_lanes(arm, layout):
+    hl, hw, r_o, w, table = layout.hl, layout.hw, layout.r_o, layout.w, layout.table
     objective = (arm + 1) % 4
-    inward_on_entry = _on_arm(arm, R_O + 10.0, W / 2, arm * math.pi / 2 + math.pi)
-    outward_on_entry = _on_arm(arm, R_O + 10.0, W / 2, arm * math.pi / 2)
-    assert not G.box_direction_violation(*inward_on_entry, HL, HW, objective, TABLE)
-    assert G.box_direction_violation(*outward_on_entry, HL, HW, objective, TABLE)
+    inward_on_entry = _on_arm(arm, r_o + 10.0, w / 2, arm * math.pi / 2 + math.pi)
+    outward_on_entry = _on_arm(arm, r_o + 10.0, w / 2, arm * math.pi / 2)
+    assert not G.box_direction_violation(*inward_on_entry, hl, hw, objective, table)
+    assert G.box_direction_violation(*outward_on_entry, hl, hw, objective, table)
     # on the exit lane of the objective arm (allowed), driving in is the wrong way
-    outward_on_exit = _on_arm(arm, R_O + 10.0, -W / 2, arm * math.pi / 2)
-    inward_on_exit = _on_arm(arm, R_O + 10.0, -W / 2, arm * math.pi / 2 + math.pi)
-    assert not G.box_direction_violation(*outward_on_exit, HL, HW, arm, TABLE)
-    assert G.box_direction_violation(*inward_on_exit, HL, HW, arm, TABLE)
+    outward_on_exit = _on_arm(arm, r_o + 10.0, -w / 2, arm * math.pi / 2)
+    inward_on_exit = _on_arm(arm, r_o + 10.0, -w / 2, arm * math.pi / 2 + math.pi)
+    assert not G.box_direction_violation(*outward_on_exit, hl, hw, arm, table)
+    assert G.box_direction_violation(*inward_on_exit, hl, hw, arm, table)
     # the marking/lane part alone does not see the heading
-    assert not G.box_direction_violation(*inward_on_exit, HL, HW, arm, NO_WRONG_WAY)
+    assert not G.box_direction_violation(*inward_on_exit, hl, hw, arm, layout.no_wrong_way)
 
 
 # -- oriented boxes ------------------------------------------------------------------------------
@@ -609,15 +626,16 @@ def test_box_against_segment_matches_shapely(a, segment):
     assert _overlap(a, (x, y, t, half, 0.0)) == expected
 
 
-def test_boxes_overlap_hand_cases():
-    a = (0.0, 0.0, 0.0, HL, HW)
+def test_boxes_overlap_hand_cases(layout):
+    hl, hw = layout.hl, layout.hw
+    a = (0.0, 0.0, 0.0, hl, hw)
     assert _overlap(a, a)
     assert _overlap(a, (0.0, 0.0, 0.3, 0.5, 0.2))  # contained
-    assert not _overlap(a, (2 * HL, 0.0, 0.0, HL, HW))  # end to end, touching
-    assert _overlap(a, (2 * HL - 1e-6, 0.0, 0.0, HL, HW))
-    assert not _overlap(a, (0.0, 2 * HW, 0.0, HL, HW))  # side by side, touching
-    assert not _overlap(a, (HL + HW, 0.0, math.pi / 2, HL, HW))  # T-bone, touching
-    assert _overlap(a, (HL + HW - 1e-6, 0.0, math.pi / 2, HL, HW))
+    assert not _overlap(a, (2 * hl, 0.0, 0.0, hl, hw))  # end to end, touching
+    assert _overlap(a, (2 * hl - 1e-6, 0.0, 0.0, hl, hw))
+    assert not _overlap(a, (0.0, 2 * hw, 0.0, hl, hw))  # side by side, touching
+    assert not _overlap(a, (hl + hw, 0.0, math.pi / 2, hl, hw))  # T-bone, touching
+    assert _overlap(a, (hl + hw - 1e-6, 0.0, math.pi / 2, hl, hw))
     # diagonal: corner to corner of two squares rotated by 45° is separated by a diagonal axis
     d = math.sqrt(2) * 1.0 + 1.0 + 1e-6
     assert not _overlap((0.0, 0.0, math.pi / 4, 1.0, 1.0), (d, 0.0, 0.0, 1.0, 1.0))
@@ -632,10 +650,10 @@ def _polar_angles(points):
     return np.unwrap(np.arctan2(points[:, 1], points[:, 0]))
 
 
-def test_route_south_to_west_goes_counter_clockwise():
+def test_route_south_to_west_goes_counter_clockwise(model):
     """The trap of docs/design.md section 2: the west exit is 90° clockwise of the south arm, but the
     route must go 270° the other way round."""
-    route = MODEL.route(3, 2)
+    route = model.route(3, 2)
     angles = _polar_angles(route[:, :2])
     assert np.all(np.diff(angles) > 0)
     sweep = math.degrees(angles[-1] - angles[0])
@@ -646,8 +664,9 @@ def test_route_south_to_west_goes_counter_clockwise():
 
 
 @pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)
-def test_route_shape(entry, exit_):
-    route = MODEL.route(entry, exit_)
+def test_route_shape(entry, exit_, model, cfg, layout):
+    r_o, w, e, table = layout.r_o, layout.w, layout.e, layout.table
+    route = model.route(entry, exit_)
     points, directions = route[:, :2], route[:, 2:4]
     assert not route.flags.writeable
     # counter-clockwise all the way, never more than one turn
@@ -665,15 +684,15 @@ def test_route_shape(entry, exit_):
     assert np.all(np.einsum("ij,ij->i", steps, directions[1:]) > 0)
     assert np.all(np.einsum("ij,ij->i", steps, directions[:-1]) > 0)
     # entry lane of the entry arm, then the ring, then the exit lane of the exit arm
-    inside = np.max(np.abs(points), axis=1) < E - 1e-6
-    located = [G.locate_point(x, y, TABLE) for x, y in points[inside]]
+    inside = np.max(np.abs(points), axis=1) < e - 1e-6
+    located = [G.locate_point(x, y, table) for x, y in points[inside]]
     sequence = [located[0]] + [b for a, b in zip(located, located[1:]) if b != a]
     assert sequence == [(G.ENTRY_LANE, entry), (G.RING, -1), (G.EXIT_LANE, exit_)]
     # the objective: on the exit lane's centre line, exit_reference_distance beyond the ring,
     # with a gate only as wide as the exit lane
     u, n = G.arm_axes(exit_)
-    np.testing.assert_allclose(points[-1], (R_O + CFG.exit_reference_distance) * u - n * W / 2, atol=1e-9)
-    assert route[-1, 4] == pytest.approx(W / 2)
+    np.testing.assert_allclose(points[-1], (r_o + cfg.exit_reference_distance) * u - n * w / 2, atol=1e-9)
+    assert route[-1, 4] == pytest.approx(w / 2)
     # rest: the L1 length of the route from each point to the end
     legs = np.abs(steps).sum(axis=1)
     np.testing.assert_allclose(route[:, 5], np.append(np.cumsum(legs[::-1])[::-1], 0.0), atol=1e-9)
@@ -702,13 +721,13 @@ def _lowest_exit_reference(config):
         {"exit_reference_distance": "lowest"},
     ],
 )
-def test_routes_of_other_layouts_go_forward(overrides):
+def test_routes_of_other_layouts_go_forward(overrides, cfg):
     """Every valid config gives routes that go counter-clockwise and never double back."""
-    config = CFG
+    config = cfg
     overrides = dict(overrides)
     if overrides.get("exit_reference_distance") == "lowest":
-        overrides["exit_reference_distance"] = _lowest_exit_reference(CFG) + 1e-6
-    config = CFG.replace(**overrides)
+        overrides["exit_reference_distance"] = _lowest_exit_reference(cfg) + 1e-6
+    config = cfg.replace(**overrides)
     model = RoundaboutModel(config)
     for entry, exit_ in ALL_ROUTES:
         route = model.route(entry, exit_)
@@ -725,21 +744,22 @@ def test_routes_of_other_layouts_go_forward(overrides):
 
 
 @pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)
-def test_following_a_route_is_clean(entry, exit_):
+def test_following_a_route_is_clean(entry, exit_, model, layout):
     """A car on any route point it can reach (its c-zone inside the map), heading along the
     route, is on the road and breaks no marking."""
-    route = MODEL.route(entry, exit_)
-    reachable = np.max(np.abs(route[:, :2]), axis=1) <= E - HL
+    hl, hw, e, table = layout.hl, layout.hw, layout.e, layout.table
+    route = model.route(entry, exit_)
+    reachable = np.max(np.abs(route[:, :2]), axis=1) <= e - hl
     assert reachable.sum() >= len(route) - 2
     for x, y, dx, dy, _, _ in route[reachable]:
         heading = math.atan2(dy, dx)
-        assert not G.box_off_road(x, y, heading, HL, HW, TABLE), (x, y)
-        assert not G.box_direction_violation(x, y, heading, HL, HW, exit_, TABLE), (x, y)
+        assert not G.box_off_road(x, y, heading, hl, hw, table), (x, y)
+        assert not G.box_direction_violation(x, y, heading, hl, hw, exit_, table), (x, y)
 
 
 @pytest.mark.parametrize(("entry", "exit_"), ALL_ROUTES)
-def test_gates_advance_as_a_car_drives_through(entry, exit_):
-    route = MODEL.route(entry, exit_)
+def test_gates_advance_as_a_car_drives_through(entry, exit_, model):
+    route = model.route(entry, exit_)
     points = route[:, :2]
     k_last = len(route)
     index = 0
@@ -764,13 +784,13 @@ def test_gates_advance_as_a_car_drives_through(entry, exit_):
 
 
 @pytest.mark.parametrize("exit_", range(4))
-def test_objective_needs_the_exit_lane(exit_):
-    route = MODEL.route((exit_ + 1) % 4, exit_)
+def test_objective_needs_the_exit_lane(exit_, model, layout):
+    route = model.route((exit_ + 1) % 4, exit_)
     last = len(route) - 1
     u, n = G.arm_axes(exit_)
     goal = route[last, :2]
     assert advance_route(*(goal + 0.5 * u), route, last) == last + 1
     # beside the goal on the entry-lane side of the marking: not reached
-    assert advance_route(*(goal + 0.5 * u + W * n), route, last) == last
+    assert advance_route(*(goal + 0.5 * u + layout.w * n), route, last) == last
     # just short of it: not reached
     assert advance_route(*(goal - 0.5 * u), route, last) == last

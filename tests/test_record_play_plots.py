@@ -26,16 +26,18 @@ from agents.media.sessions import (
     score_sessions,
     versus_rows,
 )
-from roundabout_env import Action, RoundaboutConfig, RoundaboutModel  # noqa: E402
+from roundabout_env import Action  # noqa: E402
 from roundabout_env.rendering import CAR_COLOURS, RoundaboutRenderer  # noqa: E402
 from roundabout_env.scenarios import entry_pose  # noqa: E402
 
-CFG = RoundaboutConfig()
-#: Both cars standing far out on their entry lanes: nothing ends within a few steps.
-STANDING = {
-    "initial_state": [list(entry_pose(CFG, 3, 20.0, 0.0)), list(entry_pose(CFG, 0, 20.0, 0.0))],
-    "routes": [[3, 1], [0, 2]],
-}
+
+@pytest.fixture(scope="module")
+def standing(cfg):
+    """Both cars standing far out on their entry lanes: nothing ends within a few steps."""
+    return {
+        "initial_state": [list(entry_pose(cfg, 3, 20.0, 0.0)), list(entry_pose(cfg, 0, 20.0, 0.0))],
+        "routes": [[3, 1], [0, 2]],
+    }
 
 
 def assert_not_blank(frame: np.ndarray) -> None:
@@ -56,8 +58,7 @@ def adaptive_episode():
 # -- renderer additions: belief bar, outcome banner -----------------------------------------
 
 
-def test_belief_bar_fills_to_the_belief_and_banner_marks_the_bottom():
-    model = RoundaboutModel()
+def test_belief_bar_fills_to_the_belief_and_banner_marks_the_bottom(model):
     poses = np.array([[3.0, -25.0, np.pi / 2, 4.0], [25.0, 2.0, np.pi, 2.0]])
     active = np.array([True, True])
 
@@ -84,9 +85,9 @@ def test_belief_bar_fills_to_the_belief_and_banner_marks_the_bottom():
         renderer.draw(poses, active, 0.0, banner=3)
 
 
-def test_episode_frames_annotate_every_step(adaptive_episode):
+def test_episode_frames_annotate_every_step(adaptive_episode, cfg):
     frames = episode_frames(
-        adaptive_episode, CFG, {"car_0": "adaptive", "car_1": "level2"}, size=(160, 120), hold=3
+        adaptive_episode, cfg, {"car_0": "adaptive", "car_1": "level2"}, size=(160, 120), hold=3
     )
     assert len(frames) == adaptive_episode.steps + 1 + 3
     assert all(f.shape == (120, 160, 3) and f.dtype == np.uint8 for f in frames)
@@ -212,11 +213,11 @@ def test_key_mapping(keys, action):
     assert action_for_keys(keys) == int(action)
 
 
-def test_injected_key_state_and_escape():
+def test_injected_key_state_and_escape(standing):
     held = [set()]
     policy = KeyboardPolicy(key_state=lambda: held[0])
     env = roundabout_env.parallel_env()
-    observations, infos = env.reset(seed=0, options=STANDING)
+    observations, infos = env.reset(seed=0, options=standing)
     policy.reset("car_1", env.config)
     for keys, action in [
         ({"up"}, Action.ACCELERATE),
@@ -276,13 +277,13 @@ EXPECTED = [
 ]
 
 
-def test_headless_play_session_applies_posted_keys_and_saves_it(tmp_path, capsys):
+def test_headless_play_session_applies_posted_keys_and_saves_it(tmp_path, capsys, standing):
     keyboard = PostingKeyboard(SCRIPT)
     lines = []
     folders = play(
         opponent="adaptive",
         human_agent="car_1",
-        scenario=STANDING,
+        scenario=standing,
         seed=3,
         fps=1000,
         out_dir=tmp_path,
@@ -305,15 +306,15 @@ def test_headless_play_session_applies_posted_keys_and_saves_it(tmp_path, capsys
     assert len(result.beliefs["car_0"]) == len(EXPECTED) and len(result.actions["car_0"]) == len(EXPECTED)
     meta = load_meta(folder)
     assert meta["policies"] == {"car_0": "adaptive", "car_1": "keyboard"} and meta["human_agent"] == "car_1"
-    assert result.seed == 3 and meta["scenario"] == STANDING
+    assert result.seed == 3 and meta["scenario"] == standing
     videos = [p for p in folder.iterdir() if p.suffix in (".mp4", ".png")]
     assert len(videos) == 1 and videos[0].stat().st_size > 1000
     assert any("quit" in line for line in lines)
 
 
-def test_sessions_are_scored(tmp_path, capsys):
+def test_sessions_are_scored(tmp_path, capsys, standing):
     play(
-        scenario=STANDING,
+        scenario=standing,
         seed=3,
         fps=1000,
         out_dir=tmp_path,
@@ -326,7 +327,7 @@ def test_sessions_are_scored(tmp_path, capsys):
     )
     # A person who holds "up": car_1 drives straight at the island, and the episode ends.
     play(
-        scenario=STANDING,
+        scenario=standing,
         seed=4,
         fps=1000,
         out_dir=tmp_path,
