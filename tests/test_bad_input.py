@@ -9,6 +9,7 @@ import re
 import gymnasium
 import numpy as np
 import pytest
+from deferred import Later, resolve
 
 import roundabout_env
 from roundabout_env import AGENTS, Action
@@ -37,20 +38,6 @@ def map_limit(cfg):
 
 
 VALID_ROUTES = [(0, 2), (2, 1)]
-
-
-class Later:
-    """A parameter that needs the config, which exists only at test time (a fixture), in a table
-    built at import: ``Later(lambda cfg: ...)``, made in the test by ``resolve``. Without a
-    ``__name__``, pytest ids it as it did the value it stands for (argname + index)."""
-
-    def __init__(self, make):
-        self.make = make
-
-
-def resolve(value, cfg):
-    """A Later made from the config; any other value as it is."""
-    return value.make(cfg) if isinstance(value, Later) else value
 
 
 def twins(seed=5, steps=2):

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from deferred import Later, resolve
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -51,21 +52,6 @@ def relative(pose, ahead, left, heading_offset, speed=0.0):
             speed,
         ]
     )
-
-
-class Later:
-    """A parameter that needs the model's sizes or config, which exist only at test time (as
-    fixtures), in a table built at import: ``Later(lambda d: ...)``, made in the test by
-    ``resolve``. Without a ``__name__``, pytest ids it as it did the value it stands for
-    (argname + index)."""
-
-    def __init__(self, make):
-        self.make = make
-
-
-def resolve(value, *args):
-    """A Later made from ``args``; any other value as it is."""
-    return value.make(*args) if isinstance(value, Later) else value
 
 
 class Sizes:
