@@ -110,3 +110,16 @@ def make_policy(name: str, **kwargs):
     except TypeError as error:
         raise TypeError(f"policy {name!r} does not take {sorted(kwargs)}: {error}") from None
     return factory(**spec.fixed, **kwargs)
+
+
+def make_batched_policy(name: str, **kwargs):
+    """The batched form of a policy name for ``roundabout_env.vector_env.RoundaboutVectorEnv``
+    (:func:`agents.drivers.batched.make_batched_policy`, imported on first use)."""
+    from agents.drivers.batched import make_batched_policy as make
+
+    return make(name, **kwargs)
+
+
+# The vector env finds batched opponents through the policy provider it already resolves names with
+# (entry-point group roundabout_env.policy_makers -> make_policy), so no second group is needed.
+make_policy.make_batched = make_batched_policy

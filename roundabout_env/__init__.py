@@ -5,6 +5,7 @@ import roundabout_env
 env = roundabout_env.parallel_env()                        # PettingZoo, both cars
 env = roundabout_env.parallel_env(config={"n_cars": 4})    # four cars
 env = gymnasium.make("roundabout_env/Roundabout-v0")       # Gymnasium, car_0 vs a policy
+envs = gymnasium.make_vec("roundabout_env/Roundabout-v0", num_envs=256)  # 256 copies in one call
 """
 
 from gymnasium.envs.registration import register, registry
@@ -25,7 +26,11 @@ __version__ = "0.1.0"
 ENV_ID = "roundabout_env/Roundabout-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="roundabout_env.gym_env:RoundaboutGymEnv")
+    register(
+        id=ENV_ID,
+        entry_point="roundabout_env.gym_env:RoundaboutGymEnv",
+        vector_entry_point="roundabout_env.vector_env:RoundaboutVectorEnv",
+    )
 
 __all__ = [
     "AGENTS",
