@@ -353,15 +353,13 @@ class RoundaboutVectorEnv(VectorEnv):
                 f"max_episode_steps={max_episode_steps!r}: the step limit is config['max_steps'] "
                 "(pass config={'max_steps': ...})"
             )
-        try:
-            self.autoreset_mode = AutoresetMode(autoreset_mode)
-        except ValueError:
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        if autoreset_mode not in modes and autoreset_mode not in [mode.value for mode in modes]:
             raise ValueError(
-                f"autoreset_mode must be {AutoresetMode.NEXT_STEP.value!r} or {AutoresetMode.SAME_STEP.value!r}"
-                f", got {autoreset_mode!r}"
-            ) from None
-        if self.autoreset_mode == AutoresetMode.DISABLED:
-            raise ValueError("autoreset_mode DISABLED is not supported; use NEXT_STEP or SAME_STEP")
+                f"autoreset_mode must be AutoresetMode.NEXT_STEP or SAME_STEP (DISABLED is not supported), "
+                f"got {autoreset_mode!r}"
+            )
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
