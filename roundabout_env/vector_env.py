@@ -279,11 +279,12 @@ def step_copies(
 def drive_on_pending(mask, active, results, out):
     """out bool (B,): copies of ``mask`` whose car_0 is done and whose other cars still on the
     road could change the outcome (the single env's ``_outcome_may_change``: car_0 reached its
-    objective; or no collision yet and two or more cars left)."""
+    objective; or no collision yet and two or more cars left). ``out`` may be ``mask`` itself."""
     for b in range(mask.shape[0]):
-        out[b] = False
         if not mask[b]:
+            out[b] = False
             continue
+        out[b] = False
         left = 0
         collided = False
         for k in range(active.shape[1]):

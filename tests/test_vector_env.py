@@ -1,0 +1,186 @@
+"""The vector env (roundabout_env/vector_env.py) and the batched opponents (agents/drivers/batched.py).
+
+The acceptance test: copy i reset with seed s plays exactly the single Gymnasium view's episode of
+seed s, autoresets included, against every batched opponent (so the batched opponents take the
+single policies' actions), with car_0 driven by the level-1 driver so that it often reaches its
+objective and the opponent drives on alone.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import roundabout_env
+from agents.drivers.batched import BatchedLevelK, check_threads, make_batched_policy
+from agents.drivers.level_k import LevelKPolicy
+from roundabout_env.vector_env import RoundaboutVectorEnv
+
+SEEDS = (7, 8, 9)
+
+
+def _single(opponent):
+    return gym.make(roundabout_env.ENV_ID, opponent=opponent).unwrapped
+
+
+class _Driver:
+    """car_0 of one single env, driven by level-1 from that env's view."""
+
+    def __init__(self, env, seed):
+        self.env, self.policy = env, LevelKPolicy(1)
+        self.observation, self.info = env.reset(seed=seed)
+        self.policy.reset("car_0", env.config)
+        self.done = False
+
+    def action(self) -> int:
+        return self.policy.act(self.observation, self.info) if not self.done else 0
+
+    def step(self, action):
+        self.observation, reward, terminated, truncated, self.info = self.env.step(action)
+        self.done = terminated or truncated
+        return self.observation, reward, terminated, truncated, self.info
+
+    def reset(self):
+        self.observation, self.info = self.env.reset()
+        self.policy.reset("car_0", self.env.config)
+        self.done = False
+        return self.observation, self.info
+
+
+def _play(opponent, steps, mode=AutoresetMode.NEXT_STEP):
+    """Step the vector env and one single env per copy side by side; assert they agree. Returns
+    the outcomes seen."""
+    venv = RoundaboutVectorEnv(num_envs=len(SEEDS), opponent=opponent, autoreset_mode=mode)
+    observations, infos = venv.reset(seed=list(SEEDS))
+    drivers = [_Driver(_single(opponent), seed) for seed in SEEDS]
+    np.testing.assert_array_equal(observations, [d.observation for d in drivers])
+    np.testing.assert_array_equal(infos["encounter_seed"], SEEDS)
+    outcomes = []
+    for _ in range(steps):
+        resetting = [d.done for d in drivers]
+        actions = np.array([d.action() for d in drivers])
+        observations, rewards, terminated, truncated, infos = venv.step(actions)
+        for i, driver in enumerate(drivers):
+            if resetting[i] and mode == AutoresetMode.NEXT_STEP:
+                observation, info = driver.reset()
+                assert (rewards[i], terminated[i], truncated[i]) == (0.0, False, False)
+                assert infos["_encounter_seed"][i] and infos["encounter_seed"][i] == info["encounter_seed"]
+                np.testing.assert_array_equal(observations[i], observation)
+                continue
+            observation, reward, term, trunc, info = driver.step(int(actions[i]))
+            assert (rewards[i], terminated[i], truncated[i]) == (reward, term, trunc)
+            step_infos = infos["final_info"] if (term or trunc) and mode == AutoresetMode.SAME_STEP else infos
+            np.testing.assert_array_equal(step_infos["features"][i], info["features"])
+            if term or trunc:
+                assert step_infos["result"][i] == info["result"]
+                assert step_infos["outcome"][i] == info["outcome"]
+                outcomes.append(info["outcome"])
+                if mode == AutoresetMode.SAME_STEP:
+                    np.testing.assert_array_equal(infos["final_obs"][i], observation)
+                    observation, info = driver.reset()
+                    assert infos["encounter_seed"][i] == info["encounter_seed"]
+            else:
+                assert not step_infos.get("_outcome", np.zeros(len(SEEDS), bool))[i]
+            np.testing.assert_array_equal(observations[i], observation)
+    return outcomes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("opponent", ["random", "level0", "level1", "level2", "mixed", "adaptive"])
+def test_copies_play_the_single_env_episodes(opponent):
+    outcomes = _play(opponent, steps=90)
+    assert len(outcomes) >= len(SEEDS)  # every copy finished an episode and was reset
+    if opponent != "random":
+        assert "success" in outcomes  # car_0 reached its objective and the opponent drove on
+
+
+@pytest.mark.slow
+def test_same_step_autoreset_matches_the_single_env():
+    assert len(_play("level1", steps=70, mode=AutoresetMode.SAME_STEP)) >= len(SEEDS)
+
+
+def test_mixed_levels_follow_the_policy_seeds():
+    from agents.drivers.level_k import MixedLevelKPolicy
+
+    venv = RoundaboutVectorEnv(num_envs=6, opponent="mixed")
+    venv.reset(seed=100)
+    expected = []
+    for seed in range(100, 106):
+        policy = MixedLevelKPolicy()
+        policy.reset("car_1", venv.config, seed=roundabout_env.encounter_seeds(seed).policies[1])
+        expected.append(policy.k)
+    np.testing.assert_array_equal(venv.opponent.levels, expected)
+    assert len(set(expected)) == 2
+
+
+def test_same_seed_same_episodes():
+    runs = []
+    for _ in range(2):
+        venv = RoundaboutVectorEnv(num_envs=4, opponent="random")
+        observations, _ = venv.reset(seed=3)
+        rng = np.random.default_rng(1)
+        trace = [observations]
+        for _ in range(80):
+            observations, rewards, terminated, truncated, _ = venv.step(rng.integers(0, 6, size=4))
+            trace += [observations, rewards, terminated, truncated]
+        runs.append(trace)
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_make_vec_and_spaces():
+    envs = gym.make_vec(roundabout_env.ENV_ID, num_envs=5, opponent="random")
+    assert isinstance(envs.unwrapped, RoundaboutVectorEnv)
+    observations, _ = envs.reset(seed=0)
+    assert observations.shape == (5, 25) and observations.dtype == np.float32
+    assert envs.observation_space.contains(observations)
+    assert envs.single_action_space == gym.spaces.Discrete(6)
+    observations, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+    assert rewards.shape == terminated.shape == truncated.shape == (5,)
+    assert infos["features"].shape == (5, 6)
+
+
+def test_render_gives_a_frame_per_copy():
+    venv = RoundaboutVectorEnv(num_envs=3, opponent="random", render_mode="rgb_array")
+    venv.reset(seed=0)
+    venv.step(np.zeros(3, dtype=np.int64))
+    frames = venv.render()
+    assert len(frames) == 3 and frames[0].ndim == 3 and frames[0].dtype == np.uint8
+    assert not np.array_equal(frames[0], frames[1])  # different encounters
+    venv.close()
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="num_envs"):
+        RoundaboutVectorEnv(num_envs=0, opponent="random")
+    with pytest.raises(ValueError, match="render_mode"):
+        RoundaboutVectorEnv(num_envs=1, opponent="random", render_mode="human")
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        RoundaboutVectorEnv(num_envs=1, opponent="random", autoreset_mode=AutoresetMode.DISABLED)
+    with pytest.raises(TypeError, match="batched opponent"):
+        RoundaboutVectorEnv(num_envs=1, opponent=object())
+    with pytest.raises(ValueError, match="no batched form"):
+        RoundaboutVectorEnv(num_envs=1, opponent="explicit")
+    venv = RoundaboutVectorEnv(num_envs=2, opponent="random")
+    with pytest.raises(RuntimeError, match="before reset"):
+        venv.step(np.zeros(2, dtype=np.int64))
+    with pytest.raises(ValueError, match="2 seeds|num_envs = 2"):
+        venv.reset(seed=[1, 2, 3])
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        venv.step(np.zeros(3, dtype=np.int64))
+    with pytest.raises(ValueError, match="out of range"):
+        venv.step(np.array([0, 6]))
+    with pytest.raises(TypeError, match="integers"):
+        venv.step(np.array([0.0, 1.0]))
+    for threads in (0, 10_000, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            check_threads(threads)
+    with pytest.raises(ValueError, match="k >= 0"):
+        BatchedLevelK(k=-1)
+    with pytest.raises(ValueError, match="two-car"):
+        RoundaboutVectorEnv(num_envs=1, opponent="level1", config={"n_cars": 3})
+    with pytest.raises(RuntimeError, match="bind"):
+        make_batched_policy("level1").reset(0, (1, 2))
