@@ -72,6 +72,7 @@ def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
         opponent="random",
         seed=1,
         n_envs=1,
+        vec_env="dummy",
         eval_freq=0,
         checkpoint_freq=0,
         demo_episodes=2,
@@ -217,6 +218,42 @@ def test_train_settings_are_validated(tmp_path):
         rl.TrainSettings(algo="sac").validate()
     with pytest.raises(ValueError, match="timesteps must be an integer >= 1"):
         rl.TrainSettings(timesteps=0).validate()
+    with pytest.raises(ValueError, match="vec_env"):
+        rl.TrainSettings(vec_env="ray").validate()
+    with pytest.raises(ValueError, match="threads"):
+        rl.TrainSettings(threads=0).validate()
     with pytest.raises(ValueError, match="unknown policy 'nobody'"):
         rl.train(rl.TrainSettings(opponent="nobody", timesteps=10), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_batched_training_reward_and_sb3_adapter_match_the_single_env():
+    """Each copy of the SB3 adapter over the vector env gets the single training env's shaped
+    rewards, dones, terminal observations and is_success, autoresets included."""
+    from agents.rl.training_env import make_training_env
+    from agents.rl.vec_env import make_batched_training_env
+
+    seeds = (4, 5, 6)
+    venv = make_batched_training_env(len(seeds), opponent="level1")
+    venv.seed(seeds[0])
+    observations = venv.reset()
+    singles = [make_training_env(opponent="level1") for _ in seeds]
+    expected = [env.reset(seed=seed)[0] for env, seed in zip(singles, seeds)]
+    np.testing.assert_array_equal(observations, expected)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(150):
+        actions = np.where(rng.random(len(seeds)) < 0.5, 0, rng.integers(0, 6, size=len(seeds)))
+        observations, rewards, dones, infos = venv.step(actions)
+        for i, env in enumerate(singles):
+            observation, reward, terminated, truncated, info = env.step(int(actions[i]))
+            assert rewards[i] == np.float32(reward) and dones[i] == (terminated or truncated)
+            if dones[i]:
+                ends += 1
+                np.testing.assert_array_equal(infos[i]["terminal_observation"], observation)
+                assert infos[i]["is_success"] == info["is_success"]
+                assert infos[i]["TimeLimit.truncated"] == (truncated and not terminated)
+                observation, _ = env.reset()
+            np.testing.assert_array_equal(observations[i], observation)
+    assert ends >= len(seeds)
+    venv.close()

@@ -10,6 +10,7 @@ from agents.cli import DefaultsHelpFormatter
 
 ALGOS = ("ppo", "dqn")  # as agents.rl.ALGOS, repeated so that --help does not import torch
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
+VEC_ENVS = ("batched", "subproc", "dummy")  # as agents.rl.settings.VEC_ENVS
 
 
 def _layers(text: str) -> tuple[int, ...]:
@@ -29,17 +30,14 @@ def register(subparsers) -> None:
         "train-rl",
         help="train a stable-baselines3 PPO/DQN agent against a policy",
         description="Train a stable-baselines3 agent as car_0 of roundabout_env/Roundabout-v0 against an "
-        "opponent "
-        "policy, with make_vec_env worker processes (one torch thread each), a progress bar, checkpoints and "
-        "an "
-        "evaluation callback that logs the success rate. Writes OUT/model.zip (load it with "
-        "agents.make_policy('sb3', path=...)), OUT/best_model.zip, OUT/checkpoints/, OUT/eval.csv and "
-        "OUT/train.json. "
-        "Trains on a shaped reward (agents.rl.TrainingReward). By default the network is first warm-started "
-        "by "
+        "opponent policy, on the batched vector env by default (all --n-envs copies stepped together, the "
+        "opponent deciding for all of them in one compiled call on --threads threads; --vec-env subproc for "
+        "SB3 worker processes), one torch thread, a progress bar, checkpoints and an evaluation callback "
+        "that logs the success rate. Writes OUT/model.zip (load it with agents.make_policy('sb3', "
+        "path=...)), OUT/best_model.zip, OUT/checkpoints/, OUT/eval.csv and OUT/train.json. Trains on a "
+        "shaped reward (agents.rl.TrainingReward). By default the network is first warm-started by "
         "imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, which in a few "
-        "minutes only "
-        "learns to stop). Needs the 'rl' extra.",
+        "minutes only learns to stop). Needs the 'rl' extra.",
         formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--algo", choices=ALGOS, default="ppo", help="stable-baselines3 algorithm")
@@ -48,7 +46,20 @@ def register(subparsers) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the algorithm and of the training envs")
     parser.add_argument("--out", default="runs/rl", help="output directory")
     parser.add_argument(
-        "--n-envs", type=int, default=2, help="parallel envs (SubprocVecEnv worker processes when > 1)"
+        "--n-envs",
+        type=int,
+        default=64,
+        help="parallel envs: copies of the batched vector env, or worker processes (subproc)",
+    )
+    parser.add_argument(
+        "--vec-env",
+        choices=VEC_ENVS,
+        default="batched",
+        help="batched: all copies in one process, stepped together (roundabout_env.vector_env) with a "
+        "batched opponent; subproc: SB3 SubprocVecEnv workers; dummy: SB3 DummyVecEnv",
+    )
+    parser.add_argument(
+        "--threads", type=int, default=2, help="numba threads of the batched opponent (--vec-env batched)"
     )
     parser.add_argument(
         "--eval-freq", type=int, default=10_000, help="evaluate every this many steps (0: never)"
@@ -129,6 +140,8 @@ def run(args) -> int:
         opponent=args.opponent,
         seed=args.seed,
         n_envs=args.n_envs,
+        vec_env=args.vec_env,
+        threads=args.threads,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
         checkpoint_freq=args.checkpoint_freq,
@@ -160,7 +173,7 @@ def run(args) -> int:
         )
     print(
         f"trained {args.algo} for {summary['timesteps_done']} steps in {summary['train_seconds']:.1f} s "
-        f"({summary['steps_per_second']:.0f} env steps/s, {args.n_envs} env(s))"
+        f"({summary['steps_per_second']:.0f} env steps/s, {args.n_envs} env(s), {args.vec_env})"
     )
     if summary["last_eval"]:
         best = max(summary["evaluations"], key=lambda e: e["success_rate"])

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from agents.rl.model_file import ALGOS
 
+VEC_ENVS = ("batched", "subproc", "dummy")
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
 SHIPPED_MODELS = {"ppo": "ppo_mixed.zip", "dqn": "dqn_mixed.zip"}
 #: Evaluations start from encounter ``settings.seed + EVAL_SEED_OFFSET``, apart from the training ones.
@@ -20,7 +21,9 @@ class TrainSettings:
     timesteps: int = 100_000
     opponent: str = "mixed"
     seed: int = 0
-    n_envs: int = 2
+    n_envs: int = 64
+    vec_env: str = "batched"
+    threads: int = 2
     eval_freq: int = 10_000
     eval_episodes: int = 20
     checkpoint_freq: int = 50_000
@@ -39,10 +42,18 @@ class TrainSettings:
     verbose: int = 1
     algo_kwargs: dict = field(default_factory=dict)
 
+    @property
+    def processes(self) -> int:
+        """How many CPUs the run's envs use: the batched opponent's threads, or one worker
+        process per env (the warm start's demonstration workers follow it)."""
+        return self.threads if self.vec_env == "batched" else self.n_envs
+
     def validate(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {list(ALGOS)}, got {self.algo!r}")
-        for name in ("timesteps", "n_envs", "eval_episodes"):
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {list(VEC_ENVS)}, got {self.vec_env!r}")
+        for name in ("timesteps", "n_envs", "eval_episodes", "threads"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")

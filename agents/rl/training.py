@@ -14,13 +14,14 @@ import stable_baselines3
 import torch
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 from tqdm.auto import tqdm
 
 from agents.registry import make_policy
 from agents.rl.features import RoundaboutFeatures
 from agents.rl.settings import EVAL_SEED_OFFSET, TrainSettings
 from agents.rl.training_env import make_training_env
+from agents.rl.vec_env import make_batched_training_env
 from agents.rl.warm_start import DQfD, warm_start
 from agents.torch_threads import set_torch_threads
 from roundabout_env import RoundaboutConfig
@@ -160,17 +161,23 @@ def training_reward_settings(settings: TrainSettings) -> dict:
 
 
 def _make_envs(settings: TrainSettings, reward: dict):
-    """The training VecEnv (``n_envs`` copies; worker processes when more than one) and the
+    """The training VecEnv (``n_envs`` copies: the batched vector env by default, else SB3's
+    ``SubprocVecEnv`` worker processes or ``DummyVecEnv``, per ``settings.vec_env``) and the
     one-copy evaluation VecEnv."""
     env_kwargs = {"opponent": settings.opponent, **reward}
-    vec_cls = SubprocVecEnv if settings.n_envs > 1 else DummyVecEnv
-    env = make_vec_env(
-        make_training_env,
-        n_envs=settings.n_envs,
-        seed=settings.seed,
-        vec_env_cls=vec_cls,
-        env_kwargs=env_kwargs,
-    )
+    if settings.vec_env == "batched":
+        env = VecMonitor(
+            make_batched_training_env(settings.n_envs, settings.opponent, settings.threads, reward)
+        )
+        env.seed(settings.seed)
+    else:
+        env = make_vec_env(
+            make_training_env,
+            n_envs=settings.n_envs,
+            seed=settings.seed,
+            vec_env_cls=SubprocVecEnv if settings.vec_env == "subproc" else DummyVecEnv,
+            env_kwargs=env_kwargs,
+        )
     eval_env = make_vec_env(make_training_env, n_envs=1, vec_env_cls=DummyVecEnv, env_kwargs=env_kwargs)
     return env, eval_env
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import gymnasium as gym
+import numpy as np
 
 from agents.torch_threads import set_torch_threads
 from roundabout_env import ENV_ID, RoundaboutConfig
@@ -16,19 +17,50 @@ from roundabout_env.features import FEATURE_NAMES
 _DISTANCE = FEATURE_NAMES.index("distance")
 
 
-# -- training-time wrapper and network input --------------------------------------------------
-class TrainingReward(gym.Wrapper):
-    """The training reward of the module docstring, plus ``info["is_success"]`` at the end of an
-    episode (SB3's ``EvalCallback`` logs its mean as ``eval/success_rate``).
+# -- training-time reward, for one env and for B copies ----------------------------------------
+class _RewardShaping:
+    """The training reward of the module docstring, for a scalar step or arrays of B copies.
 
     Args:
-        env: the Gymnasium view (or a wrapper of it).
         objective_bonus: added when car_0 reaches its objective (paper units, before scaling).
         failure_penalty: subtracted when car_0's episode ends without reaching its objective
             (collision, off road, deadlock, timeout).
         scale: the factor applied to the shaped reward.
         progress: replace the level of φ3 by its change (True), or keep the paper's reward.
     """
+
+    def _init_shaping(self, config, objective_bonus, failure_penalty, scale, progress) -> None:
+        name = type(self).__name__
+        for label, value in (
+            ("objective_bonus", objective_bonus),
+            ("failure_penalty", failure_penalty),
+            ("scale", scale),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name}: {label} must be a finite number, got {value!r}")
+        if scale <= 0:
+            raise ValueError(f"{name}: scale must be > 0, got {scale!r}")
+        self.objective_bonus = float(objective_bonus)
+        self.failure_penalty = float(failure_penalty)
+        self.scale = float(scale)
+        self.progress = bool(progress)
+        self._w3 = float(config.weights[_DISTANCE])
+
+    def _shape(self, reward, previous_distance, objective, failed):
+        """(R − w3·φ3_prev·[progress] + bonus·objective − penalty·failed) · scale, float or float64
+        (B,); ``objective`` and ``failed`` bool (or bool (B,)): car_0's episode ended that way."""
+        shaped = reward
+        if self.progress:
+            shaped = shaped - self._w3 * previous_distance
+        shaped = shaped + self.objective_bonus * objective - self.failure_penalty * failed
+        return shaped * self.scale
+
+
+class TrainingReward(_RewardShaping, gym.Wrapper):
+    """The training reward of the module docstring on one env, plus ``info["is_success"]`` at
+    the end of an episode (SB3's ``EvalCallback`` logs its mean as ``eval/success_rate``).
+    ``env`` is the Gymnasium view (or a wrapper of it); the other arguments are
+    :class:`_RewardShaping`'s."""
 
     def __init__(
         self,
@@ -38,21 +70,8 @@ class TrainingReward(gym.Wrapper):
         scale: float = 0.01,
         progress: bool = True,
     ):
-        super().__init__(env)
-        for label, value in (
-            ("objective_bonus", objective_bonus),
-            ("failure_penalty", failure_penalty),
-            ("scale", scale),
-        ):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"TrainingReward: {label} must be a finite number, got {value!r}")
-        if scale <= 0:
-            raise ValueError(f"TrainingReward: scale must be > 0, got {scale!r}")
-        self.objective_bonus = float(objective_bonus)
-        self.failure_penalty = float(failure_penalty)
-        self.scale = float(scale)
-        self.progress = bool(progress)
-        self._w3 = float(self.env.unwrapped.config.weights[_DISTANCE])
+        gym.Wrapper.__init__(self, env)
+        self._init_shaping(self.env.unwrapped.config, objective_bonus, failure_penalty, scale, progress)
         self._previous_distance: float | None = None
 
     def reset(self, **kwargs):
@@ -61,20 +80,60 @@ class TrainingReward(gym.Wrapper):
 
     def step(self, action):
         observation, reward, terminated, truncated, info = self.env.step(action)
-        shaped = float(reward)
-        if self.progress:
-            phi3 = float(info["features"][_DISTANCE])
-            previous = phi3 if self._previous_distance is None else self._previous_distance
-            shaped -= self._w3 * previous
-            self._previous_distance = phi3
+        phi3 = float(info["features"][_DISTANCE])
+        previous = phi3 if self._previous_distance is None else self._previous_distance
+        self._previous_distance = phi3
         result = info.get("result")
-        if result == "objective":
-            shaped += self.objective_bonus
-        elif result is not None:
-            shaped -= self.failure_penalty
+        shaped = self._shape(
+            float(reward), previous, result == "objective", result not in (None, "objective")
+        )
         if terminated or truncated:
             info["is_success"] = info.get("outcome") == "success"
-        return observation, shaped * self.scale, terminated, truncated, info
+        return observation, float(shaped), terminated, truncated, info
+
+
+class BatchedTrainingReward(_RewardShaping, gym.vector.VectorWrapper):
+    """:class:`TrainingReward` on a :class:`roundabout_env.vector_env.RoundaboutVectorEnv` (either
+    autoreset mode): the same reward per copy, float64 (B,), and ``infos["is_success"]`` (bool
+    (B,), mask ``_is_success``) where an episode ended (in ``final_info`` too with SAME_STEP)."""
+
+    def __init__(
+        self,
+        env,
+        objective_bonus: float = 500.0,
+        failure_penalty: float = 1000.0,
+        scale: float = 0.01,
+        progress: bool = True,
+    ):
+        gym.vector.VectorWrapper.__init__(self, env)
+        self._init_shaping(env.unwrapped.config, objective_bonus, failure_penalty, scale, progress)
+        self._previous_distance = np.full(env.num_envs, np.nan)
+
+    def reset(self, **kwargs):
+        self._previous_distance[:] = np.nan
+        return self.env.reset(**kwargs)
+
+    def step(self, actions):
+        observations, rewards, terminated, truncated, infos = self.env.step(actions)
+        done = terminated | truncated
+        ended = infos.get("final_info", infos)  # the step's infos of the copies that ended
+        features = (
+            np.where(done[:, None], ended["features"], infos["features"]) if done.any() else infos["features"]
+        )
+        phi3 = features[:, _DISTANCE]
+        previous = np.where(np.isnan(self._previous_distance), phi3, self._previous_distance)
+        has_result = ended.get("_result", np.zeros(len(done), dtype=bool)) & done
+        objective = has_result & (ended.get("result", np.full(len(done), None)) == "objective")
+        shaped = self._shape(rewards.astype(np.float64), previous, objective, has_result & ~objective)
+        self._previous_distance = np.where(done, np.nan, phi3)
+        restarted = infos.get("_encounter_seed", np.zeros(len(done), dtype=bool)) & ~done  # NEXT_STEP resets
+        shaped[restarted] = 0.0
+        self._previous_distance[restarted] = np.nan
+        if done.any():
+            success = done & (ended["outcome"] == "success")
+            for target in {id(infos): infos, id(ended): ended}.values():
+                target["is_success"], target["_is_success"] = success, done.copy()
+        return observations, shaped, terminated, truncated, infos
 
 
 def make_env(

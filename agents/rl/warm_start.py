@@ -95,7 +95,7 @@ def collect_demonstrations(
     for chunk_steps, chunk_outcomes in imap_ordered(
         _demo_job,
         jobs,
-        workers=min(settings.n_envs, len(jobs)),
+        workers=min(settings.processes, len(jobs)),
         description=label if settings.progress_bar else None,
     ):
         steps.extend(chunk_steps)
