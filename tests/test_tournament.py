@@ -43,15 +43,8 @@ def test_tables_are_written_and_consistent(serial):
     for row in rows:
         rates = [row[o] for o in ("success", "collision", "off_road", "marking", "deadlock", "timeout")]
         assert row["episodes"] == EPISODES and abs(sum(rates) - 1.0) < 1e-9
-        assert 0 < row["decision_ms_0"] < 1000 and 0 < row["decision_ms_1"] < 1000
-    ms = {
-        name: [r["decision_ms_0"] for r in rows if r["car_0"] == name]
-        + [r["decision_ms_1"] for r in rows if r["car_1"] == name]
-        for name in POLICIES.split(",")
-    }
-    assert min(ms["level1"]) > 5 * max(
-        ms["random"]
-    )  # the tree search is timed, not a constant: it costs far more than a draw
+        assert row["decision_ms_0"] > 0 and row["decision_ms_1"] > 0  # a time was recorded
+    # What the timing columns hold is tested with a fake clock below: tests never compare wall times.
     with open(out / "results.csv") as handle:
         table = list(csv.DictReader(handle))
     assert list(table[0]) == list(COLUMNS) and len(table) == len(rows)
