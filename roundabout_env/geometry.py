@@ -6,7 +6,8 @@ with ``α_a = a·π/2``; ``n_a = (−sin α_a, cos α_a)`` is its counter-clockw
 ``2·lane_width`` wide: the entry lane (driving towards the centre) is on the ``+n_a`` side, the exit
 lane on the ``−n_a`` side, and the marking that separates them runs along the arm's axis from the
 end of the flares (``lane_start``) to the arm's end; between the ring and ``lane_start`` is the arm's
-mouth, part of the circulating area, where no marking is painted and no lane is assigned. The ring is the annulus ``R_i <= |p| <= R_o``. The four
+mouth, part of the circulating area, where no marking is painted and no lane is assigned. The ring
+is the annulus ``R_i <= |p| <= R_o``. The four
 concave corners between an arm edge and the outer circle are cut by straight flares (chamfers) of
 ``flare_length`` so that a car can turn in and out with the paper's yaw rate.
 

@@ -97,7 +97,8 @@ def test_gymnasium_make_with_module_prefix_in_a_fresh_process():
         observation, info = env.reset(seed=0)
         observation, reward, terminated, truncated, info = env.step(0)
         assert env.observation_space.contains(observation)
-        print("ok", observation.shape, sorted(m for m in sys.modules if m == "agents" or m.startswith("agents.")))
+        loaded = sorted(m for m in sys.modules if m == "agents" or m.startswith("agents."))
+        print("ok", observation.shape, loaded)
         """
     )
     assert out.split() == ["ok", "(25,)", "[]"]

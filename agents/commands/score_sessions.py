@@ -11,10 +11,10 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "score-sessions",
         help="score saved play sessions (success rate, outcomes, final beliefs)",
-        description="Read every session saved by `roundabout play` below DIR and print one row per session (outcome, "
-        "time, the controller's final belief P2 that the person drove like a type-2 driver), then the number of "
-        "sessions, the success rate (paper: 88.6 % of 70 runs) and the outcome breakdown. Sessions ended with Esc "
-        "are listed but not counted in the success rate.",
+        description="Read every session saved by `roundabout play` below DIR and print one row per session "
+        "(outcome, time, the controller's final belief P2 that the person drove like a type-2 driver), then "
+        "the number of sessions, the success rate (paper: 88.6 % of 70 runs) and the outcome breakdown. "
+        "Sessions ended with Esc are listed but not counted in the success rate.",
         formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument(

@@ -2,8 +2,8 @@
 
 A *record* is one traffic state seen by one car (the ego): both poses, both routes (entry and
 exit arm), both route indices, which cars are on the road, and the ego's index. Its labels come
-from :class:`agents.drivers.level_k.GameSnapshot` only, exactly as :class:`agents.drivers.adaptive.AdaptivePolicy`
-computes them (ego e, opponent o):
+from :class:`agents.drivers.level_k.GameSnapshot` only, exactly as
+:class:`agents.drivers.adaptive.AdaptivePolicy` computes them (ego e, opponent o):
 
 * ``opp_type1``, ``opp_type2``: the opponent's first action as a type-1 (level-1) and as a type-2
   (level-2) driver; ζ(X) = ``opp_type1 != opp_type2`` (a critical state, NN_B's label);

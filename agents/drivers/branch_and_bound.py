@@ -8,10 +8,11 @@ not visiting subtrees that provably cannot beat the best leaf found so far.
 How, and why it is exact:
 
 * **Same arithmetic.** A node's pose, route index and own reward are computed by the very function
-  :func:`agents.drivers.tree_search.expand_tree` uses (:func:`agents.drivers.tree_search.expand_children`), and a path's
-  value is accumulated as
-  ``parent + λ^d · (own + pair)`` from the root down, as :func:`agents.drivers.tree_search.path_values`
-  does, so every visited leaf carries the exhaustive search's value to the last bit.
+  :func:`agents.drivers.tree_search.expand_tree` uses
+  (:func:`agents.drivers.tree_search.expand_children`), and a path's value is accumulated as
+  ``parent + λ^d · (own + pair)`` from the root down, as
+  :func:`agents.drivers.tree_search.path_values_against` does, so every visited leaf carries the
+  exhaustive search's value to the last bit.
 * **Admissible bounds.** Below a node of depth d the remaining reward Σ_{j=d}^{n−1} λ^j R(X(t+j+1))
   is bounded from above (:func:`remaining_reward_bound`) using three facts of the model:
   the penalty features φ1, φ2, φ4, φ5 are ≤ 0 and their weights ≥ 0; the speed after j more steps
@@ -44,8 +45,7 @@ import math
 import numpy as np
 from numba import njit
 
-from agents.drivers.tree_search import expand_children, heading_twins
-from roundabout_env.features import pair_features, pair_reward
+from agents.drivers.tree_search import expand_children, heading_twins, pair_reward_against, single_other
 
 #: Absolute slack [reward units] added to every bound, far above the rounding error of the bound's
 #: few dozen floating-point operations on values of magnitude < 1e6, far below any reward step.
@@ -175,21 +175,6 @@ def _add_step(depth, parent_value, own_reward_value, pair_value, other_present, 
 
 
 @njit(cache=True)
-def _pair_value(poses, node, other_trajectory, depth, zones, weights):
-    """w1·φ1 + w4·φ4 of a node against the other car's predicted pose after step depth + 1."""
-    collision, safety = pair_features(
-        poses[node, 0],
-        poses[node, 1],
-        poses[node, 2],
-        other_trajectory[depth, 0],
-        other_trajectory[depth, 1],
-        other_trajectory[depth, 2],
-        zones,
-    )
-    return pair_reward(collision, safety, weights)
-
-
-@njit(cache=True)
 def search(
     pose,
     route,
@@ -212,19 +197,78 @@ def search(
     stamp,
     generation,
 ):
-    """Exact best leaf by branch and bound.
+    """Exact best leaf by branch and bound against one other car: :func:`search_against` with
+    other_trajectory (n, ≥3) of its predicted (x, y, θ) after steps 1..n as the only row
+    (ignored when ``other_present`` is False), as in :func:`agents.drivers.tree_search.path_values`.
+    Same arguments otherwise, same results."""
+    others, present = single_other(other_trajectory, other_present, horizon)
+    return search_against(
+        pose,
+        route,
+        route_index,
+        exit_arm,
+        controls,
+        dt,
+        v_max,
+        horizon,
+        table,
+        zones,
+        weights,
+        discount,
+        others,
+        present,
+        per_first_action,
+        poses,
+        node_route_index,
+        own,
+        stamp,
+        generation,
+    )
+
+
+@njit(cache=True)
+def search_against(
+    pose,
+    route,
+    route_index,
+    exit_arm,
+    controls,
+    dt,
+    v_max,
+    horizon,
+    table,
+    zones,
+    weights,
+    discount,
+    others,
+    others_present,
+    per_first_action,
+    poses,
+    node_route_index,
+    own,
+    stamp,
+    generation,
+):
+    """Exact best leaf by branch and bound, against several other cars whose trajectories are fixed.
 
     pose (4,), route (K, 6), route_index, exit_arm, controls (A, 2), horizon n and the road arrays
-    as in :func:`agents.drivers.tree_search.expand_tree`; other_trajectory (n, ≥3) and other_present as in
-    :func:`agents.drivers.tree_search.path_values`; poses/node_route_index/own/stamp/generation the
-    arrays of a :class:`NodeCache` (``NodeCache.arrays``; read and filled).
+    as in :func:`agents.drivers.tree_search.expand_tree`; others float64 (M, n, ≥3), each other
+    car's predicted (x, y, θ) after steps 1..n, and others_present bool (M,), which rows count
+    (φ1, φ4 against any of them: :func:`agents.drivers.tree_search.pair_reward_against`);
+    poses/node_route_index/own/stamp/generation the arrays of a :class:`NodeCache`
+    (``NodeCache.arrays``; read and filled).
 
     Returns (leaves int64 (A,), values float64 (A,)). With ``per_first_action`` False, entry 0
     holds the best leaf over the whole tree and its value (what
-    :func:`agents.drivers.tree_search.best_response` returns); with it True, entry a holds the best leaf
-    and value among the sequences starting with action a (every first action searched exactly).
+    :func:`agents.drivers.tree_search.best_leaf` of
+    :func:`agents.drivers.tree_search.path_values_against` returns); with it True, entry a holds
+    the best leaf and value among the sequences starting with action a (every first action
+    searched exactly).
     """
     n_actions = controls.shape[0]
+    other_present = False
+    for m in range(others.shape[0]):
+        other_present = other_present or others_present[m]
     twins = heading_twins(controls)
     scratch = np.empty((n_actions, 3))
     a_max = controls[0, 0]
@@ -274,7 +318,20 @@ def search(
             )
             local = local * n_actions + action
             node = offsets[depth] + local
-            pair = _pair_value(poses, node, other_trajectory, depth, zones, weights) if other_present else 0.0
+            pair = (
+                pair_reward_against(
+                    poses[node, 0],
+                    poses[node, 1],
+                    poses[node, 2],
+                    others,
+                    others_present,
+                    depth,
+                    zones,
+                    weights,
+                )
+                if other_present
+                else 0.0
+            )
             value = _add_step(depth, value, own[node], pair, other_present, powers)
             px, py, ph, pv, pk = (
                 poses[node, 0],
@@ -344,7 +401,16 @@ def search(
                 twin = twins[action]
                 if twin == action:
                     if other_present:
-                        pair[action] = _pair_value(poses, node, other_trajectory, level, zones, weights)
+                        pair[action] = pair_reward_against(
+                            poses[node, 0],
+                            poses[node, 1],
+                            poses[node, 2],
+                            others,
+                            others_present,
+                            level,
+                            zones,
+                            weights,
+                        )
                     heading_cos[action] = math.cos(poses[node, 2])
                     heading_sin[action] = math.sin(poses[node, 2])
                 else:

@@ -26,9 +26,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from roundabout_env.dynamics import step_pose
+from roundabout_env.core import advance_car
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
-from roundabout_env.routes import advance_route
 
 
 def layer_offsets(n_actions: int, horizon: int) -> np.ndarray:
@@ -80,18 +79,18 @@ def expand_children(
     """Compute the A children ``first_child .. first_child + A − 1`` of a node at pose
     (px, py, ph, pv) with route index pk into the node arrays (poses (N, 4), route_index (N,),
     own (N,)), unless ``stamp[first_child] == generation`` says they are there already; mark them
-    with ``generation``. eq. (1) and the own features (φ2, φ3, φ5, φ6), the route index advanced
-    once (every child has the same position), the position-and-heading features evaluated once per
-    distinct heading (:func:`heading_twins`). ``scratch`` float64 (A, 3). Both the exhaustive
-    search and the branch and bound (:mod:`agents.drivers.branch_and_bound`) build their nodes here."""
+    with ``generation``. eq. (1) and the route progress by the traffic core's single-car step
+    (:func:`roundabout_env.core.advance_car`), the own features (φ2, φ3, φ5, φ6), the
+    position-and-heading features evaluated once per distinct heading (:func:`heading_twins`).
+    ``scratch`` float64 (A, 3). Both the exhaustive search and the branch and bound
+    (:mod:`agents.drivers.branch_and_bound`) build their nodes here."""
     if stamp[first_child] == generation:
         return
-    k = pk
     for action in range(controls.shape[0]):
         node = first_child + action
-        x, y, h, v = step_pose(px, py, ph, pv, controls[action, 0], controls[action, 1], dt, v_max)
-        if action == 0:
-            k = advance_route(x, y, route, pk)
+        x, y, h, v, k = advance_car(
+            px, py, ph, pv, controls[action, 0], controls[action, 1], route, pk, dt, v_max
+        )
         poses[node, 0] = x
         poses[node, 1] = y
         poses[node, 2] = h
@@ -179,27 +178,68 @@ def expand_tree(pose, route, route_index, exit_arm, controls, dt, v_max, horizon
 
 
 @njit(cache=True)
-def path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+def pair_reward_against(x, y, heading, others, others_present, depth, zones, weights):
+    """w1·φ1 + w4·φ4 of a car at (x, y, heading) after step depth + 1 against several other cars
+    at once, as the traffic core scores it (:func:`roundabout_env.core.transition`): φ1 = −1 if
+    its c-zone overlaps that of *any* present other car, φ4 likewise for the s-zones.
+
+    others float64 (M, n, ≥3): each other car's predicted (x, y, θ) after steps 1..n;
+    others_present bool (M,): which rows count. With one present row this is
+    ``pair_reward(*pair_features(...))`` to the last bit (the features are exactly 0 or −1)."""
+    collision = 0.0
+    safety = 0.0
+    for m in range(others.shape[0]):
+        if others_present[m]:
+            c, s = pair_features(
+                x, y, heading, others[m, depth, 0], others[m, depth, 1], others[m, depth, 2], zones
+            )
+            collision = min(collision, c)
+            safety = min(safety, s)
+    return pair_reward(collision, safety, weights)
+
+
+@njit(cache=True)
+def single_other(other_trajectory, other_present, horizon):
+    """The one other car of the two-car signatures as the several-car arrays: (others float64
+    (1, n, 3), others_present bool (1,)) for other_trajectory (n, ≥3)."""
+    others = np.zeros((1, horizon, 3))
+    present = np.zeros(1, dtype=np.bool_)
+    present[0] = other_present
+    if other_present:
+        for depth in range(horizon):
+            for c in range(3):
+                others[0, depth, c] = other_trajectory[depth, c]
+    return others, present
+
+
+@njit(cache=True)
+def path_values_against(poses, own, n_actions, horizon, others, others_present, zones, weights, discount):
     """Cumulative reward Σ_{j<d} λ^j R(X(t+j+1)) of the path to every node of a tree from
-    :func:`expand_tree`, with the pair features against the other car's trajectory
-    other_trajectory (n, ≥3) of predicted (x, y, θ) after steps 1..n (ignored when
-    ``other_present`` is False). float64 (N,), depth-major like the tree."""
+    :func:`expand_tree`, with the pair features against several other cars whose trajectories
+    are fixed (:func:`pair_reward_against`: others (M, n, ≥3), others_present (M,)). float64
+    (N,), depth-major like the tree."""
     total = poses.shape[0]
     path_value = np.empty(total)
+    any_present = False
+    for m in range(others.shape[0]):
+        any_present = any_present or others_present[m]
     start = 0
     width = 1
     weight = 1.0
     for depth in range(horizon):
-        ox = other_trajectory[depth, 0]
-        oy = other_trajectory[depth, 1]
-        oh = other_trajectory[depth, 2]
         for node in range(start, start + width * n_actions):
             reward = own[node]
-            if other_present:
-                collision, safety = pair_features(
-                    poses[node, 0], poses[node, 1], poses[node, 2], ox, oy, oh, zones
+            if any_present:
+                reward += pair_reward_against(
+                    poses[node, 0],
+                    poses[node, 1],
+                    poses[node, 2],
+                    others,
+                    others_present,
+                    depth,
+                    zones,
+                    weights,
                 )
-                reward += pair_reward(collision, safety, weights)
             if depth == 0:
                 path_value[node] = weight * reward
             else:
@@ -212,12 +252,17 @@ def path_values(poses, own, n_actions, horizon, other_trajectory, other_present,
 
 
 @njit(cache=True)
-def best_response(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
-    """The best leaf of a tree from :func:`expand_tree` against the other car's trajectory
-    (see :func:`path_values`). Returns (leaf index in 0..A^n−1, its cumulative reward)."""
-    path_value = path_values(
-        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
-    )
+def path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+    """:func:`path_values_against` with one other car: its trajectory other_trajectory (n, ≥3) of
+    predicted (x, y, θ) after steps 1..n (ignored when ``other_present`` is False)."""
+    others, present = single_other(other_trajectory, other_present, horizon)
+    return path_values_against(poses, own, n_actions, horizon, others, present, zones, weights, discount)
+
+
+@njit(cache=True)
+def best_leaf(path_value, n_actions, horizon):
+    """(leaf index in 0..A^n−1, its cumulative reward): the best leaf of path values from
+    :func:`path_values_against`, the smallest index on ties."""
     width = n_actions**horizon
     leaf_start = path_value.shape[0] - width
     best = 0
@@ -230,14 +275,10 @@ def best_response(poses, own, n_actions, horizon, other_trajectory, other_presen
 
 
 @njit(cache=True)
-def first_action_values(
-    poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
-):
-    """The best cumulative reward below each first action, (n_actions,), from
-    :func:`path_values`, so that its argmax (first on ties) is :func:`best_response`'s first action."""
-    path_value = path_values(
-        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
-    )
+def best_per_first_action(path_value, n_actions, horizon):
+    """The best cumulative reward below each first action, float64 (n_actions,), of path values
+    from :func:`path_values_against`, so that its argmax (first on ties) is :func:`best_leaf`'s
+    first action."""
     width = n_actions**horizon
     leaf_start = path_value.shape[0] - width
     per_first = width // n_actions
@@ -248,6 +289,28 @@ def first_action_values(
             best = max(best, path_value[leaf_start + leaf])
         values[first] = best
     return values
+
+
+@njit(cache=True)
+def best_response(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+    """The best leaf of a tree from :func:`expand_tree` against the other car's trajectory
+    (see :func:`path_values`). Returns (leaf index in 0..A^n−1, its cumulative reward)."""
+    path_value = path_values(
+        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
+    )
+    return best_leaf(path_value, n_actions, horizon)
+
+
+@njit(cache=True)
+def first_action_values(
+    poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
+):
+    """The best cumulative reward below each first action, (n_actions,), from
+    :func:`path_values`, so that its argmax (first on ties) is :func:`best_response`'s first action."""
+    path_value = path_values(
+        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
+    )
+    return best_per_first_action(path_value, n_actions, horizon)
 
 
 def leaf_sequence(leaf: int, n_actions: int, horizon: int) -> tuple[int, ...]:

@@ -67,9 +67,10 @@ import numpy as np
 from numba import njit
 
 from roundabout_env import AGENTS
+from roundabout_env.core import advance_car
 from roundabout_env.dynamics import step_pose
 from roundabout_env.features import own_features, pair_features
-from roundabout_env.routes import advance_route, distance_to_go
+from roundabout_env.routes import distance_to_go
 
 #: Bumped whenever the meaning of the vector changes; saved models record it.
 FEATURE_VERSION = 1
@@ -189,8 +190,9 @@ def _own_lookahead(out, base, pose, route, route_index, exit_arm, controls, dt, 
         slot = base + LOOKAHEAD_BASE + 8 * a
         for step in range(LOOKAHEAD_STEPS):
             act = a if step == 0 else 0
-            px, py, ph, pv = step_pose(px, py, ph, pv, controls[act, 0], controls[act, 1], dt, v_max)
-            k = advance_route(px, py, route, k)
+            px, py, ph, pv, k = advance_car(
+                px, py, ph, pv, controls[act, 0], controls[act, 1], route, k, dt, v_max
+            )
             off_road, distance, marking, _ = own_features(px, py, ph, pv, route, k, exit_arm, table, zones)
             out[slot + 2 * step] = off_road
             out[slot + 2 * step + 1] = marking
