@@ -6,16 +6,18 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from roundabout_env import AGENTS, RoundaboutConfig
-from roundabout_env.observations import OBS_SIZE
+from roundabout_env import RoundaboutConfig, agent_names
+from roundabout_env.names import DEFAULT_CARS
+from roundabout_env.observations import observation_size
 
 
 @runtime_checkable
 class Policy(Protocol):
     """A driver. ``reset`` is called once per episode, ``act`` once per step of its car.
 
-    A policy sees only its own car's observation (float32 (25,)) and info dict (see
-    :class:`roundabout_env.RoundaboutParallelEnv`), never the env object or the other car's policy.
+    A policy sees only its own car's observation (float32 (25 + 14·(N − 2),) for N ≥ 2 cars,
+    :func:`roundabout_env.observations.observation_size`) and info dict (see
+    :class:`roundabout_env.RoundaboutParallelEnv`), never the env object or the other cars' policies.
     """
 
     name: str
@@ -40,14 +42,30 @@ def check_flag(name: str, value, policy_name: str) -> None:
         raise ValueError(f"{policy_name}: {name} must be True or False, got {value!r}")
 
 
+def check_cars(config: RoundaboutConfig, policy_name: str, allowed=(DEFAULT_CARS,), why: str = "") -> int:
+    """``config.n_cars`` if this policy can drive with that many cars, else a ValueError naming
+    the number, the numbers allowed and why (``why``, e.g. "its nets were trained on two cars")."""
+    n_cars = config.n_cars
+    if n_cars not in allowed:
+        shown = ", ".join(str(n) for n in allowed)
+        raise ValueError(
+            f"{policy_name}: drives with n_cars in {{{shown}}} only"
+            + (f" ({why})" if why else "")
+            + f", but the env's config has n_cars = {n_cars}"
+        )
+    return n_cars
+
+
 def check_reset(was_reset: bool, policy_name: str) -> None:
     """Raise a RuntimeError for ``act`` on a policy that was never reset."""
     if not was_reset:
         raise RuntimeError(f"{policy_name}: act() before reset(); call policy.reset(agent, config)")
 
 
-def check_info(info, policy_name: str) -> None:
-    """Raise a TypeError or ValueError unless info carries what a planning policy reads."""
+def check_info(info, policy_name: str, n_cars: int = DEFAULT_CARS) -> None:
+    """Raise a TypeError or ValueError unless info carries what a planning policy reads for an
+    encounter of ``n_cars`` cars: ``state`` finite (N, 4), ``active`` (N,) and an ``objective``
+    of every car ``car_0`` .. ``car_{N-1}``."""
     if not isinstance(info, dict):
         raise TypeError(f"{policy_name}: info must be the env's info dict, got {type(info).__name__}")
     missing = [key for key in ("state", "active", "objective") if key not in info]
@@ -56,9 +74,26 @@ def check_info(info, policy_name: str) -> None:
             f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car"
         )
     state = np.asarray(info["state"], dtype=np.float64)
-    if state.shape != (len(AGENTS), 4) or not np.all(np.isfinite(state)):
+    if state.shape != (n_cars, 4) or not np.all(np.isfinite(state)):
+        shown = state.tolist() if state.size <= 16 else f"an array of shape {state.shape}"
         raise ValueError(
-            f"{policy_name}: info['state'] must be finite (2, 4) of (x, y, θ, v), got {state.tolist()}"
+            f"{policy_name}: info['state'] must be finite ({n_cars}, 4) of (x, y, θ, v), one row per car "
+            f"of the config's n_cars = {n_cars}, got {shown}"
+        )
+    active = np.asarray(info["active"])
+    if active.shape != (n_cars,):
+        raise ValueError(
+            f"{policy_name}: info['active'] must have shape ({n_cars},), one flag per car of the config's "
+            f"n_cars = {n_cars}, got shape {active.shape}"
+        )
+    objective = info["objective"]
+    missing = [
+        agent for agent in agent_names(n_cars) if not isinstance(objective, dict) or agent not in objective
+    ]
+    if missing:
+        raise ValueError(
+            f"{policy_name}: info['objective'] lacks {missing}; it needs one entry per car of the config's "
+            f"n_cars = {n_cars}"
         )
 
 
@@ -69,11 +104,15 @@ def model_fingerprint(policy) -> str | None:
     return getattr(policy, "fingerprint", None)
 
 
-def check_observation(observation, policy_name: str) -> np.ndarray:
-    """The observation as a float64 (OBS_SIZE,) array, or a ValueError saying what is wrong."""
+def check_observation(observation, policy_name: str, n_cars: int = DEFAULT_CARS) -> np.ndarray:
+    """The observation as a float64 (observation_size(n_cars),) array (25 values for two cars, 14
+    more per further car), or a ValueError saying what is wrong."""
     array = np.asarray(observation, dtype=np.float64)
-    if array.shape != (OBS_SIZE,):
-        raise ValueError(f"{policy_name}: observation must have shape ({OBS_SIZE},), got {array.shape}")
+    size = observation_size(n_cars)
+    if array.shape != (size,):
+        raise ValueError(
+            f"{policy_name}: observation must have shape ({size},) for n_cars = {n_cars}, got {array.shape}"
+        )
     if not np.all(np.isfinite(array)):
         raise ValueError(
             f"{policy_name}: observation contains NaN or inf at indices "
@@ -90,14 +129,16 @@ class RandomPolicy:
     def __init__(self):
         self._rng: np.random.Generator | None = None
         self._n_actions = 6
+        self._n_cars = DEFAULT_CARS
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
         self._rng = np.random.default_rng(seed)
         self._n_actions = config.n_actions
+        self._n_cars = config.n_cars
 
     def act(self, observation, info) -> int:
         check_reset(self._rng is not None, self.name)
-        check_observation(observation, self.name)
-        check_info(info, self.name)
+        check_observation(observation, self.name, self._n_cars)
+        check_info(info, self.name, self._n_cars)
         return int(self._rng.integers(self._n_actions))

@@ -32,9 +32,11 @@ def test_same_encounter_for_every_ego_and_run():
     first = run_encounter(("level1", 5))
     again = run_encounter(("level1", 5))
     other_ego = run_encounter(("level2", 5))
-    assert {k: v for k, v in first.items() if k != "decision_ms"} == {
-        k: v for k, v in again.items() if k != "decision_ms"
-    }
+
+    def outcome_fields(record):  # the decision times are wall-clock
+        return {k: v for k, v in record.items() if not k.startswith("decision_")}
+
+    assert outcome_fields(first) == outcome_fields(again)
     assert first["opponent_type"] == other_ego["opponent_type"]  # the opponent comes from the seed
 
 
@@ -43,8 +45,8 @@ def test_results_do_not_depend_on_the_worker_count(tmp_path):
     seeds = [0, 1, 2, 3]
     one = run_encounters("level1", seeds, tmp_path / "one.jsonl", workers=1)
     two = run_encounters("level1", seeds, tmp_path / "two.jsonl", workers=2)
-    strip = [{k: v for k, v in r.items() if k != "decision_ms"} for r in one]
-    assert strip == [{k: v for k, v in r.items() if k != "decision_ms"} for r in two]
+    strip = [{k: v for k, v in r.items() if not k.startswith("decision_")} for r in one]
+    assert strip == [{k: v for k, v in r.items() if not k.startswith("decision_")} for r in two]
 
 
 def test_interrupted_run_resumes_from_its_finished_encounters(tmp_path):

@@ -37,6 +37,15 @@ def register(subparsers) -> None:
         "encounters against each, one ego x opponent table (default: the paper's mixed level-1/level-2 "
         "opponent only)",
     )
+    parser.add_argument(
+        "--cars",
+        type=int,
+        default=None,
+        help="cars per encounter N (1 to 8; default: the config's, 2, the paper's table): the ego car_0 "
+        "against N - 1 opponents of --opponent, each its own policy with its own seed (the mixed opponent "
+        "draws each car's type); sets n_cars in the config, so the records carry its hash. Fig. 3 and Fig. 6 "
+        "are two-car encounters and are skipped for N != 2",
+    )
     parser.add_argument("--workers", type=int, default=1, help="worker processes")
     parser.add_argument("--out", default="reproduce_out", help="output folder")
     parser.add_argument(
@@ -106,7 +115,17 @@ def run(args) -> int:
     for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
         if value < 1:
             raise ValueError(f"{option} must be >= 1, got {value}")
-    config = coerce_config(_config_overrides(args.config))
+    overrides = _config_overrides(args.config) or {}
+    if args.cars is not None:
+        if "n_cars" in overrides and overrides["n_cars"] != args.cars:
+            raise ValueError(
+                f"--cars {args.cars} and --config n_cars = {overrides['n_cars']} disagree; give one"
+            )
+        overrides["n_cars"] = args.cars
+    config = coerce_config(overrides or None)
+    cars = config.n_cars
+    if cars != 2:
+        args.skip_fig3 = args.skip_fig6 = True
     egos = _egos(args.ego)
     opponents = parse_opponents(args.opponent)
     out = Path(args.out)
@@ -146,7 +165,7 @@ def run(args) -> int:
             print(f"not counting interactive encounters from the adaptive ego's old run: {error}")
     interactive_seeds = {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
     summaries = [summarise(ego, records[ego], interactive_seeds) for ego in egos]
-    table = markdown_table(summaries)
+    table = markdown_table(summaries, cars=None if cars == 2 else cars)
     print(table)
     if interactive_seeds is None:
         print(
@@ -158,6 +177,7 @@ def run(args) -> int:
         for ego in egos
         if ego != "adaptive" and "adaptive" in records
         for c in paired_comparisons("adaptive", records["adaptive"], ego, records[ego])
+        if c.encounters
     ]
     if comparisons:
         paired = paired_table(comparisons)

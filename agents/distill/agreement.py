@@ -44,7 +44,7 @@ class ShadowedExplicitPolicy(ExplicitPolicy):
 
     def act(self, observation, info) -> int:
         applied = info.get("last_action", {}).get(AGENTS[1 - self._car])
-        nn_pending = self._pending is not None
+        nn_pending = (1 - self._car) in self._pending
         action = super().act(observation, info)
         p2 = self.beliefs[-1]
         game = GameSnapshot(self._model, info)
@@ -78,8 +78,8 @@ class ShadowedExplicitPolicy(ExplicitPolicy):
         )
         return action
 
-    def _observed_type(self, info):
-        self._last_eta = super()._observed_type(info)
+    def _observed_type(self, info, car):
+        self._last_eta = super()._observed_type(info, car)
         return self._last_eta
 
 

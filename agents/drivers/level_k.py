@@ -1,53 +1,64 @@
-"""Level-k reasoning over the exact tree search, and the level-k driver policies.
+"""Level-k reasoning over the exact tree search, and the level-k driver policies, for any number of cars.
 
 Definitions (docs/design.md section 1, after the paper and its journal follow-up):
 
-* level-0 maximises its own cumulative reward with the other car held stationary (its current
+* level-0 maximises its own cumulative reward with every other car held stationary (its current
   position and heading kept over the horizon, v = 0, ω = 0);
-* level-k (k ≥ 1) predicts the other car's action sequence as the other car's level-(k−1)
-  sequence, computed with the roles switched, and best-responds to the trajectory it implies;
+* level-k (k ≥ 1) predicts every other car's action sequence as that car's level-(k−1) sequence,
+  computed with the roles switched, and best-responds to all the trajectories they imply at once
+  (their trajectories fixed during the search; φ1 = −1 if the car's c-zone overlaps that of any
+  of them, φ4 likewise, as the env scores it);
 * type-1 = level-1 (conservative), type-2 = level-2 (aggressive).
 
+Cars that are not on the road (``info["active"]`` False) are left out of every prediction. With
+two cars this is the paper's game, bit for bit as before the N-car drivers (tests/test_n2_fixture.py).
+
 A :class:`GameSnapshot` holds one traffic state as seen in a car's info dict, expands each car's
-search tree once, and memoises the level-k sequences of both cars, so the several searches of one
-decision (the adaptive controller needs six) share their work.
+search tree once, and memoises the level-k sequence of every (car, level), so the searches of one
+decision share their work: a level-k decision among N cars costs at most k·N + 1 searches
+(level 0 .. k − 1 of every other car, and of itself as they see it), an adaptive one 3N − 1.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from agents.drivers.branch_and_bound import NodeCache, path_poses, search
+from agents.drivers.branch_and_bound import NodeCache, path_poses, search_against
 from agents.drivers.tree_search import (
-    best_response,
+    best_leaf,
+    best_per_first_action,
     expand_tree,
     layer_offsets,
     leaf_sequence,
+    path_values_against,
     sequence_trajectory,
 )
-from agents.drivers.tree_search import first_action_values as exhaustive_first_action_values
 from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
-from roundabout_env import AGENTS, RoundaboutConfig, RoundaboutModel
+from roundabout_env import RoundaboutConfig, RoundaboutModel, agent_names
 from roundabout_env.model import shared_model
 
 
-def node_caches(config: RoundaboutConfig) -> tuple[NodeCache, NodeCache]:
-    """A fresh pair of node caches (car_0, car_1) for a policy to reuse across its decisions."""
-    return NodeCache(config.n_actions, config.horizon), NodeCache(config.n_actions, config.horizon)
+def node_caches(config: RoundaboutConfig) -> tuple[NodeCache, ...]:
+    """Fresh node caches, one per car (car_0 .. car_{N-1}), for a policy to reuse across its
+    decisions. (Their arrays are allocated untouched: memory is used only by the nodes a
+    search visits.)"""
+    return tuple(NodeCache(config.n_actions, config.horizon) for _ in range(config.n_cars))
 
 
 class GameSnapshot:
-    """The two-car game at one traffic state, with memoised searches and level-k sequences.
+    """The N-car game at one traffic state, with memoised searches and level-k sequences.
 
     Args:
         model: the shared RoundaboutModel.
-        info: a car's info dict from the env (``state``, ``active``, ``objective``).
+        info: a car's info dict from the env (``state`` (N, 4), ``active`` (N,), ``objective``
+            of every car); N is the number of rows of ``state``.
         exhaustive: search every node (:mod:`agents.drivers.tree_search`, the reference) instead of the
             exact branch and bound (:mod:`agents.drivers.branch_and_bound`, the default). Both give the
             same leaves and bit-identical values.
-        caches: a (car_0, car_1) pair of :class:`~agents.drivers.branch_and_bound.NodeCache` for this
-            config to reuse (a policy keeps one pair across its decisions); they are reset here,
-            so no other snapshot may use them while this one is in use. Default: fresh ones.
+        caches: one :class:`~agents.drivers.branch_and_bound.NodeCache` per car for this config
+            to reuse (a policy keeps them across its decisions, :func:`node_caches`); they are
+            reset here, so no other snapshot may use them while this one is in use. Default:
+            fresh ones, made when first needed.
     """
 
     def __init__(
@@ -55,7 +66,7 @@ class GameSnapshot:
         model: RoundaboutModel,
         info: dict,
         exhaustive: bool = False,
-        caches: tuple[NodeCache, NodeCache] | None = None,
+        caches: tuple[NodeCache, ...] | None = None,
     ):
         cfg = model.config
         self.model = model
@@ -65,11 +76,17 @@ class GameSnapshot:
         self.offsets = layer_offsets(self.n_actions, self.horizon)
         self.state = np.asarray(info["state"], dtype=np.float64)
         self.active = np.asarray(info["active"], dtype=bool)
+        self.n_cars = len(self.state)
+        self.agents = agent_names(self.n_cars)
         self._objective = info["objective"]
         self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._caches: dict[int, NodeCache] = {}
         if caches is not None:
-            for car, cache in enumerate(caches):
+            if len(caches) < self.n_cars:
+                raise ValueError(
+                    f"{len(caches)} node caches for a state of {self.n_cars} cars; pass one per car"
+                )
+            for car, cache in enumerate(caches[: self.n_cars]):
                 if (cache.n_actions, cache.horizon) != (self.n_actions, self.horizon):
                     raise ValueError(
                         f"node cache for {cache.n_actions} actions and n = {cache.horizon}, "
@@ -78,10 +95,11 @@ class GameSnapshot:
                 cache.reset()
                 self._caches[car] = cache
         self._leaves: dict[tuple[int, int], int] = {}
+        self._paths: dict[tuple[int, int], np.ndarray] = {}
 
     def _car_problem(self, car: int) -> tuple:
         """(pose, route, route_index, exit_arm) of car at this state."""
-        objective = self._objective[AGENTS[car]]
+        objective = self._objective[self.agents[car]]
         route = self.model.route(objective["entry_arm"], objective["exit_arm"])
         return self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"])
 
@@ -107,6 +125,14 @@ class GameSnapshot:
             self._caches[car] = NodeCache(self.n_actions, self.horizon)
         return self._caches[car]
 
+    def others(self, car: int) -> list[int]:
+        """The other cars on the road, by index (the cars a prediction of ``car`` counts)."""
+        return [j for j in range(self.n_cars) if j != car and self.active[j]]
+
+    def other_present(self, car: int) -> bool:
+        """Whether any other car is on the road."""
+        return bool(self.others(car))
+
     def stationary_trajectory(self, car: int) -> np.ndarray:
         """Car held still over the horizon: its current pose repeated, (n, 4)."""
         return np.repeat(self.state[car][None, :], self.horizon, axis=0)
@@ -129,55 +155,72 @@ class GameSnapshot:
             *cache.arrays,
         )
 
-    def first_action_values(self, car: int, other_trajectory: np.ndarray | None) -> np.ndarray:
-        """The best cumulative reward of each first action of car's sequences, float64 (A,)."""
-        if self.exhaustive:
-            poses, own = self.tree(car)
-            present, trajectory = self._other(other_trajectory)
-            cfg = self.model.config
-            return exhaustive_first_action_values(
-                poses,
-                own,
-                self.n_actions,
-                self.horizon,
-                trajectory,
-                present,
-                self.model.zones,
-                self.model.weights,
-                cfg.discount,
-            )
-        return self._search(car, other_trajectory, per_first_action=True)[1]
+    def level_trajectory(self, car: int, k: int) -> np.ndarray:
+        """Poses (n, 4) of car's level-k sequence (memoised)."""
+        key = (car, k)
+        if key not in self._paths:
+            self._paths[key] = self.trajectory(car, self.level_leaf(car, k))
+        return self._paths[key]
 
-    def best_response(self, car: int, other_trajectory: np.ndarray | None) -> tuple[int, float]:
-        """(leaf, value) of car's best sequence against the other car's trajectory (None: no other car)."""
-        if self.exhaustive:
-            poses, own = self.tree(car)
-            present, trajectory = self._other(other_trajectory)
-            cfg = self.model.config
-            return best_response(
-                poses,
-                own,
-                self.n_actions,
-                self.horizon,
-                trajectory,
-                present,
-                self.model.zones,
-                self.model.weights,
-                cfg.discount,
+    def predictions(self, car: int, k: int) -> dict[int, np.ndarray]:
+        """The other cars' trajectories that car's level-k driver best-responds to, {car index:
+        (n, 4)}: every other car on the road held still for k = 0, following its level-(k−1)
+        sequence for k ≥ 1; empty when car is alone."""
+        if k == 0:
+            return {j: self.stationary_trajectory(j) for j in self.others(car)}
+        return {j: self.level_trajectory(j, k - 1) for j in self.others(car)}
+
+    def _others_arrays(self, others) -> tuple[np.ndarray, np.ndarray]:
+        """(float64 (M, n, ≥3), bool (M,)) of the other cars' trajectories, given as None (no
+        other car: one absent row), one (n, ≥3) array (the one other car of a two-car game) or
+        {car index: (n, ≥3) array} (each other car that counts; empty: one absent row)."""
+        if others is None or (isinstance(others, dict) and not others):
+            return np.zeros((1, self.horizon, 4)), np.zeros(1, dtype=bool)
+        rows = list(others.values()) if isinstance(others, dict) else [others]
+        stacked = np.ascontiguousarray(np.array(rows, dtype=np.float64))
+        if stacked.ndim != 3 or stacked.shape[1] != self.horizon or stacked.shape[2] < 3:
+            raise ValueError(
+                f"other cars' trajectories must be (n = {self.horizon}, >= 3) arrays of (x, y, θ, ...), got "
+                f"shape {stacked.shape[1:]}"
             )
-        leaves, values = self._search(car, other_trajectory, per_first_action=False)
+        return stacked, np.ones(len(rows), dtype=bool)
+
+    def first_action_values(self, car: int, others) -> np.ndarray:
+        """The best cumulative reward of each first action of car's sequences against the other
+        cars' fixed trajectories (``others``: None, one (n, 4) array or {car: (n, 4)}), float64 (A,)."""
+        if self.exhaustive:
+            return best_per_first_action(self._path_values(car, others), self.n_actions, self.horizon)
+        return self._search(car, others, per_first_action=True)[1]
+
+    def best_response(self, car: int, others) -> tuple[int, float]:
+        """(leaf, value) of car's best sequence against the other cars' fixed trajectories
+        (``others``: None for no other car, one (n, 4) array, or {car index: (n, 4)})."""
+        if self.exhaustive:
+            leaf, value = best_leaf(self._path_values(car, others), self.n_actions, self.horizon)
+            return int(leaf), float(value)
+        leaves, values = self._search(car, others, per_first_action=False)
         return int(leaves[0]), float(values[0])
 
-    def _other(self, other_trajectory: np.ndarray | None) -> tuple[bool, np.ndarray]:
-        present = other_trajectory is not None
-        return present, (other_trajectory if present else np.zeros((self.horizon, 4)))
+    def _path_values(self, car: int, others) -> np.ndarray:
+        poses, own = self.tree(car)
+        trajectories, present = self._others_arrays(others)
+        cfg = self.model.config
+        return path_values_against(
+            poses,
+            own,
+            self.n_actions,
+            self.horizon,
+            trajectories,
+            present,
+            self.model.zones,
+            self.model.weights,
+            cfg.discount,
+        )
 
-    def _search(
-        self, car: int, other_trajectory: np.ndarray | None, per_first_action: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        present, trajectory = self._other(other_trajectory)
+    def _search(self, car: int, others, per_first_action: bool) -> tuple[np.ndarray, np.ndarray]:
+        trajectories, present = self._others_arrays(others)
         cfg, model, cache = self.model.config, self.model, self.node_cache(car)
-        return search(
+        return search_against(
             *self._car_problem(car),
             model.controls,
             cfg.dt,
@@ -187,28 +230,25 @@ class GameSnapshot:
             model.zones,
             model.weights,
             cfg.discount,
-            trajectory,
+            trajectories,
             present,
             per_first_action,
             *cache.arrays,
         )
 
-    def other_present(self, car: int) -> bool:
-        return bool(self.active[1 - car])
-
     def level_leaf(self, car: int, k: int) -> int:
-        """The leaf of car's level-k sequence (memoised)."""
+        """The leaf of car's level-k sequence (memoised): its best response to
+        :meth:`predictions` (car, k)."""
         key = (car, k)
         if key not in self._leaves:
-            other = 1 - car
-            if not self.other_present(car):
-                leaf, _ = self.best_response(car, None)
-            elif k == 0:
-                leaf, _ = self.best_response(car, self.stationary_trajectory(other))
-            else:
-                leaf, _ = self.best_response(car, self.trajectory(other, self.level_leaf(other, k - 1)))
+            leaf, _ = self.best_response(car, self.predictions(car, k))
             self._leaves[key] = leaf
         return self._leaves[key]
+
+    @property
+    def searches(self) -> int:
+        """How many level-k sequences this snapshot has computed (one search each)."""
+        return len(self._leaves)
 
     def first_action(self, leaf: int) -> int:
         """The first action of a leaf's sequence."""
@@ -219,10 +259,12 @@ class GameSnapshot:
         return leaf_sequence(self.level_leaf(car, k), self.n_actions, self.horizon)
 
 
-def agent_index(agent: str) -> int:
-    if agent not in AGENTS:
-        raise ValueError(f"unknown agent {agent!r}; agents are {list(AGENTS)}")
-    return AGENTS.index(agent)
+def agent_index(agent: str, n_cars: int = 2) -> int:
+    """k of ``"car_k"``, one of the ``n_cars`` cars; a ValueError naming the agents otherwise."""
+    agents = agent_names(n_cars)
+    if agent not in agents:
+        raise ValueError(f"unknown agent {agent!r}; agents are {list(agents)}")
+    return agents.index(agent)
 
 
 class LevelKPolicy:
@@ -245,14 +287,15 @@ class LevelKPolicy:
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
-        self._car = agent_index(agent)
+        self._car = agent_index(agent, config.n_cars)
         self._model = shared_model(config)
         self._caches = node_caches(config)
 
     def act(self, observation, info) -> int:
         check_reset(self._model is not None, self.name)
-        check_observation(observation, self.name)
-        check_info(info, self.name)
+        n_cars = self._model.config.n_cars
+        check_observation(observation, self.name, n_cars)
+        check_info(info, self.name, n_cars)
         game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
         return game.first_action(game.level_leaf(self._car, self.k))
 

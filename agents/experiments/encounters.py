@@ -55,24 +55,35 @@ def belief_crossings(beliefs: list[float]) -> int:
 
 
 def run_encounter(job: tuple) -> dict:
-    """Play encounter ``seed`` with ``ego`` as car_0 against an opponent; a JSON-able record.
+    """Play encounter ``seed`` with ``ego`` as car_0 against opponents; a JSON-able record.
     ``job`` is (ego, seed), (ego, seed, config) or (ego, seed, config, opponent spec) (default:
-    the default RoundaboutConfig and the mixed opponent)."""
+    the default RoundaboutConfig and the mixed opponent). With ``config.n_cars`` = N, each of
+    car_1 .. car_{N-1} is its own opponent of that spec, reset with its own seed (the mixed
+    opponent draws its type per car); ``opponent_type`` is then the list of their types (one
+    int for two cars, as before), ``final_beliefs`` the ego's last P2 about each other car.
+    ``decision_times_ms`` holds every decision time of the ego [ms]."""
     from agents.experiments.opponents import make_opponent
     from agents.experiments.runner import run_episode
     from agents.registry import make_policy
 
     ego, seed = job[:2]
     config = job[2] if len(job) > 2 else RoundaboutConfig()
-    opponent = make_opponent(job[3] if len(job) > 3 else OPPONENT)
-    result = run_episode(_env(config), {"car_0": make_policy(ego), "car_1": opponent}, seed=seed)
+    spec = job[3] if len(job) > 3 else OPPONENT
+    env = _env(config)
+    opponents = {agent: make_opponent(spec) for agent in env.possible_agents[1:]}
+    result = run_episode(env, {"car_0": make_policy(ego), **opponents}, seed=seed)
     beliefs = result.beliefs.get("car_0")
+    types = [getattr(opponent, "k", None) for opponent in opponents.values()]
+    times = [round(1000.0 * t, 4) for t in result.decision_times["car_0"]]
+    ego_beliefs = result.car_beliefs.get("car_0", {})
     return {
         "ego": ego,
         "seed": seed,
-        "opponent_type": getattr(opponent, "k", None),
+        "opponent_type": types[0] if config.n_cars == 2 else types,
+        "final_beliefs": {agent: values[-1] for agent, values in ego_beliefs.items() if values} or None,
+        "decision_times_ms": times,
         "belief_crossings": belief_crossings(beliefs) if beliefs else None,
-        "opponent_switch_step": getattr(opponent, "switch_step", None),
+        "opponent_switch_step": getattr(opponents.get("car_1"), "switch_step", None),
         "outcome": result.outcome,
         "results": result.results,
         "finish_step": result.finish_step,
@@ -175,6 +186,10 @@ class Summary:
     failures: dict
     interactive: int
     median_decision_ms: float
+    #: The 90th percentile of all the ego's decision times [ms] (None for records without them).
+    p90_decision_ms: float | None = None
+    #: The median of all the ego's decision times [ms] (None for records without them).
+    pooled_median_ms: float | None = None
 
     @property
     def success_rate(self) -> float:
@@ -194,6 +209,8 @@ class Summary:
             "failures": self.failures,
             "interactive": self.interactive,
             "median_decision_ms": self.median_decision_ms,
+            "decision_ms_all_median": self.pooled_median_ms,
+            "decision_ms_all_p90": self.p90_decision_ms,
         }
 
 
@@ -202,6 +219,10 @@ def summarise(ego: str, records: list[dict], interactive_seeds: set[int] | None 
     outcomes = [r["outcome"] for r in records]
     if interactive_seeds is None:
         interactive_seeds = {r["seed"] for r in records if r["interactive"]}
+    pooled = None
+    if records and all("decision_times_ms" in r for r in records):
+        pooled = np.concatenate([np.asarray(r["decision_times_ms"], dtype=float) for r in records])
+    has_times = pooled is not None and len(pooled) > 0
     return Summary(
         ego=ego,
         encounters=len(records),
@@ -209,26 +230,39 @@ def summarise(ego: str, records: list[dict], interactive_seeds: set[int] | None 
         failures={failure: outcomes.count(failure) for failure in FAILURES},
         interactive=sum(r["seed"] in interactive_seeds for r in records),
         median_decision_ms=float(np.median([r["decision_ms"] for r in records])) if records else float("nan"),
+        p90_decision_ms=float(np.percentile(pooled, 90)) if has_times else None,
+        pooled_median_ms=float(np.median(pooled)) if has_times else None,
     )
 
 
-def markdown_table(summaries: list[Summary]) -> str:
-    """The results as a markdown table, one row per ego policy."""
+def markdown_table(summaries: list[Summary], cars: int | None = None) -> str:
+    """The results as a markdown table, one row per ego policy. With ``cars`` (an N-car run) a
+    first column gives N and the decision time is the median and 90th percentile of all the ego's
+    decisions; without it, the two-car table (median of the encounters' medians)."""
     header = (
         "| ego (car_0) | encounters | success | 95 % Wilson | "
         + " | ".join(FAILURES)
         + " | interactive | ms/decision |"
     )
     rule = "|---|---:|---:|---|" + "---:|" * len(FAILURES) + "---:|---:|"
+    if cars is not None:
+        header = "| cars " + header.replace("ms/decision |", "median ms | p90 ms |")
+        rule = "|---:" + rule + "---:|"
     rows = [header, rule]
     for s in summaries:
         low, high = s.interval
         failures = " | ".join(str(s.failures[f]) for f in FAILURES)
-        rows.append(
+        row = (
             f"| {s.ego} | {s.encounters} | {100 * s.success_rate:.1f} % | "
             f"{100 * low:.1f}–{100 * high:.1f} % | {failures} | "
-            f"{100 * s.interactive / max(1, s.encounters):.0f} % | {s.median_decision_ms:.2f} |"
+            f"{100 * s.interactive / max(1, s.encounters):.0f} % | "
         )
+        if cars is None:
+            rows.append(row + f"{s.median_decision_ms:.2f} |")
+        else:
+            median = "–" if s.pooled_median_ms is None else f"{s.pooled_median_ms:.2f}"
+            p90 = "–" if s.p90_decision_ms is None else f"{s.p90_decision_ms:.2f}"
+            rows.append(f"| {cars} " + row + f"{median} | {p90} |")
     return "\n".join(rows)
 
 

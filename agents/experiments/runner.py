@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from roundabout_env import AGENTS, Action, RoundaboutParallelEnv
+from roundabout_env import Action, RoundaboutParallelEnv
 from roundabout_env.env import validate_action
 from roundabout_env.seeds import encounter_seeds
 
@@ -21,11 +21,14 @@ class EpisodeResult:
         outcome: the env's episode outcome (success, collision, off_road, marking, deadlock, timeout).
         results: agent -> the car's own result (objective, collision, off_road, deadlock, timeout).
         finish_step: agent -> step at which it reached its objective, or None.
-        trajectory: float64 (T+1, 2, 4), (x, y, θ, v) of both cars at steps 0..T.
-        active: bool (T+1, 2), which cars were on the road.
+        trajectory: float64 (T+1, N, 4), (x, y, θ, v) of the N cars at steps 0..T.
+        active: bool (T+1, N), which cars were on the road.
         actions: agent -> list of the actions it applied, one per step it was on the road.
         rewards: agent -> list of its stage rewards.
-        beliefs: agent -> P2 history, for adaptive cars (policies with a ``beliefs`` list).
+        beliefs: agent -> P2 history, for adaptive cars (policies with a ``beliefs`` list; with
+            more than two cars, the history of the belief about the first other car).
+        car_beliefs: agent -> {other agent -> P2 history}, one belief per other car, for adaptive
+            cars that keep them (``car_beliefs``).
         critical: agent -> per-decision critical-state flags, for adaptive cars.
         decision_times: agent -> seconds per decision.
         frames: H×W×3 uint8 frames at steps 0..T when recorded, else empty.
@@ -45,6 +48,7 @@ class EpisodeResult:
     critical: dict
     decision_times: dict
     seed: int | None
+    car_beliefs: dict = field(default_factory=dict)
     frames: list = field(default_factory=list)
     names: dict = field(default_factory=dict)
     stopped: bool = False
@@ -89,8 +93,10 @@ def run_episode(
     """Play one encounter to its end.
 
     Args:
-        env: a ``roundabout_env.parallel_env`` (render_mode="rgb_array" when ``record``).
-        policies: agent -> policy object (``reset(agent, config, seed)``, ``act(obs, info)``).
+        env: a ``roundabout_env.parallel_env`` (render_mode="rgb_array" when ``record``), of any
+            number of cars.
+        policies: agent -> policy object (``reset(agent, config, seed)``, ``act(obs, info)``), one
+            for each of the env's ``possible_agents``.
         seed: the encounter seed: the env's reset seed, and each policy is reset with the seed
             :func:`roundabout_env.seeds.encounter_seeds` derives from it (the Gymnasium view
             plays the same encounter for the same seed).
@@ -100,11 +106,12 @@ def run_episode(
             result so far (for live display); returning True ends the episode there, and the
             result's ``stopped`` is then True.
     """
-    unknown = set(policies) - set(AGENTS)
-    missing = set(AGENTS) - set(policies)
+    agents = tuple(env.possible_agents)
+    unknown = set(policies) - set(agents)
+    missing = set(agents) - set(policies)
     if unknown or missing:
         raise ValueError(
-            f"policies must map exactly {list(AGENTS)} to policies; unknown {sorted(unknown)}, missing "
+            f"policies must map exactly {list(agents)} to policies; unknown {sorted(unknown)}, missing "
             f"{sorted(missing)}"
         )
     if record and env.render_mode != "rgb_array":
@@ -113,11 +120,11 @@ def run_episode(
         )
     options = {"scenario": scenario} if isinstance(scenario, str) else scenario
     observations, infos = env.reset(seed=seed, options=options)
-    for agent, policy_seed in zip(AGENTS, encounter_seeds(seed).policies):
+    for agent, policy_seed in zip(agents, encounter_seeds(seed, len(agents)).policies):
         policies[agent].reset(agent, env.config, seed=policy_seed)
     log = _EpisodeLog(env, policies, seed)
     if record:
-        log.frames.append(env.render(labels={a: _label(policies[a], None) for a in AGENTS}))
+        log.frames.append(env.render(labels={a: _label(policies[a], None) for a in agents}))
     stopped = bool(on_step and on_step(log.result))
     while env.agents and not stopped:
         chosen = {}
@@ -130,7 +137,7 @@ def run_episode(
         observations, step_rewards, terminations, _, infos = env.step(chosen)
         log.add_step(step_rewards, terminations, infos)
         if record:
-            log.frames.append(env.render(labels={a: _label(policies[a], chosen.get(a)) for a in AGENTS}))
+            log.frames.append(env.render(labels={a: _label(policies[a], chosen.get(a)) for a in agents}))
         stopped = bool(on_step and on_step(log.result))
     result = log.result()
     result.stopped = stopped
@@ -144,10 +151,11 @@ class _EpisodeLog:
         self.env, self.policies, self.seed = env, policies, seed
         self.trajectory = [env.state()]
         self.active = [env.active]
-        self.actions = {agent: [] for agent in AGENTS}
-        self.rewards = {agent: [] for agent in AGENTS}
-        self.times = {agent: [] for agent in AGENTS}
-        self.finish_step = {agent: None for agent in AGENTS}
+        agents = env.possible_agents
+        self.actions = {agent: [] for agent in agents}
+        self.rewards = {agent: [] for agent in agents}
+        self.times = {agent: [] for agent in agents}
+        self.finish_step = {agent: None for agent in agents}
         self.frames: list = []
 
     def add_step(self, step_rewards: dict, terminations: dict, infos: dict) -> None:
@@ -169,6 +177,11 @@ class _EpisodeLog:
             actions={agent: list(actions) for agent, actions in self.actions.items()},
             rewards={agent: list(rewards) for agent, rewards in self.rewards.items()},
             beliefs={a: list(p.beliefs) for a, p in policies.items() if hasattr(p, "beliefs")},
+            car_beliefs={
+                a: {other: list(values) for other, values in p.car_beliefs.items()}
+                for a, p in policies.items()
+                if hasattr(p, "car_beliefs")
+            },
             critical={a: list(p.critical) for a, p in policies.items() if hasattr(p, "critical")},
             decision_times={agent: list(times) for agent, times in self.times.items()},
             seed=self.seed,

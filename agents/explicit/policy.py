@@ -21,8 +21,8 @@ import numpy as np
 from agents.drivers.adaptive import AdaptivePolicy
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import load_model
-from agents.policy import check_config
-from roundabout_env import AGENTS, RoundaboutConfig
+from agents.policy import check_cars, check_config
+from roundabout_env import RoundaboutConfig
 
 
 class ExplicitPolicy(AdaptivePolicy):
@@ -47,27 +47,34 @@ class ExplicitPolicy(AdaptivePolicy):
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
+        check_cars(
+            config, self.name, why="its nets were trained on two-car states; use 'adaptive' for more cars"
+        )
         self.nets.check_config(config)
         super().reset(agent, config, seed)
         self._builder = FeatureBuilder(self._model)
 
-    def _observed_type(self, info: dict) -> int | None:
+    def _observed_type(self, info: dict, car: int) -> int | None:
         """NN_C's η at the previous state (kept in ``_pending`` when NN_B found it critical)."""
-        if self._pending is None:
+        if car not in self._pending:
             return None
-        applied = info.get("last_action", {}).get(AGENTS[1 - self._car])
+        applied = info.get("last_action", {}).get(self._agents[car])
         if applied is None:
             return None
-        return self.nets.eta(self._pending, int(applied))
+        return self.nets.eta(self._pending[car], int(applied))
 
-    def _decide(self, observation, info: dict, p2: float) -> int:
+    def _decide(self, observation, info: dict, p2: dict[int, float]) -> int:
         """NN_B: is the state critical; NN_A: the action for η = 2 if p2 >= 0.5 else 1."""
+        opponent = 1 - self._car
         x = self.nets.normalise(self._builder.from_info(info, self._car, self._buffer))
-        if not info["active"][1 - self._car]:
+        self._pending = {}
+        if not info["active"][opponent]:
             self.critical.append(False)
-            self._pending = None
+            self.car_critical[self._agents[opponent]].append(False)
             return self.nets.action(x, 1)
         is_critical = self.nets.critical(x)
         self.critical.append(is_critical)
-        self._pending = x if is_critical else None
-        return self.nets.action(x, 2 if p2 >= 0.5 else 1)
+        self.car_critical[self._agents[opponent]].append(is_critical)
+        if is_critical:
+            self._pending[opponent] = x
+        return self.nets.action(x, 2 if p2[opponent] >= 0.5 else 1)
