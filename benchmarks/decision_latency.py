@@ -10,6 +10,7 @@ The process is pinned to one core where the OS allows.
     python benchmarks/decision_latency.py                      # n = 4 .. 8
     python benchmarks/decision_latency.py --horizons 6 --episodes 20
     python benchmarks/decision_latency.py --opponents-only     # the drivers that are not level-k
+    python benchmarks/decision_latency.py --cars 2,3,4,6        # adaptive among N cars, n = 7
 """
 
 from __future__ import annotations
@@ -44,12 +45,14 @@ class RecordingPolicy:
 
 
 def recorded_states(config, episodes: int, max_states: int) -> list[list[tuple[np.ndarray, dict]]]:
-    """Per episode, the (observation, info) pairs car_0 saw in seeded encounters, capped in total."""
+    """Per episode, the (observation, info) pairs car_0 saw in seeded encounters (the adaptive
+    controller against ``config.n_cars`` − 1 mixed opponents), capped in total."""
     env = roundabout_env.parallel_env(config=config)
     episodes_states, count = [], 0
     for seed in range(episodes):
         recorder = RecordingPolicy(make_policy("adaptive"))
-        run_episode(env, {"car_0": recorder, "car_1": make_policy("mixed")}, seed=seed)
+        opponents = {agent: make_policy("mixed") for agent in env.possible_agents[1:]}
+        run_episode(env, {"car_0": recorder, **opponents}, seed=seed)
         episodes_states.append(recorder.seen[: max(0, max_states - count)])
         count += len(episodes_states[-1])
     return [states for states in episodes_states if states]
@@ -95,11 +98,19 @@ def main() -> None:
     parser.add_argument(
         "--opponents-only", action="store_true", help="only the table of the drivers that are not level-k"
     )
+    parser.add_argument(
+        "--cars",
+        default=None,
+        help="comma-separated N: only the table of the adaptive controller among N cars at the default n",
+    )
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
         print("pinned to one core")
     if args.opponents_only:
+        return
+    if args.cars:
+        cars_section([int(n) for n in args.cars.split(",")], args.episodes, args.max_states)
         return
     print("| policy | n | search | decisions | median ms | p90 ms | max ms |")
     print("|---|---:|---|---:|---:|---:|---:|")
@@ -122,6 +133,24 @@ def main() -> None:
                     f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} |",
                     flush=True,
                 )
+
+
+def cars_section(cars: list[int], episodes: int, max_states: int) -> None:
+    """The adaptive controller (and level-1, level-2) among N cars, default config: car_0's states
+    of seeded encounters against N − 1 mixed opponents, replayed through fresh policies."""
+    print("| policy | cars N | decisions | median ms | p90 ms | max ms |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for n_cars in cars:
+        config = roundabout_env.RoundaboutConfig(n_cars=n_cars)
+        states = recorded_states(config, episodes, max_states)
+        for name in ("level1", "level2", "adaptive"):
+            time_policy(name, config, [states[0][:2]])  # compile and warm up
+            seconds = 1000 * time_policy(name, config, states)
+            print(
+                f"| {name} | {n_cars} | {len(seconds)} | {np.median(seconds):.3f} | "
+                f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} |",
+                flush=True,
+            )
 
 
 # -------------------------------------------------------------------------------------------------
@@ -241,6 +270,8 @@ def opponents_section() -> None:
 
 if __name__ == "__main__":
     main()
+    if any(arg.startswith("--cars") for arg in sys.argv):
+        sys.exit(0)
     if "--opponents-only" not in sys.argv:
         explicit_section()
     opponents_section()

@@ -42,7 +42,7 @@ import numpy as np
 
 from agents.drivers.level_k import agent_index, shared_model
 from agents.drivers.params import check_number
-from agents.policy import check_config, check_info, check_observation, check_reset
+from agents.policy import check_cars, check_config, check_info, check_observation, check_reset
 from roundabout_env import AGENTS, RoundaboutConfig
 from roundabout_env.geometry import boxes_overlap
 from roundabout_env.routes import merge_angle, reference_path
@@ -123,6 +123,7 @@ class GapAcceptancePolicy:
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
+        check_cars(config, self.name, why="it watches the one other car")
         if self.speed > config.v_max:
             raise ValueError(
                 f"gap-acceptance policy: speed must be at most the config's v_max = {config.v_max:g} m/s, "

@@ -36,6 +36,7 @@ class NoisyLevelKPolicy:
         self._driver = LevelKPolicy(self.k, exhaustive)
         self._rng: np.random.Generator | None = None
         self._n_actions = 6
+        self._n_cars = 2
         self.noisy_steps: list[bool] = []
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
@@ -43,12 +44,13 @@ class NoisyLevelKPolicy:
         self._driver.reset(agent, config, seed)
         self._rng = np.random.default_rng(seed)
         self._n_actions = config.n_actions
+        self._n_cars = config.n_cars
         self.noisy_steps = []
 
     def act(self, observation, info) -> int:
         check_reset(self._rng is not None, self.name)
-        check_observation(observation, self.name)
-        check_info(info, self.name)
+        check_observation(observation, self.name, self._n_cars)
+        check_info(info, self.name, self._n_cars)
         noisy = bool(self._rng.random() < self.epsilon)
         random_action = int(self._rng.integers(self._n_actions))  # drawn every step: one stream per seed
         self.noisy_steps.append(noisy)

@@ -44,16 +44,10 @@ from roundabout_env import RoundaboutConfig
 
 def first_action_q(game: GameSnapshot, car: int, k: int) -> np.ndarray:
     """Q(γ) (A,): the best cumulative reward of each first action of ``car``'s level-k best
-    response, against exactly the prediction the level-k driver makes (the other car held still
-    for k = 0, its level-(k−1) sequence for k ≥ 1, nothing when it has left)."""
-    other = 1 - car
-    if not game.other_present(car):
-        trajectory = None
-    elif k == 0:
-        trajectory = game.stationary_trajectory(other)
-    else:
-        trajectory = game.trajectory(other, game.level_leaf(other, k - 1))
-    return game.first_action_values(car, trajectory)
+    response, against exactly the prediction the level-k driver makes (the other cars held still
+    for k = 0, their level-(k−1) sequences for k ≥ 1, none that have left;
+    :meth:`agents.drivers.level_k.GameSnapshot.predictions`)."""
+    return game.first_action_values(car, game.predictions(car, k))
 
 
 def tie_representatives(q: np.ndarray) -> list[int]:
@@ -99,15 +93,16 @@ class QuantalLevelKPolicy:
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
-        self._car = agent_index(agent)
+        self._car = agent_index(agent, config.n_cars)
         self._model = shared_model(config)
         self._caches = node_caches(config)
         self._rng = np.random.default_rng(seed)
 
     def act(self, observation, info) -> int:
         check_reset(self._model is not None, self.name)
-        check_observation(observation, self.name)
-        check_info(info, self.name)
+        n_cars = self._model.config.n_cars
+        check_observation(observation, self.name, n_cars)
+        check_info(info, self.name, n_cars)
         game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
         q = first_action_q(game, self._car, self.k)
         self.probabilities = quantal_probabilities(q, tie_representatives(q), self.temperature)

@@ -14,7 +14,7 @@ import math
 
 from agents.drivers.level_k import GameSnapshot, agent_index, node_caches, shared_model
 from agents.drivers.params import check_level, check_number
-from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
+from agents.policy import check_cars, check_config, check_flag, check_info, check_observation, check_reset
 from roundabout_env import RoundaboutConfig
 from roundabout_env.geometry import boxes_overlap
 
@@ -93,6 +93,7 @@ class SwitchingPolicy:
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
+        check_cars(config, self.name, why='its switch "when close" watches the one other car')
         self._car = agent_index(agent)
         self._model = shared_model(config)
         self._caches = node_caches(config)

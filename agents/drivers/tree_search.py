@@ -185,11 +185,19 @@ def pair_reward_against(x, y, heading, others, others_present, depth, zones, wei
 
     others float64 (M, n, ≥3): each other car's predicted (x, y, θ) after steps 1..n;
     others_present bool (M,): which rows count. With one present row this is
-    ``pair_reward(*pair_features(...))`` to the last bit (the features are exactly 0 or −1)."""
+    ``pair_reward(*pair_features(...))`` to the last bit (the features are exactly 0 or −1).
+    A car whose centre is further than twice the larger zone's half-diagonal (with a 1e-6
+    relative margin) from this one's cannot overlap either zone, so its boxes are not tested."""
     collision = 0.0
     safety = 0.0
+    diagonal = max(zones[0] * zones[0] + zones[1] * zones[1], zones[2] * zones[2] + zones[3] * zones[3])
+    reach = 4.0 * diagonal * (1.0 + 1e-6)
     for m in range(others.shape[0]):
         if others_present[m]:
+            dx = others[m, depth, 0] - x
+            dy = others[m, depth, 1] - y
+            if dx * dx + dy * dy > reach:
+                continue
             c, s = pair_features(
                 x, y, heading, others[m, depth, 0], others[m, depth, 1], others[m, depth, 2], zones
             )

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.checksums import sha256_file
-from agents.policy import check_config, check_info, check_observation, check_reset
+from agents.policy import check_cars, check_config, check_info, check_observation, check_reset
 from agents.rl.model_file import load_model, shipped_model_path
 from roundabout_env import RoundaboutConfig
 
@@ -72,6 +72,7 @@ class SB3Policy:
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
+        check_cars(config, self.name, why="SB3 models here are trained on two-car observations of 25 values")
         if config.n_actions != self.model.action_space.n:
             raise ValueError(
                 f"{self.name}: the model has {self.model.action_space.n} actions, the config "
