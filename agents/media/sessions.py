@@ -29,7 +29,7 @@ import numpy as np
 
 from agents.experiments.encounters import belief_crossings
 from agents.experiments.runner import EpisodeResult
-from roundabout_env import AGENTS, OUTCOMES, Action
+from roundabout_env import AGENTS, OUTCOMES, Action, agent_names
 
 SESSION_FILE = "session.json"
 SESSION_VIDEO = "session.mp4"
@@ -157,15 +157,20 @@ def _shown_belief(values: list, frame: int) -> float:
 def frame_annotations(result: EpisodeResult, names: dict, frame: int) -> tuple[dict, dict]:
     """(labels, beliefs) of frame ``frame`` (0..steps) for :meth:`RoundaboutRenderer.draw`:
     per car "policy: action  P2=…" (the action applied in the step that led to the frame) and,
-    for cars with a belief history, the belief bar's value."""
+    for cars with a belief history, the belief bar's value; with more than two cars, an adaptive
+    car's bars are one per other car ({agent: {other: P2}}, from ``result.car_beliefs``)."""
     labels, beliefs = {}, {}
-    for agent in AGENTS:
+    agents = agent_names(np.asarray(result.trajectory).shape[1])
+    for agent in agents:
         text = str(names.get(agent, agent))
         actions = result.actions.get(agent, [])
         if frame >= 1 and frame - 1 < len(actions):
             text += f": {Action(actions[frame - 1]).name.lower()}"
         values = result.beliefs.get(agent)
-        if values:
+        per_car = getattr(result, "car_beliefs", {}).get(agent) or {}
+        if len(agents) > 2 and any(per_car.values()):
+            beliefs[agent] = {other: _shown_belief(h, frame) for other, h in per_car.items() if h}
+        elif values:
             beliefs[agent] = _shown_belief(values, frame)
             text += f"  P2={beliefs[agent]:.2f}"
         labels[agent] = text
