@@ -69,16 +69,17 @@ def capped(episodes_states, cap: int):
     return out
 
 
-def time_policy(name: str, config, episodes_states, **kwargs) -> np.ndarray:
-    """Seconds per decision of a fresh policy over the recorded states."""
+def time_policy(name: str, config, episodes_states, clock=time.perf_counter, **kwargs) -> np.ndarray:
+    """Seconds per decision of a fresh policy over the recorded states (``clock``: wall time by
+    default; ``time.process_time`` for the process's CPU time)."""
     times = []
     for states in episodes_states:
         policy = make_policy(name, **kwargs)
         policy.reset("car_0", config, seed=0)
         for observation, info in states:
-            start = time.perf_counter()
+            start = clock()
             policy.act(observation, info)
-            times.append(time.perf_counter() - start)
+            times.append(clock() - start)
     return np.array(times)
 
 
@@ -137,18 +138,21 @@ def main() -> None:
 
 def cars_section(cars: list[int], episodes: int, max_states: int) -> None:
     """The adaptive controller (and level-1, level-2) among N cars, default config: car_0's states
-    of seeded encounters against N − 1 mixed opponents, replayed through fresh policies."""
-    print("| policy | cars N | decisions | median ms | p90 ms | max ms |")
-    print("|---|---:|---:|---:|---:|---:|")
+    of seeded encounters against N − 1 mixed opponents, replayed through fresh policies; wall
+    time and the process's CPU time (on a shared machine the CPU time is the steadier)."""
+    print("| policy | cars N | decisions | median ms | p90 ms | max ms | CPU median ms | CPU p90 ms |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for n_cars in cars:
         config = roundabout_env.RoundaboutConfig(n_cars=n_cars)
         states = recorded_states(config, episodes, max_states)
         for name in ("level1", "level2", "adaptive"):
             time_policy(name, config, [states[0][:2]])  # compile and warm up
             seconds = 1000 * time_policy(name, config, states)
+            cpu = 1000 * time_policy(name, config, states, clock=time.process_time)
             print(
                 f"| {name} | {n_cars} | {len(seconds)} | {np.median(seconds):.3f} | "
-                f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} |",
+                f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} | {np.median(cpu):.3f} | "
+                f"{np.percentile(cpu, 90):.3f} |",
                 flush=True,
             )
 

@@ -289,3 +289,23 @@ def test_trained_policies_refuse_n_cars_at_reset(name):
         match=r"n_cars in \{2\} only \(.*trained on two-car.*\), but the env's config has n_cars = 3",
     ):
         make_policy(name).reset("car_0", RoundaboutConfig(n_cars=3))
+
+
+def test_reproduce_cars_plays_n_car_encounters_tied_to_their_config(tmp_path, capsys):
+    import json
+
+    from agents.cli import main
+
+    args = ["reproduce", "--episodes", "2", "--ego", "level1", "--out", str(tmp_path)]
+    assert main(args + ["--cars", "3"]) == 0
+    printed = capsys.readouterr().out
+    assert "| cars | ego (car_0) |" in printed and "| 3 | level1 | 2 |" in printed and "p90 ms" in printed
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["config"]["n_cars"] == 3
+    records = [json.loads(line) for line in (tmp_path / "encounters_level1.jsonl").read_text().splitlines()]
+    assert {r["settings"]["config_hash"] for r in records} == {RoundaboutConfig(n_cars=3).config_hash()}
+    assert all(len(r["opponent_type"]) == 2 and len(r["results"]) == 3 for r in records)
+    assert main(args + ["--skip-fig3", "--skip-fig6"]) == 2  # two cars refuse the three-car records
+    assert "config_hash" in capsys.readouterr().err
+    assert main(args + ["--cars", "3", "--config", '{"n_cars": 4}']) == 2
+    assert "disagree" in capsys.readouterr().err
