@@ -140,8 +140,20 @@ def cars_section(cars: list[int], episodes: int, max_states: int) -> None:
     """The adaptive controller (and level-1, level-2) among N cars, default config: car_0's states
     of seeded encounters against N − 1 mixed opponents, replayed through fresh policies; wall
     time and the process's CPU time (on a shared machine the CPU time is the steadier)."""
-    print("| policy | cars N | decisions | median ms | p90 ms | max ms | CPU median ms | CPU p90 ms |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    from agents.drivers.level_k import GameSnapshot
+
+    searches = [0]
+    plain = GameSnapshot.best_response
+
+    def counted(self, car, others):
+        searches[0] += 1
+        return plain(self, car, others)
+
+    print(
+        "| policy | cars N | decisions | median ms | p90 ms | max ms | CPU median ms | CPU p90 ms | "
+        "searches / decision |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n_cars in cars:
         config = roundabout_env.RoundaboutConfig(n_cars=n_cars)
         states = recorded_states(config, episodes, max_states)
@@ -149,10 +161,16 @@ def cars_section(cars: list[int], episodes: int, max_states: int) -> None:
             time_policy(name, config, [states[0][:2]])  # compile and warm up
             seconds = 1000 * time_policy(name, config, states)
             cpu = 1000 * time_policy(name, config, states, clock=time.process_time)
+            searches[0] = 0
+            GameSnapshot.best_response = counted
+            try:
+                time_policy(name, config, states)
+            finally:
+                GameSnapshot.best_response = plain
             print(
                 f"| {name} | {n_cars} | {len(seconds)} | {np.median(seconds):.3f} | "
                 f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} | {np.median(cpu):.3f} | "
-                f"{np.percentile(cpu, 90):.3f} |",
+                f"{np.percentile(cpu, 90):.3f} | {searches[0] / len(seconds):.1f} |",
                 flush=True,
             )
 
