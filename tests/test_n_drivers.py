@@ -309,3 +309,21 @@ def test_reproduce_cars_plays_n_car_encounters_tied_to_their_config(tmp_path, ca
     assert "config_hash" in capsys.readouterr().err
     assert main(args + ["--cars", "3", "--config", '{"n_cars": 4}']) == 2
     assert "disagree" in capsys.readouterr().err
+
+
+def test_recorded_frames_of_an_adaptive_car_among_three_show_a_belief_bar_per_other_car():
+    from agents.media.sessions import frame_annotations
+
+    config = RoundaboutConfig(n_cars=3)
+    env = roundabout_env.parallel_env(config=config)
+    policies = {
+        "car_0": make_policy("adaptive"),
+        "car_1": make_policy("level1"),
+        "car_2": make_policy("level2"),
+    }
+    result = run_episode(env, policies, seed=2)
+    labels, beliefs = frame_annotations(result, {}, 5)
+    assert sorted(labels) == ["car_0", "car_1", "car_2"]
+    assert beliefs == {
+        "car_0": {other: result.car_beliefs["car_0"][other][4] for other in ("car_1", "car_2")}
+    }

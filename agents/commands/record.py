@@ -60,6 +60,13 @@ def register(subparsers) -> None:
         help="policy name(s) of car_1; several are recorded side by side",
     )
     parser.add_argument("--seed", type=int, default=0, help="reset seed of the encounter")
+    parser.add_argument(
+        "--cars",
+        type=int,
+        default=2,
+        help="cars N (1 to 8): car_1 .. car_{N-1} each drive the --car1 policy of the recording (its own "
+        "policy and seed); an adaptive car_0 shows one belief bar per other car",
+    )
     parser.add_argument("--scenario", default="random", help="scenario name (random, fig3, ...)")
     parser.add_argument(
         "--size", type=parse_size, default=(600, 600), help="frame size of one recording: N or WxH [px]"
@@ -87,8 +94,10 @@ def record(
     size=(600, 600),
     fps: float | None = None,
     hold: float = 1.0,
+    cars: int = 2,
 ):
-    """Run ``car0`` against each of ``car1`` from one initial condition.
+    """Run ``car0`` against each of ``car1`` from one initial condition (with ``cars`` > 2, every
+    other car drives that ``car1`` policy, each its own instance).
 
     Returns:
         (frames, results, names): the annotated frames (recordings side by side, each held on its
@@ -107,12 +116,14 @@ def record(
         raise ValueError(f"fps (--fps) must be positive, got {fps!r}")
     if not hold >= 0:
         raise ValueError(f"hold (--hold) must be >= 0 seconds, got {hold!r}")
-    env = roundabout_env.parallel_env()
+    env = roundabout_env.parallel_env(config={"n_cars": cars})
     results, names, panels = [], [], []
     for opponent in car1:
-        policies = {"car_0": make_policy(car0), "car_1": make_policy(opponent)}
+        policies = {"car_0": make_policy(car0)}
+        policies.update({agent: make_policy(opponent) for agent in env.possible_agents[1:]})
         result = run_episode(env, policies, seed=seed, scenario=scenario)
-        label = {"car_0": describe(policies["car_0"], car0), "car_1": describe(policies["car_1"], opponent)}
+        label = {"car_0": describe(policies["car_0"], car0)}
+        label.update({agent: describe(policies[agent], opponent) for agent in env.possible_agents[1:]})
         results.append(result)
         names.append(label)
         panels.append(episode_frames(result, env.config, label, size=size, hold=0))
@@ -149,16 +160,28 @@ def run(args) -> int:
         )
     fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if args.fps is None else args.fps)
     frames, results, names = record(
-        args.car0, args.car1, args.seed, args.scenario, size=args.size, fps=fps, hold=args.hold
+        args.car0,
+        args.car1,
+        args.seed,
+        args.scenario,
+        size=args.size,
+        fps=fps,
+        hold=args.hold,
+        cars=args.cars,
     )
     dt = roundabout_env.RoundaboutConfig().dt
     for result, label in zip(results, names):
         line = (
-            f"car_0 {label['car_0']} vs car_1 {label['car_1']}: {result.outcome} after {result.steps} steps "
-            f"({result.steps * dt:.2f} s)"
+            f"car_0 {label['car_0']} vs car_1 {label.get('car_1', '-')}: {result.outcome} after "
+            f"{result.steps} steps ({result.steps * dt:.2f} s)"
         )
         for agent, values in result.beliefs.items():
-            if values:
+            per_car = result.car_beliefs.get(agent) or {}
+            if args.cars > 2 and per_car:
+                line += f"; {agent} final P2 " + ", ".join(
+                    f"{other} {history[-1]:.2f}" for other, history in per_car.items() if history
+                )
+            elif values:
                 line += f"; {agent} final P2 {values[-1]:.2f}"
         print(line)
     write_video(frames, out, fps=fps)
