@@ -169,6 +169,7 @@ def test_search_against_one_row_is_the_two_car_search_and_absent_rows_are_ignore
         old = search(*problem, *road, config.discount, trajectory, True, per_first, *NodeCache(6, 7).arrays)
         far = np.full_like(trajectory, 1e3)
         rows = np.stack([trajectory, far])
+        cache = NodeCache(6, 7)
         new = search_against(
             *problem,
             *road,
@@ -176,9 +177,26 @@ def test_search_against_one_row_is_the_two_car_search_and_absent_rows_are_ignore
             rows,
             np.array([True, False]),
             per_first,
-            *NodeCache(6, 7).arrays,
+            *cache.arrays,
+            *cache.bound_arrays,
         )
         for a, b in zip(old, new):
+            np.testing.assert_array_equal(a, b)
+        # a second search of the car on the same cache reads the first one's bounds: as a fresh one
+        assert (cache.rest_stamp == cache.generation).sum() > 100
+        still = game.stationary_trajectory(1)
+        fresh = search(*problem, *road, config.discount, still, True, per_first, *NodeCache(6, 7).arrays)
+        shared = search_against(
+            *problem,
+            *road,
+            config.discount,
+            still[None],
+            np.array([True]),
+            per_first,
+            *cache.arrays,
+            *cache.bound_arrays,
+        )
+        for a, b in zip(fresh, shared):
             np.testing.assert_array_equal(a, b)
     # the dict form of a two-car snapshot is the single-array form
     assert game.best_response(0, {1: trajectory}) == game.best_response(0, trajectory)

@@ -67,6 +67,9 @@ class NodeCache:
         route_index: int64 (N,), the route index at that pose.
         own: float64 (N,), the own part of the stage reward there (φ2, φ3, φ5, φ6).
         stamp: int64 (N,), the generation in which each node was computed.
+        rest_bound: float64 (N,), the bound of the reward below a node (:func:`remaining_reward_bound`,
+            without the margin), valid where ``rest_stamp == generation``.
+        rest_stamp: int64 (N,), the generation in which each node's bound was computed.
         generation: int, the current traffic state's generation.
     """
 
@@ -77,6 +80,8 @@ class NodeCache:
         self.route_index = np.empty(total, dtype=np.int64)
         self.own = np.empty(total)
         self.stamp = np.zeros(total, dtype=np.int64)
+        self.rest_bound = np.empty(total)
+        self.rest_stamp = np.zeros(total, dtype=np.int64)
         self.generation = 1
 
     def reset(self) -> None:
@@ -87,6 +92,12 @@ class NodeCache:
     def arrays(self) -> tuple:
         """(poses, route_index, own, stamp, generation), the arguments the compiled search takes."""
         return self.poses, self.route_index, self.own, self.stamp, self.generation
+
+    @property
+    def bound_arrays(self) -> tuple:
+        """(rest_bound, rest_stamp): each node's bound of the reward below it, valid where
+        ``rest_stamp == generation`` (:func:`search_against` reads and fills them)."""
+        return self.rest_bound, self.rest_stamp
 
     @property
     def computed(self) -> int:
@@ -223,6 +234,8 @@ def search(
         own,
         stamp,
         generation,
+        np.empty(0),
+        np.zeros(0, dtype=np.int64),
     )
 
 
@@ -248,6 +261,8 @@ def search_against(
     own,
     stamp,
     generation,
+    rest_bound,
+    rest_stamp,
 ):
     """Exact best leaf by branch and bound, against several other cars whose trajectories are fixed.
 
@@ -256,7 +271,10 @@ def search_against(
     car's predicted (x, y, θ) after steps 1..n, and others_present bool (M,), which rows count
     (φ1, φ4 against any of them: :func:`agents.drivers.tree_search.pair_reward_against`);
     poses/node_route_index/own/stamp/generation the arrays of a :class:`NodeCache`
-    (``NodeCache.arrays``; read and filled).
+    (``NodeCache.arrays``; read and filled); rest_bound float64 (N,) / rest_stamp int64 (N,) its
+    ``bound_arrays`` (read and filled: the bound of the reward below a node depends on the node
+    alone, so the searches of one car at one state share them), or two empty arrays to compute
+    every bound afresh (what :func:`search` does).
 
     Returns (leaves int64 (A,), values float64 (A,)). With ``per_first_action`` False, entry 0
     holds the best leaf over the whole tree and its value (what
@@ -266,6 +284,7 @@ def search_against(
     searched exactly).
     """
     n_actions = controls.shape[0]
+    share_bounds = rest_bound.shape[0] > 0
     other_present = False
     for m in range(others.shape[0]):
         other_present = other_present or others_present[m]
@@ -420,22 +439,29 @@ def search_against(
                 value = _add_step(level, path_value[level], own[node], pair[action], other_present, powers)
                 bound = value
                 if level + 1 < horizon:
-                    bound += remaining_reward_bound(
-                        poses[node, 0],
-                        poses[node, 1],
-                        heading_cos[action],
-                        heading_sin[action],
-                        poses[node, 3],
-                        node_route_index[node],
-                        level + 1,
-                        horizon,
-                        route,
-                        dt,
-                        v_max,
-                        a_max,
-                        weights,
-                        powers,
-                    ) + BOUND_MARGIN * (1.0 + abs(value))
+                    if share_bounds and rest_stamp[node] == generation:
+                        rest = rest_bound[node]
+                    else:
+                        rest = remaining_reward_bound(
+                            poses[node, 0],
+                            poses[node, 1],
+                            heading_cos[action],
+                            heading_sin[action],
+                            poses[node, 3],
+                            node_route_index[node],
+                            level + 1,
+                            horizon,
+                            route,
+                            dt,
+                            v_max,
+                            a_max,
+                            weights,
+                            powers,
+                        )
+                        if share_bounds:
+                            rest_bound[node] = rest
+                            rest_stamp[node] = generation
+                    bound += rest + BOUND_MARGIN * (1.0 + abs(value))
                 # insertion sort, descending bound, stable (smaller action first on equal bounds)
                 slot = action
                 while slot > 0 and child_bound[level, slot - 1] < bound:

@@ -234,6 +234,7 @@ class GameSnapshot:
             present,
             per_first_action,
             *cache.arrays,
+            *cache.bound_arrays,
         )
 
     def level_leaf(self, car: int, k: int) -> int:
