@@ -34,8 +34,11 @@ How, and why it is exact:
 * **Good incumbents early.** The six constant sequences are evaluated first, and the children of
   every node are visited best bound first.
 
-The six searches of an adaptive decision share each car's node cache (:class:`NodeCache`): a node's
-pose and own reward are computed at most once per decision, whichever search reaches it first.
+The searches of an adaptive decision share each car's node cache (:class:`NodeCache`): a node's
+pose, own reward and bound of the reward below it are computed at most once per decision,
+whichever search reaches it first. :func:`search_against` takes any number of other cars whose
+trajectories are fixed; :func:`search` is its two-car form (one other car), with the same
+arguments and results as before the N-car drivers.
 """
 
 from __future__ import annotations

@@ -12,9 +12,11 @@ The work splits in two, following the features (:mod:`roundabout_env.features`):
   depend on
   what the other car does, so a decision that needs several searches for the same car (a level-k
   or adaptive decision) expands each car's tree once.
-* :func:`best_response` adds the pair features (φ1 collision, φ4 safety) against a predicted
-  trajectory of the other car, accumulates Σ_{j=0}^{n−1} λ^j R(X(t+j+1)) from the root down, and
-  returns the best leaf.
+* :func:`path_values_against` adds the pair features (φ1 collision, φ4 safety) against the
+  predicted trajectories of the other cars (fixed; φ1 = −1 if the c-zone overlaps any of theirs,
+  φ4 likewise, :func:`pair_reward_against`), accumulates Σ_{j=0}^{n−1} λ^j R(X(t+j+1)) from the
+  root down, and :func:`best_leaf` returns the best leaf. :func:`path_values`,
+  :func:`best_response` and :func:`first_action_values` are the two-car forms (one other car).
 
 Ties are broken deterministically: among sequences of equal cumulative reward, the one with the
 smallest base-6 index wins, i.e. the lexicographically smallest sequence of action ids (paper
