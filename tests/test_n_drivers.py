@@ -317,7 +317,11 @@ def test_reproduce_cars_plays_n_car_encounters_tied_to_their_config(tmp_path, ca
     args = ["reproduce", "--episodes", "2", "--ego", "level1", "--out", str(tmp_path)]
     assert main(args + ["--cars", "3"]) == 0
     printed = capsys.readouterr().out
-    assert "| cars | ego (car_0) |" in printed and "| 3 | level1 | 2 |" in printed and "p90 ms" in printed
+    assert (
+        "| cars | ego (car_0) |" in printed
+        and "| 3 | level1 | 2 |" in printed
+        and "ego at objective" in printed
+    )
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["config"]["n_cars"] == 3
     records = [json.loads(line) for line in (tmp_path / "encounters_level1.jsonl").read_text().splitlines()]

@@ -190,6 +190,8 @@ class Summary:
     p90_decision_ms: float | None = None
     #: The median of all the ego's decision times [ms] (None for records without them).
     pooled_median_ms: float | None = None
+    #: Encounters in which the ego (car_0) itself reached its objective, whatever the others did.
+    ego_objective: int = 0
 
     @property
     def success_rate(self) -> float:
@@ -211,6 +213,7 @@ class Summary:
             "median_decision_ms": self.median_decision_ms,
             "decision_ms_all_median": self.pooled_median_ms,
             "decision_ms_all_p90": self.p90_decision_ms,
+            "ego_objective": self.ego_objective,
         }
 
 
@@ -232,13 +235,16 @@ def summarise(ego: str, records: list[dict], interactive_seeds: set[int] | None 
         median_decision_ms=float(np.median([r["decision_ms"] for r in records])) if records else float("nan"),
         p90_decision_ms=float(np.percentile(pooled, 90)) if has_times else None,
         pooled_median_ms=float(np.median(pooled)) if has_times else None,
+        ego_objective=sum(r["results"].get("car_0") == "objective" for r in records),
     )
 
 
 def markdown_table(summaries: list[Summary], cars: int | None = None) -> str:
     """The results as a markdown table, one row per ego policy. With ``cars`` (an N-car run) a
-    first column gives N and the decision time is the median and 90th percentile of all the ego's
-    decisions; without it, the two-car table (median of the encounters' medians)."""
+    first column gives N, a column the share of encounters in which the ego itself reached its
+    objective (success needs every car there), and the decision time is the median and 90th
+    percentile of all the ego's decisions; without it, the two-car table (median of the
+    encounters' medians)."""
     header = (
         "| ego (car_0) | encounters | success | 95 % Wilson | "
         + " | ".join(FAILURES)
@@ -246,8 +252,8 @@ def markdown_table(summaries: list[Summary], cars: int | None = None) -> str:
     )
     rule = "|---|---:|---:|---|" + "---:|" * len(FAILURES) + "---:|---:|"
     if cars is not None:
-        header = "| cars " + header.replace("ms/decision |", "median ms | p90 ms |")
-        rule = "|---:" + rule + "---:|"
+        header = "| cars " + header.replace("ms/decision |", "ego at objective | median ms | p90 ms |")
+        rule = "|---:" + rule + "---:|---:|"
     rows = [header, rule]
     for s in summaries:
         low, high = s.interval
@@ -262,7 +268,8 @@ def markdown_table(summaries: list[Summary], cars: int | None = None) -> str:
         else:
             median = "–" if s.pooled_median_ms is None else f"{s.pooled_median_ms:.2f}"
             p90 = "–" if s.p90_decision_ms is None else f"{s.p90_decision_ms:.2f}"
-            rows.append(f"| {cars} " + row + f"{median} | {p90} |")
+            ego = f"{100 * s.ego_objective / max(1, s.encounters):.1f} %"
+            rows.append(f"| {cars} " + row + f"{ego} | {median} | {p90} |")
     return "\n".join(rows)
 
 
