@@ -77,6 +77,14 @@ def test_summary_and_table_give_the_numbers_a_user_reads():
         markdown_table([summary]).splitlines()[2]
         == "| ego | 10 | 70.0 % | 39.7–89.2 % | 2 | 0 | 0 | 0 | 1 | 40 % | 5.50 |"
     )
+    # the N-car table: N first, the ego's own objective share, pooled decision times when recorded
+    for seed, record in enumerate(records):
+        record["results"] = {"car_0": "objective" if seed < 8 else "collision"}
+        record["decision_times_ms"] = [float(seed + 1), 100.0]
+    row = markdown_table([summarise("ego", records)], cars=3).splitlines()[2]
+    assert (
+        row == "| 3 | ego | 10 | 70.0 % | 39.7–89.2 % | 2 | 0 | 0 | 0 | 1 | 40 % | 80.0 % | 55.00 | 100.00 |"
+    )
     # interactive counted from the adaptive run's seeds, as reproduce does
     assert summarise("ego", records, interactive_seeds={0, 9, 42}).interactive == 2
 

@@ -235,7 +235,7 @@ def summarise(ego: str, records: list[dict], interactive_seeds: set[int] | None 
         median_decision_ms=float(np.median([r["decision_ms"] for r in records])) if records else float("nan"),
         p90_decision_ms=float(np.percentile(pooled, 90)) if has_times else None,
         pooled_median_ms=float(np.median(pooled)) if has_times else None,
-        ego_objective=sum(r["results"].get("car_0") == "objective" for r in records),
+        ego_objective=sum(r.get("results", {}).get("car_0") == "objective" for r in records),
     )
 
 
