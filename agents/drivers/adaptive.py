@@ -85,10 +85,6 @@ class AdaptivePolicy:
         """Current P2 of the first other car (with two cars: the opponent)."""
         return self.beliefs[-1] if self.beliefs else self.prior
 
-    def current_beliefs(self) -> dict[str, float]:
-        """{other car's name: its current P2}, for the renderer's belief bars."""
-        return {agent: (values[-1] if values else self.prior) for agent, values in self.car_beliefs.items()}
-
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         check_config(config, self.name)
         self._car = agent_index(agent, config.n_cars)

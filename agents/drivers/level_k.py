@@ -246,11 +246,6 @@ class GameSnapshot:
             self._leaves[key] = leaf
         return self._leaves[key]
 
-    @property
-    def searches(self) -> int:
-        """How many level-k sequences this snapshot has computed (one search each)."""
-        return len(self._leaves)
-
     def first_action(self, leaf: int) -> int:
         """The first action of a leaf's sequence."""
         return int(leaf // self.n_actions ** (self.horizon - 1))
