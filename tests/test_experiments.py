@@ -32,9 +32,11 @@ def test_same_encounter_for_every_ego_and_run():
     first = run_encounter(("level1", 5))
     again = run_encounter(("level1", 5))
     other_ego = run_encounter(("level2", 5))
-    assert {k: v for k, v in first.items() if k != "decision_ms"} == {
-        k: v for k, v in again.items() if k != "decision_ms"
-    }
+
+    def outcome_fields(record):  # the decision times are wall-clock
+        return {k: v for k, v in record.items() if not k.startswith("decision_")}
+
+    assert outcome_fields(first) == outcome_fields(again)
     assert first["opponent_type"] == other_ego["opponent_type"]  # the opponent comes from the seed
 
 
@@ -43,8 +45,8 @@ def test_results_do_not_depend_on_the_worker_count(tmp_path):
     seeds = [0, 1, 2, 3]
     one = run_encounters("level1", seeds, tmp_path / "one.jsonl", workers=1)
     two = run_encounters("level1", seeds, tmp_path / "two.jsonl", workers=2)
-    strip = [{k: v for k, v in r.items() if k != "decision_ms"} for r in one]
-    assert strip == [{k: v for k, v in r.items() if k != "decision_ms"} for r in two]
+    strip = [{k: v for k, v in r.items() if not k.startswith("decision_")} for r in one]
+    assert strip == [{k: v for k, v in r.items() if not k.startswith("decision_")} for r in two]
 
 
 def test_interrupted_run_resumes_from_its_finished_encounters(tmp_path):
@@ -74,6 +76,14 @@ def test_summary_and_table_give_the_numbers_a_user_reads():
     assert (
         markdown_table([summary]).splitlines()[2]
         == "| ego | 10 | 70.0 % | 39.7–89.2 % | 2 | 0 | 0 | 0 | 1 | 40 % | 5.50 |"
+    )
+    # the N-car table: N first, the ego's own objective share, pooled decision times when recorded
+    for seed, record in enumerate(records):
+        record["results"] = {"car_0": "objective" if seed < 8 else "collision"}
+        record["decision_times_ms"] = [float(seed + 1), 100.0]
+    row = markdown_table([summarise("ego", records)], cars=3).splitlines()[2]
+    assert (
+        row == "| 3 | ego | 10 | 70.0 % | 39.7–89.2 % | 2 | 0 | 0 | 0 | 1 | 40 % | 80.0 % | 55.00 | 100.00 |"
     )
     # interactive counted from the adaptive run's seeds, as reproduce does
     assert summarise("ego", records, interactive_seeds={0, 9, 42}).interactive == 2

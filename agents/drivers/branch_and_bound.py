@@ -8,10 +8,11 @@ not visiting subtrees that provably cannot beat the best leaf found so far.
 How, and why it is exact:
 
 * **Same arithmetic.** A node's pose, route index and own reward are computed by the very function
-  :func:`agents.drivers.tree_search.expand_tree` uses (:func:`agents.drivers.tree_search.expand_children`), and a path's
-  value is accumulated as
-  ``parent + λ^d · (own + pair)`` from the root down, as :func:`agents.drivers.tree_search.path_values`
-  does, so every visited leaf carries the exhaustive search's value to the last bit.
+  :func:`agents.drivers.tree_search.expand_tree` uses
+  (:func:`agents.drivers.tree_search.expand_children`), and a path's value is accumulated as
+  ``parent + λ^d · (own + pair)`` from the root down, as
+  :func:`agents.drivers.tree_search.path_values_against` does, so every visited leaf carries the
+  exhaustive search's value to the last bit.
 * **Admissible bounds.** Below a node of depth d the remaining reward Σ_{j=d}^{n−1} λ^j R(X(t+j+1))
   is bounded from above (:func:`remaining_reward_bound`) using three facts of the model:
   the penalty features φ1, φ2, φ4, φ5 are ≤ 0 and their weights ≥ 0; the speed after j more steps
@@ -33,8 +34,11 @@ How, and why it is exact:
 * **Good incumbents early.** The six constant sequences are evaluated first, and the children of
   every node are visited best bound first.
 
-The six searches of an adaptive decision share each car's node cache (:class:`NodeCache`): a node's
-pose and own reward are computed at most once per decision, whichever search reaches it first.
+The searches of an adaptive decision share each car's node cache (:class:`NodeCache`): a node's
+pose, own reward and bound of the reward below it are computed at most once per decision,
+whichever search reaches it first. :func:`search_against` takes any number of other cars whose
+trajectories are fixed; :func:`search` is its two-car form (one other car), with the same
+arguments and results as before the N-car drivers.
 """
 
 from __future__ import annotations
@@ -44,8 +48,7 @@ import math
 import numpy as np
 from numba import njit
 
-from agents.drivers.tree_search import expand_children, heading_twins
-from roundabout_env.features import pair_features, pair_reward
+from agents.drivers.tree_search import expand_children, heading_twins, pair_reward_against, single_other
 
 #: Absolute slack [reward units] added to every bound, far above the rounding error of the bound's
 #: few dozen floating-point operations on values of magnitude < 1e6, far below any reward step.
@@ -67,6 +70,9 @@ class NodeCache:
         route_index: int64 (N,), the route index at that pose.
         own: float64 (N,), the own part of the stage reward there (φ2, φ3, φ5, φ6).
         stamp: int64 (N,), the generation in which each node was computed.
+        rest_bound: float64 (N,), the bound of the reward below a node (:func:`remaining_reward_bound`,
+            without the margin), valid where ``rest_stamp == generation``.
+        rest_stamp: int64 (N,), the generation in which each node's bound was computed.
         generation: int, the current traffic state's generation.
     """
 
@@ -77,6 +83,8 @@ class NodeCache:
         self.route_index = np.empty(total, dtype=np.int64)
         self.own = np.empty(total)
         self.stamp = np.zeros(total, dtype=np.int64)
+        self.rest_bound = np.empty(total)
+        self.rest_stamp = np.zeros(total, dtype=np.int64)
         self.generation = 1
 
     def reset(self) -> None:
@@ -87,6 +95,12 @@ class NodeCache:
     def arrays(self) -> tuple:
         """(poses, route_index, own, stamp, generation), the arguments the compiled search takes."""
         return self.poses, self.route_index, self.own, self.stamp, self.generation
+
+    @property
+    def bound_arrays(self) -> tuple:
+        """(rest_bound, rest_stamp): each node's bound of the reward below it, valid where
+        ``rest_stamp == generation`` (:func:`search_against` reads and fills them)."""
+        return self.rest_bound, self.rest_stamp
 
     @property
     def computed(self) -> int:
@@ -175,21 +189,6 @@ def _add_step(depth, parent_value, own_reward_value, pair_value, other_present, 
 
 
 @njit(cache=True)
-def _pair_value(poses, node, other_trajectory, depth, zones, weights):
-    """w1·φ1 + w4·φ4 of a node against the other car's predicted pose after step depth + 1."""
-    collision, safety = pair_features(
-        poses[node, 0],
-        poses[node, 1],
-        poses[node, 2],
-        other_trajectory[depth, 0],
-        other_trajectory[depth, 1],
-        other_trajectory[depth, 2],
-        zones,
-    )
-    return pair_reward(collision, safety, weights)
-
-
-@njit(cache=True)
 def search(
     pose,
     route,
@@ -212,19 +211,86 @@ def search(
     stamp,
     generation,
 ):
-    """Exact best leaf by branch and bound.
+    """Exact best leaf by branch and bound against one other car: :func:`search_against` with
+    other_trajectory (n, ≥3) of its predicted (x, y, θ) after steps 1..n as the only row
+    (ignored when ``other_present`` is False), as in :func:`agents.drivers.tree_search.path_values`.
+    Same arguments otherwise, same results."""
+    others, present = single_other(other_trajectory, other_present, horizon)
+    return search_against(
+        pose,
+        route,
+        route_index,
+        exit_arm,
+        controls,
+        dt,
+        v_max,
+        horizon,
+        table,
+        zones,
+        weights,
+        discount,
+        others,
+        present,
+        per_first_action,
+        poses,
+        node_route_index,
+        own,
+        stamp,
+        generation,
+        np.empty(0),
+        np.zeros(0, dtype=np.int64),
+    )
+
+
+@njit(cache=True)
+def search_against(
+    pose,
+    route,
+    route_index,
+    exit_arm,
+    controls,
+    dt,
+    v_max,
+    horizon,
+    table,
+    zones,
+    weights,
+    discount,
+    others,
+    others_present,
+    per_first_action,
+    poses,
+    node_route_index,
+    own,
+    stamp,
+    generation,
+    rest_bound,
+    rest_stamp,
+):
+    """Exact best leaf by branch and bound, against several other cars whose trajectories are fixed.
 
     pose (4,), route (K, 6), route_index, exit_arm, controls (A, 2), horizon n and the road arrays
-    as in :func:`agents.drivers.tree_search.expand_tree`; other_trajectory (n, ≥3) and other_present as in
-    :func:`agents.drivers.tree_search.path_values`; poses/node_route_index/own/stamp/generation the
-    arrays of a :class:`NodeCache` (``NodeCache.arrays``; read and filled).
+    as in :func:`agents.drivers.tree_search.expand_tree`; others float64 (M, n, ≥3), each other
+    car's predicted (x, y, θ) after steps 1..n, and others_present bool (M,), which rows count
+    (φ1, φ4 against any of them: :func:`agents.drivers.tree_search.pair_reward_against`);
+    poses/node_route_index/own/stamp/generation the arrays of a :class:`NodeCache`
+    (``NodeCache.arrays``; read and filled); rest_bound float64 (N,) / rest_stamp int64 (N,) its
+    ``bound_arrays`` (read and filled: the bound of the reward below a node depends on the node
+    alone, so the searches of one car at one state share them), or two empty arrays to compute
+    every bound afresh (what :func:`search` does).
 
     Returns (leaves int64 (A,), values float64 (A,)). With ``per_first_action`` False, entry 0
     holds the best leaf over the whole tree and its value (what
-    :func:`agents.drivers.tree_search.best_response` returns); with it True, entry a holds the best leaf
-    and value among the sequences starting with action a (every first action searched exactly).
+    :func:`agents.drivers.tree_search.best_leaf` of
+    :func:`agents.drivers.tree_search.path_values_against` returns); with it True, entry a holds
+    the best leaf and value among the sequences starting with action a (every first action
+    searched exactly).
     """
     n_actions = controls.shape[0]
+    share_bounds = rest_bound.shape[0] > 0
+    other_present = False
+    for m in range(others.shape[0]):
+        other_present = other_present or others_present[m]
     twins = heading_twins(controls)
     scratch = np.empty((n_actions, 3))
     a_max = controls[0, 0]
@@ -274,7 +340,20 @@ def search(
             )
             local = local * n_actions + action
             node = offsets[depth] + local
-            pair = _pair_value(poses, node, other_trajectory, depth, zones, weights) if other_present else 0.0
+            pair = (
+                pair_reward_against(
+                    poses[node, 0],
+                    poses[node, 1],
+                    poses[node, 2],
+                    others,
+                    others_present,
+                    depth,
+                    zones,
+                    weights,
+                )
+                if other_present
+                else 0.0
+            )
             value = _add_step(depth, value, own[node], pair, other_present, powers)
             px, py, ph, pv, pk = (
                 poses[node, 0],
@@ -344,7 +423,16 @@ def search(
                 twin = twins[action]
                 if twin == action:
                     if other_present:
-                        pair[action] = _pair_value(poses, node, other_trajectory, level, zones, weights)
+                        pair[action] = pair_reward_against(
+                            poses[node, 0],
+                            poses[node, 1],
+                            poses[node, 2],
+                            others,
+                            others_present,
+                            level,
+                            zones,
+                            weights,
+                        )
                     heading_cos[action] = math.cos(poses[node, 2])
                     heading_sin[action] = math.sin(poses[node, 2])
                 else:
@@ -354,22 +442,29 @@ def search(
                 value = _add_step(level, path_value[level], own[node], pair[action], other_present, powers)
                 bound = value
                 if level + 1 < horizon:
-                    bound += remaining_reward_bound(
-                        poses[node, 0],
-                        poses[node, 1],
-                        heading_cos[action],
-                        heading_sin[action],
-                        poses[node, 3],
-                        node_route_index[node],
-                        level + 1,
-                        horizon,
-                        route,
-                        dt,
-                        v_max,
-                        a_max,
-                        weights,
-                        powers,
-                    ) + BOUND_MARGIN * (1.0 + abs(value))
+                    if share_bounds and rest_stamp[node] == generation:
+                        rest = rest_bound[node]
+                    else:
+                        rest = remaining_reward_bound(
+                            poses[node, 0],
+                            poses[node, 1],
+                            heading_cos[action],
+                            heading_sin[action],
+                            poses[node, 3],
+                            node_route_index[node],
+                            level + 1,
+                            horizon,
+                            route,
+                            dt,
+                            v_max,
+                            a_max,
+                            weights,
+                            powers,
+                        )
+                        if share_bounds:
+                            rest_bound[node] = rest
+                            rest_stamp[node] = generation
+                    bound += rest + BOUND_MARGIN * (1.0 + abs(value))
                 # insertion sort, descending bound, stable (smaller action first on equal bounds)
                 slot = action
                 while slot > 0 and child_bound[level, slot - 1] < bound:
