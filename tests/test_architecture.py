@@ -141,6 +141,7 @@ def test_policies_import_neither_experiments_nor_training(graph, policy_module):
     assert not bad + training, f"{policy_module} imports {bad + training}"
 
 
+@pytest.mark.slow
 def test_drivers_and_the_cli_need_neither_torch_nor_sb3():
     """torch and stable-baselines3 are optional extras: only the RL policies and training need them."""
     code = (
@@ -154,6 +155,7 @@ def test_drivers_and_the_cli_need_neither_torch_nor_sb3():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_gymnasium_make_needs_no_driver_import_for_a_policy_object():
     code = (
         "import sys, gymnasium, roundabout_env\n"

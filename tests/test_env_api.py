@@ -74,6 +74,7 @@ def test_stable_baselines3_check_env():
     check_env(gymnasium.make("roundabout_env/Roundabout-v0", opponent=random_policy()), warn=True)
 
 
+@pytest.mark.slow
 def test_gymnasium_make_with_module_prefix_in_a_fresh_process():
     out = run_subprocess(
         """
@@ -99,6 +100,7 @@ def test_gymnasium_make_with_module_prefix_in_a_fresh_process():
     assert out.split() == ["ok", "(25,)", "[]"]
 
 
+@pytest.mark.slow
 def test_import_does_not_import_agents():
     out = run_subprocess(
         """

@@ -28,6 +28,7 @@ def test_wilson_interval_brackets_the_rate():
     assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
 
 
+@pytest.mark.slow
 def test_same_encounter_for_every_ego_and_run():
     first = run_encounter(("level1", 5))
     again = run_encounter(("level1", 5))
@@ -127,6 +128,7 @@ def test_reproduce_command_writes_its_tables(tmp_path, capsys):
     )  # one line: tests/test_trust.py
 
 
+@pytest.mark.slow
 def test_reproduce_with_config_overrides_plays_other_encounters(tmp_path, capsys):
     """--config '{"meet_time_window": null}' draws the start distances independently; its
     records carry that config's hash, so they are never mixed with the default's."""

@@ -47,6 +47,7 @@ def test_fixture_is_the_recorded_one(record):
     assert {"success", "collision", "off_road", "deadlock"} <= set(record["outcome"].tolist())
 
 
+@pytest.mark.slow
 def test_parallel_env_replays_recorded_actions_bit_for_bit(record):
     """Every recorded episode, replayed with its recorded actions: poses, rewards, Φ, route
     indices, observations, terminations, results, outcome and a digest over all infos equal."""
@@ -57,6 +58,7 @@ def test_parallel_env_replays_recorded_actions_bit_for_bit(record):
         _assert_episode(played, recorded, e, record)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pairing", [0, 1, 4, 5])
 def test_policies_still_choose_the_recorded_actions(record, pairing):
     """The level-k and adaptive drivers, reading the env's observations and infos, make the same
@@ -69,6 +71,7 @@ def test_policies_still_choose_the_recorded_actions(record, pairing):
         _assert_episode(played, _episode(record, e), e, record)
 
 
+@pytest.mark.slow
 def test_gymnasium_view_replays_bit_for_bit(record):
     """The Gymnasium view with its default opponent, car_0 driven by the recorded ego."""
     for g, seed in enumerate(record["gym_seeds"].tolist()):

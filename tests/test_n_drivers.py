@@ -101,6 +101,7 @@ def check_against_brute_force(model, info, game, ego: int) -> tuple[int, int]:
     return changed, needed_all
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("exhaustive", [False, True])
 def test_level_k_among_three_cars_equals_a_brute_force_with_the_others_fixed(exhaustive):
     model = shared_model(N3)
@@ -215,6 +216,7 @@ class _Watched(AdaptivePolicy):
         self.pending_log = []
 
 
+@pytest.mark.slow
 def test_adaptive_keeps_one_belief_per_other_car_updated_only_at_its_critical_states():
     config = RoundaboutConfig(n_cars=4)
     env = roundabout_env.parallel_env(config=config)
@@ -245,6 +247,7 @@ def test_adaptive_keeps_one_belief_per_other_car_updated_only_at_its_critical_st
     assert updates >= 3  # beliefs did move, so the rule above was exercised
 
 
+@pytest.mark.slow
 def test_n_car_encounters_are_deterministic_for_a_seed():
     config = RoundaboutConfig(n_cars=3)
 
@@ -297,6 +300,7 @@ def test_two_car_drivers_refuse_n_cars_at_reset(name, why):
         make_policy(name).reset("car_0", RoundaboutConfig(n_cars=4))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["explicit", "ppo"])
 def test_trained_policies_refuse_n_cars_at_reset(name):
     pytest.importorskip("torch")
@@ -309,6 +313,7 @@ def test_trained_policies_refuse_n_cars_at_reset(name):
         make_policy(name).reset("car_0", RoundaboutConfig(n_cars=3))
 
 
+@pytest.mark.slow
 def test_reproduce_cars_plays_n_car_encounters_tied_to_their_config(tmp_path, capsys):
     import json
 

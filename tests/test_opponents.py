@@ -44,6 +44,7 @@ def encounter_states(env, seeds, every=2):
 # -- quantal ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_quantal_at_a_tiny_temperature_is_exact_level_k(env):
     states = encounter_states(env, range(4))
     assert len(states) > 60
@@ -55,6 +56,7 @@ def test_quantal_at_a_tiny_temperature_is_exact_level_k(env):
             assert quantal.act(observation, info) == exact.act(observation, info)
 
 
+@pytest.mark.slow
 def test_quantal_at_a_large_temperature_is_uniform_over_its_choices(env):
     states = encounter_states(env, range(3), every=3)
     policy = QuantalLevelKPolicy(k=1, temperature=1e9)
@@ -78,6 +80,7 @@ def test_quantal_at_a_large_temperature_is_uniform_over_its_choices(env):
     assert sharp.probabilities.max() > 0.5  # τ = 1 is sharp
 
 
+@pytest.mark.slow
 def test_quantal_and_noisy_same_seed_same_actions(env):
     for name, kwargs in (("quantal", {"k": 2, "temperature": 5.0}), ("noisy", {"k": 1, "epsilon": 0.3})):
         runs = [
@@ -131,6 +134,7 @@ def make_zones(cfg):
     return np.array([cfg.czone_length / 2, cfg.czone_width / 2, cfg.szone_length / 2, cfg.szone_width / 2])
 
 
+@pytest.mark.slow
 def test_fig6_scenario_tells_the_papers_story(env):
     from agents.experiments.fig6 import FIG6_OPTIONS, fig6_story, play
 
@@ -204,6 +208,7 @@ def test_gap_acceptance_with_a_shorter_critical_gap_goes_in_front(env, cfg, plac
     assert brave.yielding == [False]
 
 
+@pytest.mark.slow
 def test_gap_acceptance_drives_whole_encounters(env):
     outcomes = [
         run_episode(env, {"car_0": make_policy("level1"), "car_1": GapAcceptancePolicy()}, seed=seed).results[
@@ -291,6 +296,7 @@ def test_belief_crossings():
     assert belief_crossings([0.5, 0.5]) == 0
 
 
+@pytest.mark.slow
 def test_tournament_takes_the_new_names(tmp_path):
     from agents.experiments.tournament import check_specs, run_tournament
 

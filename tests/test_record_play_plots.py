@@ -98,6 +98,7 @@ def test_episode_frames_annotate_every_step(adaptive_episode, cfg):
 # -- record ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_record_mp4_reads_back_with_every_frame_at_an_odd_size(tmp_path, capsys):
     imageio = pytest.importorskip("imageio.v2")
     pytest.importorskip("imageio_ffmpeg")
@@ -312,6 +313,7 @@ def test_headless_play_session_applies_posted_keys_and_saves_it(tmp_path, capsys
     assert any("quit" in line for line in lines)
 
 
+@pytest.mark.slow
 def test_sessions_are_scored(tmp_path, capsys, standing):
     play(
         scenario=standing,

@@ -227,6 +227,7 @@ def test_train_settings_are_validated(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_batched_training_reward_and_sb3_adapter_match_the_single_env():
     """Each copy of the SB3 adapter over the vector env gets the single training env's shaped
     rewards, dones, terminal observations and is_success, autoresets included."""

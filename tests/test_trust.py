@@ -230,6 +230,7 @@ def test_tournament_refuses_pairings_of_other_settings(tmp_path, capsys):
     assert results["resumed_pairings"] == 0 and results["rows"][0]["episodes"] == 2
 
 
+@pytest.mark.slow
 def test_reproduce_refuses_records_of_another_ego(tmp_path, capsys):
     run_encounters("level0", [0, 1], tmp_path / "encounters_level0.jsonl")
     shutil.copy(tmp_path / "encounters_level0.jsonl", tmp_path / "encounters_level1.jsonl")
