@@ -15,6 +15,7 @@ from . import core
 from .actions import Action
 from .config import RoundaboutConfig
 from .core import start_route_index  # noqa: F401  (re-exported: roundabout_env.env.start_route_index)
+from .episode_rules import CAR_RESULTS, OUTCOMES, RESULT_NAMES, cut_short, episode_outcome, result_codes
 from .features import FEATURE_NAMES, Feature
 from .model import RoundaboutModel
 from .names import AGENTS, agent_names
@@ -23,9 +24,6 @@ from .scenarios import scenario_from_options
 from .seeds import encounter_seeds
 
 __all__ = ["AGENTS", "CAR_RESULTS", "OUTCOMES", "RoundaboutParallelEnv", "env", "parallel_env", "raw_env"]
-
-OUTCOMES = ("success", "collision", "off_road", "marking", "deadlock", "timeout")
-CAR_RESULTS = ("objective", "collision", "off_road", "deadlock", "timeout")
 
 
 class RoundaboutParallelEnv(ParallelEnv):
@@ -276,31 +274,18 @@ class RoundaboutParallelEnv(ParallelEnv):
         still_on_road = [agent for agent in acting if not terminations[agent]]
         moving = any(poses[self._index[agent], 3] > cfg.stop_speed for agent in still_on_road)
         self._stopped_steps = 0 if moving else self._stopped_steps + 1
-        cut_short = None
-        if still_on_road and self._stopped_steps >= cfg.deadlock_steps:
-            cut_short = "deadlock"
-        elif still_on_road and self._step >= cfg.max_steps:
-            cut_short = "timeout"
+        truncation = RESULT_NAMES[
+            cut_short(bool(still_on_road), self._stopped_steps, self._step, cfg.deadlock_steps, cfg.max_steps)
+        ]
         truncations = {}
         for agent in acting:
-            truncations[agent] = cut_short is not None and not terminations[agent]
+            truncations[agent] = truncation is not None and not terminations[agent]
             if truncations[agent]:
-                self._results[self._index[agent]] = cut_short
+                self._results[self._index[agent]] = truncation
         return truncations
 
     def _episode_outcome(self) -> str:
-        results = self._results
-        if "collision" in results:
-            return "collision"
-        if "off_road" in results:
-            return "off_road"
-        if self._marking_crossed:
-            return "marking"
-        if "deadlock" in results:
-            return "deadlock"
-        if "timeout" in results:
-            return "timeout"
-        return "success"
+        return OUTCOMES[episode_outcome(result_codes(self._results), self._marking_crossed)]
 
     # -- observations and infos -----------------------------------------------------------
     def _observe(self, agents) -> dict[str, np.ndarray]:

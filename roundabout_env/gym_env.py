@@ -6,9 +6,11 @@ import importlib
 from importlib.metadata import entry_points
 
 import gymnasium as gym
+import numpy as np
 
 from .config import RoundaboutConfig
 from .env import RoundaboutParallelEnv, validate_action
+from .episode_rules import OUTCOMES, outcome_may_change, outcome_once_car_0_left, result_codes
 from .names import AGENTS
 from .seeds import encounter_seeds
 
@@ -179,14 +181,14 @@ class RoundaboutGymEnv(gym.Env):
         return observations[EGO], rewards[EGO], terminations[EGO], truncations[EGO], info
 
     def _outcome_may_change(self) -> bool:
-        """Whether the cars still on the road could change the encounter's outcome, car_0 done:
-        they can after car_0 reached its objective; after car_0 left the road (off_road, or a
-        collision that left the others behind) only a later collision can, which needs two cars
-        and no collision yet."""
-        results = self.parallel.results
-        if results[EGO] == "objective":
-            return True
-        return "collision" not in results.values() and len(self.parallel.agents) >= 2
+        """Whether the cars still on the road could change the encounter's outcome, car_0 done
+        (:func:`roundabout_env.episode_rules.outcome_may_change`)."""
+        active = np.array([agent in self.parallel.agents for agent in self.parallel.possible_agents])
+        return outcome_may_change(self._result_codes(), active)
+
+    def _result_codes(self) -> np.ndarray:
+        """The result code of every car (:mod:`roundabout_env.episode_rules`), car_0 first."""
+        return result_codes(self.parallel.results[agent] for agent in self.parallel.possible_agents)
 
     def _finish_episode(self) -> str:
         """The encounter's outcome once car_0 is done; the other cars drive on alone while that
@@ -195,8 +197,7 @@ class RoundaboutGymEnv(gym.Env):
             self._step_parallel(self._opponent_actions())
         if self.parallel.outcome is not None:
             return self.parallel.outcome
-        # car_0 left the road while other cars drive on: no later event can change the outcome.
-        return "collision" if "collision" in self.parallel.results.values() else "off_road"
+        return OUTCOMES[outcome_once_car_0_left(self._result_codes())]
 
     def render(self):
         """The parallel env's frame, the cars labelled "agent" and their policies' names."""

@@ -38,7 +38,16 @@ from numba import njit
 
 from . import core
 from .config import RoundaboutConfig
-from .env import CAR_RESULTS, OUTCOMES
+from .episode_rules import (
+    NO_OUTCOME,
+    OUTCOMES,
+    RESULT_NAMES,
+    RESULT_NONE,
+    cut_short,
+    episode_outcome,
+    outcome_may_change,
+    outcome_once_car_0_left,
+)
 from .features import N_FEATURES, Feature, stage_reward
 from .gym_env import POLICY_PROVIDERS, load_entry_point
 from .model import RoundaboutModel
@@ -47,22 +56,6 @@ from .observations import build_observations, observation_size
 from .observations import observation_space as car_observation_space
 from .scenarios import scenario_from_options
 from .seeds import encounter_seeds
-
-#: A car's result codes in :attr:`VectorTraffic.results`: the core's end events, then the
-#: parallel env's two truncations. RESULT_NAMES[code] is the single env's ``info["result"]``.
-RESULT_NONE, RESULT_COLLISION, RESULT_OFF_ROAD, RESULT_OBJECTIVE = (
-    core.EVENT_NONE,
-    core.EVENT_COLLISION,
-    core.EVENT_OFF_ROAD,
-    core.EVENT_OBJECTIVE,
-)
-RESULT_DEADLOCK, RESULT_TIMEOUT = 4, 5
-RESULT_NAMES = (None, "collision", "off_road", "objective", "deadlock", "timeout")
-assert set(RESULT_NAMES[1:]) == set(CAR_RESULTS)
-#: ``outcome`` codes: OUTCOMES[code] (success, collision, off_road, marking, deadlock, timeout), −1
-#: while the encounter runs.
-NO_OUTCOME = -1
-_SUCCESS, _COLLISION, _OFF_ROAD, _MARKING, _DEADLOCK, _TIMEOUT = range(len(OUTCOMES))
 
 
 class VectorTraffic(NamedTuple):
@@ -138,22 +131,6 @@ def _check_batched(opponent, given):
             f"(roundabout_env.vector_env.BatchedOpponent), got {given!r}"
         )
     return opponent
-
-
-@njit(cache=True)
-def _episode_outcome(results, marking):
-    """The parallel env's outcome code of a finished encounter (its ``_episode_outcome``)."""
-    for code, outcome in ((RESULT_COLLISION, _COLLISION), (RESULT_OFF_ROAD, _OFF_ROAD)):
-        for k in range(results.shape[0]):
-            if results[k] == code:
-                return outcome
-    if marking:
-        return _MARKING
-    for code, outcome in ((RESULT_DEADLOCK, _DEADLOCK), (RESULT_TIMEOUT, _TIMEOUT)):
-        for k in range(results.shape[0]):
-            if results[k] == code:
-                return outcome
-    return _SUCCESS
 
 
 @njit(cache=True)
@@ -250,24 +227,20 @@ def step_copies(
                 if new_poses[k, 3] > stop_speed:
                     moving = True
         stopped[b] = 0 if moving else stopped[b] + 1
-        cut_short = RESULT_NONE
-        if still_on_road and stopped[b] >= deadlock_steps:
-            cut_short = RESULT_DEADLOCK
-        elif still_on_road and steps[b] >= max_steps:
-            cut_short = RESULT_TIMEOUT
+        truncation = cut_short(still_on_road, stopped[b], steps[b], deadlock_steps, max_steps)
         any_left = False
         for k in range(n):
             if not active[b, k]:
                 continue
-            if cut_short != RESULT_NONE and not terminated[b, k]:
+            if truncation != RESULT_NONE and not terminated[b, k]:
                 truncated[b, k] = True
-                results[b, k] = cut_short
+                results[b, k] = truncation
             if terminated[b, k] or truncated[b, k]:
                 active[b, k] = False
             else:
                 any_left = True
         if not any_left:
-            outcome[b] = _episode_outcome(results[b], marking[b])
+            outcome[b] = episode_outcome(results[b], marking[b])
         if observe:
             build_observations(
                 poses[b], active[b], routes[b], route_index[b], route_length[b], exit_arm[b], rows
@@ -278,21 +251,10 @@ def step_copies(
 @njit(cache=True)
 def drive_on_pending(mask, active, results, out):
     """out bool (B,): copies of ``mask`` whose car_0 is done and whose other cars still on the
-    road could change the outcome (the single env's ``_outcome_may_change``: car_0 reached its
-    objective; or no collision yet and two or more cars left). ``out`` may be ``mask`` itself."""
+    road could change the outcome (:func:`roundabout_env.episode_rules.outcome_may_change`, the
+    single view's rule). ``out`` may be ``mask`` itself."""
     for b in range(mask.shape[0]):
-        if not mask[b]:
-            out[b] = False
-            continue
-        out[b] = False
-        left = 0
-        collided = False
-        for k in range(active.shape[1]):
-            left += active[b, k]
-            collided |= results[b, k] == RESULT_COLLISION
-        if left == 0:
-            continue
-        out[b] = results[b, 0] == RESULT_OBJECTIVE or (not collided and left >= 2)
+        out[b] = mask[b] and outcome_may_change(results[b], active[b])
 
 
 @njit(cache=True)
@@ -612,7 +574,7 @@ class RoundaboutVectorEnv(VectorEnv):
             if self._outcome[copy] != NO_OUTCOME:
                 outcome[copy] = OUTCOMES[self._outcome[copy]]
             else:  # car_0 left the road; nothing the others do can change the outcome
-                outcome[copy] = "collision" if (results == RESULT_COLLISION).any() else "off_road"
+                outcome[copy] = OUTCOMES[outcome_once_car_0_left(results)]
         infos.update(result=result, _result=done.copy(), outcome=outcome, _outcome=done.copy())
 
     def _add_reset_infos(self, infos: dict, reset: np.ndarray) -> None:

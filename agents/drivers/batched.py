@@ -24,6 +24,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from agents.drivers.adaptive import type_evidence, updated_belief
 from agents.drivers.branch_and_bound import path_poses, search
 from roundabout_env import RoundaboutConfig
 from roundabout_env.vector_env import VectorTraffic
@@ -178,14 +179,9 @@ def _adaptive_action(
         p2 = beliefs[b, 0]
         applied = last_action[b, other]
         if pending[b, 0] >= 0 and applied >= 0:
-            d1 = (controls[applied, 0] - controls[pending[b, 0], 0]) ** 2 + (
-                controls[applied, 1] - controls[pending[b, 0], 1]
-            ) ** 2
-            d2 = (controls[applied, 0] - controls[pending[b, 1], 0]) ** 2 + (
-                controls[applied, 1] - controls[pending[b, 1], 1]
-            ) ** 2
-            if d1 != d2:
-                p2 = (1.0 - beta) * p2 + beta * (0.0 if d1 < d2 else 1.0)
+            eta = type_evidence(applied, pending[b, 0], pending[b, 1], controls)
+            if eta != 0:
+                p2 = updated_belief(p2, eta, beta)
     else:
         p2 = prior
     beliefs[b, 0] = p2
