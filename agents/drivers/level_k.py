@@ -74,6 +74,16 @@ class GameSnapshot:
         self.horizon = cfg.horizon
         self.n_actions = cfg.n_actions
         self.offsets = layer_offsets(self.n_actions, self.horizon)
+        #: The model's arrays every compiled search takes after the car's problem, in their order.
+        self._dynamics = (
+            model.controls,
+            cfg.dt,
+            cfg.v_max,
+            self.horizon,
+            model.table,
+            model.zones,
+            model.weights,
+        )
         self.state = np.asarray(info["state"], dtype=np.float64)
         self.active = np.asarray(info["active"], dtype=bool)
         self.n_cars = len(self.state)
@@ -106,16 +116,9 @@ class GameSnapshot:
     def tree(self, car: int) -> tuple[np.ndarray, np.ndarray]:
         """(poses (N, 4), own rewards (N,)) of car's whole search tree, expanded once (exhaustive)."""
         if car not in self._trees:
-            cfg, model = self.model.config, self.model
             self._trees[car] = expand_tree(
                 *self._car_problem(car),
-                model.controls,
-                cfg.dt,
-                cfg.v_max,
-                self.horizon,
-                model.table,
-                model.zones,
-                model.weights,
+                *self._dynamics,
             )
         return self._trees[car]
 
@@ -141,17 +144,11 @@ class GameSnapshot:
         """Poses (n, 4) of car following the sequence of a leaf of its tree."""
         if self.exhaustive:
             return sequence_trajectory(self.tree(car)[0], self.offsets, leaf, self.n_actions, self.horizon)
-        cfg, model, cache = self.model.config, self.model, self.node_cache(car)
+        cache = self.node_cache(car)
         return path_poses(
             leaf,
             *self._car_problem(car),
-            model.controls,
-            cfg.dt,
-            cfg.v_max,
-            self.horizon,
-            model.table,
-            model.zones,
-            model.weights,
+            *self._dynamics,
             *cache.arrays,
         )
 
@@ -219,17 +216,11 @@ class GameSnapshot:
 
     def _search(self, car: int, others, per_first_action: bool) -> tuple[np.ndarray, np.ndarray]:
         trajectories, present = self._others_arrays(others)
-        cfg, model, cache = self.model.config, self.model, self.node_cache(car)
+        cache = self.node_cache(car)
         return search_against(
             *self._car_problem(car),
-            model.controls,
-            cfg.dt,
-            cfg.v_max,
-            self.horizon,
-            model.table,
-            model.zones,
-            model.weights,
-            cfg.discount,
+            *self._dynamics,
+            self.model.config.discount,
             trajectories,
             present,
             per_first_action,
