@@ -3,6 +3,7 @@
     python benchmarks/rl_throughput.py                        # PPO, 8192 steps, 1 and 2 envs, vs mixed
     python benchmarks/rl_throughput.py --algo dqn --steps 8192 --n-envs 1,2 --opponent level1
     python benchmarks/rl_throughput.py --vec-env batched --n-envs 64,256 --threads 2   # the vector env
+    python benchmarks/rl_throughput.py --vec-env batched --n-envs 64 --init shipped   # a trained car_0
 
 For each env count, a fresh agent (the settings of ``roundabout train-rl``: the training reward
 wrapper, the roundabout input layer, torch held to one thread per process) learns ``--steps``
@@ -10,7 +11,10 @@ steps with no evaluation, checkpoint or progress-bar callback; the figure is ste
 ``learn()``, so it includes the policy updates and, for n_envs > 1, the SubprocVecEnv traffic,
 but not the start of the worker processes. ``--vec-env batched`` trains on the vector env instead
 (``train-rl``'s default: all copies in one process, the batched opponent on ``--threads`` numba
-threads). The opponent's tree search is most of the cost.
+threads). The opponent's tree search is most of the cost, and it depends on how car_0 drives:
+``--init`` starts the agent from the weights of a saved model of the same algorithm (``shipped``:
+the shipped one; or a path, e.g. a run's ``warm_start.zip``), as ``train-rl``'s warm start does,
+instead of a fresh network that drives at random.
 Prints a markdown table. Expect noise from other work on the machine.
 """
 
@@ -35,6 +39,11 @@ def parse_args() -> argparse.Namespace:
         "--vec-env", choices=("subproc", "batched"), default="subproc", help="SB3 workers or the vector env"
     )
     parser.add_argument("--threads", type=int, default=2, help="numba threads of the batched opponent")
+    parser.add_argument(
+        "--init",
+        default=None,
+        help="start from a saved model's weights: 'shipped' or a path (default: fresh)",
+    )
     args = parser.parse_args()
     if args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps}")
@@ -42,7 +51,7 @@ def parse_args() -> argparse.Namespace:
 
 
 def measure(
-    algo: str, steps: int, n_envs: int, opponent: str, seed: int, vec_env: str, threads: int
+    algo: str, steps: int, n_envs: int, opponent: str, seed: int, vec_env: str, threads: int, init: str | None
 ) -> float:
     import stable_baselines3
     from stable_baselines3.common.env_util import make_vec_env
@@ -70,6 +79,11 @@ def measure(
     try:
         algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[algo]
         model = algo_class("MlpPolicy", env, **algo_kwargs(settings))
+        if init is not None:
+            from agents.rl.model_file import load_model, shipped_model_path
+
+            saved = load_model(shipped_model_path(algo) if init == "shipped" else init, algo=algo)
+            model.set_parameters(saved.get_parameters())
         env.reset()  # workers up and compiled functions loaded before the clock starts
         start = time.perf_counter()
         model.learn(total_timesteps=steps)
@@ -87,12 +101,15 @@ def main() -> None:
         f"{platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} cores, torch threads 1 per process, {args.vec_env}"
         + (f" ({args.threads} opponent threads)" if args.vec_env == "batched" else "")
+        + (f"; from the weights of {args.init}" if args.init else "; from scratch")
         + "\n"
     )
     print("| n_envs | env steps/s |")
     print("|---|---|")
     for n_envs in counts:
-        rate = measure(args.algo, args.steps, n_envs, args.opponent, args.seed, args.vec_env, args.threads)
+        rate = measure(
+            args.algo, args.steps, n_envs, args.opponent, args.seed, args.vec_env, args.threads, args.init
+        )
         print(f"| {n_envs} | {rate:.0f} |", flush=True)
 
 

@@ -12,6 +12,8 @@ import pytest
 
 import roundabout_env
 from agents import make_policy, policy_names, run_episode
+from agents.cli import main
+from agents.media.plots import read_eval_curve
 
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
@@ -45,6 +47,22 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
     assert lines[0] == "timesteps,success_rate,mean_training_return,mean_episode_length" and len(lines) == 3
     assert 0.0 <= summary["last_eval"]["success_rate"] <= 1.0
     assert json.loads((run / "train.json").read_text())["settings"]["algo"] == "ppo"
+
+    steps, success, episodes = read_eval_curve(run)
+    assert steps.tolist() == [int(line.split(",")[0]) for line in lines[1:]] and episodes == 2
+    assert success.tolist() == [e["success_rate"] for e in summary["evaluations"]]
+    assert (
+        main(
+            ["plot-training", f"ppo={run}", "--reference", "adaptive=0.977", "--out", str(tmp_path / "c.png")]
+        )
+        == 0
+    )
+    assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(FileNotFoundError, match="no evaluation table.*nowhere"):
+        read_eval_curve(tmp_path / "nowhere")
+    (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="bad.csv.*timesteps,success_rate"):
+        read_eval_curve(tmp_path / "bad.csv")
 
     policy = make_policy("sb3", path=run / "model.zip")
     assert policy.metadata["algo"] == "ppo" and policy.metadata["opponent"] == "random"

@@ -6,6 +6,8 @@
 * :func:`plot_beliefs`: the controller's belief histories P2(t), one panel per episode (Fig. 4).
 * :func:`plot_heatmap`: a results table (for instance the tournament's success rates, rows
   car_0's policy, columns car_1's) as an annotated heatmap.
+* :func:`plot_training_curves`: the evaluation success rate of ``roundabout train-rl`` runs
+  against the training steps, one line per run (with its 95 % Wilson band).
 
 Episodes are :class:`~agents.experiments.runner.EpisodeResult` objects or their saved JSON (a file written
 by :func:`agents.media.episode_file.save_result`, or a play-session folder). The figures are made with
@@ -288,6 +290,75 @@ def plot_heatmap(
     bar = figure.colorbar(image, ax=ax)
     if colorbar_label:
         bar.set_label(colorbar_label)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def read_eval_curve(run) -> tuple[np.ndarray, np.ndarray, int | None]:
+    """(timesteps int64 (E,), success rates float64 (E,), episodes per evaluation or None) of a
+    ``roundabout train-rl`` run: ``run`` its output folder (``eval.csv``, and ``train.json`` for
+    the episode count) or an ``eval.csv`` file. Raises FileNotFoundError or ValueError, naming
+    the file, when there is no curve to read."""
+    import csv
+    import json
+
+    run = Path(run)
+    table = run / "eval.csv" if run.is_dir() else run
+    if not table.is_file():
+        raise FileNotFoundError(f"no evaluation table {str(table)!r} (train-rl writes OUT/eval.csv)")
+    with open(table, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    if not rows or not {"timesteps", "success_rate"} <= set(rows[0]):
+        raise ValueError(f"{str(table)!r} has no rows of timesteps,success_rate (a train-rl eval.csv)")
+    steps = np.array([int(row["timesteps"]) for row in rows], dtype=np.int64)
+    success = np.array([float(row["success_rate"]) for row in rows])
+    episodes = None
+    settings = table.parent / "train.json"
+    if settings.is_file():
+        episodes = json.loads(settings.read_text()).get("settings", {}).get("eval_episodes")
+    return steps, success, episodes
+
+
+def plot_training_curves(runs: dict, path, title: str, references: dict | None = None) -> Path:
+    """Success rate against training steps, one line per run, as PNG.
+
+    Args:
+        runs: label → a ``train-rl`` output folder or its ``eval.csv`` (:func:`read_eval_curve`);
+            where the folder's ``train.json`` gives the episodes per evaluation, the line has a
+            band of the 95 % Wilson interval of each evaluation.
+        path: the PNG to write.
+        title: the figure's title.
+        references: label → a success rate in [0, 1] drawn as a dashed horizontal line (for
+            instance the adaptive controller's on the same opponent).
+
+    Returns:
+        ``path`` as a Path.
+    """
+    from agents.experiments.encounters import wilson_interval
+
+    if not runs:
+        raise ValueError("give at least one run (label -> train-rl output folder)")
+    figure = _figure(6.0, 3.6)
+    ax = figure.subplots()
+    for label, run in runs.items():
+        steps, success, episodes = read_eval_curve(run)
+        (line,) = ax.plot(steps, success, marker="o", markersize=3, label=str(label))
+        if episodes:
+            bounds = np.array([wilson_interval(round(rate * episodes), episodes) for rate in success])
+            ax.fill_between(steps, bounds[:, 0], bounds[:, 1], color=line.get_color(), alpha=0.15)
+    for label, rate in (references or {}).items():
+        if not 0.0 <= float(rate) <= 1.0:
+            raise ValueError(f"reference {label!r} must be a success rate in [0, 1], got {rate!r}")
+        ax.axhline(float(rate), linestyle="--", color="0.35", linewidth=1)
+        ax.annotate(
+            str(label), (0.01, float(rate)), xycoords=("axes fraction", "data"), va="bottom", fontsize=8
+        )
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("evaluation success rate")
+    ax.set_ylim(0.0, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title(title)
     figure.tight_layout()
     return _save(figure, path)
 

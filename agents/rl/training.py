@@ -26,6 +26,10 @@ from agents.rl.warm_start import DQfD, warm_start
 from agents.torch_threads import set_torch_threads
 from roundabout_env import RoundaboutConfig
 
+#: DQN takes one gradient step per this many transitions (train_freq 4 on 2 envs, as the models
+#: shipped before the vector env were trained; 8 gradient steps per step of 64 copies).
+REPLAY_PERIOD = 8
+
 
 def algo_kwargs(settings: TrainSettings) -> dict:
     """Hyper-parameters per algorithm (defaults shown by ``roundabout train-rl --help``)."""
@@ -53,8 +57,10 @@ def algo_kwargs(settings: TrainSettings) -> dict:
             "buffer_size": 100_000,
             "learning_starts": 2_000,
             "batch_size": 64,
-            "train_freq": 4,
-            "gradient_steps": 1,
+            # one gradient step per REPLAY_PERIOD transitions whatever the env count (SB3 counts
+            # train_freq in vec-env steps of n_envs transitions each)
+            "train_freq": max(1, REPLAY_PERIOD // settings.n_envs),
+            "gradient_steps": max(1, settings.n_envs // REPLAY_PERIOD),
             "target_update_interval": 2_000,
             "exploration_fraction": 0.3,
             "exploration_final_eps": 0.05,
