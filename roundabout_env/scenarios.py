@@ -19,6 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 from gymnasium import logger
+from numba import njit
 
 from .config import RoundaboutConfig
 from .dynamics import step_pose
@@ -60,23 +61,49 @@ def entry_pose(
     return float(x), float(y), math.atan2(-u[1], -u[0]), float(speed)
 
 
+@njit(cache=True)
+def draw_car(rng, entry, distance_low, distance_high, speed_low, speed_high):
+    """(exit_arm, start distance [m], start speed [m/s]) of a car entering from arm ``entry``: an
+    exit other than its own arm, a distance and a speed uniform in their ranges (compiled; the
+    draws of ``numpy.random.Generator`` ``integers`` and ``uniform``, in this order)."""
+    exit_arm = (entry + rng.integers(1, N_ARMS)) % N_ARMS
+    distance = rng.uniform(distance_low, distance_high)
+    speed = rng.uniform(speed_low, speed_high)
+    return exit_arm, distance, speed
+
+
 def _draw_car(config: RoundaboutConfig, rng: np.random.Generator, entry: int) -> tuple[int, float, float]:
-    """(exit_arm, start distance [m], start speed [m/s]) drawn from the config's ranges."""
-    exit_arm = (entry + int(rng.integers(1, N_ARMS))) % N_ARMS
-    return (
-        exit_arm,
-        float(rng.uniform(*config.start_distance_range)),
-        float(rng.uniform(*config.start_speed_range)),
-    )
+    """:func:`draw_car` with the config's ranges."""
+    exit_arm, distance, speed = draw_car(rng, entry, *config.start_distance_range, *config.start_speed_range)
+    return int(exit_arm), float(distance), float(speed)
 
 
-def _draw_entries(rng: np.random.Generator, n_cars: int) -> list[int]:
-    """The entry arms of ``n_cars`` cars: different arms for the first four, and with more than
-    four cars the fifth and later cars on different arms again (so at most two per arm)."""
-    entries = [int(arm) for arm in rng.choice(N_ARMS, size=min(n_cars, N_ARMS), replace=False)]
+@njit(cache=True)
+def _choose_arms(rng, count, out):
+    """``count`` different arms into ``out[:count]``: ``Generator.choice(N_ARMS, size=count,
+    replace=False)``, as numpy draws it for so small a population (Floyd's algorithm, then a
+    shuffle; tests/fixtures replays encounters drawn by numpy itself)."""
+    for filled, top in enumerate(range(N_ARMS - count, N_ARMS)):
+        value = rng.integers(0, top + 1)
+        for earlier in range(filled):
+            if out[earlier] == value:
+                value = top
+                break
+        out[filled] = value
+    for i in range(count - 1, 0, -1):
+        j = rng.integers(0, i + 1)
+        out[i], out[j] = out[j], out[i]
+
+
+@njit(cache=True)
+def _draw_entries(rng, entries):
+    """The entry arms of ``len(entries)`` cars into ``entries``: different arms for the first
+    four, and with more than four cars the fifth and later cars on different arms again (so at
+    most two per arm)."""
+    n_cars = entries.shape[0]
+    _choose_arms(rng, min(n_cars, N_ARMS), entries)
     if n_cars > N_ARMS:
-        entries += [int(arm) for arm in rng.choice(N_ARMS, size=n_cars - N_ARMS, replace=False)]
-    return entries
+        _choose_arms(rng, n_cars - N_ARMS, entries[N_ARMS:])
 
 
 def queue_gap(config: RoundaboutConfig) -> float:
@@ -85,18 +112,110 @@ def queue_gap(config: RoundaboutConfig) -> float:
     return config.szone_length
 
 
-def _queued_apart(config: RoundaboutConfig, entries: list[int], distances: list[float], car: int) -> bool:
-    """Is car ``car`` at least :func:`queue_gap` from every earlier car on its entry lane?"""
-    gap = queue_gap(config)
-    return all(
-        abs(distances[car] - distances[other]) >= gap
-        for other in range(car)
-        if entries[other] == entries[car]
-    )
+@njit(cache=True)
+def _queued_apart(entries, distances, gap) -> bool:
+    """Is every car at least ``gap`` [m] from every earlier car on its entry lane?"""
+    for car in range(entries.shape[0]):
+        for other in range(car):
+            if entries[other] == entries[car] and abs(distances[car] - distances[other]) < gap:
+                return False
+    return True
 
 
 #: How often a car after car_1 draws its exit and speed again to meet one of the cars placed.
 LATER_CAR_TRIES = 20
+#: How often :func:`random_scenario` draws an encounter before it gives up.
+ENCOUNTER_TRIES = 1000
+#: Status of :func:`_first_pair`: an encounter drawn, the tries used up, a meeting point needed.
+_DRAWN, _EXHAUSTED, _NEEDS_MEETING = 0, 1, 2
+
+
+@njit(cache=True)
+def _first_pair(
+    rng, tries, ranges, window, gap, accel, v_max, arm_length, meetings, entries, exits, distances, speeds
+):
+    """Draw encounters until one is accepted, at most ``tries``: the entries, then every car's
+    exit, distance and speed (:func:`draw_car`), then, with a ``window`` (NaN: none) and two cars
+    or more, the offset [s] in ±window and car_1's start distance so that it meets car_0
+    (:func:`meeting_distance`; a draw in which it cannot is drawn again). Without a window a
+    draw is accepted when queued cars are ``gap`` apart. ranges = (distance low, high, speed low,
+    high); meetings float64 (4, 4, 4, 4, 2): :func:`_meeting_point` of each pair of routes, NaN
+    where not known yet, −1 where the routes never meet. Fills entries, exits, distances, speeds
+    (n_cars,) and returns (status, tries used, the route pair (entry0, exit0, entry1, exit1) whose
+    meeting point is needed for ``_NEEDS_MEETING``)."""
+    n_cars = entries.shape[0]
+    for attempt in range(tries):
+        _draw_entries(rng, entries)
+        for car in range(n_cars):
+            exits[car], distances[car], speeds[car] = draw_car(rng, entries[car], *ranges)
+        if math.isnan(window):
+            if _queued_apart(entries, distances, gap):
+                return _DRAWN, attempt + 1, (0, 0, 0, 0)
+            continue
+        if n_cars == 1:
+            return _DRAWN, attempt + 1, (0, 0, 0, 0)
+        offset = rng.uniform(-window, window)
+        pair = (entries[0], exits[0], entries[1], exits[1])
+        meeting0, meeting1 = meetings[pair[0], pair[1], pair[2], pair[3]]
+        if math.isnan(meeting0):
+            return _NEEDS_MEETING, attempt, pair
+        if meeting0 < 0.0:
+            continue
+        distance1 = _meeting_distance(
+            meeting0,
+            meeting1,
+            distances[0],
+            speeds[0],
+            speeds[1],
+            offset,
+            accel,
+            v_max,
+            arm_length,
+            *ranges[:2],
+        )
+        if not math.isnan(distance1):
+            distances[1] = distance1
+            return _DRAWN, attempt + 1, pair
+    return _EXHAUSTED, tries, (0, 0, 0, 0)
+
+
+@lru_cache(maxsize=64)
+def _meeting_table(config: RoundaboutConfig) -> np.ndarray:
+    """The meeting points :func:`_first_pair` reads, float64 (4, 4, 4, 4, 2), filled as pairs of
+    routes come up (NaN: not computed yet; −1: the routes never meet)."""
+    return np.full((N_ARMS,) * 4 + (2,), np.nan)
+
+
+def _draw_first_pair(config, rng, tries, entries, exits, distances, speeds) -> tuple[bool, int]:
+    """:func:`_first_pair` with the config's settings, computing each meeting point it needs: the
+    generator is put back to where it was and the draws repeated, so the encounter is the one
+    drawn with every meeting point known. Returns (drawn, tries used)."""
+    window = math.nan if config.meet_time_window is None else float(config.meet_time_window)
+    ranges = (*map(float, config.start_distance_range), *map(float, config.start_speed_range))
+    accel = max(a for a, _ in config.actions)
+    meetings = _meeting_table(config)
+    while True:
+        state = rng.bit_generator.state
+        status, used, pair = _first_pair(
+            rng,
+            tries,
+            ranges,
+            window,
+            queue_gap(config),
+            accel,
+            config.v_max,
+            config.arm_length,
+            meetings,
+            entries,
+            exits,
+            distances,
+            speeds,
+        )
+        if status != _NEEDS_MEETING:
+            return status == _DRAWN, used
+        meeting = _meeting_point(config, (int(pair[0]), int(pair[1])), (int(pair[2]), int(pair[3])))
+        meetings[pair] = (-1.0, -1.0) if meeting is None else meeting
+        rng.bit_generator.state = state
 
 
 def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
@@ -111,42 +230,41 @@ def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scena
     cars already placed (:func:`_join`): the next to join is the first, in a random order, that
     can, each drawing its own exit and speed again up to LATER_CAR_TRIES times; if none can, the
     whole encounter is drawn again. Without the window the distances are drawn, and drawn again
-    until queued cars are apart.
+    until queued cars are apart. The draws up to car_1's distance are compiled
+    (:func:`_first_pair`, a few microseconds for the ~11 draws a two-car encounter takes); the
+    joins of later cars run in Python.
     """
     n_cars = config.n_cars
-    window = config.meet_time_window
-    for _ in range(1000):
-        entries = _draw_entries(rng, n_cars)
-        cars = [_draw_car(config, rng, entry) for entry in entries]
-        distances = [distance for _, distance, _ in cars]
-        if window is None:
-            if not all(_queued_apart(config, entries, distances, car) for car in range(n_cars)):
-                continue
-        elif n_cars > 1:
-            offset = float(rng.uniform(-window, window))
-            (exit0, _, speed0), (exit1, _, speed1) = cars[:2]
-            route0, route1 = (entries[0], exit0), (entries[1], exit1)
-            distance1 = meeting_distance(config, route0, distances[0], speed0, route1, speed1, offset)
-            if distance1 is None:
-                continue
-            distances[1] = distance1
+    entries = np.zeros(n_cars, dtype=np.int64)
+    exits = np.zeros(n_cars, dtype=np.int64)
+    distances, speeds = np.zeros(n_cars), np.zeros(n_cars)
+    tries = ENCOUNTER_TRIES
+    while tries > 0:
+        drawn, used = _draw_first_pair(config, rng, tries, entries, exits, distances, speeds)
+        tries -= used
+        if not drawn:
+            break
+        entry_list = entries.tolist()
+        cars = list(zip(exits.tolist(), distances.tolist(), speeds.tolist()))
+        placed_distances = distances.tolist()
+        if config.meet_time_window is not None and n_cars > 2:
             placed, waiting = [0, 1], list(range(2, n_cars))
             while waiting and (
-                _join(config, rng, entries, cars, distances, placed, waiting)
-                or _join_pair(config, rng, entries, cars, distances, placed, waiting)
+                _join(config, rng, entry_list, cars, placed_distances, placed, waiting)
+                or _join_pair(config, rng, entry_list, cars, placed_distances, placed, waiting)
             ):
                 pass
             if waiting:
                 continue
-        cars = [(exit_arm, distance, speed) for (exit_arm, _, speed), distance in zip(cars, distances)]
         poses = [
-            entry_pose(config, entry, distance, speed) for entry, (_, distance, speed) in zip(entries, cars)
+            entry_pose(config, entry, distance, speed)
+            for entry, (_, _, speed), distance in zip(entry_list, cars, placed_distances)
         ]
-        routes = tuple((entry, exit_arm) for entry, (exit_arm, _, _) in zip(entries, cars))
+        routes = tuple((entry, exit_arm) for entry, (exit_arm, _, _) in zip(entry_list, cars))
         return Scenario(np.array(poses), routes)
     raise RuntimeError(
-        f"could not draw an encounter of {n_cars} cars in 1000 tries; widen start_distance_range or "
-        "meet_time_window"
+        f"could not draw an encounter of {n_cars} cars in {ENCOUNTER_TRIES} tries; widen "
+        "start_distance_range or meet_time_window"
     )
 
 
@@ -256,6 +374,7 @@ def _meeting_offsets(config, route0, distance0, speed0, route1, speed1, queued) 
     return offsets
 
 
+@njit(cache=True)
 def _travel_time(distance: float, speed: float, accel: float, v_max: float) -> float:
     """Time [s] to cover ``distance`` [m] from ``speed``, accelerating at ``accel`` up to v_max."""
     ramp_time = (v_max - speed) / accel
@@ -265,6 +384,7 @@ def _travel_time(distance: float, speed: float, accel: float, v_max: float) -> f
     return ramp_time + (distance - ramp_distance) / v_max
 
 
+@njit(cache=True)
 def _travel_distance(time: float, speed: float, accel: float, v_max: float) -> float:
     """Distance [m] covered in ``time`` [s] from ``speed``, accelerating at ``accel`` up to v_max."""
     ramp_time = min(time, (v_max - speed) / accel)
@@ -287,6 +407,23 @@ def _meeting_point(
     return float(lengths[0][i]), float(lengths[1][j])
 
 
+@njit(cache=True)
+def _meeting_distance(
+    meeting0, meeting1, distance0, speed0, speed1, offset, accel, v_max, arm_length, low, high
+):
+    """:func:`meeting_distance` from the meeting point's arc lengths (meeting0, meeting1) [m];
+    NaN where that gives None."""
+    # A reference path starts at the arm's end, arm_length + d before a car that starts d out.
+    to_go0 = meeting0 - (arm_length - distance0)
+    if to_go0 <= 0:
+        return math.nan
+    arrival = _travel_time(to_go0, speed0, accel, v_max) + offset
+    if arrival <= 0:
+        return math.nan
+    distance1 = arm_length - (meeting1 - _travel_distance(arrival, speed1, accel, v_max))
+    return distance1 if low <= distance1 <= high else math.nan
+
+
 def meeting_distance(config, route0, distance0, speed0, route1, speed1, offset) -> float | None:
     """The start distance before the ring [m] of a car on ``route1`` starting at ``speed1`` [m/s]
     such that it reaches the meeting point of the two routes ``offset`` [s] after a car on
@@ -297,14 +434,18 @@ def meeting_distance(config, route0, distance0, speed0, route1, speed1, offset) 
     if meeting is None:
         return None
     accel = max(a for a, _ in config.actions)
-    # A reference path starts at the arm's end, arm_length + d before a car that starts d out.
-    to_go0 = meeting[0] - (config.arm_length - distance0)
-    arrival = _travel_time(to_go0, speed0, accel, config.v_max) + offset
-    if to_go0 <= 0 or arrival <= 0:
-        return None
-    distance1 = config.arm_length - (meeting[1] - _travel_distance(arrival, speed1, accel, config.v_max))
-    low, high = config.start_distance_range
-    return distance1 if low <= distance1 <= high else None
+    distance1 = _meeting_distance(
+        *meeting,
+        distance0,
+        speed0,
+        speed1,
+        offset,
+        accel,
+        config.v_max,
+        config.arm_length,
+        *config.start_distance_range,
+    )
+    return None if math.isnan(distance1) else float(distance1)
 
 
 def fig3_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:

@@ -415,7 +415,8 @@ class RoundaboutVectorEnv(VectorEnv):
         if seed is not None or self._generators[copy] is None:
             self._generators[copy], _ = seeding.np_random(seed)
         encounter = seed if seed is not None else int(self._generators[copy].integers(2**31))
-        rng, _ = seeding.np_random(encounter_seeds(encounter).scenario)
+        seeds = encounter_seeds(encounter, self.n_cars)
+        rng, _ = seeding.np_random(seeds.scenario)
         scenario = scenario_from_options(self.config, options, rng)
         start = core.start_traffic(self.model, scenario.poses, scenario.routes)
         t = self.traffic
@@ -436,7 +437,7 @@ class RoundaboutVectorEnv(VectorEnv):
         self._phi[copy] = 0.0
         self._encounter[copy] = encounter
         if self.opponent is not None:
-            self.opponent.reset(copy, encounter_seeds(encounter, self.n_cars).policies)
+            self.opponent.reset(copy, seeds.policies)
         observe_copy(
             copy, t.poses, t.active, t.routes, t.route_index, t.route_length, t.exit_arm, self._observations
         )

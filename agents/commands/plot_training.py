@@ -20,7 +20,7 @@ def register(subparsers) -> None:
         help="plot the evaluation success rate of train-rl runs against the training steps (PNG)",
         description="Read OUT/eval.csv (and OUT/train.json for the episodes per evaluation) of each "
         "train-rl run and draw its success rate against the training steps, one line per run, with "
-        "the 95 %% Wilson band of each evaluation.",
+        "the 95 % Wilson band of each evaluation.",
         formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument(
@@ -32,7 +32,6 @@ def register(subparsers) -> None:
         "--reference",
         action="append",
         type=_labelled,
-        default=[],
         metavar="LABEL=RATE",
         help="a dashed line at a success rate in [0, 1], e.g. adaptive=0.977 (repeatable)",
     )
@@ -43,7 +42,7 @@ def run(args) -> int:
     from agents.media.plots import plot_training_curves
 
     references = {}
-    for label, rate in args.reference:
+    for label, rate in args.reference or []:
         try:
             references[label] = float(rate)
         except ValueError:
