@@ -174,6 +174,18 @@ def test_sb3_policy_needs_a_path_and_unknown_names_list_the_known_ones():
         make_policy("ppo3")
 
 
+def test_eval_csv_keeps_every_digit_of_the_step_count():
+    from agents.rl.training import eval_csv_line
+
+    row = {
+        "timesteps": 1_099_648,
+        "success_rate": 0.88,
+        "mean_training_return": 9.564081,
+        "mean_episode_length": 55.875,
+    }
+    assert eval_csv_line(row) == "1099648,0.88,9.56408,55.875"
+
+
 def test_training_reward_is_progress_plus_the_paper_terms():
     base = gym.make(roundabout_env.ENV_ID, opponent="level0")
     wrapped = rl.TrainingReward(

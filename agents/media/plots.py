@@ -310,7 +310,8 @@ def read_eval_curve(run) -> tuple[np.ndarray, np.ndarray, int | None]:
         rows = list(csv.DictReader(handle))
     if not rows or not {"timesteps", "success_rate"} <= set(rows[0]):
         raise ValueError(f"{str(table)!r} has no rows of timesteps,success_rate (a train-rl eval.csv)")
-    steps = np.array([int(row["timesteps"]) for row in rows], dtype=np.int64)
+    # float first: runs before eval.csv wrote the step count in full have "1.09965e+06"
+    steps = np.array([round(float(row["timesteps"])) for row in rows], dtype=np.int64)
     success = np.array([float(row["success_rate"]) for row in rows])
     episodes = None
     settings = table.parent / "train.json"

@@ -141,9 +141,7 @@ class EvalLog(BaseCallback):
         self.evaluations.append(row)
         with open(self.out / "eval.csv", "w") as handle:
             handle.write(",".join(row) + "\n")
-            handle.writelines(
-                ",".join(f"{v:.6g}" for v in entry.values()) + "\n" for entry in self.evaluations
-            )
+            handle.writelines(eval_csv_line(entry) + "\n" for entry in self.evaluations)
         message = (
             f"eval @ {row['timesteps']} steps: success rate {row['success_rate']:.0%} over "
             f"{len(successes)} episodes, mean training return {row['mean_training_return']:.2f}, "
@@ -154,6 +152,11 @@ class EvalLog(BaseCallback):
         elif self.settings.verbose:
             print(message)
         return True
+
+
+def eval_csv_line(row: dict) -> str:
+    """One row of ``eval.csv``: the step count in full, the rates and means to 6 digits."""
+    return ",".join(str(value) if isinstance(value, int) else f"{value:.6g}" for value in row.values())
 
 
 def training_reward_settings(settings: TrainSettings) -> dict:
