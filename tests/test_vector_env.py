@@ -9,6 +9,7 @@ objective and the opponent drives on alone.
 from __future__ import annotations
 
 import gymnasium as gym
+import numba
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
@@ -113,6 +114,24 @@ def test_mixed_levels_follow_the_policy_seeds():
         expected.append(policy.k)
     np.testing.assert_array_equal(venv.opponent.levels, expected)
     assert len(set(expected)) == 2
+
+
+@pytest.mark.parametrize("opponent", ["mixed", "adaptive"])
+def test_thread_count_does_not_change_the_opponents_actions(opponent):
+    # copies go to whichever thread is free and use that thread's node caches
+    threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    traces = []
+    for count in (1, threads):
+        venv = RoundaboutVectorEnv(num_envs=8, opponent=make_batched_policy(opponent, threads=count))
+        observations, _ = venv.reset(seed=40)
+        rng = np.random.default_rng(2)
+        trace = [observations]
+        for _ in range(60):
+            observations, rewards, terminated, truncated, _ = venv.step(rng.integers(0, 6, size=8))
+            trace += [observations, rewards, terminated, truncated]
+        traces.append(trace)
+    for a, b in zip(*traces):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_same_seed_same_episodes():
