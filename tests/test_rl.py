@@ -128,9 +128,10 @@ def test_shipped_models_load_from_package_data_and_act(name):
 
 
 # Successes of the shipped models as car_0 against the mixed opponent on seeds 0..19, measured
-# with the models of this commit (trained at n = 7): ppo 18/20, dqn 10/20. The floors sit two
-# encounters below. After retraining a shipped model, measure again and update both lines.
-SHIPPED_SUCCESS_FLOOR = {"ppo": 16, "dqn": 8}
+# with the models of this commit (trained on the vector env, 1.5 M and 1 M steps): ppo 20/20,
+# dqn 12/20 (the models before them: 18/20 and 10/20). The floors sit two encounters below.
+# After retraining a shipped model, measure again and update both lines.
+SHIPPED_SUCCESS_FLOOR = {"ppo": 18, "dqn": 10}
 
 
 @pytest.mark.slow
