@@ -20,8 +20,9 @@ One step of all copies is:
    until none is left; then their ``info["outcome"]``.
 
 The traffic of all copies lives in the arrays of :class:`VectorTraffic` (B = num_envs, N =
-n_cars, K = the longest route of the road). Resets (drawing a scenario) stay in Python: they
-happen once per episode.
+n_cars, K = the longest route of the road). A reset is one copy at a time, in Python around
+the compiled scenario sampler (:func:`roundabout_env.scenarios.random_scenario`): it happens
+once per episode.
 """
 
 from __future__ import annotations
