@@ -228,44 +228,49 @@ def decide_copies(
     routes (B, 2, K, 6), route_length (B, 2), exit_arm (B, 2)) of :class:`VectorTraffic`, active
     bool (B, 2), last_action int64 (B, 2); model_arrays = (controls (A, 2), dt [s], v_max [m/s],
     horizon n, road table, zones (4,), weights (6,), discount λ); cache the arrays of
-    :class:`_NodeCaches` (T slots, T ≥ the threads of the parallel loop). The copies are handed to
-    the threads one at a time as each thread becomes free (the caller sets a chunk size of 1), so a
-    thread stuck on a slow search does not hold back copies the other could take; a decision uses
-    the node caches of the slot of its thread (``numba.get_thread_id()``), advancing that slot's
-    generations first (a new traffic state). A copy's action does not depend on its slot."""
+    :class:`_NodeCaches` (T slots). The copies are split over the T slots (copy b in slot b mod T),
+    run in parallel; each decision advances its slot's generations (a new traffic state).
+
+    The split is static: a few copies in states where the bounds prune poorly take 20–65 ms
+    against well under 1 ms for most, and a step waits for the slot that drew more of them, so two
+    threads step about 1.2–1.4× as fast as one (two processes of one thread each: 2×). A
+    ``prange`` over the copies with ``numba.parallel_chunksize(1)`` was tried for dynamic
+    scheduling and balanced nothing on this machine (omp and workqueue layers: numba still split
+    the range into one block per thread; docs/design.md section 5)."""
+    threads = cache[4].shape[0]
     n_copies = mask.shape[0]
     car = 1
-    horizon = model_arrays[3]
-    scale = model_arrays[0].shape[0] ** (horizon - 1)
-    depth = _ADAPTIVE_LEVELS + 1 + levels.max()
-    for b in prange(n_copies):
-        if not mask[b, car]:
-            continue
-        slot = numba.get_thread_id()
-        cache[4][slot, 0] += 1
-        cache[4][slot, 1] += 1
-        memo = np.full((2, depth), -1, dtype=np.int64)
-        if kind == LEVEL_K:
-            out[b, car] = (
-                _level_leaf(b, car, levels[b], memo, active, traffic_arrays, model_arrays, cache, slot)
-                // scale
-            )
-        else:
-            out[b, car] = _adaptive_action(
-                b,
-                car,
-                memo,
-                active,
-                last_action,
-                beliefs,
-                pending,
-                beta,
-                prior,
-                traffic_arrays,
-                model_arrays,
-                cache,
-                slot,
-            )
+    for slot in prange(threads):
+        memo = np.empty((2, _ADAPTIVE_LEVELS + 1 + levels.max()), dtype=np.int64)
+        horizon = model_arrays[3]
+        scale = model_arrays[0].shape[0] ** (horizon - 1)
+        for b in range(slot, n_copies, threads):
+            if not mask[b, car]:
+                continue
+            cache[4][slot, 0] += 1
+            cache[4][slot, 1] += 1
+            memo[:] = -1
+            if kind == LEVEL_K:
+                out[b, car] = (
+                    _level_leaf(b, car, levels[b], memo, active, traffic_arrays, model_arrays, cache, slot)
+                    // scale
+                )
+            else:
+                out[b, car] = _adaptive_action(
+                    b,
+                    car,
+                    memo,
+                    active,
+                    last_action,
+                    beliefs,
+                    pending,
+                    beta,
+                    prior,
+                    traffic_arrays,
+                    model_arrays,
+                    cache,
+                    slot,
+                )
 
 
 class _BatchedPlanner:
@@ -313,22 +318,21 @@ class _BatchedPlanner:
         self._check_bound()
         c = self._caches
         numba.set_num_threads(self.threads)
-        with numba.parallel_chunksize(1):  # dynamic scheduling: one copy per chunk
-            decide_copies(
-                self.kind,
-                mask,
-                self._levels,
-                (traffic.poses, traffic.route_index, traffic.routes, traffic.route_length, traffic.exit_arm),
-                traffic.active,
-                traffic.last_action,
-                self._model_arrays,
-                (c.poses, c.route_index, c.own, c.stamp, c.generation),
-                self._beliefs,
-                self._pending,
-                getattr(self, "beta", 0.0),
-                getattr(self, "prior", 0.0),
-                out,
-            )
+        decide_copies(
+            self.kind,
+            mask,
+            self._levels,
+            (traffic.poses, traffic.route_index, traffic.routes, traffic.route_length, traffic.exit_arm),
+            traffic.active,
+            traffic.last_action,
+            self._model_arrays,
+            (c.poses, c.route_index, c.own, c.stamp, c.generation),
+            self._beliefs,
+            self._pending,
+            getattr(self, "beta", 0.0),
+            getattr(self, "prior", 0.0),
+            out,
+        )
 
 
 class BatchedLevelK(_BatchedPlanner):
