@@ -129,6 +129,17 @@ def test_reproduce_command_writes_its_tables(tmp_path, capsys):
 
 
 @pytest.mark.slow
+def test_reproduce_without_the_adaptive_ego_pairs_the_first_with_the_others(tmp_path, capsys):
+    args = ["reproduce", "--episodes", "2", "--ego", "level0,level1,level2", "--out", str(tmp_path)]
+    assert main(args + ["--skip-fig3", "--skip-fig6"]) == 0
+    paired = json.loads((tmp_path / "results.json").read_text())["paired"]
+    assert [(c["first"], c["second"]) for c in paired if c["subset"] == "all"] == [
+        ("level0", "level1"),
+        ("level0", "level2"),
+    ]
+
+
+@pytest.mark.slow
 def test_reproduce_with_config_overrides_plays_other_encounters(tmp_path, capsys):
     """--config '{"meet_time_window": null}' draws the start distances independently; its
     records carry that config's hash, so they are never mixed with the default's."""

@@ -28,7 +28,12 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--episodes", type=int, default=1000, help="number of random encounters (seeds 0..N-1)"
     )
-    parser.add_argument("--ego", default="adaptive,level1,level2", help="comma-separated ego policy names")
+    parser.add_argument(
+        "--ego",
+        default="adaptive,level1,level2",
+        help="comma-separated ego policy names; each is paired on the same encounters with the adaptive "
+        "ego, or without it with the first",
+    )
     parser.add_argument(
         "--opponent",
         default="mixed",
@@ -172,11 +177,12 @@ def run(args) -> int:
             "(interactive: counted from each ego's own critical states; "
             "run the adaptive ego to count them the paper's way)"
         )
+    reference = "adaptive" if "adaptive" in records else egos[0]  # paired with every other ego
     comparisons = [
         c
         for ego in egos
-        if ego != "adaptive" and "adaptive" in records
-        for c in paired_comparisons("adaptive", records["adaptive"], ego, records[ego])
+        if ego != reference
+        for c in paired_comparisons(reference, records[reference], ego, records[ego])
         if c.encounters
     ]
     if comparisons:
