@@ -116,37 +116,34 @@ def test_mixed_levels_follow_the_policy_seeds():
     assert len(set(expected)) == 2
 
 
+def _trace(opponent, num_envs: int, seed: int, steps: int) -> list:
+    """Everything a vector env returns over ``steps`` steps of random car_0 actions."""
+    venv = RoundaboutVectorEnv(num_envs=num_envs, opponent=opponent)
+    observations, _ = venv.reset(seed=seed)
+    rng = np.random.default_rng(1)
+    trace = [observations]
+    for _ in range(steps):
+        observations, rewards, terminated, truncated, _ = venv.step(rng.integers(0, 6, size=num_envs))
+        trace += [observations, rewards, terminated, truncated]
+    return trace
+
+
+def _assert_same(first: list, second: list) -> None:
+    assert len(first) == len(second)
+    for a, b in zip(first, second):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize("opponent", ["mixed", "adaptive"])
 def test_thread_count_does_not_change_the_opponents_actions(opponent):
-    # copies go to whichever thread is free and use that thread's node caches
+    # each thread searches with the node caches of its own slot
     threads = min(2, numba.config.NUMBA_NUM_THREADS)
-    traces = []
-    for count in (1, threads):
-        venv = RoundaboutVectorEnv(num_envs=8, opponent=make_batched_policy(opponent, threads=count))
-        observations, _ = venv.reset(seed=40)
-        rng = np.random.default_rng(2)
-        trace = [observations]
-        for _ in range(60):
-            observations, rewards, terminated, truncated, _ = venv.step(rng.integers(0, 6, size=8))
-            trace += [observations, rewards, terminated, truncated]
-        traces.append(trace)
-    for a, b in zip(*traces):
-        np.testing.assert_array_equal(a, b)
+    one, several = (_trace(make_batched_policy(opponent, threads=n), 8, 40, 60) for n in (1, threads))
+    _assert_same(one, several)
 
 
 def test_same_seed_same_episodes():
-    runs = []
-    for _ in range(2):
-        venv = RoundaboutVectorEnv(num_envs=4, opponent="random")
-        observations, _ = venv.reset(seed=3)
-        rng = np.random.default_rng(1)
-        trace = [observations]
-        for _ in range(80):
-            observations, rewards, terminated, truncated, _ = venv.step(rng.integers(0, 6, size=4))
-            trace += [observations, rewards, terminated, truncated]
-        runs.append(trace)
-    for a, b in zip(*runs):
-        np.testing.assert_array_equal(a, b)
+    _assert_same(_trace("random", 4, 3, 80), _trace("random", 4, 3, 80))
 
 
 def test_make_vec_and_spaces():
