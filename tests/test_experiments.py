@@ -140,6 +140,26 @@ def test_reproduce_without_the_adaptive_ego_pairs_the_first_with_the_others(tmp_
 
 
 @pytest.mark.slow
+def test_reproduce_against_other_opponents_writes_the_versus_table(tmp_path, capsys):
+    args = ["reproduce", "--episodes", "2", "--ego", "level0,level1", "--opponent", "gap-acceptance,mixed"]
+    assert main(args + ["--out", str(tmp_path), "--skip-fig3", "--skip-fig6"]) == 0
+    versus = json.loads((tmp_path / "versus.json").read_text())
+    gap = "gap-acceptance:critical_gap=4.0:speed=4.0"  # the canonical spec, every parameter named
+    assert [(row["opponent"], row["ego"]) for row in versus["rows"]] == [
+        (gap, "level0"),
+        (gap, "level1"),
+        ("mixed", "level0"),
+        ("mixed", "level1"),
+    ]
+    assert all(row["encounters"] == 2 for row in versus["rows"])
+    assert {(c["first"], c["second"]) for c in versus["paired"]} == {("level0", "level1")}
+    subsets = [c["subset"] for c in versus["paired"]]  # split by type against the mixed one only
+    assert subsets[:2] == [f"all, vs {gap}", "all, vs mixed"]
+    assert set(subsets[2:]) <= {"vs type-1, vs mixed", "vs type-2, vs mixed"} and subsets[2:]
+    assert "only A" in (tmp_path / "versus.md").read_text()
+
+
+@pytest.mark.slow
 def test_reproduce_with_config_overrides_plays_other_encounters(tmp_path, capsys):
     """--config '{"meet_time_window": null}' draws the start distances independently; its
     records carry that config's hash, so they are never mixed with the default's."""

@@ -104,17 +104,8 @@ def _config_overrides(text: str | None) -> dict | None:
 
 
 def run(args) -> int:
-    from agents.experiments.encounters import (
-        OPPONENT,
-        load_records,
-        markdown_table,
-        paired_comparisons,
-        paired_table,
-        run_encounters,
-        summarise,
-    )
+    from agents.experiments.encounters import OPPONENT, load_records, run_encounters
     from agents.experiments.opponents import parse_opponents, spec_slug
-    from agents.experiments.records import StaleResultsError
     from roundabout_env.config import coerce_config
 
     for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
@@ -128,8 +119,7 @@ def run(args) -> int:
             )
         overrides["n_cars"] = args.cars
     config = coerce_config(overrides or None)
-    cars = config.n_cars
-    if cars != 2:
+    if config.n_cars != 2:
         args.skip_fig3 = args.skip_fig6 = True
     egos = _egos(args.ego)
     opponents = parse_opponents(args.opponent)
@@ -159,119 +149,106 @@ def run(args) -> int:
         }
         for opponent in opponents
     }
-    if opponents != [OPPONENT]:
-        return _versus(args, out, config, egos, opponents, by_opponent, path_of)
-    records = by_opponent[OPPONENT]
+    if opponents == [OPPONENT]:
+        _paper_table(out, config, egos, by_opponent[OPPONENT], path_of)
+    else:
+        _versus_table(out, config, egos, opponents, by_opponent, path_of)
+    if not args.skip_fig3:
+        reproduce_fig3(out)
+    if not args.skip_fig6:
+        reproduce_fig6(out)
+    return 0
+
+
+def _interactive_seeds(records: dict, path: Path, config, opponent: str) -> set[int] | None:
+    """The seeds of the encounters with a critical state of the adaptive ego (its records of this
+    run, or else of an earlier run in ``path``), or None without such records."""
+    from agents.experiments.encounters import load_records
+    from agents.experiments.records import StaleResultsError
+
     adaptive = records.get("adaptive")
     if adaptive is None:
         try:
-            adaptive = list(load_records(out / "encounters_adaptive.jsonl", "adaptive", config).values())
+            adaptive = list(load_records(path, "adaptive", config, opponent).values())
         except StaleResultsError as error:
             print(f"not counting interactive encounters from the adaptive ego's old run: {error}")
-    interactive_seeds = {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
-    summaries = [summarise(ego, records[ego], interactive_seeds) for ego in egos]
-    table = markdown_table(summaries, cars=None if cars == 2 else cars)
-    print(table)
-    if interactive_seeds is None:
-        print(
-            "(interactive: counted from each ego's own critical states; "
-            "run the adaptive ego to count them the paper's way)"
-        )
-    reference = "adaptive" if "adaptive" in records else egos[0]  # paired with every other ego
-    comparisons = [
+    return {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
+
+
+def _comparisons(egos: list[str], records: dict) -> list:
+    """Each ego paired on the same encounters with the adaptive one, or without it with the first."""
+    from agents.experiments.encounters import paired_comparisons
+
+    reference = "adaptive" if "adaptive" in records else egos[0]
+    return [
         c
         for ego in egos
         if ego != reference
         for c in paired_comparisons(reference, records[reference], ego, records[ego])
         if c.encounters
     ]
+
+
+def _write_tables(out: Path, stem: str, table: str, comparisons: list, payload: dict) -> None:
+    """Print the paired table after ``table`` and write both to ``OUT/STEM.md``, and ``payload``
+    with the comparisons to ``OUT/STEM.json``."""
+    from agents.experiments.encounters import paired_table
+
     if comparisons:
         paired = paired_table(comparisons)
         print("\npaired on the same encounters:\n" + paired)
         table += "\n\n" + paired
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.md").write_text(table + "\n")
-    (out / "results.json").write_text(
-        json.dumps(
-            {
-                "config": config.to_dict(),
-                "summaries": [s.to_dict() for s in summaries],
-                "paired": [c.to_dict() for c in comparisons],
-            },
-            indent=2,
+    (out / f"{stem}.md").write_text(table + "\n")
+    payload = {**payload, "paired": [c.to_dict() for c in comparisons]}
+    (out / f"{stem}.json").write_text(json.dumps(payload, indent=2))
+    print(f"wrote {out / f'{stem}.md'} and {out / f'{stem}.json'}")
+
+
+def _paper_table(out: Path, config, egos, records: dict, path_of) -> None:
+    """The table of every ego against the paper's mixed opponent (``results.md``/``.json``)."""
+    from agents.experiments.encounters import OPPONENT, markdown_table, summarise
+
+    interactive_seeds = _interactive_seeds(records, path_of("adaptive", OPPONENT), config, OPPONENT)
+    summaries = [summarise(ego, records[ego], interactive_seeds) for ego in egos]
+    table = markdown_table(summaries, cars=None if config.n_cars == 2 else config.n_cars)
+    print(table)
+    if interactive_seeds is None:
+        print(
+            "(interactive: counted from each ego's own critical states; "
+            "run the adaptive ego to count them the paper's way)"
         )
-    )
-    print(f"wrote {out / 'results.md'} and {out / 'results.json'}")
-    if not args.skip_fig3:
-        reproduce_fig3(out)
-    if not args.skip_fig6:
-        reproduce_fig6(out)
-    return 0
+    payload = {"config": config.to_dict(), "summaries": [s.to_dict() for s in summaries]}
+    _write_tables(out, "results", table, _comparisons(egos, records), payload)
 
 
-def _versus(args, out: Path, config, egos, opponents, by_opponent, path_of) -> int:
-    """The ego x opponent table (and, per opponent, the adaptive ego paired with each other ego)."""
-    from agents.experiments.encounters import (
-        OPPONENT,
-        crossing_share,
-        load_records,
-        paired_comparisons,
-        paired_table,
-        summarise,
-        versus_table,
-    )
-    from agents.experiments.records import StaleResultsError
+def _versus_table(out: Path, config, egos, opponents, by_opponent, path_of) -> None:
+    """The ego x opponent table (``versus.md``/``.json``), with the pairs of :func:`_comparisons`
+    against each opponent (split by the opponent's type for the mixed one only)."""
+    from agents.experiments.encounters import OPPONENT, crossing_share, summarise, versus_table
 
     rows, comparisons = [], []
     for opponent in opponents:
         records = by_opponent[opponent]
-        adaptive = records.get("adaptive")
-        if adaptive is None:
-            try:
-                adaptive = list(
-                    load_records(path_of("adaptive", opponent), "adaptive", config, opponent).values()
-                )
-            except StaleResultsError as error:
-                print(f"not counting interactive encounters from the adaptive ego's old run: {error}")
-        interactive_seeds = {r["seed"] for r in adaptive if r["interactive"]} if adaptive else None
+        interactive_seeds = _interactive_seeds(records, path_of("adaptive", opponent), config, opponent)
         for ego in egos:
             rows.append(
                 (opponent, summarise(ego, records[ego], interactive_seeds), crossing_share(records[ego]))
             )
-        for ego in egos:
-            if ego == "adaptive" or "adaptive" not in records:
-                continue
-            for c in paired_comparisons("adaptive", records["adaptive"], ego, records[ego]):
-                if c.encounters and (c.subset == "all" or opponent == OPPONENT):
-                    c.subset = f"{c.subset}, vs {opponent}"
-                    comparisons.append(c)
+        for c in _comparisons(egos, records):
+            if c.subset == "all" or opponent == OPPONENT:
+                c.subset = f"{c.subset}, vs {opponent}"
+                comparisons.append(c)
     table = versus_table(rows)
     print(table)
-    if comparisons:
-        paired = paired_table(comparisons)
-        print("\npaired on the same encounters:\n" + paired)
-        table += "\n\n" + paired
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "versus.md").write_text(table + "\n")
-    (out / "versus.json").write_text(
-        json.dumps(
-            {
-                "config": config.to_dict(),
-                "rows": [
-                    {"opponent": opponent, **s.to_dict(), "p2_crossed_share": crossed}
-                    for opponent, s, crossed in rows
-                ],
-                "paired": [c.to_dict() for c in comparisons],
-            },
-            indent=2,
-        )
-    )
-    print(f"wrote {out / 'versus.md'} and {out / 'versus.json'}")
-    if not args.skip_fig3:
-        reproduce_fig3(out)
-    if not args.skip_fig6:
-        reproduce_fig6(out)
-    return 0
+    payload = {
+        "config": config.to_dict(),
+        "rows": [
+            {"opponent": opponent, **s.to_dict(), "p2_crossed_share": crossed}
+            for opponent, s, crossed in rows
+        ],
+    }
+    _write_tables(out, "versus", table, comparisons, payload)
 
 
 def reproduce_fig6(out: Path) -> None:
