@@ -20,16 +20,6 @@ from agents import commands
 USER_ERRORS = (ValueError, TypeError, FileNotFoundError, ImportError)
 
 
-class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows "(default: X)" after an option's help, except where there is nothing to show (no
-    default, a flag that is off) or the help already says it."""
-
-    def _get_help_string(self, action):
-        if action.default is None or action.default is False or "default" in (action.help or ""):
-            return action.help
-        return super()._get_help_string(action)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="roundabout", description="roundabout-env: the two-car roundabout game of Tian et al. (CDC 2018)"

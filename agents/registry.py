@@ -69,7 +69,7 @@ for _name, _entry_point, _fixed in (
     ("level-k", "agents.drivers.level_k:LevelKPolicy", {}),
     ("mixed", "agents.drivers.level_k:MixedLevelKPolicy", {}),
     ("adaptive", "agents.drivers.adaptive:AdaptivePolicy", {}),
-    ("keyboard", "agents.media.keyboard:KeyboardPolicy", {}),
+    ("keyboard", "agents.drivers.keyboard:KeyboardPolicy", {}),
     ("sb3", "agents.rl.policy:SB3Policy", {}),
     ("ppo", "agents.rl.policy:shipped_policy", {"name": "ppo"}),
     ("dqn", "agents.rl.policy:shipped_policy", {"name": "dqn"}),

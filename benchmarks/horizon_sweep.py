@@ -17,7 +17,8 @@ from collections import Counter
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
-from agents.experiments.encounters import FAILURES, run_encounters, wilson_interval
+from agents.binomial import wilson_interval
+from agents.experiments.encounters import FAILURES, run_encounters
 from roundabout_env import RoundaboutConfig
 
 

@@ -1,6 +1,7 @@
 """The package's import structure (docs/design.md section 3), read from the source with ``ast``:
-no import cycles, the environment core never imports the drivers, policies import neither the
-experiments nor any training code, and every old module path still imports."""
+no import cycles between modules or between subpackages, the environment core never imports the
+drivers, policies import neither the experiments nor any training code, and importing a driver
+loads none of them."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import importlib
 import re
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
@@ -105,6 +105,43 @@ def test_no_import_cycles(graph):
     assert find_cycle(graph) is None, f"import cycle: {' -> '.join(find_cycle(graph))}"
 
 
+def unit(module: str) -> str:
+    """The part of the code a module belongs to: its subpackage (``agents.media.plots`` ->
+    ``agents.media``), or the module itself when it sits at the top of its package
+    (``agents.cli``, ``roundabout_env.env``, the package ``agents``)."""
+    return ".".join(module.split(".")[:2])
+
+
+def unit_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The import graph between subpackages (and top-level modules): an edge a -> b when a module
+    of a imports a module of b."""
+    units: dict[str, set[str]] = {unit(name): set() for name in graph}
+    for name, imported in graph.items():
+        units[unit(name)].update(unit(module) for module in imported if unit(module) != unit(name))
+    return units
+
+
+def test_the_subpackage_graph_sees_real_imports(graph):
+    units = unit_graph(graph)
+    assert "agents.media" in units["agents.commands"] and "agents.policy" in units["agents.drivers"]
+    assert "agents.media" in units["agents.experiments"]  # fig6 draws its figure with media.plots
+
+
+def test_a_cycle_between_subpackages_is_found_where_the_modules_have_none():
+    planted = {
+        "agents.media.plots": {"agents.experiments.encounters"},
+        "agents.experiments.encounters": set(),
+        "agents.experiments.fig6": {"agents.media.plots"},
+    }
+    assert find_cycle(planted) is None
+    assert find_cycle(unit_graph(planted)) == ["agents.experiments", "agents.media", "agents.experiments"]
+
+
+def test_no_import_cycles_between_subpackages(graph):
+    cycle = find_cycle(unit_graph(graph))
+    assert cycle is None, f"import cycle between subpackages: {' -> '.join(cycle)}"
+
+
 def test_the_environment_core_never_imports_agents(graph):
     core = [name for name in graph if name.split(".")[0] == "roundabout_env"]
     offenders = {name: sorted(m for m in graph[name] if m.split(".")[0] == "agents") for name in core}
@@ -121,7 +158,7 @@ POLICY_MODULES = (
     "agents.drivers.adaptive",
     "agents.explicit.policy",
     "agents.rl.policy",
-    "agents.media.keyboard",
+    "agents.drivers.keyboard",
 )
 #: What a policy must not depend on: running experiments, training, the command line.
 NOT_FOR_POLICIES = (
@@ -185,41 +222,35 @@ def test_opponent_by_entry_point_and_by_name():
         gymnasium.make("roundabout_env/Roundabout-v0", opponent="agents.policy:Nope")
 
 
-def test_every_old_module_path_imports_the_moved_module():
-    from agents.moved import MOVED_MODULES
-
-    for old, new in MOVED_MODULES.items():
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            sys.modules.pop(old, None)
-            module = importlib.import_module(old)
-        assert module is importlib.import_module(new), old
-        assert any(issubclass(w.category, DeprecationWarning) and new in str(w.message) for w in caught), old
+#: What importing a driver must not load (docs/design.md section 3).
+NOT_FOR_DRIVERS = ("agents.experiments", "agents.media", "agents.distill", "agents.commands", "agents.cli")
 
 
-def test_readme_names_still_work():
-    """Every name today's README (and the shipped SB3 zips) use, at the path they use."""
-    from agents import make_policy, run_episode  # noqa: F401
-    from agents.experiments import FAILURES, markdown_table, run_encounters, summarise, wilson_interval  # noqa: F401
-    from agents.explicit import load_model  # noqa: F401
-    from agents.rl import RoundaboutFeatures, TrainingReward  # noqa: F401
-    from agents.torch_threads import import_torch  # noqa: F401
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        from agents.parallel import imap_ordered  # noqa: F401
-        from agents.plots import plot_beliefs, plot_filmstrip, plot_heatmap  # noqa: F401
-        from agents.recovery import recovery_sample  # noqa: F401
-        from agents.tournament import outcome_table, parse_specs, run_tournament  # noqa: F401
-    done = subprocess.run(
-        [sys.executable, "-m", "agents.plots", "--help"], capture_output=True, text=True, cwd=ROOT
+@pytest.mark.parametrize("module", ["agents", "agents.drivers.level_k"])
+def test_importing_a_driver_loads_no_experiments_media_training_or_cli(module):
+    code = (
+        f"import sys, {module}\n"
+        f"loaded = sorted(m for m in sys.modules if m.startswith({NOT_FOR_DRIVERS!r}))\n"
+        "assert not loaded, f'imported {loaded}'\n"
     )
-    assert done.returncode == 0 and "--out-dir" in done.stdout, done.stderr
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+
+
+def test_the_readme_top_level_imports_work():
+    """``from agents import make_policy, run_episode``: run_episode is resolved on first use."""
+    import agents
+    from agents import make_policy, run_episode
+    from agents.experiments.runner import run_episode as runner_run_episode
+
+    assert run_episode is runner_run_episode and make_policy is agents.registry.make_policy
+    with pytest.raises(AttributeError, match="module 'agents' has no attribute 'plots'"):
+        agents.plots  # noqa: B018
 
 
 def resolve_dotted(name: str):
-    """The object a dotted name such as ``agents.rl.TrainingReward`` names: the longest importable
-    module prefix, then attributes."""
+    """The object a dotted name such as ``agents.rl.training_env.TrainingReward`` names: the longest
+    importable module prefix, then attributes."""
     parts = name.split(".")
     for cut in range(len(parts), 0, -1):
         try:
@@ -246,13 +277,11 @@ def readme_names() -> list[str]:
 
 def test_every_name_in_the_readme_resolves():
     names = readme_names()
-    assert "agents.rl.RoundaboutFeatures" in names and "agents.make_policy" in names  # the parser works
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        unresolved = []
-        for name in names:
-            try:
-                resolve_dotted(name)
-            except (ImportError, AttributeError) as error:
-                unresolved.append(f"{name}: {error}")
+    assert "agents.rl.features.RoundaboutFeatures" in names and "agents.make_policy" in names  # parsed
+    unresolved = []
+    for name in names:
+        try:
+            resolve_dotted(name)
+        except (ImportError, AttributeError) as error:
+            unresolved.append(f"{name}: {error}")
     assert not unresolved

@@ -7,6 +7,7 @@ import json
 import pytest
 
 import roundabout_env
+from agents.binomial import sign_test_p_value, wilson_interval
 from agents.cli import main
 from agents.experiments.encounters import (
     load_records,
@@ -14,9 +15,7 @@ from agents.experiments.encounters import (
     paired_comparisons,
     run_encounter,
     run_encounters,
-    sign_test_p_value,
     summarise,
-    wilson_interval,
 )
 
 

@@ -17,15 +17,11 @@ import roundabout_env  # noqa: E402
 from agents import make_policy, run_episode  # noqa: E402
 from agents.cli import main  # noqa: E402
 from agents.commands.play import play  # noqa: E402
+from agents.drivers.keyboard import KeyboardPolicy, action_for_keys
+from agents.experiments.session_scores import format_scores, score_sessions, versus_rows
 from agents.media.episode_file import load_meta, load_result, result_from_dict, result_to_dict, save_result
 from agents.media.frames import episode_frames
-from agents.media.keyboard import KeyboardPolicy, action_for_keys
 from agents.media.plots import plot_beliefs, plot_filmstrip, plot_heatmap
-from agents.media.sessions import (
-    format_scores,
-    score_sessions,
-    versus_rows,
-)
 from roundabout_env import Action  # noqa: E402
 from roundabout_env.rendering import CAR_COLOURS, RoundaboutRenderer  # noqa: E402
 from roundabout_env.scenarios import entry_pose  # noqa: E402

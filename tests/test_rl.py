@@ -18,12 +18,16 @@ from agents.media.plots import read_eval_curve
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
 
-from agents import rl
+from agents.rl.features import RoundaboutFeatures
+from agents.rl.model_file import shipped_model_path
+from agents.rl.settings import TrainSettings
+from agents.rl.training import train
+from agents.rl.training_env import TrainingReward
 
 
 @pytest.mark.slow
 def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
-    settings = rl.TrainSettings(
+    settings = TrainSettings(
         algo="ppo",
         timesteps=2048,
         opponent="random",
@@ -37,7 +41,7 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
         progress_bar=False,
         verbose=0,
     )
-    summary = rl.train(settings, tmp_path / "run")
+    summary = train(settings, tmp_path / "run")
     run = tmp_path / "run"
     for name in ("model.zip", "best_model.zip", "eval.csv", "train.json"):
         assert (run / name).is_file(), name
@@ -84,7 +88,7 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
 
 @pytest.mark.slow
 def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
-    settings = rl.TrainSettings(
+    settings = TrainSettings(
         algo="dqn",
         timesteps=300,
         opponent="random",
@@ -101,7 +105,7 @@ def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
         verbose=0,
         algo_kwargs={"learning_starts": 100},
     )
-    summary = rl.train(settings, tmp_path)
+    summary = train(settings, tmp_path)
     warm = summary["warm_start"]
     assert warm["teacher"] == "level0" and len(warm["rounds"]) == 2
     assert warm["rounds"][1]["transitions"] > warm["rounds"][0]["transitions"] > 0
@@ -118,7 +122,7 @@ def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
 def test_shipped_models_load_from_package_data_and_act(name):
     policy = make_policy(name)
     assert policy.name == name and policy.metadata["opponent"] == "mixed"
-    assert rl.shipped_model_path(name).stat().st_size < 5 * 2**20
+    assert shipped_model_path(name).stat().st_size < 5 * 2**20
     env = gym.make(roundabout_env.ENV_ID, opponent="level0")
     observation, info = env.reset(seed=0)
     policy.reset("car_0", env.unwrapped.config, seed=0)
@@ -162,7 +166,7 @@ def test_corrupt_model_files_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="not a stable-baselines3 model file"):
         make_policy("sb3", path=empty)
     broken = tmp_path / "broken.zip"  # a PPO 'data' entry but no parameters
-    with zipfile.ZipFile(rl.shipped_model_path("ppo")) as source, zipfile.ZipFile(broken, "w") as archive:
+    with zipfile.ZipFile(shipped_model_path("ppo")) as source, zipfile.ZipFile(broken, "w") as archive:
         archive.writestr("data", source.read("data"))
     with pytest.raises(ValueError, match="could not be loaded as a stable-baselines3 PPO model"):
         make_policy("sb3", path=broken)
@@ -189,7 +193,7 @@ def test_eval_csv_keeps_every_digit_of_the_step_count():
 
 def test_training_reward_is_progress_plus_the_paper_terms():
     base = gym.make(roundabout_env.ENV_ID, opponent="level0")
-    wrapped = rl.TrainingReward(
+    wrapped = TrainingReward(
         gym.make(roundabout_env.ENV_ID, opponent="level0"),
         objective_bonus=500.0,
         failure_penalty=1000.0,
@@ -217,14 +221,14 @@ def test_training_reward_is_progress_plus_the_paper_terms():
     else:
         pytest.fail("episode did not end")
     with pytest.raises(ValueError, match="scale must be > 0"):
-        rl.TrainingReward(base, scale=0.0)
+        TrainingReward(base, scale=0.0)
 
 
 def test_input_layer_scales_and_adds_own_frame_values():
     import torch
 
     space = roundabout_env.RoundaboutParallelEnv().observation_space("car_0")
-    layer = rl.RoundaboutFeatures(space)
+    layer = RoundaboutFeatures(space)
     assert layer.features_dim == 34
     obs = np.zeros(25, dtype=np.float32)
     obs[0:5] = (20.0, 0.0, 0.0, 1.0, 3.0)  # at (20, 0) heading north
@@ -246,15 +250,15 @@ def test_input_layer_scales_and_adds_own_frame_values():
 
 def test_train_settings_are_validated(tmp_path):
     with pytest.raises(ValueError, match="algo must be one of"):
-        rl.TrainSettings(algo="sac").validate()
+        TrainSettings(algo="sac").validate()
     with pytest.raises(ValueError, match="timesteps must be an integer >= 1"):
-        rl.TrainSettings(timesteps=0).validate()
+        TrainSettings(timesteps=0).validate()
     with pytest.raises(ValueError, match="vec_env"):
-        rl.TrainSettings(vec_env="ray").validate()
+        TrainSettings(vec_env="ray").validate()
     with pytest.raises(ValueError, match="threads"):
-        rl.TrainSettings(threads=0).validate()
+        TrainSettings(threads=0).validate()
     with pytest.raises(ValueError, match="unknown policy 'nobody'"):
-        rl.train(rl.TrainSettings(opponent="nobody", timesteps=10), tmp_path / "run")
+        train(TrainSettings(opponent="nobody", timesteps=10), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 

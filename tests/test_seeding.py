@@ -134,7 +134,8 @@ def test_every_train_rl_evaluation_plays_the_same_encounters():
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.logger import configure
 
-    from agents import rl
+    from agents.rl.training import SameEncountersEval
+    from agents.rl.training_env import make_training_env
 
     seen = []
 
@@ -145,10 +146,10 @@ def test_every_train_rl_evaluation_plays_the_same_encounters():
             return observation, info
 
     kwargs = {"env_kwargs": {"opponent": "random"}}
-    model = PPO("MlpPolicy", make_vec_env(rl.make_training_env, **kwargs), n_steps=64, seed=0, device="cpu")
+    model = PPO("MlpPolicy", make_vec_env(make_training_env, **kwargs), n_steps=64, seed=0, device="cpu")
     model.set_logger(configure(folder=None, format_strings=[]))
-    eval_env = make_vec_env(rl.make_training_env, wrapper_class=RecordEncounters, **kwargs)
-    callback = rl.SameEncountersEval(eval_env, 11, n_eval_episodes=3, eval_freq=1, verbose=0)
+    eval_env = make_vec_env(make_training_env, wrapper_class=RecordEncounters, **kwargs)
+    callback = SameEncountersEval(eval_env, 11, n_eval_episodes=3, eval_freq=1, verbose=0)
     callback.init_callback(model)
     for _ in range(2):
         callback.on_step()

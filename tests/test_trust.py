@@ -169,11 +169,11 @@ def test_a_pickled_call_in_an_sb3_zip_is_refused_not_run(tmp_path, capsys):
 
 
 def test_the_restricted_loader_gives_the_same_model(tmp_path):
-    from agents import rl
+    from agents.rl.model_file import load_model
 
     copy = tmp_path / "ppo.zip"
     shutil.copy(MODELS / "ppo_mixed.zip", copy)
-    safe, trusted = rl.load_model(copy), rl.load_model(copy, allow_pickle=True)
+    safe, trusted = load_model(copy), load_model(copy, allow_pickle=True)
     for key, value in safe.policy.state_dict().items():
         assert torch.equal(value, trusted.policy.state_dict()[key])
     assert (

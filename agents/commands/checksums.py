@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:

@@ -4,7 +4,7 @@ As in the paper's human-operator experiment (section V-B: 70 runs by 7 operators
 controller (default: the adaptive controller) drives car_0 and the person drives car_1; the
 window shows the controller's live belief P2 that the person drives like a type-2 (aggressive)
 driver. The game runs at real-time pace (``--fps``, default the env's 4 decisions per second, the
-paper's Δt = 0.25 s). Keys: see :mod:`agents.media.keyboard`; Escape ends the session cleanly.
+paper's Δt = 0.25 s). Keys: see :mod:`agents.drivers.keyboard`; Escape ends the session cleanly.
 
 Each session is saved in its own folder under ``--out-dir`` (see :mod:`agents.media.sessions`);
 ``roundabout score-sessions DIR`` scores a set of them.
@@ -17,7 +17,7 @@ import os
 import time
 from pathlib import Path
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 CAPTION = "roundabout play - arrows drive, space brakes, Esc ends"
 
@@ -180,11 +180,11 @@ def play(
     log=print,
 ) -> list[Path]:
     """Play ``rounds`` sessions and save each; return their folders. ``keyboard`` replaces the
-    :class:`~agents.media.keyboard.KeyboardPolicy` (for tests, or another input device)."""
+    :class:`~agents.drivers.keyboard.KeyboardPolicy` (for tests, or another input device)."""
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
+    from agents.drivers.keyboard import CONTROLS_HELP, KeyboardPolicy
     from agents.media.episode_file import QUIT
-    from agents.media.keyboard import CONTROLS_HELP, KeyboardPolicy
     from agents.media.sessions import new_session_folder, save_session
     from agents.registry import make_policy
     from roundabout_env import AGENTS

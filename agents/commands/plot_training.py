@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 
 def _labelled(text: str) -> tuple[str, str]:

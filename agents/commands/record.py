@@ -19,7 +19,7 @@ import argparse
 import os
 from pathlib import Path
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 PANEL_GAP = 4  # white pixels between side-by-side recordings
 

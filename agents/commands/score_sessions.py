@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -25,7 +25,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from agents.media.sessions import format_scores, score_sessions
+    from agents.experiments.session_scores import format_scores, score_sessions
 
     score = score_sessions(args.dir)
     if not score.rows:

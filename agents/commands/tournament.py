@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:

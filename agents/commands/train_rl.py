@@ -6,7 +6,7 @@ import argparse
 import shlex
 import sys
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 ALGOS = ("ppo", "dqn")  # as agents.rl.ALGOS, repeated so that --help does not import torch
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
@@ -35,9 +35,9 @@ def register(subparsers) -> None:
         "SB3 worker processes), one torch thread, a progress bar, checkpoints and an evaluation callback "
         "that logs the success rate. Writes OUT/model.zip (load it with agents.make_policy('sb3', "
         "path=...)), OUT/best_model.zip, OUT/checkpoints/, OUT/eval.csv and OUT/train.json. Trains on a "
-        "shaped reward (agents.rl.TrainingReward). By default the network is first warm-started by "
-        "imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, which in a few "
-        "minutes only learns to stop). Needs the 'rl' extra.",
+        "shaped reward (agents.rl.training_env.TrainingReward). By default the network is first "
+        "warm-started by imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, "
+        "which in a few minutes only learns to stop). Needs the 'rl' extra.",
         formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--algo", choices=ALGOS, default="ppo", help="stable-baselines3 algorithm")

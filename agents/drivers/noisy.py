@@ -3,7 +3,8 @@ action instead (the "trembling hand" of behavioural game theory).
 
 Each decision draws one uniform number and one random action from a generator made from the reset
 seed, so the same seed gives the same actions. On a noisy step no search is run (the random
-action does not need it); on the others the decision is exactly :class:`agents.level_k.LevelKPolicy`'s.
+action does not need it); on the others the decision is exactly
+:class:`agents.drivers.level_k.LevelKPolicy`'s.
 """
 
 from __future__ import annotations

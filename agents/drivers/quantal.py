@@ -1,15 +1,15 @@
 """The quantal level-k driver: level-k reasoning with a softmax over its first action.
 
 The quantal level-k model of behavioural game theory (Stahl and Wilson; Camerer, Ho and Chong):
-a level-k driver predicts the other car's level-(k−1) sequence exactly as :class:`agents.level_k.LevelKPolicy`
-does, but instead of always applying the first action of its best response it draws the first
-action γ with probability
+a level-k driver predicts the other car's level-(k−1) sequence exactly as
+:class:`agents.drivers.level_k.LevelKPolicy` does, but instead of always applying the first action
+of its best response it draws the first action γ with probability
 
     P(γ) ∝ exp(Q(γ) / τ),
 
 where Q(γ) is the best cumulative reward Σ λ^j R over the sequences that start with γ against
 the predicted trajectory. Q comes from the same exact search
-(:meth:`agents.level_k.GameSnapshot.first_action_values`, the branch and bound with one exact
+(:meth:`agents.drivers.level_k.GameSnapshot.first_action_values`, the branch and bound with one exact
 search per first action), no second copy of it.
 
 **What τ means.** Q is in the units of the stage reward R = wᵀΦ with w = [1000, 500, 5, 100, 50, 1]:

@@ -11,7 +11,6 @@ settings rather than mix them in.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import roundabout_env
+from agents.binomial import sign_test_p_value, wilson_interval
 from agents.experiments.parallel import imap_ordered
 from agents.experiments.records import RecordFile
 from agents.policy import model_fingerprint
@@ -95,17 +95,6 @@ def run_encounter(job: tuple) -> dict:
     }
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion."""
-    if trials == 0:
-        return 0.0, 1.0
-    p = successes / trials
-    denominator = 1 + z**2 / trials
-    centre = (p + z**2 / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denominator
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
 def encounter_settings(ego: str, config: RoundaboutConfig | None = None, opponent: str = OPPONENT) -> dict:
     """What an encounter record of ``ego`` depends on besides its seed (the ego's model file too,
     for a policy that drives with one: other weights are other results; the opponent by its
@@ -150,7 +139,7 @@ def load_records(
 ) -> dict[int, dict]:
     """Finished encounters of ``ego`` against ``opponent`` in a JSON-lines file, by seed (lines that
     are not complete records are dropped with a warning; records of other settings raise
-    :class:`agents.records.StaleResultsError`)."""
+    :class:`agents.experiments.records.StaleResultsError`)."""
     return encounter_file(path, ego, config=config, opponent=opponent).load()
 
 
@@ -271,16 +260,6 @@ def markdown_table(summaries: list[Summary], cars: int | None = None) -> str:
             ego = f"{100 * s.ego_objective / max(1, s.encounters):.1f} %"
             rows.append(f"| {cars} " + row + f"{ego} | {median} | {p90} |")
     return "\n".join(rows)
-
-
-def sign_test_p_value(wins: int, losses: int) -> float:
-    """Exact two-sided binomial (sign) test of ``wins`` against ``losses`` under p = 1/2: the
-    probability of a split at least as uneven; 1.0 with no discordant pairs."""
-    trials = wins + losses
-    if trials == 0:
-        return 1.0
-    tail = sum(math.comb(trials, i) for i in range(min(wins, losses) + 1)) / 2.0**trials
-    return min(1.0, 2.0 * tail)
 
 
 @dataclass

@@ -1,1 +1,3 @@
-"""What people watch and drive: videos and filmstrips, plots, saved play sessions, the keyboard."""
+"""What people watch: videos and filmstrips, plots, saved episodes and play sessions. It draws and
+saves episodes (:class:`agents.episode.EpisodeResult`) but runs none: the experiments run them, and
+may import this package, never the other way (docs/design.md section 3)."""

@@ -1,4 +1,4 @@
-"""Episodes on disk: an :class:`~agents.experiments.runner.EpisodeResult` as JSON and back.
+"""Episodes on disk: an :class:`~agents.episode.EpisodeResult` as JSON and back.
 
 :func:`save_result` writes the result (trajectory, actions, rewards, beliefs, outcome, seed) with
 any facts about it (``**meta``: policies, scenario, ...); :func:`load_result` and
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.experiments.runner import EpisodeResult
+from agents.episode import EpisodeResult
 from roundabout_env import AGENTS
 
 QUIT = "quit"  # outcome of a session the person ended with Escape before the episode ended

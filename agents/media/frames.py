@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.experiments.runner import EpisodeResult
+from agents.episode import EpisodeResult
 from agents.media.episode_file import QUIT, load_result
 from roundabout_env import Action, agent_names
 

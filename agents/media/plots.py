@@ -9,18 +9,18 @@
 * :func:`plot_training_curves`: the evaluation success rate of ``roundabout train-rl`` runs
   against the training steps, one line per run (with its 95 % Wilson band).
 
-Episodes are :class:`~agents.experiments.runner.EpisodeResult` objects or their saved JSON (a file written
+Episodes are :class:`~agents.episode.EpisodeResult` objects or their saved JSON (a file written
 by :func:`agents.media.episode_file.save_result`, or a play-session folder). The figures are made with
 ``matplotlib.figure.Figure`` and ``FigureCanvasAgg`` directly, so that importing this module
 never switches pyplot's backend in the caller's process.
 
-``python -m agents.media.plots --out-dir docs`` runs the Fig. 3 scenario and writes
-``fig3_filmstrip.png`` and ``fig4_beliefs.png``.
+``python -m agents.experiments.fig3 --out-dir docs`` runs the Fig. 3 scenario and draws
+``fig3_filmstrip.png`` and ``fig4_beliefs.png`` with these (running episodes is the experiments'
+part; this module only draws them).
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
@@ -50,7 +50,7 @@ def _save(figure, path) -> Path:
 
 
 def _as_list(results) -> list:
-    from agents.experiments.runner import EpisodeResult
+    from agents.episode import EpisodeResult
     from agents.media.episode_file import load_result
 
     if isinstance(results, (EpisodeResult, dict, str, Path)):
@@ -335,7 +335,7 @@ def plot_training_curves(runs: dict, path, title: str, references: dict | None =
     Returns:
         ``path`` as a Path.
     """
-    from agents.experiments.encounters import wilson_interval
+    from agents.binomial import wilson_interval
 
     if not runs:
         raise ValueError("give at least one run (label -> train-rl output folder)")
@@ -362,76 +362,3 @@ def plot_training_curves(runs: dict, path, title: str, references: dict | None =
     ax.set_title(title)
     figure.tight_layout()
     return _save(figure, path)
-
-
-def fig3_episodes(opponents=("level1", "level2"), scenario: str = "fig3", seed: int = 0):
-    """The adaptive controller (car_0) against each opponent from the named scenario; returns
-    (results, names)."""
-    import roundabout_env
-    from agents.experiments.runner import run_episode
-    from agents.registry import make_policy
-
-    env = roundabout_env.parallel_env()
-    results, names = [], []
-    for opponent in opponents:
-        results.append(
-            run_episode(
-                env,
-                {"car_0": make_policy("adaptive"), "car_1": make_policy(opponent)},
-                seed=seed,
-                scenario=scenario,
-            )
-        )
-        names.append({"car_0": "adaptive", "car_1": opponent})
-    env.close()
-    return results, names
-
-
-def main(argv: list[str] | None = None) -> int:
-    import os
-
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-    import roundabout_env
-
-    parser = argparse.ArgumentParser(
-        prog="python -m agents.media.plots",
-        description="Run the adaptive controller against a type-1 and a type-2 opponent from one initial "
-        "condition and "
-        "write the paper's Fig. 3 (filmstrip) and Fig. 4 (belief histories) as PNG.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    parser.add_argument(
-        "--out-dir", default="docs", help="folder for fig3_filmstrip.png and fig4_beliefs.png"
-    )
-    parser.add_argument("--scenario", default="fig3", help="scenario name")
-    parser.add_argument("--seed", type=int, default=0, help="reset seed")
-    parser.add_argument(
-        "--times", type=float, nargs="+", default=list(FIG3_TIMES), help="filmstrip times [s]"
-    )
-    args = parser.parse_args(argv)
-    out = Path(args.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    results, names = fig3_episodes(scenario=args.scenario, seed=args.seed)
-    rows = ["(a) vs type-1 (level1)", "(b) vs type-2 (level2)"]
-    dt = roundabout_env.RoundaboutConfig().dt
-    for result, row in zip(results, rows):
-        print(
-            f"{row}: {result.outcome} after {result.steps * dt:.2f} s; final P2 "
-            f"{result.beliefs['car_0'][-1]:.2f}"
-        )
-    strip = plot_filmstrip(
-        results,
-        out / "fig3_filmstrip.png",
-        times=args.times,
-        names=names,
-        row_labels=["(a)", "(b)"],
-        title=f"adaptive controller (blue) vs type-1 (a) and type-2 (b), scenario {args.scenario!r}",
-    )
-    beliefs = plot_beliefs(results, out / "fig4_beliefs.png", labels=rows, title="controller's belief P2(t)")
-    print(f"wrote {strip} and {beliefs}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -5,25 +5,27 @@ safe loading), :mod:`~agents.rl.features` (the input layer), :mod:`~agents.rl.tr
 reward), :mod:`~agents.rl.settings`, :mod:`~agents.rl.warm_start` and :mod:`~agents.rl.training`. Driving
 a saved model imports none of the training modules.
 
-Training (``roundabout train-rl``, :func:`train`) drives car_0 of ``roundabout_env/Roundabout-v0``
-against an opponent policy (default "mixed", the paper's random-type level-k driver), through
-SB3's ``make_vec_env`` (a ``SubprocVecEnv`` of worker processes when ``n_envs > 1``), with torch
-held to one thread per process, a progress bar, checkpoints, and an evaluation callback that logs
-the success rate (the paper's definition: ``info["outcome"] == "success"``) on the same encounters
-at every evaluation (:class:`SameEncountersEval`).
+Training (``roundabout train-rl``, :func:`~agents.rl.training.train`) drives car_0 of
+``roundabout_env/Roundabout-v0`` against an opponent policy (default "mixed", the paper's
+random-type level-k driver), through SB3's ``make_vec_env`` (a ``SubprocVecEnv`` of worker processes
+when ``n_envs > 1``), with torch held to one thread per process, a progress bar, checkpoints, and an
+evaluation callback that logs the success rate (the paper's definition: ``info["outcome"] ==
+"success"``) on the same encounters at every evaluation
+(:class:`~agents.rl.training.SameEncountersEval`).
 
 Two things are added for training only, and both travel with the saved model:
 
-* **Input layer.** The network's first layer is :class:`RoundaboutFeatures` (no trainable
-  weights): each of the 25 observation values divided by the bound of the env's Box (±46 m
+* **Input layer.** The network's first layer is :class:`~agents.rl.features.RoundaboutFeatures` (no
+  trainable weights): each of the 25 observation values divided by the bound of the env's Box (±46 m
   positions become ±1), and 9 values computed from them in the car's own frame (where the route
-  reference point, the island centre and the other car are, ahead and to the left). It is part
-  of the saved network, so a saved model takes the env's raw observations.
-* **Training reward** (:class:`TrainingReward`, a wrapper; the env is unchanged). The paper's
-  stage reward R = wᵀΦ carries the level of the distance still to go, 5·φ3, worth −300 to −500
-  per step at the start of an encounter, so the return of a clean 60-step drive (about −10 000)
-  is far below that of leaving the road at once (−500 and the episode ends): an agent trained on
-  R learns to drive off the road. The training reward replaces the level of φ3 by its change:
+  reference point, the island centre and the other car are, ahead and to the left). It is part of
+  the saved network, so a saved model takes the env's raw observations.
+* **Training reward** (:class:`~agents.rl.training_env.TrainingReward`, a wrapper; the env is
+  unchanged). The paper's stage reward R = wᵀΦ carries the level of the distance still to go, 5·φ3,
+  worth −300 to −500 per step at the start of an encounter, so the return of a clean 60-step drive
+  (about −10 000) is far below that of leaving the road at once (−500 and the episode ends): an
+  agent trained on R learns to drive off the road. The training reward replaces the level of φ3 by
+  its change:
 
       r = (R − w3·φ3 + w3·(φ3 − φ3_prev) + bonus·1{objective} − failure·1{ended otherwise}) · scale
         = (R − w3·φ3_prev + bonus·1{objective} − failure·1{ended otherwise}) · scale
@@ -49,52 +51,19 @@ seed the replay buffer). RL then trains on the training reward as above.
 A saved model becomes a policy with ``agents.make_policy("sb3", path=FILE)``; ``"ppo"`` and
 ``"dqn"`` are the shipped models (``agents/models/ppo_mixed.zip``, ``dqn_mixed.zip``), trained by
 the commands in the README.
+
+This file only checks that the extras are installed (without importing them, so that
+:mod:`agents.rl.settings` stays light enough for ``roundabout train-rl --help``); torch is held to
+one thread where a model is loaded (:mod:`agents.rl.model_file`) or trained.
 """
 
 from __future__ import annotations
 
-import importlib
+import importlib.util
 
-try:
-    import stable_baselines3  # noqa: F401  (checked once here for every module of the package)
-
-    from agents.torch_threads import import_torch
-
-    import_torch()
-except ImportError as _error:  # pragma: no cover - depends on the installed extras
+_missing = [name for name in ("stable_baselines3", "torch") if importlib.util.find_spec(name) is None]
+if _missing:  # pragma: no cover - depends on the installed extras
     raise ImportError(
-        f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({_error})"
-    ) from _error
-
-#: Public names of the package and the module defining each, imported on first use (PEP 562), so
-#: that ``agents.rl.SB3Policy`` does not import the training code. Saved models store the input
-#: layer as ``agents.rl.RoundaboutFeatures``, resolved through this table.
-_NAMES = {
-    "RoundaboutFeatures": "features",
-    "TrainingReward": "training_env",
-    "make_env": "training_env",
-    "make_training_env": "training_env",
-    "TrainSettings": "settings",
-    "OPPONENTS": "settings",
-    "EVAL_SEED_OFFSET": "settings",
-    "train": "training",
-    "SameEncountersEval": "training",
-    "DQfD": "warm_start",
-    "collect_demonstrations": "warm_start",
-    "warm_start": "warm_start",
-    "ALGOS": "model_file",
-    "SHIPPED_MODELS": "model_file",
-    "detect_algo": "model_file",
-    "load_model": "model_file",
-    "safe_objects": "model_file",
-    "shipped_model_path": "model_file",
-    "SB3Policy": "policy",
-    "shipped_policy": "policy",
-}
-__all__ = sorted(_NAMES)
-
-
-def __getattr__(name: str):
-    if name not in _NAMES:
-        raise AttributeError(f"module 'agents.rl' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"agents.rl.{_NAMES[name]}"), name)
+        f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' (missing: "
+        f"{', '.join(_missing)})"
+    )

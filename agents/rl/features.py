@@ -25,7 +25,7 @@ class RoundaboutFeatures(BaseFeaturesExtractor):
 
     The scale is a buffer of the network, saved and loaded with it: a saved model takes the env's
     raw observations. Saved models (the shipped ones too) refer to this class as
-    ``agents.rl.RoundaboutFeatures``: renaming or moving it breaks them.
+    ``agents.rl.features.RoundaboutFeatures``: renaming or moving it breaks them.
     """
 
     EXTRA = 9

@@ -13,6 +13,7 @@ from pathlib import Path
 import stable_baselines3
 
 from agents.checksums import check_model_file
+from agents.torch_threads import import_torch
 from roundabout_env.observations import OBS_SIZE
 
 ALGOS = ("ppo", "dqn")
@@ -40,9 +41,6 @@ _SAFE_CLASS_MODULES = (
     "collections",
     "agents.rl.features",
 )
-#: Classes saved under an older path: models trained before the agents.rl package stored the input
-#: layer as agents.rl.RoundaboutFeatures (the shipped zips do).
-_MOVED_CLASSES = {("agents.rl", "RoundaboutFeatures"): ("agents.rl.features", "RoundaboutFeatures")}
 #: Functions numpy's and numpy.random's pickles call to rebuild arrays, scalars and generators.
 _SAFE_FUNCTIONS = (
     {
@@ -74,7 +72,6 @@ class _ModelObjectUnpickler(pickle.Unpickler):
     """Builds only the classes defined in :data:`_SAFE_CLASS_MODULES` and the :data:`_SAFE_FUNCTIONS`."""
 
     def find_class(self, module: str, name: str):
-        module, name = _MOVED_CLASSES.get((module, name), (module, name))
         if (module, name) in _SAFE_FUNCTIONS:
             return super().find_class(module, name)
         if "." not in name and _in_safe_module(module):
@@ -171,6 +168,7 @@ def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False)
     if not isinstance(allow_pickle, bool):
         raise TypeError(f"allow_pickle must be True or False, got {allow_pickle!r}")
     check_model_file(path)  # before anything reads the file
+    import_torch()  # one torch thread before the model runs (agents/torch_threads.py)
     stat = path.stat()
     key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, algo, allow_pickle)
     if key in _MODEL_CACHE:

@@ -1,0 +1,17 @@
+"""The help formatter of the ``roundabout`` command line's sub-commands (:mod:`agents.commands`),
+in a module of its own below them, so that no command imports :mod:`agents.cli`, which imports
+the commands."""
+
+from __future__ import annotations
+
+import argparse
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows "(default: X)" after an option's help, except where there is nothing to show (no
+    default, a flag that is off) or the help already says it."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
