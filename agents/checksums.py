@@ -2,9 +2,9 @@
 
 The manifest is in ``sha256sum`` format (``HASH  FILENAME`` per line, ``sha256sum -c SHA256SUMS``
 checks it too). A model file that has a ``SHA256SUMS`` beside it must be listed there and match
-before anything reads it: the shipped ``explicit.pt``, ``ppo_mixed.zip`` and ``dqn_mixed.zip``
-always are, so a damaged or replaced shipped file is refused before torch or stable-baselines3
-sees it. Files elsewhere (your own runs) are not affected.
+before anything reads it: the shipped models (:mod:`agents.shipped_models`) always are, so a
+damaged or replaced shipped file is refused before torch or stable-baselines3 sees it. Files
+elsewhere (your own runs) are not affected.
 
 After retraining a shipped model, regenerate the manifest with one command::
 
@@ -17,11 +17,11 @@ import hashlib
 from functools import lru_cache
 from pathlib import Path
 
+from agents.shipped_models import MODELS_DIR, SHIPPED_MODELS
+
 MANIFEST_NAME = "SHA256SUMS"
-#: Where the shipped models and their manifest live.
-MODELS_DIR = Path(__file__).resolve().parent / "models"
 #: The shipped model files (the manifest lists exactly these).
-SHIPPED_FILES = ("dqn_mixed.zip", "explicit.pt", "ppo_mixed.zip")
+SHIPPED_FILES = tuple(sorted(model.file for model in SHIPPED_MODELS.values()))
 
 
 class ChecksumError(ValueError):

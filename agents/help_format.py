@@ -9,9 +9,10 @@ import argparse
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows "(default: X)" after an option's help, except where there is nothing to show (no
-    default, a flag that is off) or the help already says it."""
+    default, a flag: ``--paper-reward`` or ``--no-progress-bar`` says what it does when given) or
+    the help already says it."""
 
     def _get_help_string(self, action):
-        if action.default is None or action.default is False or "default" in (action.help or ""):
+        if action.default is None or action.nargs == 0 or "default" in (action.help or ""):
             return action.help
         return super()._get_help_string(action)

@@ -287,10 +287,11 @@ def _all_parsers():
 def test_every_help_shows_its_defaults_without_escapes_or_empty_ones(name, parser):
     text = parser.format_help()
     assert "%%" not in text and "(default: None)" not in text and "(default: False)" not in text
+    assert "(default: True)" not in text  # a flag (--paper-reward, --no-progress-bar) shows none
     options = [
         a
         for a in parser._actions
-        if a.option_strings and a.default not in (None, False, argparse.SUPPRESS) and a.help
+        if a.option_strings and a.nargs != 0 and a.default not in (None, argparse.SUPPRESS) and a.help
     ]
     for action in options:
         assert "default" in action.help or f"(default: {action.default})" in " ".join(text.split()), (

@@ -328,3 +328,42 @@ def test_dataset_on_ray_equals_the_local_one(small, tmp_path):
     assert sorted(local) == sorted(remote)
     for key in local:
         np.testing.assert_array_equal(local[key], remote[key])
+
+
+def distill_parser(step: str):
+    import argparse
+
+    from agents.cli import build_parser
+
+    def subcommands(parser):
+        (found,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        return found.choices
+
+    return subcommands(subcommands(build_parser())["distill"])[step]
+
+
+def test_distill_flags_are_the_settings_fields_with_their_defaults():
+    from agents.dataclass_options import dataclass_from_args
+    from agents.distill.settings import LabellingSettings, NetTrainSettings
+
+    train_args = distill_parser("train").parse_args(["--data", "D", "--out", "W.pt"])
+    assert dataclass_from_args(NetTrainSettings, train_args) == NetTrainSettings()
+    flags = {a.option_strings[0]: a.default for a in distill_parser("train")._actions if a.option_strings}
+    assert {
+        f: flags[f] for f in ("--arch", "--epochs", "--batch-size", "--lr", "--seed", "--aux-weight")
+    } == {
+        "--arch": "paper",
+        "--epochs": 30,
+        "--batch-size": 512,
+        "--lr": 2e-3,
+        "--seed": 0,
+        "--aux-weight": 1.0,
+    }
+    dataset = distill_parser("dataset").parse_args(["--states", "9", "--out", "D", "--backend", "ray"])
+    assert dataclass_from_args(LabellingSettings, dataset) == LabellingSettings(backend="ray")
+    # build has one --seed, the training's, which also seeds the data
+    build = distill_parser("build").parse_args(
+        ["--data", "D", "--out", "W.pt", "--states", "9", "--seed", "4"]
+    )
+    assert dataclass_from_args(LabellingSettings, build).seed == 4
+    assert dataclass_from_args(NetTrainSettings, build) == NetTrainSettings(seed=4)

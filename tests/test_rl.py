@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import zipfile
 
 import gymnasium as gym
@@ -14,13 +16,14 @@ import roundabout_env
 from agents import make_policy, policy_names, run_episode
 from agents.cli import main
 from agents.media.plots import read_eval_curve
+from agents.shipped_models import SB3_MODELS, SHIPPED_MODELS
 
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
 
 from agents.rl.features import RoundaboutFeatures
 from agents.rl.model_file import shipped_model_path
-from agents.rl.settings import TrainSettings
+from agents.rl.settings import OPPONENTS, TrainSettings
 from agents.rl.training import train
 from agents.rl.training_env import TrainingReward
 
@@ -118,7 +121,7 @@ def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
     assert result.outcome in roundabout_env.OUTCOMES
 
 
-@pytest.mark.parametrize("name", ["ppo", "dqn"])
+@pytest.mark.parametrize("name", SB3_MODELS)
 def test_shipped_models_load_from_package_data_and_act(name):
     policy = make_policy(name)
     assert policy.name == name and policy.metadata["opponent"] == "mixed"
@@ -131,22 +134,16 @@ def test_shipped_models_load_from_package_data_and_act(name):
     assert {"sb3", "ppo", "dqn"} <= set(policy_names())
 
 
-# Successes of the shipped models as car_0 against the mixed opponent on seeds 0..19, measured
-# with the models of this commit (trained on the vector env, 1.5 M and 1 M steps): ppo 20/20,
-# dqn 12/20 (the models before them: 18/20 and 10/20). The floors sit two encounters below.
-# After retraining a shipped model, measure again and update both lines.
-SHIPPED_SUCCESS_FLOOR = {"ppo": 18, "dqn": 10}
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["ppo", "dqn"])
+@pytest.mark.parametrize("name", SB3_MODELS)
 def test_shipped_models_reach_their_measured_success_rate(name):
+    """The floor of each shipped model and the measurement behind it: agents/shipped_models.py."""
     env = roundabout_env.parallel_env()
     outcomes = [
         run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=seed).outcome
         for seed in range(20)
     ]
-    assert outcomes.count("success") >= SHIPPED_SUCCESS_FLOOR[name], outcomes
+    assert outcomes.count("success") >= SHIPPED_MODELS[name].success_floor, outcomes
 
 
 def test_missing_model_file_is_a_clear_error(tmp_path):
@@ -293,3 +290,84 @@ def test_batched_training_reward_and_sb3_adapter_match_the_single_env():
             np.testing.assert_array_equal(observations[i], observation)
     assert ends >= len(seeds)
     venv.close()
+
+
+#: The flags of ``roundabout train-rl`` and their defaults: public API (README), generated from
+#: the fields of TrainSettings.
+TRAIN_RL_DEFAULTS = {
+    "--algo": "ppo",
+    "--timesteps": 100_000,
+    "--opponent": "mixed",
+    "--seed": 0,
+    "--n-envs": 64,
+    "--vec-env": "batched",
+    "--threads": 2,
+    "--eval-freq": 10_000,
+    "--eval-episodes": 20,
+    "--checkpoint-freq": 50_000,
+    "--learning-rate": 1e-4,
+    "--gamma": 0.99,
+    "--net-arch": (256, 256),
+    "--objective-bonus": 500.0,
+    "--failure-penalty": 1000.0,
+    "--reward-scale": 0.01,
+    "--paper-reward": True,  # the flag turns progress_reward off
+    "--demo-episodes": 100,
+    "--teacher": "level1",
+    "--demo-epochs": 30,
+    "--dagger-rounds": 3,
+    "--no-progress-bar": True,
+    "--out": "runs/rl",
+}
+
+
+def train_rl_parser():
+    import argparse
+
+    from agents.cli import build_parser
+
+    (commands,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return commands.choices["train-rl"]
+
+
+def test_train_rl_flags_are_the_settings_fields_with_their_defaults():
+    from agents.dataclass_options import dataclass_from_args
+
+    parser = train_rl_parser()
+    flags = {a.option_strings[0]: a for a in parser._actions if a.option_strings and a.dest != "help"}
+    assert list(flags) == [f for f in TRAIN_RL_DEFAULTS if f != "--out"] + ["--out"]
+    for flag, default in TRAIN_RL_DEFAULTS.items():
+        assert flags[flag].default == default, flag
+    assert flags["--opponent"].choices == flags["--teacher"].choices == OPPONENTS
+    assert dataclass_from_args(TrainSettings, parser.parse_args([])) == TrainSettings()
+    args = parser.parse_args(
+        [
+            "--paper-reward",
+            "--no-progress-bar",
+            "--net-arch",
+            "64,32",
+            "--teacher",
+            "level2",
+            "--gamma",
+            "0.9",
+        ]
+    )
+    chosen = dataclass_from_args(TrainSettings, args)
+    assert chosen == TrainSettings(
+        progress_reward=False, progress_bar=False, net_arch=(64, 32), teacher="level2", gamma=0.9
+    )
+
+
+def test_train_rl_help_needs_neither_torch_nor_sb3():
+    code = (
+        "import sys\n"
+        "from agents.cli import main\n"
+        "try:\n"
+        "    main(['train-rl', '--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules)\n"
+        "assert not heavy, heavy\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0 and "--no-progress-bar" in done.stdout, done.stderr

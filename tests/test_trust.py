@@ -22,6 +22,7 @@ from agents.cli import main
 from agents.experiments.encounters import run_encounters
 from agents.experiments.tournament import run_tournament
 from agents.explicit import DEFAULT_MODEL_PATH, ExplicitModelError, load_model
+from agents.shipped_models import SHIPPED_MODELS
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
@@ -68,6 +69,17 @@ def test_shipped_explicit_weights_carry_their_checksum():
     assert load_model().path == str(DEFAULT_MODEL_PATH)
 
 
+@pytest.mark.parametrize("name", sorted(SHIPPED_MODELS))
+def test_every_shipped_model_loads_and_drives(name):
+    """Every model of the manifest loads (the SB3 zips through the restricted unpickler, with the
+    class paths their pickles store) and acts on a real observation."""
+    env = roundabout_env.parallel_env()
+    observations, infos = env.reset(seed=0)
+    policy = make_policy(name)
+    policy.reset("car_0", env.config, seed=0)
+    assert policy.act(observations["car_0"], infos["car_0"]) in range(env.config.n_actions)
+
+
 def test_manifest_matches_the_shipped_models():
     from agents.checksums import MANIFEST_NAME, SHIPPED_FILES, manifest_text, mismatches
 
@@ -77,7 +89,7 @@ def test_manifest_matches_the_shipped_models():
     assert main(["checksums"]) == 0
 
 
-@pytest.mark.parametrize("name", ["ppo_mixed.zip", "dqn_mixed.zip", "explicit.pt"])
+@pytest.mark.parametrize("name", sorted(model.file for model in SHIPPED_MODELS.values()))
 def test_a_damaged_shipped_model_is_refused_before_it_is_read(tmp_path, monkeypatch, name):
     """A copy of the models folder stands in for the package's: the manifest beside it is checked."""
     import stable_baselines3

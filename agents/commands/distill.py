@@ -12,6 +12,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from agents.dataclass_options import add_dataclass_arguments, dataclass_from_args
+from agents.distill.settings import LabellingSettings, NetTrainSettings
 from agents.help_format import DefaultsHelpFormatter
 
 
@@ -46,7 +48,7 @@ def register(subparsers) -> None:
         default=0.5,
         help="fraction of records from closed-loop encounters",
     )
-    _labelling_arguments(p)
+    add_dataclass_arguments(p, LabellingSettings)
     p.set_defaults(func=run_dataset)
 
     p = sub.add_parser(
@@ -61,7 +63,7 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, help="weights file that drives")
     p.add_argument("--states", type=int, required=True, help="number of records to add")
     p.add_argument("--round", type=int, required=True, help="DAgger round number (1, 2, ...)")
-    _labelling_arguments(p)
+    add_dataclass_arguments(p, LabellingSettings)
     p.set_defaults(func=run_dagger)
 
     p = sub.add_parser(
@@ -74,7 +76,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--data", required=True, help="data set directory")
     p.add_argument("--out", required=True, help="weights file to write (.pt)")
-    _train_arguments(p)
+    add_dataclass_arguments(p, NetTrainSettings)
     p.set_defaults(func=run_train)
 
     p = sub.add_parser(
@@ -96,10 +98,8 @@ def register(subparsers) -> None:
     )
     p.add_argument("--dagger-rounds", type=int, default=2, help="DAgger rounds after the first training")
     p.add_argument("--dagger-states", type=int, default=50000, help="records added per DAgger round")
-    p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
-    _backend_arguments(p)
-    p.add_argument("--workers", type=int, default=1, help="worker processes for labelling")
-    _train_arguments(p)
+    add_dataclass_arguments(p, LabellingSettings, exclude=("seed",))  # --seed: the training's, for both
+    add_dataclass_arguments(p, NetTrainSettings)
     p.set_defaults(func=run_build)
 
     p = sub.add_parser(
@@ -125,57 +125,7 @@ def register(subparsers) -> None:
     parser.set_defaults(func=lambda args: parser.print_help() or 2)
 
 
-def _labelling_arguments(p) -> None:
-    """Flags of the commands that label shards: shard size, where the work runs, the data seed."""
-    p.add_argument("--shard-size", type=int, default=2000, help="records per shard")
-    _backend_arguments(p)
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
-    p.add_argument("--seed", type=int, default=0, help="data seed")
-
-
-def _backend_arguments(p) -> None:
-    p.add_argument(
-        "--backend",
-        choices=("local", "ray"),
-        default="local",
-        help="where labelling runs: local processes or Ray",
-    )
-    p.add_argument(
-        "--address", default=None, help="with --backend ray: the cluster to join (default: start a local Ray)"
-    )
-
-
-def _pool(args) -> dict:
-    """The worker settings of a labelling command, as keyword arguments of run_jobs."""
-    return {"workers": args.workers, "backend": args.backend, "address": args.address}
-
-
-def _train_arguments(p) -> None:
-    p.add_argument(
-        "--arch",
-        choices=("paper", "mlp"),
-        default="paper",
-        help="paper: 2 conv + 6 FC layers; mlp: plain MLP",
-    )
-    p.add_argument(
-        "--epochs", type=int, default=30, help="epochs per net (each keeps its best validation epoch)"
-    )
-    p.add_argument("--batch-size", type=int, default=512, help="minibatch size")
-    p.add_argument("--lr", type=float, default=2e-3, help="peak learning rate (AdamW, one-cycle schedule)")
-    p.add_argument("--weight-decay", type=float, default=1e-4, help="AdamW weight decay")
-    p.add_argument(
-        "--seed", type=int, default=0, help="seed of the split, the initialisation and the batches"
-    )
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    p.add_argument(
-        "--aux-weight",
-        type=float,
-        default=1.0,
-        help="weight of the auxiliary advantage regression (0: labels only)",
-    )
-
-
-def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
+def _dataset(out, states, fraction, labelling: LabellingSettings, command) -> dict:
     from agents.distill.dataset import plan_jobs, run_jobs, write_meta
     from roundabout_env import RoundaboutConfig
 
@@ -184,8 +134,8 @@ def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
     if not 0.0 <= fraction <= 1.0:
         raise ValueError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
     closed = round(states * fraction)
-    jobs = plan_jobs(out, "random", states - closed, shard_size, seed) + plan_jobs(
-        out, "closed", closed, shard_size, seed
+    jobs = plan_jobs(out, "random", states - closed, labelling.shard_size, labelling.seed) + plan_jobs(
+        out, "closed", closed, labelling.shard_size, labelling.seed
     )
     write_meta(
         out,
@@ -194,13 +144,13 @@ def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
             "command": command,
             "states": states,
             "closed_loop_fraction": fraction,
-            "shard_size": shard_size,
-            "seed": seed,
+            "shard_size": labelling.shard_size,
+            "seed": labelling.seed,
             "time": time.strftime("%Y-%m-%d %H:%M:%S"),
         },
     )
     start = time.perf_counter()
-    summary = run_jobs(jobs, description="labelling shards", **pool)
+    summary = run_jobs(jobs, description="labelling shards", **labelling.pool())
     print(
         f"{out}: {summary['shards']} shards ({states - closed} random, {closed} closed-loop records); made "
         f"{summary['made']}, kept {summary['skipped']} finished; {time.perf_counter() - start:.0f} s"
@@ -208,7 +158,7 @@ def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
     return summary
 
 
-def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dict:
+def _dagger(data, model, states, round_, labelling: LabellingSettings, command) -> dict:
     from agents.distill.dataset import plan_jobs, run_jobs, write_meta
     from agents.explicit import load_model
     from roundabout_env import RoundaboutConfig
@@ -216,7 +166,7 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
     if round_ < 1:
         raise ValueError(f"--round must be >= 1, got {round_}")
     load_model(model, RoundaboutConfig())  # fail early on a bad file
-    jobs = plan_jobs(data, "dagger", states, shard_size, seed, round_, model_path=model)
+    jobs = plan_jobs(data, "dagger", states, labelling.shard_size, labelling.seed, round_, model_path=model)
     write_meta(
         data,
         RoundaboutConfig(),
@@ -226,12 +176,12 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
             "model": str(model),
             "model_sha256": jobs[0].model_sha256 if jobs else None,
             "states": states,
-            "seed": seed,
+            "seed": labelling.seed,
             "time": time.strftime("%Y-%m-%d %H:%M:%S"),
         },
     )
     start = time.perf_counter()
-    summary = run_jobs(jobs, description=f"DAgger round {round_}", **pool)
+    summary = run_jobs(jobs, description=f"DAgger round {round_}", **labelling.pool())
     print(
         f"{data}: DAgger round {round_}: {summary['shards']} shards; made {summary['made']}, kept "
         f"{summary['skipped']}; {time.perf_counter() - start:.0f} s"
@@ -242,29 +192,24 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
 def _train(data, out, args) -> dict:
     from agents.distill.train import train
 
-    return train(
-        data,
-        out,
-        arch=args.arch,
-        epochs=args.epochs,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        weight_decay=args.weight_decay,
-        seed=args.seed,
-        threads=args.threads,
-        aux_weight=args.aux_weight,
-    )
+    return train(data, out, dataclass_from_args(NetTrainSettings, args))
 
 
 def run_dataset(args) -> int:
     _dataset(
-        args.out, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "dataset"
+        args.out,
+        args.states,
+        args.closed_loop_fraction,
+        dataclass_from_args(LabellingSettings, args),
+        "dataset",
     )
     return 0
 
 
 def run_dagger(args) -> int:
-    _dagger(args.data, args.model, args.states, args.round, args.shard_size, _pool(args), args.seed, "dagger")
+    _dagger(
+        args.data, args.model, args.states, args.round, dataclass_from_args(LabellingSettings, args), "dagger"
+    )
     return 0
 
 
@@ -275,16 +220,13 @@ def run_train(args) -> int:
 
 def run_build(args) -> int:
     out = Path(args.out)
-    _dataset(
-        args.data, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "build"
-    )
+    labelling = dataclass_from_args(LabellingSettings, args)  # its seed: the one --seed
+    _dataset(args.data, args.states, args.closed_loop_fraction, labelling, "build")
     current = out if args.dagger_rounds == 0 else out.with_name(f"{out.stem}.round0{out.suffix}")
     print(f"training on the initial data set -> {current}")
     _train(args.data, current, args)
     for round_ in range(1, args.dagger_rounds + 1):
-        _dagger(
-            args.data, current, args.dagger_states, round_, args.shard_size, _pool(args), args.seed, "build"
-        )
+        _dagger(args.data, current, args.dagger_states, round_, labelling, "build")
         current = (
             out if round_ == args.dagger_rounds else out.with_name(f"{out.stem}.round{round_}{out.suffix}")
         )

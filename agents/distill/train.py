@@ -31,6 +31,7 @@ import numpy as np
 
 import roundabout_env
 from agents.distill.dataset import SOURCES, load_dataset, read_meta, road_fingerprint, solver_settings
+from agents.distill.settings import NetTrainSettings
 from agents.explicit.features import FEATURE_VERSION, FeatureBuilder
 from agents.explicit.model_file import MODEL_FORMAT, save_model
 from agents.explicit.nets import DEFAULT_HYPER, EXTRA_SIZE, N_CLASSES, NETS, PAPER_ACCURACY, build_torch_net
@@ -198,22 +199,18 @@ def train_net(
 def train(
     data_dir,
     out,
-    arch: str = "paper",
-    epochs: int | dict = 30,
-    batch_size: int = 512,
-    lr: float = 2e-3,
-    weight_decay: float = 1e-4,
-    seed: int = 0,
-    threads: int = 1,
+    settings: NetTrainSettings | None = None,
     hyper: dict | None = None,
-    aux_weight: float = 1.0,
     progress: bool = True,
     log=print,
 ) -> dict:
-    """Train the three nets on ``data_dir`` and save them to ``out``; returns the payload saved."""
+    """Train the three nets on ``data_dir`` with ``settings`` (default: :class:`NetTrainSettings`)
+    and save them to ``out``; returns the payload saved. ``hyper`` overrides the layer sizes of
+    :data:`agents.explicit.nets.DEFAULT_HYPER`."""
     import torch
 
-    torch.set_num_threads(threads)
+    settings = NetTrainSettings() if settings is None else settings
+    torch.set_num_threads(settings.threads)
     config = RoundaboutConfig()
     from roundabout_env.model import shared_model
 
@@ -235,13 +232,13 @@ def train(
         f"{count} records from {data_dir} ({', '.join(f'{k}: {n}' for k, n in sources.items())}); features "
         f"in {time.perf_counter() - start:.1f} s"
     )
-    is_train = split_records(count, seed)
+    is_train = split_records(count, settings.seed)
     mean = features[is_train].mean(axis=0)
     std = features[is_train].std(axis=0)
     std = np.where(std < 1e-6, 1.0, std).astype(np.float32)
     x = torch.from_numpy((features - mean) / std)
     samples = build_samples(records, model.controls)
-    epochs_for = epochs if isinstance(epochs, dict) else {name: epochs for name in NETS}
+    epochs_for = {name: settings.epochs for name in NETS}
     payload_nets, results = {}, {}
     for name in NETS:
         s = samples[name]
@@ -252,15 +249,15 @@ def train(
             x,
             s.subset(train_mask),
             s.subset(val_mask),
-            arch,
+            settings.arch,
             hyper,
             epochs_for[name],
-            batch_size,
-            lr,
-            weight_decay,
-            seed + NETS.index(name),
+            settings.batch_size,
+            settings.lr,
+            settings.weight_decay,
+            settings.seed + NETS.index(name),
             progress,
-            aux_weight,
+            settings.aux_weight,
         )
         val = s.subset(val_mask)
         result = {
@@ -276,8 +273,8 @@ def train(
         result.update(_breakdown(name, module, x, val, records))
         results[name] = result
         payload_nets[name] = {
-            "arch": arch,
-            "hyper": dict(DEFAULT_HYPER[arch], **(hyper or {})),
+            "arch": settings.arch,
+            "hyper": dict(DEFAULT_HYPER[settings.arch], **(hyper or {})),
             "state_dict": {k: v.detach().clone().contiguous() for k, v in module.state_dict().items()},
             **{k: v for k, v in result.items()},
             "history": info["history"],
@@ -302,16 +299,16 @@ def train(
             "runs": meta.get("runs", []),
         },
         "training": {
-            "arch": arch,
-            "aux_weight": aux_weight,
+            "arch": settings.arch,
+            "aux_weight": settings.aux_weight,
             "adv_clip": ADV_CLIP,
             "adv_scale": ADV_SCALE,
             "epochs": epochs_for,
-            "batch_size": batch_size,
-            "lr": lr,
-            "weight_decay": weight_decay,
-            "seed": seed,
-            "threads": threads,
+            "batch_size": settings.batch_size,
+            "lr": settings.lr,
+            "weight_decay": settings.weight_decay,
+            "seed": settings.seed,
+            "threads": settings.threads,
             "split": "8:2 by record",
         },
         "created": time.strftime("%Y-%m-%d %H:%M:%S"),

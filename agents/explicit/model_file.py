@@ -26,6 +26,7 @@ import roundabout_env
 from agents.checksums import ChecksumError, check_model_file
 from agents.explicit.features import FEATURE_VERSION, STATE_SIZE
 from agents.explicit.nets import EXTRA_SIZE, N_CLASSES, NETS, NumpyNet
+from agents.shipped_models import MODELS_DIR, SHIPPED_MODELS
 from agents.torch_threads import import_torch
 from roundabout_env import RoundaboutConfig
 
@@ -33,7 +34,7 @@ MODEL_FORMAT = "roundabout-explicit-controller/2"
 #: The format before the payload carried its checksum (refused on load).
 UNCHECKED_FORMAT = "roundabout-explicit-controller/1"
 #: The weights shipped with the package (trained on the default config).
-DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "explicit.pt"
+DEFAULT_MODEL_PATH = MODELS_DIR / SHIPPED_MODELS["explicit"].file
 
 
 class ExplicitModelError(ValueError):

@@ -52,18 +52,8 @@ A saved model becomes a policy with ``agents.make_policy("sb3", path=FILE)``; ``
 ``"dqn"`` are the shipped models (``agents/models/ppo_mixed.zip``, ``dqn_mixed.zip``), trained by
 the commands in the README.
 
-This file only checks that the extras are installed (without importing them, so that
-:mod:`agents.rl.settings` stays light enough for ``roundabout train-rl --help``); torch is held to
-one thread where a model is loaded (:mod:`agents.rl.model_file`) or trained.
+:mod:`~agents.rl.settings` and :mod:`~agents.rl.model_file` import neither stable-baselines3 nor
+torch until a model is loaded (:func:`~agents.rl.model_file.import_sb3` names the missing extra),
+so that ``roundabout train-rl --help`` needs neither; torch is held to one thread where a model is
+loaded or trained.
 """
-
-from __future__ import annotations
-
-import importlib.util
-
-_missing = [name for name in ("stable_baselines3", "torch") if importlib.util.find_spec(name) is None]
-if _missing:  # pragma: no cover - depends on the installed extras
-    raise ImportError(
-        f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' (missing: "
-        f"{', '.join(_missing)})"
-    )

@@ -10,14 +10,14 @@ import zipfile
 from importlib import resources
 from pathlib import Path
 
-import stable_baselines3
-
 from agents.checksums import check_model_file
+from agents.shipped_models import SB3_MODELS, SHIPPED_MODELS
 from agents.torch_threads import import_torch
 from roundabout_env.observations import OBS_SIZE
 
+#: The stable-baselines3 algorithms a model is trained and loaded with (stable_baselines3 itself is
+#: imported where a model is loaded, so that this module and :mod:`agents.rl.settings` stay light).
 ALGOS = ("ppo", "dqn")
-SHIPPED_MODELS = {"ppo": "ppo_mixed.zip", "dqn": "dqn_mixed.zip"}
 
 
 # An SB3 zip keeps the non-JSON parts of its "data" entry (spaces, policy class and kwargs,
@@ -62,6 +62,17 @@ _SAFE_FUNCTIONS = (
         ("numpy", "ndarray"),
     }
 )
+
+
+def import_sb3():
+    """The stable_baselines3 module; an ImportError naming the extra when it is not installed."""
+    try:
+        import stable_baselines3
+    except ImportError as error:  # pragma: no cover - depends on the installed extras
+        raise ImportError(
+            f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({error})"
+        ) from None
+    return stable_baselines3
 
 
 def _in_safe_module(module: str) -> bool:
@@ -175,6 +186,7 @@ def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False)
         return _MODEL_CACHE[key]
     chosen = detect_algo(path) if algo == "auto" else algo
     objects = None if allow_pickle else safe_objects(path, _read_data(path))
+    stable_baselines3 = import_sb3()
     algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[chosen]
     try:
         model = algo_class.load(path, device="cpu", custom_objects=objects)
@@ -194,10 +206,11 @@ def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False)
 
 
 def shipped_model_path(name: str) -> Path:
-    """The file of a shipped model, "ppo" or "dqn", from the package data."""
-    if name not in SHIPPED_MODELS:
-        raise ValueError(f"no shipped model {name!r}; shipped: {sorted(SHIPPED_MODELS)}")
-    path = Path(str(resources.files("agents") / "models" / SHIPPED_MODELS[name]))
+    """The file of a shipped stable-baselines3 model (:data:`agents.shipped_models.SB3_MODELS`) from
+    the package data."""
+    if name not in SB3_MODELS:
+        raise ValueError(f"no shipped model {name!r}; shipped: {sorted(SB3_MODELS)}")
+    path = Path(str(resources.files("agents") / "models" / SHIPPED_MODELS[name].file))
     if not path.is_file():
         raise FileNotFoundError(
             f"the shipped {name} model {path} is missing from this installation of roundabout-env; reinstall "

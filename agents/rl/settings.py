@@ -1,44 +1,84 @@
-"""What a training run is made of: algorithm, opponent, steps, reward and warm-start settings."""
+"""What a training run is made of: algorithm, opponent, steps, reward and warm-start settings.
+
+Each field with a help text is a flag of ``roundabout train-rl`` (its name, default and help are
+generated from the field by :mod:`agents.dataclass_options`)."""
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass, field
 
+from agents.dataclass_options import option
 from agents.rl.model_file import ALGOS
 
 VEC_ENVS = ("batched", "subproc", "dummy")
+#: The policies a run trains against (``--opponent``) and imitates (``--teacher``).
 OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
-SHIPPED_MODELS = {"ppo": "ppo_mixed.zip", "dqn": "dqn_mixed.zip"}
 #: Evaluations start from encounter ``settings.seed + EVAL_SEED_OFFSET``, apart from the training ones.
 EVAL_SEED_OFFSET = 1_000_003
 
 
+def parse_layers(text: str) -> tuple[int, ...]:
+    """``--net-arch``: comma-separated hidden layer sizes ("256,256") as a tuple of ints >= 1."""
+    try:
+        layers = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--net-arch must be comma-separated layer sizes such as 64,64, got {text!r}"
+        ) from None
+    if not layers or min(layers) < 1:
+        raise argparse.ArgumentTypeError(f"--net-arch layer sizes must be >= 1, got {text!r}")
+    return layers
+
+
 @dataclass
 class TrainSettings:
-    """Every knob of a training run (each is a flag of ``roundabout train-rl``)."""
+    """Every knob of a training run (each with a help text is a flag of ``roundabout train-rl``)."""
 
-    algo: str = "ppo"
-    timesteps: int = 100_000
-    opponent: str = "mixed"
-    seed: int = 0
-    n_envs: int = 64
-    vec_env: str = "batched"
-    threads: int = 2
-    eval_freq: int = 10_000
-    eval_episodes: int = 20
-    checkpoint_freq: int = 50_000
-    learning_rate: float = 1e-4
-    gamma: float = 0.99
-    net_arch: tuple[int, ...] = (256, 256)
-    objective_bonus: float = 500.0
-    failure_penalty: float = 1000.0
-    reward_scale: float = 0.01
-    progress_reward: bool = True
-    demo_episodes: int = 100
-    teacher: str = "level1"
-    demo_epochs: int = 30
-    dagger_rounds: int = 3
-    progress_bar: bool = True
+    algo: str = option("ppo", "stable-baselines3 algorithm", choices=ALGOS)
+    timesteps: int = option(100_000, "environment steps to train for")
+    opponent: str = option("mixed", "policy driving car_1", choices=OPPONENTS)
+    seed: int = option(0, "seed of the algorithm and of the training envs")
+    n_envs: int = option(64, "parallel envs: copies of the batched vector env, or worker processes (subproc)")
+    vec_env: str = option(
+        "batched",
+        "batched: all copies in one process, stepped together (roundabout_env.vector_env) with a "
+        "batched opponent; subproc: SB3 SubprocVecEnv workers; dummy: SB3 DummyVecEnv",
+        choices=VEC_ENVS,
+    )
+    threads: int = option(2, "numba threads of the batched opponent (--vec-env batched)")
+    eval_freq: int = option(10_000, "evaluate every this many steps (0: never)")
+    eval_episodes: int = option(
+        20,
+        "episodes per evaluation: the same encounters at every evaluation, derived from --seed and apart "
+        "from the training ones",
+    )
+    checkpoint_freq: int = option(50_000, "save a checkpoint every this many steps (0: never)")
+    learning_rate: float = option(1e-4, "optimiser learning rate")
+    gamma: float = option(0.99, "discount factor")
+    net_arch: tuple[int, ...] = option((256, 256), "hidden layer sizes, e.g. 256,256", type=parse_layers)
+    objective_bonus: float = option(500.0, "training reward: bonus for reaching the objective (paper units)")
+    failure_penalty: float = option(
+        1000.0, "training reward: penalty when car_0 ends without reaching its objective (paper units)"
+    )
+    reward_scale: float = option(0.01, "training reward: scale applied to the shaped reward")
+    progress_reward: bool = option(
+        True,
+        "train on the paper's reward R = wᵀΦ (times --reward-scale, plus the bonus) instead of the "
+        "progress form",
+        flag="--paper-reward",
+    )
+    demo_episodes: int = option(
+        100, "warm start: episodes of --teacher driving car_0 per round (0: no warm start, pure RL)"
+    )
+    teacher: str = option("level1", "warm start: the demonstrating policy", choices=OPPONENTS)
+    demo_epochs: int = option(
+        30, "warm start: passes over the demonstrations (behaviour cloning for PPO, DQfD-style for DQN)"
+    )
+    dagger_rounds: int = option(
+        3, "warm start: rounds in which the network drives and the teacher labels the states it visits"
+    )
+    progress_bar: bool = option(True, "no progress bar (evaluations are printed)", flag="--no-progress-bar")
     verbose: int = 1
     algo_kwargs: dict = field(default_factory=dict)
 
