@@ -6,7 +6,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from roundabout_env import RoundaboutConfig, agent_names
+from roundabout_env import RoundaboutConfig
+from roundabout_env.core import NO_ACTION
 from roundabout_env.names import DEFAULT_CARS
 from roundabout_env.observations import observation_size
 
@@ -62,13 +63,17 @@ def check_reset(was_reset: bool, policy_name: str) -> None:
         raise RuntimeError(f"{policy_name}: act() before reset(); call policy.reset(agent, config)")
 
 
+#: The info keys of one entry per car that check_info requires.
+PER_CAR_INFO = ("active", "entry_arm", "exit_arm", "route_index")
+
+
 def check_info(info, policy_name: str, n_cars: int = DEFAULT_CARS) -> None:
     """Raise a TypeError or ValueError unless info carries what a planning policy reads for an
-    encounter of ``n_cars`` cars: ``state`` finite (N, 4), ``active`` (N,) and an ``objective``
-    of every car ``car_0`` .. ``car_{N-1}``."""
+    encounter of ``n_cars`` cars: ``state`` finite (N, 4), and ``active``, ``entry_arm``,
+    ``exit_arm`` and ``route_index`` of shape (N,) (the env's info keys)."""
     if not isinstance(info, dict):
         raise TypeError(f"{policy_name}: info must be the env's info dict, got {type(info).__name__}")
-    missing = [key for key in ("state", "active", "objective") if key not in info]
+    missing = [key for key in ("state", *PER_CAR_INFO) if key not in info]
     if missing:
         raise ValueError(
             f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car"
@@ -80,21 +85,23 @@ def check_info(info, policy_name: str, n_cars: int = DEFAULT_CARS) -> None:
             f"{policy_name}: info['state'] must be finite ({n_cars}, 4) of (x, y, θ, v), one row per car "
             f"of the config's n_cars = {n_cars}, got {shown}"
         )
-    active = np.asarray(info["active"])
-    if active.shape != (n_cars,):
-        raise ValueError(
-            f"{policy_name}: info['active'] must have shape ({n_cars},), one flag per car of the config's "
-            f"n_cars = {n_cars}, got shape {active.shape}"
-        )
-    objective = info["objective"]
-    missing = [
-        agent for agent in agent_names(n_cars) if not isinstance(objective, dict) or agent not in objective
-    ]
-    if missing:
-        raise ValueError(
-            f"{policy_name}: info['objective'] lacks {missing}; it needs one entry per car of the config's "
-            f"n_cars = {n_cars}"
-        )
+    for key in PER_CAR_INFO:
+        shape = np.shape(info[key])
+        if shape != (n_cars,):
+            raise ValueError(
+                f"{policy_name}: info[{key!r}] must have shape ({n_cars},), one entry per car of the "
+                f"config's n_cars = {n_cars}, got shape {shape}"
+            )
+
+
+def applied_action(info: dict, car: int) -> int | None:
+    """The action car ``car`` (an index) applied in the step that led to this info
+    (``info["last_action"][car]``), or None: at reset, for a car that did not act, or for an
+    info without ``last_action``."""
+    last_action = info.get("last_action")
+    if last_action is None or int(last_action[car]) == NO_ACTION:
+        return None
+    return int(last_action[car])
 
 
 def model_fingerprint(policy) -> str | None:

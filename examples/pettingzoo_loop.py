@@ -5,6 +5,7 @@ python examples/pettingzoo_loop.py
 
 import roundabout_env
 from agents import make_policy
+from roundabout_env import RESULT_NAMES
 
 env = roundabout_env.parallel_env()
 observations, infos = env.reset(seed=0)
@@ -19,7 +20,7 @@ while env.agents:
     for agent, reward in rewards.items():
         total[agent] += reward
         if terminations[agent] or truncations[agent]:
-            print(f"{agent} done at step {env.step_count}: {infos[agent]['result']}")
+            print(f"{agent} done at step {env.step_count}: {RESULT_NAMES[infos[agent]['result']]}")
 
 print("outcome:", env.outcome)
 print("return per car:", {agent: round(value, 1) for agent, value in total.items()})

@@ -13,7 +13,16 @@ from gymnasium.envs.registration import register, registry
 from .actions import Action
 from .config import RoundaboutConfig
 from .core import Traffic
-from .env import CAR_RESULTS, OUTCOMES, RoundaboutParallelEnv, env, parallel_env, raw_env
+from .env import (
+    CAR_RESULTS,
+    NO_OUTCOME,
+    OUTCOMES,
+    RESULT_NAMES,
+    RoundaboutParallelEnv,
+    env,
+    parallel_env,
+    raw_env,
+)
 from .features import FEATURE_NAMES, Feature
 from .geometry import RoadGeometry
 from .model import RoundaboutModel
@@ -40,7 +49,9 @@ __all__ = [
     "EncounterSeeds",
     "FEATURE_NAMES",
     "Feature",
+    "NO_OUTCOME",
     "OUTCOMES",
+    "RESULT_NAMES",
     "RoadGeometry",
     "RoundaboutConfig",
     "RoundaboutModel",

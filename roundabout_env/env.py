@@ -15,7 +15,15 @@ from . import core
 from .actions import Action
 from .config import RoundaboutConfig
 from .core import start_route_index  # noqa: F401  (re-exported: roundabout_env.env.start_route_index)
-from .episode_rules import CAR_RESULTS, OUTCOMES, RESULT_NAMES, cut_short, episode_outcome, result_codes
+from .episode_rules import (
+    CAR_RESULTS,
+    NO_OUTCOME,
+    OUTCOMES,
+    RESULT_NAMES,
+    RESULT_NONE,
+    cut_short,
+    episode_outcome,
+)
 from .features import FEATURE_NAMES, Feature
 from .model import RoundaboutModel
 from .names import AGENTS, agent_names
@@ -23,7 +31,17 @@ from .observations import observation_space, observe
 from .scenarios import scenario_from_options
 from .seeds import encounter_seeds
 
-__all__ = ["AGENTS", "CAR_RESULTS", "OUTCOMES", "RoundaboutParallelEnv", "env", "parallel_env", "raw_env"]
+__all__ = [
+    "AGENTS",
+    "CAR_RESULTS",
+    "NO_OUTCOME",
+    "OUTCOMES",
+    "RESULT_NAMES",
+    "RoundaboutParallelEnv",
+    "env",
+    "parallel_env",
+    "raw_env",
+]
 
 
 class RoundaboutParallelEnv(ParallelEnv):
@@ -78,18 +96,43 @@ class RoundaboutParallelEnv(ParallelEnv):
     "collision"), when its c-zone leaves the road ("off_road"), or when it passes its objective
     reference point ("objective"); it then leaves the road. All remaining cars are truncated at
     ``max_steps`` ("timeout") or when no car has moved for ``deadlock_steps`` ("deadlock"). When
-    the last car is done, ``infos[agent]["outcome"]`` and ``env.outcome`` give the episode's
-    outcome: success (every car reached its objective cleanly), else the first of collision,
-    off_road, marking (a marking was crossed at some step), deadlock, timeout that happened.
+    the last car is done, ``env.outcome`` (a name) and ``infos[agent]["outcome"]`` (its code)
+    give the episode's outcome: success (every car reached its objective cleanly), else the
+    first of collision, off_road, marking (a marking was crossed at some step), deadlock,
+    timeout that happened. ``env.results`` names each car's result (None while it drives).
 
     ## Info
-    Every step and at reset, ``infos[agent]`` holds ``features`` (φ1..φ6, float64 (6,), zeros at
-    reset; index it with :class:`roundabout_env.features.Feature`), ``state`` (float64 (N, 4):
-    (x, y, θ, v) of car_0 .. car_{N-1}), ``active`` (bool (N,), which cars are on the road),
-    ``objective`` (per agent: entry_arm, exit_arm, reference_point, current_reference,
-    route_index), ``last_action`` (per agent: the action applied in this step, None at reset and
-    for a car that has left), ``step``; when its episode ends, ``result`` (one of CAR_RESULTS),
-    and when the last car is done, ``outcome``.
+    ``infos[agent]`` has the same keys at reset and every step, every value a Python int or a
+    fixed-shape numpy array (no None, no nested dict), so that MARL libraries can batch them
+    (N = ``config.n_cars``; the arrays of N rows are the same for every agent of a step):
+
+    =================  ==============  ============================================================
+    key                dtype, shape    meaning
+    =================  ==============  ============================================================
+    features           float64 (6,)    φ1..φ6 of this car (zeros at reset; index with
+                                       :class:`roundabout_env.features.Feature`)
+    state              float64 (N, 4)  (x, y, θ, v) of car_0 .. car_{N-1} [m, m, rad, m/s]
+    active             bool (N,)       which cars are on the road
+    entry_arm          int64 (N,)      each car's entry arm 0..3
+    exit_arm           int64 (N,)      each car's objective exit arm 0..3
+    route_index        int64 (N,)      each car's current route reference point index (= its
+                                       route's length once it passed its objective)
+    reference_point    float64 (N, 2)  each car's objective reference point (x, y) [m]
+    current_reference  float64 (N, 2)  each car's current route reference point (x, y) [m]
+    last_action        int64 (N,)      the action each car applied in this step; -1
+                                       (``roundabout_env.core.NO_ACTION``) at reset and for cars
+                                       that did not act
+    step               int             steps so far
+    result             int             this car's result code
+                                       (``roundabout_env.episode_rules.RESULT_*``; 0 while it
+                                       drives); its name is ``roundabout_env.RESULT_NAMES[code]``
+    outcome            int             the encounter's outcome code, -1
+                                       (``roundabout_env.NO_OUTCOME``) until the last car is done;
+                                       its name is ``roundabout_env.OUTCOMES[code]``
+    =================  ==============  ============================================================
+
+    A car's routes are ``roundabout_env.model.shared_model(config).route(entry_arm[k],
+    exit_arm[k])``.
 
     ## Arguments
     ``render_mode``: None, "rgb_array" or "human". ``config``: a RoundaboutConfig, a dict of
@@ -129,9 +172,7 @@ class RoundaboutParallelEnv(ParallelEnv):
         self._action_space = spaces.Discrete(self.config.n_actions)
         self._np_random, self._np_random_seed = seeding.np_random(None)
         self._renderer = None
-        self._point_cache: dict[tuple[int, int], list[tuple[float, float]]] = {}
         self._has_reset = False
-        self.outcome: str | None = None
 
     # -- spaces ---------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -161,17 +202,16 @@ class RoundaboutParallelEnv(ParallelEnv):
         scenario = scenario_from_options(self.config, options, rng)  # raises before any change
         self._np_random, self._np_random_seed = rng, rng_seed
         self._traffic = core.start_traffic(self.model, scenario.poses, scenario.routes)
-        self._arms = scenario.routes
-        # every car's reference points as Python floats, for the infos
-        self._route_points = [self._points_of(route) for route in scenario.routes]
-        self._objective_points = [points[-1] for points in self._route_points]
-        self._results: list[str | None] = [None] * self.config.n_cars
+        traffic = self._traffic
+        self._cars = np.arange(self.config.n_cars)
+        self._reference_points = traffic.routes[self._cars, traffic.route_length - 1, :2].copy()
+        self._results = np.full(self.config.n_cars, RESULT_NONE, dtype=np.int64)
+        self._outcome = NO_OUTCOME
         self._marking_crossed = False
-        self._last_action: dict[str, int | None] = dict.fromkeys(self.possible_agents)
+        self._last_action = np.full(self.config.n_cars, core.NO_ACTION, dtype=np.int64)
         self._features = np.zeros((self.config.n_cars, len(FEATURE_NAMES)))
         self._stopped_steps = 0
         self._step = 0
-        self.outcome = None
         self._has_reset = True
         self.agents = list(self.possible_agents)
         if self._renderer is not None:
@@ -181,13 +221,6 @@ class RoundaboutParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return observations, infos
-
-    def _points_of(self, arms: tuple[int, int]) -> list[tuple[float, float]]:
-        """The reference points (x, y) [m] of the route from ``arms`` = (entry, exit), as Python
-        floats (cached: the infos of every step read them)."""
-        if arms not in self._point_cache:
-            self._point_cache[arms] = [tuple(point) for point in self.model.route(*arms)[:, :2].tolist()]
-        return self._point_cache[arms]
 
     # -- step: _simulate, _rewards, _is_terminated, _is_truncated, _info ------------------------
     def _validate_actions(self, actions) -> list[int]:
@@ -228,9 +261,9 @@ class RoundaboutParallelEnv(ParallelEnv):
             self._traffic = self._traffic._replace(active=active)
             self.agents = [agent for agent in acting if agent not in ended]
         if not self.agents:
-            self.outcome = self._episode_outcome()
+            self._outcome = int(episode_outcome(self._results, self._marking_crossed))
         observations = self._observe(acting)
-        infos = self._info(acting, ended)
+        infos = self._info(acting)
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
@@ -239,10 +272,9 @@ class RoundaboutParallelEnv(ParallelEnv):
         """Apply the actions through the traffic core: (Φ (N, 6), end events (N,)); Φ of cars that
         are not acting is 0."""
         action_ids = np.full(self.config.n_cars, core.NO_ACTION, dtype=np.int64)
-        self._last_action = dict.fromkeys(self.possible_agents)
         for agent, action in zip(acting, chosen):
             action_ids[self._index[agent]] = action
-            self._last_action[agent] = action
+        self._last_action = action_ids
         self._traffic, phi, events = core.step(self._traffic, action_ids, self.model)
         self._features = phi
         self._step += 1
@@ -262,8 +294,8 @@ class RoundaboutParallelEnv(ParallelEnv):
             if phi[i, Feature.MARKING] < 0:
                 self._marking_crossed = True
             if events[i] != core.EVENT_NONE:
-                self._results[i] = core.EVENT_NAMES[events[i]]
-            terminations[agent] = self._results[i] is not None
+                self._results[i] = events[i]  # an end event's code is its result code
+            terminations[agent] = bool(self._results[i] != RESULT_NONE)
         return terminations
 
     def _is_truncated(self, acting: list[str], terminations: dict[str, bool]) -> dict[str, bool]:
@@ -274,55 +306,47 @@ class RoundaboutParallelEnv(ParallelEnv):
         still_on_road = [agent for agent in acting if not terminations[agent]]
         moving = any(poses[self._index[agent], 3] > cfg.stop_speed for agent in still_on_road)
         self._stopped_steps = 0 if moving else self._stopped_steps + 1
-        truncation = RESULT_NAMES[
-            cut_short(bool(still_on_road), self._stopped_steps, self._step, cfg.deadlock_steps, cfg.max_steps)
-        ]
+        truncation = cut_short(
+            bool(still_on_road), self._stopped_steps, self._step, cfg.deadlock_steps, cfg.max_steps
+        )
         truncations = {}
         for agent in acting:
-            truncations[agent] = truncation is not None and not terminations[agent]
+            truncations[agent] = truncation != RESULT_NONE and not terminations[agent]
             if truncations[agent]:
                 self._results[self._index[agent]] = truncation
         return truncations
-
-    def _episode_outcome(self) -> str:
-        return OUTCOMES[episode_outcome(result_codes(self._results), self._marking_crossed)]
 
     # -- observations and infos -----------------------------------------------------------
     def _observe(self, agents) -> dict[str, np.ndarray]:
         rows = observe(self._traffic)
         return {agent: rows[self._index[agent]] for agent in agents}
 
-    def _info(self, agents, ended=()) -> dict:
+    def _info(self, agents) -> dict:
+        """The infos of ``agents`` (the table of the class docstring); the (N, ...) arrays are
+        built once and shared by every agent of the step."""
         traffic = self._traffic
-        state = traffic.poses.copy()
-        active = traffic.active.copy()
-        objective = {}
-        for i, (agent, route_index) in enumerate(zip(self.possible_agents, traffic.route_index.tolist())):
-            points = self._route_points[i]
-            objective[agent] = {
-                "entry_arm": self._arms[i][0],
-                "exit_arm": self._arms[i][1],
-                "reference_point": self._objective_points[i],
-                "current_reference": points[min(route_index, len(points) - 1)],
-                "route_index": route_index,
-            }
-        last_action = dict(self._last_action)
+        shared = {
+            "state": traffic.poses.copy(),
+            "active": traffic.active.copy(),
+            "entry_arm": traffic.entry_arm.copy(),
+            "exit_arm": traffic.exit_arm.copy(),
+            "route_index": traffic.route_index.copy(),
+            "reference_point": self._reference_points.copy(),
+            "current_reference": traffic.routes[
+                self._cars, np.minimum(traffic.route_index, traffic.route_length - 1), :2
+            ],
+            "last_action": self._last_action.copy(),
+            "step": self._step,
+            "outcome": self._outcome,
+        }
         infos = {}
         for agent in agents:
             i = self._index[agent]
-            info = {
+            infos[agent] = {
                 "features": self._features[i].copy(),
-                "state": state,
-                "active": active,
-                "objective": objective,
-                "last_action": last_action,
-                "step": self._step,
+                **shared,
+                "result": int(self._results[i]),
             }
-            if agent in ended:
-                info["result"] = self._results[i]
-            if self.outcome is not None:
-                info["outcome"] = self.outcome
-            infos[agent] = info
         return infos
 
     # -- read-only views for runners and renderers (each a RuntimeError before the first reset) --
@@ -361,8 +385,19 @@ class RoundaboutParallelEnv(ParallelEnv):
 
     @property
     def results(self) -> dict[str, str | None]:
+        """Each car's result by name (``RESULT_NAMES``; None while it drives)."""
         self._check_reset("results")
-        return dict(zip(self.possible_agents, self._results))
+        return {
+            agent: RESULT_NAMES[code] for agent, code in zip(self.possible_agents, self._results.tolist())
+        }
+
+    @property
+    def outcome(self) -> str | None:
+        """The encounter's outcome by name (one of ``OUTCOMES``), None until the last car is done;
+        None before the first reset."""
+        if not self._has_reset or self._outcome == NO_OUTCOME:
+            return None
+        return OUTCOMES[self._outcome]
 
     # -- rendering ------------------------------------------------------------------------
     def render(self, labels: dict | None = None):

@@ -84,7 +84,9 @@ class RoundaboutGymEnv(gym.Env):
     the road, they drive on alone as long as that can change the outcome (car_0 reached its
     objective; or car_0 left the road and two or more cars remain, who could still collide), so
     that ``info["outcome"]`` is the encounter's outcome (success, collision, off_road, marking,
-    deadlock, timeout) by the paper's definition. ``info["result"]`` is car_0's own result.
+    deadlock, timeout) by the paper's definition. ``info["result"]`` is car_0's own result (one of
+    ``CAR_RESULTS``). Both are names (strings) and only in the info of the step that ends the
+    episode; the other keys are car_0's info of the parallel env.
     """
 
     metadata = RoundaboutParallelEnv.metadata
@@ -150,7 +152,7 @@ class RoundaboutGymEnv(gym.Env):
             policy.reset(agent, self.config, seed=policy_seeds[k])
         self._views = {agent: (observations[agent], infos[agent]) for agent in self._others}
         self._done = False
-        return observations[EGO], {**infos[EGO], "encounter_seed": encounter}
+        return observations[EGO], {**_driving_info(infos[EGO]), "encounter_seed": encounter}
 
     def _opponent_actions(self) -> dict:
         """The action of every other car still on the road, from its policy and last view."""
@@ -174,9 +176,10 @@ class RoundaboutGymEnv(gym.Env):
             )
         actions = {EGO: validate_action(action, EGO, self.config.n_actions), **self._opponent_actions()}
         observations, rewards, terminations, truncations, infos = self._step_parallel(actions)
-        info = infos[EGO]
+        info = _driving_info(infos[EGO])
         self._done = terminations[EGO] or truncations[EGO]
         if self._done:
+            info["result"] = self.parallel.results[EGO]
             info["outcome"] = self._finish_episode()
         return observations[EGO], rewards[EGO], terminations[EGO], truncations[EGO], info
 
@@ -208,3 +211,9 @@ class RoundaboutGymEnv(gym.Env):
 
     def close(self):
         self.parallel.close()
+
+
+def _driving_info(info: dict) -> dict:
+    """Car_0's parallel-env info without its numeric ``result`` and ``outcome`` codes: this view
+    gives both by name, once, when the episode ends."""
+    return {key: value for key, value in info.items() if key not in ("result", "outcome")}

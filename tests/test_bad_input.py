@@ -53,7 +53,7 @@ def twins(seed=5, steps=2):
 def assert_untouched(env, twin, assert_same, actions=None):
     """env is in the twin's state: same traffic state, agents, step count, and the next step
     gives the same result."""
-    np.testing.assert_array_equal(env.state(), twin.state())
+    np.testing.assert_array_equal(env.state_array, twin.state_array)
     assert env.agents == twin.agents and env.step_count == twin.step_count
     actions = {agent: GOOD[agent] for agent in twin.agents} if actions is None else actions
     assert_same(env.step(actions), twin.step(actions))
@@ -174,7 +174,7 @@ def test_step_after_the_episode_ended(assert_same):
     with pytest.raises(RuntimeError) as caught:
         env.step(GOOD)
     assert_message(caught, "ended", "reset()")
-    np.testing.assert_array_equal(env.state(), twin.state())
+    np.testing.assert_array_equal(env.state_array, twin.state_array)
     assert env.outcome == twin.outcome is not None
     assert_same(env.reset(seed=8), twin.reset(seed=8))
     assert_same(env.step(GOOD), twin.step(GOOD))
@@ -307,8 +307,8 @@ def test_bad_reset_options(options, error, fragments, cfg, assert_same):
     assert_same(env.step(GOOD), twin.step(GOOD))
     # and a good hand placement works
     _, infos = env.reset(options={"initial_state": valid_state(cfg), "routes": VALID_ROUTES})
-    np.testing.assert_allclose(env.state(), valid_state(cfg))
-    assert infos["car_0"]["objective"]["car_1"]["exit_arm"] == VALID_ROUTES[1][1]
+    np.testing.assert_allclose(env.state_array, valid_state(cfg))
+    assert infos["car_0"]["exit_arm"][1] == VALID_ROUTES[1][1]
 
 
 def test_unknown_option_keys_only_warn():
@@ -354,7 +354,7 @@ def test_gym_bad_action(action, error, assert_same):
         env.step(action)
     assert_message(caught, "car_0", ALLOWED_ACTIONS)
     # neither the env nor the opponent's generator moved
-    np.testing.assert_array_equal(env.unwrapped.parallel.state(), twin.unwrapped.parallel.state())
+    np.testing.assert_array_equal(env.unwrapped.parallel.state_array, twin.unwrapped.parallel.state_array)
     for _ in range(3):
         assert_same(env.step(1), twin.step(1))
 

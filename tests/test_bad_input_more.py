@@ -80,7 +80,7 @@ def test_an_invalid_hand_placed_start_is_refused_naming_the_car(case, place, ass
         assert fragment in str(caught.value), f"{fragment!r} not in {caught.value}"
     assert_same(env.step({"car_0": 1, "car_1": 1}), twin.step({"car_0": 1, "car_1": 1}))  # nothing changed
     env.reset(options={**options, "allow_invalid_start": True})  # for a test that wants that state
-    np.testing.assert_allclose(env.state()[:, :2], np.array(options["initial_state"])[:, :2])
+    np.testing.assert_allclose(env.state_array[:, :2], np.array(options["initial_state"])[:, :2])
 
 
 def test_the_named_and_drawn_starts_are_valid_hand_placements(cfg):
@@ -94,7 +94,7 @@ def test_the_named_and_drawn_starts_are_valid_hand_placements(cfg):
     )
     for scenario in starts:
         env.reset(options=scenario.reset_options())
-        state = env.state()
+        state = env.state_array
         np.testing.assert_allclose(state[:, [0, 1, 3]], scenario.poses[:, [0, 1, 3]])
         np.testing.assert_allclose(
             np.exp(1j * state[:, 2]), np.exp(1j * scenario.poses[:, 2])
@@ -192,7 +192,7 @@ def test_run_episode_takes_integer_actions_of_any_integer_type():
         lambda env: env.step_count,
         lambda env: env.results,
         lambda env: env.active,
-        lambda env: env.state(),
+        lambda env: env.state_array,
         lambda env: env.state_array,
         lambda env: env.car_routes,
     ],

@@ -12,6 +12,7 @@ import pytest
 
 import roundabout_env
 from roundabout_env import Action, RoundaboutConfig, RoundaboutModel
+from roundabout_env.episode_rules import RESULT_TIMEOUT
 
 
 def test_defaults_are_the_design_numbers():
@@ -178,8 +179,8 @@ def test_dict_overrides_reach_the_env():
         )
     assert env.agents == []  # the overridden step limit ended the episode (no car can finish in 3 steps)
     assert all(truncations.values()) and not any(terminations.values())
-    assert {info["result"] for info in infos.values()} == {"timeout"}
-    assert np.all(env.state()[:, 3] <= 4.0)
+    assert {info["result"] for info in infos.values()} == {RESULT_TIMEOUT}
+    assert np.all(env.state_array[:, 3] <= 4.0)
 
 
 def test_dict_override_errors():

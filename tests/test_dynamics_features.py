@@ -202,7 +202,7 @@ def test_env_step_applies_eq1(cfg, sizes, placed_env):
             wrap_angle(heading + omega * cfg.dt),
             min(speed + a * cfg.dt, cfg.v_max),
         ]
-        np.testing.assert_allclose(env.state()[i], expected, atol=1e-12)
+        np.testing.assert_allclose(env.state_array[i], expected, atol=1e-12)
 
 
 # -- φ1 and φ4: c-zones and s-zones --------------------------------------------------------------
@@ -500,7 +500,7 @@ def test_env_features_and_reward_of_stationary_cars(case, model, cfg, sizes, phi
     )  # some cases start in a collision or off the road
     np.testing.assert_array_equal(infos["car_0"]["features"], np.zeros(6))  # zeros at reset
     _, rewards, _, _, infos = env.step({"car_0": int(Action.MAINTAIN), "car_1": int(Action.MAINTAIN)})
-    np.testing.assert_allclose(env.state(), np.array(cars), atol=1e-12)
+    np.testing.assert_allclose(env.state_array, np.array(cars), atol=1e-12)
     for i, agent in enumerate(("car_0", "car_1")):
         other = cars[1 - i]
         expected = phi(cars[i], route=ENV_ROUTES[i], other=other)
@@ -520,9 +520,7 @@ def test_env_features_and_reward_of_stationary_cars(case, model, cfg, sizes, phi
     assert checks[case]()
     assert f0[SPEED] == 0.0
     assert f0[DISTANCE] == pytest.approx(
-        -_distance_to_go(
-            cars[0], model.route(*ENV_ROUTES[0]), infos["car_0"]["objective"]["car_0"]["route_index"]
-        )
+        -_distance_to_go(cars[0], model.route(*ENV_ROUTES[0]), infos["car_0"]["route_index"][0])
     )
 
 
@@ -537,7 +535,7 @@ def test_env_reward_is_of_the_state_after_the_step(model, cfg, sizes, placed_env
         {"car_0": int(Action.TURN_RIGHT), "car_1": int(Action.HARD_BRAKE)},
         {"car_0": int(Action.ACCELERATE), "car_1": int(Action.TURN_LEFT)},
     ):
-        before = env.state()
+        before = env.state_array
         _, rewards, _, _, infos = env.step(actions)
         after = np.array(
             [
@@ -545,9 +543,9 @@ def test_env_reward_is_of_the_state_after_the_step(model, cfg, sizes, placed_env
                 for i, a in enumerate(("car_0", "car_1"))
             ]
         )
-        np.testing.assert_array_equal(env.state(), after)
+        np.testing.assert_array_equal(env.state_array, after)
         for i, agent in enumerate(("car_0", "car_1")):
-            index = infos[agent]["objective"][agent]["route_index"]
+            index = infos[agent]["route_index"][i]
             route = env.car_routes[i]
             expected = car_features(
                 after[i], route, index, routes[i][1], after[1 - i], True, model.table, model.zones

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import roundabout_env
-from roundabout_env import AGENTS, CAR_RESULTS, OUTCOMES, Action
+from roundabout_env import AGENTS, CAR_RESULTS, NO_OUTCOME, OUTCOMES, RESULT_NAMES, Action
 from roundabout_env import geometry as G
 
 MAINTAIN, ACCELERATE, HARD_BRAKE = int(Action.MAINTAIN), int(Action.ACCELERATE), int(Action.HARD_BRAKE)
@@ -183,22 +183,22 @@ def test_different_seeds_give_different_scenarios():
     starts = []
     for seed in range(20):
         _, infos = env.reset(seed=seed)
-        objective = infos["car_0"]["objective"]
+        info = infos["car_0"]
         starts.append(
             (
-                tuple(np.round(env.state().ravel(), 9)),
-                tuple((objective[a]["entry_arm"], objective[a]["exit_arm"]) for a in AGENTS),
+                tuple(np.round(env.state_array.ravel(), 9)),
+                tuple(zip(info["entry_arm"].tolist(), info["exit_arm"].tolist())),
             )
         )
     assert len(set(starts)) == 20
     assert len({routes for _, routes in starts}) > 3
     # a repeated seed repeats the scenario; no seed continues the generator
     env.reset(seed=3)
-    again = env.state()
+    again = env.state_array
     env.reset(seed=3)
-    np.testing.assert_array_equal(env.state(), again)
+    np.testing.assert_array_equal(env.state_array, again)
     env.reset()
-    assert not np.array_equal(env.state(), again)
+    assert not np.array_equal(env.state_array, again)
 
 
 @pytest.mark.parametrize("seed", range(12))
@@ -206,12 +206,12 @@ def test_random_scenarios_follow_the_design(seed, model, cfg):
     """Each car on the entry lane of a different arm, heading in, in the configured ranges."""
     env = roundabout_env.parallel_env()
     _, infos = env.reset(seed=seed)
-    objective = infos["car_0"]["objective"]
-    entries = [objective[a]["entry_arm"] for a in AGENTS]
+    info = infos["car_0"]
+    entries = info["entry_arm"]
     assert entries[0] != entries[1]
-    for i, agent in enumerate(AGENTS):
-        x, y, heading, speed = env.state()[i]
-        entry, exit_ = objective[agent]["entry_arm"], objective[agent]["exit_arm"]
+    for i in range(len(AGENTS)):
+        x, y, heading, speed = env.state_array[i]
+        entry, exit_ = int(info["entry_arm"][i]), int(info["exit_arm"][i])
         assert exit_ != entry and 0 <= exit_ < 4
         u, n = G.arm_axes(entry)
         # on the entry lane, or (close to the ring) in the arm's mouth, which counts as ring
@@ -225,10 +225,58 @@ def test_random_scenarios_follow_the_design(seed, model, cfg):
             -u[1], abs=1e-9
         )
         assert cfg.start_speed_range[0] <= speed <= cfg.start_speed_range[1]
-        assert objective[agent]["reference_point"] == pytest.approx(tuple(model.route(entry, exit_)[-1, :2]))
+        np.testing.assert_array_equal(info["reference_point"][i], model.route(entry, exit_)[-1, :2])
 
 
 # -- infos ---------------------------------------------------------------------------------------
+
+
+#: The info keys of the parallel env (INFO_SPEC): (dtype kind, shape with N for n_cars); "" is a
+#: Python int.
+INFO_KEYS = {
+    "features": ("f", (6,)),
+    "state": ("f", ("N", 4)),
+    "active": ("b", ("N",)),
+    "entry_arm": ("i", ("N",)),
+    "exit_arm": ("i", ("N",)),
+    "route_index": ("i", ("N",)),
+    "reference_point": ("f", ("N", 2)),
+    "current_reference": ("f", ("N", 2)),
+    "last_action": ("i", ("N",)),
+    "step": ("", ()),
+    "result": ("", ()),
+    "outcome": ("", ()),
+}
+
+
+def assert_info_is_flat(info: dict, n_cars: int) -> None:
+    """The info has exactly INFO_KEYS, each a Python int or an array of its dtype and shape."""
+    assert set(info) == set(INFO_KEYS)
+    for key, (kind, shape) in INFO_KEYS.items():
+        value = info[key]
+        if kind == "":
+            assert type(value) is int, key
+        else:
+            assert isinstance(value, np.ndarray) and value.dtype.kind == kind, key
+            assert value.shape == tuple(n_cars if d == "N" else d for d in shape), key
+
+
+@pytest.mark.parametrize("n_cars", [2, 4])
+def test_infos_have_the_same_flat_numeric_keys_at_reset_every_step_and_the_end(n_cars):
+    env = roundabout_env.parallel_env(config={"n_cars": n_cars, "max_steps": 60})
+    _, infos = env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    seen_results, seen_outcomes = set(), set()
+    while True:
+        for info in infos.values():
+            assert_info_is_flat(info, n_cars)
+            seen_results.add(info["result"])
+            seen_outcomes.add(info["outcome"])
+        if not env.agents:
+            break
+        _, _, _, _, infos = env.step({agent: int(rng.integers(6)) for agent in env.agents})
+    assert 0 in seen_results and len(seen_results) > 1
+    assert seen_outcomes == {NO_OUTCOME, OUTCOMES.index(env.outcome)}
 
 
 def test_infos_at_reset_and_after_a_step(cfg):
@@ -237,39 +285,38 @@ def test_infos_at_reset_and_after_a_step(cfg):
     assert set(infos) == set(AGENTS) == set(observations)
     for agent in AGENTS:
         info = infos[agent]
-        assert {"features", "state", "objective", "last_action", "active", "step"} <= set(info)
-        assert "result" not in info and "outcome" not in info
+        assert info["result"] == 0 and info["outcome"] == NO_OUTCOME
         np.testing.assert_array_equal(info["features"], np.zeros(6))
-        np.testing.assert_array_equal(info["state"], env.state())
+        np.testing.assert_array_equal(info["state"], env.state_array)
         assert info["state"].shape == (2, 4)
-        assert info["last_action"] == {"car_0": None, "car_1": None}
+        assert info["last_action"].tolist() == [-1, -1]
         assert info["step"] == 0
-        for other in AGENTS:
-            objective = info["objective"][other]
-            route = env.car_routes[AGENTS.index(other)]
-            assert {"entry_arm", "exit_arm", "reference_point", "current_reference", "route_index"} <= set(
-                objective
+        for k in range(len(AGENTS)):
+            route = env.car_routes[k]
+            np.testing.assert_array_equal(info["reference_point"][k], route[-1, :2])
+            np.testing.assert_array_equal(info["current_reference"][k], route[info["route_index"][k], :2])
+            assert (info["entry_arm"][k], info["exit_arm"][k]) == (
+                env.traffic.entry_arm[k],
+                env.traffic.exit_arm[k],
             )
-            assert objective["reference_point"] == pytest.approx(tuple(route[-1, :2]))
-            assert objective["current_reference"] == pytest.approx(tuple(route[objective["route_index"], :2]))
     actions = {"car_0": int(Action.TURN_LEFT), "car_1": int(Action.DECELERATE)}
     observations, rewards, terminations, truncations, infos = env.step(actions)
     for agent in AGENTS:
-        assert infos[agent]["last_action"] == actions
+        assert infos[agent]["last_action"].tolist() == [actions["car_0"], actions["car_1"]]
         assert infos[agent]["step"] == 1
-        np.testing.assert_array_equal(infos[agent]["state"], env.state())
+        np.testing.assert_array_equal(infos[agent]["state"], env.state_array)
         assert infos[agent]["features"].shape == (6,)
         assert rewards[agent] == pytest.approx(float(np.dot(cfg.weights, infos[agent]["features"])))
         # the observation is the ego-centric view of the same state
         i = AGENTS.index(agent)
-        x, y, heading, speed = env.state()[i]
+        x, y, heading, speed = env.state_array[i]
         np.testing.assert_allclose(
             observations[agent][:5], [x, y, math.cos(heading), math.sin(heading), speed], rtol=1e-6, atol=1e-5
         )
         np.testing.assert_allclose(
-            observations[agent][13:15], infos[agent]["objective"][agent]["current_reference"], atol=1e-5
+            observations[agent][13:15], infos[agent]["current_reference"][i], atol=1e-5
         )
-        assert observations[agent][17 + infos[agent]["objective"][agent]["exit_arm"]] == 1.0
+        assert observations[agent][17 + infos[agent]["exit_arm"][i]] == 1.0
 
 
 # -- outcomes ---------------------------------------------------------------------------------
@@ -292,8 +339,8 @@ def test_head_on_collision(cfg, place, placed_env):
     assert truncations == {"car_0": False, "car_1": False}
     for agent in AGENTS:
         assert infos[agent]["features"][0] == -1.0
-        assert infos[agent]["result"] == "collision"
-        assert infos[agent]["outcome"] == "collision"
+        assert RESULT_NAMES[infos[agent]["result"]] == "collision"
+        assert OUTCOMES[infos[agent]["outcome"]] == "collision"
         assert rewards[agent] <= -cfg.weights[0]
     assert env.agents == [] and env.outcome == "collision"
 
@@ -305,8 +352,8 @@ def test_off_road_and_the_agents_list_shrinks(cfg, place, placed_env):
     env, _, _ = placed_env([car_0, waiting(place, 2)], [(0, 2), (2, 1)])
     _, _, terminations, truncations, infos = env.step({"car_0": MAINTAIN, "car_1": HARD_BRAKE})
     assert terminations == {"car_0": True, "car_1": False} and not any(truncations.values())
-    assert infos["car_0"]["result"] == "off_road" and infos["car_0"]["features"][1] == -1.0
-    assert "result" not in infos["car_1"] and "outcome" not in infos["car_1"]
+    assert RESULT_NAMES[infos["car_0"]["result"]] == "off_road" and infos["car_0"]["features"][1] == -1.0
+    assert infos["car_1"]["result"] == 0 and infos["car_1"]["outcome"] == NO_OUTCOME
     assert env.agents == ["car_1"]
     assert env.active.tolist() == [False, True]
     # only car_1 acts now; car_0 has left the road and is nobody's obstacle
@@ -315,8 +362,8 @@ def test_off_road_and_the_agents_list_shrinks(cfg, place, placed_env):
     assert observations["car_1"][10] == 0.0
     while env.agents:
         _, _, terminations, truncations, infos = env.step({"car_1": HARD_BRAKE})
-    assert infos["car_1"]["result"] == "deadlock"
-    assert infos["car_1"]["outcome"] == "off_road" == env.outcome  # the first event decides
+    assert RESULT_NAMES[infos["car_1"]["result"]] == "deadlock"
+    assert OUTCOMES[infos["car_1"]["outcome"]] == "off_road" == env.outcome  # the first event decides
 
 
 def test_deadlock(cfg, place, placed_env):
@@ -327,8 +374,8 @@ def test_deadlock(cfg, place, placed_env):
         if step < cfg.deadlock_steps:
             assert not any(truncations.values()) and env.agents == list(AGENTS)
     assert truncations == {"car_0": True, "car_1": True}
-    assert {infos[a]["result"] for a in AGENTS} == {"deadlock"}
-    assert env.outcome == "deadlock" == infos["car_0"]["outcome"]
+    assert {RESULT_NAMES[infos[a]["result"]] for a in AGENTS} == {"deadlock"}
+    assert env.outcome == "deadlock" == OUTCOMES[infos["car_0"]["outcome"]]
     assert env.step_count == cfg.deadlock_steps
 
 
@@ -340,7 +387,7 @@ def test_timeout(place):
         _, _, terminations, truncations, infos = env.step({agent: MAINTAIN for agent in env.agents})
         assert not any(terminations.values())
         assert all(truncations.values()) == (step == 5)
-    assert {infos[a]["result"] for a in AGENTS} == {"timeout"}
+    assert {RESULT_NAMES[infos[a]["result"]] for a in AGENTS} == {"timeout"}
     assert env.outcome == "timeout" and env.agents == []
 
 
@@ -370,17 +417,17 @@ def test_objective_and_success(cfg, place, placed_env):
     car_1 = _about_to_leave(place, 3, before_goal=2.5 * step_length)  # passes in step 3
     env, _, infos = placed_env([car_0, car_1], [(0, 1), (2, 3)])
     route_0 = env.car_routes[0]
-    assert infos["car_0"]["objective"]["car_0"]["route_index"] == len(route_0) - 1  # aiming at the objective
+    assert infos["car_0"]["route_index"][0] == len(route_0) - 1  # aiming at the objective
     _, _, terminations, _, infos = env.step({"car_0": MAINTAIN, "car_1": MAINTAIN})
     assert terminations == {"car_0": True, "car_1": False}
-    assert infos["car_0"]["result"] == "objective" and env.results["car_0"] == "objective"
-    assert infos["car_0"]["objective"]["car_0"]["route_index"] == len(route_0)
+    assert RESULT_NAMES[infos["car_0"]["result"]] == "objective" and env.results["car_0"] == "objective"
+    assert infos["car_0"]["route_index"][0] == len(route_0)
     assert env.agents == ["car_1"]
     _, _, terminations, _, infos = env.step({"car_1": MAINTAIN})
     assert terminations == {"car_1": False}
     _, _, terminations, _, infos = env.step({"car_1": MAINTAIN})
-    assert terminations == {"car_1": True} and infos["car_1"]["result"] == "objective"
-    assert env.outcome == "success" == infos["car_1"]["outcome"]
+    assert terminations == {"car_1": True} and RESULT_NAMES[infos["car_1"]["result"]] == "objective"
+    assert env.outcome == "success" == OUTCOMES[infos["car_1"]["outcome"]]
 
 
 def test_objective_with_a_crossed_marking_is_not_success(cfg, place, placed_env):
@@ -391,7 +438,7 @@ def test_objective_with_a_crossed_marking_is_not_success(cfg, place, placed_env)
     env, _, _ = placed_env([car_0, car_1], [(0, 1), (2, 3)])
     _, _, terminations, _, infos = env.step({"car_0": MAINTAIN, "car_1": MAINTAIN})
     assert terminations == {"car_0": True, "car_1": True}
-    assert infos["car_0"]["result"] == infos["car_1"]["result"] == "objective"
+    assert RESULT_NAMES[infos["car_0"]["result"]] == RESULT_NAMES[infos["car_1"]["result"]] == "objective"
     assert infos["car_0"]["features"][4] == -1.0
     assert env.outcome == "marking"
 
@@ -404,8 +451,8 @@ def test_gates_advance_as_a_car_drives(cfg, place, placed_env):
     route = env.car_routes[0]
     indices = []
     for _ in range(12):
-        x, y, heading, _ = env.state()[0]
-        index = infos["car_0"]["objective"]["car_0"]["route_index"]
+        x, y, heading, _ = env.state_array[0]
+        index = infos["car_0"]["route_index"][0]
         indices.append(index)
         ahead = np.einsum(
             "ij,ij->i", route[:, :2] - (x, y), route[:, 2:4]
@@ -423,7 +470,7 @@ def test_gym_view_outcome_when_the_ego_finishes_first(place):
     car_0 = _about_to_leave(place, 1, before_goal=0.1)
     options = {"initial_state": [car_0, waiting(place, 2)], "routes": [(0, 1), (2, 0)]}
     _, info = env.reset(seed=0, options=options)
-    assert info["last_action"] == {"car_0": None, "car_1": None}
+    assert info["last_action"].tolist() == [-1, -1] and "result" not in info and "outcome" not in info
     _, reward, terminated, truncated, info = env.step(MAINTAIN)
     assert terminated and not truncated
     assert info["result"] == "objective"

@@ -31,15 +31,14 @@ def brute_force(model, info, ego: int, other_sequences: dict[int, tuple[int, ...
     maintain; cars not in the dict are off the road)."""
     cfg = model.config
     n, n_cars = cfg.horizon, len(info["state"])
-    agents = roundabout_env.agent_names(n_cars)
     poses = np.array(info["state"], dtype=np.float64)
     for j, sequence in other_sequences.items():
         if sequence is None:
             poses[j, 3] = 0.0
-    arms = [(info["objective"][a]["entry_arm"], info["objective"][a]["exit_arm"]) for a in agents]
+    arms = list(zip(info["entry_arm"].tolist(), info["exit_arm"].tolist()))
     start = core.start_traffic(model, poses, arms)
     start = start._replace(
-        route_index=np.array([info["objective"][a]["route_index"] for a in agents], dtype=np.int64),
+        route_index=info["route_index"].copy(),
         active=np.array([j == ego or j in other_sequences for j in range(n_cars)]),
     )
     best_value, best_index = -np.inf, -1
@@ -276,11 +275,12 @@ def test_n_car_drivers_refuse_infos_of_another_number_of_cars(name):
     short = dict(infos["car_2"], active=np.ones(2, dtype=bool))
     with pytest.raises(ValueError, match=r"info\['active'\] must have shape \(3,\)"):
         policy.act(observations["car_2"], short)
-    lacking = dict(
-        infos["car_2"], objective={k: v for k, v in infos["car_2"]["objective"].items() if k != "car_1"}
-    )
-    with pytest.raises(ValueError, match=r"info\['objective'\] lacks \['car_1'\]"):
+    lacking = dict(infos["car_2"], exit_arm=infos["car_2"]["exit_arm"][:2])
+    with pytest.raises(ValueError, match=r"info\['exit_arm'\] must have shape \(3,\).*got shape \(2,\)"):
         policy.act(observations["car_2"], lacking)
+    without = {key: value for key, value in infos["car_2"].items() if key != "route_index"}
+    with pytest.raises(ValueError, match=r"info lacks \['route_index'\]"):
+        policy.act(observations["car_2"], without)
     if name != "random":  # the random driver reads no agent index
         with pytest.raises(
             ValueError, match=r"unknown agent 'car_3'; agents are \['car_0', 'car_1', 'car_2'\]"

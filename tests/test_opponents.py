@@ -171,7 +171,7 @@ def test_gap_acceptance_waits_for_a_circulating_car_inside_the_gap(env, cfg, pla
         if "car_0" in env_.agents:
             actions["car_0"] = circulating.act(observations["car_0"], infos["car_0"])
         observations, _, _, _, infos = env_.step(actions)
-        state = env_.state()
+        state = env_.state_array
         past = (ring_angle(state[0]) - conflict) % (2 * math.pi)
         passed = passed or (not env_.active[0]) or (0.3 < past < math.pi)
         if not passed:
@@ -191,7 +191,7 @@ def test_gap_acceptance_goes_when_the_circulating_car_is_outside_the_gap(env, cf
     for step in range(20):
         actions = {"car_1": gap.act(observations["car_1"], infos["car_1"]), "car_0": 0}
         observations, _, _, _, infos = env_.step(actions)
-        if math.hypot(*env_.state()[1][:2]) < cfg.outer_radius:
+        if math.hypot(*env_.state_array[1][:2]) < cfg.outer_radius:
             entered = step
             break
     assert not any(gap.yielding)

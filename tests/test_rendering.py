@@ -21,6 +21,7 @@ with warnings.catch_warnings():  # pettingzoo.test imports an env through Pettin
 import roundabout_env  # noqa: E402
 from agents.media.video import write_filmstrip, write_video
 from roundabout_env import Action, RoundaboutModel, RoundaboutParallelEnv  # noqa: E402
+from roundabout_env.episode_rules import RESULT_OFF_ROAD  # noqa: E402
 from roundabout_env.rendering import CAR_COLOURS, GRASS, RoundaboutRenderer  # noqa: E402
 from roundabout_env.scenarios import entry_pose  # noqa: E402
 
@@ -98,7 +99,7 @@ def test_cars_are_drawn_where_they_are_and_move(model):
     assert pixel(first, model, east[0], east[1]) == CAR_COLOURS[1]
     env.step({"car_0": int(Action.ACCELERATE), "car_1": int(Action.MAINTAIN)})
     env.step({"car_0": int(Action.ACCELERATE), "car_1": int(Action.MAINTAIN)})
-    x, y = env.state()[0, :2]
+    x, y = env.state_array[0, :2]
     assert y > south[1] + 1.5  # it drove north (up in the picture)
     second = env.render()
     assert pixel(second, model, x, y) == CAR_COLOURS[0]
@@ -122,7 +123,7 @@ def test_a_car_that_left_is_not_drawn(model):
     )
     assert count_colour(env.render(), CAR_COLOURS[1]) > 50
     _, _, terminations, _, infos = env.step({"car_0": 0, "car_1": 0})
-    assert terminations["car_1"] and infos["car_1"]["result"] == "off_road"
+    assert terminations["car_1"] and infos["car_1"]["result"] == RESULT_OFF_ROAD
     frame = env.render()
     assert count_colour(frame, CAR_COLOURS[1]) == 0
     assert count_colour(frame, CAR_COLOURS[0]) > 50

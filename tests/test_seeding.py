@@ -53,7 +53,7 @@ def gym_episode(opponent: str, seed: int | None, actions: list[int], env=None) -
         "rewards": rewards,
         "info": info,
         "terminated": terminated or truncated,
-        "final_state": parallel.state(),
+        "final_state": parallel.state_array,
         "final_step": parallel.step_count,
     }
 

@@ -13,7 +13,16 @@ import pytest
 from shapely.geometry import Polygon
 
 import roundabout_env
-from roundabout_env import Action, Feature, RoundaboutConfig, RoundaboutModel, agent_names, core
+from roundabout_env import (
+    OUTCOMES,
+    RESULT_NAMES,
+    Action,
+    Feature,
+    RoundaboutConfig,
+    RoundaboutModel,
+    agent_names,
+    core,
+)
 from roundabout_env.dynamics import step_pose
 from roundabout_env.features import car_features
 from roundabout_env.geometry import arm_axes, box_corners
@@ -128,7 +137,7 @@ def test_the_env_reports_the_same_pair_features_for_three_cars():
         for k, agent in enumerate(agent_names(3)):
             assert (infos[agent]["features"][Feature.COLLISION] == -1.0) == collision[k]
             assert (infos[agent]["features"][Feature.SAFETY] == -1.0) == safety[k]
-            assert (infos[agent].get("result") == "collision") == collision[k]
+            assert (RESULT_NAMES[infos[agent]["result"]] == "collision") == collision[k]
 
 
 # -- the transition: eq. (1) and route progress for every active car, nothing else ---------------
@@ -225,7 +234,7 @@ def test_agents_spaces_and_observation_sizes_follow_n_cars(n_cars):
             observations[agent]
         )
         assert infos[agent]["state"].shape == (n_cars, 4) and infos[agent]["active"].shape == (n_cars,)
-        assert set(infos[agent]["objective"]) == set(env.agents)
+        assert infos[agent]["exit_arm"].shape == infos[agent]["route_index"].shape == (n_cars,)
     gym_env = gymnasium.make(roundabout_env.ENV_ID, opponent="random", config={"n_cars": n_cars})
     assert gym_env.observation_space.shape == (size,)
 
@@ -320,7 +329,7 @@ def test_a_seed_is_the_same_n_car_episode(n_cars):
         trace = [observations["car_0"]]
         while env.agents:
             observations, rewards, _, _, _ = env.step({a: int(rng.integers(3)) for a in env.agents})
-            trace.append(env.state())
+            trace.append(env.state_array)
             trace.extend(rewards.values())
         return trace, env.outcome, env.results
 
@@ -337,7 +346,7 @@ def test_named_two_car_scenarios_refuse_other_numbers_of_cars():
         roundabout_env.parallel_env(config={"n_cars": 4}).reset(options={"scenario": "disturbed"})
     env = roundabout_env.parallel_env(config={"n_cars": 1})
     env.reset(seed=2, options={"scenario": "disturbed"})
-    assert env.state().shape == (1, 4)
+    assert env.state_array.shape == (1, 4)
 
 
 # -- bad N-row initial_state and routes -----------------------------------------------------------
@@ -385,14 +394,14 @@ def test_n_car_observation_slots_are_nearest_first_with_presence_flags():
     env, observations, infos = reset(4, cars, routes)
     obs = observations["car_0"]
     assert obs.shape == (OBS_SIZE + 2 * SLOT_SIZE,)
-    cars = env.state()  # as placed, headings wrapped to [-π, π)
+    cars = env.state_array  # as placed, headings wrapped to [-π, π)
     me = cars[0]
     order = sorted(range(1, 4), key=lambda k: math.dist(cars[k][:2], me[:2]))
     c, s = math.cos(me[2]), math.sin(me[2])
 
     def slot(k, rank):
         pose = np.array(cars[k])
-        reference = infos["car_0"]["objective"][f"car_{k}"]["current_reference"]
+        reference = infos["car_0"]["current_reference"][k]
         if rank == 0:
             values = np.concatenate([obs[5:13], obs[15:17], obs[21:25]])
         else:
@@ -459,8 +468,11 @@ def test_a_lone_car_drives_to_its_objective(seed):
     while env.agents:
         _, rewards, terminations, truncations, infos = env.step({"car_0": lone_car_action(env.traffic)})
         assert not infos["car_0"]["features"][[Feature.COLLISION, Feature.SAFETY]].any()
-    assert env.results == {"car_0": "objective"} and env.outcome == "success" == infos["car_0"]["outcome"]
-    assert infos["car_0"]["objective"]["car_0"]["route_index"] == route_length
+    assert (
+        env.results == {"car_0": "objective"}
+        and env.outcome == "success" == OUTCOMES[infos["car_0"]["outcome"]]
+    )
+    assert infos["car_0"]["route_index"][0] == route_length
     assert terminations == {"car_0": True} and env.step_count < CFG.max_steps
 
 
@@ -482,11 +494,11 @@ def test_a_collision_of_two_cars_is_the_outcome_while_a_third_reaches_its_object
     env, _, _ = reset(3, cars, [(3, 2), (3, 2), (2, 3)])
     _, _, terminations, _, infos = env.step(dict.fromkeys(env.agents, MAINTAIN))
     assert terminations == {"car_0": True, "car_1": True, "car_2": False}
-    assert infos["car_0"]["result"] == infos["car_1"]["result"] == "collision"
+    assert RESULT_NAMES[infos["car_0"]["result"]] == RESULT_NAMES[infos["car_1"]["result"]] == "collision"
     while env.agents:
         _, _, _, _, infos = env.step(dict.fromkeys(env.agents, MAINTAIN))
     assert env.results == {"car_0": "collision", "car_1": "collision", "car_2": "objective"}
-    assert env.outcome == "collision" == infos["car_2"]["outcome"]
+    assert env.outcome == "collision" == OUTCOMES[infos["car_2"]["outcome"]]
 
 
 def test_a_deadlock_of_three_waiting_cars():
@@ -524,7 +536,7 @@ def test_gym_view_gives_each_other_car_its_own_policy_and_seed():
     assert [p.resets for p in policies] == [[(f"car_{k}", seeds[k])] for k in (1, 2, 3)]
     assert env.unwrapped.opponent is policies[0]
     env.step(MAINTAIN)
-    assert env.unwrapped.parallel.state().shape == (4, 4)
+    assert env.unwrapped.parallel.state_array.shape == (4, 4)
 
 
 def test_gym_view_with_one_car_has_no_opponent():

@@ -28,7 +28,7 @@ from agents.distill.labels import action_values, label_snapshot
 from agents.drivers.adaptive import nearest_type
 from agents.drivers.level_k import GameSnapshot
 from agents.explicit.policy import ExplicitPolicy
-from roundabout_env import AGENTS
+from agents.policy import applied_action
 
 
 class ShadowedExplicitPolicy(ExplicitPolicy):
@@ -43,7 +43,7 @@ class ShadowedExplicitPolicy(ExplicitPolicy):
         self._last_eta: int | None = None
 
     def act(self, observation, info) -> int:
-        applied = info.get("last_action", {}).get(AGENTS[1 - self._car])
+        applied = applied_action(info, 1 - self._car)
         nn_pending = (1 - self._car) in self._pending
         action = super().act(observation, info)
         p2 = self.beliefs[-1]

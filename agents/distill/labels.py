@@ -54,26 +54,22 @@ STATE_FIELDS = ("poses", "arms", "route_index", "active", "ego")
 
 def record_info(poses, arms, route_index, active) -> dict:
     """A minimal info dict (what GameSnapshot and the features read) for one state."""
-    objective = {
-        agent: {"entry_arm": int(arms[i][0]), "exit_arm": int(arms[i][1]), "route_index": int(route_index[i])}
-        for i, agent in enumerate(AGENTS)
-    }
+    arms = np.asarray(arms, dtype=np.int64)
     return {
         "state": np.asarray(poses, dtype=np.float64),
         "active": np.asarray(active, dtype=bool),
-        "objective": objective,
+        "entry_arm": arms[:, 0].copy(),
+        "exit_arm": arms[:, 1].copy(),
+        "route_index": np.asarray(route_index, dtype=np.int64),
     }
 
 
 def info_state(info: dict) -> tuple:
     """(poses (2, 4), arms (2, 2), route_index (2,), active (2,)) copied out of an env info dict."""
-    objective = info["objective"]
-    arms = [(objective[a]["entry_arm"], objective[a]["exit_arm"]) for a in AGENTS]
-    index = [objective[a]["route_index"] for a in AGENTS]
     return (
         np.array(info["state"], dtype=np.float64),
-        np.array(arms),
-        np.array(index),
+        np.stack([info["entry_arm"], info["exit_arm"]], axis=1),
+        np.array(info["route_index"]),
         np.array(info["active"], dtype=bool),
     )
 

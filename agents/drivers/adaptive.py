@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from agents.drivers.level_k import GameSnapshot, agent_index, node_caches, shared_model
-from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
+from agents.policy import applied_action, check_config, check_flag, check_info, check_observation, check_reset
 from roundabout_env import RoundaboutConfig, agent_names
 
 
@@ -119,7 +119,7 @@ class AdaptivePolicy:
         """η of car's applied action at the previous state, critical for car, or None (no
         update: the previous state was not critical for it, it has left, or a tie).
         Subclasses estimate η differently (the explicit controller: NN_C)."""
-        applied = info.get("last_action", {}).get(self._agents[car])
+        applied = applied_action(info, car)
         if car not in self._pending or applied is None:
             return None
         type1_action, type2_action = self._pending[car]

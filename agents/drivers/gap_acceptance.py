@@ -43,7 +43,7 @@ import numpy as np
 from agents.drivers.level_k import agent_index, shared_model
 from agents.drivers.params import check_number
 from agents.policy import check_cars, check_config, check_info, check_observation, check_reset
-from roundabout_env import AGENTS, RoundaboutConfig
+from roundabout_env import RoundaboutConfig
 from roundabout_env.geometry import boxes_overlap
 from roundabout_env.routes import merge_angle, reference_path
 
@@ -176,8 +176,7 @@ class GapAcceptancePolicy:
         moves = self._actions
         state = info["state"]
         x, y, heading, v = (float(value) for value in state[self._car])
-        objective = info["objective"][AGENTS[self._car]]
-        key = (int(objective["entry_arm"]), int(objective["exit_arm"]))
+        key = (int(info["entry_arm"][self._car]), int(info["exit_arm"][self._car]))
         if key != self._route_key:
             self._set_route(*key, x, y)
         station = self._locate(x, y)
@@ -189,7 +188,7 @@ class GapAcceptancePolicy:
         target = self.speed
         refused = False
         if present and station < self._stop_index + STOP_GRACE:
-            exit_other = int(info["objective"][AGENTS[other]]["exit_arm"])
+            exit_other = int(info["exit_arm"][other])
             refused = self._gap_refused(ox, oy, ov, exit_other)
             if refused:
                 to_stop = (self._stop_index - station) * PATH_SPACING

@@ -88,7 +88,8 @@ class GameSnapshot:
         self.active = np.asarray(info["active"], dtype=bool)
         self.n_cars = len(self.state)
         self.agents = agent_names(self.n_cars)
-        self._objective = info["objective"]
+        self._arms = np.asarray(info["entry_arm"]), np.asarray(info["exit_arm"])
+        self._route_index = np.asarray(info["route_index"])
         self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._caches: dict[int, NodeCache] = {}
         if caches is not None:
@@ -109,9 +110,9 @@ class GameSnapshot:
 
     def _car_problem(self, car: int) -> tuple:
         """(pose, route, route_index, exit_arm) of car at this state."""
-        objective = self._objective[self.agents[car]]
-        route = self.model.route(objective["entry_arm"], objective["exit_arm"])
-        return self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"])
+        entry_arm, exit_arm = int(self._arms[0][car]), int(self._arms[1][car])
+        route = self.model.route(entry_arm, exit_arm)
+        return self.state[car], route, int(self._route_index[car]), exit_arm
 
     def tree(self, car: int) -> tuple[np.ndarray, np.ndarray]:
         """(poses (N, 4), own rewards (N,)) of car's whole search tree, expanded once (exhaustive)."""

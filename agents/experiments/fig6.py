@@ -69,12 +69,10 @@ def search(seeds, config=None) -> tuple[int, dict] | None:
     env = roundabout_env.parallel_env(config=config)
     for seed in seeds:
         _, infos = env.reset(seed=seed)
-        objective = infos["car_0"]["objective"]
+        info = infos["car_0"]
         options = {
-            "initial_state": [[round(float(v), 3) for v in pose] for pose in env.state()],
-            "routes": [
-                [int(objective[a]["entry_arm"]), int(objective[a]["exit_arm"])] for a in ("car_0", "car_1")
-            ],
+            "initial_state": [[round(float(v), 3) for v in pose] for pose in env.state_array],
+            "routes": [[int(info["entry_arm"][k]), int(info["exit_arm"][k])] for k in (0, 1)],
         }
         result, driver = play(options, env=env)
         if fig6_story(result, driver) is None:

@@ -10,6 +10,7 @@ import numpy as np
 
 from roundabout_env import Action, RoundaboutParallelEnv
 from roundabout_env.env import validate_action
+from roundabout_env.episode_rules import RESULT_OBJECTIVE
 from roundabout_env.seeds import encounter_seeds
 
 
@@ -149,7 +150,7 @@ class _EpisodeLog:
 
     def __init__(self, env: RoundaboutParallelEnv, policies: dict, seed: int | None):
         self.env, self.policies, self.seed = env, policies, seed
-        self.trajectory = [env.state()]
+        self.trajectory = [env.state_array]
         self.active = [env.active]
         agents = env.possible_agents
         self.actions = {agent: [] for agent in agents}
@@ -161,9 +162,9 @@ class _EpisodeLog:
     def add_step(self, step_rewards: dict, terminations: dict, infos: dict) -> None:
         for agent, reward in step_rewards.items():
             self.rewards[agent].append(reward)
-            if terminations[agent] and infos[agent].get("result") == "objective":
+            if terminations[agent] and infos[agent]["result"] == RESULT_OBJECTIVE:
                 self.finish_step[agent] = self.env.step_count
-        self.trajectory.append(self.env.state())
+        self.trajectory.append(self.env.state_array)
         self.active.append(self.env.active)
 
     def result(self) -> EpisodeResult:

@@ -66,7 +66,6 @@ import math
 import numpy as np
 from numba import njit
 
-from roundabout_env import AGENTS
 from roundabout_env.core import advance_car
 from roundabout_env.dynamics import step_pose
 from roundabout_env.features import own_features, pair_features
@@ -349,11 +348,10 @@ class FeatureBuilder:
             out = np.empty(STATE_SIZE)
         opp = 1 - ego
         state = info["state"]
-        objective = info["objective"]
-        own, other = objective[AGENTS[ego]], objective[AGENTS[opp]]
+        entry_arm, exit_arm, route_index = info["entry_arm"], info["exit_arm"], info["route_index"]
         present = bool(info["active"][opp])
-        ego_route = self.model.route(own["entry_arm"], own["exit_arm"])
-        opp_route = self.model.route(other["entry_arm"], other["exit_arm"]) if present else ego_route
+        ego_route = self.model.route(int(entry_arm[ego]), int(exit_arm[ego]))
+        opp_route = self.model.route(int(entry_arm[opp]), int(exit_arm[opp])) if present else ego_route
         poses = np.asarray(state, dtype=np.float64)
         state_features(
             out,
@@ -361,12 +359,12 @@ class FeatureBuilder:
             poses[opp],
             ego_route,
             opp_route,
-            int(own["route_index"]),
-            int(other["route_index"]) if present else 0,
-            int(own["entry_arm"]),
-            int(own["exit_arm"]),
-            int(other["entry_arm"]),
-            int(other["exit_arm"]),
+            int(route_index[ego]),
+            int(route_index[opp]) if present else 0,
+            int(entry_arm[ego]),
+            int(exit_arm[ego]),
+            int(entry_arm[opp]),
+            int(exit_arm[opp]),
             present,
             self.v_max,
             self.half_length,

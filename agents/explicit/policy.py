@@ -21,7 +21,7 @@ import numpy as np
 from agents.drivers.adaptive import AdaptivePolicy
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import load_model
-from agents.policy import check_cars, check_config
+from agents.policy import applied_action, check_cars, check_config
 from roundabout_env import RoundaboutConfig
 
 
@@ -58,7 +58,7 @@ class ExplicitPolicy(AdaptivePolicy):
         """NN_C's η at the previous state (kept in ``_pending`` when NN_B found it critical)."""
         if car not in self._pending:
             return None
-        applied = info.get("last_action", {}).get(self._agents[car])
+        applied = applied_action(info, car)
         if applied is None:
             return None
         return self.nets.eta(self._pending[car], int(applied))
