@@ -16,10 +16,12 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from gymnasium import logger
 from numba import njit
+from numba.np.random.random_methods import buffered_bounded_lemire_uint32, random_interval
 
 from .config import RoundaboutConfig
 from .dynamics import step_pose
@@ -56,26 +58,135 @@ def entry_pose(
     config: RoundaboutConfig, arm: int, distance: float, speed: float
 ) -> tuple[float, float, float, float]:
     """Pose on ``arm``'s entry lane centre line, ``distance`` [m] before the ring, heading in."""
-    u, n = arm_axes(arm)
-    x, y = (config.outer_radius + distance) * u + n * config.lane_width / 2
-    return float(x), float(y), math.atan2(-u[1], -u[0]), float(speed)
+    x, y, heading, speed = _entry_pose(sampler_settings(config), arm, distance, speed)
+    return float(x), float(y), float(heading), float(speed)
+
+
+def queue_gap(config: RoundaboutConfig) -> float:
+    """The least distance [m] between the centres of two cars starting on the same entry lane:
+    the s-zone length (8 m by default), so that their s-zones do not overlap."""
+    return config.szone_length
+
+
+class SamplerSettings(NamedTuple):
+    """What the compiled sampler reads of a config (:func:`sampler_settings`).
+
+    ranges: (distance low, high [m], speed low, high [m/s]), ``start_distance_range`` and
+    ``start_speed_range``; window: ``meet_time_window`` [s], NaN for none; gap:
+    :func:`queue_gap` [m]; accel: the largest acceleration of the actions [m/s²]; v_max [m/s];
+    arm_length, outer_radius [m]; meetings: float64 (4, 4, 4, 4, 2), :func:`_meeting_point` of
+    the routes (entry0, exit0) and (entry1, exit1) at [entry0, exit0, entry1, exit1], NaN where
+    not computed yet, −1 where the routes never meet (filled as pairs of routes come up,
+    :func:`_draw`); arms: float64 (4, 5), per arm the outward unit vector (u_x, u_y), the entry
+    lane centre line's offset from the arm's axis (x, y) [m] and the heading in [rad].
+    """
+
+    ranges: tuple[float, float, float, float]
+    window: float
+    gap: float
+    accel: float
+    v_max: float
+    arm_length: float
+    outer_radius: float
+    meetings: np.ndarray
+    arms: np.ndarray
+
+
+@lru_cache(maxsize=64)
+def sampler_settings(config: RoundaboutConfig) -> SamplerSettings:
+    """The :class:`SamplerSettings` of a config, built once (its meeting table fills up as
+    encounters are drawn)."""
+    arms = np.zeros((N_ARMS, 5))
+    for arm in range(N_ARMS):
+        u, n = arm_axes(arm)
+        arms[arm, :2], arms[arm, 2:4] = u, n * config.lane_width / 2
+        arms[arm, 4] = math.atan2(-u[1], -u[0])
+    return SamplerSettings(
+        ranges=(*map(float, config.start_distance_range), *map(float, config.start_speed_range)),
+        window=math.nan if config.meet_time_window is None else float(config.meet_time_window),
+        gap=float(queue_gap(config)),
+        accel=float(max(a for a, _ in config.actions)),
+        v_max=float(config.v_max),
+        arm_length=float(config.arm_length),
+        outer_radius=float(config.outer_radius),
+        meetings=np.full((N_ARMS,) * 4 + (2,), np.nan),
+        arms=arms,
+    )
+
+
+class Encounter(NamedTuple):
+    """The arrays the compiled sampler fills, (n_cars,) each unless said.
+
+    entries, exits: int64, each car's route (entry_arm, exit_arm); distances: float64 [m], the
+    start distance before the ring (as drawn by :func:`draw_car`; once the car is placed by a
+    meeting, the one solved for); speeds: float64 [m/s]; placed: int64, the cars placed, in the
+    order they were (the first ones valid); waiting: int64, the cars still to place, in order;
+    missing: int64 (4,), the route pair (entry0, exit0, entry1, exit1) whose meeting point a
+    draw stopped at (status ``_NEEDS_MEETING``).
+    """
+
+    entries: np.ndarray
+    exits: np.ndarray
+    distances: np.ndarray
+    speeds: np.ndarray
+    placed: np.ndarray
+    waiting: np.ndarray
+    missing: np.ndarray
+
+
+def _encounter(n_cars: int) -> Encounter:
+    """An :class:`Encounter` of ``n_cars`` cars, zeros (rows of two blocks: one allocation for
+    the ints, one for the floats)."""
+    ints, floats = np.zeros((5, max(n_cars, 4)), dtype=np.int64), np.zeros((2, n_cars))
+    entries, exits, placed, waiting = (row[:n_cars] for row in ints[:4])
+    return Encounter(entries, exits, floats[0], floats[1], placed, waiting, ints[4, :4])
 
 
 @njit(cache=True)
-def draw_car(rng, entry, distance_low, distance_high, speed_low, speed_high):
+def _entry_pose(s, arm, distance, speed):
+    """(x, y, θ, v) on ``arm``'s entry lane centre line, ``distance`` [m] before the ring
+    (:func:`entry_pose`, from the settings ``s``)."""
+    along = s.outer_radius + distance
+    axes = s.arms[arm]
+    return along * axes[0] + axes[2], along * axes[1] + axes[3], axes[4], speed
+
+
+@njit(cache=True)
+def _entry_poses(s, e, poses):
+    """Every car's entry pose into ``poses``, float64 (n_cars, 4)."""
+    for car in range(e.entries.shape[0]):
+        poses[car, 0], poses[car, 1], poses[car, 2], poses[car, 3] = _entry_pose(
+            s, e.entries[car], e.distances[car], e.speeds[car]
+        )
+
+
+@njit(cache=True)
+def _integer(rng, low, high):
+    """``Generator.integers(low, high)`` (int64, ``high − low`` at most 2³²) as numpy draws it:
+    ``low`` without a draw when the range holds one value, else Lemire's rejection on 32-bit
+    outputs (numba's ``buffered_bounded_lemire_uint32``, the function its own ``integers``
+    calls). numba's scalar ``integers`` allocates a one-element array per draw, ~150 ns, 25
+    times a ``uniform`` draw; an eight-car encounter draws a few hundred integers."""
+    if high - low == 1:
+        return low
+    return low + np.int64(buffered_bounded_lemire_uint32(rng.bit_generator, high - low - 1))
+
+
+@njit(cache=True)
+def draw_car(rng, s, entry):
     """(exit_arm, start distance [m], start speed [m/s]) of a car entering from arm ``entry``: an
-    exit other than its own arm, a distance and a speed uniform in their ranges (compiled; the
-    draws of ``numpy.random.Generator`` ``integers`` and ``uniform``, in this order)."""
-    exit_arm = (entry + rng.integers(1, N_ARMS)) % N_ARMS
-    distance = rng.uniform(distance_low, distance_high)
-    speed = rng.uniform(speed_low, speed_high)
+    exit other than its own arm, a distance and a speed uniform in ``s.ranges`` (the draws of
+    ``numpy.random.Generator`` ``integers`` and ``uniform``, in this order)."""
+    exit_arm = (entry + _integer(rng, 1, N_ARMS)) % N_ARMS
+    distance = rng.uniform(s.ranges[0], s.ranges[1])
+    speed = rng.uniform(s.ranges[2], s.ranges[3])
     return exit_arm, distance, speed
 
 
-def _draw_car(config: RoundaboutConfig, rng: np.random.Generator, entry: int) -> tuple[int, float, float]:
-    """:func:`draw_car` with the config's ranges."""
-    exit_arm, distance, speed = draw_car(rng, entry, *config.start_distance_range, *config.start_speed_range)
-    return int(exit_arm), float(distance), float(speed)
+@njit(cache=True)
+def _redraw(rng, s, e, car):
+    """Draw car ``car``'s exit, distance and speed again (:func:`draw_car`)."""
+    e.exits[car], e.distances[car], e.speeds[car] = draw_car(rng, s, e.entries[car])
 
 
 @njit(cache=True)
@@ -84,14 +195,14 @@ def _choose_arms(rng, count, out):
     replace=False)``, as numpy draws it for so small a population (Floyd's algorithm, then a
     shuffle; tests/fixtures replays encounters drawn by numpy itself)."""
     for filled, top in enumerate(range(N_ARMS - count, N_ARMS)):
-        value = rng.integers(0, top + 1)
+        value = _integer(rng, 0, top + 1)
         for earlier in range(filled):
             if out[earlier] == value:
                 value = top
                 break
         out[filled] = value
     for i in range(count - 1, 0, -1):
-        j = rng.integers(0, i + 1)
+        j = _integer(rng, 0, i + 1)
         out[i], out[j] = out[j], out[i]
 
 
@@ -106,12 +217,6 @@ def _draw_entries(rng, entries):
         _choose_arms(rng, n_cars - N_ARMS, entries[N_ARMS:])
 
 
-def queue_gap(config: RoundaboutConfig) -> float:
-    """The least distance [m] between the centres of two cars starting on the same entry lane:
-    the s-zone length (8 m by default), so that their s-zones do not overlap."""
-    return config.szone_length
-
-
 @njit(cache=True)
 def _queued_apart(entries, distances, gap) -> bool:
     """Is every car at least ``gap`` [m] from every earlier car on its entry lane?"""
@@ -122,99 +227,300 @@ def _queued_apart(entries, distances, gap) -> bool:
     return True
 
 
-#: How often a car after car_1 draws its exit and speed again to meet one of the cars placed.
-LATER_CAR_TRIES = 20
-#: How often :func:`random_scenario` draws an encounter before it gives up.
-ENCOUNTER_TRIES = 1000
-#: Status of :func:`_first_pair`: an encounter drawn, the tries used up, a meeting point needed.
-_DRAWN, _EXHAUSTED, _NEEDS_MEETING = 0, 1, 2
+@njit(cache=True)
+def _queue(e, placed, car):
+    """float64 (k,): the start distances [m] of the ``placed`` cars on ``car``'s entry lane."""
+    queued = np.empty(placed.shape[0])
+    count = 0
+    for other in placed:
+        if e.entries[other] == e.entries[car]:
+            queued[count] = e.distances[other]
+            count += 1
+    return queued[:count]
 
 
 @njit(cache=True)
-def _first_pair(
-    rng, tries, ranges, window, gap, accel, v_max, arm_length, meetings, entries, exits, distances, speeds
-):
+def _apart(distance, queued, gap) -> bool:
+    """Is a start ``distance`` [m] at least ``gap`` from each of the ``queued`` ones?"""
+    for other in queued:
+        if abs(distance - other) < gap:
+            return False
+    return True
+
+
+#: How often a car after car_1 draws its exit and speed again to meet one of the cars placed.
+LATER_CAR_TRIES = 20
+#: How often :func:`random_scenario` draws car_0's and car_1's routes before it gives up.
+ENCOUNTER_TRIES = 1000
+#: Statuses of the sampler: an encounter drawn, the tries used up, a meeting point needed (its
+#: routes in ``Encounter.missing``), the later cars could not join (draw the encounter again).
+_DRAWN, _EXHAUSTED, _NEEDS_MEETING, _REDRAW = 0, 1, 2, 3
+#: What :func:`_join` and :func:`_join_pair` return instead of a car: none could join, or a
+#: meeting point is needed.
+_NO_CAR, _NO_MEETING_YET = -1, -2
+
+
+@njit(cache=True)
+def _meeting(s, e, car0, car1):
+    """(arc length along car0's route, along car1's) [m] of the two cars' meeting point
+    (:func:`_meeting_point`; −1 where the routes never meet), NaN with the route pair written to
+    ``e.missing`` where it is not in ``s.meetings`` yet."""
+    e0, x0, e1, x1 = e.entries[car0], e.exits[car0], e.entries[car1], e.exits[car1]
+    meeting0, meeting1 = s.meetings[e0, x0, e1, x1]
+    if math.isnan(meeting0):
+        e.missing[0], e.missing[1], e.missing[2], e.missing[3] = e0, x0, e1, x1
+    return meeting0, meeting1
+
+
+@njit(cache=True)
+def _first_pair(rng, s, e, tries):
     """Draw encounters until one is accepted, at most ``tries``: the entries, then every car's
-    exit, distance and speed (:func:`draw_car`), then, with a ``window`` (NaN: none) and two cars
-    or more, the offset [s] in ±window and car_1's start distance so that it meets car_0
+    exit, distance and speed (:func:`draw_car`), then, with a window and two cars or more, the
+    offset [s] in ±window and car_1's start distance so that it meets car_0
     (:func:`meeting_distance`; a draw in which it cannot is drawn again). Without a window a
-    draw is accepted when queued cars are ``gap`` apart. ranges = (distance low, high, speed low,
-    high); meetings float64 (4, 4, 4, 4, 2): :func:`_meeting_point` of each pair of routes, NaN
-    where not known yet, −1 where the routes never meet. Fills entries, exits, distances, speeds
-    (n_cars,) and returns (status, tries used, the route pair (entry0, exit0, entry1, exit1) whose
-    meeting point is needed for ``_NEEDS_MEETING``)."""
-    n_cars = entries.shape[0]
+    draw is accepted when queued cars are ``s.gap`` apart. Fills ``e``'s entries, exits,
+    distances and speeds and returns (status, tries used); ``_NEEDS_MEETING`` stops at the
+    draw that needs a meeting point not known yet."""
+    n_cars = e.entries.shape[0]
     for attempt in range(tries):
-        _draw_entries(rng, entries)
+        _draw_entries(rng, e.entries)
         for car in range(n_cars):
-            exits[car], distances[car], speeds[car] = draw_car(rng, entries[car], *ranges)
-        if math.isnan(window):
-            if _queued_apart(entries, distances, gap):
-                return _DRAWN, attempt + 1, (0, 0, 0, 0)
+            _redraw(rng, s, e, car)
+        if math.isnan(s.window):
+            if _queued_apart(e.entries, e.distances, s.gap):
+                return _DRAWN, attempt + 1
             continue
         if n_cars == 1:
-            return _DRAWN, attempt + 1, (0, 0, 0, 0)
-        offset = rng.uniform(-window, window)
-        pair = (entries[0], exits[0], entries[1], exits[1])
-        meeting0, meeting1 = meetings[pair[0], pair[1], pair[2], pair[3]]
-        if math.isnan(meeting0):
-            return _NEEDS_MEETING, attempt, pair
-        if meeting0 < 0.0:
+            return _DRAWN, attempt + 1
+        offset = rng.uniform(-s.window, s.window)
+        meeting = _meeting(s, e, 0, 1)
+        if math.isnan(meeting[0]):
+            return _NEEDS_MEETING, attempt
+        if meeting[0] < 0.0:
             continue
-        distance1 = _meeting_distance(
-            meeting0,
-            meeting1,
-            distances[0],
-            speeds[0],
-            speeds[1],
-            offset,
-            accel,
-            v_max,
-            arm_length,
-            *ranges[:2],
-        )
+        distance1 = meeting_distance(s, meeting, e.distances[0], e.speeds[0], e.speeds[1], offset)
         if not math.isnan(distance1):
-            distances[1] = distance1
-            return _DRAWN, attempt + 1, pair
-    return _EXHAUSTED, tries, (0, 0, 0, 0)
+            e.distances[1] = distance1
+            return _DRAWN, attempt + 1
+    return _EXHAUSTED, tries
 
 
-@lru_cache(maxsize=64)
-def _meeting_table(config: RoundaboutConfig) -> np.ndarray:
-    """The meeting points :func:`_first_pair` reads, float64 (4, 4, 4, 4, 2), filled as pairs of
-    routes come up (NaN: not computed yet; −1: the routes never meet)."""
-    return np.full((N_ARMS,) * 4 + (2,), np.nan)
+@njit(cache=True)
+def _allowed_starts(s, queued):
+    """float64 (k, 2): the start distances [m] in ``s.ranges`` at least ``s.gap`` from each of
+    the ``queued`` ones, as disjoint increasing (low, high) intervals."""
+    allowed = np.empty((queued.shape[0] + 1, 2))
+    allowed[0, 0], allowed[0, 1] = s.ranges[0], s.ranges[1]
+    count = 1
+    for other in queued:
+        pieces = np.empty_like(allowed)
+        kept = 0
+        for low, high in allowed[:count]:
+            for piece_low, piece_high in ((low, min(high, other - s.gap)), (max(low, other + s.gap), high)):
+                if piece_high > piece_low:
+                    pieces[kept, 0], pieces[kept, 1] = piece_low, piece_high
+                    kept += 1
+        allowed, count = pieces, kept
+    return allowed[:count]
 
 
-def _draw_first_pair(config, rng, tries, entries, exits, distances, speeds) -> tuple[bool, int]:
-    """:func:`_first_pair` with the config's settings, computing each meeting point it needs: the
-    generator is put back to where it was and the draws repeated, so the encounter is the one
-    drawn with every meeting point known. Returns (drawn, tries used)."""
-    window = math.nan if config.meet_time_window is None else float(config.meet_time_window)
-    ranges = (*map(float, config.start_distance_range), *map(float, config.start_speed_range))
-    accel = max(a for a, _ in config.actions)
-    meetings = _meeting_table(config)
+@njit(cache=True)
+def _meeting_offsets(s, meeting, start0, speed0, speed1, allowed, offsets):
+    """The offsets [s] in ±``s.window`` for which :func:`meeting_distance` (meeting point
+    ``meeting``, the placed car ``start0`` [m] out at ``speed0`` [m/s], the joining car at
+    ``speed1``) gives a start distance in the ``allowed`` intervals (:func:`_allowed_starts`),
+    as disjoint (low, high) intervals written to ``offsets[:k]`` (as long as ``allowed``);
+    returns k. The distance grows with the offset (a later arrival is a start further out), so
+    each allowed interval of distances maps to one interval of offsets."""
+    to_go0 = meeting[0] - (s.arm_length - start0)
+    if meeting[0] < 0.0 or to_go0 <= 0:
+        return 0
+    arrival0 = _travel_time(to_go0, speed0, s.accel, s.v_max)
+    count = 0
+    for low, high in allowed:
+        # the distance to cover up to the meeting point, from a start ``low`` .. ``high`` out
+        cover_low = max(meeting[1] - s.arm_length + low, 0.0)
+        cover_high = meeting[1] - s.arm_length + high
+        if cover_high <= cover_low:
+            continue
+        first = max(_travel_time(cover_low, speed1, s.accel, s.v_max) - arrival0, -s.window)
+        last = min(_travel_time(cover_high, speed1, s.accel, s.v_max) - arrival0, s.window)
+        if last > first:
+            offsets[count, 0], offsets[count, 1] = first, last
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def _pick_offset(rng, offsets):
+    """An offset [s] uniform over the (low, high) intervals ``offsets`` (one ``uniform`` draw
+    over their total length, then the interval it falls in); NaN, and nothing drawn, if they
+    are empty."""
+    total = 0.0
+    for low, high in offsets:
+        total += high - low
+    if total <= 0.0:
+        return math.nan
+    pick = rng.uniform(0.0, total)
+    low = high = 0.0
+    for low, high in offsets:
+        if pick <= high - low:
+            break
+        pick -= high - low
+    return min(low + pick, high)
+
+
+@njit(cache=True)
+def _shuffled(rng, cars, out):
+    """``cars`` (int64) in a random order, written to ``out`` (as long) and returned:
+    ``Generator.permutation(cars)`` as numpy draws it (Fisher–Yates from the last element down,
+    each index by ``random_interval``, the masked rejection numpy's shuffle uses). numba's own
+    ``Generator.permutation`` calls the same ``random_interval`` but, through its n-d path (a
+    swapped-axes view and a 0-d buffer per swap, a new array per call), ~5× slower, and an
+    eight-car encounter takes some 200 permutations."""
+    out[:] = cars
+    for i in range(out.shape[0] - 1, 0, -1):
+        j = np.int64(random_interval(rng.bit_generator, i))
+        out[i], out[j] = out[j], out[i]
+    return out
+
+
+@njit(cache=True)
+def _join(rng, s, e, placed, waiting):
+    """The car of ``waiting`` (int64 car indices) placed so that it meets one of the ``placed``
+    ones (its distance written to ``e.distances``), or ``_NO_CAR`` if none can (``_NO_MEETING_YET``:
+    a meeting point is needed). The waiting cars are tried in a random order; each tries the
+    placed cars in a random order, and for each, draws its offset [s] uniformly among the
+    offsets in ±window that give a start distance in range at least ``s.gap`` from the placed
+    cars on its entry lane (:func:`_meeting_offsets`); with none, it draws its exit and speed
+    again (:func:`draw_car`), up to LATER_CAR_TRIES times. (Drawing the offset as car_1 does and
+    rejecting, most cars after the third fail, and encounters of four or more cars would almost
+    never be accepted.)"""
+    partners = np.empty_like(placed)
+    for car in _shuffled(rng, waiting, np.empty_like(waiting)):
+        queued = _queue(e, placed, car)
+        allowed = _allowed_starts(s, queued)
+        offsets = np.empty_like(allowed)
+        for _ in range(LATER_CAR_TRIES):
+            for partner in _shuffled(rng, placed, partners):
+                meeting = _meeting(s, e, partner, car)
+                if math.isnan(meeting[0]):
+                    return _NO_MEETING_YET
+                start0, speed0 = e.distances[partner], e.speeds[partner]
+                count = _meeting_offsets(s, meeting, start0, speed0, e.speeds[car], allowed, offsets)
+                offset = _pick_offset(rng, offsets[:count])
+                if math.isnan(offset):
+                    continue
+                distance = meeting_distance(s, meeting, start0, speed0, e.speeds[car], offset)
+                if not math.isnan(distance) and _apart(distance, queued, s.gap):
+                    e.distances[car] = distance
+                    return car
+            _redraw(rng, s, e, car)
+    return _NO_CAR
+
+
+@njit(cache=True)
+def _without(cars, count, car):
+    """Remove ``car`` from ``cars[:count]``, keeping the order; returns the new count."""
+    at = 0
+    while cars[at] != car:
+        at += 1
+    cars[at : count - 1] = cars[at + 1 : count].copy()
+    return count - 1
+
+
+@njit(cache=True)
+def _join_pair(rng, s, e, n_placed, n_waiting):
+    """Place two of the ``n_waiting`` waiting cars, on different arms, that meet each other,
+    when no waiting car can meet a placed one: the first at its drawn start distance (drawn
+    again, up to LATER_CAR_TRIES times, until it is ``s.gap`` from the placed cars on its lane),
+    the second joining it as in :func:`_join`. Appends both to ``e.placed`` and removes them
+    from ``e.waiting``; returns the first, or ``_NO_CAR`` if no pair could (``_NO_MEETING_YET``)."""
+    waiting = e.waiting[:n_waiting]
+    for first in _shuffled(rng, waiting, np.empty_like(waiting)):
+        queued = _queue(e, e.placed[:n_placed], first)
+        for _ in range(LATER_CAR_TRIES):
+            if _apart(e.distances[first], queued, s.gap):
+                break
+            _redraw(rng, s, e, first)
+        else:
+            continue
+        partners = waiting[(waiting != first) & (e.entries[waiting] != e.entries[first])]
+        if partners.shape[0] == 0:
+            continue
+        e.placed[n_placed] = first
+        joined = _join(rng, s, e, e.placed[: n_placed + 1], partners)
+        if joined == _NO_MEETING_YET:
+            return joined
+        if joined >= 0:
+            e.placed[n_placed + 1] = joined
+            _without(e.waiting, _without(e.waiting, n_waiting, first), joined)
+            return first
+    return _NO_CAR
+
+
+@njit(cache=True)
+def _join_later_cars(rng, s, e):
+    """Place car_2 and later, car_0 and car_1 being placed: one at a time (:func:`_join`) or,
+    when none can join, two at a time (:func:`_join_pair`). Returns ``_DRAWN``, ``_REDRAW`` if
+    some car could not join, or ``_NEEDS_MEETING``."""
+    n_cars = e.entries.shape[0]
+    e.placed[0], e.placed[1] = 0, 1
+    e.waiting[: n_cars - 2] = np.arange(2, n_cars)
+    n_placed, n_waiting = 2, n_cars - 2
+    while n_waiting > 0:
+        car = _join(rng, s, e, e.placed[:n_placed], e.waiting[:n_waiting])
+        if car >= 0:
+            e.placed[n_placed] = car
+            n_placed, n_waiting = n_placed + 1, _without(e.waiting, n_waiting, car)
+            continue
+        if car == _NO_CAR:
+            car = _join_pair(rng, s, e, n_placed, n_waiting)
+        if car == _NO_MEETING_YET:
+            return _NEEDS_MEETING
+        if car == _NO_CAR:
+            return _REDRAW
+        n_placed, n_waiting = n_placed + 2, n_waiting - 2
+    return _DRAWN
+
+
+@njit(cache=True)
+def _draw_encounter(rng, s, e):
+    """Draw a whole encounter into ``e`` (:func:`random_scenario`): car_0 and car_1
+    (:func:`_first_pair`), then with a window the later cars (:func:`_join_later_cars`), the
+    whole encounter drawn again when they cannot join; ENCOUNTER_TRIES draws of the first pair
+    in all. Returns ``_DRAWN``, ``_EXHAUSTED`` or ``_NEEDS_MEETING``."""
+    tries = ENCOUNTER_TRIES
+    while tries > 0:
+        status, used = _first_pair(rng, s, e, tries)
+        if status != _DRAWN:
+            return status
+        tries -= used
+        if not math.isnan(s.window) and e.entries.shape[0] > 2:
+            status = _join_later_cars(rng, s, e)
+            if status == _NEEDS_MEETING:
+                return status
+            if status == _REDRAW:
+                continue
+        return _DRAWN
+    return _EXHAUSTED
+
+
+def _draw(config: RoundaboutConfig, s: SamplerSettings, rng: np.random.Generator, e: Encounter) -> bool:
+    """:func:`_draw_encounter` with the config's settings, computing each meeting point it needs:
+    the generator is put back to where it was and the encounter drawn again, which repeats the
+    same draws up to that point (the meeting points only decide between draws, they are not
+    drawn), so the encounter is the one drawn with every meeting point known. A config needs at
+    most 144 meeting points (12 × 12 routes), each computed once. True if an encounter was
+    drawn, False if the tries were used up."""
+    state = rng.bit_generator.state
     while True:
-        state = rng.bit_generator.state
-        status, used, pair = _first_pair(
-            rng,
-            tries,
-            ranges,
-            window,
-            queue_gap(config),
-            accel,
-            config.v_max,
-            config.arm_length,
-            meetings,
-            entries,
-            exits,
-            distances,
-            speeds,
-        )
+        status = _draw_encounter(rng, s, e)
         if status != _NEEDS_MEETING:
-            return status == _DRAWN, used
-        meeting = _meeting_point(config, (int(pair[0]), int(pair[1])), (int(pair[2]), int(pair[3])))
-        meetings[pair] = (-1.0, -1.0) if meeting is None else meeting
+            return status == _DRAWN
+        pair = tuple(int(arm) for arm in e.missing)
+        meeting = _meeting_point(config, pair[:2], pair[2:])
+        s.meetings[pair] = (-1.0, -1.0) if meeting is None else meeting
         rng.bit_generator.state = state
 
 
@@ -228,150 +534,26 @@ def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scena
     offset drawn in the window; a draw in which it cannot is drawn again: with two cars this is
     the rule as it always was). The later cars then join one at a time, each meeting one of the
     cars already placed (:func:`_join`): the next to join is the first, in a random order, that
-    can, each drawing its own exit and speed again up to LATER_CAR_TRIES times; if none can, the
-    whole encounter is drawn again. Without the window the distances are drawn, and drawn again
-    until queued cars are apart. The draws up to car_1's distance are compiled
-    (:func:`_first_pair`, a few microseconds for the ~11 draws a two-car encounter takes); the
-    joins of later cars run in Python.
+    can, each drawing its own exit and speed again up to LATER_CAR_TRIES times; if none can, two
+    waiting cars that meet each other join as a pair (:func:`_join_pair`), and if no pair can
+    either, the whole encounter is drawn again. Without the window the distances are drawn, and
+    drawn again until queued cars are apart.
+
+    Every draw is compiled (:func:`_draw_encounter`) on the generator's own streams (numba's
+    ``Generator`` methods draw as numpy's do): the same encounters, and the same generator state
+    afterwards, as when the joins were Python (tests/test_scenario_sampler.py holds 9,830 seeds
+    to digests recorded then). RuntimeError if ENCOUNTER_TRIES draws of car_0 and car_1 give no
+    encounter.
     """
-    n_cars = config.n_cars
-    entries = np.zeros(n_cars, dtype=np.int64)
-    exits = np.zeros(n_cars, dtype=np.int64)
-    distances, speeds = np.zeros(n_cars), np.zeros(n_cars)
-    tries = ENCOUNTER_TRIES
-    while tries > 0:
-        drawn, used = _draw_first_pair(config, rng, tries, entries, exits, distances, speeds)
-        tries -= used
-        if not drawn:
-            break
-        entry_list = entries.tolist()
-        cars = list(zip(exits.tolist(), distances.tolist(), speeds.tolist()))
-        placed_distances = distances.tolist()
-        if config.meet_time_window is not None and n_cars > 2:
-            placed, waiting = [0, 1], list(range(2, n_cars))
-            while waiting and (
-                _join(config, rng, entry_list, cars, placed_distances, placed, waiting)
-                or _join_pair(config, rng, entry_list, cars, placed_distances, placed, waiting)
-            ):
-                pass
-            if waiting:
-                continue
-        poses = [
-            entry_pose(config, entry, distance, speed)
-            for entry, (_, _, speed), distance in zip(entry_list, cars, placed_distances)
-        ]
-        routes = tuple((entry, exit_arm) for entry, (exit_arm, _, _) in zip(entry_list, cars))
-        return Scenario(np.array(poses), routes)
-    raise RuntimeError(
-        f"could not draw an encounter of {n_cars} cars in {ENCOUNTER_TRIES} tries; widen "
-        "start_distance_range or meet_time_window"
-    )
-
-
-def _join_pair(config, rng, entries, cars, distances, placed, waiting) -> bool:
-    """Place two ``waiting`` cars on different arms that meet each other, when no waiting car can
-    meet a placed one: the first at its drawn start distance (drawn again, up to LATER_CAR_TRIES
-    times, until it is :func:`queue_gap` from the placed cars on its lane), the second joining
-    it as in :func:`_join`. True if some pair could, else False."""
-    gap = queue_gap(config)
-    for first in rng.permutation(waiting).tolist():
-        queued = [distances[other] for other in placed if entries[other] == entries[first]]
-        for _ in range(LATER_CAR_TRIES):
-            if all(abs(cars[first][1] - other) >= gap for other in queued):
-                break
-            cars[first] = _draw_car(config, rng, entries[first])
-        else:
-            continue
-        distances[first] = cars[first][1]
-        partners = [car for car in waiting if car != first and entries[car] != entries[first]]
-        with_first = [*placed, first]
-        if partners and _join(config, rng, entries, cars, distances, with_first, partners):
-            joined = with_first[-1]
-            placed.extend((first, joined))
-            waiting.remove(first)
-            waiting.remove(joined)
-            return True
-    return False
-
-
-def _join(config, rng, entries, cars, distances, placed, waiting) -> bool:
-    """Place one of the ``waiting`` cars so that it meets one of the ``placed`` ones; move it
-    from ``waiting`` to ``placed`` and return True, or return False if none can.
-
-    ``cars`` holds (exit_arm, distance, speed) per car, ``distances`` the start distances [m]
-    (fixed for the placed cars). The waiting cars are tried in a random order; each tries the
-    placed cars in a random order, and for each, draws its offset [s] uniformly among the offsets
-    in ±``meet_time_window`` that give a start distance in ``start_distance_range`` at least
-    :func:`queue_gap` from the placed cars on its entry lane (:func:`_meeting_offsets`); with
-    none, it draws its exit and speed again, up to LATER_CAR_TRIES times. (Drawing the offset as
-    car_1 does and rejecting, most cars after the third fail, and encounters of four or more
-    cars would almost never be accepted.)"""
-    for car in rng.permutation(waiting).tolist():
-        queued = [distances[other] for other in placed if entries[other] == entries[car]]
-        for _ in range(LATER_CAR_TRIES):
-            exit_arm, _, speed = cars[car]
-            for partner in rng.permutation(placed).tolist():
-                partner_exit, _, partner_speed = cars[partner]
-                route0, route1 = (entries[partner], partner_exit), (entries[car], exit_arm)
-                start0 = distances[partner]
-                intervals = _meeting_offsets(config, route0, start0, partner_speed, route1, speed, queued)
-                total = sum(high - low for low, high in intervals)
-                if total <= 0.0:
-                    continue
-                pick = float(rng.uniform(0.0, total))
-                for low, high in intervals:
-                    if pick <= high - low:
-                        break
-                    pick -= high - low
-                offset = min(low + pick, high)
-                distance = meeting_distance(config, route0, start0, partner_speed, route1, speed, offset)
-                if distance is not None and all(
-                    abs(distance - other) >= queue_gap(config) for other in queued
-                ):
-                    distances[car] = distance
-                    placed.append(car)
-                    waiting.remove(car)
-                    return True
-            cars[car] = _draw_car(config, rng, entries[car])
-    return False
-
-
-def _meeting_offsets(config, route0, distance0, speed0, route1, speed1, queued) -> list[tuple[float, float]]:
-    """The offsets [s] in ±``meet_time_window`` for which :func:`meeting_distance` gives a start
-    distance in ``start_distance_range`` at least :func:`queue_gap` from every distance in
-    ``queued`` (the cars already on that entry lane), as disjoint (low, high) intervals. The
-    distance grows with the offset (a later arrival is a start further out), so each allowed
-    interval of distances maps to one interval of offsets."""
-    meeting = _meeting_point(config, tuple(route0), tuple(route1))
-    if meeting is None:
-        return []
-    accel = max(a for a, _ in config.actions)
-    to_go0 = meeting[0] - (config.arm_length - distance0)
-    if to_go0 <= 0:
-        return []
-    arrival0 = _travel_time(to_go0, speed0, accel, config.v_max)
-    allowed = [tuple(config.start_distance_range)]
-    gap = queue_gap(config)
-    for other in queued:
-        allowed = [
-            piece
-            for low, high in allowed
-            for piece in ((low, min(high, other - gap)), (max(low, other + gap), high))
-            if piece[1] > piece[0]
-        ]
-    window = config.meet_time_window
-    offsets = []
-    for low, high in allowed:
-        # the distance to cover up to the meeting point, from a start ``low`` .. ``high`` out
-        cover_low = max(meeting[1] - config.arm_length + low, 0.0)
-        cover_high = meeting[1] - config.arm_length + high
-        if cover_high <= cover_low:
-            continue
-        first = max(_travel_time(cover_low, speed1, accel, config.v_max) - arrival0, -window)
-        last = min(_travel_time(cover_high, speed1, accel, config.v_max) - arrival0, window)
-        if last > first:
-            offsets.append((first, last))
-    return offsets
+    s, e = sampler_settings(config), _encounter(config.n_cars)
+    if not _draw(config, s, rng, e):
+        raise RuntimeError(
+            f"could not draw an encounter of {config.n_cars} cars in {ENCOUNTER_TRIES} tries; widen "
+            "start_distance_range or meet_time_window"
+        )
+    poses = np.empty((config.n_cars, 4))
+    _entry_poses(s, e, poses)
+    return Scenario(poses, tuple(zip(e.entries.tolist(), e.exits.tolist())))
 
 
 @njit(cache=True)
@@ -408,44 +590,22 @@ def _meeting_point(
 
 
 @njit(cache=True)
-def _meeting_distance(
-    meeting0, meeting1, distance0, speed0, speed1, offset, accel, v_max, arm_length, low, high
-):
-    """:func:`meeting_distance` from the meeting point's arc lengths (meeting0, meeting1) [m];
-    NaN where that gives None."""
+def meeting_distance(s, meeting, distance0, speed0, speed1, offset):
+    """The start distance before the ring [m] of a car starting at ``speed1`` [m/s] such that it
+    reaches the meeting point ``meeting`` of two routes (arc lengths along the first, along the
+    second [m], :func:`_meeting_point`) ``offset`` [s] after a car on the first route that
+    starts ``distance0`` [m] out at ``speed0`` (both accelerating to v_max); NaN if that
+    distance is outside ``start_distance_range`` (``s.ranges``) or the first car has passed the
+    point. (With two cars, car_1's distance against car_0.)"""
     # A reference path starts at the arm's end, arm_length + d before a car that starts d out.
-    to_go0 = meeting0 - (arm_length - distance0)
+    to_go0 = meeting[0] - (s.arm_length - distance0)
     if to_go0 <= 0:
         return math.nan
-    arrival = _travel_time(to_go0, speed0, accel, v_max) + offset
+    arrival = _travel_time(to_go0, speed0, s.accel, s.v_max) + offset
     if arrival <= 0:
         return math.nan
-    distance1 = arm_length - (meeting1 - _travel_distance(arrival, speed1, accel, v_max))
-    return distance1 if low <= distance1 <= high else math.nan
-
-
-def meeting_distance(config, route0, distance0, speed0, route1, speed1, offset) -> float | None:
-    """The start distance before the ring [m] of a car on ``route1`` starting at ``speed1`` [m/s]
-    such that it reaches the meeting point of the two routes ``offset`` [s] after a car on
-    ``route0`` that starts ``distance0`` [m] out at ``speed0`` (both accelerating to v_max), or
-    None if the routes never meet or the distance is outside ``start_distance_range``. (With two
-    cars, car_1's distance against car_0.)"""
-    meeting = _meeting_point(config, tuple(route0), tuple(route1))
-    if meeting is None:
-        return None
-    accel = max(a for a, _ in config.actions)
-    distance1 = _meeting_distance(
-        *meeting,
-        distance0,
-        speed0,
-        speed1,
-        offset,
-        accel,
-        config.v_max,
-        config.arm_length,
-        *config.start_distance_range,
-    )
-    return None if math.isnan(distance1) else float(distance1)
+    distance1 = s.arm_length - (meeting[1] - _travel_distance(arrival, speed1, s.accel, s.v_max))
+    return distance1 if s.ranges[0] <= distance1 <= s.ranges[1] else math.nan
 
 
 def fig3_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
