@@ -7,7 +7,8 @@ radius, at a speed drawn from ``start_speed_range``, bound for a random exit oth
 arm; up to four cars on different arms, and with N > 4 a second car on some arms, queued at
 least an s-zone length (8 m) apart from the first. Drawn independently, cars mostly chase each
 other round the ring and never interact; so by default (``meet_time_window``) the start distance
-of every car but car_0 is solved for so that it meets one of the cars before it.
+of every car but car_0 is solved for so that it meets one of the cars before it. The draws are
+compiled, one call per encounter for any N, on numpy's own random streams (:func:`random_scenario`).
 """
 
 from __future__ import annotations
