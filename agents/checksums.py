@@ -4,7 +4,9 @@ The manifest is in ``sha256sum`` format (``HASH  FILENAME`` per line, ``sha256su
 checks it too). A model file that has a ``SHA256SUMS`` beside it must be listed there and match
 before anything reads it: the shipped ``explicit.pt``, ``ppo_mixed.zip`` and ``dqn_mixed.zip``
 always are, so a damaged or replaced shipped file is refused before torch or stable-baselines3
-sees it. Files elsewhere (your own runs) are not affected.
+sees it. The shipped folder's manifest must be there: deleting it does not turn the check off,
+it makes every shipped model refuse to load (:class:`ChecksumError` naming the manifest). Files
+elsewhere (your own runs) are not affected.
 
 After retraining a shipped model, regenerate the manifest with one command::
 
@@ -17,6 +19,8 @@ import hashlib
 from functools import lru_cache
 from pathlib import Path
 
+from agents.errors import UsageError
+
 MANIFEST_NAME = "SHA256SUMS"
 #: Where the shipped models and their manifest live.
 MODELS_DIR = Path(__file__).resolve().parent / "models"
@@ -24,8 +28,15 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 SHIPPED_FILES = ("dqn_mixed.zip", "explicit.pt", "ppo_mixed.zip")
 
 
-class ChecksumError(ValueError):
-    """A model file whose SHA-256 is not the one its manifest records."""
+class ChecksumError(UsageError):
+    """A model file whose SHA-256 is not the one its manifest records, or a missing manifest."""
+
+
+def _missing_manifest(manifest: Path) -> ChecksumError:
+    return ChecksumError(
+        f"the manifest {manifest} of the shipped models is missing, so they cannot be checked; reinstall "
+        "roundabout-env (or, after retraining them yourself, run `roundabout checksums --update`)"
+    )
 
 
 def sha256_file(path: str | Path) -> str:
@@ -72,6 +83,8 @@ def mismatches(directory: str | Path | None = None) -> list[str]:
     """What is wrong between the manifest in ``directory`` (default: :data:`MODELS_DIR`) and its
     files (empty when they agree)."""
     directory = _folder(directory)
+    if not (directory / MANIFEST_NAME).is_file():
+        return [str(_missing_manifest(directory / MANIFEST_NAME))]
     try:
         recorded = read_manifest(directory / MANIFEST_NAME)
     except (OSError, ChecksumError) as error:
@@ -88,8 +101,9 @@ def mismatches(directory: str | Path | None = None) -> list[str]:
 
 
 def check_model_file(path: str | Path) -> None:
-    """If a manifest sits beside ``path``, the file must be listed in it and match; otherwise
-    (a model outside the package) nothing is checked. Raises :class:`ChecksumError`."""
+    """If a manifest sits beside ``path``, or ``path`` is in the shipped models' folder, the file
+    must be listed in the manifest and match; otherwise (a model outside the package) nothing is
+    checked. Raises :class:`ChecksumError`."""
     path = Path(path).resolve()
     stat = path.stat()
     _verify(str(path), stat.st_mtime_ns, stat.st_size)
@@ -100,6 +114,8 @@ def _verify(path: str, mtime_ns: int, size: int) -> None:
     """:func:`check_model_file` for one version of a file (cached by modification time and size)."""
     manifest = Path(path).parent / MANIFEST_NAME
     if not manifest.is_file():
+        if Path(path).parent == MODELS_DIR:
+            raise _missing_manifest(manifest)
         return
     recorded = read_manifest(manifest).get(Path(path).name)
     if recorded is None:

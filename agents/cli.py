@@ -1,11 +1,11 @@
 """The ``roundabout`` command line. Each sub-command lives in its own module of
 :mod:`agents.commands` and registers itself with ``register(subparsers)``.
 
-Errors: a command raises ValueError, TypeError or FileNotFoundError for input it cannot use (an
-option out of range, an unknown policy, stale results, a missing file) and ImportError for a
-missing optional extra, each checked before it writes anything; :func:`main` prints these as one
-line on stderr and exits with 2 (``--traceback`` shows the traceback instead). Any other
-exception is a bug and keeps its traceback."""
+Errors: a command raises :class:`agents.errors.UsageError` for input it cannot use (an option out
+of range, an unknown policy, stale results, a missing file, an output it cannot write, a missing
+optional extra), each checked before it writes anything; :func:`main` prints these as one line on
+stderr and exits with 2 (``--traceback`` shows the traceback instead). Any other exception, a
+ValueError or TypeError too, is a bug and keeps its traceback."""
 
 from __future__ import annotations
 
@@ -15,9 +15,7 @@ import pkgutil
 import sys
 
 from agents import commands
-
-#: What a command raises for input it cannot use (and for a missing optional extra).
-USER_ERRORS = (ValueError, TypeError, FileNotFoundError, ImportError)
+from agents.errors import UsageError
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -56,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except USER_ERRORS as error:
+    except UsageError as error:
         if args.traceback:
             raise
         print(f"{args.command}: {error}", file=sys.stderr)

@@ -10,10 +10,11 @@ stable-baselines3, and no driver module has to import the registry (docs/design.
 from __future__ import annotations
 
 import importlib
-import inspect
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+
+from agents.policy_specs import check_arguments, split_spec
 
 
 @dataclass(frozen=True)
@@ -89,10 +90,12 @@ def policy_names() -> list[str]:
 
 
 def make_policy(name: str, **kwargs):
-    """A fresh policy object by name; ``"level-k"`` takes ``k=`` (any k >= 0), and ``"levelK"``
+    """A fresh policy object by name or spec (``"quantal:k=2:temperature=1"``,
+    :mod:`agents.policy_specs`); ``"level-k"`` takes ``k=`` (any k >= 0), and ``"levelK"``
     for any K is the same as ``"level-k"`` with k=K."""
     if not isinstance(name, str):
         raise TypeError(f"policy name must be a string, got {name!r}; known: {policy_names()}")
+    name, kwargs = split_spec(name, kwargs)
     match = re.fullmatch(r"level(\d+)", name)
     if match and name not in _REGISTRY:
         return make_policy("level-k", k=int(match.group(1)), **kwargs)
@@ -105,18 +108,16 @@ def make_policy(name: str, **kwargs):
     if fixed_again:
         raise TypeError(f"policy {name!r} fixes {spec.fixed}; do not pass {fixed_again}")
     factory = spec.load()
-    try:
-        inspect.signature(factory).bind(**spec.fixed, **kwargs)
-    except TypeError as error:
-        raise TypeError(f"policy {name!r} does not take {sorted(kwargs)}: {error}") from None
+    check_arguments(name, factory, spec.fixed, kwargs)
     return factory(**spec.fixed, **kwargs)
 
 
 def make_batched_policy(name: str, **kwargs):
-    """The batched form of a policy name for ``roundabout_env.vector_env.RoundaboutVectorEnv``
+    """The batched form of a policy name or spec for ``roundabout_env.vector_env.RoundaboutVectorEnv``
     (:func:`agents.drivers.batched.make_batched_policy`, imported on first use)."""
     from agents.drivers.batched import make_batched_policy as make
 
+    name, kwargs = split_spec(name, kwargs)
     return make(name, **kwargs)
 
 

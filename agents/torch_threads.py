@@ -10,6 +10,8 @@ as fast as pool workers. A later ``torch.set_num_threads(n)`` by the user is lef
 
 from __future__ import annotations
 
+from agents.errors import MissingExtraError
+
 _limited = False
 
 
@@ -26,7 +28,7 @@ def import_torch():
     try:
         import torch
     except ImportError:  # pragma: no cover - torch is installed wherever the tests run
-        raise ImportError(
+        raise MissingExtraError(
             "this part of roundabout-env runs neural networks with torch: pip install torch==2.13.0 "
             "(the CPU build) first, or the 'rl' / 'explicit' extra"
         ) from None

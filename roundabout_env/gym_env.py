@@ -24,11 +24,19 @@ drivers register ``agents.registry:make_policy`` there (pyproject.toml), so this
 policy name without importing any driver code itself (docs/design.md section 3)."""
 
 
+def is_entry_point(text: str) -> bool:
+    """Whether a policy given as a string is a ``"module:attr"`` entry point rather than a policy
+    name or a spec of the provider (``"quantal:k=2"``, ``"sb3:PATH"``: a ``=`` after the colon)."""
+    module, colon, attr = text.partition(":")
+    return bool(colon) and "=" not in attr and module != "sb3"
+
+
 def resolve_policy(policy):
     """A policy object as given; a ``"module:attr"`` entry point (a policy class or factory,
-    called with no arguments); or a registered policy name, made by the installed provider."""
+    called with no arguments); or a registered policy name or spec (``"quantal:k=2"``), made by
+    the installed provider."""
     if isinstance(policy, str):
-        if ":" in policy and not policy.startswith("sb3:"):
+        if is_entry_point(policy):
             return _check_policy_object(load_entry_point(policy)(), policy)
         providers = entry_points(group=POLICY_PROVIDERS)
         if not providers:
@@ -116,7 +124,8 @@ class RoundaboutGymEnv(gym.Env):
                 )
             return [resolve_policy(policy) for policy in opponent]
         if isinstance(opponent, str):
-            return [resolve_policy(opponent) for _ in range(count)]
+            made = [resolve_policy(opponent) for _ in range(max(count, 1))]  # checked with no other car too
+            return made[:count]
         if count > 1:
             raise ValueError(
                 f"a single policy object cannot drive the {count} other cars of "

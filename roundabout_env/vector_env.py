@@ -50,7 +50,7 @@ from .episode_rules import (
     outcome_once_car_0_left,
 )
 from .features import N_FEATURES, Feature, stage_reward
-from .gym_env import POLICY_PROVIDERS, load_entry_point
+from .gym_env import POLICY_PROVIDERS, is_entry_point, load_entry_point
 from .model import RoundaboutModel
 from .names import agent_names
 from .observations import build_observations, observation_size
@@ -110,7 +110,7 @@ def resolve_batched_opponent(opponent) -> BatchedOpponent:
     ``agents.registry.make_policy``, carries ``agents.drivers.batched.make_batched_policy``), so
     that this module imports no driver code (docs/design.md section 3)."""
     if isinstance(opponent, str):
-        if ":" in opponent:
+        if is_entry_point(opponent):
             return _check_batched(load_entry_point(opponent)(), opponent)
         providers = sorted(entry_points(group=POLICY_PROVIDERS), key=lambda provider: provider.name)
         make = getattr(providers[0].load(), "make_batched", None) if providers else None

@@ -14,8 +14,10 @@ from agents.drivers.gap_acceptance import GapAcceptancePolicy
 from agents.drivers.quantal import QuantalLevelKPolicy
 from agents.drivers.switching import SwitchingPolicy, szones_overlap
 from agents.experiments.encounters import belief_crossings, encounter_settings, run_encounters
-from agents.experiments.opponents import canonical_spec, make_opponent, parse_opponents, parse_spec
+from agents.experiments.opponents import canonical_spec, parse_opponents
 from agents.experiments.records import StaleResultsError
+from agents.policy_specs import parse_spec
+from roundabout_env import RoundaboutConfig
 from roundabout_env.routes import merge_angle
 from roundabout_env.seeds import encounter_seeds
 
@@ -265,7 +267,7 @@ def test_specs():
     assert parse_spec("switching:when=close") == ("switching", {"when": "close"})
     assert canonical_spec("quantal:k=2") == "quantal:k=2:temperature=1.0"
     assert canonical_spec("mixed") == "mixed"
-    assert make_opponent("noisy:k=2:epsilon=0.2").params == {"k": 2, "epsilon": 0.2}
+    assert make_policy("noisy:k=2:epsilon=0.2").params == {"k": 2, "epsilon": 0.2}
     for bad, message in (
         ("quantal:k", "not key=value"),
         ("quantal:k=1:k=2", "twice"),
@@ -300,8 +302,8 @@ def test_belief_crossings():
 def test_tournament_takes_the_new_names(tmp_path):
     from agents.experiments.tournament import check_specs, run_tournament
 
-    check_specs(["quantal:k=2", "noisy", "switching:at=1.5", "gap-acceptance"])
+    check_specs(["quantal:k=2", "noisy", "switching:at=1.5", "gap-acceptance"], [], RoundaboutConfig())
     with pytest.raises(ValueError, match="epsilon=2"):
-        check_specs(["noisy:epsilon=2"])
+        check_specs([], ["noisy:epsilon=2"], RoundaboutConfig())
     results = run_tournament("level1", 2, tmp_path, opponents="gap-acceptance,quantal:k=2", progress=False)
     assert {row["car_1"] for row in results["rows"]} == {"gap-acceptance", "quantal:k=2"}

@@ -72,19 +72,20 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _egos(text: str) -> list[str]:
-    """The ego policy names of ``--ego``, each known to make_policy and given once; a ValueError otherwise."""
+def _egos(text: str, config) -> list[str]:
+    """The ego policy names of ``--ego``, each known to make_policy, able to drive car_0 of
+    ``config`` and given once; a ValueError otherwise."""
     from agents.registry import make_policy
 
-    egos = [name.strip() for name in text.split(",") if name.strip()]
+    egos = [name.strip() for name in text.split(",")]
     repeated = sorted({name for name in egos if egos.count(name) > 1})
-    if not egos or repeated:
+    if not all(egos) or repeated:
         raise ValueError(
-            f"--ego must name each ego policy once, got {text!r}"
+            f"--ego must name each ego policy once, separated by commas, got {text!r}"
             + (f" ({repeated} repeated)" if repeated else "")
         )
     for name in egos:
-        make_policy(name)  # an unknown name fails before any work
+        make_policy(name).reset("car_0", config, seed=0)  # a bad name or parameter fails before any work
     return egos
 
 
@@ -104,26 +105,37 @@ def _config_overrides(text: str | None) -> dict | None:
 
 
 def run(args) -> int:
-    from agents.experiments.encounters import OPPONENT, load_records, run_encounters
-    from agents.experiments.opponents import parse_opponents, spec_slug
+    from agents.errors import user_input
+    from agents.experiments.opponents import parse_opponents
+    from agents.outputs import folder_lock, output_folder
     from roundabout_env.config import coerce_config
 
-    for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
-        if value < 1:
-            raise ValueError(f"{option} must be >= 1, got {value}")
-    overrides = _config_overrides(args.config) or {}
-    if args.cars is not None:
-        if "n_cars" in overrides and overrides["n_cars"] != args.cars:
-            raise ValueError(
-                f"--cars {args.cars} and --config n_cars = {overrides['n_cars']} disagree; give one"
-            )
-        overrides["n_cars"] = args.cars
-    config = coerce_config(overrides or None)
+    with user_input():
+        for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
+            if value < 1:
+                raise ValueError(f"{option} must be >= 1, got {value}")
+        overrides = _config_overrides(args.config) or {}
+        if args.cars is not None:
+            if "n_cars" in overrides and overrides["n_cars"] != args.cars:
+                raise ValueError(
+                    f"--cars {args.cars} and --config n_cars = {overrides['n_cars']} disagree; give one"
+                )
+            overrides["n_cars"] = args.cars
+        config = coerce_config(overrides or None)
+        egos = _egos(args.ego, config)
+        opponents = parse_opponents(args.opponent, config)
+        out = output_folder(args.out)
     if config.n_cars != 2:
         args.skip_fig3 = args.skip_fig6 = True
-    egos = _egos(args.ego)
-    opponents = parse_opponents(args.opponent)
-    out = Path(args.out)
+    with folder_lock(out):
+        _reproduce(args, out, config, egos, opponents)
+    return 0
+
+
+def _reproduce(args, out: Path, config, egos: list[str], opponents: list[str]) -> None:
+    """The work of :func:`run` once its input is checked (``out`` held by this run)."""
+    from agents.experiments.encounters import OPPONENT, load_records, run_encounters
+    from agents.experiments.opponents import spec_slug
 
     def path_of(ego: str, opponent: str) -> Path:
         suffix = "" if opponent == OPPONENT else f"_vs_{spec_slug(opponent)}"
@@ -157,7 +169,6 @@ def run(args) -> int:
         reproduce_fig3(out)
     if not args.skip_fig6:
         reproduce_fig6(out)
-    return 0
 
 
 def _interactive_seeds(records: dict, path: Path, config, opponent: str) -> set[int] | None:

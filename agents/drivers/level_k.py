@@ -258,8 +258,11 @@ class LevelKPolicy:
     """A level-k driver (k ≥ 0): level-0, type-1 (k = 1), type-2 (k = 2), or deeper.
 
     Deterministic: the same state gives the same action (ties as in :mod:`agents.drivers.tree_search`).
-    ``exhaustive=True`` searches every node (the reference) instead of branch and bound; the
-    actions are the same, only slower.
+
+    Args:
+        k: the level, an integer k >= 0 (1: type-1, 2: type-2).
+        exhaustive: search every node (the reference) instead of branch and bound; the same
+            actions, only slower.
     """
 
     def __init__(self, k: int, exhaustive: bool = False):

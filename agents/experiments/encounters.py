@@ -62,7 +62,6 @@ def run_encounter(job: tuple) -> dict:
     opponent draws its type per car); ``opponent_type`` is then the list of their types (one
     int for two cars, as before), ``final_beliefs`` the ego's last P2 about each other car.
     ``decision_times_ms`` holds every decision time of the ego [ms]."""
-    from agents.experiments.opponents import make_opponent
     from agents.experiments.runner import run_episode
     from agents.registry import make_policy
 
@@ -70,7 +69,7 @@ def run_encounter(job: tuple) -> dict:
     config = job[2] if len(job) > 2 else RoundaboutConfig()
     spec = job[3] if len(job) > 3 else OPPONENT
     env = _env(config)
-    opponents = {agent: make_opponent(spec) for agent in env.possible_agents[1:]}
+    opponents = {agent: make_policy(spec) for agent in env.possible_agents[1:]}
     result = run_episode(env, {"car_0": make_policy(ego), **opponents}, seed=seed)
     beliefs = result.beliefs.get("car_0")
     types = [getattr(opponent, "k", None) for opponent in opponents.values()]
@@ -142,7 +141,9 @@ def encounter_file(
     opponent: str = OPPONENT,
 ) -> RecordFile:
     """The results file of ``ego``'s encounters against ``opponent``."""
-    return RecordFile(path, encounter_settings(ego, config, opponent), key=_seed_of, overwrite=overwrite)
+    return RecordFile(
+        path, encounter_settings(ego, config, opponent), key=_seed_of, overwrite=overwrite, key_name="seed"
+    )
 
 
 def load_records(

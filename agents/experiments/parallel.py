@@ -17,10 +17,13 @@ from __future__ import annotations
 
 import collections
 import multiprocessing
+import socket
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
 
 from tqdm.auto import tqdm
+
+from agents.errors import MissingExtraError, UsageError
 
 Item = TypeVar("Item")
 Result = TypeVar("Result")
@@ -39,10 +42,33 @@ def _import_ray():
     try:
         import ray
     except ImportError as error:
-        raise ImportError(
+        raise MissingExtraError(
             f"backend='ray' needs Ray: pip install 'roundabout-env[distributed]' ({error})"
         ) from error
     return ray
+
+
+#: How long to wait for the Ray cluster's head to accept a connection [s].
+RAY_CONNECT_TIMEOUT = 10.0
+
+
+def check_ray_address(address: str, timeout: float = RAY_CONNECT_TIMEOUT) -> None:
+    """A UsageError naming ``address`` unless its head node accepts a TCP connection within
+    ``timeout`` seconds. Ray itself, given an address where nothing listens, retries for minutes
+    while it prints warnings; this check gives up at once. ``"auto"`` (the cluster Ray finds on
+    this machine) is left to Ray."""
+    if address == "auto":
+        return
+    host, colon, port = address.removeprefix("ray://").rstrip("/").rpartition(":")
+    if not colon or not host or not port.isdigit():
+        raise UsageError(f"Ray address {address!r} must read HOST:PORT (or ray://HOST:PORT, or auto)")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as error:
+        raise UsageError(
+            f"cannot reach a Ray cluster at {address} ({error.strerror or error}; waited up to "
+            f"{timeout:g} s): is it running (`ray start --head` prints its address)?"
+        ) from None
 
 
 def _ray_imap(function, items, workers: int, address: str | None) -> Iterator:
@@ -108,6 +134,8 @@ def imap_ordered(
         raise ValueError(f"address={address!r} is for backend='ray', not {backend!r}")
     if backend == "ray":
         _import_ray()  # a missing Ray fails here, before any job
+        if address is not None:
+            check_ray_address(address)
     items = list(items)
     bar = tqdm(total=total or len(items), desc=description, disable=description is None, unit="job")
     try:

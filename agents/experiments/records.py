@@ -11,6 +11,11 @@ How a rerun decides what to keep (:meth:`RecordFile.load`):
   hash, package version, opponent, ...) stops the run with :class:`StaleResultsError`, naming the
   file, the line and the setting: results of different runs are never mixed. ``overwrite=True``
   (the commands' ``--overwrite``) deletes the file first and starts afresh.
+* Two valid records of one key (a seed twice: two runs appended to one file, or a line copied
+  by hand) are never both counted. Identical ones are kept once, with a warning naming the key,
+  and the file is rewritten without the copy; records of one key that differ (another outcome)
+  stop the run with :class:`DuplicateRecordError`, naming the key and the lines, since which one
+  is right cannot be told.
 * Every other record is kept and its work is not done again.
 """
 
@@ -22,9 +27,15 @@ import warnings
 from collections.abc import Callable, Hashable
 from pathlib import Path
 
+from agents.errors import UsageError
 
-class StaleResultsError(ValueError):
+
+class StaleResultsError(UsageError):
     """A results file holds records of a run with other settings."""
+
+
+class DuplicateRecordError(UsageError):
+    """A results file holds two different records of one key."""
 
 
 class RecordFile:
@@ -34,17 +45,24 @@ class RecordFile:
         path: the file (created on the first append).
         settings: the run's settings; written into every record as ``record["settings"]`` and
             compared with those of every record read.
-        key: a record's key (a seed, a pairing), later records replacing earlier ones of the same
-            key; it raises KeyError, TypeError or ValueError for a record that is incomplete.
+        key: a record's key (a seed, a pairing), one record per key; it raises KeyError,
+            TypeError or ValueError for a record that is incomplete.
         overwrite: delete the file now, so that nothing of an earlier run is kept.
+        key_name: what a key is, for the messages ("seed", "pairing").
     """
 
     def __init__(
-        self, path: str | Path, settings: dict, key: Callable[[dict], Hashable], overwrite: bool = False
+        self,
+        path: str | Path,
+        settings: dict,
+        key: Callable[[dict], Hashable],
+        overwrite: bool = False,
+        key_name: str = "key",
     ):
         self.path = Path(path)
         self.settings = dict(settings)
         self.key = key
+        self.key_name = key_name
         if overwrite:
             self.path.unlink(missing_ok=True)
 
@@ -53,20 +71,35 @@ class RecordFile:
         if not self.path.exists():
             return {}
         data = self.path.read_bytes()
-        records, kept, dropped = {}, [], []
+        records, lines, kept, dropped, copies = {}, {}, [], [], []
         for number, line in enumerate(data.decode("utf-8", errors="replace").splitlines(), start=1):
             record, key = self._parse(line)
             if record is None:
                 dropped.append(number)
                 continue
             self._check_settings(record, number)
-            records[key] = record
+            if key in records:
+                if record != records[key]:
+                    raise DuplicateRecordError(
+                        f"{self.path} holds two different records of {self.key_name} {key!r} (lines "
+                        f"{lines[key]} and {number}; two runs wrote to this file?); delete the wrong line, "
+                        "or rerun with --overwrite (overwrite=True) to start afresh"
+                    )
+                copies.append((key, number))
+                continue
+            records[key], lines[key] = record, number
             kept.append(line)
-        if dropped or (data and not data.endswith(b"\n")):
+        if dropped or copies or (data and not data.endswith(b"\n")):
             if dropped:
                 warnings.warn(
                     f"{self.path}: dropped line(s) {dropped}, which are not complete records (an interrupted "
                     "write?); their work is done again",
+                    stacklevel=2,
+                )
+            for key, number in copies:
+                warnings.warn(
+                    f"{self.path}: line {number} repeats the record of {self.key_name} {key!r} (line "
+                    f"{lines[key]}); it is counted once and the copy dropped",
                     stacklevel=2,
                 )
             self._rewrite(kept)

@@ -31,8 +31,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import roundabout_env
-from agents.experiments.parallel import imap_ordered
+from agents.errors import user_input
+from agents.experiments.parallel import check_ray_address, imap_ordered
 from agents.experiments.records import RecordFile
+from agents.outputs import folder_lock, output_folder
 from agents.policy import model_fingerprint
 from agents.registry import make_policy
 from roundabout_env import OUTCOMES, RoundaboutConfig
@@ -53,38 +55,39 @@ def make_spec_policy(spec: str):
         raise ValueError(f"a policy spec must be a non-empty string, got {spec!r}")
     if spec.startswith("sb3:"):
         return make_policy("sb3", path=spec[4:], label=spec)
-    if ":" in spec:
-        from agents.experiments.opponents import make_opponent
-
-        return make_opponent(spec)
     return make_policy(spec)
 
 
-def parse_specs(text: str | list | tuple) -> list[str]:
-    """``"a,b,c"`` (or a list) as a list of specs, in order, without blanks or repeats."""
-    items = text.split(",") if isinstance(text, str) else list(text)
-    specs = []
-    for item in items:
-        item = item.strip()
-        if item and item not in specs:
-            specs.append(item)
-    if not specs:
-        raise ValueError(f"no policies given in {text!r}")
+def parse_specs(text: str | list | tuple, option: str = "policies") -> list[str]:
+    """``"a,b,c"`` (or a list) as a list of specs, in order; a ValueError naming ``option`` for an
+    empty item or a spec given twice (the tables have one row and one column per spec)."""
+    specs = [str(item).strip() for item in (text.split(",") if isinstance(text, str) else list(text))]
+    repeated = sorted({spec for spec in specs if specs.count(spec) > 1})
+    if not specs or not all(specs) or repeated:
+        raise ValueError(
+            f"{option} must name each policy once, separated by single commas, got {text!r}"
+            + (f" ({repeated} repeated)" if repeated else "")
+        )
     return specs
 
 
-def check_specs(specs: list[str]) -> dict[str, str]:
-    """Build each policy once, so that an unknown name or a missing/corrupt model file fails
-    before any encounter is played (the error lists the known names). Returns the model file
-    checksum of each policy that drives with one (:func:`agents.policy.model_fingerprint`)."""
+def check_specs(policies: list[str], opponents: list[str], config: RoundaboutConfig) -> dict[str, str]:
+    """Build each policy once and reset it as the car it drives in ``config`` (car_0 for
+    ``policies``, car_1 for ``opponents``), so that an unknown name, a bad parameter, a
+    missing/corrupt model file or a model of another config fails before any encounter is
+    played (the error lists the known names). Returns the model file checksum of each policy
+    that drives with one (:func:`agents.policy.model_fingerprint`)."""
     models = {}
-    for spec in specs:
-        try:
-            fingerprint = model_fingerprint(make_spec_policy(spec))
-        except (ValueError, TypeError, FileNotFoundError, ImportError) as error:
-            raise type(error)(f"tournament policy {spec!r}: {error}") from None
-        if fingerprint is not None:
-            models[spec] = fingerprint
+    for agent, specs in (("car_0", policies), ("car_1", opponents)):
+        for spec in specs:
+            try:
+                policy = make_spec_policy(spec)
+                policy.reset(agent, config, seed=0)
+            except (ValueError, TypeError, FileNotFoundError) as error:
+                raise type(error)(f"tournament policy {spec!r}: {error}") from None
+            fingerprint = model_fingerprint(policy)
+            if fingerprint is not None:
+                models[spec] = fingerprint
     return models
 
 
@@ -219,12 +222,53 @@ def run_tournament(
         overwrite: delete the finished pairings in ``out`` first (otherwise pairings of the same
             settings are kept, and pairings of other settings are an error).
     """
-    policies = parse_specs(policies)
-    opponents = policies if opponents is None else parse_specs(opponents)
-    _check_counts(episodes=(episodes, 1), chunk=(chunk, 1), workers=(workers, 1), seed=(seed, 0))
-    config = coerce_config(config)
-    models = check_specs(list(dict.fromkeys(policies + opponents)))  # fails before any work starts
-    out = Path(out)
+    with user_input():  # everything given is checked before any work starts
+        policies = parse_specs(policies, "policies")
+        opponents = policies if opponents is None else parse_specs(opponents, "opponents")
+        _check_counts(episodes=(episodes, 1), chunk=(chunk, 1), workers=(workers, 1), seed=(seed, 0))
+        config = coerce_config(config)
+        models = check_specs(policies, opponents, config)
+        if scenario is not None:
+            roundabout_env.parallel_env(config=config).reset(seed=seed, options={"scenario": scenario})
+        if backend == "ray" and address is not None:
+            check_ray_address(address)
+        out = output_folder(out)
+    with folder_lock(out):
+        return _play(
+            policies,
+            opponents,
+            episodes,
+            out,
+            config,
+            models,
+            workers,
+            seed,
+            chunk,
+            scenario,
+            backend,
+            address,
+            progress,
+            overwrite,
+        )
+
+
+def _play(
+    policies,
+    opponents,
+    episodes,
+    out,
+    config,
+    models,
+    workers,
+    seed,
+    chunk,
+    scenario,
+    backend,
+    address,
+    progress,
+    overwrite,
+) -> dict:
+    """:func:`run_tournament`'s work, once its arguments are checked (``out`` held by this run)."""
     settings = {
         "episodes": episodes,
         "seed": seed,
@@ -233,9 +277,10 @@ def run_tournament(
         "package_version": roundabout_env.__version__,
         "models": models,
     }
-    store = RecordFile(out / "pairings.jsonl", settings, key=_pairing_key, overwrite=overwrite)
+    store = RecordFile(
+        out / "pairings.jsonl", settings, key=_pairing_key, overwrite=overwrite, key_name="pairing"
+    )
     done = store.load()  # a pairing of other settings fails here, before anything is written
-    out.mkdir(parents=True, exist_ok=True)
     (out / "tournament.json").write_text(json.dumps(settings, indent=2) + "\n")
 
     wanted = [(a, b) for a in policies for b in opponents]

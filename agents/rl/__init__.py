@@ -55,6 +55,8 @@ from __future__ import annotations
 
 import importlib
 
+from agents.errors import MissingExtraError
+
 try:
     import stable_baselines3  # noqa: F401  (checked once here for every module of the package)
 
@@ -62,7 +64,7 @@ try:
 
     import_torch()
 except ImportError as _error:  # pragma: no cover - depends on the installed extras
-    raise ImportError(
+    raise MissingExtraError(
         f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({_error})"
     ) from _error
 
