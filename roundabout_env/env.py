@@ -10,6 +10,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.wrappers import BaseWrapper
 
 from . import core
 from .actions import Action
@@ -411,9 +412,21 @@ def parallel_env(
     return RoundaboutParallelEnv(render_mode=render_mode, config=config)
 
 
+class ActionCheckedAEC(BaseWrapper):
+    """An AEC env that checks each action in the ``step`` it is given (:func:`validate_action`).
+    PettingZoo's converter only stores an action until every car has given one and then steps
+    the parallel env, so without this a bad action of car_0 would be raised at car_1's step."""
+
+    def step(self, action) -> None:
+        agent = self.agent_selection
+        if action is not None and not (self.terminations[agent] or self.truncations[agent]):
+            validate_action(action, agent, self.action_space(agent).n)
+        super().step(action)
+
+
 def raw_env(render_mode: str | None = None, config: RoundaboutConfig | dict | None = None):
-    """The AEC form, made with PettingZoo's own converter."""
-    return parallel_to_aec(parallel_env(render_mode=render_mode, config=config))
+    """The AEC form, made with PettingZoo's own converter (each action checked in its own step)."""
+    return ActionCheckedAEC(parallel_to_aec(parallel_env(render_mode=render_mode, config=config)))
 
 
 env = raw_env

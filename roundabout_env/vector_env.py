@@ -387,6 +387,11 @@ class RoundaboutVectorEnv(VectorEnv):
                     f"seed must be a non-negative int, a list of {self.num_envs} or None, got {seed}"
                 )
             return [int(seed) + i for i in range(self.num_envs)]
+        if isinstance(seed, (str, bytes)) or not hasattr(seed, "__len__"):
+            raise TypeError(
+                f"seed must be a non-negative int, a sequence of {self.num_envs} seeds (ints or None) or "
+                f"None, got {seed!r} of type {type(seed).__name__}"
+            )
         seeds = list(seed)
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed is a sequence of {len(seeds)} seeds, but num_envs = {self.num_envs}")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 from agents.cli import DefaultsHelpFormatter
 
@@ -36,35 +35,34 @@ def run(args) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
+    from agents.errors import user_input
     from agents.experiments.runner import run_episode
+    from agents.media.frames import episode_frames, video_backend_available
     from agents.media.video import write_video
+    from agents.outputs import output_file
     from agents.registry import make_policy
 
-    out = Path(args.out)
-    if out.suffix.lower() in (".mp4", ".gif"):
-        try:
-            import imageio  # noqa: F401
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError:
-            out = out.with_suffix(".png")
-            print(
-                "imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a "
-                f"filmstrip to {out}"
-            )
-    from agents.media.frames import episode_frames
-
-    env = roundabout_env.parallel_env(render_mode="rgb_array", config={"n_cars": args.cars})
-    policies = {"car_0": make_policy(args.car0)}
-    policies.update({agent: make_policy(args.car1) for agent in env.possible_agents[1:]})
-    result = run_episode(env, policies, seed=args.seed, scenario=args.scenario, record=args.cars == 2)
+    with user_input():
+        out = output_file(args.out, (".mp4", ".gif", ".png"))
+        env = roundabout_env.parallel_env(config={"n_cars": args.cars})
+        env.reset(seed=args.seed, options={"scenario": args.scenario})  # a bad scenario fails here
+        policies = {"car_0": make_policy(args.car0)}
+        policies.update({agent: make_policy(args.car1) for agent in env.possible_agents[1:]})
+    if out.suffix.lower() in (".mp4", ".gif") and not video_backend_available():
+        out = out.with_suffix(".png")
+        print(
+            "imageio/imageio-ffmpeg not installed (pip install 'roundabout-env[video]'); writing a "
+            f"filmstrip to {out}"
+        )
+    result = run_episode(env, policies, seed=args.seed, scenario=args.scenario)
     env.close()
-    if args.cars != 2:  # drawn again from the trajectory, with one belief bar per other car
-        names = {agent: getattr(policy, "name", agent) for agent, policy in policies.items()}
-        result.frames = episode_frames(result, env.config, names)
-    write_video(result.frames, out, fps=env.metadata["render_fps"])
-    opponent_type = getattr(policies["car_1"], "k", None)
+    # Drawn again from the trajectory: labels, belief bars (one per other car for N > 2), the banner.
+    names = {agent: getattr(policy, "name", agent) for agent, policy in policies.items()}
+    frames = episode_frames(result, env.config, names)
+    write_video(frames, out, fps=env.metadata["render_fps"])
+    opponent_type = getattr(policies.get("car_1"), "k", None)
     print(
-        f"car_0: {args.car0}, car_1: {args.car1}"
+        f"car_0: {args.car0}, car_1: {args.car1 if args.cars > 1 else '-'}"
         + (f" (level-{opponent_type})" if opponent_type is not None and args.car1 == "mixed" else "")
     )
     print(
@@ -77,5 +75,5 @@ def run(args) -> int:
         print(f"car_0 final beliefs P2 (that car is type-2): {shown}")
     elif "car_0" in result.beliefs and result.beliefs["car_0"]:
         print(f"car_0 final belief P2 (opponent is type-2): {result.beliefs['car_0'][-1]:.2f}")
-    print(f"wrote {len(result.frames)} frames to {out}")
+    print(f"wrote {len(frames)} frames to {out}")
     return 0

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from agents.cli import DefaultsHelpFormatter
+from agents.errors import UsageError
 
 
 def register(subparsers) -> None:
@@ -180,9 +181,9 @@ def _dataset(out, states, fraction, shard_size, pool, seed, command) -> dict:
     from roundabout_env import RoundaboutConfig
 
     if states < 1:
-        raise ValueError(f"--states must be >= 1, got {states}")
+        raise UsageError(f"--states must be >= 1, got {states}")
     if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
+        raise UsageError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
     closed = round(states * fraction)
     jobs = plan_jobs(out, "random", states - closed, shard_size, seed) + plan_jobs(
         out, "closed", closed, shard_size, seed
@@ -214,7 +215,7 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
     from roundabout_env import RoundaboutConfig
 
     if round_ < 1:
-        raise ValueError(f"--round must be >= 1, got {round_}")
+        raise UsageError(f"--round must be >= 1, got {round_}")
     load_model(model, RoundaboutConfig())  # fail early on a bad file
     jobs = plan_jobs(data, "dagger", states, shard_size, seed, round_, model_path=model)
     write_meta(
@@ -237,6 +238,27 @@ def _dagger(data, model, states, round_, shard_size, pool, seed, command) -> dic
         f"{summary['skipped']}; {time.perf_counter() - start:.0f} s"
     )
     return summary
+
+
+def _check_training(args) -> None:
+    """The training options and the weights file ``--out``, checked before any data is read."""
+    import math
+
+    from agents.outputs import output_file
+
+    for option, value, low in (("--epochs", args.epochs, 1), ("--batch-size", args.batch_size, 1)):
+        if value < low:
+            raise UsageError(f"{option} must be >= {low}, got {value}")
+    if args.threads < 1:
+        raise UsageError(f"--threads must be >= 1, got {args.threads}")
+    for option, value, low_open in (
+        ("--lr", args.lr, True),
+        ("--weight-decay", args.weight_decay, False),
+        ("--aux-weight", args.aux_weight, False),
+    ):
+        if not math.isfinite(value) or value < 0 or (low_open and value == 0):
+            raise UsageError(f"{option} must be a finite number {'> 0' if low_open else '>= 0'}, got {value}")
+    output_file(args.out, (".pt",))
 
 
 def _train(data, out, args) -> dict:
@@ -269,11 +291,13 @@ def run_dagger(args) -> int:
 
 
 def run_train(args) -> int:
+    _check_training(args)
     _train(args.data, args.out, args)
     return 0
 
 
 def run_build(args) -> int:
+    _check_training(args)
     out = Path(args.out)
     _dataset(
         args.data, args.states, args.closed_loop_fraction, args.shard_size, _pool(args), args.seed, "build"
@@ -295,9 +319,12 @@ def run_build(args) -> int:
 
 def run_agreement(args) -> int:
     from agents.distill.agreement import agreement
+    from agents.explicit import load_model
+    from roundabout_env import RoundaboutConfig
 
     if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    load_model(args.model, RoundaboutConfig())  # a bad file fails before the workers start
     summary = agreement(args.episodes, args.model, workers=args.workers, first_seed=args.first_seed)
     for line in summary.lines():
         print(line)

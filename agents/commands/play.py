@@ -183,21 +183,27 @@ def play(
     :class:`~agents.media.keyboard.KeyboardPolicy` (for tests, or another input device)."""
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
+    from agents.errors import user_input
     from agents.media.episode_file import QUIT
     from agents.media.keyboard import CONTROLS_HELP, KeyboardPolicy
     from agents.media.sessions import new_session_folder, save_session
+    from agents.outputs import output_folder
     from agents.registry import make_policy
     from roundabout_env import AGENTS
     from roundabout_env.rendering import RoundaboutRenderer
 
-    if human_agent not in AGENTS:
-        raise ValueError(f"human_agent must be one of {list(AGENTS)}, got {human_agent!r}")
-    if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
-        raise ValueError(f"rounds must be an int >= 1, got {rounds!r}")
-    env = roundabout_env.parallel_env()
-    fps = float(env.metadata["render_fps"] if fps is None else fps)
-    if not fps > 0:
-        raise ValueError(f"fps must be positive, got {fps!r}")
+    with user_input():  # every argument checked, and the opponent made, before the window opens
+        if human_agent not in AGENTS:
+            raise ValueError(f"human_agent must be one of {list(AGENTS)}, got {human_agent!r}")
+        if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
+            raise ValueError(f"rounds must be an int >= 1, got {rounds!r}")
+        env = roundabout_env.parallel_env()
+        fps = float(env.metadata["render_fps"] if fps is None else fps)
+        if not fps > 0:
+            raise ValueError(f"fps must be positive, got {fps!r}")
+        env.reset(seed=0, options={"scenario": scenario})
+        make_policy(opponent)
+        output_folder(out_dir, "--out-dir")
     controller_agent = next(agent for agent in AGENTS if agent != human_agent)
     keyboard = KeyboardPolicy() if keyboard is None else keyboard
     if seed is None:

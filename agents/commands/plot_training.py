@@ -39,16 +39,22 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from agents.media.plots import plot_training_curves
+    from agents.errors import UsageError, user_input
+    from agents.media.plots import plot_training_curves, read_eval_curve
+    from agents.outputs import output_file
 
     references = {}
     for label, rate in args.reference or []:
         try:
             references[label] = float(rate)
         except ValueError:
-            raise SystemExit(
-                f"plot-training: --reference {label}={rate}: the rate must be a number"
-            ) from None
-    path = plot_training_curves(dict(args.runs), args.out, args.title, references)
+            raise UsageError(f"--reference {label}={rate}: the rate must be a number in [0, 1]") from None
+        if not 0.0 <= references[label] <= 1.0:
+            raise UsageError(f"--reference {label}={rate}: the rate must be a number in [0, 1]")
+    with user_input():
+        out = output_file(args.out, (".png",))
+        for run in dict(args.runs).values():
+            read_eval_curve(run)
+    path = plot_training_curves(dict(args.runs), out, args.title, references)
     print(f"wrote {path}")
     return 0

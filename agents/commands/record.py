@@ -17,15 +17,17 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 
 from agents.cli import DefaultsHelpFormatter
 
 PANEL_GAP = 4  # white pixels between side-by-side recordings
+#: The frame sizes ``--size`` allows [px]: a 4096 x 4096 frame takes 50 MB, and one frame per step
+#: of a minute-long encounter is held in memory before the video is written.
+SIZE_RANGE = (64, 4096)
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    """ "600" -> (600, 600); "301x203" -> (301, 203) as (width, height)."""
+    """ "600" -> (600, 600); "301x203" -> (301, 203) as (width, height), each in :data:`SIZE_RANGE`."""
     parts = text.lower().split("x")
     try:
         values = [int(p) for p in parts]
@@ -33,8 +35,11 @@ def parse_size(text: str) -> tuple[int, int]:
         values = []
     if len(values) == 1:
         values *= 2
-    if len(values) != 2 or min(values) < 64:
-        raise argparse.ArgumentTypeError(f"size must be N or WxH in pixels, each at least 64, got {text!r}")
+    low, high = SIZE_RANGE
+    if len(values) != 2 or min(values) < low or max(values) > high:
+        raise argparse.ArgumentTypeError(
+            f"size must be N or WxH in pixels, each from {low} to {high}, got {text!r}"
+        )
     return values[0], values[1]
 
 
@@ -107,20 +112,26 @@ def record(
     import numpy as np
 
     import roundabout_env
+    from agents.errors import user_input
     from agents.experiments.runner import run_episode
     from agents.media.frames import episode_frames
     from agents.registry import make_policy
 
-    fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if fps is None else fps)
-    if not fps > 0:
-        raise ValueError(f"fps (--fps) must be positive, got {fps!r}")
-    if not hold >= 0:
-        raise ValueError(f"hold (--hold) must be >= 0 seconds, got {hold!r}")
-    env = roundabout_env.parallel_env(config={"n_cars": cars})
+    with user_input():  # every argument is checked, and every policy made, before any encounter
+        fps = float(roundabout_env.RoundaboutParallelEnv.metadata["render_fps"] if fps is None else fps)
+        if not fps > 0:
+            raise ValueError(f"fps (--fps) must be positive, got {fps!r}")
+        if not hold >= 0:
+            raise ValueError(f"hold (--hold) must be >= 0 seconds, got {hold!r}")
+        env = roundabout_env.parallel_env(config={"n_cars": cars})
+        env.reset(seed=seed, options={"scenario": scenario})
+        lineups = []
+        for opponent in car1:
+            policies = {"car_0": make_policy(car0)}
+            policies.update({agent: make_policy(opponent) for agent in env.possible_agents[1:]})
+            lineups.append((opponent, policies))
     results, names, panels = [], [], []
-    for opponent in car1:
-        policies = {"car_0": make_policy(car0)}
-        policies.update({agent: make_policy(opponent) for agent in env.possible_agents[1:]})
+    for opponent, policies in lineups:
         result = run_episode(env, policies, seed=seed, scenario=scenario)
         label = {"car_0": describe(policies["car_0"], car0)}
         label.update({agent: describe(policies[agent], opponent) for agent in env.possible_agents[1:]})
@@ -148,10 +159,13 @@ def run(args) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
+    from agents.errors import user_input
     from agents.media.frames import video_backend_available
     from agents.media.video import write_video
+    from agents.outputs import output_file
 
-    out = Path(args.out)
+    with user_input():
+        out = output_file(args.out, (".mp4", ".gif", ".png"))
     if out.suffix.lower() in (".mp4", ".gif") and not video_backend_available():
         out = out.with_suffix(".png")
         print(

@@ -25,9 +25,11 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from agents.errors import user_input
     from agents.media.sessions import format_scores, score_sessions
 
-    score = score_sessions(args.dir)
+    with user_input():  # a missing folder or a damaged session.json is the user's to fix
+        score = score_sessions(args.dir)
     if not score.rows:
         print(f"no sessions (session.json files) below {args.dir}")
         return 1

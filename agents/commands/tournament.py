@@ -52,10 +52,11 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from agents.errors import UsageError
     from agents.experiments.tournament import run_tournament
 
     if args.address is not None and args.backend != "ray":
-        raise ValueError("--address needs --backend ray")
+        raise UsageError("--address needs --backend ray")
     results = run_tournament(
         args.policies,
         args.episodes,

@@ -131,6 +131,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from agents.errors import user_input
+    from agents.outputs import folder_lock, output_folder
     from agents.rl.settings import TrainSettings
     from agents.rl.training import train
 
@@ -158,12 +160,16 @@ def run(args) -> int:
         dagger_rounds=args.dagger_rounds,
         progress_bar=not args.no_progress_bar,
     )
+    with user_input():  # every setting and the output folder checked before the envs are built
+        settings.validate()
+        out = output_folder(args.out)
     command = (
         "roundabout " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         if sys.argv and sys.argv[0].endswith("roundabout")
         else None
     )
-    summary = train(settings, args.out, command=command)
+    with folder_lock(out):
+        summary = train(settings, out, command=command)
     if summary["warm_start"]:
         warm = summary["warm_start"]
         print(

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import os
 import warnings
+import zipfile
 from functools import lru_cache
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import numpy as np
 
 import roundabout_env
 from agents.checksums import ChecksumError, check_model_file
+from agents.errors import UsageError
 from agents.explicit.features import FEATURE_VERSION, STATE_SIZE
 from agents.explicit.nets import EXTRA_SIZE, N_CLASSES, NETS, NumpyNet
 from agents.torch_threads import import_torch
@@ -36,7 +38,7 @@ UNCHECKED_FORMAT = "roundabout-explicit-controller/1"
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "explicit.pt"
 
 
-class ExplicitModelError(ValueError):
+class ExplicitModelError(UsageError):
     """A weights file that cannot drive the explicit controller (corrupt, other config, ...)."""
 
 
@@ -208,12 +210,19 @@ def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
         check_model_file(path)
     except ChecksumError as error:
         raise ExplicitModelError(str(error)) from None
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive; torch.load's error on other
+        # files is a page about unpickling
+        raise ExplicitModelError(
+            f"{path} is corrupt or not a torch weights file (torch.save writes a zip archive, this is "
+            "none); give a .pt file written by `roundabout distill train`"
+        )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # noqa: BLE001 - zip, pickle, EOF, RuntimeError: all mean a bad file
+        first_line = str(error).strip().splitlines()[0] if str(error).strip() else ""
         raise ExplicitModelError(
             f"cannot read explicit-controller weights {path}: the file is corrupt or not a torch file "
-            f"({type(error).__name__}: {error})"
+            f"({type(error).__name__}: {first_line})"
         ) from None
     _validate(payload, path)
     try:

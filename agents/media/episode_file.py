@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.experiments.runner import EpisodeResult
+from agents.json_file import read_json
 from roundabout_env import AGENTS
 
 QUIT = "quit"  # outcome of a session the person ended with Escape before the episode ended
@@ -104,7 +105,7 @@ def load_result(source) -> EpisodeResult:
         path = path / SESSION_FILE
     if not path.is_file():
         raise FileNotFoundError(f"no saved episode at {str(path)!r}")
-    return result_from_dict(json.loads(path.read_text()))
+    return result_from_dict(read_json(path))
 
 
 def load_meta(source) -> dict:
@@ -112,5 +113,5 @@ def load_meta(source) -> dict:
     path = Path(source)
     if path.is_dir():
         path = path / SESSION_FILE
-    data = json.loads(path.read_text())
+    data = read_json(path)
     return {key: value for key, value in data.items() if key not in RESULT_KEYS}

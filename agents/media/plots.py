@@ -298,9 +298,11 @@ def read_eval_curve(run) -> tuple[np.ndarray, np.ndarray, int | None]:
     """(timesteps int64 (E,), success rates float64 (E,), episodes per evaluation or None) of a
     ``roundabout train-rl`` run: ``run`` its output folder (``eval.csv``, and ``train.json`` for
     the episode count) or an ``eval.csv`` file. Raises FileNotFoundError or ValueError, naming
-    the file, when there is no curve to read."""
+    the file (and the row), when there is no curve to read or a value is not a step count or a
+    rate in [0, 1]."""
     import csv
-    import json
+
+    from agents.json_file import read_json
 
     run = Path(run)
     table = run / "eval.csv" if run.is_dir() else run
@@ -310,13 +312,27 @@ def read_eval_curve(run) -> tuple[np.ndarray, np.ndarray, int | None]:
         rows = list(csv.DictReader(handle))
     if not rows or not {"timesteps", "success_rate"} <= set(rows[0]):
         raise ValueError(f"{str(table)!r} has no rows of timesteps,success_rate (a train-rl eval.csv)")
-    # float first: runs before eval.csv wrote the step count in full have "1.09965e+06"
-    steps = np.array([round(float(row["timesteps"])) for row in rows], dtype=np.int64)
-    success = np.array([float(row["success_rate"]) for row in rows])
+    steps, success = [], []
+    for number, row in enumerate(rows, start=2):  # line 1 is the header
+        try:
+            # float first: runs before eval.csv wrote the step count in full have "1.09965e+06"
+            step, rate = float(row["timesteps"]), float(row["success_rate"])
+        except (TypeError, ValueError):
+            step = rate = math.nan
+        if not (math.isfinite(step) and step >= 0 and 0.0 <= rate <= 1.0):
+            raise ValueError(
+                f"{str(table)!r} line {number}: timesteps must be a step count >= 0 and success_rate a "
+                f"rate in [0, 1], got {row.get('timesteps')!r}, {row.get('success_rate')!r}"
+            )
+        steps.append(round(step))
+        success.append(rate)
+    steps, success = np.array(steps, dtype=np.int64), np.array(success)
     episodes = None
     settings = table.parent / "train.json"
     if settings.is_file():
-        episodes = json.loads(settings.read_text()).get("settings", {}).get("eval_episodes")
+        summary = read_json(settings)
+        recorded = summary.get("settings") if isinstance(summary, dict) else None
+        episodes = recorded.get("eval_episodes") if isinstance(recorded, dict) else None
     return steps, success, episodes
 
 

@@ -15,7 +15,6 @@ The file format is :mod:`agents.media.episode_file`, the frames :mod:`agents.med
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -25,6 +24,7 @@ import numpy as np
 
 from agents.experiments.encounters import belief_crossings
 from agents.experiments.runner import EpisodeResult
+from agents.json_file import read_json
 from agents.media.episode_file import QUIT, SESSION_FILE, result_from_dict, save_result
 from agents.media.frames import episode_frames, video_backend_available
 from roundabout_env import AGENTS, OUTCOMES
@@ -135,7 +135,7 @@ def score_sessions(root) -> SessionScore:
     rows = []
     counts = {outcome: 0 for outcome in (*OUTCOMES, QUIT)}
     for folder in session_folders(root):
-        data = json.loads((folder / SESSION_FILE).read_text())
+        data = read_json(folder / SESSION_FILE)
         result = result_from_dict(data)
         human = data.get("human_agent")
         controller = data.get("controller_agent") or next((a for a in AGENTS if a != human), None)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from agents.rl.model_file import ALGOS
@@ -63,3 +64,17 @@ class TrainSettings:
                 raise ValueError(f"{name} must be an integer >= 0 (0: off), got {value!r}")
         if not all(isinstance(n, int) and n > 0 for n in self.net_arch) or not self.net_arch:
             raise ValueError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
+        for name, low, high, allowed in (
+            ("gamma", 0.0, 1.0, "a discount factor in (0, 1]"),
+            ("learning_rate", 0.0, math.inf, "a number > 0"),
+        ):
+            value = getattr(self, name)
+            number = (
+                float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+            )
+            if not (low < number <= high):
+                raise ValueError(f"{name} must be {allowed}, got {value!r}")
+        for name in ("objective_bonus", "failure_penalty", "reward_scale"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
