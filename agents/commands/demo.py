@@ -36,7 +36,7 @@ def run(args) -> int:
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
     from agents.errors import user_input
-    from agents.experiments.runner import run_episode
+    from agents.experiments.runner import run_episode, start_encounter
     from agents.media.frames import episode_frames, video_backend_available
     from agents.media.video import write_video
     from agents.outputs import output_file
@@ -45,9 +45,9 @@ def run(args) -> int:
     with user_input():
         out = output_file(args.out, (".mp4", ".gif", ".png"))
         env = roundabout_env.parallel_env(config={"n_cars": args.cars})
-        env.reset(seed=args.seed, options={"scenario": args.scenario})  # a bad scenario fails here
         policies = {"car_0": make_policy(args.car0)}
         policies.update({agent: make_policy(args.car1) for agent in env.possible_agents[1:]})
+        start_encounter(env, policies, args.seed, args.scenario)
     if out.suffix.lower() in (".mp4", ".gif") and not video_backend_available():
         out = out.with_suffix(".png")
         print(

@@ -184,6 +184,7 @@ def play(
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     import roundabout_env
     from agents.errors import user_input
+    from agents.experiments.runner import start_encounter
     from agents.media.episode_file import QUIT
     from agents.media.keyboard import CONTROLS_HELP, KeyboardPolicy
     from agents.media.sessions import new_session_folder, save_session
@@ -192,6 +193,8 @@ def play(
     from roundabout_env import AGENTS
     from roundabout_env.rendering import RoundaboutRenderer
 
+    if seed is None:
+        seed = int(time.time()) % 100_000
     with user_input():  # every argument checked, and the opponent made, before the window opens
         if human_agent not in AGENTS:
             raise ValueError(f"human_agent must be one of {list(AGENTS)}, got {human_agent!r}")
@@ -201,13 +204,10 @@ def play(
         fps = float(env.metadata["render_fps"] if fps is None else fps)
         if not fps > 0:
             raise ValueError(f"fps must be positive, got {fps!r}")
-        env.reset(seed=0, options={"scenario": scenario})
-        make_policy(opponent)
+        controller_agent = next(agent for agent in AGENTS if agent != human_agent)
+        keyboard = KeyboardPolicy() if keyboard is None else keyboard
+        start_encounter(env, {human_agent: keyboard, controller_agent: make_policy(opponent)}, seed, scenario)
         output_folder(out_dir, "--out-dir")
-    controller_agent = next(agent for agent in AGENTS if agent != human_agent)
-    keyboard = KeyboardPolicy() if keyboard is None else keyboard
-    if seed is None:
-        seed = int(time.time()) % 100_000
     renderer = RoundaboutRenderer(env.model, mode="human", fps=fps, size=(size, size))
     log(f"you drive {human_agent} against {opponent} ({controller_agent}); {CONTROLS_HELP}")
     folders = []

@@ -113,7 +113,7 @@ def record(
 
     import roundabout_env
     from agents.errors import user_input
-    from agents.experiments.runner import run_episode
+    from agents.experiments.runner import run_episode, start_encounter
     from agents.media.frames import episode_frames
     from agents.registry import make_policy
 
@@ -124,11 +124,11 @@ def record(
         if not hold >= 0:
             raise ValueError(f"hold (--hold) must be >= 0 seconds, got {hold!r}")
         env = roundabout_env.parallel_env(config={"n_cars": cars})
-        env.reset(seed=seed, options={"scenario": scenario})
         lineups = []
         for opponent in car1:
             policies = {"car_0": make_policy(car0)}
             policies.update({agent: make_policy(opponent) for agent in env.possible_agents[1:]})
+            start_encounter(env, policies, seed, scenario)
             lineups.append((opponent, policies))
     results, names, panels = [], [], []
     for opponent, policies in lineups:

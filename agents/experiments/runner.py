@@ -82,6 +82,19 @@ def _checked_action(action, policy, agent: str, n_actions: int) -> int:
         raise type(error)(f"policy {name!r} returned a bad action: {error}") from None
 
 
+def start_encounter(env: RoundaboutParallelEnv, policies: dict, seed: int | None, scenario=None):
+    """Reset ``env`` to encounter ``seed`` (``scenario`` as for :func:`run_episode`) and each policy
+    with its seed; returns the reset's (observations, infos). A command calls it among its checks,
+    so that a bad scenario, or a policy that cannot drive this config, fails before any work."""
+    options = {"scenario": scenario} if isinstance(scenario, str) else scenario
+    observations, infos = env.reset(seed=seed, options=options)
+    for agent, policy_seed in zip(
+        env.possible_agents, encounter_seeds(seed, len(env.possible_agents)).policies
+    ):
+        policies[agent].reset(agent, env.config, seed=policy_seed)
+    return observations, infos
+
+
 def run_episode(
     env: RoundaboutParallelEnv,
     policies: dict,
@@ -118,10 +131,7 @@ def run_episode(
         raise ValueError(
             f"record=True needs an env made with render_mode='rgb_array', got {env.render_mode!r}"
         )
-    options = {"scenario": scenario} if isinstance(scenario, str) else scenario
-    observations, infos = env.reset(seed=seed, options=options)
-    for agent, policy_seed in zip(agents, encounter_seeds(seed, len(agents)).policies):
-        policies[agent].reset(agent, env.config, seed=policy_seed)
+    observations, infos = start_encounter(env, policies, seed, scenario)
     log = _EpisodeLog(env, policies, seed)
     if record:
         log.frames.append(env.render(labels={a: _label(policies[a], None) for a in agents}))
