@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import zipfile
 
 import gymnasium as gym
@@ -14,16 +16,21 @@ import roundabout_env
 from agents import make_policy, policy_names, run_episode
 from agents.cli import main
 from agents.media.plots import read_eval_curve
+from agents.shipped_models import SB3_MODELS, SHIPPED_MODELS
 
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
 
-from agents import rl
+from agents.rl.features import RoundaboutFeatures
+from agents.rl.model_file import shipped_model_path
+from agents.rl.settings import OPPONENTS, TrainSettings
+from agents.rl.training import train
+from agents.rl.training_env import TrainingReward
 
 
 @pytest.mark.slow
 def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
-    settings = rl.TrainSettings(
+    settings = TrainSettings(
         algo="ppo",
         timesteps=2048,
         opponent="random",
@@ -37,7 +44,7 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
         progress_bar=False,
         verbose=0,
     )
-    summary = rl.train(settings, tmp_path / "run")
+    summary = train(settings, tmp_path / "run")
     run = tmp_path / "run"
     for name in ("model.zip", "best_model.zip", "eval.csv", "train.json"):
         assert (run / name).is_file(), name
@@ -84,7 +91,7 @@ def test_ppo_trains_saves_loads_and_drives_an_episode(tmp_path):
 
 @pytest.mark.slow
 def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
-    settings = rl.TrainSettings(
+    settings = TrainSettings(
         algo="dqn",
         timesteps=300,
         opponent="random",
@@ -101,7 +108,7 @@ def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
         verbose=0,
         algo_kwargs={"learning_starts": 100},
     )
-    summary = rl.train(settings, tmp_path)
+    summary = train(settings, tmp_path)
     warm = summary["warm_start"]
     assert warm["teacher"] == "level0" and len(warm["rounds"]) == 2
     assert warm["rounds"][1]["transitions"] > warm["rounds"][0]["transitions"] > 0
@@ -114,11 +121,11 @@ def test_dqn_with_a_dagger_warm_start_trains_and_loads(tmp_path):
     assert result.outcome in roundabout_env.OUTCOMES
 
 
-@pytest.mark.parametrize("name", ["ppo", "dqn"])
+@pytest.mark.parametrize("name", SB3_MODELS)
 def test_shipped_models_load_from_package_data_and_act(name):
     policy = make_policy(name)
     assert policy.name == name and policy.metadata["opponent"] == "mixed"
-    assert rl.shipped_model_path(name).stat().st_size < 5 * 2**20
+    assert shipped_model_path(name).stat().st_size < 5 * 2**20
     env = gym.make(roundabout_env.ENV_ID, opponent="level0")
     observation, info = env.reset(seed=0)
     policy.reset("car_0", env.unwrapped.config, seed=0)
@@ -127,22 +134,16 @@ def test_shipped_models_load_from_package_data_and_act(name):
     assert {"sb3", "ppo", "dqn"} <= set(policy_names())
 
 
-# Successes of the shipped models as car_0 against the mixed opponent on seeds 0..19, measured
-# with the models of this commit (trained on the vector env, 1.5 M and 1 M steps): ppo 20/20,
-# dqn 12/20 (the models before them: 18/20 and 10/20). The floors sit two encounters below.
-# After retraining a shipped model, measure again and update both lines.
-SHIPPED_SUCCESS_FLOOR = {"ppo": 18, "dqn": 10}
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["ppo", "dqn"])
+@pytest.mark.parametrize("name", SB3_MODELS)
 def test_shipped_models_reach_their_measured_success_rate(name):
+    """The floor of each shipped model and the measurement behind it: agents/shipped_models.py."""
     env = roundabout_env.parallel_env()
     outcomes = [
         run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=seed).outcome
         for seed in range(20)
     ]
-    assert outcomes.count("success") >= SHIPPED_SUCCESS_FLOOR[name], outcomes
+    assert outcomes.count("success") >= SHIPPED_MODELS[name].success_floor, outcomes
 
 
 def test_missing_model_file_is_a_clear_error(tmp_path):
@@ -162,7 +163,7 @@ def test_corrupt_model_files_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="not a stable-baselines3 model file"):
         make_policy("sb3", path=empty)
     broken = tmp_path / "broken.zip"  # a PPO 'data' entry but no parameters
-    with zipfile.ZipFile(rl.shipped_model_path("ppo")) as source, zipfile.ZipFile(broken, "w") as archive:
+    with zipfile.ZipFile(shipped_model_path("ppo")) as source, zipfile.ZipFile(broken, "w") as archive:
         archive.writestr("data", source.read("data"))
     with pytest.raises(ValueError, match="could not be loaded as a stable-baselines3 PPO model"):
         make_policy("sb3", path=broken)
@@ -189,7 +190,7 @@ def test_eval_csv_keeps_every_digit_of_the_step_count():
 
 def test_training_reward_is_progress_plus_the_paper_terms():
     base = gym.make(roundabout_env.ENV_ID, opponent="level0")
-    wrapped = rl.TrainingReward(
+    wrapped = TrainingReward(
         gym.make(roundabout_env.ENV_ID, opponent="level0"),
         objective_bonus=500.0,
         failure_penalty=1000.0,
@@ -217,14 +218,14 @@ def test_training_reward_is_progress_plus_the_paper_terms():
     else:
         pytest.fail("episode did not end")
     with pytest.raises(ValueError, match="scale must be > 0"):
-        rl.TrainingReward(base, scale=0.0)
+        TrainingReward(base, scale=0.0)
 
 
 def test_input_layer_scales_and_adds_own_frame_values():
     import torch
 
     space = roundabout_env.RoundaboutParallelEnv().observation_space("car_0")
-    layer = rl.RoundaboutFeatures(space)
+    layer = RoundaboutFeatures(space)
     assert layer.features_dim == 34
     obs = np.zeros(25, dtype=np.float32)
     obs[0:5] = (20.0, 0.0, 0.0, 1.0, 3.0)  # at (20, 0) heading north
@@ -246,15 +247,15 @@ def test_input_layer_scales_and_adds_own_frame_values():
 
 def test_train_settings_are_validated(tmp_path):
     with pytest.raises(ValueError, match="algo must be one of"):
-        rl.TrainSettings(algo="sac").validate()
+        TrainSettings(algo="sac").validate()
     with pytest.raises(ValueError, match="timesteps must be an integer >= 1"):
-        rl.TrainSettings(timesteps=0).validate()
+        TrainSettings(timesteps=0).validate()
     with pytest.raises(ValueError, match="vec_env"):
-        rl.TrainSettings(vec_env="ray").validate()
+        TrainSettings(vec_env="ray").validate()
     with pytest.raises(ValueError, match="threads"):
-        rl.TrainSettings(threads=0).validate()
+        TrainSettings(threads=0).validate()
     with pytest.raises(ValueError, match="unknown policy 'nobody'"):
-        rl.train(rl.TrainSettings(opponent="nobody", timesteps=10), tmp_path / "run")
+        train(TrainSettings(opponent="nobody", timesteps=10), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 
@@ -289,3 +290,84 @@ def test_batched_training_reward_and_sb3_adapter_match_the_single_env():
             np.testing.assert_array_equal(observations[i], observation)
     assert ends >= len(seeds)
     venv.close()
+
+
+#: The flags of ``roundabout train-rl`` and their defaults: public API (README), generated from
+#: the fields of TrainSettings.
+TRAIN_RL_DEFAULTS = {
+    "--algo": "ppo",
+    "--timesteps": 100_000,
+    "--opponent": "mixed",
+    "--seed": 0,
+    "--n-envs": 64,
+    "--vec-env": "batched",
+    "--threads": 2,
+    "--eval-freq": 10_000,
+    "--eval-episodes": 20,
+    "--checkpoint-freq": 50_000,
+    "--learning-rate": 1e-4,
+    "--gamma": 0.99,
+    "--net-arch": (256, 256),
+    "--objective-bonus": 500.0,
+    "--failure-penalty": 1000.0,
+    "--reward-scale": 0.01,
+    "--paper-reward": True,  # the flag turns progress_reward off
+    "--demo-episodes": 100,
+    "--teacher": "level1",
+    "--demo-epochs": 30,
+    "--dagger-rounds": 3,
+    "--no-progress-bar": True,
+    "--out": "runs/rl",
+}
+
+
+def train_rl_parser():
+    import argparse
+
+    from agents.cli import build_parser
+
+    (commands,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return commands.choices["train-rl"]
+
+
+def test_train_rl_flags_are_the_settings_fields_with_their_defaults():
+    from agents.dataclass_options import dataclass_from_args
+
+    parser = train_rl_parser()
+    flags = {a.option_strings[0]: a for a in parser._actions if a.option_strings and a.dest != "help"}
+    assert list(flags) == [f for f in TRAIN_RL_DEFAULTS if f != "--out"] + ["--out"]
+    for flag, default in TRAIN_RL_DEFAULTS.items():
+        assert flags[flag].default == default, flag
+    assert flags["--opponent"].choices == flags["--teacher"].choices == OPPONENTS
+    assert dataclass_from_args(TrainSettings, parser.parse_args([])) == TrainSettings()
+    args = parser.parse_args(
+        [
+            "--paper-reward",
+            "--no-progress-bar",
+            "--net-arch",
+            "64,32",
+            "--teacher",
+            "level2",
+            "--gamma",
+            "0.9",
+        ]
+    )
+    chosen = dataclass_from_args(TrainSettings, args)
+    assert chosen == TrainSettings(
+        progress_reward=False, progress_bar=False, net_arch=(64, 32), teacher="level2", gamma=0.9
+    )
+
+
+def test_train_rl_help_needs_neither_torch_nor_sb3():
+    code = (
+        "import sys\n"
+        "from agents.cli import main\n"
+        "try:\n"
+        "    main(['train-rl', '--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "heavy = sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules)\n"
+        "assert not heavy, heavy\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0 and "--no-progress-bar" in done.stdout, done.stderr

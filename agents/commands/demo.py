@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 PANEL_GAP = 4  # white pixels between side-by-side recordings
 #: The frame sizes ``--size`` allows [px]: a 4096 x 4096 frame takes 50 MB, and one frame per step

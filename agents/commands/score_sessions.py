@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from agents.cli import DefaultsHelpFormatter
+from agents.help_format import DefaultsHelpFormatter
 
 
 def register(subparsers) -> None:
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from agents.errors import user_input
-    from agents.media.sessions import format_scores, score_sessions
+    from agents.experiments.session_scores import format_scores, score_sessions
 
     with user_input():  # a missing folder or a damaged session.json is the user's to fix
         score = score_sessions(args.dir)

@@ -10,13 +10,15 @@ import zipfile
 from importlib import resources
 from pathlib import Path
 
-import stable_baselines3
-
 from agents.checksums import check_model_file
+from agents.errors import MissingExtraError
+from agents.shipped_models import SB3_MODELS, SHIPPED_MODELS
+from agents.torch_threads import import_torch
 from roundabout_env.observations import OBS_SIZE
 
+#: The stable-baselines3 algorithms a model is trained and loaded with (stable_baselines3 itself is
+#: imported where a model is loaded, so that this module and :mod:`agents.rl.settings` stay light).
 ALGOS = ("ppo", "dqn")
-SHIPPED_MODELS = {"ppo": "ppo_mixed.zip", "dqn": "dqn_mixed.zip"}
 
 
 # An SB3 zip keeps the non-JSON parts of its "data" entry (spaces, policy class and kwargs,
@@ -40,9 +42,6 @@ _SAFE_CLASS_MODULES = (
     "collections",
     "agents.rl.features",
 )
-#: Classes saved under an older path: models trained before the agents.rl package stored the input
-#: layer as agents.rl.RoundaboutFeatures (the shipped zips do).
-_MOVED_CLASSES = {("agents.rl", "RoundaboutFeatures"): ("agents.rl.features", "RoundaboutFeatures")}
 #: Functions numpy's and numpy.random's pickles call to rebuild arrays, scalars and generators.
 _SAFE_FUNCTIONS = (
     {
@@ -66,6 +65,17 @@ _SAFE_FUNCTIONS = (
 )
 
 
+def import_sb3():
+    """The stable_baselines3 module; an ImportError naming the extra when it is not installed."""
+    try:
+        import stable_baselines3
+    except ImportError as error:  # pragma: no cover - depends on the installed extras
+        raise MissingExtraError(
+            f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({error})"
+        ) from None
+    return stable_baselines3
+
+
 def _in_safe_module(module: str) -> bool:
     return any(module == safe or module.startswith(safe + ".") for safe in _SAFE_CLASS_MODULES)
 
@@ -74,7 +84,6 @@ class _ModelObjectUnpickler(pickle.Unpickler):
     """Builds only the classes defined in :data:`_SAFE_CLASS_MODULES` and the :data:`_SAFE_FUNCTIONS`."""
 
     def find_class(self, module: str, name: str):
-        module, name = _MOVED_CLASSES.get((module, name), (module, name))
         if (module, name) in _SAFE_FUNCTIONS:
             return super().find_class(module, name)
         if "." not in name and _in_safe_module(module):
@@ -171,12 +180,14 @@ def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False)
     if not isinstance(allow_pickle, bool):
         raise TypeError(f"allow_pickle must be True or False, got {allow_pickle!r}")
     check_model_file(path)  # before anything reads the file
+    import_torch()  # one torch thread before the model runs (agents/torch_threads.py)
     stat = path.stat()
     key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size, algo, allow_pickle)
     if key in _MODEL_CACHE:
         return _MODEL_CACHE[key]
     chosen = detect_algo(path) if algo == "auto" else algo
     objects = None if allow_pickle else safe_objects(path, _read_data(path))
+    stable_baselines3 = import_sb3()
     algo_class = {"ppo": stable_baselines3.PPO, "dqn": stable_baselines3.DQN}[chosen]
     try:
         model = algo_class.load(path, device="cpu", custom_objects=objects)
@@ -196,10 +207,11 @@ def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False)
 
 
 def shipped_model_path(name: str) -> Path:
-    """The file of a shipped model, "ppo" or "dqn", from the package data."""
-    if name not in SHIPPED_MODELS:
-        raise ValueError(f"no shipped model {name!r}; shipped: {sorted(SHIPPED_MODELS)}")
-    path = Path(str(resources.files("agents") / "models" / SHIPPED_MODELS[name]))
+    """The file of a shipped stable-baselines3 model (:data:`agents.shipped_models.SB3_MODELS`) from
+    the package data."""
+    if name not in SB3_MODELS:
+        raise ValueError(f"no shipped model {name!r}; shipped: {sorted(SB3_MODELS)}")
+    path = Path(str(resources.files("agents") / "models" / SHIPPED_MODELS[name].file))
     if not path.is_file():
         raise FileNotFoundError(
             f"the shipped {name} model {path} is missing from this installation of roundabout-env; reinstall "
