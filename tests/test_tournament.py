@@ -19,7 +19,7 @@ from agents.experiments.tournament import (
     summarize,
 )
 
-POLICIES = "random,level0,level1"
+POLICIES = "random,level0,gap-acceptance"  # a rule-based driver: the machinery, not the search, is tested
 EPISODES = 3  # with chunk=2 each pairing is two jobs of unequal size
 
 
@@ -53,7 +53,10 @@ def test_tables_are_written_and_consistent(serial):
     saved = json.loads((out / "results.json").read_text())
     assert saved["rows"] == rows and saved["settings"]["episodes"] == EPISODES
     text = (out / "results.md").read_text()
-    assert "| car_0 \\ car_1 | random | level0 | level1 |" in text and text.count("\n| level1 | ") == 4
+    assert (
+        "| car_0 \\ car_1 | random | level0 | gap-acceptance |" in text
+        and text.count("\n| gap-acceptance | ") == 4
+    )
     assert (out / "heatmap.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     lines = (out / "pairings.jsonl").read_text().splitlines()
     assert len(lines) == 9 and all(len(json.loads(line)["outcomes"]) == EPISODES for line in lines)

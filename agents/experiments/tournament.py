@@ -12,12 +12,11 @@ The work is cut into jobs of ``chunk`` encounters of one pairing, run by
 depend only on its seeds, so the outcome columns are identical for any worker count and either
 backend. The timing columns (``decision_ms_*``) are wall-clock measurements and are not.
 
-Written under ``out``: ``pairings.jsonl`` (one line per finished pairing, with every encounter's
-outcome and the settings; a rerun keeps the pairings of the same settings and plays only the
-missing ones, and stops on pairings of other settings rather than mix them in: see
-:mod:`agents.experiments.records`), ``tournament.json`` (the settings, for reading), and, once all
-pairings are done,
-``results.csv``,
+Written under ``out``, which one run at a time holds (:func:`agents.outputs.folder_lock`):
+``pairings.jsonl`` (one line per finished pairing, with every encounter's outcome and the
+settings; a rerun keeps the pairings of the same settings and plays only the missing ones, and
+stops on pairings of other settings rather than mix them in: see :mod:`agents.experiments.records`),
+``tournament.json`` (the settings, for reading), and, once all pairings are done, ``results.csv``,
 ``results.json``, ``results.md`` (markdown tables) and ``heatmap.png`` (success rate).
 """
 
@@ -233,90 +232,55 @@ def run_tournament(
         if backend == "ray" and address is not None:
             check_ray_address(address)
         out = output_folder(out)
-    with folder_lock(out):
-        return _play(
-            policies,
-            opponents,
-            episodes,
-            out,
-            config,
-            models,
-            workers,
-            seed,
-            chunk,
-            scenario,
-            backend,
-            address,
-            progress,
-            overwrite,
+    with folder_lock(out):  # one run at a time writes into out
+        settings = {
+            "episodes": episodes,
+            "seed": seed,
+            "scenario": scenario,
+            "config_hash": config.config_hash(),
+            "package_version": roundabout_env.__version__,
+            "models": models,
+        }
+        store = RecordFile(
+            out / "pairings.jsonl", settings, key=_pairing_key, overwrite=overwrite, key_name="pairing"
         )
+        done = store.load()  # a pairing of other settings fails here, before anything is written
+        (out / "tournament.json").write_text(json.dumps(settings, indent=2) + "\n")
 
-
-def _play(
-    policies,
-    opponents,
-    episodes,
-    out,
-    config,
-    models,
-    workers,
-    seed,
-    chunk,
-    scenario,
-    backend,
-    address,
-    progress,
-    overwrite,
-) -> dict:
-    """:func:`run_tournament`'s work, once its arguments are checked (``out`` held by this run)."""
-    settings = {
-        "episodes": episodes,
-        "seed": seed,
-        "scenario": scenario,
-        "config_hash": config.config_hash(),
-        "package_version": roundabout_env.__version__,
-        "models": models,
-    }
-    store = RecordFile(
-        out / "pairings.jsonl", settings, key=_pairing_key, overwrite=overwrite, key_name="pairing"
-    )
-    done = store.load()  # a pairing of other settings fails here, before anything is written
-    (out / "tournament.json").write_text(json.dumps(settings, indent=2) + "\n")
-
-    wanted = [(a, b) for a in policies for b in opponents]
-    pending = [pair for pair in wanted if pair not in done]
-    jobs = _jobs(pending, [seed + i for i in range(episodes)], chunk, scenario, config)
-    start_time = time.perf_counter()
-    finished = imap_ordered(
-        run_job,
-        jobs,
-        workers=workers,
-        backend=backend,
-        description="tournament" if progress else None,
-        address=address,
-    )
-    for pairing, records in zip(pending, _by_pairing(finished, math.ceil(episodes / chunk))):
-        row = summarize(*pairing, records, config.dt)
-        done[pairing] = store.append({"row": row, "outcomes": [r["outcome"] for r in records]})
-    elapsed = time.perf_counter() - start_time
-    rows = [done[pair]["row"] for pair in wanted]
-    played = len(pending) * episodes
-    results = {
-        "settings": settings,
-        "policies": policies,
-        "opponents": opponents,
-        "workers": workers,
-        "backend": backend,
-        "encounters_played": played,
-        "seconds": round(elapsed, 3),
-        "encounters_per_second": round(played / elapsed, 3) if played and elapsed > 0 else None,
-        "resumed_pairings": len(wanted) - len(pending),
-        "columns": list(COLUMNS),
-        "timing_columns": list(TIMING_COLUMNS),
-        "rows": rows,
-    }
-    write_tables(results, out)
-    return results
+        wanted = [(a, b) for a in policies for b in opponents]
+        pending = [pair for pair in wanted if pair not in done]
+        jobs = _jobs(pending, [seed + i for i in range(episodes)], chunk, scenario, config)
+        start_time = time.perf_counter()
+        finished = imap_ordered(
+            run_job,
+            jobs,
+            workers=workers,
+            backend=backend,
+            description="tournament" if progress else None,
+            address=address,
+        )
+        for pairing, records in zip(pending, _by_pairing(finished, math.ceil(episodes / chunk))):
+            row = summarize(*pairing, records, config.dt)
+            done[pairing] = store.append({"row": row, "outcomes": [r["outcome"] for r in records]})
+        elapsed = time.perf_counter() - start_time
+        rows = [done[pair]["row"] for pair in wanted]
+        played = len(pending) * episodes
+        results = {
+            "settings": settings,
+            "policies": policies,
+            "opponents": opponents,
+            "workers": workers,
+            "backend": backend,
+            "encounters_played": played,
+            "seconds": round(elapsed, 3),
+            "encounters_per_second": round(played / elapsed, 3) if played and elapsed > 0 else None,
+            "resumed_pairings": len(wanted) - len(pending),
+            "columns": list(COLUMNS),
+            "timing_columns": list(TIMING_COLUMNS),
+            "rows": rows,
+        }
+        write_tables(results, out)
+        return results
 
 
 def _format(value, key: str) -> str:
