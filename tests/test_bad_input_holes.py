@@ -67,6 +67,13 @@ def test_an_output_folder_that_is_a_file_is_refused_first(tmp_path, capsys, no_e
     assert a_file.read_text() == "x\n"
 
 
+def test_distill_dataset_refuses_an_output_folder_that_is_a_file(tmp_path, capsys):
+    a_file = tmp_path / "data"
+    a_file.write_text("x\n")
+    assert main(["distill", "dataset", "--out", str(a_file), "--states", "10"]) == 2
+    assert f"--out {a_file} is a file; give a folder" in one_line_error(capsys, "distill")
+
+
 def test_an_output_folder_that_cannot_be_made_is_refused_first(capsys, no_encounter):
     assert main(["reproduce", "--episodes", "1", "--out", "/proc/x", "--skip-fig3"]) == 2
     assert "--out /proc/x: cannot create the folder" in one_line_error(capsys, "reproduce")

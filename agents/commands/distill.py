@@ -16,6 +16,7 @@ from agents.dataclass_options import add_dataclass_arguments, dataclass_from_arg
 from agents.distill.settings import LabellingSettings, NetTrainSettings
 from agents.errors import UsageError
 from agents.help_format import DefaultsHelpFormatter
+from agents.outputs import output_folder
 
 
 def register(subparsers) -> None:
@@ -134,6 +135,7 @@ def _dataset(out, states, fraction, labelling: LabellingSettings, command) -> di
         raise UsageError(f"--states must be >= 1, got {states}")
     if not 0.0 <= fraction <= 1.0:
         raise UsageError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
+    output_folder(out, "--out" if command == "dataset" else "--data")
     closed = round(states * fraction)
     jobs = plan_jobs(out, "random", states - closed, labelling.shard_size, labelling.seed) + plan_jobs(
         out, "closed", closed, labelling.shard_size, labelling.seed

@@ -30,6 +30,7 @@ import numpy as np
 
 import roundabout_env
 from agents.distill.labels import RECORD_FIELDS, closed_loop_records, random_records
+from agents.errors import UsageError
 from roundabout_env import RoundaboutConfig
 from roundabout_env.model import road_fingerprint, shared_model
 
@@ -38,7 +39,7 @@ SOURCES = ("random", "closed", "dagger")
 _SOURCE_IDS = {name: i for i, name in enumerate(SOURCES)}
 
 
-class DatasetError(ValueError):
+class DatasetError(UsageError):
     """A data set directory or shard that cannot be used (other config, corrupt, missing)."""
 
 
