@@ -13,7 +13,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from . import core
 from .actions import Action
-from .config import RoundaboutConfig
+from .config import RoundaboutConfig, coerce_config
 from .core import start_route_index  # noqa: F401  (re-exported: roundabout_env.env.start_route_index)
 from .episode_rules import (
     CAR_RESULTS,
@@ -21,15 +21,18 @@ from .episode_rules import (
     OUTCOMES,
     RESULT_NAMES,
     RESULT_NONE,
+    RESULT_OBJECTIVE,
     cut_short,
     episode_outcome,
 )
 from .features import FEATURE_NAMES, Feature
+from .global_state import global_state, state_space
 from .model import RoundaboutModel
 from .names import AGENTS, agent_names
 from .observations import observation_space, observe
 from .scenarios import scenario_from_options
 from .seeds import encounter_seeds
+from .training_reward import RewardShaping
 
 __all__ = [
     "AGENTS",
@@ -77,7 +80,11 @@ class RoundaboutParallelEnv(ParallelEnv):
     The paper's stage reward R = wᵀΦ of the state the actions lead to, with the features φ1..φ6
     (collision, off_road, distance, safety, marking, speed) and w = [1000, 500, 5, 100, 50, 1];
     see :mod:`roundabout_env.features`. With N cars φ1 (φ4) is −1 when the car's c-zone (s-zone)
-    overlaps that of any other car on the road.
+    overlaps that of any other car on the road. R is about −300 to −500 per step (the level of
+    φ3), returns −10k to −70k. With ``reward="training"`` (or a
+    :class:`roundabout_env.training_reward.RewardShaping`) each car gets the training reward of
+    the single-agent RL section instead, about +0.1 per step of progress, +5 at the objective,
+    −10 to −21 for any other end (:mod:`roundabout_env.training_reward`).
 
     ## Starting State
     ``reset(seed=..., options=...)``: a seeded random encounter (cars on entry lanes of
@@ -100,6 +107,12 @@ class RoundaboutParallelEnv(ParallelEnv):
     give the episode's outcome: success (every car reached its objective cleanly), else the
     first of collision, off_road, marking (a marking was crossed at some step), deadlock,
     timeout that happened. ``env.results`` names each car's result (None while it drives).
+
+    ## Global state
+    ``state()`` is a flat float32 vector of 13 values per car (pose, speed, route progress,
+    current reference point, objective exit arm, presence) in ``state_space``, for centralised
+    critics; the table is in :mod:`roundabout_env.global_state`. The raw float64 (N, 4) poses are
+    ``state_array``.
 
     ## Info
     ``infos[agent]`` has the same keys at reset and every step, every value a Python int or a
@@ -134,9 +147,22 @@ class RoundaboutParallelEnv(ParallelEnv):
     A car's routes are ``roundabout_env.model.shared_model(config).route(entry_arm[k],
     exit_arm[k])``.
 
+    ## Stepping, as PettingZoo's own envs do
+    ``step(actions)`` needs an action for every agent in ``env.agents``. Actions for agents that
+    have finished (``possible_agents`` not in ``agents``) are ignored, as PettingZoo's
+    ``aec_to_parallel`` envs ignore them (torchrl's masked wrappers send them); an agent name
+    that was never in ``possible_agents`` is a ValueError. After the last car finished,
+    ``step(...)`` returns five empty dicts (RLlib steps once more when the last step ends one car
+    by termination and another by truncation); ``reset()`` starts the next episode.
+
     ## Arguments
     ``render_mode``: None, "rgb_array" or "human". ``config``: a RoundaboutConfig, a dict of
-    overrides (``{"n_cars": 4}``), or None for the defaults.
+    overrides (``{"n_cars": 4}``), or None for the defaults. ``max_cycles``: the step limit
+    (PettingZoo's name for ``config.max_steps``, which it sets; an int 1..100000). ``reward``:
+    "paper" (R = wᵀΦ, the default), "training" (the training reward with its defaults) or a
+    :class:`~roundabout_env.training_reward.RewardShaping`. For libraries that want every agent
+    at every step, :func:`roundabout_env.parallel_env` with ``absorbing=True``
+    (:class:`roundabout_env.absorbing.AbsorbingParallelEnv`).
 
     ## Examples
     >>> import roundabout_env
@@ -157,19 +183,28 @@ class RoundaboutParallelEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, render_mode: str | None = None, config: RoundaboutConfig | dict | None = None):
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        config: RoundaboutConfig | dict | None = None,
+        max_cycles: int | None = None,
+        reward: str | RewardShaping = "paper",
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.model = RoundaboutModel(config)
+        self.model = RoundaboutModel(_with_max_cycles(coerce_config(config), max_cycles))
         self.config: RoundaboutConfig = self.model.config
         self.possible_agents = list(agent_names(self.config.n_cars))
         self._index = {agent: k for k, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._observation_space = observation_space(self.config)
         self._action_space = spaces.Discrete(self.config.n_actions)
+        self.state_space = state_space(self.config)
+        #: The training reward's parameters, or None for the paper's reward.
+        self.reward_shaping = _reward_shaping(reward)
         self._np_random, self._np_random_seed = seeding.np_random(None)
         self._renderer = None
         self._has_reset = False
@@ -210,6 +245,7 @@ class RoundaboutParallelEnv(ParallelEnv):
         self._marking_crossed = False
         self._last_action = np.full(self.config.n_cars, core.NO_ACTION, dtype=np.int64)
         self._features = np.zeros((self.config.n_cars, len(FEATURE_NAMES)))
+        self._previous_distance = np.full(self.config.n_cars, np.nan)  # φ3 of the last step
         self._stopped_steps = 0
         self._step = 0
         self._has_reset = True
@@ -224,9 +260,9 @@ class RoundaboutParallelEnv(ParallelEnv):
 
     # -- step: _simulate, _rewards, _is_terminated, _is_truncated, _info ------------------------
     def _validate_actions(self, actions) -> list[int]:
+        """The actions of ``env.agents`` as ints (those of finished agents are ignored), or a
+        TypeError/ValueError saying what is wrong."""
         self._check_reset("step()")
-        if not self.agents:
-            raise RuntimeError("step() called after the episode ended; call env.reset() to start a new one")
         if not isinstance(actions, dict):
             raise TypeError(
                 f"actions must be a dict mapping each agent in env.agents {self.agents} to an action, "
@@ -235,11 +271,6 @@ class RoundaboutParallelEnv(ParallelEnv):
         for agent in actions:
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r} in actions; agents are {self.possible_agents}")
-            if agent not in self.agents:
-                raise ValueError(
-                    f"agent {agent!r} has finished its episode; give actions only for "
-                    f"env.agents = {self.agents}"
-                )
         missing = [agent for agent in self.agents if agent not in actions]
         if missing:
             raise ValueError(
@@ -249,11 +280,13 @@ class RoundaboutParallelEnv(ParallelEnv):
 
     def step(self, actions):
         chosen = self._validate_actions(actions)  # raises before any change
+        if not self.agents:  # the episode is over: nothing acts (PettingZoo's converted envs)
+            return {}, {}, {}, {}, {}
         acting = list(self.agents)
         phi, events = self._simulate(acting, chosen)
-        rewards = self._rewards(acting, phi)
         terminations = self._is_terminated(acting, phi, events)
         truncations = self._is_truncated(acting, terminations)
+        rewards = self._rewards(acting, phi)
         ended = [agent for agent in acting if terminations[agent] or truncations[agent]]
         if ended:
             active = self._traffic.active.copy()
@@ -281,8 +314,24 @@ class RoundaboutParallelEnv(ParallelEnv):
         return phi, events
 
     def _rewards(self, acting: list[str], phi: np.ndarray) -> dict[str, float]:
-        """R = wᵀΦ of each acting car."""
+        """R = wᵀΦ of each acting car, or its training reward (after the end rules: it reads
+        the cars' results)."""
         rewards = core.stage_rewards(phi, self.model.weights)
+        if self.reward_shaping is not None:
+            distance = phi[:, Feature.DISTANCE]
+            objective = self._results == RESULT_OBJECTIVE
+            ended = np.zeros(self.config.n_cars, dtype=bool)
+            ended[[self._index[agent] for agent in acting]] = True
+            ended &= self._results != RESULT_NONE
+            rewards = self.reward_shaping.shape(
+                rewards,
+                distance,
+                self._previous_distance,
+                ended & objective,
+                ended & ~objective,
+                self.model.weights,
+            )
+            self._previous_distance = distance.copy()
         return {agent: float(rewards[self._index[agent]]) for agent in acting}
 
     def _is_terminated(self, acting: list[str], phi: np.ndarray, events: np.ndarray) -> dict[str, bool]:
@@ -364,9 +413,10 @@ class RoundaboutParallelEnv(ParallelEnv):
         return self._traffic.poses.copy()
 
     def state(self) -> np.ndarray:
-        """PettingZoo's global state: the traffic state, float64 (N, 4)."""
+        """PettingZoo's global state: float32 (13·N,) in ``state_space``, the layout of
+        :mod:`roundabout_env.global_state`."""
         self._check_reset("state()")
-        return self._traffic.poses.copy()
+        return global_state(self._traffic)
 
     @property
     def active(self) -> np.ndarray:
@@ -439,16 +489,70 @@ def validate_action(action, agent: str, n_actions: int) -> int:
     return int(action)
 
 
+def _with_max_cycles(config: RoundaboutConfig, max_cycles) -> RoundaboutConfig:
+    """``config`` with ``max_steps = max_cycles`` (None: as it is), or a ValueError for a bad
+    value or one that disagrees with a step limit the config already sets."""
+    if max_cycles is None:
+        return config
+    if (
+        isinstance(max_cycles, bool)
+        or not isinstance(max_cycles, numbers.Integral)
+        or not 1 <= max_cycles <= 100_000
+    ):
+        raise ValueError(
+            f"max_cycles (the step limit, config max_steps) must be an int in [1, 100000], got {max_cycles!r}"
+        )
+    if config.max_steps not in (RoundaboutConfig().max_steps, max_cycles):
+        raise ValueError(
+            f"max_cycles={max_cycles} and config max_steps={config.max_steps} are two step limits; give one"
+        )
+    return config.replace(max_steps=int(max_cycles))
+
+
+def _reward_shaping(reward) -> RewardShaping | None:
+    """None for the paper's reward, else the training reward's parameters; a ValueError for
+    anything else."""
+    if isinstance(reward, RewardShaping):
+        return reward
+    if reward == "paper":
+        return None
+    if reward == "training":
+        return RewardShaping()
+    raise ValueError(
+        "reward must be 'paper', 'training' or a roundabout_env.training_reward.RewardShaping, "
+        f"got {reward!r}"
+    )
+
+
 def parallel_env(
-    render_mode: str | None = None, config: RoundaboutConfig | dict | None = None
-) -> RoundaboutParallelEnv:
-    """The PettingZoo ParallelEnv of the roundabout game."""
-    return RoundaboutParallelEnv(render_mode=render_mode, config=config)
+    render_mode: str | None = None,
+    config: RoundaboutConfig | dict | None = None,
+    max_cycles: int | None = None,
+    reward: str | RewardShaping = "paper",
+    absorbing: bool = False,
+):
+    """The PettingZoo ParallelEnv of the roundabout game (arguments: :class:`RoundaboutParallelEnv`);
+    with ``absorbing=True`` inside :class:`roundabout_env.absorbing.AbsorbingParallelEnv`."""
+    env = RoundaboutParallelEnv(render_mode=render_mode, config=config, max_cycles=max_cycles, reward=reward)
+    if isinstance(absorbing, bool) and not absorbing:
+        return env
+    if absorbing is not True:
+        raise ValueError(f"absorbing must be True or False, got {absorbing!r}")
+    from .absorbing import AbsorbingParallelEnv
+
+    return AbsorbingParallelEnv(env)
 
 
-def raw_env(render_mode: str | None = None, config: RoundaboutConfig | dict | None = None):
+def raw_env(
+    render_mode: str | None = None,
+    config: RoundaboutConfig | dict | None = None,
+    max_cycles: int | None = None,
+    reward: str | RewardShaping = "paper",
+):
     """The AEC form, made with PettingZoo's own converter."""
-    return parallel_to_aec(parallel_env(render_mode=render_mode, config=config))
+    return parallel_to_aec(
+        parallel_env(render_mode=render_mode, config=config, max_cycles=max_cycles, reward=reward)
+    )
 
 
 env = raw_env

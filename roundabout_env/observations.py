@@ -65,9 +65,14 @@ def observation_size(n_cars: int) -> int:
     return OBS_SIZE + SLOT_SIZE * max(0, n_cars - 2)
 
 
+def position_bound(config: RoundaboutConfig) -> float:
+    """P [m] of the tables: arm_end + v_max·Δt, the furthest out a car's centre can get."""
+    return config.outer_radius + config.arm_length + config.v_max * config.dt
+
+
 def observation_space(config: RoundaboutConfig) -> spaces.Box:
     """The float32 Box of :func:`observe` for ``config.n_cars``, bounds as in the tables."""
-    p = config.outer_radius + config.arm_length + config.v_max * config.dt
+    p = position_bound(config)
     high = [p, p, 1, 1, config.v_max, p, p, 1, 1, config.v_max, 1, 2 * p, 2 * p, p, p, p, p] + [1] * 8
     low = [-value for value in high]
     for index in (4, 9, 10, *range(17, 25)):

@@ -130,8 +130,9 @@ def test_actions_not_a_dict(assert_same):
     assert_untouched(env, twin, assert_same)
 
 
-def test_action_for_a_finished_agent(cfg, assert_same):
-    """car_0 reaches its objective in the first step; an action for it afterwards is refused."""
+def test_action_for_a_finished_agent_is_ignored(cfg, assert_same):
+    """car_0 reaches its objective in the first step; an action for it afterwards is ignored, as
+    PettingZoo's converted envs ignore them (its value is not even checked)."""
     goal = on_arm(
         1, cfg.outer_radius + cfg.exit_reference_distance - 0.5, -cfg.lane_width / 2, 0.0, cfg.v_max
     )
@@ -141,9 +142,11 @@ def test_action_for_a_finished_agent(cfg, assert_same):
         e.reset(seed=0, options=options)
         e.step({"car_0": 0, "car_1": 0})
     assert env.agents == ["car_1"] and env.results["car_0"] == "objective"
-    with pytest.raises(ValueError) as caught:
-        env.step({"car_0": 0, "car_1": 0})
-    assert_message(caught, "'car_0'", "finished", "car_1")
+    assert_same(env.step({"car_0": 5, "car_1": 0}), twin.step({"car_1": 0}))
+    assert_same(env.step({"car_0": "junk", "car_1": 3}), twin.step({"car_1": 3}))
+    with pytest.raises(ValueError) as caught:  # a name that was never an agent is still an error
+        env.step({"car_1": 0, "car_9": 0})
+    assert_message(caught, "'car_9'", "car_0", "car_1")
     assert_untouched(env, twin, assert_same, actions={"car_1": 0})
 
 
@@ -171,9 +174,11 @@ def test_step_after_the_episode_ended(assert_same):
         e.reset(seed=3)
         while e.agents:
             e.step({agent: int(Action.MAINTAIN) for agent in e.agents})
-    with pytest.raises(RuntimeError) as caught:
-        env.step(GOOD)
-    assert_message(caught, "ended", "reset()")
+    # as PettingZoo's converted envs: nothing acts, five empty dicts (actions of finished cars ignored)
+    assert env.step({}) == ({}, {}, {}, {}, {})
+    assert env.step(GOOD) == ({}, {}, {}, {}, {})
+    with pytest.raises(ValueError, match="'car_7'"):
+        env.step({"car_7": 0})
     np.testing.assert_array_equal(env.state_array, twin.state_array)
     assert env.outcome == twin.outcome is not None
     assert_same(env.reset(seed=8), twin.reset(seed=8))

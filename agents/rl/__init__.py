@@ -19,23 +19,12 @@ Two things are added for training only, and both travel with the saved model:
   positions become ±1), and 9 values computed from them in the car's own frame (where the route
   reference point, the island centre and the other car are, ahead and to the left). It is part
   of the saved network, so a saved model takes the env's raw observations.
-* **Training reward** (:class:`TrainingReward`, a wrapper; the env is unchanged). The paper's
-  stage reward R = wᵀΦ carries the level of the distance still to go, 5·φ3, worth −300 to −500
-  per step at the start of an encounter, so the return of a clean 60-step drive (about −10 000)
-  is far below that of leaving the road at once (−500 and the episode ends): an agent trained on
-  R learns to drive off the road. The training reward replaces the level of φ3 by its change:
-
-      r = (R − w3·φ3 + w3·(φ3 − φ3_prev) + bonus·1{objective} − failure·1{ended otherwise}) · scale
-        = (R − w3·φ3_prev + bonus·1{objective} − failure·1{ended otherwise}) · scale
-
-  i.e. 5 points per metre of progress along the route, the paper's collision (−1000), off-road
-  (−500), safety (−100) and marking (−50) penalties and speed term as they are, a bonus for
-  reaching the objective (default 500) and a penalty for car_0's episode ending any other way:
-  collision, off road, deadlock or timeout (default 1000). Without that penalty, agents find two
-  cheap ways out early in training: leaving the road to escape the marking penalty, or braking
-  to a stop and waiting for the deadlock. All of it times ``scale`` (default 0.01).
-  At the first step of an episode φ3_prev is taken as φ3 (no progress term). SB3's ``Monitor`` wraps this
-  wrapper, so ``rollout/ep_rew_mean`` and the evaluations are returns of the training reward.
+* **Training reward** (:class:`TrainingReward`, a wrapper; the env is unchanged): the paper's
+  stage reward with the level of φ3 replaced by its change, a bonus at the objective and a
+  penalty for car_0's episode ending any other way, times 0.01; the formula, its reasons and its
+  scale are in :mod:`roundabout_env.training_reward` (the parallel env gives the same reward per
+  car with ``reward="training"``). SB3's ``Monitor`` wraps this wrapper, so
+  ``rollout/ep_rew_mean`` and the evaluations are returns of the training reward.
 
 **Warm start** (optional, ``--demo-episodes N``): trained from scratch for a few minutes, PPO and
 DQN find the cheap ways out (braking to a stop, leaving the road) and reach no objective: on this

@@ -13,47 +13,30 @@ import numpy as np
 from agents.torch_threads import set_torch_threads
 from roundabout_env import ENV_ID, RoundaboutConfig
 from roundabout_env.features import FEATURE_NAMES
+from roundabout_env.training_reward import RewardShaping
 
 _DISTANCE = FEATURE_NAMES.index("distance")
 
 
 # -- training-time reward, for one env and for B copies ----------------------------------------
 class _RewardShaping:
-    """The training reward of the module docstring, for a scalar step or arrays of B copies.
+    """The training reward (:mod:`roundabout_env.training_reward`, written there once) of car_0,
+    for a scalar step or arrays of B copies.
 
-    Args:
-        objective_bonus: added when car_0 reaches its objective (paper units, before scaling).
-        failure_penalty: subtracted when car_0's episode ends without reaching its objective
-            (collision, off road, deadlock, timeout).
-        scale: the factor applied to the shaped reward.
-        progress: replace the level of φ3 by its change (True), or keep the paper's reward.
+    Args: those of :class:`roundabout_env.training_reward.RewardShaping`.
     """
 
     def _init_shaping(self, config, objective_bonus, failure_penalty, scale, progress) -> None:
-        name = type(self).__name__
-        for label, value in (
-            ("objective_bonus", objective_bonus),
-            ("failure_penalty", failure_penalty),
-            ("scale", scale),
-        ):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{name}: {label} must be a finite number, got {value!r}")
-        if scale <= 0:
-            raise ValueError(f"{name}: scale must be > 0, got {scale!r}")
-        self.objective_bonus = float(objective_bonus)
-        self.failure_penalty = float(failure_penalty)
-        self.scale = float(scale)
-        self.progress = bool(progress)
-        self._w3 = float(config.weights[_DISTANCE])
+        try:
+            self.shaping = RewardShaping(objective_bonus, failure_penalty, scale, progress)
+        except ValueError as error:
+            raise ValueError(f"{type(self).__name__}: {error}") from None
+        self._weights = config.weights
 
-    def _shape(self, reward, previous_distance, objective, failed):
-        """(R − w3·φ3_prev·[progress] + bonus·objective − penalty·failed) · scale, float or float64
-        (B,); ``objective`` and ``failed`` bool (or bool (B,)): car_0's episode ended that way."""
-        shaped = reward
-        if self.progress:
-            shaped = shaped - self._w3 * previous_distance
-        shaped = shaped + self.objective_bonus * objective - self.failure_penalty * failed
-        return shaped * self.scale
+    def _shape(self, reward, distance, previous_distance, objective, failed):
+        """The shaped reward, float64 (B,) or a 0-d array; ``previous_distance`` NaN at the
+        first step (:meth:`RewardShaping.shape`)."""
+        return self.shaping.shape(reward, distance, previous_distance, objective, failed, self._weights)
 
 
 class TrainingReward(_RewardShaping, gym.Wrapper):
@@ -72,20 +55,19 @@ class TrainingReward(_RewardShaping, gym.Wrapper):
     ):
         gym.Wrapper.__init__(self, env)
         self._init_shaping(self.env.unwrapped.config, objective_bonus, failure_penalty, scale, progress)
-        self._previous_distance: float | None = None
+        self._previous_distance = math.nan
 
     def reset(self, **kwargs):
-        self._previous_distance = None
+        self._previous_distance = math.nan
         return self.env.reset(**kwargs)
 
     def step(self, action):
         observation, reward, terminated, truncated, info = self.env.step(action)
         phi3 = float(info["features"][_DISTANCE])
-        previous = phi3 if self._previous_distance is None else self._previous_distance
-        self._previous_distance = phi3
+        previous, self._previous_distance = self._previous_distance, phi3
         result = info.get("result")
         shaped = self._shape(
-            float(reward), previous, result == "objective", result not in (None, "objective")
+            float(reward), phi3, previous, result == "objective", result not in (None, "objective")
         )
         if terminated or truncated:
             info["is_success"] = info.get("outcome") == "success"
@@ -121,10 +103,11 @@ class BatchedTrainingReward(_RewardShaping, gym.vector.VectorWrapper):
             np.where(done[:, None], ended["features"], infos["features"]) if done.any() else infos["features"]
         )
         phi3 = features[:, _DISTANCE]
-        previous = np.where(np.isnan(self._previous_distance), phi3, self._previous_distance)
         has_result = ended.get("_result", np.zeros(len(done), dtype=bool)) & done
         objective = has_result & (ended.get("result", np.full(len(done), None)) == "objective")
-        shaped = self._shape(rewards.astype(np.float64), previous, objective, has_result & ~objective)
+        shaped = self._shape(
+            rewards.astype(np.float64), phi3, self._previous_distance, objective, has_result & ~objective
+        )
         self._previous_distance = np.where(done, np.nan, phi3)
         restarted = infos.get("_encounter_seed", np.zeros(len(done), dtype=bool)) & ~done  # NEXT_STEP resets
         shaped[restarted] = 0.0

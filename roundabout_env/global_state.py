@@ -1,0 +1,89 @@
+"""The global state of the traffic for centralised critics: PettingZoo's ``state()`` and
+``state_space``.
+
+A flat float32 vector of N slots (N = ``config.n_cars``), slot k of car_k at base b = 13·k, in
+the world frame (unlike the ego-centric observations), so every agent's critic sees the same
+vector:
+
+=========  ==============================================================  ==============
+index      meaning (of car_k; all 0 once it has left the road)             range
+=========  ==============================================================  ==============
+b, b+1     position x, y [m]                                               ±P
+b+2, b+3   heading cos θ, sin θ                                            [-1, 1]
+b+4        speed v [m/s]                                                   [0, v_max]
+b+5        route progress: route index / route length (1 at its objective) [0, 1]
+b+6, b+7   current route reference point x_r, y_r [m]                      ±P
+b+8..11    objective exit arm, one-hot (east, north, west, south)          [0, 1]
+b+12       1 while the car is on the road (presence), else 0               [0, 1]
+=========  ==============================================================  ==============
+
+so the vector has :func:`state_size` = 13·N values (26 for the paper's two cars). P is the
+observations' position bound (:mod:`roundabout_env.observations`). The raw (x, y, θ, v) of every
+car, float64 (N, 4), is ``env.state_array`` and ``info["state"]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from numba import njit
+
+from .config import RoundaboutConfig
+from .observations import position_bound
+
+#: Values per car in the global state.
+STATE_SLOT_SIZE = 13
+
+
+def state_size(n_cars: int) -> int:
+    """The length of the global state with ``n_cars`` cars: 13·n_cars."""
+    return STATE_SLOT_SIZE * n_cars
+
+
+def state_space(config: RoundaboutConfig) -> spaces.Box:
+    """The float32 Box of :func:`global_state` for ``config.n_cars``, bounds as in the table."""
+    p = position_bound(config)
+    slot_high = [p, p, 1, 1, config.v_max, 1, p, p, 1, 1, 1, 1, 1]
+    slot_low = [-p, -p, -1, -1, 0, 0, -p, -p, 0, 0, 0, 0, 0]
+    return spaces.Box(
+        low=np.array(slot_low * config.n_cars, dtype=np.float32),
+        high=np.array(slot_high * config.n_cars, dtype=np.float32),
+        dtype=np.float32,
+    )
+
+
+def global_state(traffic) -> np.ndarray:
+    """The global state of the traffic state (:class:`roundabout_env.core.Traffic`), a fresh
+    float32 (13·N,) array laid out as in the module table."""
+    out = np.zeros(state_size(len(traffic.poses)), dtype=np.float32)
+    _write_state(
+        traffic.poses,
+        traffic.active,
+        traffic.routes,
+        traffic.route_index,
+        traffic.route_length,
+        traffic.exit_arm,
+        out,
+    )
+    return out
+
+
+@njit(cache=True)
+def _write_state(poses, active, routes, route_index, route_length, exit_arms, out):
+    """Fill the slots of the cars on the road (``out`` float32 (13·N,), zeros on entry); the
+    arrays as in :func:`roundabout_env.observations.build_observations`."""
+    for k in range(poses.shape[0]):
+        if not active[k]:
+            continue
+        b = STATE_SLOT_SIZE * k
+        current = min(route_index[k], route_length[k] - 1)
+        out[b] = poses[k, 0]
+        out[b + 1] = poses[k, 1]
+        out[b + 2] = np.cos(poses[k, 2])
+        out[b + 3] = np.sin(poses[k, 2])
+        out[b + 4] = poses[k, 3]
+        out[b + 5] = min(route_index[k], route_length[k]) / route_length[k]
+        out[b + 6] = routes[k, current, 0]
+        out[b + 7] = routes[k, current, 1]
+        out[b + 8 + exit_arms[k]] = 1.0
+        out[b + 12] = 1.0
