@@ -9,7 +9,11 @@ absorbing agent until the last car finishes, and at every step after its own end
 
 * a zero observation (of the observation space's shape and dtype),
 * reward 0.0,
-* its own termination and truncation flags of the step it finished, repeated,
+* its own termination and truncation flags of the step it finished, repeated (``done="own"``,
+  ``absorbing=True``); or, with ``done="end"`` (``absorbing="end"``), False until the last car
+  finishes and its own flags then, so that the episode ends for every agent at once (SuperSuit's
+  ``black_death_v3`` does this; Tianshou's ``PettingZooEnv`` needs it, since it ends an episode
+  at the first agent it finds done),
 * the step's info (the same keys as every info; the shared arrays of the step) with ``features``
   zero and ``result`` its own result code.
 
@@ -25,13 +29,19 @@ from __future__ import annotations
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+#: The done conventions of finished cars (module docstring).
+DONE_FLAGS = ("own", "end")
+
 
 class AbsorbingParallelEnv(BaseParallelWrapper):
     """``env`` (a :class:`roundabout_env.RoundaboutParallelEnv`) with finished cars kept as
-    absorbing agents (module docstring)."""
+    absorbing agents; ``done`` one of :data:`DONE_FLAGS` (module docstring)."""
 
-    def __init__(self, env):
+    def __init__(self, env, done: str = "own"):
+        if done not in DONE_FLAGS:
+            raise ValueError(f"done must be one of {DONE_FLAGS}, got {done!r}")
         super().__init__(env)
+        self.done = done
         self.agents: list[str] = []
         self._finished: dict[str, tuple[bool, bool, int]] = {}
 
@@ -61,6 +71,9 @@ class AbsorbingParallelEnv(BaseParallelWrapper):
             terminations[agent], truncations[agent] = terminated, truncated
             infos[agent] = {**shared, "features": np.zeros_like(shared["features"]), "result": result}
         self.agents = list(self.possible_agents) if self.env.agents else []
+        if self.done == "end" and self.agents:  # nobody is done before the last car is
+            terminations = dict.fromkeys(terminations, False)
+            truncations = dict.fromkeys(truncations, False)
         order = self.possible_agents
         return tuple(
             {agent: step[agent] for agent in order}

@@ -529,18 +529,20 @@ def parallel_env(
     config: RoundaboutConfig | dict | None = None,
     max_cycles: int | None = None,
     reward: str | RewardShaping = "paper",
-    absorbing: bool = False,
+    absorbing: bool | str = False,
 ):
     """The PettingZoo ParallelEnv of the roundabout game (arguments: :class:`RoundaboutParallelEnv`);
-    with ``absorbing=True`` inside :class:`roundabout_env.absorbing.AbsorbingParallelEnv`."""
+    with ``absorbing=True`` (or "own") inside :class:`roundabout_env.absorbing.AbsorbingParallelEnv`,
+    finished cars repeating their own done flags; ``absorbing="end"``: their flags False until
+    the last car finishes."""
     env = RoundaboutParallelEnv(render_mode=render_mode, config=config, max_cycles=max_cycles, reward=reward)
-    if isinstance(absorbing, bool) and not absorbing:
+    if absorbing is False:
         return env
-    if absorbing is not True:
-        raise ValueError(f"absorbing must be True or False, got {absorbing!r}")
+    if absorbing not in (True, "own", "end"):
+        raise ValueError(f"absorbing must be False, True, 'own' or 'end', got {absorbing!r}")
     from .absorbing import AbsorbingParallelEnv
 
-    return AbsorbingParallelEnv(env)
+    return AbsorbingParallelEnv(env, done="own" if absorbing is True else absorbing)
 
 
 def raw_env(

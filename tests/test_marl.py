@@ -202,8 +202,26 @@ def test_absorbing_view_still_refuses_unknown_agents_and_bad_flags():
         env.step({"car_0": 0, "car_1": 0, "car_5": 0})
     with pytest.raises(ValueError, match="missing action"):
         env.step({"car_0": 0})
-    with pytest.raises(ValueError, match="absorbing must be True or False"):
+    with pytest.raises(ValueError, match="absorbing must be False, True, 'own' or 'end'"):
         roundabout_env.parallel_env(absorbing="yes")
+    with pytest.raises(ValueError, match=r"done must be one of \('own', 'end'\)"):
+        AbsorbingParallelEnv(roundabout_env.parallel_env(), done="never")
+
+
+def test_absorbing_view_with_done_at_the_end_ends_every_agent_at_once():
+    """done="end": no agent is done before the last car finishes; then each has its own flags,
+    as in the "own" view of the same episode."""
+    own = roundabout_env.parallel_env(absorbing=True, config={"n_cars": 4, "max_steps": 120})
+    end = roundabout_env.parallel_env(absorbing="end", config={"n_cars": 4, "max_steps": 120})
+    steps_own = list(random_episode(own, seed=6))
+    steps_end = list(random_episode(end, seed=6))
+    assert len(steps_own) == len(steps_end)
+    assert any(any(step[2].values()) or any(step[3].values()) for step in steps_own[:-1])  # cars left early
+    for step in steps_end[:-1]:
+        assert not any(step[2].values()) and not any(step[3].values())
+    assert steps_end[-1][2] == steps_own[-1][2] and steps_end[-1][3] == steps_own[-1][3]
+    for a, b in zip(steps_own, steps_end):
+        assert a[1] == b[1]
 
 
 def test_raw_env_still_passes_the_parallel_api_test():
