@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
-from numba import njit
 
 from .config import RoundaboutConfig
 from .observations import position_bound
@@ -55,35 +54,17 @@ def state_space(config: RoundaboutConfig) -> spaces.Box:
 def global_state(traffic) -> np.ndarray:
     """The global state of the traffic state (:class:`roundabout_env.core.Traffic`), a fresh
     float32 (13·N,) array laid out as in the module table."""
-    out = np.zeros(state_size(len(traffic.poses)), dtype=np.float32)
-    _write_state(
-        traffic.poses,
-        traffic.active,
-        traffic.routes,
-        traffic.route_index,
-        traffic.route_length,
-        traffic.exit_arm,
-        out,
-    )
-    return out
-
-
-@njit(cache=True)
-def _write_state(poses, active, routes, route_index, route_length, exit_arms, out):
-    """Fill the slots of the cars on the road (``out`` float32 (13·N,), zeros on entry); the
-    arrays as in :func:`roundabout_env.observations.build_observations`."""
-    for k in range(poses.shape[0]):
-        if not active[k]:
-            continue
-        b = STATE_SLOT_SIZE * k
-        current = min(route_index[k], route_length[k] - 1)
-        out[b] = poses[k, 0]
-        out[b + 1] = poses[k, 1]
-        out[b + 2] = np.cos(poses[k, 2])
-        out[b + 3] = np.sin(poses[k, 2])
-        out[b + 4] = poses[k, 3]
-        out[b + 5] = min(route_index[k], route_length[k]) / route_length[k]
-        out[b + 6] = routes[k, current, 0]
-        out[b + 7] = routes[k, current, 1]
-        out[b + 8 + exit_arms[k]] = 1.0
-        out[b + 12] = 1.0
+    n = len(traffic.poses)
+    cars = np.arange(n)
+    poses = traffic.poses
+    slots = np.zeros((n, STATE_SLOT_SIZE), dtype=np.float32)
+    slots[:, 0:2] = poses[:, :2]
+    slots[:, 2] = np.cos(poses[:, 2])
+    slots[:, 3] = np.sin(poses[:, 2])
+    slots[:, 4] = poses[:, 3]
+    slots[:, 5] = np.minimum(traffic.route_index, traffic.route_length) / traffic.route_length
+    slots[:, 6:8] = traffic.routes[cars, np.minimum(traffic.route_index, traffic.route_length - 1), :2]
+    slots[cars, 8 + traffic.exit_arm] = 1.0
+    slots[:, 12] = 1.0
+    slots[~traffic.active] = 0.0
+    return slots.reshape(-1)
