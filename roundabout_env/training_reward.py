@@ -13,8 +13,10 @@ its change:
 i.e. 5 points per metre of progress along the route, the paper's collision (−1000), off-road
 (−500), safety (−100) and marking (−50) penalties and speed term as they are, a bonus when the car
 reaches its objective (default 500) and a penalty when its episode ends any other way: collision,
-off road, deadlock or timeout (default 1000). All of it times ``scale`` (default 0.01). At the
-first step of an episode φ3_prev is taken as φ3 (no progress term).
+off road, deadlock or timeout (default 1000). Without that penalty, agents find two cheap ways
+out early in training: leaving the road to escape the marking penalty, or braking to a stop and
+waiting for the deadlock. All of it times ``scale`` (default 0.01). At the first step of an
+episode φ3_prev is taken as φ3 (no progress term).
 
 The scale, with the defaults: a car driving its route at v_max = 5 m/s earns about
 (5·1.25 + 5)·0.01 ≈ 0.11 per step; reaching the objective adds 5; a collision costs about
