@@ -550,10 +550,13 @@ def raw_env(
     config: RoundaboutConfig | dict | None = None,
     max_cycles: int | None = None,
     reward: str | RewardShaping = "paper",
+    absorbing: bool | str = False,
 ):
-    """The AEC form, made with PettingZoo's own converter."""
+    """The AEC form of :func:`parallel_env` (same arguments), made with PettingZoo's own converter."""
     return parallel_to_aec(
-        parallel_env(render_mode=render_mode, config=config, max_cycles=max_cycles, reward=reward)
+        parallel_env(
+            render_mode=render_mode, config=config, max_cycles=max_cycles, reward=reward, absorbing=absorbing
+        )
     )
 
 

@@ -268,3 +268,12 @@ def test_reward_option_is_checked():
         roundabout_env.parallel_env(reward=RewardShaping(scale=0.0))
     custom = roundabout_env.parallel_env(reward=RewardShaping(objective_bonus=100.0, progress=False))
     assert custom.reward_shaping.objective_bonus == 100.0 and not custom.reward_shaping.progress
+
+
+def test_the_aec_form_of_the_absorbing_view_plays_to_the_last_car():
+    env = roundabout_env.env(absorbing="end", config={"n_cars": 3, "max_steps": 60})
+    env.reset(seed=2)
+    for _agent in env.agent_iter():
+        _, _, terminated, truncated, _ = env.last()
+        env.step(None if terminated or truncated else MAINTAIN)
+    assert None not in env.unwrapped.results.values() and env.unwrapped.outcome is not None

@@ -158,17 +158,17 @@ def test_tianshou_pettingzoo_env_plays_whole_encounters_on_the_absorbing_view(se
     absorbing view with done="end" it plays the encounter until the last car finishes (on the raw
     env it stops when car_0 does)."""
     require("tianshou", "pip install -e .[marl]")
-    from pettingzoo.utils.conversions import parallel_to_aec
     from tianshou.env import PettingZooEnv
 
-    parallel = roundabout_env.parallel_env(absorbing="end")
-    env = PettingZooEnv(parallel_to_aec(parallel))
+    aec = roundabout_env.env(absorbing="end")
+    raw = aec.unwrapped  # the RoundaboutParallelEnv inside
+    env = PettingZooEnv(aec)
     observation, info = env.reset(seed=seed)
     done, turns = False, 0
     while not done:
-        assert observation["agent_id"] in parallel.possible_agents and all(observation["mask"])
+        assert observation["agent_id"] in raw.possible_agents and all(observation["mask"])
         observation, rewards, terminated, truncated, info = env.step(int(Action.MAINTAIN))
         done, turns = terminated or truncated, turns + 1
-    assert parallel.unwrapped.outcome is not None  # every car finished: the encounter's outcome
-    assert None not in parallel.unwrapped.results.values()
-    assert len(rewards) == 2 and turns >= 2 * parallel.unwrapped.step_count
+    assert raw.outcome is not None  # every car finished: the encounter's outcome
+    assert None not in raw.results.values()
+    assert len(rewards) == 2 and turns >= 2 * raw.step_count
