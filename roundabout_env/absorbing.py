@@ -17,7 +17,7 @@ absorbing agent until the last car finishes, and at every step after its own end
 * the step's info (the same keys as every info; the shared arrays of the step) with ``features``
   zero and ``result`` its own result code.
 
-Its actions are ignored (give any valid action, or none). When the last car finishes, every agent
+Its actions are ignored (give any, or none). When the last car finishes, every agent
 is in that step's dicts, done, and ``agents`` becomes empty; ``step`` then returns five empty
 dicts, as the env does. This replaces SuperSuit's ``black_death_v3``, whose done test never fires
 in SuperSuit 3.11 (issue 254 there). It is not the PettingZoo API (finished agents stay in
@@ -79,6 +79,3 @@ class AbsorbingParallelEnv(BaseParallelWrapper):
             {agent: step[agent] for agent in order}
             for step in (observations, rewards, terminations, truncations, infos)
         )
-
-    def state(self):
-        return self.env.state()
