@@ -50,7 +50,7 @@ from .episode_rules import (
     outcome_once_car_0_left,
 )
 from .features import N_FEATURES, Feature, stage_reward
-from .gym_env import POLICY_PROVIDERS, load_entry_point
+from .gym_env import POLICY_PROVIDERS, is_entry_point, load_entry_point
 from .model import RoundaboutModel
 from .names import agent_names
 from .observations import build_observations, observation_size
@@ -110,7 +110,7 @@ def resolve_batched_opponent(opponent) -> BatchedOpponent:
     ``agents.registry.make_policy``, carries ``agents.drivers.batched.make_batched_policy``), so
     that this module imports no driver code (docs/design.md section 3)."""
     if isinstance(opponent, str):
-        if ":" in opponent:
+        if is_entry_point(opponent):
             return _check_batched(load_entry_point(opponent)(), opponent)
         providers = sorted(entry_points(group=POLICY_PROVIDERS), key=lambda provider: provider.name)
         make = getattr(providers[0].load(), "make_batched", None) if providers else None
@@ -387,6 +387,11 @@ class RoundaboutVectorEnv(VectorEnv):
                     f"seed must be a non-negative int, a list of {self.num_envs} or None, got {seed}"
                 )
             return [int(seed) + i for i in range(self.num_envs)]
+        if isinstance(seed, (str, bytes)) or not hasattr(seed, "__len__"):
+            raise TypeError(
+                f"seed must be a non-negative int, a sequence of {self.num_envs} seeds (ints or None) or "
+                f"None, got {seed!r} of type {type(seed).__name__}"
+            )
         seeds = list(seed)
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed is a sequence of {len(seeds)} seeds, but num_envs = {self.num_envs}")

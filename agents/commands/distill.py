@@ -14,7 +14,9 @@ from pathlib import Path
 
 from agents.dataclass_options import add_dataclass_arguments, dataclass_from_args
 from agents.distill.settings import LabellingSettings, NetTrainSettings
+from agents.errors import UsageError
 from agents.help_format import DefaultsHelpFormatter
+from agents.outputs import output_folder
 
 
 def register(subparsers) -> None:
@@ -130,9 +132,10 @@ def _dataset(out, states, fraction, labelling: LabellingSettings, command) -> di
     from roundabout_env import RoundaboutConfig
 
     if states < 1:
-        raise ValueError(f"--states must be >= 1, got {states}")
+        raise UsageError(f"--states must be >= 1, got {states}")
     if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
+        raise UsageError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
+    output_folder(out, "--out" if command == "dataset" else "--data")
     closed = round(states * fraction)
     jobs = plan_jobs(out, "random", states - closed, labelling.shard_size, labelling.seed) + plan_jobs(
         out, "closed", closed, labelling.shard_size, labelling.seed
@@ -164,7 +167,7 @@ def _dagger(data, model, states, round_, labelling: LabellingSettings, command) 
     from roundabout_env import RoundaboutConfig
 
     if round_ < 1:
-        raise ValueError(f"--round must be >= 1, got {round_}")
+        raise UsageError(f"--round must be >= 1, got {round_}")
     load_model(model, RoundaboutConfig())  # fail early on a bad file
     jobs = plan_jobs(data, "dagger", states, labelling.shard_size, labelling.seed, round_, model_path=model)
     write_meta(
@@ -187,6 +190,27 @@ def _dagger(data, model, states, round_, labelling: LabellingSettings, command) 
         f"{summary['skipped']}; {time.perf_counter() - start:.0f} s"
     )
     return summary
+
+
+def _check_training(args) -> None:
+    """The training options and the weights file ``--out``, checked before any data is read."""
+    import math
+
+    from agents.outputs import output_file
+
+    for option, value, low in (("--epochs", args.epochs, 1), ("--batch-size", args.batch_size, 1)):
+        if value < low:
+            raise UsageError(f"{option} must be >= {low}, got {value}")
+    if args.threads < 1:
+        raise UsageError(f"--threads must be >= 1, got {args.threads}")
+    for option, value, low_open in (
+        ("--lr", args.lr, True),
+        ("--weight-decay", args.weight_decay, False),
+        ("--aux-weight", args.aux_weight, False),
+    ):
+        if not math.isfinite(value) or value < 0 or (low_open and value == 0):
+            raise UsageError(f"{option} must be a finite number {'> 0' if low_open else '>= 0'}, got {value}")
+    output_file(args.out, (".pt",))
 
 
 def _train(data, out, args) -> dict:
@@ -214,11 +238,13 @@ def run_dagger(args) -> int:
 
 
 def run_train(args) -> int:
+    _check_training(args)
     _train(args.data, args.out, args)
     return 0
 
 
 def run_build(args) -> int:
+    _check_training(args)
     out = Path(args.out)
     labelling = dataclass_from_args(LabellingSettings, args)  # its seed: the one --seed
     _dataset(args.data, args.states, args.closed_loop_fraction, labelling, "build")
@@ -237,9 +263,12 @@ def run_build(args) -> int:
 
 def run_agreement(args) -> int:
     from agents.distill.agreement import agreement
+    from agents.explicit import load_model
+    from roundabout_env import RoundaboutConfig
 
     if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    load_model(args.model, RoundaboutConfig())  # a bad file fails before the workers start
     summary = agreement(args.episodes, args.model, workers=args.workers, first_seed=args.first_seed)
     for line in summary.lines():
         print(line)

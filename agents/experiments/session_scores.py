@@ -9,7 +9,6 @@ and the controller's final belief per session, then the sessions in the columns 
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.experiments.encounters import FAILURES, Summary, belief_crossings, versus_table
+from agents.json_file import read_json
 from agents.media.episode_file import QUIT, SESSION_FILE, result_from_dict
 from roundabout_env import AGENTS, OUTCOMES
 
@@ -56,7 +56,7 @@ def score_sessions(root) -> SessionScore:
     rows = []
     counts = {outcome: 0 for outcome in (*OUTCOMES, QUIT)}
     for folder in session_folders(root):
-        data = json.loads((folder / SESSION_FILE).read_text())
+        data = read_json(folder / SESSION_FILE)
         result = result_from_dict(data)
         human = data.get("human_agent")
         controller = data.get("controller_agent") or next((a for a in AGENTS if a != human), None)

@@ -11,6 +11,7 @@ from importlib import resources
 from pathlib import Path
 
 from agents.checksums import check_model_file
+from agents.errors import MissingExtraError
 from agents.shipped_models import SB3_MODELS, SHIPPED_MODELS
 from agents.torch_threads import import_torch
 from roundabout_env.observations import OBS_SIZE
@@ -69,7 +70,7 @@ def import_sb3():
     try:
         import stable_baselines3
     except ImportError as error:  # pragma: no cover - depends on the installed extras
-        raise ImportError(
+        raise MissingExtraError(
             f"RL baselines need stable-baselines3 and torch: pip install 'roundabout-env[rl]' ({error})"
         ) from None
     return stable_baselines3
