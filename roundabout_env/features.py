@@ -92,12 +92,12 @@ def pair_features(x, y, heading, other_x, other_y, other_heading, zones):
 def car_features(pose, route, route_index, exit_arm, other_pose, other_present, table, zones):
     """Φ (6,) of one car at pose (4,) = (x, y, θ, v) against the other car's pose (4,); the pair
     features are 0 when ``other_present`` is False."""
-    phi = np.zeros(6)
-    phi[1], phi[2], phi[4], phi[5] = own_features(
+    phi = np.zeros(N_FEATURES)
+    phi[Feature.OFF_ROAD], phi[Feature.DISTANCE], phi[Feature.MARKING], phi[Feature.SPEED] = own_features(
         pose[0], pose[1], pose[2], pose[3], route, route_index, exit_arm, table, zones
     )
     if other_present:
-        phi[0], phi[3] = pair_features(
+        phi[Feature.COLLISION], phi[Feature.SAFETY] = pair_features(
             pose[0], pose[1], pose[2], other_pose[0], other_pose[1], other_pose[2], zones
         )
     return phi
@@ -106,17 +106,25 @@ def car_features(pose, route, route_index, exit_arm, other_pose, other_present, 
 @njit(cache=True)
 def own_reward(off_road, distance, marking, speed, weights):
     """The part of R = wᵀΦ from the car's own features: w2·φ2 + w3·φ3 + w5·φ5 + w6·φ6."""
-    return weights[1] * off_road + weights[2] * distance + weights[4] * marking + weights[5] * speed
+    return (
+        weights[Feature.OFF_ROAD] * off_road
+        + weights[Feature.DISTANCE] * distance
+        + weights[Feature.MARKING] * marking
+        + weights[Feature.SPEED] * speed
+    )
 
 
 @njit(cache=True)
 def pair_reward(collision, safety, weights):
     """The part of R = wᵀΦ from the pair features: w1·φ1 + w4·φ4."""
-    return weights[0] * collision + weights[3] * safety
+    return weights[Feature.COLLISION] * collision + weights[Feature.SAFETY] * safety
 
 
 @njit(cache=True)
 def stage_reward(phi, weights):
     """R = wᵀΦ for one feature vector Φ (6,), summed as own_reward + pair_reward, the order the
     tree search uses, so that the environment's reward and the planner's agree to the last bit."""
-    return own_reward(phi[1], phi[2], phi[4], phi[5], weights) + pair_reward(phi[0], phi[3], weights)
+    own = own_reward(
+        phi[Feature.OFF_ROAD], phi[Feature.DISTANCE], phi[Feature.MARKING], phi[Feature.SPEED], weights
+    )
+    return own + pair_reward(phi[Feature.COLLISION], phi[Feature.SAFETY], weights)

@@ -11,7 +11,13 @@ import roundabout_env
 from agents import make_policy, run_episode
 from agents.drivers.branch_and_bound import NodeCache, disc_l1_distance, distance_to_go_bound, search
 from agents.drivers.level_k import GameSnapshot, shared_model
-from agents.drivers.tree_search import best_response, expand_tree, first_action_values
+from agents.drivers.tree_search import (
+    CarProblem,
+    best_response,
+    expand_tree,
+    first_action_values,
+    search_model,
+)
 from roundabout_env.routes import advance_route, distance_to_go
 
 
@@ -47,28 +53,15 @@ def both_searches(model, problem):
     """(exhaustive leaf, value, per-first values), (pruned leaf, value, per-first values)."""
     cfg = model.config
     pose, route, route_index, exit_arm, other, present = problem
-    common = (model.controls, cfg.dt, cfg.v_max, cfg.horizon, model.table, model.zones, model.weights)
-    poses, own = expand_tree(pose, route, route_index, exit_arm, *common)
-    tail = (cfg.n_actions, cfg.horizon, other, present, model.zones, model.weights, cfg.discount)
-    leaf, value = best_response(poses, own, *tail)
-    values = first_action_values(poses, own, *tail)
+    searched = search_model(model)
+    car = CarProblem(pose, route, route_index, exit_arm)
+    poses, own = expand_tree(searched, car)
+    leaf, value = best_response(searched, poses, own, other, present)
+    values = first_action_values(searched, poses, own, other, present)
     pruned = []
     for per_first in (False, True):
         cache = NodeCache(cfg.n_actions, cfg.horizon)
-        pruned.append(
-            search(
-                pose,
-                route,
-                route_index,
-                exit_arm,
-                *common,
-                cfg.discount,
-                other,
-                present,
-                per_first,
-                *cache.arrays,
-            )
-        )
+        pruned.append(search(searched, car, cache.nodes, other, present, per_first))
         if not per_first:
             assert cache.computed <= poses.shape[0]
     return (leaf, value, values), (int(pruned[0][0][0]), float(pruned[0][1][0]), pruned[1][1])
@@ -187,3 +180,45 @@ def test_distance_bound_holds_where_passing_a_gate_drops_the_distance():
                 assert bound <= truth + 1e-9
                 naive_failures += truth < start_distance - math.sqrt(2) * r - 1e-9
     assert naive_failures > 0  # the trap is real in this sample
+
+
+#: The limits of a compiled kernel in agents/drivers (issue 20 item 2).
+KERNEL_LINES, KERNEL_PARAMETERS = 80, 8
+
+
+def _compiled_functions(tree):
+    """The functions of a module decorated with numba's njit (bare or called)."""
+    import ast
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef):
+            for decorator in node.decorator_list:
+                target = decorator.func if isinstance(decorator, ast.Call) else decorator
+                name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+                if name == "njit":
+                    yield node
+                    break
+
+
+def test_no_compiled_kernel_of_the_drivers_is_over_80_lines_or_8_parameters():
+    import ast
+    from pathlib import Path
+
+    checked, over = 0, []
+    for path in sorted((Path(__file__).parents[1] / "agents" / "drivers").glob("*.py")):
+        for function in _compiled_functions(ast.parse(path.read_text())):
+            checked += 1
+            lines = function.end_lineno - function.lineno + 1
+            parameters = len(function.args.args) + len(function.args.kwonlyargs)
+            if lines > KERNEL_LINES or parameters > KERNEL_PARAMETERS:
+                over.append(f"{path.name}:{function.name} ({lines} lines, {parameters} parameters)")
+    assert checked >= 20  # the searches, the node builder, the game: the parse found them
+    assert not over, over
+
+
+def test_the_kernel_limit_check_sees_a_planted_long_kernel():
+    import ast
+
+    source = "@njit(cache=True)\ndef wide(a, b, c, d, e, f, g, h, i):\n    return a\n"
+    (function,) = _compiled_functions(ast.parse(source))
+    assert len(function.args.args) == 9

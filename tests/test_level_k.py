@@ -12,7 +12,7 @@ import roundabout_env
 from agents import AdaptivePolicy, LevelKPolicy, make_policy, policy_names, run_episode
 from agents.drivers.adaptive import nearest_type
 from agents.drivers.level_k import GameSnapshot, shared_model
-from agents.drivers.tree_search import best_response, expand_tree, leaf_sequence
+from agents.drivers.tree_search import CarProblem, best_response, expand_tree, leaf_sequence, search_model
 from roundabout_env import Action
 from roundabout_env.dynamics import step_pose
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
@@ -85,31 +85,10 @@ def test_tree_search_equals_brute_force_on_random_states(horizon):
             other = np.column_stack(
                 [start + steps * [math.cos(heading), math.sin(heading)], np.full(horizon, heading)]
             )
-        poses, own = expand_tree(
-            pose,
-            route,
-            route_index,
-            exit_arm,
-            model.controls,
-            cfg.dt,
-            cfg.v_max,
-            horizon,
-            model.table,
-            model.zones,
-            model.weights,
-        )
+        searched = search_model(model)
+        poses, own = expand_tree(searched, CarProblem(pose, route, route_index, exit_arm))
         trajectory = other if other is not None else np.zeros((horizon, 3))
-        leaf, value = best_response(
-            poses,
-            own,
-            cfg.n_actions,
-            horizon,
-            trajectory,
-            other is not None,
-            model.zones,
-            model.weights,
-            cfg.discount,
-        )
+        leaf, value = best_response(searched, poses, own, trajectory, other is not None)
         expected_sequence, expected_value = brute_force_best(
             model, pose, route, route_index, exit_arm, other, horizon
         )
@@ -118,21 +97,11 @@ def test_tree_search_equals_brute_force_on_random_states(horizon):
 
 
 def test_tree_evaluates_each_node_once():
-    model = shared_model(roundabout_env.RoundaboutConfig())
+    model = shared_model(roundabout_env.RoundaboutConfig(horizon=4))
     cfg = model.config
     route = model.route(3, 1)
     poses, own = expand_tree(
-        np.array([2.0, -25.0, math.pi / 2, 3.0]),
-        route,
-        0,
-        1,
-        model.controls,
-        cfg.dt,
-        cfg.v_max,
-        4,
-        model.table,
-        model.zones,
-        model.weights,
+        search_model(model), CarProblem(np.array([2.0, -25.0, math.pi / 2, 3.0]), route, 0, 1)
     )
     assert poses.shape == (6 + 36 + 216 + 1296, 4)
     # The node of sequence (accelerate, accelerate) is the child 1 of node 1 of depth 1.

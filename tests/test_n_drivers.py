@@ -164,39 +164,21 @@ def test_search_against_one_row_is_the_two_car_search_and_absent_rows_are_ignore
     info = encounter_infos(config, 1, every=5)[3]
     game = GameSnapshot(model, info)
     trajectory = game.level_trajectory(1, 0)
-    problem = game._car_problem(0)
-    road = (model.controls, config.dt, config.v_max, config.horizon, model.table, model.zones, model.weights)
+    problem = game.car_problem(0)
+    searched = game.search_model
     for per_first in (False, True):
-        old = search(*problem, *road, config.discount, trajectory, True, per_first, *NodeCache(6, 7).arrays)
+        old = search(searched, problem, NodeCache(6, 7).nodes, trajectory, True, per_first)
         far = np.full_like(trajectory, 1e3)
         rows = np.stack([trajectory, far])
         cache = NodeCache(6, 7)
-        new = search_against(
-            *problem,
-            *road,
-            config.discount,
-            rows,
-            np.array([True, False]),
-            per_first,
-            *cache.arrays,
-            *cache.bound_arrays,
-        )
+        new = search_against(searched, problem, cache.nodes, rows, np.array([True, False]), per_first)
         for a, b in zip(old, new):
             np.testing.assert_array_equal(a, b)
         # a second search of the car on the same cache reads the first one's bounds: as a fresh one
         assert (cache.rest_stamp == cache.generation).sum() > 100
         still = game.stationary_trajectory(1)
-        fresh = search(*problem, *road, config.discount, still, True, per_first, *NodeCache(6, 7).arrays)
-        shared = search_against(
-            *problem,
-            *road,
-            config.discount,
-            still[None],
-            np.array([True]),
-            per_first,
-            *cache.arrays,
-            *cache.bound_arrays,
-        )
+        fresh = search(searched, problem, NodeCache(6, 7).nodes, still, True, per_first)
+        shared = search_against(searched, problem, cache.nodes, still[None], np.array([True]), per_first)
         for a, b in zip(fresh, shared):
             np.testing.assert_array_equal(a, b)
     # the dict form of a two-car snapshot is the single-array form

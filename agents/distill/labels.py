@@ -32,7 +32,7 @@ import numpy as np
 
 from agents.drivers.level_k import GameSnapshot
 from roundabout_env import AGENTS, RoundaboutModel
-from roundabout_env.features import car_features
+from roundabout_env.features import Feature, car_features
 from roundabout_env.routes import advance_route
 from roundabout_env.seeds import encounter_seeds
 
@@ -213,7 +213,7 @@ def _sample_car(model: RoundaboutModel, rng: np.random.Generator, entry: int | N
         return None
     pose = np.array([x, y, heading, speed])
     phi = car_features(pose, route, index, exit_arm, pose, False, model.table, model.zones)
-    if phi[1] < 0:  # off road: the env would have ended this car's episode
+    if phi[Feature.OFF_ROAD] < 0:  # off road: the env would have ended this car's episode
         return None
     return pose, (entry, exit_arm), index
 
@@ -258,7 +258,7 @@ def random_state(
                     model.table,
                     model.zones,
                 )
-                if phi[0] < 0:
+                if phi[Feature.COLLISION] < 0:
                     continue
             break
         else:

@@ -28,32 +28,11 @@ critical for any other car; ``car_critical`` per car.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from agents.drivers.game import type_evidence, updated_belief
 from agents.drivers.level_k import GameSnapshot, agent_index, node_caches, shared_model
 from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
 from roundabout_env import RoundaboutConfig, agent_names
-
-
-@njit(cache=True)
-def type_evidence(applied, type1_action, type2_action, controls):
-    """1 or 2: the driver type whose predicted action is nearest to the applied one in (a, ω)
-    [T-ITS: argmin (a − a_k)² + (ω − ω_k)²]; 0 on an exact tie. controls (A, 2) of (a, ω)."""
-    d1 = (controls[applied, 0] - controls[type1_action, 0]) ** 2 + (
-        controls[applied, 1] - controls[type1_action, 1]
-    ) ** 2
-    d2 = (controls[applied, 0] - controls[type2_action, 0]) ** 2 + (
-        controls[applied, 1] - controls[type2_action, 1]
-    ) ** 2
-    if d1 == d2:
-        return 0
-    return 1 if d1 < d2 else 2
-
-
-@njit(cache=True)
-def updated_belief(p2, eta, beta):
-    """The paper's belief update P2 ← (1 − β)·P2 + β·1{η = 2} for an observed type η (1 or 2)."""
-    return (1.0 - beta) * p2 + beta * (1.0 if eta == 2 else 0.0)
 
 
 def nearest_type(applied: int, type1_action: int, type2_action: int, controls: np.ndarray) -> int | None:

@@ -44,11 +44,19 @@ arguments and results as before the N-car drivers.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from agents.drivers.tree_search import expand_children, heading_twins, pair_reward_against, single_other
+from agents.drivers.tree_search import (
+    expand_children,
+    node_arrays,
+    node_state,
+    pair_reward_against,
+    single_other,
+)
+from roundabout_env.features import Feature
 
 #: Absolute slack [reward units] added to every bound, far above the rounding error of the bound's
 #: few dozen floating-point operations on values of magnitude < 1e6, far below any reward step.
@@ -58,54 +66,36 @@ _SQRT2 = math.sqrt(2.0)
 
 
 class NodeCache:
-    """One car's search tree at one traffic state, filled lazily, in the depth-major layout of
-    :func:`agents.drivers.tree_search.expand_tree` (node ``offsets[d−1] + i`` is sequence ``i`` of depth d).
+    """One car's search tree at one traffic state, filled lazily: the
+    :class:`agents.drivers.tree_search.NodeArrays` ``nodes`` the compiled searches read and fill.
 
-    A node is computed when ``stamp[node] == generation``; :meth:`reset` starts a new traffic
+    A node is computed when its stamp equals the generation; :meth:`reset` starts a new traffic
     state by advancing the generation, so a policy reuses one cache per car from decision to
     decision without clearing (or re-allocating) arrays of Σ 6^d rows (335,922 at n = 7).
-
-    Attributes (N = Σ_{d=1..n} A^d nodes):
-        poses: float64 (N, 4), the pose (x, y, θ, v) reached; valid where computed.
-        route_index: int64 (N,), the route index at that pose.
-        own: float64 (N,), the own part of the stage reward there (φ2, φ3, φ5, φ6).
-        stamp: int64 (N,), the generation in which each node was computed.
-        rest_bound: float64 (N,), the bound of the reward below a node (:func:`remaining_reward_bound`,
-            without the margin), valid where ``rest_stamp == generation``.
-        rest_stamp: int64 (N,), the generation in which each node's bound was computed.
-        generation: int, the current traffic state's generation.
     """
 
     def __init__(self, n_actions: int, horizon: int):
-        total = sum(n_actions**d for d in range(1, horizon + 1))
         self.n_actions, self.horizon = n_actions, horizon
-        self.poses = np.empty((total, 4))
-        self.route_index = np.empty(total, dtype=np.int64)
-        self.own = np.empty(total)
-        self.stamp = np.zeros(total, dtype=np.int64)
-        self.rest_bound = np.empty(total)
-        self.rest_stamp = np.zeros(total, dtype=np.int64)
-        self.generation = 1
+        self.nodes = node_arrays(n_actions, horizon)
 
     def reset(self) -> None:
         """Forget every node: the next search is of a new traffic state."""
-        self.generation += 1
+        self.nodes.generation[0] += 1
 
     @property
-    def arrays(self) -> tuple:
-        """(poses, route_index, own, stamp, generation), the arguments the compiled search takes."""
-        return self.poses, self.route_index, self.own, self.stamp, self.generation
+    def generation(self) -> int:
+        """The current traffic state's generation."""
+        return int(self.nodes.generation[0])
 
     @property
-    def bound_arrays(self) -> tuple:
-        """(rest_bound, rest_stamp): each node's bound of the reward below it, valid where
-        ``rest_stamp == generation`` (:func:`search_against` reads and fills them)."""
-        return self.rest_bound, self.rest_stamp
+    def rest_stamp(self) -> np.ndarray:
+        """int64 (M,): the generation in which each node's bound of the reward below it was computed."""
+        return self.nodes.rest_stamp
 
     @property
     def computed(self) -> int:
         """How many nodes of the current traffic state have been evaluated."""
-        return int((self.stamp == self.generation).sum())
+        return int((self.nodes.stamp == self.generation).sum())
 
 
 @njit(cache=True)
@@ -155,24 +145,26 @@ def distance_to_go_bound(x: float, y: float, radius: float, route, gate: int) ->
 
 
 @njit(cache=True)
-def remaining_reward_bound(
-    x, y, cos_h, sin_h, speed, route_index, depth, horizon, route, dt, v_max, a_max, weights, powers
-):
-    """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below a node of ``depth`` at pose
-    (x, y), heading (cos_h, sin_h), speed [m/s], with ``route_index``; ``powers`` (n,) holds λ^j,
-    a_max the largest acceleration of the action set [m/s²]. The discs grow with j around the
-    same centre, so the furthest passable gate is searched on from where the last one stopped."""
+def remaining_reward_bound(node, cos_h, sin_h, depth, model, car, nodes):
+    """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below ``node`` of ``nodes`` (at ``depth``,
+    heading (cos_h, sin_h)); model a :class:`~agents.drivers.tree_search.SearchModel`, car the
+    :class:`~agents.drivers.tree_search.CarProblem`. The discs grow with j around the same
+    centre, so the furthest passable gate is searched on from where the last one stopped."""
+    x, y, _, speed, gate = node_state(node, car, nodes)
+    dt = model.dt
     next_x = x + speed * cos_h * dt
     next_y = y + speed * sin_h * dt
     radius = 0.0
     speed_bound = speed
-    gate = route_index
     total = 0.0
-    for j in range(depth, horizon):
-        if a_max > 0.0:
-            speed_bound = min(speed_bound + a_max * dt, v_max)
-        distance, gate = distance_to_go_bound(next_x, next_y, radius, route, gate)
-        total += powers[j] * (-weights[2] * distance + weights[5] * speed_bound)
+    weights = model.weights
+    for j in range(depth, model.horizon):
+        if model.a_max > 0.0:
+            speed_bound = min(speed_bound + model.a_max * dt, model.v_max)
+        distance, gate = distance_to_go_bound(next_x, next_y, radius, car.route, gate)
+        total += model.powers[j] * (
+            -weights[Feature.DISTANCE] * distance + weights[Feature.SPEED] * speed_bound
+        )
         radius += speed_bound * dt
     return total
 
@@ -188,96 +180,150 @@ def _add_step(depth, parent_value, own_reward_value, pair_value, other_present, 
     return parent_value + powers[depth] * reward
 
 
+class _Stack(NamedTuple):
+    """The depth-first search's state. Level d holds the children (depth d + 1) of the node on the
+    current path at depth d (the root for d = 0), sorted by bound, descending: their local
+    indices, values and bounds (n, A); cursor (n,), the next child to visit per level; path_local
+    and path_value (n + 1,), the path's nodes and their values; pair, heading_cos, heading_sin
+    (A,) per child of the level being filled; scratch (A, 3) for the node builder."""
+
+    child_local: np.ndarray
+    child_value: np.ndarray
+    child_bound: np.ndarray
+    cursor: np.ndarray
+    path_local: np.ndarray
+    path_value: np.ndarray
+    pair: np.ndarray
+    heading_cos: np.ndarray
+    heading_sin: np.ndarray
+    scratch: np.ndarray
+
+
 @njit(cache=True)
-def search(
-    pose,
-    route,
-    route_index,
-    exit_arm,
-    controls,
-    dt,
-    v_max,
-    horizon,
-    table,
-    zones,
-    weights,
-    discount,
-    other_trajectory,
-    other_present,
-    per_first_action,
-    poses,
-    node_route_index,
-    own,
-    stamp,
-    generation,
-):
-    """Exact best leaf by branch and bound against one other car: :func:`search_against` with
-    other_trajectory (n, ≥3) of its predicted (x, y, θ) after steps 1..n as the only row
-    (ignored when ``other_present`` is False), as in :func:`agents.drivers.tree_search.path_values`.
-    Same arguments otherwise, same results."""
-    others, present = single_other(other_trajectory, other_present, horizon)
-    return search_against(
-        pose,
-        route,
-        route_index,
-        exit_arm,
-        controls,
-        dt,
-        v_max,
-        horizon,
-        table,
-        zones,
-        weights,
-        discount,
-        others,
-        present,
-        per_first_action,
-        poses,
-        node_route_index,
-        own,
-        stamp,
-        generation,
-        np.empty(0),
-        np.zeros(0, dtype=np.int64),
+def _new_stack(n_actions, horizon):
+    return _Stack(
+        np.empty((horizon, n_actions), dtype=np.int64),
+        np.empty((horizon, n_actions)),
+        np.empty((horizon, n_actions)),
+        np.zeros(horizon, dtype=np.int64),
+        np.zeros(horizon + 1, dtype=np.int64),
+        np.zeros(horizon + 1),
+        np.zeros(n_actions),
+        np.empty(n_actions),
+        np.empty(n_actions),
+        np.empty((n_actions, 3)),
     )
 
 
 @njit(cache=True)
-def search_against(
-    pose,
-    route,
-    route_index,
-    exit_arm,
-    controls,
-    dt,
-    v_max,
-    horizon,
-    table,
-    zones,
-    weights,
-    discount,
-    others,
-    others_present,
-    per_first_action,
-    poses,
-    node_route_index,
-    own,
-    stamp,
-    generation,
-    rest_bound,
-    rest_stamp,
-):
+def _any(flags):
+    found = False
+    for flag in flags:
+        found = found or flag
+    return found
+
+
+@njit(cache=True)
+def _constant_sequence(action, model, car, nodes, others, present, scratch):
+    """(leaf, value) of the sequence (a, a, ..., a): the incumbents the search starts from."""
+    n_actions = model.controls.shape[0]
+    other_present = _any(present)
+    value = 0.0
+    local = 0
+    parent = -1
+    for depth in range(model.horizon):
+        expand_children(model.offsets[depth] + local * n_actions, parent, car, model, nodes, scratch)
+        local = local * n_actions + action
+        node = model.offsets[depth] + local
+        pair = 0.0
+        if other_present:
+            pose = nodes.poses[node]
+            pair = pair_reward_against(
+                pose[0], pose[1], pose[2], others, present, depth, model.zones, model.weights
+            )
+        value = _add_step(depth, value, nodes.own[node], pair, other_present, model.powers)
+        parent = node
+    return local, value
+
+
+@njit(cache=True)
+def _child_bound(node, action, value, level, model, car, nodes, stack):
+    """The bound of a child's subtree: its value plus the bound of the reward below it (read from
+    and kept in ``nodes``' rest_bound, valid in this generation) and the margin."""
+    if level + 1 >= model.horizon:
+        return value
+    generation = nodes.generation[0]
+    if nodes.rest_stamp[node] == generation:
+        rest = nodes.rest_bound[node]
+    else:
+        rest = remaining_reward_bound(
+            node, stack.heading_cos[action], stack.heading_sin[action], level + 1, model, car, nodes
+        )
+        nodes.rest_bound[node] = rest
+        nodes.rest_stamp[node] = generation
+    return value + (rest + BOUND_MARGIN * (1.0 + abs(value)))
+
+
+@njit(cache=True)
+def _fill_level(level, model, car, nodes, others, present, stack):
+    """Stack level ``level``: the children of the path's node at that depth, with their values
+    and bounds, sorted by bound, descending (stable: the smaller action first on equal bounds)."""
+    n_actions = model.controls.shape[0]
+    other_present = _any(present)
+    parent = model.offsets[level - 1] + stack.path_local[level] if level > 0 else -1
+    first_child = model.offsets[level] + stack.path_local[level] * n_actions
+    expand_children(first_child, parent, car, model, nodes, stack.scratch)
+    for action in range(n_actions):
+        local = stack.path_local[level] * n_actions + action
+        node = first_child + action
+        twin = model.twins[action]
+        if twin == action:
+            pose = nodes.poses[node]
+            if other_present:
+                stack.pair[action] = pair_reward_against(
+                    pose[0], pose[1], pose[2], others, present, level, model.zones, model.weights
+                )
+            stack.heading_cos[action] = math.cos(pose[2])
+            stack.heading_sin[action] = math.sin(pose[2])
+        else:
+            stack.pair[action] = stack.pair[twin]
+            stack.heading_cos[action] = stack.heading_cos[twin]
+            stack.heading_sin[action] = stack.heading_sin[twin]
+        value = _add_step(
+            level, stack.path_value[level], nodes.own[node], stack.pair[action], other_present, model.powers
+        )
+        bound = _child_bound(node, action, value, level, model, car, nodes, stack)
+        slot = action
+        while slot > 0 and stack.child_bound[level, slot - 1] < bound:
+            stack.child_local[level, slot] = stack.child_local[level, slot - 1]
+            stack.child_value[level, slot] = stack.child_value[level, slot - 1]
+            stack.child_bound[level, slot] = stack.child_bound[level, slot - 1]
+            slot -= 1
+        stack.child_local[level, slot] = local
+        stack.child_value[level, slot] = value
+        stack.child_bound[level, slot] = bound
+    stack.cursor[level] = 0
+
+
+@njit(cache=True)
+def _keep_better(group, local, value, best_leaf, best_value):
+    """Make (local, value) the incumbent of ``group`` if strictly better, or equal with a smaller index."""
+    if value > best_value[group] or (value == best_value[group] and local < best_leaf[group]):
+        best_value[group] = value
+        best_leaf[group] = local
+
+
+@njit(cache=True)
+def search_against(model, car, nodes, others, present, per_first_action):
     """Exact best leaf by branch and bound, against several other cars whose trajectories are fixed.
 
-    pose (4,), route (K, 6), route_index, exit_arm, controls (A, 2), horizon n and the road arrays
-    as in :func:`agents.drivers.tree_search.expand_tree`; others float64 (M, n, ≥3), each other
-    car's predicted (x, y, θ) after steps 1..n, and others_present bool (M,), which rows count
-    (φ1, φ4 against any of them: :func:`agents.drivers.tree_search.pair_reward_against`);
-    poses/node_route_index/own/stamp/generation the arrays of a :class:`NodeCache`
-    (``NodeCache.arrays``; read and filled); rest_bound float64 (N,) / rest_stamp int64 (N,) its
-    ``bound_arrays`` (read and filled: the bound of the reward below a node depends on the node
-    alone, so the searches of one car at one state share them), or two empty arrays to compute
-    every bound afresh (what :func:`search` does).
+    model a :class:`~agents.drivers.tree_search.SearchModel`, car a
+    :class:`~agents.drivers.tree_search.CarProblem`, nodes the car's
+    :class:`~agents.drivers.tree_search.NodeArrays` at this traffic state (read and filled: nodes
+    and the bounds below them depend on the node alone, so every search of one car at one state
+    shares them); others float64 (M, n, ≥3), each other car's predicted (x, y, θ) after steps
+    1..n, and present bool (M,), which rows count (φ1, φ4 against any of them:
+    :func:`agents.drivers.tree_search.pair_reward_against`).
 
     Returns (leaves int64 (A,), values float64 (A,)). With ``per_first_action`` False, entry 0
     holds the best leaf over the whole tree and its value (what
@@ -286,285 +332,65 @@ def search_against(
     the best leaf and value among the sequences starting with action a (every first action
     searched exactly).
     """
-    n_actions = controls.shape[0]
-    share_bounds = rest_bound.shape[0] > 0
-    other_present = False
-    for m in range(others.shape[0]):
-        other_present = other_present or others_present[m]
-    twins = heading_twins(controls)
-    scratch = np.empty((n_actions, 3))
-    a_max = controls[0, 0]
-    for action in range(n_actions):
-        a_max = max(a_max, controls[action, 0])
-    powers = np.empty(horizon)
-    weight = 1.0
-    for depth in range(horizon):
-        powers[depth] = weight
-        weight *= discount
-    offsets = np.zeros(horizon + 1, dtype=np.int64)  # offsets[d]: first node of depth d + 1
-    width = 1
-    for depth in range(horizon):
-        width *= n_actions
-        offsets[depth + 1] = offsets[depth] + width
+    n_actions = model.controls.shape[0]
+    horizon = model.horizon
     best_leaf = np.full(n_actions, -1, dtype=np.int64)
     best_value = np.full(n_actions, -np.inf)
-
-    # Incumbents: the constant sequences (a, a, ..., a).
+    stack = _new_stack(n_actions, horizon)
     for action in range(n_actions):
-        value = 0.0
-        local = 0
-        px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
-        for depth in range(horizon):
-            expand_children(
-                offsets[depth] + local * n_actions,
-                px,
-                py,
-                ph,
-                pv,
-                pk,
-                route,
-                exit_arm,
-                controls,
-                twins,
-                dt,
-                v_max,
-                table,
-                zones,
-                weights,
-                poses,
-                node_route_index,
-                own,
-                stamp,
-                generation,
-                scratch,
-            )
-            local = local * n_actions + action
-            node = offsets[depth] + local
-            pair = (
-                pair_reward_against(
-                    poses[node, 0],
-                    poses[node, 1],
-                    poses[node, 2],
-                    others,
-                    others_present,
-                    depth,
-                    zones,
-                    weights,
-                )
-                if other_present
-                else 0.0
-            )
-            value = _add_step(depth, value, own[node], pair, other_present, powers)
-            px, py, ph, pv, pk = (
-                poses[node, 0],
-                poses[node, 1],
-                poses[node, 2],
-                poses[node, 3],
-                node_route_index[node],
-            )
-        group = action if per_first_action else 0
-        if value > best_value[group] or (value == best_value[group] and local < best_leaf[group]):
-            best_value[group] = value
-            best_leaf[group] = local
-
-    # Depth-first, best bound first. Level d of the stack holds the children (depth d + 1) of the
-    # node on the current path at depth d (the root for d = 0), sorted by bound, descending.
-    child_local = np.empty((horizon, n_actions), dtype=np.int64)
-    child_value = np.empty((horizon, n_actions))
-    child_bound = np.empty((horizon, n_actions))
-    pair = np.zeros(n_actions)
-    heading_cos = np.empty(n_actions)
-    heading_sin = np.empty(n_actions)
-    cursor = np.zeros(horizon, dtype=np.int64)
-    path_local = np.zeros(horizon + 1, dtype=np.int64)
-    path_value = np.zeros(horizon + 1)
+        local, value = _constant_sequence(action, model, car, nodes, others, present, stack.scratch)
+        _keep_better(action if per_first_action else 0, local, value, best_leaf, best_value)
     level = 0
     expand = True
     while level >= 0:
-        if expand:  # fill stack level `level` with the children of the path's node at that depth
-            if level == 0:
-                px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
-            else:
-                parent = offsets[level - 1] + path_local[level]
-                px, py, ph, pv, pk = (
-                    poses[parent, 0],
-                    poses[parent, 1],
-                    poses[parent, 2],
-                    poses[parent, 3],
-                    node_route_index[parent],
-                )
-            first_child = offsets[level] + path_local[level] * n_actions
-            expand_children(
-                first_child,
-                px,
-                py,
-                ph,
-                pv,
-                pk,
-                route,
-                exit_arm,
-                controls,
-                twins,
-                dt,
-                v_max,
-                table,
-                zones,
-                weights,
-                poses,
-                node_route_index,
-                own,
-                stamp,
-                generation,
-                scratch,
-            )
-            for action in range(n_actions):
-                local = path_local[level] * n_actions + action
-                node = first_child + action
-                twin = twins[action]
-                if twin == action:
-                    if other_present:
-                        pair[action] = pair_reward_against(
-                            poses[node, 0],
-                            poses[node, 1],
-                            poses[node, 2],
-                            others,
-                            others_present,
-                            level,
-                            zones,
-                            weights,
-                        )
-                    heading_cos[action] = math.cos(poses[node, 2])
-                    heading_sin[action] = math.sin(poses[node, 2])
-                else:
-                    pair[action] = pair[twin]
-                    heading_cos[action] = heading_cos[twin]
-                    heading_sin[action] = heading_sin[twin]
-                value = _add_step(level, path_value[level], own[node], pair[action], other_present, powers)
-                bound = value
-                if level + 1 < horizon:
-                    if share_bounds and rest_stamp[node] == generation:
-                        rest = rest_bound[node]
-                    else:
-                        rest = remaining_reward_bound(
-                            poses[node, 0],
-                            poses[node, 1],
-                            heading_cos[action],
-                            heading_sin[action],
-                            poses[node, 3],
-                            node_route_index[node],
-                            level + 1,
-                            horizon,
-                            route,
-                            dt,
-                            v_max,
-                            a_max,
-                            weights,
-                            powers,
-                        )
-                        if share_bounds:
-                            rest_bound[node] = rest
-                            rest_stamp[node] = generation
-                    bound += rest + BOUND_MARGIN * (1.0 + abs(value))
-                # insertion sort, descending bound, stable (smaller action first on equal bounds)
-                slot = action
-                while slot > 0 and child_bound[level, slot - 1] < bound:
-                    child_local[level, slot] = child_local[level, slot - 1]
-                    child_value[level, slot] = child_value[level, slot - 1]
-                    child_bound[level, slot] = child_bound[level, slot - 1]
-                    slot -= 1
-                child_local[level, slot] = local
-                child_value[level, slot] = value
-                child_bound[level, slot] = bound
-            cursor[level] = 0
+        if expand:
+            _fill_level(level, model, car, nodes, others, present, stack)
             expand = False
-        if cursor[level] >= n_actions:
+        if stack.cursor[level] >= n_actions:
             level -= 1
             continue
-        slot = cursor[level]
-        cursor[level] += 1
-        local = child_local[level, slot]
+        slot = stack.cursor[level]
+        stack.cursor[level] += 1
+        local = stack.child_local[level, slot]
         group = local // (n_actions**level) if per_first_action else 0
-        if child_bound[level, slot] < best_value[group]:
+        if stack.child_bound[level, slot] < best_value[group]:
             if not per_first_action:
-                cursor[level] = n_actions  # sorted: no later sibling can do better
+                stack.cursor[level] = n_actions  # sorted: no later sibling can do better
             continue
         if level + 1 == horizon:  # a leaf: its bound is its value
-            value = child_value[level, slot]
-            if value > best_value[group] or (value == best_value[group] and local < best_leaf[group]):
-                best_value[group] = value
-                best_leaf[group] = local
+            _keep_better(group, local, stack.child_value[level, slot], best_leaf, best_value)
             continue
         level += 1
-        path_local[level] = local
-        path_value[level] = child_value[level - 1, slot]
+        stack.path_local[level] = local
+        stack.path_value[level] = stack.child_value[level - 1, slot]
         expand = True
     return best_leaf, best_value
 
 
 @njit(cache=True)
-def path_poses(
-    leaf,
-    pose,
-    route,
-    route_index,
-    exit_arm,
-    controls,
-    dt,
-    v_max,
-    horizon,
-    table,
-    zones,
-    weights,
-    poses,
-    node_route_index,
-    own,
-    stamp,
-    generation,
-):
+def search(model, car, nodes, other_trajectory, other_present, per_first_action):
+    """Exact best leaf by branch and bound against one other car: :func:`search_against` with
+    other_trajectory (n, ≥3) of its predicted (x, y, θ) after steps 1..n as the only row
+    (ignored when ``other_present`` is False), as in :func:`agents.drivers.tree_search.path_values`.
+    Same arguments otherwise, same results."""
+    others, present = single_other(other_trajectory, other_present, model.horizon)
+    return search_against(model, car, nodes, others, present, per_first_action)
+
+
+@njit(cache=True)
+def path_poses(leaf, model, car, nodes):
     """Poses (n, 4) after steps 1..n along a leaf's sequence, from (and into) the node cache."""
-    n_actions = controls.shape[0]
-    twins = heading_twins(controls)
+    n_actions = model.controls.shape[0]
+    horizon = model.horizon
     scratch = np.empty((n_actions, 3))
     out = np.empty((horizon, 4))
-    px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
-    offset = 0
-    width = 1
+    parent = -1
     parent_local = 0
     for depth in range(horizon):
-        width *= n_actions
         local = leaf // (n_actions ** (horizon - 1 - depth))
-        expand_children(
-            offset + parent_local * n_actions,
-            px,
-            py,
-            ph,
-            pv,
-            pk,
-            route,
-            exit_arm,
-            controls,
-            twins,
-            dt,
-            v_max,
-            table,
-            zones,
-            weights,
-            poses,
-            node_route_index,
-            own,
-            stamp,
-            generation,
-            scratch,
-        )
-        node = offset + local
-        out[depth] = poses[node]
-        px, py, ph, pv, pk = (
-            poses[node, 0],
-            poses[node, 1],
-            poses[node, 2],
-            poses[node, 3],
-            node_route_index[node],
-        )
+        expand_children(model.offsets[depth] + parent_local * n_actions, parent, car, model, nodes, scratch)
+        node = model.offsets[depth] + local
+        out[depth] = nodes.poses[node]
+        parent = node
         parent_local = local
-        offset += width
     return out

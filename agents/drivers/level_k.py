@@ -25,12 +25,13 @@ import numpy as np
 
 from agents.drivers.branch_and_bound import NodeCache, path_poses, search_against
 from agents.drivers.tree_search import (
+    CarProblem,
     best_leaf,
     best_per_first_action,
     expand_tree,
-    layer_offsets,
     leaf_sequence,
     path_values_against,
+    search_model,
     sequence_trajectory,
 )
 from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
@@ -73,23 +74,16 @@ class GameSnapshot:
         self.exhaustive = exhaustive
         self.horizon = cfg.horizon
         self.n_actions = cfg.n_actions
-        self.offsets = layer_offsets(self.n_actions, self.horizon)
-        #: The model's arrays every compiled search takes after the car's problem, in their order.
-        self._dynamics = (
-            model.controls,
-            cfg.dt,
-            cfg.v_max,
-            self.horizon,
-            model.table,
-            model.zones,
-            model.weights,
-        )
+        #: What every compiled search of this config takes (the dynamics, road, weights, horizon).
+        self.search_model = search_model(model)
+        self.offsets = self.search_model.offsets
         self.state = np.asarray(info["state"], dtype=np.float64)
         self.active = np.asarray(info["active"], dtype=bool)
         self.n_cars = len(self.state)
         self.agents = agent_names(self.n_cars)
         self._objective = info["objective"]
         self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._problems: dict[int, CarProblem] = {}
         self._caches: dict[int, NodeCache] = {}
         if caches is not None:
             if len(caches) < self.n_cars:
@@ -107,19 +101,20 @@ class GameSnapshot:
         self._leaves: dict[tuple[int, int], int] = {}
         self._paths: dict[tuple[int, int], np.ndarray] = {}
 
-    def _car_problem(self, car: int) -> tuple:
-        """(pose, route, route_index, exit_arm) of car at this state."""
-        objective = self._objective[self.agents[car]]
-        route = self.model.route(objective["entry_arm"], objective["exit_arm"])
-        return self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"])
+    def car_problem(self, car: int) -> CarProblem:
+        """Car's part of a search at this state: its pose, route, route index and exit arm (memoised)."""
+        if car not in self._problems:
+            objective = self._objective[self.agents[car]]
+            route = self.model.route(objective["entry_arm"], objective["exit_arm"])
+            self._problems[car] = CarProblem(
+                self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"])
+            )
+        return self._problems[car]
 
     def tree(self, car: int) -> tuple[np.ndarray, np.ndarray]:
         """(poses (N, 4), own rewards (N,)) of car's whole search tree, expanded once (exhaustive)."""
         if car not in self._trees:
-            self._trees[car] = expand_tree(
-                *self._car_problem(car),
-                *self._dynamics,
-            )
+            self._trees[car] = expand_tree(self.search_model, self.car_problem(car))
         return self._trees[car]
 
     def node_cache(self, car: int) -> NodeCache:
@@ -144,13 +139,7 @@ class GameSnapshot:
         """Poses (n, 4) of car following the sequence of a leaf of its tree."""
         if self.exhaustive:
             return sequence_trajectory(self.tree(car)[0], self.offsets, leaf, self.n_actions, self.horizon)
-        cache = self.node_cache(car)
-        return path_poses(
-            leaf,
-            *self._car_problem(car),
-            *self._dynamics,
-            *cache.arrays,
-        )
+        return path_poses(leaf, self.search_model, self.car_problem(car), self.node_cache(car).nodes)
 
     def level_trajectory(self, car: int, k: int) -> np.ndarray:
         """Poses (n, 4) of car's level-k sequence (memoised)."""
@@ -201,31 +190,13 @@ class GameSnapshot:
     def _path_values(self, car: int, others) -> np.ndarray:
         poses, own = self.tree(car)
         trajectories, present = self._others_arrays(others)
-        cfg = self.model.config
-        return path_values_against(
-            poses,
-            own,
-            self.n_actions,
-            self.horizon,
-            trajectories,
-            present,
-            self.model.zones,
-            self.model.weights,
-            cfg.discount,
-        )
+        return path_values_against(self.search_model, poses, own, trajectories, present)
 
     def _search(self, car: int, others, per_first_action: bool) -> tuple[np.ndarray, np.ndarray]:
         trajectories, present = self._others_arrays(others)
-        cache = self.node_cache(car)
+        nodes = self.node_cache(car).nodes
         return search_against(
-            *self._car_problem(car),
-            *self._dynamics,
-            self.model.config.discount,
-            trajectories,
-            present,
-            per_first_action,
-            *cache.arrays,
-            *cache.bound_arrays,
+            self.search_model, self.car_problem(car), nodes, trajectories, present, per_first_action
         )
 
     def level_leaf(self, car: int, k: int) -> int:

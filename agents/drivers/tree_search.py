@@ -18,6 +18,14 @@ The work splits in two, following the features (:mod:`roundabout_env.features`):
   root down, and :func:`best_leaf` returns the best leaf. :func:`path_values`,
   :func:`best_response` and :func:`first_action_values` are the two-car forms (one other car).
 
+Every compiled search takes one problem, not a list of positional arrays: the
+:class:`SearchModel` of the config (the dynamics, the road table, the zones, the weights, the
+discount and horizon, built once per model by :func:`search_model`), the car's
+:class:`CarProblem` (pose, route, route index, exit arm) and the car's :class:`NodeArrays` (its
+node tree). They are NamedTuples of arrays and numbers, which numba passes to compiled functions
+as plain records (no boxing per call); a structref or jitclass would add a type to register and
+keep in step for nothing the searches need (they only read the fields).
+
 Ties are broken deterministically: among sequences of equal cumulative reward, the one with the
 smallest base-6 index wins, i.e. the lexicographically smallest sequence of action ids (paper
 order: maintain, accelerate, decelerate, hard brake, turn left, turn right), first action first.
@@ -25,17 +33,131 @@ order: maintain, accelerate, decelerate, hard brake, turn left, turn right), fir
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
 from roundabout_env.core import advance_car
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
+from roundabout_env.model import RoundaboutModel
+
+
+class SearchModel(NamedTuple):
+    """What every search of one config shares, built once per config by :func:`search_model`.
+
+    controls float64 (A, 2) of (a [m/s²], ω [rad/s]); twins int64 (A,) (:func:`heading_twins`);
+    dt [s]; v_max [m/s]; a_max [m/s²], the largest acceleration of the action set; horizon n;
+    table, the road table of :class:`roundabout_env.geometry.RoadGeometry`; zones float64 (4,),
+    the c-zone and s-zone half sizes [m]; weights float64 (6,), w indexed by
+    :class:`roundabout_env.features.Feature`; discount λ; powers float64 (n,), λ^j for j = 0..n−1
+    (multiplied up from 1 as the searches always did); offsets int64 (n + 1,), the first node of
+    each depth 1..n in the flat node arrays and their total (:func:`layer_offsets`).
+    """
+
+    controls: np.ndarray
+    twins: np.ndarray
+    dt: float
+    v_max: float
+    a_max: float
+    horizon: int
+    table: np.ndarray
+    zones: np.ndarray
+    weights: np.ndarray
+    discount: float
+    powers: np.ndarray
+    offsets: np.ndarray
+
+
+class CarProblem(NamedTuple):
+    """One car's part of a search: pose float64 (4,) = (x [m], y [m], θ [rad], v [m/s]) at the
+    root; route float64 (K, 6), route_index and exit_arm 0..3 as in :mod:`roundabout_env.routes`."""
+
+    pose: np.ndarray
+    route: np.ndarray
+    route_index: int
+    exit_arm: int
+
+
+class NodeArrays(NamedTuple):
+    """One car's search tree, filled lazily, in the depth-major layout (node ``offsets[d−1] + i``
+    is sequence ``i`` of depth d), M = Σ_{d=1..n} A^d rows.
+
+    poses float64 (M, 4), the pose reached; route_index int64 (M,), the route index there; own
+    float64 (M,), the own part of the stage reward (φ2, φ3, φ5, φ6); stamp int64 (M,), the
+    generation in which a node was computed; rest_bound float64 (M,), the bound of the reward
+    below a node (:func:`agents.drivers.branch_and_bound.remaining_reward_bound`), valid where
+    rest_stamp int64 (M,) equals the generation; generation int64 (1,), the current traffic
+    state's generation (a node is valid where its stamp equals it)."""
+
+    poses: np.ndarray
+    route_index: np.ndarray
+    own: np.ndarray
+    stamp: np.ndarray
+    rest_bound: np.ndarray
+    rest_stamp: np.ndarray
+    generation: np.ndarray
+
+
+def node_count(n_actions: int, horizon: int) -> int:
+    """M = Σ_{d=1..n} A^d, the nodes of one car's search tree."""
+    return sum(n_actions**d for d in range(1, horizon + 1))
+
+
+def node_arrays(n_actions: int, horizon: int, leading: tuple[int, ...] = ()) -> NodeArrays:
+    """Fresh :class:`NodeArrays` with ``leading`` dimensions in front of every array (e.g. (T, N)
+    for one tree per thread slot and car; index them down to one tree before a search), generation
+    1 and nothing computed. The arrays are allocated untouched: memory is used only by the nodes a
+    search visits."""
+    total = node_count(n_actions, horizon)
+    return NodeArrays(
+        np.empty((*leading, total, 4)),
+        np.empty((*leading, total), dtype=np.int64),
+        np.empty((*leading, total)),
+        np.zeros((*leading, total), dtype=np.int64),
+        np.empty((*leading, total)),
+        np.zeros((*leading, total), dtype=np.int64),
+        np.ones((*leading, 1), dtype=np.int64),
+    )
 
 
 def layer_offsets(n_actions: int, horizon: int) -> np.ndarray:
     """Start index of each depth 1..n in the flat node arrays, and the total: int64 (horizon + 1,)."""
     sizes = [n_actions**d for d in range(1, horizon + 1)]
     return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+
+_SEARCH_MODELS: dict[int, tuple[RoundaboutModel, SearchModel]] = {}
+
+
+def search_model(model: RoundaboutModel) -> SearchModel:
+    """The :class:`SearchModel` of a model's config (built once per model object, read-only)."""
+    known = _SEARCH_MODELS.get(id(model))
+    if known is not None and known[0] is model:
+        return known[1]
+    cfg = model.config
+    controls = model.controls
+    powers = np.empty(cfg.horizon)
+    weight = 1.0
+    for depth in range(cfg.horizon):
+        powers[depth] = weight
+        weight *= cfg.discount
+    built = SearchModel(
+        controls,
+        heading_twins(controls),
+        float(cfg.dt),
+        float(cfg.v_max),
+        float(controls[:, 0].max()),
+        int(cfg.horizon),
+        model.table,
+        model.zones,
+        model.weights,
+        float(cfg.discount),
+        powers,
+        layer_offsets(cfg.n_actions, cfg.horizon),
+    )
+    _SEARCH_MODELS[id(model)] = (model, built)
+    return built
 
 
 @njit(cache=True)
@@ -55,128 +177,76 @@ def heading_twins(controls) -> np.ndarray:
 
 
 @njit(cache=True)
-def expand_children(
-    first_child,
-    px,
-    py,
-    ph,
-    pv,
-    pk,
-    route,
-    exit_arm,
-    controls,
-    twins,
-    dt,
-    v_max,
-    table,
-    zones,
-    weights,
-    poses,
-    route_index,
-    own,
-    stamp,
-    generation,
-    scratch,
-):
-    """Compute the A children ``first_child .. first_child + A − 1`` of a node at pose
-    (px, py, ph, pv) with route index pk into the node arrays (poses (N, 4), route_index (N,),
-    own (N,)), unless ``stamp[first_child] == generation`` says they are there already; mark them
-    with ``generation``. eq. (1) and the route progress by the traffic core's single-car step
-    (:func:`roundabout_env.core.advance_car`), the own features (φ2, φ3, φ5, φ6), the
-    position-and-heading features evaluated once per distinct heading (:func:`heading_twins`).
-    ``scratch`` float64 (A, 3). Both the exhaustive search and the branch and bound
-    (:mod:`agents.drivers.branch_and_bound`) build their nodes here."""
-    if stamp[first_child] == generation:
-        return
-    for action in range(controls.shape[0]):
-        node = first_child + action
-        x, y, h, v, k = advance_car(
-            px, py, ph, pv, controls[action, 0], controls[action, 1], route, pk, dt, v_max
-        )
-        poses[node, 0] = x
-        poses[node, 1] = y
-        poses[node, 2] = h
-        poses[node, 3] = v
-        route_index[node] = k
-        twin = twins[action]
-        if twin == action:
-            scratch[action, 0], scratch[action, 1], scratch[action, 2], _ = own_features(
-                x, y, h, v, route, k, exit_arm, table, zones
-            )
-        else:
-            scratch[action, 0], scratch[action, 1], scratch[action, 2] = (
-                scratch[twin, 0],
-                scratch[twin, 1],
-                scratch[twin, 2],
-            )
-        own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
-        stamp[node] = generation
+def node_state(parent, car, nodes):
+    """(x, y, θ, v, route index) of a node of ``nodes``, or of the car's root pose for parent −1."""
+    if parent < 0:
+        pose = car.pose
+        return pose[0], pose[1], pose[2], pose[3], car.route_index
+    pose = nodes.poses[parent]
+    return pose[0], pose[1], pose[2], pose[3], nodes.route_index[parent]
 
 
 @njit(cache=True)
-def expand_tree(pose, route, route_index, exit_arm, controls, dt, v_max, horizon, table, zones, weights):
-    """Every node of one car's search tree.
-
-    pose (4,) = (x, y, θ, v) at the root; route (K, 6), route_index, exit_arm as in
-    :mod:`roundabout_env.routes`; controls (A, 2) of (a, ω); horizon n.
-    Returns ``poses`` float64 (N, 4) and ``own`` float64 (N,): the pose reached and the own part
-    of its stage reward, for the N = Σ_{d=1..n} A^d nodes in depth-major order.
-    """
-    n_actions = controls.shape[0]
-    total = 0
-    size = 1
-    for _ in range(horizon):
-        size *= n_actions
-        total += size
-    poses = np.empty((total, 4))
-    own = np.empty(total)
-    indices = np.empty(total, dtype=np.int64)
-    stamp = np.zeros(total, dtype=np.int64)
-    twins = heading_twins(controls)
-    scratch = np.empty((n_actions, 3))
-    parent_start = -1
-    start = 0
-    width = 1
-    for depth in range(horizon):
-        for parent in range(width):
-            if depth == 0:
-                px, py, ph, pv, pk = pose[0], pose[1], pose[2], pose[3], route_index
-            else:
-                node = parent_start + parent
-                px, py, ph, pv, pk = (
-                    poses[node, 0],
-                    poses[node, 1],
-                    poses[node, 2],
-                    poses[node, 3],
-                    indices[node],
-                )
-            expand_children(
-                start + parent * n_actions,
-                px,
-                py,
-                ph,
-                pv,
-                pk,
-                route,
-                exit_arm,
-                controls,
-                twins,
-                dt,
-                v_max,
-                table,
-                zones,
-                weights,
-                poses,
-                indices,
-                own,
-                stamp,
-                1,
-                scratch,
+def expand_children(first_child, parent, car, model, nodes, scratch):
+    """Compute the A children ``first_child .. first_child + A − 1`` of node ``parent`` (−1: the
+    root, the car's pose) into ``nodes`` (:class:`NodeArrays`), unless their stamp says they are
+    there already in this generation; mark them with it. eq. (1) and the route progress by the
+    traffic core's single-car step (:func:`roundabout_env.core.advance_car`), the own features
+    (φ2, φ3, φ5, φ6), the position-and-heading features evaluated once per distinct heading
+    (``model.twins``). car a :class:`CarProblem`, model a :class:`SearchModel`, ``scratch``
+    float64 (A, 3). Both the exhaustive search and the branch and bound
+    (:mod:`agents.drivers.branch_and_bound`) build their nodes here."""
+    generation = nodes.generation[0]
+    if nodes.stamp[first_child] == generation:
+        return
+    px, py, ph, pv, pk = node_state(parent, car, nodes)
+    controls, twins = model.controls, model.twins
+    for action in range(controls.shape[0]):
+        node = first_child + action
+        x, y, h, v, k = advance_car(
+            px, py, ph, pv, controls[action, 0], controls[action, 1], car.route, pk, model.dt, model.v_max
+        )
+        nodes.poses[node, 0] = x
+        nodes.poses[node, 1] = y
+        nodes.poses[node, 2] = h
+        nodes.poses[node, 3] = v
+        nodes.route_index[node] = k
+        twin = twins[action]
+        if twin == action:
+            scratch[action, 0], scratch[action, 1], scratch[action, 2], _ = own_features(
+                x, y, h, v, car.route, k, car.exit_arm, model.table, model.zones
             )
-        parent_start = start
-        start += width * n_actions
-        width *= n_actions
-    return poses, own
+        else:
+            scratch[action, 0] = scratch[twin, 0]
+            scratch[action, 1] = scratch[twin, 1]
+            scratch[action, 2] = scratch[twin, 2]
+        nodes.own[node] = own_reward(
+            scratch[action, 0], scratch[action, 1], scratch[action, 2], v, model.weights
+        )
+        nodes.stamp[node] = generation
+
+
+def expand_tree(model: SearchModel, car: CarProblem) -> tuple[np.ndarray, np.ndarray]:
+    """Every node of one car's search tree (model a :class:`SearchModel`, car a :class:`CarProblem`).
+
+    Returns ``poses`` float64 (M, 4) and ``own`` float64 (M,): the pose reached and the own part
+    of its stage reward, for the M = Σ_{d=1..n} A^d nodes in depth-major order.
+    """
+    nodes = node_arrays(model.controls.shape[0], model.horizon)
+    expand_all(model, car, nodes)
+    return nodes.poses, nodes.own
+
+
+@njit(cache=True)
+def expand_all(model, car, nodes):
+    """Compute every node of the car's tree into ``nodes``, depth by depth (:func:`expand_tree`)."""
+    n_actions = model.controls.shape[0]
+    scratch = np.empty((n_actions, 3))
+    offsets = model.offsets
+    for depth in range(model.horizon):
+        for parent in range(offsets[depth] - offsets[depth - 1] if depth else 1):
+            parent_node = offsets[depth - 1] + parent if depth else -1
+            expand_children(offsets[depth] + parent * n_actions, parent_node, car, model, nodes, scratch)
 
 
 @njit(cache=True)
@@ -223,20 +293,20 @@ def single_other(other_trajectory, other_present, horizon):
 
 
 @njit(cache=True)
-def path_values_against(poses, own, n_actions, horizon, others, others_present, zones, weights, discount):
+def path_values_against(model, poses, own, others, others_present):
     """Cumulative reward Σ_{j<d} λ^j R(X(t+j+1)) of the path to every node of a tree from
     :func:`expand_tree`, with the pair features against several other cars whose trajectories
     are fixed (:func:`pair_reward_against`: others (M, n, ≥3), others_present (M,)). float64
     (N,), depth-major like the tree."""
-    total = poses.shape[0]
-    path_value = np.empty(total)
+    n_actions = model.controls.shape[0]
+    path_value = np.empty(poses.shape[0])
     any_present = False
     for m in range(others.shape[0]):
         any_present = any_present or others_present[m]
     start = 0
     width = 1
-    weight = 1.0
-    for depth in range(horizon):
+    for depth in range(model.horizon):
+        weight = model.powers[depth]
         for node in range(start, start + width * n_actions):
             reward = own[node]
             if any_present:
@@ -247,8 +317,8 @@ def path_values_against(poses, own, n_actions, horizon, others, others_present, 
                     others,
                     others_present,
                     depth,
-                    zones,
-                    weights,
+                    model.zones,
+                    model.weights,
                 )
             if depth == 0:
                 path_value[node] = weight * reward
@@ -257,16 +327,15 @@ def path_values_against(poses, own, n_actions, horizon, others, others_present, 
                 path_value[node] = path_value[parent] + weight * reward
         start += width * n_actions
         width *= n_actions
-        weight *= discount
     return path_value
 
 
 @njit(cache=True)
-def path_values(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+def path_values(model, poses, own, other_trajectory, other_present):
     """:func:`path_values_against` with one other car: its trajectory other_trajectory (n, ≥3) of
     predicted (x, y, θ) after steps 1..n (ignored when ``other_present`` is False)."""
-    others, present = single_other(other_trajectory, other_present, horizon)
-    return path_values_against(poses, own, n_actions, horizon, others, present, zones, weights, discount)
+    others, present = single_other(other_trajectory, other_present, model.horizon)
+    return path_values_against(model, poses, own, others, present)
 
 
 @njit(cache=True)
@@ -302,25 +371,19 @@ def best_per_first_action(path_value, n_actions, horizon):
 
 
 @njit(cache=True)
-def best_response(poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount):
+def best_response(model, poses, own, other_trajectory, other_present):
     """The best leaf of a tree from :func:`expand_tree` against the other car's trajectory
     (see :func:`path_values`). Returns (leaf index in 0..A^n−1, its cumulative reward)."""
-    path_value = path_values(
-        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
-    )
-    return best_leaf(path_value, n_actions, horizon)
+    path_value = path_values(model, poses, own, other_trajectory, other_present)
+    return best_leaf(path_value, model.controls.shape[0], model.horizon)
 
 
 @njit(cache=True)
-def first_action_values(
-    poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
-):
+def first_action_values(model, poses, own, other_trajectory, other_present):
     """The best cumulative reward below each first action, (n_actions,), from
     :func:`path_values`, so that its argmax (first on ties) is :func:`best_response`'s first action."""
-    path_value = path_values(
-        poses, own, n_actions, horizon, other_trajectory, other_present, zones, weights, discount
-    )
-    return best_per_first_action(path_value, n_actions, horizon)
+    path_value = path_values(model, poses, own, other_trajectory, other_present)
+    return best_per_first_action(path_value, model.controls.shape[0], model.horizon)
 
 
 def leaf_sequence(leaf: int, n_actions: int, horizon: int) -> tuple[int, ...]:

@@ -1,0 +1,383 @@
+"""The level-k game of one encounter among N cars, compiled: the decisions of the level-k, mixed
+and adaptive drivers, written once for one copy and looped in parallel over B copies.
+
+Definitions as in :mod:`agents.drivers.level_k` (level-0 holds every other car still; level-k
+best-responds to the level-(k−1) sequences of all other cars on the road, computed with the roles
+switched) and :mod:`agents.drivers.adaptive` (one belief P2 per (car, other car), updated from the
+other car's applied action at its critical states). The traffic of a copy is read from the arrays
+of :class:`roundabout_env.vector_env.VectorTraffic` (poses, routes, route indices, exit arms,
+active flags, last actions), the searches are :func:`agents.drivers.branch_and_bound.search_against`
+and :func:`~agents.drivers.branch_and_bound.path_poses` on the node trees of the thread slot.
+
+Within one decision of one copy every (car, level) sequence is computed at most once and shared by
+every car of that copy deciding at that step (:class:`Memo`): a level-k decision among N cars costs
+at most k·N + 1 searches, an adaptive one 3N − 1.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from agents.drivers.branch_and_bound import path_poses, search_against
+from agents.drivers.tree_search import CarProblem, NodeArrays
+
+#: The kinds of :func:`decide_copies`.
+LEVEL_K, ADAPTIVE = 0, 1
+#: The deepest level the adaptive controller needs (type-2 = level-2 of the others).
+ADAPTIVE_LEVELS = 2
+
+
+class Memo(NamedTuple):
+    """One copy's decision memo, in a thread slot: leaves int64 (N, L) (−1: not computed) and
+    paths float64 (N, L, n, 4) (valid where ``paths_done``) of each (car, level) sequence;
+    others float64 (N, n, 4) and present bool (N,), the rows a search is given; need bool (L, N),
+    which (level, car) a level-k leaf needs."""
+
+    leaves: np.ndarray
+    paths: np.ndarray
+    paths_done: np.ndarray
+    others: np.ndarray
+    present: np.ndarray
+    need: np.ndarray
+
+
+class Copy(NamedTuple):
+    """One copy's decision: the search model, the copies' traffic, the copy index, the slot's node
+    trees (:class:`~agents.drivers.tree_search.NodeArrays` with a leading car axis) and its memo."""
+
+    model: object
+    traffic: object
+    b: int
+    trees: NodeArrays
+    memo: Memo
+
+
+class AdaptiveState(NamedTuple):
+    """The adaptive drivers' state of B copies of N cars: beliefs float64 (B, N, N), P2 of each
+    (car, other car) after the car's last decision; decided bool (B, N), whether the car decided
+    since its copy's reset; pending int64 (B, N, N, 2), the (type-1, type-2) first actions of the
+    other car at the car's last decision if they differed (a critical state), else −1; critical
+    bool (B, N, N), whether the state of the car's last decision was critical for each other car;
+    beta, prior (the belief step size and P2(0))."""
+
+    beliefs: np.ndarray
+    decided: np.ndarray
+    pending: np.ndarray
+    critical: np.ndarray
+    beta: float
+    prior: float
+
+
+def new_memo(n_cars: int, levels: int, horizon: int, slots: int) -> Memo:
+    """The memos of ``slots`` thread slots (a leading slot axis on every array) for decisions of
+    up to level ``levels − 1`` among ``n_cars`` cars."""
+    return Memo(
+        np.full((slots, n_cars, levels), -1, dtype=np.int64),
+        np.empty((slots, n_cars, levels, horizon, 4)),
+        np.zeros((slots, n_cars, levels), dtype=np.bool_),
+        np.zeros((slots, n_cars, horizon, 4)),
+        np.zeros((slots, n_cars), dtype=np.bool_),
+        np.zeros((slots, levels, n_cars), dtype=np.bool_),
+    )
+
+
+def new_adaptive_state(num_envs: int, n_cars: int, beta: float, prior: float) -> AdaptiveState:
+    """The adaptive state of ``num_envs`` copies before any decision."""
+    return AdaptiveState(
+        np.full((num_envs, n_cars, n_cars), prior),
+        np.zeros((num_envs, n_cars), dtype=np.bool_),
+        np.full((num_envs, n_cars, n_cars, 2), -1, dtype=np.int64),
+        np.zeros((num_envs, n_cars, n_cars), dtype=np.bool_),
+        float(beta),
+        float(prior),
+    )
+
+
+@njit(cache=True)
+def start_copy(model, traffic, b, trees, memo):
+    """A :class:`Copy` for a new traffic state of copy b: every car's tree starts a new generation
+    and the memo is cleared."""
+    for car in range(trees.generation.shape[0]):
+        trees.generation[car, 0] += 1
+    memo.leaves[:] = -1
+    memo.paths_done[:] = False
+    return Copy(model, traffic, b, trees, memo)
+
+
+@njit(cache=True)
+def car_problem(copy, car):
+    """Car's :class:`~agents.drivers.tree_search.CarProblem` in the copy (its route up to its length)."""
+    t = copy.traffic
+    b = copy.b
+    return CarProblem(
+        t.poses[b, car], t.routes[b, car, : t.route_length[b, car]], t.route_index[b, car], t.exit_arm[b, car]
+    )
+
+
+@njit(cache=True)
+def car_tree(copy, car):
+    """Car's node tree in the copy's slot."""
+    trees = copy.trees
+    return NodeArrays(
+        trees.poses[car],
+        trees.route_index[car],
+        trees.own[car],
+        trees.stamp[car],
+        trees.rest_bound[car],
+        trees.rest_stamp[car],
+        trees.generation[car],
+    )
+
+
+@njit(cache=True)
+def best_response(copy, car, per_first_action):
+    """(leaves (A,), values (A,)) of car's search against the rows in ``copy.memo.others`` that
+    ``copy.memo.present`` marks (:func:`agents.drivers.branch_and_bound.search_against`)."""
+    memo = copy.memo
+    return search_against(
+        copy.model, car_problem(copy, car), car_tree(copy, car), memo.others, memo.present, per_first_action
+    )
+
+
+@njit(cache=True)
+def level_path(copy, car, level):
+    """Poses (n, 4) of car's level-``level`` sequence (memoised; the leaf must be known)."""
+    memo = copy.memo
+    if not memo.paths_done[car, level]:
+        memo.paths[car, level] = path_poses(
+            memo.leaves[car, level], copy.model, car_problem(copy, car), car_tree(copy, car)
+        )
+        memo.paths_done[car, level] = True
+    return memo.paths[car, level]
+
+
+@njit(cache=True)
+def set_predictions(copy, car, level):
+    """Fill the memo's others/present with what car's level-``level`` driver best-responds to:
+    every other car on the road held still (level 0) or on its level-(level−1) sequence."""
+    memo = copy.memo
+    active = copy.traffic.active[copy.b]
+    for j in range(active.shape[0]):
+        memo.present[j] = active[j] and j != car
+        if not memo.present[j]:
+            continue
+        if level == 0:
+            for depth in range(copy.model.horizon):
+                memo.others[j, depth] = copy.traffic.poses[copy.b, j]
+        else:
+            memo.others[j] = level_path(copy, j, level - 1)
+
+
+@njit(cache=True)
+def level_leaf(copy, car, k):
+    """The leaf of car's level-k sequence (memoised with every (car, level) below it it needs),
+    computed bottom-up: level j of a car needs level j − 1 of every other car on the road."""
+    memo = copy.memo
+    if memo.leaves[car, k] >= 0:
+        return memo.leaves[car, k]
+    active = copy.traffic.active[copy.b]
+    n_cars = active.shape[0]
+    need = memo.need
+    need[:] = False
+    need[k, car] = True
+    for level in range(k, 0, -1):
+        for i in range(n_cars):
+            if need[level, i] and memo.leaves[i, level] < 0:
+                for j in range(n_cars):
+                    need[level - 1, j] = need[level - 1, j] or (active[j] and j != i)
+    for level in range(k + 1):
+        for i in range(n_cars):
+            if need[level, i] and memo.leaves[i, level] < 0:
+                set_predictions(copy, i, level)
+                memo.leaves[i, level] = best_response(copy, i, False)[0][0]
+    return memo.leaves[car, k]
+
+
+@njit(cache=True)
+def first_action(copy, leaf):
+    """The first action of a leaf's sequence."""
+    n_actions = copy.model.controls.shape[0]
+    return leaf // n_actions ** (copy.model.horizon - 1)
+
+
+@njit(cache=True)
+def type_evidence(applied, type1_action, type2_action, controls):
+    """1 or 2: the driver type whose predicted action is nearest to the applied one in (a, ω)
+    [T-ITS: argmin (a − a_k)² + (ω − ω_k)²]; 0 on an exact tie. controls (A, 2) of (a, ω)."""
+    d1 = (controls[applied, 0] - controls[type1_action, 0]) ** 2 + (
+        controls[applied, 1] - controls[type1_action, 1]
+    ) ** 2
+    d2 = (controls[applied, 0] - controls[type2_action, 0]) ** 2 + (
+        controls[applied, 1] - controls[type2_action, 1]
+    ) ** 2
+    if d1 == d2:
+        return 0
+    return 1 if d1 < d2 else 2
+
+
+@njit(cache=True)
+def updated_belief(p2, eta, beta):
+    """The paper's belief update P2 ← (1 − β)·P2 + β·1{η = 2} for an observed type η (1 or 2)."""
+    return (1.0 - beta) * p2 + beta * (1.0 if eta == 2 else 0.0)
+
+
+@njit(cache=True)
+def _observed_types(copy, car, state):
+    """The belief update of car's adaptive driver: P2 of every other car from its applied action
+    at car's last decision, if that state was critical for it (the prior before the first)."""
+    b = copy.b
+    for j in range(state.beliefs.shape[2]):
+        if not state.decided[b, car]:
+            state.beliefs[b, car, j] = state.prior
+            continue
+        applied = copy.traffic.last_action[b, j]
+        if state.pending[b, car, j, 0] >= 0 and applied >= 0:
+            eta = type_evidence(
+                applied, state.pending[b, car, j, 0], state.pending[b, car, j, 1], copy.model.controls
+            )
+            if eta != 0:
+                state.beliefs[b, car, j] = updated_belief(state.beliefs[b, car, j], eta, state.beta)
+    state.decided[b, car] = True
+
+
+@njit(cache=True)
+def adaptive_action(copy, car, state):
+    """One decision of car's adaptive driver (:class:`agents.drivers.adaptive.AdaptivePolicy`):
+    the belief update, then the best response to every other car on the road following its
+    type-2 sequence if P2 ≥ 0.5, else its type-1 sequence; records which other cars' states are
+    critical and their pending first actions."""
+    b = copy.b
+    _observed_types(copy, car, state)
+    active = copy.traffic.active[b]
+    n_cars = active.shape[0]
+    predicted = np.full(n_cars, -1, dtype=np.int64)
+    for j in range(n_cars):
+        state.pending[b, car, j] = -1
+        state.critical[b, car, j] = False
+        if j == car or not active[j]:
+            continue
+        type1_first = first_action(copy, level_leaf(copy, j, 1))
+        type2_first = first_action(copy, level_leaf(copy, j, 2))
+        if type1_first != type2_first:
+            state.critical[b, car, j] = True
+            state.pending[b, car, j, 0] = type1_first
+            state.pending[b, car, j, 1] = type2_first
+        predicted[j] = 2 if state.beliefs[b, car, j] >= 0.5 else 1
+    memo = copy.memo
+    for j in range(n_cars):
+        memo.present[j] = predicted[j] > 0
+        if memo.present[j]:
+            memo.others[j] = level_path(copy, j, predicted[j])
+    return first_action(copy, best_response(copy, car, False)[0][0])
+
+
+class Plan(NamedTuple):
+    """What the drivers of :func:`decide_copies` are: kind LEVEL_K (car k of copy b drives at level
+    ``levels[b, k]``, int64 (B, N)) or ADAPTIVE (with the fields of an :class:`AdaptiveState`,
+    updated by every decision). Flat, as numba's parallel loop takes NamedTuples."""
+
+    kind: int
+    levels: np.ndarray
+    beliefs: np.ndarray
+    decided: np.ndarray
+    pending: np.ndarray
+    critical: np.ndarray
+    beta: float
+    prior: float
+
+
+def make_plan(kind: int, levels: np.ndarray, adaptive: AdaptiveState) -> Plan:
+    """The :class:`Plan` of level-k drivers at ``levels`` or of adaptive ones with ``adaptive``."""
+    return Plan(kind, levels, *adaptive)
+
+
+class Pools(NamedTuple):
+    """The work arrays of T thread slots, flat (numba's parallel loop takes no nested NamedTuple):
+    the fields of the node trees (:class:`~agents.drivers.tree_search.NodeArrays` with leading
+    (T, N) axes), then of the decision memos (:class:`Memo` with a leading T axis)."""
+
+    poses: np.ndarray
+    route_index: np.ndarray
+    own: np.ndarray
+    stamp: np.ndarray
+    rest_bound: np.ndarray
+    rest_stamp: np.ndarray
+    generation: np.ndarray
+    leaves: np.ndarray
+    paths: np.ndarray
+    paths_done: np.ndarray
+    others: np.ndarray
+    present: np.ndarray
+    need: np.ndarray
+
+
+def make_pools(trees: NodeArrays, memos: Memo) -> Pools:
+    """:class:`Pools` of the slots' trees and memos."""
+    return Pools(*trees, *memos)
+
+
+@njit(cache=True)
+def _slot_work(pools, slot):
+    """(trees, memo) of a thread slot: its cars' node trees and its decision memo."""
+    trees = NodeArrays(
+        pools.poses[slot],
+        pools.route_index[slot],
+        pools.own[slot],
+        pools.stamp[slot],
+        pools.rest_bound[slot],
+        pools.rest_stamp[slot],
+        pools.generation[slot],
+    )
+    memo = Memo(
+        pools.leaves[slot],
+        pools.paths[slot],
+        pools.paths_done[slot],
+        pools.others[slot],
+        pools.present[slot],
+        pools.need[slot],
+    )
+    return trees, memo
+
+
+@njit(cache=True)
+def _decide_slot(slot, mask, plan, model, traffic, pools, out):
+    """The decisions of the copies of thread slot ``slot`` (copy b in slot b mod T)."""
+    threads = pools.leaves.shape[0]
+    trees, memo = _slot_work(pools, slot)
+    adaptive = AdaptiveState(plan.beliefs, plan.decided, plan.pending, plan.critical, plan.beta, plan.prior)
+    for b in range(slot, mask.shape[0], threads):
+        if not mask[b].any():
+            continue
+        copy = start_copy(model, traffic, b, trees, memo)
+        for car in range(mask.shape[1]):
+            if not mask[b, car]:
+                continue
+            if plan.kind == LEVEL_K:
+                out[b, car] = first_action(copy, level_leaf(copy, car, plan.levels[b, car]))
+            else:
+                out[b, car] = adaptive_action(copy, car, adaptive)
+
+
+@njit(cache=True, parallel=True)
+def decide_copies(mask, plan, model, traffic, pools, out):
+    """The action of every car k of every copy b with ``mask[b, k]`` (bool (B, N)) into
+    ``out[b, k]`` (int64 (B, N)), for the drivers of :class:`Plan` ``plan``; model the
+    :class:`~agents.drivers.tree_search.SearchModel`; traffic the
+    :class:`roundabout_env.vector_env.VectorTraffic`; pools the :class:`Pools` of T thread slots.
+    The copies are split over the T slots (copy b in slot b mod T), run in parallel; each copy's
+    decisions start a new generation of its slot's trees (a new traffic state), shared by the cars
+    of the copy deciding now.
+
+    The split is static: a few copies in states where the bounds prune poorly take 20–65 ms
+    against well under 1 ms for most, and a step waits for the slot that drew more of them, so two
+    threads step about 1.2–1.4× as fast as one (two processes of one thread each: 2×). A
+    ``prange`` over the copies with ``numba.parallel_chunksize(1)`` was tried for dynamic
+    scheduling and balanced nothing on this machine (omp and workqueue layers: numba still split
+    the range into one block per thread; docs/design.md section 5). (The body is one call of
+    :func:`_decide_slot` on the arguments as given: numba's parallel lowering takes only flat
+    NamedTuples it can trace to an argument or a constructor call.)"""
+    for slot in prange(pools.leaves.shape[0]):
+        _decide_slot(slot, mask, plan, model, traffic, pools, out)
