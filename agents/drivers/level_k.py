@@ -51,8 +51,8 @@ class GameSnapshot:
 
     Args:
         model: the shared RoundaboutModel.
-        info: a car's info dict from the env (``state`` (N, 4), ``active`` (N,), ``objective``
-            of every car); N is the number of rows of ``state``.
+        info: a car's info dict from the env (``state`` (N, 4), ``active``, ``entry_arm``, ``exit_arm``,
+            ``route_index`` (N,)); N is the number of rows of ``state``.
         exhaustive: search every node (:mod:`agents.drivers.tree_search`, the reference) instead of the
             exact branch and bound (:mod:`agents.drivers.branch_and_bound`, the default). Both give the
             same leaves and bit-identical values.
@@ -81,7 +81,8 @@ class GameSnapshot:
         self.active = np.asarray(info["active"], dtype=bool)
         self.n_cars = len(self.state)
         self.agents = agent_names(self.n_cars)
-        self._objective = info["objective"]
+        self._arms = np.asarray(info["entry_arm"]), np.asarray(info["exit_arm"])
+        self._route_index = np.asarray(info["route_index"])
         self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._problems: dict[int, CarProblem] = {}
         self._caches: dict[int, NodeCache] = {}
@@ -104,11 +105,9 @@ class GameSnapshot:
     def car_problem(self, car: int) -> CarProblem:
         """Car's part of a search at this state: its pose, route, route index and exit arm (memoised)."""
         if car not in self._problems:
-            objective = self._objective[self.agents[car]]
-            route = self.model.route(objective["entry_arm"], objective["exit_arm"])
-            self._problems[car] = CarProblem(
-                self.state[car], route, int(objective["route_index"]), int(objective["exit_arm"])
-            )
+            entry_arm, exit_arm = int(self._arms[0][car]), int(self._arms[1][car])
+            route = self.model.route(entry_arm, exit_arm)
+            self._problems[car] = CarProblem(self.state[car], route, int(self._route_index[car]), exit_arm)
         return self._problems[car]
 
     def tree(self, car: int) -> tuple[np.ndarray, np.ndarray]:
