@@ -1,15 +1,28 @@
-"""The policy protocol: what drives a car, from its own observation and info only."""
+"""The two driver protocols' one implementation: a :class:`Driver` decides for the cars of B
+encounters at once from their traffic arrays; the scalar :class:`Policy` that run_episode, the
+Gymnasium view and the tournaments use is :class:`DriverPolicy`, the one view of any driver with
+B = 1, built from the car's own observation and info only.
+
+A driver is written once, batched first (docs/design.md section 3): ``bind(num_envs, config)``
+once, ``reset(copy, seeds)`` when a copy starts an encounter (seeds: the N per-car policy seeds of
+:func:`roundabout_env.seeds.encounter_seeds`), ``act(traffic, mask, out)`` for every masked
+(copy, car), any car. The vector env (:class:`roundabout_env.vector_env.RoundaboutVectorEnv`)
+drives cars 1 .. N − 1 with it; a :class:`DriverPolicy` drives one car of one encounter with it.
+"""
 
 from __future__ import annotations
 
+import inspect
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from roundabout_env import RoundaboutConfig
+from roundabout_env import RoundaboutConfig, agent_names
 from roundabout_env.core import NO_ACTION
+from roundabout_env.model import shared_model
 from roundabout_env.names import DEFAULT_CARS
 from roundabout_env.observations import observation_size
+from roundabout_env.vector_env import VectorTraffic
 
 
 @runtime_checkable
@@ -26,6 +39,161 @@ class Policy(Protocol):
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None: ...
 
     def act(self, observation: np.ndarray, info: dict) -> int: ...
+
+
+@runtime_checkable
+class Driver(Protocol):
+    """The decisions of cars of B encounters in one call (the vector env's opponent protocol,
+    :class:`roundabout_env.vector_env.BatchedOpponent`, for any car).
+
+    ``bind(num_envs, config)`` once per env; ``reset(copy, seeds)`` when copy ``copy`` starts an
+    encounter, ``seeds`` the N policy seeds of :func:`roundabout_env.seeds.encounter_seeds`
+    (seeds[k] is car_k's; None: fresh entropy); ``act(traffic, mask, out)``
+    writes into ``out`` int64 (B, N) the action of every car k of every copy b with ``mask[b, k]``
+    (bool (B, N)), from the :class:`~roundabout_env.vector_env.VectorTraffic` ``traffic``. The
+    same seed and traffic give the same action in any copy, whatever B (tests/test_vector_env.py).
+    """
+
+    name: str
+
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None: ...
+
+    def reset(self, copy: int, seeds: tuple) -> None: ...
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None: ...
+
+
+def agent_index(agent: str, n_cars: int = DEFAULT_CARS) -> int:
+    """k of ``"car_k"``, one of the ``n_cars`` cars; a ValueError naming the agents otherwise."""
+    agents = agent_names(n_cars)
+    if agent not in agents:
+        raise ValueError(f"unknown agent {agent!r}; agents are {list(agents)}")
+    return agents.index(agent)
+
+
+def check_bind(config, num_envs, driver_name: str) -> int:
+    """``num_envs`` as an int ≥ 1, or a TypeError (config not a RoundaboutConfig) or ValueError."""
+    if not isinstance(config, RoundaboutConfig):
+        raise TypeError(f"{driver_name}: bind needs the env's RoundaboutConfig, got {type(config).__name__}")
+    if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        raise ValueError(f"{driver_name}: bind needs num_envs >= 1, got {num_envs!r}")
+    return int(num_envs)
+
+
+def one_copy_traffic(config: RoundaboutConfig) -> VectorTraffic:
+    """Zeroed :class:`~roundabout_env.vector_env.VectorTraffic` arrays of one copy (B = 1) of
+    ``config.n_cars`` cars, routes padded to the longest route of the road."""
+    model = shared_model(config)
+    n = config.n_cars
+    longest = max(len(model.route(a, b)) for a in range(4) for b in range(4) if a != b)
+    return VectorTraffic(
+        poses=np.zeros((1, n, 4)),
+        route_index=np.zeros((1, n), dtype=np.int64),
+        active=np.zeros((1, n), dtype=bool),
+        entry_arm=np.full((1, n), -1, dtype=np.int64),
+        exit_arm=np.full((1, n), -1, dtype=np.int64),
+        routes=np.zeros((1, n, longest, 6)),
+        route_length=np.ones((1, n), dtype=np.int64),
+        last_action=np.full((1, n), -1, dtype=np.int64),
+        results=np.zeros((1, n), dtype=np.int8),
+        steps=np.zeros(1, dtype=np.int64),
+    )
+
+
+def read_info(info: dict, traffic: VectorTraffic, config: RoundaboutConfig) -> None:
+    """Write a car's info dict (the flat arrays of :class:`roundabout_env.RoundaboutParallelEnv`'s
+    infos: ``state``, ``active``, ``route_index``, ``entry_arm``, ``exit_arm``, ``last_action``,
+    ``step``) into copy 0 of ``traffic``; a car's route is looked up
+    (``shared_model(config).route(entry, exit)``) only when its arms differ from the ones stored,
+    i.e. once per encounter."""
+    traffic.poses[0] = info["state"]
+    traffic.active[0] = info["active"]
+    traffic.route_index[0] = info["route_index"]
+    traffic.last_action[0] = info.get("last_action", NO_ACTION)
+    traffic.steps[0] = info.get("step", 0)
+    entry_arm, exit_arm = info["entry_arm"], info["exit_arm"]
+    for car in np.flatnonzero((traffic.entry_arm[0] != entry_arm) | (traffic.exit_arm[0] != exit_arm)):
+        route = shared_model(config).route(int(entry_arm[car]), int(exit_arm[car]))
+        traffic.routes[0, car] = 0.0
+        traffic.routes[0, car, : len(route)] = route
+        traffic.route_length[0, car] = len(route)
+        traffic.entry_arm[0, car] = entry_arm[car]
+        traffic.exit_arm[0, car] = exit_arm[car]
+
+
+class DriverPolicy:
+    """The scalar :class:`Policy` of a :class:`Driver`: the driver bound to one copy (B = 1),
+    deciding for this policy's car from the traffic arrays its info dict carries.
+
+    Every policy name of the registry is one of these (:func:`agents.registry.make_policy`); the
+    classes named after a driver (``LevelKPolicy``, ``AdaptivePolicy``, ...) only choose the
+    driver. ``policy.driver`` is the batched form the vector env uses. Attributes the driver
+    offers per car (``driver.view_attributes``, read through ``driver.view_attribute(name, copy,
+    car)``: an adaptive driver's belief histories, a mixed driver's k) and any other attribute
+    of the driver (``k``, ``beta``, ``fingerprint``, ...) read through the view.
+    """
+
+    #: A named view's driver class (``LevelKPolicy`` ... set it): the view is then made with the
+    #: driver's own arguments and signature, ``AdaptivePolicy(beta=0.5)`` is
+    #: ``DriverPolicy(AdaptiveDriver(beta=0.5))``.
+    driver_class: type | None = None
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        driver_class = cls.__dict__.get("driver_class")
+        if driver_class is None:
+            return
+
+        def __init__(self, *args, **kwargs):
+            DriverPolicy.__init__(self, driver_class(*args, **kwargs))
+
+        __init__.__doc__ = f"The one-copy view of a :class:`{driver_class.__name__}` of these arguments."
+        cls.__init__ = __init__
+        cls.__signature__ = inspect.signature(driver_class)
+
+    def __init__(self, driver: Driver):
+        self.driver = driver
+        self._config: RoundaboutConfig | None = None
+        self._car = 0
+
+    @property
+    def name(self) -> str:
+        return self.driver.name
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
+        self._car = agent_index(agent, config.n_cars)
+        if config != self._config:
+            self.driver.bind(1, config)
+            self._traffic = one_copy_traffic(config)
+            self._mask = np.zeros((1, config.n_cars), dtype=bool)
+            self._out = np.full((1, config.n_cars), -1, dtype=np.int64)
+            self._config = config
+        self._mask[0] = False
+        self._mask[0, self._car] = True
+        # every car of the one copy gets this seed; only this policy's car is ever asked to act
+        self.driver.reset(0, (seed,) * config.n_cars)
+        # the name bad input is reported under (a mixed driver: its level's, level1 or level2)
+        driver = self.driver
+        labelled = "label" in getattr(driver, "view_attributes", ())
+        self._label = driver.view_attribute("label", 0, self._car) if labelled else driver.name
+
+    def act(self, observation, info) -> int:
+        check_reset(self._config is not None, self.name)
+        n_cars = self._config.n_cars
+        check_observation(observation, self._label, n_cars)
+        check_info(info, self._label, n_cars)
+        read_info(info, self._traffic, self._config)
+        self.driver.act(self._traffic, self._mask, self._out)
+        return int(self._out[0, self._car])
+
+    def __getattr__(self, name: str):
+        if name.startswith("_") or name == "driver":
+            raise AttributeError(name)
+        driver = self.driver
+        if name in getattr(driver, "view_attributes", ()):
+            return driver.view_attribute(name, 0, self._car)
+        return getattr(driver, name)
 
 
 # The checks every policy makes of its inputs, so that all report a bad call the same way.
@@ -128,24 +296,36 @@ def check_observation(observation, policy_name: str, n_cars: int = DEFAULT_CARS)
     return array
 
 
-class RandomPolicy:
-    """Uniformly random actions from a seeded generator."""
+class RandomDriver:
+    """Uniformly random actions: car k of a copy draws from ``numpy.random.default_rng(seeds[k])``
+    (``integers(A, size=max_steps)`` at reset is the same stream as ``max_steps`` single draws),
+    and takes draw ``steps[b]`` at step ``steps[b]`` of its encounter."""
 
     name = "random"
 
     def __init__(self):
-        self._rng: np.random.Generator | None = None
-        self._n_actions = 6
-        self._n_cars = DEFAULT_CARS
+        self._stream: np.ndarray | None = None
 
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
-        self._rng = np.random.default_rng(seed)
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        num_envs = check_bind(config, num_envs, self.name)
         self._n_actions = config.n_actions
-        self._n_cars = config.n_cars
+        # a car acts at most once per step of the encounter, and an encounter has at most max_steps
+        self._stream = np.zeros((num_envs, config.n_cars, config.max_steps), dtype=np.int64)
 
-    def act(self, observation, info) -> int:
-        check_reset(self._rng is not None, self.name)
-        check_observation(observation, self.name, self._n_cars)
-        check_info(info, self.name, self._n_cars)
-        return int(self._rng.integers(self._n_actions))
+    def reset(self, copy: int, seeds: tuple) -> None:
+        if self._stream is None:
+            raise RuntimeError("random: used before bind(num_envs, config)")
+        for car, seed in enumerate(seeds):
+            self._stream[copy, car] = np.random.default_rng(seed).integers(
+                self._n_actions, size=self._stream.shape[2]
+            )
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        copies, cars = np.nonzero(mask)
+        out[copies, cars] = self._stream[copies, cars, traffic.steps[copies]]
+
+
+class RandomPolicy(DriverPolicy):
+    """Uniformly random actions from a seeded generator (:class:`RandomDriver`)."""
+
+    driver_class = RandomDriver

@@ -1,4 +1,10 @@
-"""Policies by name: ``make_policy(name, **kwargs)``.
+"""Policies by name: ``make_policy(name, **kwargs)``, and their batched forms, ``make_driver(name)``.
+
+One row per name gives both: the factory makes the scalar policy, a view of a driver
+(:class:`agents.policy.DriverPolicy`), whose ``driver`` is the batched form
+(:class:`agents.policy.Driver`) that the vector env drives its other cars with; the vector env
+finds it through the view (``make_policy(name).driver``, by the entry-point group
+``roundabout_env.policy_makers`` it already resolves names with), so there is no second table.
 
 Each name maps to an entry point, a ``"package.module:attr"`` string naming a policy class or
 factory, and to the arguments the name fixes (``"level2"`` is ``LevelKPolicy`` with ``k=2``), as
@@ -112,14 +118,19 @@ def make_policy(name: str, **kwargs):
     return factory(**spec.fixed, **kwargs)
 
 
-def make_batched_policy(name: str, **kwargs):
-    """The batched form of a policy name for ``roundabout_env.vector_env.RoundaboutVectorEnv``
-    (:func:`agents.drivers.batched.make_batched_policy`, imported on first use)."""
-    from agents.drivers.batched import make_batched_policy as make
-
-    return make(name, **kwargs)
-
-
-# The vector env finds batched opponents through the policy provider it already resolves names with
-# (entry-point group roundabout_env.policy_makers -> make_policy), so no second group is needed.
-make_policy.make_batched = make_batched_policy
+def make_driver(name: str, threads: int = 1, **kwargs):
+    """The batched form of a policy name (:class:`agents.policy.Driver`), for
+    :class:`roundabout_env.vector_env.RoundaboutVectorEnv` or any B copies: the driver of
+    ``make_policy(name, **kwargs)``, the scalar view, which drives with it. ``threads`` (numba
+    threads of the compiled planners' parallel loop over the copies) for the drivers that have
+    ``set_threads``; a ValueError for a policy without a batched form, or threads > 1 for a
+    driver that runs in one."""
+    policy = make_policy(name, **kwargs)
+    driver = getattr(policy, "driver", None)
+    if driver is None:
+        raise ValueError(f"policy {name!r} has no batched form (its policy is not a view of a driver)")
+    if hasattr(driver, "set_threads"):
+        driver.set_threads(threads)
+    elif threads != 1:
+        raise ValueError(f"policy {name!r}: its driver runs in one thread, got threads={threads!r}")
+    return driver

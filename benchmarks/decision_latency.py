@@ -83,6 +83,23 @@ def time_policy(name: str, config, episodes_states, clock=time.perf_counter, **k
     return np.array(times)
 
 
+def searches_per_decision(name: str, config, episodes_states) -> float:
+    """Searches per decision of a fresh level-k or adaptive policy over the recorded states: the
+    (car, level) sequences its compiled game computed (agents.drivers.game's memo of the one-copy
+    slot), plus the adaptive controller's own best response."""
+    from agents.drivers.game import slot_pools
+
+    count, decisions = 0, 0
+    for states in episodes_states:
+        policy = make_policy(name)
+        policy.reset("car_0", config, seed=0)
+        for observation, info in states:
+            policy.act(observation, info)
+            count += int((slot_pools(config, 0).leaves[0] >= 0).sum()) + (name == "adaptive")
+            decisions += 1
+    return count / decisions
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -140,15 +157,6 @@ def cars_section(cars: list[int], episodes: int, max_states: int) -> None:
     """The adaptive controller (and level-1, level-2) among N cars, default config: car_0's states
     of seeded encounters against N − 1 mixed opponents, replayed through fresh policies; wall
     time and the process's CPU time (on a shared machine the CPU time is the steadier)."""
-    from agents.drivers.level_k import GameSnapshot
-
-    searches = [0]
-    plain = GameSnapshot.best_response
-
-    def counted(self, car, others):
-        searches[0] += 1
-        return plain(self, car, others)
-
     print(
         "| policy | cars N | decisions | median ms | p90 ms | max ms | CPU median ms | CPU p90 ms | "
         "searches / decision |"
@@ -161,16 +169,11 @@ def cars_section(cars: list[int], episodes: int, max_states: int) -> None:
             time_policy(name, config, [states[0][:2]])  # compile and warm up
             seconds = 1000 * time_policy(name, config, states)
             cpu = 1000 * time_policy(name, config, states, clock=time.process_time)
-            searches[0] = 0
-            GameSnapshot.best_response = counted
-            try:
-                time_policy(name, config, states)
-            finally:
-                GameSnapshot.best_response = plain
+            searches = searches_per_decision(name, config, states)
             print(
                 f"| {name} | {n_cars} | {len(seconds)} | {np.median(seconds):.3f} | "
                 f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} | {np.median(cpu):.3f} | "
-                f"{np.percentile(cpu, 90):.3f} | {searches[0] / len(seconds):.1f} |",
+                f"{np.percentile(cpu, 90):.3f} | {searches:.1f} |",
                 flush=True,
             )
 

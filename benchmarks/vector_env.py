@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 import roundabout_env
-from agents.drivers.batched import make_batched_policy
+from agents.registry import make_driver
 from roundabout_env.vector_env import RoundaboutVectorEnv
 
 
@@ -57,7 +57,7 @@ def time_single(opponent: str, seconds: float) -> float:
 
 
 def time_vector(opponent: str, num_envs: int, threads: int, seconds: float) -> float:
-    env = RoundaboutVectorEnv(num_envs=num_envs, opponent=make_batched_policy(opponent, threads=threads))
+    env = RoundaboutVectorEnv(num_envs=num_envs, opponent=make_driver(opponent, threads=threads))
     rng = np.random.default_rng(0)
     env.reset(seed=0)
     env.step(np.zeros(num_envs, dtype=np.int64))  # compiled functions loaded

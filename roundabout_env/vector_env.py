@@ -9,8 +9,8 @@ draw the next encounter seeds from the copy's own generator as the single env's 
 One step of all copies is:
 
 1. the opponents' actions of every copy in one call of a *batched opponent*
-   (:class:`BatchedOpponent`; ``agents.drivers.batched`` holds the level-k, mixed, adaptive and
-   random ones, each a compiled parallel loop over the copies);
+   (:class:`BatchedOpponent`: the driver of a registered policy, ``make_policy(name).driver``,
+   e.g. the level-k, mixed and adaptive planners' compiled parallel loop over the copies);
 2. one compiled call, :func:`step_copies`: for every copy the traffic core's transition
    (:func:`roundabout_env.core.transition`), R = wᵀΦ per car, the end rules of the parallel env
    (collision, off road, objective; deadlock and the step limit; which cars leave; the outcome)
@@ -84,7 +84,8 @@ class VectorTraffic(NamedTuple):
 
 
 class BatchedOpponent(Protocol):
-    """The policies of cars 1 .. N − 1 of all B copies, deciding in one call.
+    """The policies of cars 1 .. N − 1 of all B copies, deciding in one call (any
+    :class:`agents.policy.Driver`: a driver decides for any car it is asked to).
 
     ``bind(num_envs, config)`` once; ``reset(copy, seeds)`` when copy ``copy`` starts an
     encounter, with ``seeds`` the N policy seeds of :func:`roundabout_env.seeds.encounter_seeds`
@@ -105,22 +106,27 @@ class BatchedOpponent(Protocol):
 
 def resolve_batched_opponent(opponent) -> BatchedOpponent:
     """A batched opponent object as given; a ``"module:attr"`` entry point (called with no
-    arguments); or a policy name, made by the ``make_batched`` attribute of the installed policy
-    provider (entry-point group ``roundabout_env.policy_makers``; the package's own,
-    ``agents.registry.make_policy``, carries ``agents.drivers.batched.make_batched_policy``), so
-    that this module imports no driver code (docs/design.md section 3)."""
+    arguments); or a policy name: the ``driver`` of the scalar policy the installed policy
+    provider makes of it (entry-point group ``roundabout_env.policy_makers``; the package's own,
+    ``agents.registry.make_policy``, makes views of drivers, :class:`agents.policy.DriverPolicy`),
+    so that this module imports no driver code (docs/design.md section 3)."""
     if isinstance(opponent, str):
         if ":" in opponent:
             return _check_batched(load_entry_point(opponent)(), opponent)
         providers = sorted(entry_points(group=POLICY_PROVIDERS), key=lambda provider: provider.name)
-        make = getattr(providers[0].load(), "make_batched", None) if providers else None
-        if make is None:
+        if not providers:
             raise ValueError(
-                f"opponent={opponent!r} is a policy name, but no installed policy provider (entry-point "
-                f"group {POLICY_PROVIDERS!r}) makes batched opponents; install roundabout-env with its "
-                "drivers, or pass a batched opponent object or a 'module:attr' entry point"
+                f"opponent={opponent!r} is a policy name, but no policy provider is installed (entry-point "
+                f"group {POLICY_PROVIDERS!r}); install roundabout-env with its drivers, or pass a batched "
+                "opponent object or a 'module:attr' entry point"
             )
-        return _check_batched(make(opponent), opponent)
+        driver = getattr(providers[0].load()(opponent), "driver", None)
+        if driver is None:
+            raise ValueError(
+                f"no batched form of policy {opponent!r}: its policy is not a view of a driver (has no "
+                "'driver'); pass a batched opponent object or a 'module:attr' entry point"
+            )
+        return _check_batched(driver, opponent)
     return _check_batched(opponent, opponent)
 
 

@@ -10,7 +10,7 @@ import pytest
 import roundabout_env
 from agents import make_policy, run_episode
 from agents.drivers.branch_and_bound import NodeCache, disc_l1_distance, distance_to_go_bound, search
-from agents.drivers.level_k import GameSnapshot, shared_model
+from agents.drivers.level_k import GameSnapshot
 from agents.drivers.tree_search import (
     CarProblem,
     best_response,
@@ -18,6 +18,7 @@ from agents.drivers.tree_search import (
     first_action_values,
     search_model,
 )
+from roundabout_env.model import shared_model
 from roundabout_env.routes import advance_route, distance_to_go
 
 

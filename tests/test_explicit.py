@@ -10,8 +10,9 @@ import pytest
 import roundabout_env
 from agents import AdaptivePolicy, LevelKPolicy, make_policy, run_episode
 from agents.cli import main as cli
-from agents.drivers.level_k import GameSnapshot, shared_model
+from agents.drivers.level_k import GameSnapshot
 from roundabout_env import AGENTS, RoundaboutConfig
+from roundabout_env.model import shared_model
 
 torch = pytest.importorskip("torch")
 
@@ -248,15 +249,18 @@ def test_corrupt_or_mismatched_weights_raise_a_clear_error(small, tmp_path):
         load_model(weights, RoundaboutConfig(horizon=3))
 
 
-def test_features_match_between_info_and_records():
+def test_features_match_between_the_traffic_arrays_and_records():
     env, states = _env_states(0, 10)
     builder = FeatureBuilder(shared_model(env.config))
     _, infos = states[-1]
     from agents.distill.labels import info_state
+    from agents.policy import one_copy_traffic, read_info
 
     poses, arms, index, active = info_state(infos["car_0"])
     rows = builder.from_records(poses[None], arms[None], index[None], active[None], np.array([1]))
-    np.testing.assert_allclose(rows[0], builder.from_info(infos["car_1"], 1).astype(np.float32))
+    traffic = one_copy_traffic(env.config)
+    read_info(infos["car_1"], traffic, env.config)  # what the explicit controller's view reads
+    np.testing.assert_allclose(rows[0], builder.from_traffic(traffic, 0, 1).astype(np.float32))
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.exists(), reason="no shipped weights in this checkout")

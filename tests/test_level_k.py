@@ -11,11 +11,12 @@ import pytest
 import roundabout_env
 from agents import AdaptivePolicy, LevelKPolicy, make_policy, policy_names, run_episode
 from agents.drivers.adaptive import nearest_type
-from agents.drivers.level_k import GameSnapshot, shared_model
+from agents.drivers.level_k import GameSnapshot
 from agents.drivers.tree_search import CarProblem, best_response, expand_tree, leaf_sequence, search_model
 from roundabout_env import Action
 from roundabout_env.dynamics import step_pose
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
+from roundabout_env.model import shared_model
 from roundabout_env.routes import advance_route
 
 

@@ -185,15 +185,18 @@ def test_search_against_one_row_is_the_two_car_search_and_absent_rows_are_ignore
 
 
 class _Watched(AdaptivePolicy):
-    """The adaptive controller, keeping the type-1/type-2 first actions of every decision."""
+    """The adaptive controller, keeping the type-1/type-2 first actions of every decision (the
+    other cars' at its critical states, as its driver keeps them for the next belief update)."""
 
-    def _decide(self, observation, info, p2):
-        action = super()._decide(observation, info, p2)
-        self.pending_log.append(dict(self._pending))
+    def act(self, observation, info):
+        action = super().act(observation, info)
+        pending = self.driver._adaptive.pending[0, int(self.agent_index)]
+        self.pending_log.append({j: tuple(map(int, p)) for j, p in enumerate(pending) if p[0] >= 0})
         return action
 
     def reset(self, agent, config, seed=None):
         super().reset(agent, config, seed)
+        self.agent_index = int(agent.split("_")[1])
         self.pending_log = []
 
 

@@ -1,4 +1,4 @@
-"""The vector env (roundabout_env/vector_env.py) and the batched opponents (agents/drivers/batched.py).
+"""The vector env (roundabout_env/vector_env.py) and the drivers of the registered policies as its opponents.
 
 The acceptance test: copy i reset with seed s plays exactly the single Gymnasium view's episode of
 seed s, autoresets included, against every batched opponent (so the batched opponents take the
@@ -15,15 +15,16 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import roundabout_env
-from agents.drivers.batched import BatchedLevelK, check_threads, make_batched_policy
-from agents.drivers.level_k import LevelKPolicy
+from agents.drivers.game import check_threads
+from agents.drivers.level_k import LevelKDriver, LevelKPolicy
+from agents.registry import make_driver
 from roundabout_env.vector_env import RoundaboutVectorEnv
 
 SEEDS = (7, 8, 9)
 
 
-def _single(opponent):
-    return gym.make(roundabout_env.ENV_ID, opponent=opponent).unwrapped
+def _single(opponent, config=None):
+    return gym.make(roundabout_env.ENV_ID, opponent=opponent, config=config).unwrapped
 
 
 class _Driver:
@@ -50,12 +51,12 @@ class _Driver:
         return self.observation, self.info
 
 
-def _play(opponent, steps, mode=AutoresetMode.NEXT_STEP):
+def _play(opponent, steps, mode=AutoresetMode.NEXT_STEP, config=None):
     """Step the vector env and one single env per copy side by side; assert they agree. Returns
     the outcomes seen."""
-    venv = RoundaboutVectorEnv(num_envs=len(SEEDS), opponent=opponent, autoreset_mode=mode)
+    venv = RoundaboutVectorEnv(num_envs=len(SEEDS), opponent=opponent, autoreset_mode=mode, config=config)
     observations, infos = venv.reset(seed=list(SEEDS))
-    drivers = [_Driver(_single(opponent), seed) for seed in SEEDS]
+    drivers = [_Driver(_single(opponent, config), seed) for seed in SEEDS]
     np.testing.assert_array_equal(observations, [d.observation for d in drivers])
     np.testing.assert_array_equal(infos["encounter_seed"], SEEDS)
     outcomes = []
@@ -97,6 +98,37 @@ def test_copies_play_the_single_env_episodes(opponent):
         assert "success" in outcomes  # car_0 reached its objective and the opponent drove on
 
 
+#: Every registered policy name with a driver, as the vector env's opponent ("distilled" is
+#: "explicit"; "level-k" is "levelK"; "sb3" is "ppo" or "dqn" with a file of its own).
+EVERY_DRIVER = [
+    "random", "level0", "level3", "mixed", "adaptive", "quantal", "noisy", "switching",
+    "gap-acceptance", "explicit", "ppo", "dqn",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("opponent", EVERY_DRIVER)
+def test_every_driver_plays_the_single_env_episodes_in_the_vector_env(opponent):
+    """Short encounters (12 steps, horizon 3) of three copies, autoresets included; the learned
+    drivers on the config they were trained on, for the first 20 steps."""
+    if opponent in ("explicit", "ppo", "dqn"):
+        _play(opponent, steps=20)
+    else:
+        assert len(_play(opponent, steps=26, config={"max_steps": 12, "horizon": 3})) >= len(SEEDS)
+
+
+def test_every_registered_name_has_a_driver_but_the_keyboard():
+    from agents.registry import make_policy, policy_names
+
+    for name in policy_names():
+        if name in ("keyboard", "sb3"):
+            continue
+        policy = make_policy(name, k=1) if name == "level-k" else make_policy(name)
+        assert callable(getattr(policy.driver, "act", None)), name
+    assert {"explicit", "ppo", "dqn", "quantal", "noisy", "switching", "gap-acceptance"} <= set(
+        policy_names()
+    )
+
+
 @pytest.mark.slow
 def test_same_step_autoreset_matches_the_single_env():
     assert len(_play("level1", steps=70, mode=AutoresetMode.SAME_STEP)) >= len(SEEDS)
@@ -112,7 +144,7 @@ def test_mixed_levels_follow_the_policy_seeds():
         policy = MixedLevelKPolicy()
         policy.reset("car_1", venv.config, seed=roundabout_env.encounter_seeds(seed).policies[1])
         expected.append(policy.k)
-    np.testing.assert_array_equal(venv.opponent.levels, expected)
+    np.testing.assert_array_equal(venv.opponent.levels[:, 1], expected)
     assert len(set(expected)) == 2
 
 
@@ -138,7 +170,7 @@ def _assert_same(first: list, second: list) -> None:
 def test_thread_count_does_not_change_the_opponents_actions(opponent):
     # each thread searches with the node caches of its own slot
     threads = min(2, numba.config.NUMBA_NUM_THREADS)
-    one, several = (_trace(make_batched_policy(opponent, threads=n), 8, 40, 60) for n in (1, threads))
+    one, several = (_trace(make_driver(opponent, threads=n), 8, 40, 60) for n in (1, threads))
     _assert_same(one, several)
 
 
@@ -178,7 +210,7 @@ def test_bad_input():
     with pytest.raises(TypeError, match="batched opponent"):
         RoundaboutVectorEnv(num_envs=1, opponent=object())
     with pytest.raises(ValueError, match="no batched form"):
-        RoundaboutVectorEnv(num_envs=1, opponent="explicit")
+        RoundaboutVectorEnv(num_envs=1, opponent="keyboard")
     venv = RoundaboutVectorEnv(num_envs=2, opponent="random")
     with pytest.raises(RuntimeError, match="before reset"):
         venv.step(np.zeros(2, dtype=np.int64))
@@ -195,8 +227,10 @@ def test_bad_input():
         with pytest.raises(ValueError, match="threads"):
             check_threads(threads)
     with pytest.raises(ValueError, match="k >= 0"):
-        BatchedLevelK(k=-1)
-    with pytest.raises(ValueError, match="two-car"):
-        RoundaboutVectorEnv(num_envs=1, opponent="level1", config={"n_cars": 3})
+        LevelKDriver(k=-1)
+    with pytest.raises(ValueError, match="two-car states"):
+        RoundaboutVectorEnv(num_envs=1, opponent="explicit", config={"n_cars": 3})
     with pytest.raises(RuntimeError, match="bind"):
-        make_batched_policy("level1").reset(0, (1, 2))
+        make_driver("level1").reset(0, (1, 2))
+    with pytest.raises(ValueError, match="one thread"):
+        make_driver("random", threads=2)

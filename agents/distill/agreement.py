@@ -29,6 +29,7 @@ from agents.drivers.adaptive import nearest_type
 from agents.drivers.level_k import GameSnapshot
 from agents.explicit.policy import ExplicitPolicy
 from agents.policy import applied_action
+from roundabout_env.model import shared_model
 
 
 class ShadowedExplicitPolicy(ExplicitPolicy):
@@ -40,19 +41,18 @@ class ShadowedExplicitPolicy(ExplicitPolicy):
         super().reset(agent, config, seed)
         self.log: list[dict] = []
         self._exact_pending: tuple[int, int] | None = None
-        self._last_eta: int | None = None
 
     def act(self, observation, info) -> int:
         applied = applied_action(info, 1 - self._car)
-        nn_pending = (1 - self._car) in self._pending
+        nn_pending = (0, self._car) in self.driver.critical_states
         action = super().act(observation, info)
         p2 = self.beliefs[-1]
-        game = GameSnapshot(self._model, info)
+        game = GameSnapshot(shared_model(self.driver.config), info)
         type1, type2, best1, best2 = label_snapshot(game, self._car)
         exact_eta = None
         if nn_pending and self._exact_pending is not None and applied is not None and len(self.beliefs) > 1:
-            exact_eta = nearest_type(int(applied), *self._exact_pending, self._model.controls)
-        nn_eta = self._last_eta if nn_pending and applied is not None else None
+            exact_eta = nearest_type(int(applied), *self._exact_pending, game.model.controls)
+        nn_eta = self.driver.last_eta.get((0, self._car)) if nn_pending and applied is not None else None
         present = type1 >= 0
         exact_critical = present and type1 != type2
         opponent = 1 - self._car
@@ -77,10 +77,6 @@ class ShadowedExplicitPolicy(ExplicitPolicy):
             }
         )
         return action
-
-    def _observed_type(self, info, car):
-        self._last_eta = super()._observed_type(info, car)
-        return self._last_eta
 
 
 @dataclass

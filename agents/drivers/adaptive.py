@@ -29,122 +29,114 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.drivers.game import type_evidence, updated_belief
-from agents.drivers.level_k import GameSnapshot, agent_index, node_caches, shared_model
-from agents.policy import applied_action, check_config, check_flag, check_info, check_observation, check_reset
+from agents.drivers.game import ADAPTIVE, PlannerDriver, type_evidence
+from agents.policy import DriverPolicy, check_flag
 from roundabout_env import RoundaboutConfig, agent_names
+from roundabout_env.vector_env import VectorTraffic
 
 
 def nearest_type(applied: int, type1_action: int, type2_action: int, controls: np.ndarray) -> int | None:
-    """:func:`type_evidence` with None on an exact tie."""
+    """:func:`agents.drivers.game.type_evidence` with None on an exact tie."""
     eta = type_evidence(int(applied), int(type1_action), int(type2_action), controls)
     return None if eta == 0 else int(eta)
 
 
-class AdaptivePolicy:
-    """Adaptive level-k controller with one belief P2 per other car.
+def check_belief_parameters(beta, prior, what: str = "adaptive policy") -> tuple[float, float]:
+    """(β, P2(0)) as floats in [0, 1], or a ValueError."""
+    for label, value in (("beta", beta), ("prior", prior)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+            raise ValueError(f"{what}: {label} must be a number in [0, 1], got {value!r}")
+    return float(beta), float(prior)
+
+
+class AdaptiveDriver(PlannerDriver):
+    """Adaptive level-k controllers (:class:`agents.policy.Driver`) of any car among N in B
+    copies, with one belief P2 per (copy, car, other car): the compiled decision
+    :func:`agents.drivers.game.adaptive_action`.
 
     Args:
         beta: update step size β in [0, 1] (paper: 0.6).
         prior: P2(0), the initial probability that another car is type-2 (paper: 0.5).
         exhaustive: search every node (the reference) instead of branch and bound; the same
             decisions, only slower.
+        threads: numba threads of the parallel loop over the copies.
+
+    Per (copy, car) it keeps the histories a scalar view reads (``view_attributes``): each other
+    car's P2 after every decision, whether each decision's state was critical for it, and for
+    any of them.
     """
 
+    kind = ADAPTIVE
     name = "adaptive"
+    view_attributes = ("car_beliefs", "car_critical", "critical", "beliefs", "belief")
 
-    def __init__(self, beta: float = 0.6, prior: float = 0.5, exhaustive: bool = False):
-        for label, value in (("beta", beta), ("prior", prior)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
-                raise ValueError(f"adaptive policy: {label} must be a number in [0, 1], got {value!r}")
+    def __init__(self, beta: float = 0.6, prior: float = 0.5, exhaustive: bool = False, threads: int = 1):
+        self.beta, self.prior = check_belief_parameters(beta, prior)
         check_flag("exhaustive", exhaustive, "adaptive policy")
-        self.exhaustive = exhaustive
-        self.beta = float(beta)
-        self.prior = float(prior)
-        self._model = None
-        self._car = 0
-        self._agents = agent_names(2)
-        self._others: list[int] = [1]
-        self.car_beliefs: dict[str, list[float]] = {}
-        self.car_critical: dict[str, list[bool]] = {}
-        self.critical: list[bool] = []
-        self._pending: dict[int, object] = {}
+        super().__init__(exhaustive, threads)
 
-    @property
-    def beliefs(self) -> list[float]:
-        """The first other car's P2 history (with two cars: the opponent's), one value per decision."""
-        if not self._others:
-            return []
-        return self.car_beliefs.get(self._agents[self._others[0]], [])
-
-    @property
-    def belief(self) -> float:
-        """Current P2 of the first other car (with two cars: the opponent)."""
-        return self.beliefs[-1] if self.beliefs else self.prior
-
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
-        self._car = agent_index(agent, config.n_cars)
-        self._model = shared_model(config)
-        self._caches = node_caches(config)
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        super().bind(num_envs, config)
         self._agents = agent_names(config.n_cars)
-        self._others = [j for j in range(config.n_cars) if j != self._car]
-        self.car_beliefs = {self._agents[j]: [] for j in self._others}
-        self.car_critical = {self._agents[j]: [] for j in self._others}
-        self.critical = []
-        self._pending = {}
+        self._history: list[dict] = [{} for _ in range(self.num_envs)]
 
-    def _observed_type(self, info: dict, car: int) -> int | None:
-        """η of car's applied action at the previous state, critical for car, or None (no
-        update: the previous state was not critical for it, it has left, or a tie).
-        Subclasses estimate η differently (the explicit controller: NN_C)."""
-        applied = applied_action(info, car)
-        if car not in self._pending or applied is None:
-            return None
-        type1_action, type2_action = self._pending[car]
-        return nearest_type(int(applied), type1_action, type2_action, self._model.controls)
+    def reset(self, copy: int, seeds: tuple) -> None:
+        self.check_bound()
+        state = self._adaptive
+        state.beliefs[copy] = self.prior
+        state.decided[copy] = False
+        state.pending[copy] = -1
+        state.critical[copy] = False
+        self._history[copy] = {}
 
-    def _update_belief(self, info: dict, car: int) -> float:
-        history = self.car_beliefs[self._agents[car]]
-        p2 = history[-1] if history else self.prior
-        if not history:
-            return p2
-        eta = self._observed_type(info, car)
-        if eta is not None:
-            p2 = updated_belief(p2, eta, self.beta)
-        return p2
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        self._decide(traffic, mask, out)
+        self._record(mask)
 
-    def act(self, observation, info) -> int:
-        check_reset(self._model is not None, self.name)
-        n_cars = self._model.config.n_cars
-        check_observation(observation, self.name, n_cars)
-        check_info(info, self.name, n_cars)
-        p2 = {}
-        for car in self._others:
-            p2[car] = self._update_belief(info, car)
-            self.car_beliefs[self._agents[car]].append(p2[car])
-        return self._decide(observation, info, p2)
+    def _decide(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        """The decisions, updating the beliefs, pending actions and critical flags of
+        ``self._adaptive`` (:class:`agents.drivers.game.AdaptiveState`). Subclasses decide
+        differently (the explicit controller: its nets)."""
+        super().act(traffic, mask, out)
 
-    def _decide(self, observation, info: dict, p2: dict[int, float]) -> int:
-        """The action at beliefs p2 ({other car index: P2}); records which cars' states are
-        critical and keeps in ``_pending`` what the next belief updates need. Subclasses decide
-        differently."""
-        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
-        ego = self._car
-        self._pending = {}
-        present = set(game.others(ego))
-        predicted = {}
-        for car in self._others:
-            is_critical = False
-            if car in present:
-                type1 = game.level_leaf(car, 1)
-                type2 = game.level_leaf(car, 2)
-                type1_first, type2_first = game.first_action(type1), game.first_action(type2)
-                is_critical = type1_first != type2_first
-                if is_critical:
-                    self._pending[car] = (type1_first, type2_first)
-                predicted[car] = game.level_trajectory(car, 2 if p2[car] >= 0.5 else 1)
-            self.car_critical[self._agents[car]].append(is_critical)
-        self.critical.append(any(self.car_critical[self._agents[car]][-1] for car in self._others))
-        leaf, _ = game.best_response(ego, predicted)
-        return game.first_action(leaf)
+    def _record(self, mask: np.ndarray) -> None:
+        state = self._adaptive
+        for b, car in zip(*np.nonzero(mask)):
+            history = self._history[b].get(car)
+            if history is None:
+                others = [j for j in range(len(self._agents)) if j != car]
+                history = self._history[b][car] = ({j: [] for j in others}, {j: [] for j in others}, [])
+            beliefs, critical, any_critical = history
+            for j in beliefs:
+                beliefs[j].append(float(state.beliefs[b, car, j]))
+                critical[j].append(bool(state.critical[b, car, j]))
+            any_critical.append(bool(state.critical[b, car].any()))
+
+    def view_attribute(self, name: str, copy: int, car: int):
+        """Car's histories in copy: ``car_beliefs`` {other agent: [P2 per decision]},
+        ``car_critical`` {other agent: [bool per decision]}, ``critical`` [bool per decision: for
+        any other car], ``beliefs`` the first other car's P2 history (with two cars: the
+        opponent's, as the paper plots it), ``belief`` its current P2 (the prior before the first
+        decision)."""
+        others = [j for j in range(len(self._agents)) if j != car]
+        beliefs, critical, any_critical = self._history[copy].get(
+            car, ({j: [] for j in others}, {j: [] for j in others}, [])
+        )
+        if name == "car_beliefs":
+            return {self._agents[j]: history for j, history in beliefs.items()}
+        if name == "car_critical":
+            return {self._agents[j]: history for j, history in critical.items()}
+        if name == "critical":
+            return any_critical
+        first = beliefs.get(others[0], []) if others else []
+        if name == "beliefs":
+            return first
+        return first[-1] if first else self.prior
+
+
+class AdaptivePolicy(DriverPolicy):
+    """Adaptive level-k controller with one belief P2 per other car, for one car (the scalar view
+    of :class:`AdaptiveDriver`; ``beta``, ``prior``, ``exhaustive`` as there). ``car_beliefs``,
+    ``beliefs``, ``belief``, ``critical`` and ``car_critical`` read this car's histories."""
+
+    driver_class = AdaptiveDriver

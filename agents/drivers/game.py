@@ -18,14 +18,29 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numba import njit, prange
 
 from agents.drivers.branch_and_bound import path_poses, search_against
-from agents.drivers.tree_search import CarProblem, NodeArrays
+from agents.drivers.tree_search import (
+    CarProblem,
+    NodeArrays,
+    best_leaf,
+    best_per_first_action,
+    expand_all,
+    node_arrays,
+    path_values_against,
+    search_model,
+)
+from agents.policy import check_bind
+from roundabout_env import RoundaboutConfig
+from roundabout_env.model import shared_model
+from roundabout_env.vector_env import VectorTraffic
 
-#: The kinds of :func:`decide_copies`.
-LEVEL_K, ADAPTIVE = 0, 1
+#: The kinds of :func:`decide_copies`: the level-k action, the adaptive action, the level-k
+#: driver's best value below each first action (for the quantal driver; no action).
+LEVEL_K, ADAPTIVE, LEVEL_K_VALUES = 0, 1, 2
 #: The deepest level the adaptive controller needs (type-2 = level-2 of the others).
 ADAPTIVE_LEVELS = 2
 
@@ -53,6 +68,7 @@ class Copy(NamedTuple):
     b: int
     trees: NodeArrays
     memo: Memo
+    exhaustive: bool
 
 
 class AdaptiveState(NamedTuple):
@@ -97,14 +113,14 @@ def new_adaptive_state(num_envs: int, n_cars: int, beta: float, prior: float) ->
 
 
 @njit(cache=True)
-def start_copy(model, traffic, b, trees, memo):
+def start_copy(model, traffic, b, trees, memo, exhaustive):
     """A :class:`Copy` for a new traffic state of copy b: every car's tree starts a new generation
-    and the memo is cleared."""
+    and the memo is cleared; ``exhaustive`` searches every node (the reference search)."""
     for car in range(trees.generation.shape[0]):
         trees.generation[car, 0] += 1
     memo.leaves[:] = -1
     memo.paths_done[:] = False
-    return Copy(model, traffic, b, trees, memo)
+    return Copy(model, traffic, b, trees, memo, exhaustive)
 
 
 @njit(cache=True)
@@ -135,11 +151,23 @@ def car_tree(copy, car):
 @njit(cache=True)
 def best_response(copy, car, per_first_action):
     """(leaves (A,), values (A,)) of car's search against the rows in ``copy.memo.others`` that
-    ``copy.memo.present`` marks (:func:`agents.drivers.branch_and_bound.search_against`)."""
+    ``copy.memo.present`` marks: :func:`agents.drivers.branch_and_bound.search_against`, or with
+    ``copy.exhaustive`` the whole tree (:func:`agents.drivers.tree_search.expand_all`,
+    :func:`~agents.drivers.tree_search.path_values_against`; the same leaves and values; per first
+    action only the values, the leaves −1)."""
     memo = copy.memo
-    return search_against(
-        copy.model, car_problem(copy, car), car_tree(copy, car), memo.others, memo.present, per_first_action
-    )
+    problem, tree = car_problem(copy, car), car_tree(copy, car)
+    if not copy.exhaustive:
+        return search_against(copy.model, problem, tree, memo.others, memo.present, per_first_action)
+    expand_all(copy.model, problem, tree)
+    values = path_values_against(copy.model, tree.poses, tree.own, memo.others, memo.present)
+    n_actions, horizon = copy.model.controls.shape[0], copy.model.horizon
+    leaves = np.full(n_actions, -1, dtype=np.int64)
+    if per_first_action:
+        return leaves, best_per_first_action(values, n_actions, horizon)
+    best = np.full(n_actions, -np.inf)
+    leaves[0], best[0] = best_leaf(values, n_actions, horizon)
+    return leaves, best
 
 
 @njit(cache=True)
@@ -194,6 +222,20 @@ def level_leaf(copy, car, k):
                 set_predictions(copy, i, level)
                 memo.leaves[i, level] = best_response(copy, i, False)[0][0]
     return memo.leaves[car, k]
+
+
+@njit(cache=True)
+def level_values(copy, car, k):
+    """float64 (A,): the best cumulative reward below each first action of car's level-k best
+    response, against exactly the level-k driver's prediction (every other car on the road held
+    still for k = 0, on its level-(k−1) sequence for k ≥ 1)."""
+    if k > 0:
+        active = copy.traffic.active[copy.b]
+        for j in range(active.shape[0]):
+            if active[j] and j != car:
+                level_leaf(copy, j, k - 1)
+    set_predictions(copy, car, k)
+    return best_response(copy, car, True)[1]
 
 
 @njit(cache=True)
@@ -274,44 +316,31 @@ def adaptive_action(copy, car, state):
     return first_action(copy, best_response(copy, car, False)[0][0])
 
 
-class Plan(NamedTuple):
-    """What the drivers of :func:`decide_copies` are: kind LEVEL_K (car k of copy b drives at level
-    ``levels[b, k]``, int64 (B, N)) or ADAPTIVE (with the fields of an :class:`AdaptiveState`,
-    updated by every decision). Flat, as numba's parallel loop takes NamedTuples."""
-
-    kind: int
-    levels: np.ndarray
-    beliefs: np.ndarray
-    decided: np.ndarray
-    pending: np.ndarray
-    critical: np.ndarray
-    beta: float
-    prior: float
+#: What the drivers of :func:`decide_copies` are (flat, as numba's parallel loop takes
+#: NamedTuples): kind LEVEL_K (car k of copy b drives at level ``levels[b, k]``, int64 (B, N)),
+#: LEVEL_K_VALUES (the values of :func:`level_values` at that level into ``values[b, k]``,
+#: float64 (B, N, A); no action) or ADAPTIVE (with the fields of an :class:`AdaptiveState`,
+#: updated by every decision); ``threads`` slots of the pools take part (copy b in slot b mod
+#: threads); ``exhaustive`` searches every node.
+Plan = NamedTuple(
+    "Plan",
+    [("kind", int), ("threads", int), ("exhaustive", bool), ("levels", np.ndarray), ("values", np.ndarray)]
+    + list(AdaptiveState.__annotations__.items()),
+)
 
 
-def make_plan(kind: int, levels: np.ndarray, adaptive: AdaptiveState) -> Plan:
-    """The :class:`Plan` of level-k drivers at ``levels`` or of adaptive ones with ``adaptive``."""
-    return Plan(kind, levels, *adaptive)
+def make_plan(
+    kind: int, threads: int, exhaustive: bool, levels: np.ndarray, values: np.ndarray, adaptive: AdaptiveState
+) -> Plan:
+    """The :class:`Plan` of level-k drivers at ``levels`` (their values into ``values``) or of
+    adaptive ones with ``adaptive``."""
+    return Plan(kind, threads, exhaustive, levels, values, *adaptive)
 
 
-class Pools(NamedTuple):
-    """The work arrays of T thread slots, flat (numba's parallel loop takes no nested NamedTuple):
-    the fields of the node trees (:class:`~agents.drivers.tree_search.NodeArrays` with leading
-    (T, N) axes), then of the decision memos (:class:`Memo` with a leading T axis)."""
-
-    poses: np.ndarray
-    route_index: np.ndarray
-    own: np.ndarray
-    stamp: np.ndarray
-    rest_bound: np.ndarray
-    rest_stamp: np.ndarray
-    generation: np.ndarray
-    leaves: np.ndarray
-    paths: np.ndarray
-    paths_done: np.ndarray
-    others: np.ndarray
-    present: np.ndarray
-    need: np.ndarray
+#: The work arrays of T thread slots, flat (numba's parallel loop takes no nested NamedTuple):
+#: the fields of the node trees (:class:`~agents.drivers.tree_search.NodeArrays` with leading
+#: (T, N) axes), then those of the decision memos (:class:`Memo` with a leading T axis).
+Pools = NamedTuple("Pools", [(field, np.ndarray) for field in NodeArrays._fields + Memo._fields])
 
 
 def make_pools(trees: NodeArrays, memos: Memo) -> Pools:
@@ -345,18 +374,20 @@ def _slot_work(pools, slot):
 @njit(cache=True)
 def _decide_slot(slot, mask, plan, model, traffic, pools, out):
     """The decisions of the copies of thread slot ``slot`` (copy b in slot b mod T)."""
-    threads = pools.leaves.shape[0]
+    threads = plan.threads
     trees, memo = _slot_work(pools, slot)
     adaptive = AdaptiveState(plan.beliefs, plan.decided, plan.pending, plan.critical, plan.beta, plan.prior)
     for b in range(slot, mask.shape[0], threads):
         if not mask[b].any():
             continue
-        copy = start_copy(model, traffic, b, trees, memo)
+        copy = start_copy(model, traffic, b, trees, memo, plan.exhaustive)
         for car in range(mask.shape[1]):
             if not mask[b, car]:
                 continue
             if plan.kind == LEVEL_K:
                 out[b, car] = first_action(copy, level_leaf(copy, car, plan.levels[b, car]))
+            elif plan.kind == LEVEL_K_VALUES:
+                plan.values[b, car] = level_values(copy, car, plan.levels[b, car])
             else:
                 out[b, car] = adaptive_action(copy, car, adaptive)
 
@@ -379,5 +410,93 @@ def decide_copies(mask, plan, model, traffic, pools, out):
     the range into one block per thread; docs/design.md section 5). (The body is one call of
     :func:`_decide_slot` on the arguments as given: numba's parallel lowering takes only flat
     NamedTuples it can trace to an argument or a constructor call.)"""
-    for slot in prange(pools.leaves.shape[0]):
+    for slot in prange(plan.threads):
         _decide_slot(slot, mask, plan, model, traffic, pools, out)
+
+
+def check_threads(threads) -> int:
+    """``threads`` as an int in 1 .. numba's thread count, or a ValueError naming the range."""
+    limit = numba.config.NUMBA_NUM_THREADS
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or not 1 <= threads <= limit:
+        raise ValueError(
+            f"threads must be an integer from 1 to {limit} (numba's thread count, NUMBA_NUM_THREADS), "
+            f"got {threads!r}"
+        )
+    return int(threads)
+
+
+_POOLS: dict[tuple[int, int, int], Pools] = {}
+
+
+def slot_pools(config: RoundaboutConfig, levels: int) -> Pools:
+    """The process's work arrays for ``config`` (its actions, horizon and cars): one node tree per
+    car (18.8 MB at n = 7, allocated untouched: only visited nodes use memory) and one memo of at
+    least ``levels`` levels for each of numba's NUMBA_NUM_THREADS thread slots. Shared by every
+    planner driver of the process (a decision starts a new generation of its slot's trees, so
+    drivers deciding one after another never see each other's nodes); two Python threads must
+    not decide at once."""
+    key = (config.n_actions, config.horizon, config.n_cars)
+    pools = _POOLS.get(key)
+    if pools is None or pools.leaves.shape[2] < levels:
+        slots = numba.config.NUMBA_NUM_THREADS
+        trees = (
+            node_arrays(config.n_actions, config.horizon, (slots, config.n_cars))
+            if pools is None
+            else NodeArrays(*pools[: len(NodeArrays._fields)])
+        )
+        pools = make_pools(trees, new_memo(config.n_cars, levels, config.horizon, slots))
+        _POOLS[key] = pools
+    return pools
+
+
+class PlannerDriver:
+    """What the level-k, mixed and adaptive drivers share (:class:`agents.policy.Driver`): the
+    search model, the process's slot pools (:func:`slot_pools`) and one compiled call per step,
+    :func:`decide_copies` (``threads`` > 1: numba's parallel loop over the copies) or, with one
+    thread, :func:`_decide_slot` directly (no parallel launch, the same code).
+
+    Subclasses set ``kind``, ``levels_needed`` (the deepest level + 1 a decision reads) and fill
+    ``self._levels`` (int64 (B, N)) or ``self._adaptive`` (:class:`AdaptiveState`).
+    """
+
+    kind = LEVEL_K
+
+    def __init__(self, exhaustive: bool = False, threads: int = 1):
+        if not isinstance(exhaustive, bool):
+            raise ValueError(f"{self.name}: exhaustive must be True or False, got {exhaustive!r}")
+        self.exhaustive = exhaustive
+        self.threads = check_threads(threads)
+        self.num_envs = 0
+
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        self.num_envs = check_bind(config, num_envs, self.name)
+        self.config = config
+        self._model = search_model(shared_model(config))
+        self._levels = np.zeros((self.num_envs, config.n_cars), dtype=np.int64)
+        #: the values of a LEVEL_K_VALUES driver (one row per (copy, car))
+        self._values = np.zeros((self.num_envs, config.n_cars, config.n_actions))
+        self._adaptive = new_adaptive_state(
+            self.num_envs, config.n_cars, getattr(self, "beta", 0.0), getattr(self, "prior", 0.0)
+        )
+        self._pools = slot_pools(config, self.levels_needed())
+
+    def set_threads(self, threads: int) -> None:
+        """Use ``threads`` numba threads (1 .. NUMBA_NUM_THREADS) for the loop over the copies."""
+        self.threads = check_threads(threads)
+
+    def levels_needed(self) -> int:
+        """How many levels (0 .. L − 1) a decision reads."""
+        return ADAPTIVE_LEVELS + 1
+
+    def check_bound(self) -> None:
+        if not self.num_envs:
+            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        self.check_bound()
+        plan = make_plan(self.kind, self.threads, self.exhaustive, self._levels, self._values, self._adaptive)
+        if self.threads == 1:
+            _decide_slot(0, mask, plan, self._model, traffic, self._pools, out)
+        else:
+            numba.set_num_threads(self.threads)
+            decide_copies(mask, plan, self._model, traffic, self._pools, out)

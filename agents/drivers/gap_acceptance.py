@@ -40,12 +40,13 @@ import math
 
 import numpy as np
 
-from agents.drivers.level_k import agent_index, shared_model
 from agents.drivers.params import check_number
-from agents.policy import check_cars, check_config, check_info, check_observation, check_reset
+from agents.policy import DriverPolicy, check_bind, check_cars
 from roundabout_env import RoundaboutConfig
 from roundabout_env.geometry import boxes_overlap
+from roundabout_env.model import shared_model
 from roundabout_env.routes import merge_angle, reference_path
+from roundabout_env.vector_env import VectorTraffic
 
 #: Spacing of the resampled path [m].
 PATH_SPACING = 0.25
@@ -95,14 +96,20 @@ def _action_indices(controls: np.ndarray) -> dict[str, int]:
     return found
 
 
-class GapAcceptancePolicy:
-    """Follows its route and yields at the entry by gap acceptance (see the module docstring).
+class GapAcceptanceDriver:
+    """Gap-acceptance drivers (see the module docstring) of car 0 or 1 of two-car encounters in B
+    copies (:class:`agents.policy.Driver`): one :class:`GapAcceptanceCar` per (copy, car), made
+    at each reset.
 
     Args:
         critical_gap: the smallest time gap [s] (> 0) to a circulating car it enters in front of
             (default 4 s).
         speed: the comfortable speed [m/s] (> 0, at most the config's v_max) it drives at.
+
+    ``yielding`` (a view attribute) flags, per decision of a car, whether it refused the gap.
     """
+
+    view_attributes = ("yielding",)
 
     def __init__(self, critical_gap: float = 4.0, speed: float = 4.0):
         self.critical_gap = check_number(
@@ -119,24 +126,58 @@ class GapAcceptancePolicy:
         self.name = "gap-acceptance"
         self.params = {"critical_gap": self.critical_gap, "speed": self.speed}
         self._config: RoundaboutConfig | None = None
-        self.yielding: list[bool] = []
 
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        num_envs = check_bind(config, num_envs, self.name)
         check_cars(config, self.name, why="it watches the one other car")
         if self.speed > config.v_max:
             raise ValueError(
                 f"gap-acceptance policy: speed must be at most the config's v_max = {config.v_max:g} m/s, "
                 f"got speed={self.speed!r}"
             )
-        self._car = agent_index(agent)
+        self._actions = _action_indices(shared_model(config).controls)
+        self._config = config
+        self._cars = [[None] * config.n_cars for _ in range(num_envs)]
+
+    def reset(self, copy: int, seeds: tuple) -> None:
+        if self._config is None:
+            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
+        self._cars[copy] = [
+            GapAcceptanceCar(self.critical_gap, self.speed, self._config, car, self._actions)
+            for car in range(len(seeds))
+        ]
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        for b, car in zip(*np.nonzero(mask)):
+            out[b, car] = self._cars[b][car].decide(traffic, b)
+
+    def view_attribute(self, name: str, copy: int, car: int):
+        """``yielding``: car's flags in copy, one per decision."""
+        driver = self._cars[copy][car] if self._config is not None else None
+        return driver.yielding if driver is not None else []
+
+
+class GapAcceptancePolicy(DriverPolicy):
+    """The gap-acceptance driver of one car (the scalar view of :class:`GapAcceptanceDriver`;
+    ``critical_gap``, ``speed`` as there; ``yielding`` its flags)."""
+
+    driver_class = GapAcceptanceDriver
+
+
+class GapAcceptanceCar:
+    """One car's gap-acceptance driver in one encounter: its path, its station on it, its
+    decisions from the traffic arrays (:meth:`decide`)."""
+
+    def __init__(self, critical_gap: float, speed: float, config: RoundaboutConfig, car: int, actions: dict):
+        self.critical_gap, self.speed = critical_gap, speed
+        self._config = config
+        self._car = car
         self._model = shared_model(config)
-        self._actions = _action_indices(self._model.controls)
+        self._actions = actions
         self._turn_step = float(np.max(np.abs(self._model.controls[:, 1]))) * config.dt
         self._route_key: tuple[int, int] | None = None
         self._station = None
-        self._config = config
-        self.yielding = []
+        self.yielding: list[bool] = []
 
     # -- the path ------------------------------------------------------------------------------
 
@@ -169,26 +210,24 @@ class GapAcceptancePolicy:
 
     # -- the decision --------------------------------------------------------------------------
 
-    def act(self, observation, info) -> int:
-        check_reset(self._config is not None, self.name)
-        check_observation(observation, self.name)
-        check_info(info, self.name)
+    def decide(self, traffic: VectorTraffic, b: int) -> int:
+        """The action of this car in copy b of ``traffic``."""
         moves = self._actions
-        state = info["state"]
+        state = traffic.poses[b]
         x, y, heading, v = (float(value) for value in state[self._car])
-        key = (int(info["entry_arm"][self._car]), int(info["exit_arm"][self._car]))
+        key = (int(traffic.entry_arm[b, self._car]), int(traffic.exit_arm[b, self._car]))
         if key != self._route_key:
             self._set_route(*key, x, y)
         station = self._locate(x, y)
         other = 1 - self._car
-        present = bool(info["active"][other])
+        present = bool(traffic.active[b, other])
         ox, oy, oheading, ov = (float(value) for value in state[other])
 
         # 3. the yield at the entry (judged first, so that ``yielding`` records it every step)
         target = self.speed
         refused = False
         if present and station < self._stop_index + STOP_GRACE:
-            exit_other = int(info["exit_arm"][other])
+            exit_other = int(traffic.exit_arm[b, other])
             refused = self._gap_refused(ox, oy, ov, exit_other)
             if refused:
                 to_stop = (self._stop_index - station) * PATH_SPACING

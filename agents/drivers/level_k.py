@@ -13,10 +13,14 @@ Definitions (docs/design.md section 1, after the paper and its journal follow-up
 Cars that are not on the road (``info["active"]`` False) are left out of every prediction. With
 two cars this is the paper's game, bit for bit as before the N-car drivers (tests/test_n2_fixture.py).
 
-A :class:`GameSnapshot` holds one traffic state as seen in a car's info dict, expands each car's
-search tree once, and memoises the level-k sequence of every (car, level), so the searches of one
-decision share their work: a level-k decision among N cars costs at most k·N + 1 searches
-(level 0 .. k − 1 of every other car, and of itself as they see it), an adaptive one 3N − 1.
+The drivers decide with the compiled game of :mod:`agents.drivers.game` (:class:`LevelKDriver`,
+for B copies; :class:`LevelKPolicy` and :class:`MixedLevelKPolicy` are its one-copy views). A
+:class:`GameSnapshot` is the same game at one traffic state for inspection and as the reference
+(the distillation labels, the tests, the quantal values by hand): it holds the state as seen in a
+car's info dict, calls the same search kernels on each car's tree, and memoises the level-k
+sequence of every (car, level), so a level-k decision among N cars costs at most k·N + 1 searches
+(level 0 .. k − 1 of every other car, and of itself as they see it), an adaptive one 3N − 1, as
+in the compiled game.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.drivers.branch_and_bound import NodeCache, path_poses, search_against
+from agents.drivers.game import PlannerDriver
 from agents.drivers.tree_search import (
     CarProblem,
     best_leaf,
@@ -34,16 +39,8 @@ from agents.drivers.tree_search import (
     search_model,
     sequence_trajectory,
 )
-from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
+from agents.policy import DriverPolicy, check_flag, check_info
 from roundabout_env import RoundaboutConfig, RoundaboutModel, agent_names
-from roundabout_env.model import shared_model
-
-
-def node_caches(config: RoundaboutConfig) -> tuple[NodeCache, ...]:
-    """Fresh node caches, one per car (car_0 .. car_{N-1}), for a policy to reuse across its
-    decisions. (Their arrays are allocated untouched: memory is used only by the nodes a
-    search visits.)"""
-    return tuple(NodeCache(config.n_actions, config.horizon) for _ in range(config.n_cars))
 
 
 class GameSnapshot:
@@ -57,7 +54,7 @@ class GameSnapshot:
             exact branch and bound (:mod:`agents.drivers.branch_and_bound`, the default). Both give the
             same leaves and bit-identical values.
         caches: one :class:`~agents.drivers.branch_and_bound.NodeCache` per car for this config
-            to reuse (a policy keeps them across its decisions, :func:`node_caches`); they are
+            to reuse (a caller may keep them across states); they are
             reset here, so no other snapshot may use them while this one is in use. Default:
             fresh ones, made when first needed.
     """
@@ -70,6 +67,7 @@ class GameSnapshot:
         caches: tuple[NodeCache, ...] | None = None,
     ):
         cfg = model.config
+        check_info(info, "GameSnapshot", cfg.n_cars)
         self.model = model
         self.exhaustive = exhaustive
         self.horizon = cfg.horizon
@@ -216,67 +214,76 @@ class GameSnapshot:
         return leaf_sequence(self.level_leaf(car, k), self.n_actions, self.horizon)
 
 
-def agent_index(agent: str, n_cars: int = 2) -> int:
-    """k of ``"car_k"``, one of the ``n_cars`` cars; a ValueError naming the agents otherwise."""
-    agents = agent_names(n_cars)
-    if agent not in agents:
-        raise ValueError(f"unknown agent {agent!r}; agents are {list(agents)}")
-    return agents.index(agent)
+def check_level(k, what: str = "level-k policy") -> int:
+    """k as an int ≥ 0, or a ValueError."""
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+        raise ValueError(f"{what} needs an integer k >= 0, got k={k!r}")
+    return int(k)
 
 
-class LevelKPolicy:
-    """A level-k driver (k ≥ 0): level-0, type-1 (k = 1), type-2 (k = 2), or deeper.
+class LevelKDriver(PlannerDriver):
+    """Level-k drivers (:class:`agents.policy.Driver`) of any car among N, in B copies: the
+    compiled level-k game of :mod:`agents.drivers.game`; or with ``mixed=True`` the paper's test
+    opponent, k ∈ {1, 2} per (copy, car) drawn from the car's policy seed,
+    ``numpy.random.default_rng(seed).integers(1, 3)``.
+
+    Args:
+        k: the level (≥ 0); ignored with ``mixed``.
+        mixed: draw k per car at each reset as the paper's test opponent.
+        exhaustive: search every node (the reference) instead of branch and bound; the same actions.
+        threads: numba threads of the parallel loop over the copies (1 .. NUMBA_NUM_THREADS).
+    """
+
+    def __init__(self, k: int = 1, mixed: bool = False, exhaustive: bool = False, threads: int = 1):
+        self.k = check_level(k)
+        check_flag("mixed", mixed, "level-k policy")
+        self.mixed = mixed
+        self.name = "mixed" if mixed else f"level{self.k}"
+        check_flag("exhaustive", exhaustive, f"{self.name} policy")
+        super().__init__(exhaustive, threads)
+        #: what a scalar view reads per car: a mixed driver's k and the name it checks input under
+        self.view_attributes = ("k", "label") if mixed else ()
+
+    def levels_needed(self) -> int:
+        return (2 if self.mixed else self.k) + 1
+
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        super().bind(num_envs, config)
+        self._levels[:] = self.k
+
+    def reset(self, copy: int, seeds: tuple) -> None:
+        self.check_bound()
+        if self.mixed:
+            for car, seed in enumerate(seeds):
+                self._levels[copy, car] = int(np.random.default_rng(seed).integers(1, 3))
+
+    @property
+    def levels(self) -> np.ndarray:
+        """The level of every car in each copy, int64 (B, N) (a copy)."""
+        return self._levels.copy()
+
+    def view_attribute(self, name: str, copy: int, car: int):
+        """``k``: the level of car in copy this encounter; ``label``: its level's name."""
+        k = int(self._levels[copy, car])
+        return k if name == "k" else f"level{k}"
+
+
+class LevelKPolicy(DriverPolicy):
+    """A level-k driver (k ≥ 0) of one car: level-0, type-1 (k = 1), type-2 (k = 2), or deeper
+    (the scalar view of :class:`LevelKDriver`).
 
     Deterministic: the same state gives the same action (ties as in :mod:`agents.drivers.tree_search`).
     ``exhaustive=True`` searches every node (the reference) instead of branch and bound; the
     actions are the same, only slower.
     """
 
-    def __init__(self, k: int, exhaustive: bool = False):
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
-            raise ValueError(f"level-k policy needs an integer k >= 0, got k={k!r}")
-        check_flag("exhaustive", exhaustive, "level-k policy")
-        self.k = int(k)
-        self.exhaustive = exhaustive
-        self.name = f"level{self.k}"
-        self._car = 0
-        self._model: RoundaboutModel | None = None
-
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
-        self._car = agent_index(agent, config.n_cars)
-        self._model = shared_model(config)
-        self._caches = node_caches(config)
-
-    def act(self, observation, info) -> int:
-        check_reset(self._model is not None, self.name)
-        n_cars = self._model.config.n_cars
-        check_observation(observation, self.name, n_cars)
-        check_info(info, self.name, n_cars)
-        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
-        return game.first_action(game.level_leaf(self._car, self.k))
+    def __init__(self, k: int, exhaustive: bool = False, threads: int = 1):
+        super().__init__(LevelKDriver(k, exhaustive=exhaustive, threads=threads))
 
 
-class MixedLevelKPolicy:
+class MixedLevelKPolicy(DriverPolicy):
     """The paper's test opponent: a level-k driver whose type (level-1 or level-2, probability
     1/2 each) is drawn from the reset seed. ``k`` tells the type of the current episode."""
 
-    name = "mixed"
-
-    def __init__(self, exhaustive: bool = False):
-        check_flag("exhaustive", exhaustive, "mixed policy")
-        self.exhaustive = exhaustive
-        self._driver = LevelKPolicy(1, exhaustive)
-
-    @property
-    def k(self) -> int:
-        return self._driver.k
-
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
-        k = int(np.random.default_rng(seed).integers(1, 3))
-        self._driver = LevelKPolicy(k, self.exhaustive)
-        self._driver.reset(agent, config, seed)
-
-    def act(self, observation, info) -> int:
-        return self._driver.act(observation, info)
+    def __init__(self, exhaustive: bool = False, threads: int = 1):
+        super().__init__(LevelKDriver(mixed=True, exhaustive=exhaustive, threads=threads))

@@ -1,16 +1,16 @@
 """The quantal level-k driver: level-k reasoning with a softmax over its first action.
 
 The quantal level-k model of behavioural game theory (Stahl and Wilson; Camerer, Ho and Chong):
-a level-k driver predicts the other car's level-(k−1) sequence exactly as :class:`agents.level_k.LevelKPolicy`
-does, but instead of always applying the first action of its best response it draws the first
-action γ with probability
+a level-k driver predicts the other cars' level-(k−1) sequences exactly as
+:class:`agents.drivers.level_k.LevelKPolicy` does, but instead of always applying the first action
+of its best response it draws the first action γ with probability
 
     P(γ) ∝ exp(Q(γ) / τ),
 
 where Q(γ) is the best cumulative reward Σ λ^j R over the sequences that start with γ against
 the predicted trajectory. Q comes from the same exact search
-(:meth:`agents.level_k.GameSnapshot.first_action_values`, the branch and bound with one exact
-search per first action), no second copy of it.
+(:func:`agents.drivers.game.level_values`, the branch and bound with one exact search per first
+action, compiled with the level-k driver's game), no second copy of it.
 
 **What τ means.** Q is in the units of the stage reward R = wᵀΦ with w = [1000, 500, 5, 100, 50, 1]:
 one unit is 1 m/s of speed held for one step, or 0.2 m of distance to go; an s-zone overlap costs
@@ -28,26 +28,19 @@ action, and the adaptive controller, which compares the applied action with its 
 sees what the level-k driver would have reported; at a large τ the choices (not the actions)
 become equally likely.
 
-Randomness: one uniform number per decision, from a generator made from the reset seed, so the
-same seed gives the same actions.
+Randomness: one uniform number per decision, from a generator made from the car's policy seed, so
+the same seed gives the same actions (in any copy of the vector env).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from agents.drivers.level_k import GameSnapshot, agent_index, node_caches, shared_model
+from agents.drivers.game import LEVEL_K_VALUES, PlannerDriver
 from agents.drivers.params import check_level, check_number
-from agents.policy import check_config, check_flag, check_info, check_observation, check_reset
+from agents.policy import DriverPolicy, check_flag
 from roundabout_env import RoundaboutConfig
-
-
-def first_action_q(game: GameSnapshot, car: int, k: int) -> np.ndarray:
-    """Q(γ) (A,): the best cumulative reward of each first action of ``car``'s level-k best
-    response, against exactly the prediction the level-k driver makes (the other cars held still
-    for k = 0, their level-(k−1) sequences for k ≥ 1, none that have left;
-    :meth:`agents.drivers.level_k.GameSnapshot.predictions`)."""
-    return game.first_action_values(car, game.predictions(car, k))
+from roundabout_env.vector_env import VectorTraffic
 
 
 def tie_representatives(q: np.ndarray) -> list[int]:
@@ -68,48 +61,69 @@ def quantal_probabilities(q: np.ndarray, representative: list[int], temperature:
     return probabilities
 
 
-class QuantalLevelKPolicy:
-    """Quantal level-k driver (see the module docstring).
+def quantal_choice(probabilities: np.ndarray, u: float) -> int:
+    """The action of uniform draw u in [0, 1) under ``probabilities`` (never one that ties with a
+    smaller action, even through rounding at the edge)."""
+    cumulative = np.cumsum(probabilities)
+    action = min(int(np.searchsorted(cumulative, u * cumulative[-1], side="right")), len(cumulative) - 1)
+    while probabilities[action] == 0.0:
+        action -= 1
+    return action
+
+
+class QuantalLevelKDriver(PlannerDriver):
+    """Quantal level-k drivers (see the module docstring) of any car among N in B copies.
 
     Args:
         k: the level (1 or 2 are the paper's types; any k >= 0 works).
         temperature: τ > 0 in reward units (τ = 1 is sharp; see the module docstring).
         exhaustive: search every node (the reference search) instead of branch and bound; the
             same Q values, only slower.
+        threads: numba threads of the compiled values' loop over the copies.
 
-    ``probabilities`` holds the last decision's P(γ) (A,), for inspection.
+    ``probabilities`` (a view attribute) is each car's last decision's P(γ) (A,), for inspection.
     """
 
-    def __init__(self, k: int = 1, temperature: float = 1.0, exhaustive: bool = False):
+    kind = LEVEL_K_VALUES
+    view_attributes = ("probabilities",)
+
+    def __init__(self, k: int = 1, temperature: float = 1.0, exhaustive: bool = False, threads: int = 1):
         self.k = check_level("quantal", "k", k)
         self.temperature = check_number("quantal", "temperature", temperature, 0.0, low_open=True)
-        check_flag("exhaustive", exhaustive, "quantal policy")
-        self.exhaustive = exhaustive
         self.name = f"quantal{self.k}"
+        check_flag("exhaustive", exhaustive, "quantal policy")
+        super().__init__(exhaustive, threads)
         self.params = {"k": self.k, "temperature": self.temperature}
-        self._model = None
-        self._rng: np.random.Generator | None = None
-        self.probabilities: np.ndarray | None = None
 
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
-        self._car = agent_index(agent, config.n_cars)
-        self._model = shared_model(config)
-        self._caches = node_caches(config)
-        self._rng = np.random.default_rng(seed)
+    def levels_needed(self) -> int:
+        return self.k + 1
 
-    def act(self, observation, info) -> int:
-        check_reset(self._model is not None, self.name)
-        n_cars = self._model.config.n_cars
-        check_observation(observation, self.name, n_cars)
-        check_info(info, self.name, n_cars)
-        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
-        q = first_action_q(game, self._car, self.k)
-        self.probabilities = quantal_probabilities(q, tie_representatives(q), self.temperature)
-        u = self._rng.random()
-        cumulative = np.cumsum(self.probabilities)
-        action = int(np.searchsorted(cumulative, u * cumulative[-1], side="right"))
-        action = min(action, len(cumulative) - 1)
-        while self.probabilities[action] == 0.0:  # never land on a tied action (rounding at the edge)
-            action -= 1
-        return action
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        super().bind(num_envs, config)
+        self._levels[:] = self.k
+        self._rngs = [[None] * config.n_cars for _ in range(self.num_envs)]
+        self._probabilities = [[None] * config.n_cars for _ in range(self.num_envs)]
+
+    def reset(self, copy: int, seeds: tuple) -> None:
+        self.check_bound()
+        self._rngs[copy] = [np.random.default_rng(seed) for seed in seeds]
+        self._probabilities[copy] = [None] * len(seeds)
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        super().act(traffic, mask, out)  # Q of every masked (copy, car) into self._values
+        for b, car in zip(*np.nonzero(mask)):
+            q = self._values[b, car]
+            probabilities = quantal_probabilities(q, tie_representatives(q), self.temperature)
+            self._probabilities[b][car] = probabilities
+            out[b, car] = quantal_choice(probabilities, self._rngs[b][car].random())
+
+    def view_attribute(self, name: str, copy: int, car: int):
+        """``probabilities``: car's last P(γ) in copy (None before its first decision)."""
+        return self._probabilities[copy][car]
+
+
+class QuantalLevelKPolicy(DriverPolicy):
+    """The quantal level-k driver of one car (the scalar view of :class:`QuantalLevelKDriver`;
+    ``k``, ``temperature``, ``exhaustive`` as there; ``probabilities`` its last P(γ))."""
+
+    driver_class = QuantalLevelKDriver

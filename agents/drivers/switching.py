@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import math
 
-from agents.drivers.level_k import GameSnapshot, agent_index, node_caches, shared_model
+import numpy as np
+
+from agents.drivers.level_k import LevelKDriver
 from agents.drivers.params import check_level, check_number
-from agents.policy import check_cars, check_config, check_flag, check_info, check_observation, check_reset
+from agents.policy import DriverPolicy, check_cars, check_flag
 from roundabout_env import RoundaboutConfig
 from roundabout_env.geometry import boxes_overlap
+from roundabout_env.model import shared_model
+from roundabout_env.vector_env import VectorTraffic
 
 #: The switching events ``when=`` knows.
 EVENTS = ("close",)
@@ -34,8 +38,10 @@ def szones_overlap(state, zones) -> bool:
     )  # fmt: skip
 
 
-class SwitchingPolicy:
-    """Level ``first`` until the switch, level ``then`` from it on.
+class SwitchingDriver(LevelKDriver):
+    """Level ``first`` until the switch, level ``then`` from it on, for car 0 or 1 of two-car
+    encounters in B copies (:class:`agents.policy.Driver`; the level-k driver at a level per
+    (copy, car)).
 
     Args:
         first: the level before the switch (default 2, type-2).
@@ -44,10 +50,13 @@ class SwitchingPolicy:
         when: switch at this event: ``"close"``, the s-zones overlap (the default when ``at`` is
             not given).
         exhaustive: the reference search instead of branch and bound (the same actions).
+        threads: numba threads of the level-k driver's loop over the copies.
 
-    ``switch_step`` is the step of the first decision at the new level (None before the switch),
-    ``levels`` the level of every decision.
+    View attributes per car: ``switch_step``, the step of the first decision at the new level
+    (None before the switch); ``levels``, the level of every decision; ``level``, the level now.
     """
+
+    view_attributes = ("switch_step", "levels", "level")
 
     def __init__(
         self,
@@ -56,6 +65,7 @@ class SwitchingPolicy:
         at: float | None = None,
         when: str | None = None,
         exhaustive: bool = False,
+        threads: int = 1,
     ):
         self.first = check_level("switching", "first", first)
         self.then = check_level("switching", "then", then)
@@ -79,41 +89,55 @@ class SwitchingPolicy:
                 f"(or give at= seconds), got when={when!r}"
             )
         check_flag("exhaustive", exhaustive, "switching policy")
-        self.at, self.when, self.exhaustive = at, when, exhaustive
+        super().__init__(max(self.first, self.then), exhaustive=exhaustive, threads=threads)
+        self.at, self.when = at, when
         self.name = f"switching{self.first}to{self.then}"
         self.params = {"first": self.first, "then": self.then, "at": self.at, "when": self.when}
-        self._model = None
-        self.switch_step: int | None = None
-        self.levels: list[int] = []
+        self.view_attributes = SwitchingDriver.view_attributes
 
-    @property
-    def level(self) -> int:
-        """The level the driver drives at now."""
-        return self.first if self.switch_step is None else self.then
+    def levels_needed(self) -> int:
+        return max(self.first, self.then) + 1
 
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
         check_cars(config, self.name, why='its switch "when close" watches the one other car')
-        self._car = agent_index(agent)
-        self._model = shared_model(config)
-        self._caches = node_caches(config)
-        self.switch_step = None
-        self.levels = []
+        super().bind(num_envs, config)
+        self._zones = shared_model(config).zones
+        self._dt = config.dt
+        self._switch_step = [[None] * config.n_cars for _ in range(self.num_envs)]
+        self._history = [[[] for _ in range(config.n_cars)] for _ in range(self.num_envs)]
 
-    def _switches(self, info: dict) -> bool:
+    def reset(self, copy: int, seeds: tuple) -> None:
+        self.check_bound()
+        self._levels[copy] = self.first
+        self._switch_step[copy] = [None] * len(seeds)
+        self._history[copy] = [[] for _ in seeds]
+
+    def _switches(self, traffic: VectorTraffic, b: int) -> bool:
         if self.at is not None:
-            if "step" not in info:
-                raise ValueError(f"{self.name}: info lacks ['step']; pass the info dict the env returned")
-            return int(info["step"]) * self._model.config.dt >= self.at - 1e-9
-        active = info["active"]
-        return bool(active[0] and active[1]) and szones_overlap(info["state"], self._model.zones)
+            return int(traffic.steps[b]) * self._dt >= self.at - 1e-9
+        active = traffic.active[b]
+        return bool(active[0] and active[1]) and szones_overlap(traffic.poses[b], self._zones)
 
-    def act(self, observation, info) -> int:
-        check_reset(self._model is not None, self.name)
-        check_observation(observation, self.name)
-        check_info(info, self.name)
-        if self.switch_step is None and self._switches(info):
-            self.switch_step = int(info.get("step", len(self.levels)))
-        self.levels.append(self.level)
-        game = GameSnapshot(self._model, info, exhaustive=self.exhaustive, caches=self._caches)
-        return game.first_action(game.level_leaf(self._car, self.level))
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        """Switch each masked car whose switch comes now; then the level-k decisions."""
+        for b, car in zip(*np.nonzero(mask)):
+            if self._switch_step[b][car] is None and self._switches(traffic, b):
+                self._switch_step[b][car] = int(traffic.steps[b])
+                self._levels[b, car] = self.then
+            self._history[b][car].append(int(self._levels[b, car]))
+        super().act(traffic, mask, out)
+
+    def view_attribute(self, name: str, copy: int, car: int):
+        """Car's ``switch_step``, ``levels`` (history) or ``level`` (now) in copy."""
+        if name == "switch_step":
+            return self._switch_step[copy][car]
+        if name == "levels":
+            return self._history[copy][car]
+        return int(self._levels[copy, car])
+
+
+class SwitchingPolicy(DriverPolicy):
+    """The type-switching driver of one car (the scalar view of :class:`SwitchingDriver`;
+    arguments as there)."""
+
+    driver_class = SwitchingDriver

@@ -330,7 +330,7 @@ def state_features(
 
 
 class FeatureBuilder:
-    """Feature vectors from info dicts (online) and from stored records (data set), one model."""
+    """Feature vectors from the traffic arrays (online) and from stored records (data set), one model."""
 
     def __init__(self, model):
         self.model = model
@@ -342,29 +342,27 @@ class FeatureBuilder:
         self.table = model.table
         self.zones = model.zones
 
-    def from_info(self, info: dict, ego: int, out: np.ndarray | None = None) -> np.ndarray:
-        """The float64 (STATE_SIZE,) vector of the ego car ``ego`` (0 or 1) from its info dict."""
+    def from_traffic(self, traffic, b: int, ego: int, out: np.ndarray | None = None) -> np.ndarray:
+        """The float64 (STATE_SIZE,) vector of the ego car ``ego`` (0 or 1) in copy ``b`` of a
+        :class:`roundabout_env.vector_env.VectorTraffic` (its routes as stored there)."""
         if out is None:
             out = np.empty(STATE_SIZE)
         opp = 1 - ego
-        state = info["state"]
-        entry_arm, exit_arm, route_index = info["entry_arm"], info["exit_arm"], info["route_index"]
-        present = bool(info["active"][opp])
-        ego_route = self.model.route(int(entry_arm[ego]), int(exit_arm[ego]))
-        opp_route = self.model.route(int(entry_arm[opp]), int(exit_arm[opp])) if present else ego_route
-        poses = np.asarray(state, dtype=np.float64)
+        present = bool(traffic.active[b, opp])
+        ego_route = traffic.routes[b, ego, : traffic.route_length[b, ego]]
+        opp_route = traffic.routes[b, opp, : traffic.route_length[b, opp]] if present else ego_route
         state_features(
             out,
-            poses[ego],
-            poses[opp],
+            traffic.poses[b, ego],
+            traffic.poses[b, opp],
             ego_route,
             opp_route,
-            int(route_index[ego]),
-            int(route_index[opp]) if present else 0,
-            int(entry_arm[ego]),
-            int(exit_arm[ego]),
-            int(entry_arm[opp]),
-            int(exit_arm[opp]),
+            int(traffic.route_index[b, ego]),
+            int(traffic.route_index[b, opp]) if present else 0,
+            int(traffic.entry_arm[b, ego]),
+            int(traffic.exit_arm[b, ego]),
+            int(traffic.entry_arm[b, opp]),
+            int(traffic.exit_arm[b, opp]),
             present,
             self.v_max,
             self.half_length,

@@ -1,7 +1,7 @@
 """The explicit (distilled) adaptive controller: the paper's online scheme with three networks.
 
-At every step, as :class:`agents.drivers.adaptive.AdaptivePolicy` does, and with its belief logic (the
-same ``_update_belief``; only the η estimate is a network here):
+At every step, as :class:`agents.drivers.adaptive.AdaptivePolicy` does, and with its belief state
+(:class:`agents.drivers.game.AdaptiveState`, the same histories; only the η estimate is a network here):
 
 1. Belief update: if NN_B found the previous state critical, NN_C maps (previous state, the
    opponent's applied action) to η ∈ {1, 2} and P2 ← (1 − β) P2 + β·1{η = 2}.
@@ -18,19 +18,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.drivers.adaptive import AdaptivePolicy
+from agents.drivers.adaptive import AdaptiveDriver, AdaptivePolicy
+from agents.drivers.game import updated_belief
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import load_model
-from agents.policy import applied_action, check_cars, check_config
+from agents.policy import check_cars
 from roundabout_env import RoundaboutConfig
+from roundabout_env.model import shared_model
+from roundabout_env.vector_env import VectorTraffic
 
 
-class ExplicitPolicy(AdaptivePolicy):
-    """The adaptive controller with NN_A, NN_B, NN_C in place of the tree searches.
+class ExplicitDriver(AdaptiveDriver):
+    """The adaptive controller with NN_A, NN_B, NN_C in place of the tree searches, for car 0 or
+    1 of two-car encounters in B copies (:class:`agents.policy.Driver`; its beliefs, critical
+    flags and histories are the adaptive driver's).
 
     Args:
         path: weights file (default: the weights shipped in ``agents/models/explicit.pt``).
-        beta, prior: as for :class:`~agents.drivers.adaptive.AdaptivePolicy`.
+        beta, prior: as for :class:`~agents.drivers.adaptive.AdaptiveDriver`.
     """
 
     name = "explicit"
@@ -42,39 +47,58 @@ class ExplicitPolicy(AdaptivePolicy):
         self.fingerprint = self.nets.payload[
             "sha256"
         ]  # the weights' checksum (agents.policy.model_fingerprint)
-        self._builder: FeatureBuilder | None = None
         self._buffer = np.empty(STATE_SIZE)
 
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
         check_cars(
             config, self.name, why="its nets were trained on two-car states; use 'adaptive' for more cars"
         )
         self.nets.check_config(config)
-        super().reset(agent, config, seed)
-        self._builder = FeatureBuilder(self._model)
+        super().bind(num_envs, config)
+        self._builder = FeatureBuilder(shared_model(config))
+        #: the normalised state of each (copy, car)'s last decision, where NN_B found it critical
+        self.critical_states: dict[tuple[int, int], np.ndarray] = {}
+        #: NN_C's η of each (copy, car)'s last belief update (None: no update at that decision)
+        self.last_eta: dict[tuple[int, int], int | None] = {}
 
-    def _observed_type(self, info: dict, car: int) -> int | None:
-        """NN_C's η at the previous state (kept in ``_pending`` when NN_B found it critical)."""
-        if car not in self._pending:
-            return None
-        applied = applied_action(info, car)
-        if applied is None:
-            return None
-        return self.nets.eta(self._pending[car], int(applied))
+    def reset(self, copy: int, seeds: tuple) -> None:
+        super().reset(copy, seeds)
+        for car in range(2):
+            self.critical_states.pop((copy, car), None)
+            self.last_eta.pop((copy, car), None)
 
-    def _decide(self, observation, info: dict, p2: dict[int, float]) -> int:
-        """NN_B: is the state critical; NN_A: the action for η = 2 if p2 >= 0.5 else 1."""
-        opponent = 1 - self._car
-        x = self.nets.normalise(self._builder.from_info(info, self._car, self._buffer))
-        self._pending = {}
-        if not info["active"][opponent]:
-            self.critical.append(False)
-            self.car_critical[self._agents[opponent]].append(False)
-            return self.nets.action(x, 1)
-        is_critical = self.nets.critical(x)
-        self.critical.append(is_critical)
-        self.car_critical[self._agents[opponent]].append(is_critical)
-        if is_critical:
-            self._pending[opponent] = x
-        return self.nets.action(x, 2 if p2[opponent] >= 0.5 else 1)
+    def _decide(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        """Per masked (copy, car): the belief update by NN_C's η at the previous state if NN_B
+        found it critical; NN_B: is the state critical; NN_A: the action for η = 2 if P2 ≥ 0.5
+        else 1 (alone on the road: NN_A's action alone, not critical)."""
+        self.check_bound()
+        state = self._adaptive
+        for b, car in zip(*np.nonzero(mask)):
+            opponent = 1 - car
+            previous = self.critical_states.pop((b, car), None)
+            applied = int(traffic.last_action[b, opponent])
+            self.last_eta[(b, car)] = None
+            if not state.decided[b, car]:
+                state.beliefs[b, car, opponent] = self.prior
+            elif previous is not None and applied >= 0:
+                eta = self.last_eta[(b, car)] = self.nets.eta(previous, applied)
+                state.beliefs[b, car, opponent] = updated_belief(
+                    state.beliefs[b, car, opponent], eta, self.beta
+                )
+            state.decided[b, car] = True
+            x = self.nets.normalise(self._builder.from_traffic(traffic, b, car, self._buffer))
+            is_critical = bool(traffic.active[b, opponent]) and self.nets.critical(x)
+            state.critical[b, car, opponent] = is_critical
+            if not traffic.active[b, opponent]:
+                out[b, car] = self.nets.action(x, 1)
+                continue
+            if is_critical:
+                self.critical_states[(b, car)] = x
+            out[b, car] = self.nets.action(x, 2 if state.beliefs[b, car, opponent] >= 0.5 else 1)
+
+
+class ExplicitPolicy(AdaptivePolicy):
+    """The explicit controller of one car (the scalar view of :class:`ExplicitDriver`; ``path``,
+    ``beta``, ``prior`` as there); its beliefs and critical flags read as the adaptive controller's."""
+
+    driver_class = ExplicitDriver

@@ -1,4 +1,7 @@
-"""A saved stable-baselines3 model as a policy: ``make_policy("sb3", path=FILE)``, ``"ppo"``, ``"dqn"``."""
+"""A saved stable-baselines3 model as a driver and policy: ``make_policy("sb3", path=FILE)``,
+``"ppo"``, ``"dqn"``. The driver decides for all masked (copy, car) of B copies in one batched
+forward pass over their observations (:func:`roundabout_env.observations.build_observations` of
+each copy's traffic arrays, the observation the env gives that car)."""
 
 from __future__ import annotations
 
@@ -9,13 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from agents.checksums import sha256_file
-from agents.policy import check_cars, check_config, check_info, check_observation, check_reset
+from agents.policy import DriverPolicy, check_bind, check_cars
 from agents.rl.model_file import load_model, shipped_model_path
 from roundabout_env import RoundaboutConfig
+from roundabout_env.observations import build_observations, observation_size
+from roundabout_env.vector_env import VectorTraffic
 
 
-class SB3Policy:
-    """A saved stable-baselines3 model driving a car: ``make_policy("sb3", path=FILE)``.
+class SB3Driver:
+    """A saved stable-baselines3 model driving cars of B copies (:class:`agents.policy.Driver`).
 
     **Load only models you trust.** An SB3 zip stores part of the model as Python pickles, and
     stable-baselines3 loads it by unpickling them, which can run any code the file's author
@@ -31,7 +36,8 @@ class SB3Policy:
     Args:
         path: the model's .zip (as written by ``model.save`` or ``roundabout train-rl``).
         algo: "auto" (read from the file), "ppo" or "dqn".
-        deterministic: greedy actions (True) or sampled ones (seeded by ``reset``).
+        deterministic: greedy actions (True) or sampled ones (seeded by ``reset``; one copy only,
+            as SB3 samples from one torch generator).
         label: the policy's name in tables (default ``sb3:FILENAME``).
         allow_pickle: let SB3 unpickle the file without restriction (runs code from the file;
             only for a file you trust that the restricted loader refuses).
@@ -70,13 +76,18 @@ class SB3Policy:
         """SHA-256 of the model file (:func:`agents.policy.model_fingerprint`), hashed when first asked."""
         return sha256_file(self.path)
 
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        num_envs = check_bind(config, num_envs, self.name)
         check_cars(config, self.name, why="SB3 models here are trained on two-car observations of 25 values")
         if config.n_actions != self.model.action_space.n:
             raise ValueError(
                 f"{self.name}: the model has {self.model.action_space.n} actions, the config "
                 f"{config.n_actions}"
+            )
+        if not self.deterministic and num_envs > 1:
+            raise ValueError(
+                f"{self.name}: sampled actions (deterministic=False) come from one torch generator, so they "
+                f"drive one copy only, got num_envs = {num_envs}; use deterministic=True"
             )
         trained_on = self.metadata.get("config_hash")
         if trained_on and trained_on != config.config_hash():
@@ -93,16 +104,45 @@ class SB3Policy:
             if not self._warned:
                 warnings.warn(f"{message}; expect it to drive worse", stacklevel=2)
                 self._warned = True
-        if not self.deterministic:
-            self.model.set_random_seed(seed)
+        self._rows = np.zeros((config.n_cars, observation_size(config.n_cars)), dtype=np.float32)
         self._ready = True
 
-    def act(self, observation, info) -> int:
-        check_reset(self._ready, self.name)
-        array = check_observation(observation, self.name).astype(np.float32)
-        check_info(info, self.name)
-        action, _ = self.model.predict(array, deterministic=self.deterministic)
-        return int(action)
+    def reset(self, copy: int, seeds: tuple) -> None:
+        if not self._ready:
+            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
+        if not self.deterministic:
+            self.model.set_random_seed(seeds[0])
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        """One forward pass over the observations of every masked (copy, car)."""
+        copies, cars = np.nonzero(mask)
+        if not len(copies):
+            return
+        batch = np.empty((len(copies), self._rows.shape[1]), dtype=np.float32)
+        built = -1
+        for row, (b, car) in enumerate(zip(copies, cars)):
+            if b != built:
+                build_observations(
+                    traffic.poses[b],
+                    traffic.active[b],
+                    traffic.routes[b],
+                    traffic.route_index[b],
+                    traffic.route_length[b],
+                    traffic.exit_arm[b],
+                    self._rows,
+                )
+                built = b
+            batch[row] = self._rows[car]
+        actions, _ = self.model.predict(batch, deterministic=self.deterministic)
+        out[copies, cars] = actions
+
+
+class SB3Policy(DriverPolicy):
+    """A saved stable-baselines3 model driving one car: ``make_policy("sb3", path=FILE)`` (the
+    scalar view of :class:`SB3Driver`; arguments as there; ``model``, ``metadata``, ``path``,
+    ``fingerprint`` read through)."""
+
+    driver_class = SB3Driver
 
 
 def shipped_policy(name: str, **kwargs) -> SB3Policy:

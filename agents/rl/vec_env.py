@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
-from agents.drivers.batched import make_batched_policy
+from agents.registry import make_driver
 from agents.rl.training_env import BatchedTrainingReward
 from roundabout_env.vector_env import RoundaboutVectorEnv
 
@@ -92,7 +92,7 @@ def make_batched_training_env(
     :class:`BatchedTrainingReward` arguments), as an SB3 VecEnv."""
     venv = RoundaboutVectorEnv(
         num_envs=num_envs,
-        opponent=make_batched_policy(opponent, threads=threads),
+        opponent=make_driver(opponent, threads=threads),
         autoreset_mode=AutoresetMode.SAME_STEP,
     )
     return SB3VectorEnv(BatchedTrainingReward(venv, **(reward or {})))
