@@ -116,6 +116,14 @@ def test_every_driver_plays_the_single_env_episodes_in_the_vector_env(opponent):
         assert len(_play(opponent, steps=26, config={"max_steps": 12, "horizon": 3})) >= len(SEEDS)
 
 
+@pytest.mark.parametrize("opponent", ["level1", "adaptive", "quantal"])
+def test_one_driver_drives_every_other_car_of_three_as_the_single_env_does(opponent):
+    """N = 3: the vector env's one driver decides for car_1 and car_2 of each copy; the single env
+    drives each with a policy of its own."""
+    config = {"n_cars": 3, "max_steps": 12, "horizon": 3}
+    assert len(_play(opponent, steps=26, config=config)) >= len(SEEDS)
+
+
 def test_every_registered_name_has_a_driver_but_the_keyboard():
     from agents.registry import make_policy, policy_names
 
