@@ -122,15 +122,13 @@ def make_driver(name: str, threads: int = 1, **kwargs):
     """The batched form of a policy name (:class:`agents.policy.Driver`), for
     :class:`roundabout_env.vector_env.RoundaboutVectorEnv` or any B copies: the driver of
     ``make_policy(name, **kwargs)``, the scalar view, which drives with it. ``threads`` (numba
-    threads of the compiled planners' parallel loop over the copies) for the drivers that have
-    ``set_threads``; a ValueError for a policy without a batched form, or threads > 1 for a
-    driver that runs in one."""
+    threads of the compiled planners' parallel loop over the copies) goes to the drivers that
+    have ``set_threads`` (the others run in the calling thread); a ValueError for a policy
+    without a batched form."""
     policy = make_policy(name, **kwargs)
     driver = getattr(policy, "driver", None)
     if driver is None:
         raise ValueError(f"policy {name!r} has no batched form (its policy is not a view of a driver)")
     if hasattr(driver, "set_threads"):
         driver.set_threads(threads)
-    elif threads != 1:
-        raise ValueError(f"policy {name!r}: its driver runs in one thread, got threads={threads!r}")
     return driver

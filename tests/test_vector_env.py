@@ -240,5 +240,5 @@ def test_bad_input():
         RoundaboutVectorEnv(num_envs=1, opponent="explicit", config={"n_cars": 3})
     with pytest.raises(RuntimeError, match="bind"):
         make_driver("level1").reset(0, (1, 2))
-    with pytest.raises(ValueError, match="one thread"):
-        make_driver("random", threads=2)
+    with pytest.raises(ValueError, match="threads"):
+        make_driver("level1", threads=0)
