@@ -223,3 +223,16 @@ def test_the_kernel_limit_check_sees_a_planted_long_kernel():
     source = "@njit(cache=True)\ndef wide(a, b, c, d, e, f, g, h, i):\n    return a\n"
     (function,) = _compiled_functions(ast.parse(source))
     assert len(function.args.args) == 9
+
+
+@pytest.mark.parametrize("name", ["level2", "adaptive", "quantal"])
+def test_the_compiled_exhaustive_search_drives_as_branch_and_bound(name):
+    """``exhaustive=True`` in the compiled game (every node, the reference) takes the same actions
+    as the default branch and bound, along seeded encounters at n = 3."""
+    env = roundabout_env.parallel_env(config={"horizon": 3, "max_steps": 30})
+    for seed in (0, 1):
+        pruned = run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=seed)
+        exhaustive = run_episode(
+            env, {"car_0": make_policy(name, exhaustive=True), "car_1": make_policy("mixed")}, seed=seed
+        )
+        assert pruned.actions == exhaustive.actions
