@@ -15,7 +15,7 @@ The ego keeps one belief P2_j per other car j, the probability that car j is typ
    best-responds to the level-(k−1) sequences of all the others, :mod:`agents.drivers.level_k`).
 3. The ego best-responds to all those predicted trajectories at once and applies the first action.
 
-A decision among N cars costs 3N − 1 searches (level 0 and 1 of every car, level 2 of the
+A decision among N cars costs at most 3N searches (level 0 and 1 of every car, level 2 of the
 others, the ego's response), each (car, level) computed once. With two cars this is the paper's
 controller exactly.
 

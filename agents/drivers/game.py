@@ -11,7 +11,7 @@ and :func:`~agents.drivers.branch_and_bound.path_poses` on the node trees of the
 
 Within one decision of one copy every (car, level) sequence is computed at most once and shared by
 every car of that copy deciding at that step (:class:`Memo`): a level-k decision among N cars costs
-at most k·N + 1 searches, an adaptive one 3N − 1.
+at most k·N + 1 searches, an adaptive one 3N.
 """
 
 from __future__ import annotations

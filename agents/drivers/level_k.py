@@ -19,7 +19,7 @@ for B copies; :class:`LevelKPolicy` and :class:`MixedLevelKPolicy` are its one-c
 (the distillation labels, the tests, the quantal values by hand): it holds the state as seen in a
 car's info dict, calls the same search kernels on each car's tree, and memoises the level-k
 sequence of every (car, level), so a level-k decision among N cars costs at most k·N + 1 searches
-(level 0 .. k − 1 of every other car, and of itself as they see it), an adaptive one 3N − 1, as
+(level 0 .. k − 1 of every other car, and of itself as they see it), an adaptive one 3N, as
 in the compiled game.
 """
 
