@@ -75,7 +75,9 @@ def split_spec(name: str, kwargs: dict) -> tuple[str, dict]:
 
 def _documented(factory: Callable) -> dict[str, str]:
     """Parameter -> the first sentence of its entry under ``Args:`` in the factory's docstring
-    (``a, b: text`` documents both)."""
+    (``a, b: text`` documents both). A view of a driver (:class:`agents.policy.DriverPolicy` with a
+    ``driver_class``) takes its driver's arguments, so the driver's docstring is read."""
+    factory = getattr(factory, "driver_class", None) or factory
     doc = inspect.getdoc(factory) or ""
     if inspect.isclass(factory) and "Args:" not in doc:
         doc = inspect.getdoc(factory.__init__) or ""
