@@ -1,9 +1,9 @@
 """The MARL libraries on the env as each one's docs show for PettingZoo envs: its own wrapper on
 ``roundabout_env.parallel_env()``, its checker, and a few hundred training steps.
 
-Each test skips, saying why, when its library is not installed: SuperSuit and torchrl (and
-Tianshou) install with this package's pins (``pip install -e .[marl]``); RLlib (ray[rllib] 2.61
-pins gymnasium 1.2.2) runs in a venv of its own (README, "Multi-agent RL").
+SuperSuit, torchrl and Tianshou install with this package's pins (``pip install -e .[marl]``, which
+README command 2 and CI run), so a missing one fails. RLlib (ray[rllib] 2.61 pins gymnasium 1.2.2)
+runs in a venv of its own (README, "Multi-agent RL"); its test skips, saying so, elsewhere.
 """
 
 from __future__ import annotations
@@ -18,14 +18,13 @@ from roundabout_env import Action
 pytestmark = pytest.mark.slow
 
 
-def require(module: str, install: str):
-    """Skip unless ``module`` imports (``install``: how to get it)."""
-    if importlib.util.find_spec(module.split(".")[0]) is None:
-        pytest.skip(f"{module} is not installed ({install})")
+def require(module: str):
+    """The client ``module``, one of the ``marl`` extra's, which README command 2 and CI install:
+    missing, it is a failure that says how to install it, not a skip."""
     try:
         return importlib.import_module(module)
-    except ImportError as error:  # installed but broken (e.g. ray without its rllib extra)
-        pytest.skip(f"{module} does not import ({error}; {install})")
+    except ImportError as error:
+        pytest.fail(f"{module} does not import ({error}); install the marl extra: pip install -e .[marl]")
 
 
 @pytest.mark.parametrize("n_cars", [2, 4])
@@ -33,8 +32,8 @@ def test_supersuit_and_sb3_ppo_train_on_the_absorbing_view(n_cars):
     """PettingZoo's SB3 tutorial: pettingzoo_env_to_vec_env_v1 + concat_vec_envs_v1 into PPO, one
     shared policy for all cars. Cars leave, so the absorbing view stands in for black_death_v3
     (whose done test never fires in SuperSuit 3.11)."""
-    ss = require("supersuit", "pip install -e .[marl]")
-    sb3 = require("stable_baselines3", "pip install -e .[marl]")
+    ss = require("supersuit")
+    sb3 = require("stable_baselines3")
     from stable_baselines3.common.vec_env import VecCheckNan
 
     env = roundabout_env.parallel_env(absorbing=True, reward="training", config={"n_cars": n_cars})
@@ -55,7 +54,7 @@ def test_torchrl_pettingzoo_wrapper_checks_and_a_mappo_step(n_cars):
     """torchrl's PettingZooWrapper on the raw env (use_mask: cars leave; done_on_any=False: the
     episode ends with the last car), check_env_specs, then one MAPPO update (shared actor on each
     car's observation, centralised critic) on 200 collected frames."""
-    require("torchrl", "pip install -e .[marl]")
+    require("torchrl")
     import torch
     from tensordict.nn import TensorDictModule
     from torchrl.collectors import Collector
@@ -127,7 +126,11 @@ def test_rllib_ppo_multi_agent_one_iteration():
     """RLlib's ParallelPettingZooEnv on the raw env, one policy shared by both cars, one PPO
     training iteration (RLlib's "__all__" rule steps once more after a last step that ends one
     car by termination and the other by truncation: the env returns empty dicts then)."""
-    require("ray.rllib", "ray[rllib] pins gymnasium 1.2.2: a venv of its own, see the README")
+    # RLlib alone is outside the marl extra: ray[rllib] 2.61 pins gymnasium 1.2.2, so it runs in a
+    # venv of its own (README, "Multi-agent RL") and is skipped, with that reason, everywhere else.
+    pytest.importorskip(
+        "ray.rllib", reason="ray[rllib] pins gymnasium 1.2.2: a venv of its own, see the README"
+    )
     import ray
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
@@ -157,7 +160,7 @@ def test_tianshou_pettingzoo_env_plays_whole_encounters_on_the_absorbing_view(se
     """Tianshou's PettingZooEnv (AEC) ends an episode at the first agent it finds done: on the
     absorbing view with done="end" it plays the encounter until the last car finishes (on the raw
     env it stops when car_0 does)."""
-    require("tianshou", "pip install -e .[marl]")
+    require("tianshou")
     from tianshou.env import PettingZooEnv
 
     aec = roundabout_env.env(absorbing="end")
