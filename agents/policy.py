@@ -111,9 +111,14 @@ def read_info(info: dict, traffic: VectorTraffic, config: RoundaboutConfig) -> N
     traffic.route_index[0] = info["route_index"]
     traffic.last_action[0] = info.get("last_action", NO_ACTION)
     traffic.steps[0] = info.get("step", 0)
-    entry_arm, exit_arm = info["entry_arm"], info["exit_arm"]
-    for car in np.flatnonzero((traffic.entry_arm[0] != entry_arm) | (traffic.exit_arm[0] != exit_arm)):
-        route = shared_model(config).route(int(entry_arm[car]), int(exit_arm[car]))
+    entry_arm, exit_arm = np.asarray(info["entry_arm"]).tolist(), np.asarray(info["exit_arm"]).tolist()
+    stored_entry, stored_exit = traffic.entry_arm[0].tolist(), traffic.exit_arm[0].tolist()
+    if entry_arm == stored_entry and exit_arm == stored_exit:  # lists: cheaper than numpy for N ≤ 8
+        return
+    for car in range(len(entry_arm)):
+        if (entry_arm[car], exit_arm[car]) == (stored_entry[car], stored_exit[car]):
+            continue
+        route = shared_model(config).route(entry_arm[car], exit_arm[car])
         traffic.routes[0, car] = 0.0
         traffic.routes[0, car, : len(route)] = route
         traffic.route_length[0, car] = len(route)
@@ -247,14 +252,15 @@ def check_info(info, policy_name: str, n_cars: int = DEFAULT_CARS) -> None:
             f"{policy_name}: info lacks {missing}; pass the info dict the env returned for this car"
         )
     state = np.asarray(info["state"], dtype=np.float64)
-    if state.shape != (n_cars, 4) or not np.all(np.isfinite(state)):
+    if state.shape != (n_cars, 4) or not np.isfinite(state).all():
         shown = state.tolist() if state.size <= 16 else f"an array of shape {state.shape}"
         raise ValueError(
             f"{policy_name}: info['state'] must be finite ({n_cars}, 4) of (x, y, θ, v), one row per car "
             f"of the config's n_cars = {n_cars}, got {shown}"
         )
     for key in PER_CAR_INFO:
-        shape = np.shape(info[key])
+        value = info[key]
+        shape = value.shape if isinstance(value, np.ndarray) else np.shape(value)
         if shape != (n_cars,):
             raise ValueError(
                 f"{policy_name}: info[{key!r}] must have shape ({n_cars},), one entry per car of the "
@@ -288,7 +294,7 @@ def check_observation(observation, policy_name: str, n_cars: int = DEFAULT_CARS)
         raise ValueError(
             f"{policy_name}: observation must have shape ({size},) for n_cars = {n_cars}, got {array.shape}"
         )
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError(
             f"{policy_name}: observation contains NaN or inf at indices "
             f"{np.flatnonzero(~np.isfinite(array)).tolist()}"

@@ -241,6 +241,8 @@ class RoundaboutParallelEnv(ParallelEnv):
         traffic = self._traffic
         self._cars = np.arange(self.config.n_cars)
         self._reference_points = traffic.routes[self._cars, traffic.route_length - 1, :2].copy()
+        self._reference_index: list[int] = []  # the route indices of _current_reference
+        self._current_reference = np.zeros((self.config.n_cars, 2))
         self._results = np.full(self.config.n_cars, RESULT_NONE, dtype=np.int64)
         self._outcome = NO_OUTCOME
         self._marking_crossed = False
@@ -382,22 +384,30 @@ class RoundaboutParallelEnv(ParallelEnv):
             "exit_arm": traffic.exit_arm.copy(),
             "route_index": traffic.route_index.copy(),
             "reference_point": self._reference_points.copy(),
-            "current_reference": traffic.routes[
-                self._cars, np.minimum(traffic.route_index, traffic.route_length - 1), :2
-            ],
+            "current_reference": self._current_references(),
             "last_action": self._last_action.copy(),
             "step": self._step,
             "outcome": self._outcome,
         }
+        features = self._features.copy()
+        results = self._results.tolist()
         infos = {}
         for agent in agents:
             i = self._index[agent]
-            infos[agent] = {
-                "features": self._features[i].copy(),
-                **shared,
-                "result": int(self._results[i]),
-            }
+            infos[agent] = {"features": features[i], **shared, "result": results[i]}
         return infos
+
+    def _current_references(self) -> np.ndarray:
+        """A copy of each car's current route reference point, float64 (N, 2) [m]; looked up
+        again only when a route index changed (a gate passed: every few steps), since the fancy
+        index costs about as much as the rest of the info."""
+        traffic = self._traffic
+        route_index = traffic.route_index.tolist()
+        if route_index != self._reference_index:
+            index = np.minimum(traffic.route_index, traffic.route_length - 1)
+            self._current_reference = traffic.routes[self._cars, index, :2]
+            self._reference_index = route_index
+        return self._current_reference.copy()
 
     # -- read-only views for runners and renderers (each a RuntimeError before the first reset) --
     @property
