@@ -15,36 +15,40 @@ two cars this is the paper's game, bit for bit as before the N-car drivers (test
 
 The drivers decide with the compiled game of :mod:`agents.drivers.game` (:class:`LevelKDriver`,
 for B copies; :class:`LevelKPolicy` and :class:`MixedLevelKPolicy` are its one-copy views). A
-:class:`GameSnapshot` is the same game at one traffic state for inspection and as the reference
-(the distillation labels, the tests, the quantal values by hand): it holds the state as seen in a
-car's info dict, calls the same search kernels on each car's tree, and memoises the level-k
-sequence of every (car, level), so a level-k decision among N cars costs at most k·N + 1 searches
-(level 0 .. k − 1 of every other car, and of itself as they see it), an adaptive one 3N, as
-in the compiled game.
+:class:`GameSnapshot` is the same compiled game at one traffic state, for inspection and as the
+reference (the distillation labels, the tests, the quantal values by hand): the state as seen in
+a car's info dict, the game's memo of every (car, level) sequence, and searches against any
+trajectories a caller gives on the same node trees.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from agents.drivers.branch_and_bound import NodeCache, path_poses, search_against
-from agents.drivers.game import PlannerDriver
+from agents.drivers.branch_and_bound import path_poses, search_against
+from agents.drivers.game import ADAPTIVE_LEVELS, Copy, Memo, PlannerDriver, level_leaf, level_path, new_memo
 from agents.drivers.tree_search import (
     CarProblem,
+    NodeArrays,
     best_leaf,
     best_per_first_action,
     expand_tree,
     leaf_sequence,
+    node_arrays,
     path_values_against,
     search_model,
     sequence_trajectory,
 )
-from agents.policy import DriverPolicy, check_flag, check_info
+from agents.policy import DriverPolicy, check_flag, check_info, one_copy_traffic, read_info
 from roundabout_env import RoundaboutConfig, RoundaboutModel, agent_names
 
 
 class GameSnapshot:
-    """The N-car game at one traffic state, with memoised searches and level-k sequences.
+    """The N-car game at one traffic state, for inspection and as the reference: the compiled
+    game of :mod:`agents.drivers.game` on one copy (its memo of every (car, level) sequence and
+    its node trees, owned by this snapshot), plus searches against any trajectories a caller
+    gives (:meth:`best_response`, :meth:`first_action_values`) on the same trees.
 
     Args:
         model: the shared RoundaboutModel.
@@ -53,19 +57,9 @@ class GameSnapshot:
         exhaustive: search every node (:mod:`agents.drivers.tree_search`, the reference) instead of the
             exact branch and bound (:mod:`agents.drivers.branch_and_bound`, the default). Both give the
             same leaves and bit-identical values.
-        caches: one :class:`~agents.drivers.branch_and_bound.NodeCache` per car for this config
-            to reuse (a caller may keep them across states); they are
-            reset here, so no other snapshot may use them while this one is in use. Default:
-            fresh ones, made when first needed.
     """
 
-    def __init__(
-        self,
-        model: RoundaboutModel,
-        info: dict,
-        exhaustive: bool = False,
-        caches: tuple[NodeCache, ...] | None = None,
-    ):
+    def __init__(self, model: RoundaboutModel, info: dict, exhaustive: bool = False):
         cfg = model.config
         check_info(info, "GameSnapshot", cfg.n_cars)
         self.model = model
@@ -79,46 +73,31 @@ class GameSnapshot:
         self.active = np.asarray(info["active"], dtype=bool)
         self.n_cars = len(self.state)
         self.agents = agent_names(self.n_cars)
-        self._arms = np.asarray(info["entry_arm"]), np.asarray(info["exit_arm"])
-        self._route_index = np.asarray(info["route_index"])
-        self._trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._problems: dict[int, CarProblem] = {}
-        self._caches: dict[int, NodeCache] = {}
-        if caches is not None:
-            if len(caches) < self.n_cars:
-                raise ValueError(
-                    f"{len(caches)} node caches for a state of {self.n_cars} cars; pass one per car"
-                )
-            for car, cache in enumerate(caches[: self.n_cars]):
-                if (cache.n_actions, cache.horizon) != (self.n_actions, self.horizon):
-                    raise ValueError(
-                        f"node cache for {cache.n_actions} actions and n = {cache.horizon}, "
-                        f"but the config has {self.n_actions} actions and n = {self.horizon}"
-                    )
-                cache.reset()
-                self._caches[car] = cache
-        self._leaves: dict[tuple[int, int], int] = {}
-        self._paths: dict[tuple[int, int], np.ndarray] = {}
+        self._traffic = one_copy_traffic(cfg)
+        read_info(info, self._traffic, cfg)
+        #: one node tree per car (a leading car axis), shared by the game and the searches here
+        self._trees = node_arrays(self.n_actions, self.horizon, (self.n_cars,))
+        self._memo = self._new_memo(ADAPTIVE_LEVELS + 1)
+        self._exhaustive_trees: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _new_memo(self, levels: int) -> Memo:
+        return Memo(*(field[0] for field in new_memo(self.n_cars, levels, self.horizon, 1)))
 
     def car_problem(self, car: int) -> CarProblem:
-        """Car's part of a search at this state: its pose, route, route index and exit arm (memoised)."""
-        if car not in self._problems:
-            entry_arm, exit_arm = int(self._arms[0][car]), int(self._arms[1][car])
-            route = self.model.route(entry_arm, exit_arm)
-            self._problems[car] = CarProblem(self.state[car], route, int(self._route_index[car]), exit_arm)
-        return self._problems[car]
+        """Car's part of a search at this state: its pose, route, route index and exit arm."""
+        t = self._traffic
+        route = t.routes[0, car, : t.route_length[0, car]]
+        return CarProblem(t.poses[0, car], route, int(t.route_index[0, car]), int(t.exit_arm[0, car]))
+
+    def car_tree(self, car: int) -> NodeArrays:
+        """Car's lazily filled search tree, shared by every search of this state."""
+        return NodeArrays(*(field[car] for field in self._trees))
 
     def tree(self, car: int) -> tuple[np.ndarray, np.ndarray]:
         """(poses (N, 4), own rewards (N,)) of car's whole search tree, expanded once (exhaustive)."""
-        if car not in self._trees:
-            self._trees[car] = expand_tree(self.search_model, self.car_problem(car))
-        return self._trees[car]
-
-    def node_cache(self, car: int) -> NodeCache:
-        """Car's lazily filled search tree, shared by every branch-and-bound search of this state."""
-        if car not in self._caches:
-            self._caches[car] = NodeCache(self.n_actions, self.horizon)
-        return self._caches[car]
+        if car not in self._exhaustive_trees:
+            self._exhaustive_trees[car] = expand_tree(self.search_model, self.car_problem(car))
+        return self._exhaustive_trees[car]
 
     def others(self, car: int) -> list[int]:
         """The other cars on the road, by index (the cars a prediction of ``car`` counts)."""
@@ -136,14 +115,26 @@ class GameSnapshot:
         """Poses (n, 4) of car following the sequence of a leaf of its tree."""
         if self.exhaustive:
             return sequence_trajectory(self.tree(car)[0], self.offsets, leaf, self.n_actions, self.horizon)
-        return path_poses(leaf, self.search_model, self.car_problem(car), self.node_cache(car).nodes)
+        return path_poses(leaf, self.search_model, self.car_problem(car), self.car_tree(car))
+
+    def _level(self, car: int, k: int) -> tuple[int, np.ndarray]:
+        """(leaf, poses (n, 4)) of car's level-k sequence from the compiled game's memo."""
+        k = check_level(k, "GameSnapshot level")
+        if k >= self._memo.leaves.shape[1]:
+            self._memo = self._new_memo(k + 1)  # the trees stay: only the memo is recomputed
+        leaf, path = snapshot_level(
+            self.search_model, self._traffic, self._trees, self._memo, self.exhaustive, car, k
+        )
+        return int(leaf), path
+
+    def level_leaf(self, car: int, k: int) -> int:
+        """The leaf of car's level-k sequence: its best response to :meth:`predictions` (car, k)
+        (:func:`agents.drivers.game.level_leaf`, memoised)."""
+        return self._level(car, k)[0]
 
     def level_trajectory(self, car: int, k: int) -> np.ndarray:
         """Poses (n, 4) of car's level-k sequence (memoised)."""
-        key = (car, k)
-        if key not in self._paths:
-            self._paths[key] = self.trajectory(car, self.level_leaf(car, k))
-        return self._paths[key]
+        return self._level(car, k)[1]
 
     def predictions(self, car: int, k: int) -> dict[int, np.ndarray]:
         """The other cars' trajectories that car's level-k driver best-responds to, {car index:
@@ -191,19 +182,14 @@ class GameSnapshot:
 
     def _search(self, car: int, others, per_first_action: bool) -> tuple[np.ndarray, np.ndarray]:
         trajectories, present = self._others_arrays(others)
-        nodes = self.node_cache(car).nodes
         return search_against(
-            self.search_model, self.car_problem(car), nodes, trajectories, present, per_first_action
+            self.search_model,
+            self.car_problem(car),
+            self.car_tree(car),
+            trajectories,
+            present,
+            per_first_action,
         )
-
-    def level_leaf(self, car: int, k: int) -> int:
-        """The leaf of car's level-k sequence (memoised): its best response to
-        :meth:`predictions` (car, k)."""
-        key = (car, k)
-        if key not in self._leaves:
-            leaf, _ = self.best_response(car, self.predictions(car, k))
-            self._leaves[key] = leaf
-        return self._leaves[key]
 
     def first_action(self, leaf: int) -> int:
         """The first action of a leaf's sequence."""
@@ -212,6 +198,16 @@ class GameSnapshot:
     def level_sequence(self, car: int, k: int) -> tuple[int, ...]:
         """Car's level-k action sequence (first action first)."""
         return leaf_sequence(self.level_leaf(car, k), self.n_actions, self.horizon)
+
+
+@njit(cache=True)
+def snapshot_level(model, traffic, trees, memo, exhaustive, car, k):
+    """(leaf, poses float64 (n, 4)) of car's level-k sequence in copy 0 of ``traffic``, from the
+    compiled game (:func:`agents.drivers.game.level_leaf`, :func:`~agents.drivers.game.level_path`)
+    on a snapshot's node trees and memo (kept between calls: a sequence is computed once)."""
+    copy = Copy(model, traffic, 0, trees, memo, exhaustive)
+    leaf = level_leaf(copy, car, k)
+    return leaf, level_path(copy, car, k).copy()
 
 
 def check_level(k, what: str = "level-k policy") -> int:
