@@ -49,7 +49,8 @@ class Memo(NamedTuple):
     """One copy's decision memo, in a thread slot: leaves int64 (N, L) (−1: not computed) and
     paths float64 (N, L, n, 4) (valid where ``paths_done``) of each (car, level) sequence;
     others float64 (N, n, 4) and present bool (N,), the rows a search is given; need bool (L, N),
-    which (level, car) a level-k leaf needs."""
+    which (level, car) a level-k leaf needs; centres float64 (N, n, 2) and radii float64 (N, n),
+    the discs every position of each car after steps 1..n lies in (:func:`reach_discs`)."""
 
     leaves: np.ndarray
     paths: np.ndarray
@@ -57,6 +58,8 @@ class Memo(NamedTuple):
     others: np.ndarray
     present: np.ndarray
     need: np.ndarray
+    centres: np.ndarray
+    radii: np.ndarray
 
 
 class Copy(NamedTuple):
@@ -69,6 +72,7 @@ class Copy(NamedTuple):
     trees: NodeArrays
     memo: Memo
     exhaustive: bool
+    prune: bool
 
 
 class AdaptiveState(NamedTuple):
@@ -97,6 +101,8 @@ def new_memo(n_cars: int, levels: int, horizon: int, slots: int) -> Memo:
         np.zeros((slots, n_cars, horizon, 4)),
         np.zeros((slots, n_cars), dtype=np.bool_),
         np.zeros((slots, levels, n_cars), dtype=np.bool_),
+        np.zeros((slots, n_cars, horizon, 2)),
+        np.zeros((slots, n_cars, horizon)),
     )
 
 
@@ -113,14 +119,72 @@ def new_adaptive_state(num_envs: int, n_cars: int, beta: float, prior: float) ->
 
 
 @njit(cache=True)
-def start_copy(model, traffic, b, trees, memo, exhaustive):
-    """A :class:`Copy` for a new traffic state of copy b: every car's tree starts a new generation
-    and the memo is cleared; ``exhaustive`` searches every node (the reference search)."""
+def start_copy(model, traffic, b, trees, memo, exhaustive, prune):
+    """A :class:`Copy` for a new traffic state of copy b: every car's tree starts a new generation,
+    the memo is cleared and the cars' reach discs computed; ``exhaustive`` searches every node
+    (the reference search); ``prune`` leaves out of a search the cars that cannot interact
+    (:func:`interacts`)."""
     for car in range(trees.generation.shape[0]):
         trees.generation[car, 0] += 1
     memo.leaves[:] = -1
     memo.paths_done[:] = False
-    return Copy(model, traffic, b, trees, memo, exhaustive)
+    for car in range(traffic.poses.shape[1]):
+        reach_discs(traffic.poses[b, car], model, memo.centres[car], memo.radii[car])
+    return Copy(model, traffic, b, trees, memo, exhaustive, prune)
+
+
+#: Slack [m] of :func:`interacts` beyond the zones' reach, far above the rounding of a few dozen
+#: floating-point additions of positions below 100 m, far below any distance a step drives.
+REACH_MARGIN = 1e-6
+
+
+@njit(cache=True)
+def reach_discs(pose, model, centres, radii):
+    """Fill centres (n, 2) and radii (n,) [m]: after step d + 1 the car at ``pose`` (x, y, θ, v)
+    is within radii[d] of centres[d], whatever its actions. eq. (1) moves with the old speed and
+    heading, so X(t+1) is fixed; each later step adds at most the speed bound times dt, the speed
+    after m steps being at most min(v + m·max(a_max, 0)·dt, v_max)."""
+    x, y, heading, speed = pose[0], pose[1], pose[2], pose[3]
+    dt = model.dt
+    centre_x = x + speed * np.cos(heading) * dt
+    centre_y = y + speed * np.sin(heading) * dt
+    radius = 0.0
+    for depth in range(model.horizon):
+        centres[depth, 0] = centre_x
+        centres[depth, 1] = centre_y
+        radii[depth] = radius
+        speed = min(speed + max(model.a_max, 0.0) * dt, model.v_max)
+        radius += speed * dt
+
+
+@njit(cache=True)
+def interacts(copy, car, other, moving):
+    """Whether ``other`` can change ``car``'s reward over the horizon (always True without
+    ``copy.prune``). Cars couple only through φ1 and φ4, and
+    :func:`agents.drivers.tree_search.pair_reward_against` scores no pair whose centres are
+    further apart than twice the larger zone's half-diagonal; so when at every step car's reach
+    disc and other's (``moving``: its reach disc, else its current position, as a car held still
+    is predicted) are further apart than that, leaving other out of car's search changes no value
+    and no leaf, to the last bit."""
+    if not copy.prune:
+        return True
+    memo, zones = copy.memo, copy.model.zones
+    diagonal = max(zones[0] * zones[0] + zones[1] * zones[1], zones[2] * zones[2] + zones[3] * zones[3])
+    reach = 2.0 * np.sqrt(diagonal) * (1.0 + 1e-6) + REACH_MARGIN
+    still = copy.traffic.poses[copy.b, other]
+    for depth in range(copy.model.horizon):
+        if moving:
+            ox, oy, o_radius = (
+                memo.centres[other, depth, 0],
+                memo.centres[other, depth, 1],
+                memo.radii[other, depth],
+            )
+        else:
+            ox, oy, o_radius = still[0], still[1], 0.0
+        gap = np.hypot(memo.centres[car, depth, 0] - ox, memo.centres[car, depth, 1] - oy)
+        if gap - memo.radii[car, depth] - o_radius <= reach:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -189,7 +253,7 @@ def set_predictions(copy, car, level):
     memo = copy.memo
     active = copy.traffic.active[copy.b]
     for j in range(active.shape[0]):
-        memo.present[j] = active[j] and j != car
+        memo.present[j] = active[j] and j != car and interacts(copy, car, j, level > 0)
         if not memo.present[j]:
             continue
         if level == 0:
@@ -215,7 +279,8 @@ def level_leaf(copy, car, k):
         for i in range(n_cars):
             if need[level, i] and memo.leaves[i, level] < 0:
                 for j in range(n_cars):
-                    need[level - 1, j] = need[level - 1, j] or (active[j] and j != i)
+                    if active[j] and j != i and interacts(copy, i, j, True):
+                        need[level - 1, j] = True
     for level in range(k + 1):
         for i in range(n_cars):
             if need[level, i] and memo.leaves[i, level] < 0:
@@ -232,7 +297,7 @@ def level_values(copy, car, k):
     if k > 0:
         active = copy.traffic.active[copy.b]
         for j in range(active.shape[0]):
-            if active[j] and j != car:
+            if active[j] and j != car and interacts(copy, car, j, True):
                 level_leaf(copy, j, k - 1)
     set_predictions(copy, car, k)
     return best_response(copy, car, True)[1]
@@ -310,7 +375,7 @@ def adaptive_action(copy, car, state):
         predicted[j] = 2 if state.beliefs[b, car, j] >= 0.5 else 1
     memo = copy.memo
     for j in range(n_cars):
-        memo.present[j] = predicted[j] > 0
+        memo.present[j] = predicted[j] > 0 and interacts(copy, car, j, True)
         if memo.present[j]:
             memo.others[j] = level_path(copy, j, predicted[j])
     return first_action(copy, best_response(copy, car, False)[0][0])
@@ -321,20 +386,34 @@ def adaptive_action(copy, car, state):
 #: LEVEL_K_VALUES (the values of :func:`level_values` at that level into ``values[b, k]``,
 #: float64 (B, N, A); no action) or ADAPTIVE (with the fields of an :class:`AdaptiveState`,
 #: updated by every decision); ``threads`` slots of the pools take part (copy b in slot b mod
-#: threads); ``exhaustive`` searches every node.
+#: threads); ``exhaustive`` searches every node; ``prune`` leaves the cars that cannot interact
+#: out of each search (:func:`interacts`).
 Plan = NamedTuple(
     "Plan",
-    [("kind", int), ("threads", int), ("exhaustive", bool), ("levels", np.ndarray), ("values", np.ndarray)]
+    [
+        ("kind", int),
+        ("threads", int),
+        ("exhaustive", bool),
+        ("prune", bool),
+        ("levels", np.ndarray),
+        ("values", np.ndarray),
+    ]
     + list(AdaptiveState.__annotations__.items()),
 )
 
 
-def make_plan(
-    kind: int, threads: int, exhaustive: bool, levels: np.ndarray, values: np.ndarray, adaptive: AdaptiveState
-) -> Plan:
-    """The :class:`Plan` of level-k drivers at ``levels`` (their values into ``values``) or of
-    adaptive ones with ``adaptive``."""
-    return Plan(kind, threads, exhaustive, levels, values, *adaptive)
+def make_plan(driver: PlannerDriver) -> Plan:
+    """The :class:`Plan` of a planner driver: level-k drivers at ``driver._levels`` (their values
+    into ``driver._values``) or adaptive ones with ``driver._adaptive``."""
+    return Plan(
+        driver.kind,
+        driver.threads,
+        driver.exhaustive,
+        driver.prune,
+        driver._levels,
+        driver._values,
+        *driver._adaptive,
+    )
 
 
 #: The work arrays of T thread slots, flat (numba's parallel loop takes no nested NamedTuple):
@@ -367,6 +446,8 @@ def _slot_work(pools, slot):
         pools.others[slot],
         pools.present[slot],
         pools.need[slot],
+        pools.centres[slot],
+        pools.radii[slot],
     )
     return trees, memo
 
@@ -380,7 +461,7 @@ def _decide_slot(slot, mask, plan, model, traffic, pools, out):
     for b in range(slot, mask.shape[0], threads):
         if not mask[b].any():
             continue
-        copy = start_copy(model, traffic, b, trees, memo, plan.exhaustive)
+        copy = start_copy(model, traffic, b, trees, memo, plan.exhaustive, plan.prune)
         for car in range(mask.shape[1]):
             if not mask[b, car]:
                 continue
@@ -466,6 +547,8 @@ class PlannerDriver:
             raise ValueError(f"{self.name}: exhaustive must be True or False, got {exhaustive!r}")
         self.exhaustive = exhaustive
         self.threads = check_threads(threads)
+        #: leave the cars that cannot interact out of each search (exact; :func:`interacts`)
+        self.prune = True
         self.num_envs = 0
 
     def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
@@ -484,6 +567,14 @@ class PlannerDriver:
         """Use ``threads`` numba threads (1 .. NUMBA_NUM_THREADS) for the loop over the copies."""
         self.threads = check_threads(threads)
 
+    def set_pruning(self, prune: bool) -> None:
+        """Leave the cars that cannot interact out of each search (True, the default) or search
+        against every car on the road (False, the reference the pruning is tested against):
+        the same actions and values either way."""
+        if not isinstance(prune, bool):
+            raise ValueError(f"{self.name}: prune must be True or False, got {prune!r}")
+        self.prune = prune
+
     def levels_needed(self) -> int:
         """How many levels (0 .. L − 1) a decision reads."""
         return ADAPTIVE_LEVELS + 1
@@ -494,7 +585,7 @@ class PlannerDriver:
 
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         self.check_bound()
-        plan = make_plan(self.kind, self.threads, self.exhaustive, self._levels, self._values, self._adaptive)
+        plan = make_plan(self)
         if self.threads == 1:
             _decide_slot(0, mask, plan, self._model, traffic, self._pools, out)
         else:

@@ -204,8 +204,9 @@ class GameSnapshot:
 def snapshot_level(model, traffic, trees, memo, exhaustive, car, k):
     """(leaf, poses float64 (n, 4)) of car's level-k sequence in copy 0 of ``traffic``, from the
     compiled game (:func:`agents.drivers.game.level_leaf`, :func:`~agents.drivers.game.level_path`)
-    on a snapshot's node trees and memo (kept between calls: a sequence is computed once)."""
-    copy = Copy(model, traffic, 0, trees, memo, exhaustive)
+    on a snapshot's node trees and memo (kept between calls: a sequence is computed once),
+    searching against every car on the road (no pruning: the snapshot is the reference)."""
+    copy = Copy(model, traffic, 0, trees, memo, exhaustive, False)
     leaf = level_leaf(copy, car, k)
     return leaf, level_path(copy, car, k).copy()
 
