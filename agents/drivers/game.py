@@ -16,11 +16,13 @@ at most k·N + 1 searches, an adaptive one 3N.
 
 from __future__ import annotations
 
+import itertools
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from agents.drivers.branch_and_bound import path_poses, search_against
 from agents.drivers.tree_search import (
@@ -452,47 +454,35 @@ def _slot_work(pools, slot):
     return trees, memo
 
 
-@njit(cache=True)
-def _decide_slot(slot, mask, plan, model, traffic, pools, out):
-    """The decisions of the copies of thread slot ``slot`` (copy b in slot b mod T)."""
-    threads = plan.threads
+@njit(cache=True, nogil=True)
+def decide_copy(b, slot, mask, plan, model, traffic, pools, out):
+    """The decisions of copy b's cars with ``mask[b, k]`` (bool (B, N)) into ``out[b, k]`` (int64
+    (B, N)), for the drivers of :class:`Plan` ``plan``, on thread slot ``slot``'s trees and memo
+    (:class:`Pools`); model the :class:`~agents.drivers.tree_search.SearchModel`, traffic the
+    :class:`roundabout_env.vector_env.VectorTraffic`. The decision starts a new generation of the
+    slot's trees (a new traffic state), shared by the cars of the copy deciding now. Releases the
+    GIL, so Python threads decide copies side by side (:meth:`PlannerDriver.act`)."""
     trees, memo = _slot_work(pools, slot)
     adaptive = AdaptiveState(plan.beliefs, plan.decided, plan.pending, plan.critical, plan.beta, plan.prior)
-    for b in range(slot, mask.shape[0], threads):
-        if not mask[b].any():
+    copy = start_copy(model, traffic, b, trees, memo, plan.exhaustive, plan.prune)
+    for car in range(mask.shape[1]):
+        if not mask[b, car]:
             continue
-        copy = start_copy(model, traffic, b, trees, memo, plan.exhaustive, plan.prune)
-        for car in range(mask.shape[1]):
-            if not mask[b, car]:
-                continue
-            if plan.kind == LEVEL_K:
-                out[b, car] = first_action(copy, level_leaf(copy, car, plan.levels[b, car]))
-            elif plan.kind == LEVEL_K_VALUES:
-                plan.values[b, car] = level_values(copy, car, plan.levels[b, car])
-            else:
-                out[b, car] = adaptive_action(copy, car, adaptive)
+        if plan.kind == LEVEL_K:
+            out[b, car] = first_action(copy, level_leaf(copy, car, plan.levels[b, car]))
+        elif plan.kind == LEVEL_K_VALUES:
+            plan.values[b, car] = level_values(copy, car, plan.levels[b, car])
+        else:
+            out[b, car] = adaptive_action(copy, car, adaptive)
 
 
-@njit(cache=True, parallel=True)
-def decide_copies(mask, plan, model, traffic, pools, out):
-    """The action of every car k of every copy b with ``mask[b, k]`` (bool (B, N)) into
-    ``out[b, k]`` (int64 (B, N)), for the drivers of :class:`Plan` ``plan``; model the
-    :class:`~agents.drivers.tree_search.SearchModel`; traffic the
-    :class:`roundabout_env.vector_env.VectorTraffic`; pools the :class:`Pools` of T thread slots.
-    The copies are split over the T slots (copy b in slot b mod T), run in parallel; each copy's
-    decisions start a new generation of its slot's trees (a new traffic state), shared by the cars
-    of the copy deciding now.
-
-    The split is static: a few copies in states where the bounds prune poorly take 20–65 ms
-    against well under 1 ms for most, and a step waits for the slot that drew more of them, so two
-    threads step about 1.2–1.4× as fast as one (two processes of one thread each: 2×). A
-    ``prange`` over the copies with ``numba.parallel_chunksize(1)`` was tried for dynamic
-    scheduling and balanced nothing on this machine (omp and workqueue layers: numba still split
-    the range into one block per thread; docs/design.md section 5). (The body is one call of
-    :func:`_decide_slot` on the arguments as given: numba's parallel lowering takes only flat
-    NamedTuples it can trace to an argument or a constructor call.)"""
-    for slot in prange(plan.threads):
-        _decide_slot(slot, mask, plan, model, traffic, pools, out)
+@njit(cache=True)
+def decide_every_copy(mask, plan, model, traffic, pools, out):
+    """:func:`decide_copy` for every copy with a masked car, one after another in slot 0 (one
+    thread: no Python call per copy)."""
+    for b in range(mask.shape[0]):
+        if mask[b].any():
+            decide_copy(b, 0, mask, plan, model, traffic, pools, out)
 
 
 def check_threads(threads) -> int:
@@ -532,9 +522,15 @@ def slot_pools(config: RoundaboutConfig, levels: int) -> Pools:
 
 class PlannerDriver:
     """What the level-k, mixed and adaptive drivers share (:class:`agents.policy.Driver`): the
-    search model, the process's slot pools (:func:`slot_pools`) and one compiled call per step,
-    :func:`decide_copies` (``threads`` > 1: numba's parallel loop over the copies) or, with one
-    thread, :func:`_decide_slot` directly (no parallel launch, the same code).
+    search model, the process's slot pools (:func:`slot_pools`) and the step's decisions: with
+    one thread one compiled call, :func:`decide_every_copy`; with T > 1 threads, T Python threads
+    (slots 0 .. T − 1) that each take the next undecided copy from a shared counter and decide it
+    with :func:`decide_copy`, which releases the GIL. The scheduling is dynamic because a few
+    copies in states where the bounds prune poorly take 20–65 ms against well under 1 ms for
+    most: numba's ``prange`` split the copies into one fixed block per thread (also with
+    ``parallel_chunksize(1)``, docs/design.md section 5), and a step waited for the slot that drew
+    more of the slow ones. A copy's actions do not depend on the slot that decides it (each
+    decision starts a new generation of the slot's trees and clears its memo).
 
     Subclasses set ``kind``, ``levels_needed`` (the deepest level + 1 a decision reads) and fill
     ``self._levels`` (int64 (B, N)) or ``self._adaptive`` (:class:`AdaptiveState`).
@@ -549,6 +545,8 @@ class PlannerDriver:
         self.threads = check_threads(threads)
         #: leave the cars that cannot interact out of each search (exact; :func:`interacts`)
         self.prune = True
+        self._executor: ThreadPoolExecutor | None = None  # the T > 1 threads, made at first use
+        self._executor_threads = 0
         self.num_envs = 0
 
     def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
@@ -587,7 +585,19 @@ class PlannerDriver:
         self.check_bound()
         plan = make_plan(self)
         if self.threads == 1:
-            _decide_slot(0, mask, plan, self._model, traffic, self._pools, out)
-        else:
-            numba.set_num_threads(self.threads)
-            decide_copies(mask, plan, self._model, traffic, self._pools, out)
+            decide_every_copy(mask, plan, self._model, traffic, self._pools, out)
+            return
+        pending = np.flatnonzero(mask.any(axis=1)).tolist()
+        handed_out = itertools.count()  # next() on it is atomic under the GIL: a shared counter
+
+        def work(slot: int) -> None:
+            index = next(handed_out)
+            while index < len(pending):
+                decide_copy(pending[index], slot, mask, plan, self._model, traffic, self._pools, out)
+                index = next(handed_out)
+
+        if self._executor is None or self._executor_threads != self.threads:
+            self._executor = ThreadPoolExecutor(self.threads, thread_name_prefix=self.name)
+            self._executor_threads = self.threads
+        for future in [self._executor.submit(work, slot) for slot in range(self.threads)]:
+            future.result()  # waits, and raises what a worker raised
