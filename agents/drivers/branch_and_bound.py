@@ -52,7 +52,6 @@ from numba import njit
 from agents.drivers.tree_search import (
     expand_children,
     node_arrays,
-    node_state,
     pair_reward_against,
     single_other,
 )
@@ -145,26 +144,24 @@ def distance_to_go_bound(x: float, y: float, radius: float, route, gate: int) ->
 
 
 @njit(cache=True)
-def remaining_reward_bound(node, cos_h, sin_h, depth, model, car, nodes):
-    """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below ``node`` of ``nodes`` (at ``depth``,
-    heading (cos_h, sin_h)); model a :class:`~agents.drivers.tree_search.SearchModel`, car the
-    :class:`~agents.drivers.tree_search.CarProblem`. The discs grow with j around the same
-    centre, so the furthest passable gate is searched on from where the last one stopped."""
-    x, y, _, speed, gate = node_state(node, car, nodes)
-    dt = model.dt
-    next_x = x + speed * cos_h * dt
-    next_y = y + speed * sin_h * dt
+def remaining_reward_bound(next_x, next_y, speed, gate, depth, route, model):
+    """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below a node at ``depth`` with speed
+    ``speed`` [m/s] and route index ``gate`` on ``route`` (K, 6), whose next position
+    X(t+depth+1) is (next_x, next_y) [m] (the same for every action: eq. (1) moves with the old
+    speed and heading); model a :class:`~agents.drivers.tree_search.SearchModel`. The discs grow
+    with j around that position, so the furthest passable gate is searched on from where the
+    last one stopped."""
+    dt, v_max, a_max, horizon = model.dt, model.v_max, model.a_max, model.horizon
+    w_distance, w_speed = model.weights[Feature.DISTANCE], model.weights[Feature.SPEED]
+    powers = model.powers
     radius = 0.0
     speed_bound = speed
     total = 0.0
-    weights = model.weights
-    for j in range(depth, model.horizon):
-        if model.a_max > 0.0:
-            speed_bound = min(speed_bound + model.a_max * dt, model.v_max)
-        distance, gate = distance_to_go_bound(next_x, next_y, radius, car.route, gate)
-        total += model.powers[j] * (
-            -weights[Feature.DISTANCE] * distance + weights[Feature.SPEED] * speed_bound
-        )
+    for j in range(depth, horizon):
+        if a_max > 0.0:
+            speed_bound = min(speed_bound + a_max * dt, v_max)
+        distance, gate = distance_to_go_bound(next_x, next_y, radius, route, gate)
+        total += powers[j] * (-w_distance * distance + w_speed * speed_bound)
         radius += speed_bound * dt
     return total
 
@@ -184,8 +181,8 @@ class _Stack(NamedTuple):
     """The depth-first search's state. Level d holds the children (depth d + 1) of the node on the
     current path at depth d (the root for d = 0), sorted by bound, descending: their local
     indices, values and bounds (n, A); cursor (n,), the next child to visit per level; path_local
-    and path_value (n + 1,), the path's nodes and their values; pair, heading_cos, heading_sin
-    (A,) per child of the level being filled; scratch (A, 3) for the node builder."""
+    and path_value (n + 1,), the path's nodes and their values; heading (A, 3), the pair reward,
+    cos θ and sin θ of each child of the level being filled; scratch (A, 3) for the node builder."""
 
     child_local: np.ndarray
     child_value: np.ndarray
@@ -193,9 +190,7 @@ class _Stack(NamedTuple):
     cursor: np.ndarray
     path_local: np.ndarray
     path_value: np.ndarray
-    pair: np.ndarray
-    heading_cos: np.ndarray
-    heading_sin: np.ndarray
+    heading: np.ndarray
     scratch: np.ndarray
 
 
@@ -208,9 +203,7 @@ def _new_stack(n_actions, horizon):
         np.zeros(horizon, dtype=np.int64),
         np.zeros(horizon + 1, dtype=np.int64),
         np.zeros(horizon + 1),
-        np.zeros(n_actions),
-        np.empty(n_actions),
-        np.empty(n_actions),
+        np.zeros((n_actions, 3)),
         np.empty((n_actions, 3)),
     )
 
@@ -226,82 +219,85 @@ def _any(flags):
 @njit(cache=True)
 def _constant_sequence(action, model, car, nodes, others, present, scratch):
     """(leaf, value) of the sequence (a, a, ..., a): the incumbents the search starts from."""
-    n_actions = model.controls.shape[0]
+    n_actions, horizon, offsets = model.controls.shape[0], model.horizon, model.offsets
+    zones, weights, powers = model.zones, model.weights, model.powers
+    poses, own = nodes.poses, nodes.own
     other_present = _any(present)
     value = 0.0
     local = 0
     parent = -1
-    for depth in range(model.horizon):
-        expand_children(model.offsets[depth] + local * n_actions, parent, car, model, nodes, scratch)
+    for depth in range(horizon):
+        expand_children(offsets[depth] + local * n_actions, parent, car, model, nodes, scratch)
         local = local * n_actions + action
-        node = model.offsets[depth] + local
+        node = offsets[depth] + local
         pair = 0.0
         if other_present:
-            pose = nodes.poses[node]
             pair = pair_reward_against(
-                pose[0], pose[1], pose[2], others, present, depth, model.zones, model.weights
+                poses[node, 0], poses[node, 1], poses[node, 2], others, present, depth, zones, weights
             )
-        value = _add_step(depth, value, nodes.own[node], pair, other_present, model.powers)
+        value = _add_step(depth, value, own[node], pair, other_present, powers)
         parent = node
     return local, value
 
 
 @njit(cache=True)
-def _child_bound(node, action, value, level, model, car, nodes, stack):
-    """The bound of a child's subtree: its value plus the bound of the reward below it (read from
-    and kept in ``nodes``' rest_bound, valid in this generation) and the margin."""
-    if level + 1 >= model.horizon:
-        return value
-    generation = nodes.generation[0]
-    if nodes.rest_stamp[node] == generation:
-        rest = nodes.rest_bound[node]
-    else:
-        rest = remaining_reward_bound(
-            node, stack.heading_cos[action], stack.heading_sin[action], level + 1, model, car, nodes
-        )
-        nodes.rest_bound[node] = rest
-        nodes.rest_stamp[node] = generation
-    return value + (rest + BOUND_MARGIN * (1.0 + abs(value)))
-
-
-@njit(cache=True)
 def _fill_level(level, model, car, nodes, others, present, stack):
     """Stack level ``level``: the children of the path's node at that depth, with their values
-    and bounds, sorted by bound, descending (stable: the smaller action first on equal bounds)."""
-    n_actions = model.controls.shape[0]
+    and bounds, sorted by bound, descending (stable: the smaller action first on equal bounds).
+    A child's bound is its value plus the bound of the reward below it (kept in ``nodes``'
+    rest_bound, valid where rest_stamp is this generation) and the margin; a leaf's is its value.
+    Every array is read out of the tuples before the first branch (module docstring of
+    :mod:`agents.drivers.tree_search`)."""
+    twins, offsets, zones, weights, powers = (
+        model.twins,
+        model.offsets,
+        model.zones,
+        model.weights,
+        model.powers,
+    )
+    leaves, dt = level + 1 >= model.horizon, model.dt
+    poses, own, route_index, route = nodes.poses, nodes.own, nodes.route_index, car.route
+    rest_bound, rest_stamp, generation = nodes.rest_bound, nodes.rest_stamp, nodes.generation[0]
+    child_local, child_value, child_bound = stack.child_local, stack.child_value, stack.child_bound
+    heading, path_local, parent_value = stack.heading, stack.path_local[level], stack.path_value[level]
+    n_actions = twins.shape[0]
     other_present = _any(present)
-    parent = model.offsets[level - 1] + stack.path_local[level] if level > 0 else -1
-    first_child = model.offsets[level] + stack.path_local[level] * n_actions
+    parent = offsets[level - 1] + path_local if level > 0 else -1
+    first_child = offsets[level] + path_local * n_actions
     expand_children(first_child, parent, car, model, nodes, stack.scratch)
     for action in range(n_actions):
-        local = stack.path_local[level] * n_actions + action
         node = first_child + action
-        twin = model.twins[action]
+        twin = twins[action]
         if twin == action:
-            pose = nodes.poses[node]
             if other_present:
-                stack.pair[action] = pair_reward_against(
-                    pose[0], pose[1], pose[2], others, present, level, model.zones, model.weights
+                heading[action, 0] = pair_reward_against(
+                    poses[node, 0], poses[node, 1], poses[node, 2], others, present, level, zones, weights
                 )
-            stack.heading_cos[action] = math.cos(pose[2])
-            stack.heading_sin[action] = math.sin(pose[2])
+            heading[action, 1] = math.cos(poses[node, 2])
+            heading[action, 2] = math.sin(poses[node, 2])
         else:
-            stack.pair[action] = stack.pair[twin]
-            stack.heading_cos[action] = stack.heading_cos[twin]
-            stack.heading_sin[action] = stack.heading_sin[twin]
-        value = _add_step(
-            level, stack.path_value[level], nodes.own[node], stack.pair[action], other_present, model.powers
-        )
-        bound = _child_bound(node, action, value, level, model, car, nodes, stack)
+            heading[action, 0] = heading[twin, 0]
+            heading[action, 1] = heading[twin, 1]
+            heading[action, 2] = heading[twin, 2]
+        value = _add_step(level, parent_value, own[node], heading[action, 0], other_present, powers)
+        if not leaves and rest_stamp[node] != generation:
+            speed = poses[node, 3]
+            next_x = poses[node, 0] + speed * heading[action, 1] * dt
+            next_y = poses[node, 1] + speed * heading[action, 2] * dt
+            rest_bound[node] = remaining_reward_bound(
+                next_x, next_y, speed, route_index[node], level + 1, route, model
+            )
+            rest_stamp[node] = generation
+        bound = value if leaves else value + (rest_bound[node] + BOUND_MARGIN * (1.0 + abs(value)))
         slot = action
-        while slot > 0 and stack.child_bound[level, slot - 1] < bound:
-            stack.child_local[level, slot] = stack.child_local[level, slot - 1]
-            stack.child_value[level, slot] = stack.child_value[level, slot - 1]
-            stack.child_bound[level, slot] = stack.child_bound[level, slot - 1]
+        while slot > 0 and child_bound[level, slot - 1] < bound:
+            child_local[level, slot] = child_local[level, slot - 1]
+            child_value[level, slot] = child_value[level, slot - 1]
+            child_bound[level, slot] = child_bound[level, slot - 1]
             slot -= 1
-        stack.child_local[level, slot] = local
-        stack.child_value[level, slot] = value
-        stack.child_bound[level, slot] = bound
+        child_local[level, slot] = path_local * n_actions + action
+        child_value[level, slot] = value
+        child_bound[level, slot] = bound
     stack.cursor[level] = 0
 
 
@@ -340,29 +336,36 @@ def search_against(model, car, nodes, others, present, per_first_action):
     for action in range(n_actions):
         local, value = _constant_sequence(action, model, car, nodes, others, present, stack.scratch)
         _keep_better(action if per_first_action else 0, local, value, best_leaf, best_value)
+    cursor, child_local, child_value, child_bound = (
+        stack.cursor,
+        stack.child_local,
+        stack.child_value,
+        stack.child_bound,
+    )
+    path_local, path_value = stack.path_local, stack.path_value
     level = 0
     expand = True
     while level >= 0:
         if expand:
             _fill_level(level, model, car, nodes, others, present, stack)
             expand = False
-        if stack.cursor[level] >= n_actions:
+        if cursor[level] >= n_actions:
             level -= 1
             continue
-        slot = stack.cursor[level]
-        stack.cursor[level] += 1
-        local = stack.child_local[level, slot]
+        slot = cursor[level]
+        cursor[level] += 1
+        local = child_local[level, slot]
         group = local // (n_actions**level) if per_first_action else 0
-        if stack.child_bound[level, slot] < best_value[group]:
+        if child_bound[level, slot] < best_value[group]:
             if not per_first_action:
-                stack.cursor[level] = n_actions  # sorted: no later sibling can do better
+                cursor[level] = n_actions  # sorted: no later sibling can do better
             continue
         if level + 1 == horizon:  # a leaf: its bound is its value
-            _keep_better(group, local, stack.child_value[level, slot], best_leaf, best_value)
+            _keep_better(group, local, child_value[level, slot], best_leaf, best_value)
             continue
         level += 1
-        stack.path_local[level] = local
-        stack.path_value[level] = stack.child_value[level - 1, slot]
+        path_local[level] = local
+        path_value[level] = child_value[level - 1, slot]
         expand = True
     return best_leaf, best_value
 

@@ -26,6 +26,14 @@ node tree). They are NamedTuples of arrays and numbers, which numba passes to co
 as plain records (no boxing per call); a structref or jitclass would add a type to register and
 keep in step for nothing the searches need (they only read the fields).
 
+The functions that run once per node read the arrays they need out of these tuples at their top,
+before any branch or loop, index 2-D arrays element by element (``poses[node, 0]``, never the
+view ``poses[node]``) and take the zones as a tuple of numbers: numba counts references
+to every array a function holds (an atomic ``NRT_incref``/``NRT_decref`` call each) and removes
+those counts only in straight-line code, so an array read out of a tuple inside a loop, a view, or
+a tuple of arrays handed to a per-node call costs a pair of calls each time (docs/design.md
+section 5 has the measured cost).
+
 Ties are broken deterministically: among sequences of equal cumulative reward, the one with the
 smallest base-6 index wins, i.e. the lexicographically smallest sequence of action ids (paper
 order: maintain, accelerate, decelerate, hard brake, turn left, turn right), first action first.
@@ -48,11 +56,12 @@ class SearchModel(NamedTuple):
 
     controls float64 (A, 2) of (a [m/s²], ω [rad/s]); twins int64 (A,) (:func:`heading_twins`);
     dt [s]; v_max [m/s]; a_max [m/s²], the largest acceleration of the action set; horizon n;
-    table, the road table of :class:`roundabout_env.geometry.RoadGeometry`; zones float64 (4,),
-    the c-zone and s-zone half sizes [m]; weights float64 (6,), w indexed by
-    :class:`roundabout_env.features.Feature`; discount λ; powers float64 (n,), λ^j for j = 0..n−1
-    (multiplied up from 1 as the searches always did); offsets int64 (n + 1,), the first node of
-    each depth 1..n in the flat node arrays and their total (:func:`layer_offsets`).
+    table, the road table of :class:`roundabout_env.geometry.RoadGeometry`; zones, a tuple of the
+    4 c-zone and s-zone half sizes [m] (numbers: no reference counting, module docstring);
+    weights float64 (6,), w indexed by :class:`roundabout_env.features.Feature`; discount λ;
+    powers float64 (n,), λ^j for j = 0..n−1 (multiplied up from 1 as the searches always did);
+    offsets int64 (n + 1,), the first node of each depth 1..n in the flat node arrays and their
+    total (:func:`layer_offsets`).
     """
 
     controls: np.ndarray
@@ -62,7 +71,7 @@ class SearchModel(NamedTuple):
     a_max: float
     horizon: int
     table: np.ndarray
-    zones: np.ndarray
+    zones: tuple[float, float, float, float]
     weights: np.ndarray
     discount: float
     powers: np.ndarray
@@ -150,7 +159,7 @@ def search_model(model: RoundaboutModel) -> SearchModel:
         float(controls[:, 0].max()),
         int(cfg.horizon),
         model.table,
-        model.zones,
+        tuple(float(size) for size in model.zones),
         model.weights,
         float(cfg.discount),
         powers,
@@ -182,8 +191,8 @@ def node_state(parent, car, nodes):
     if parent < 0:
         pose = car.pose
         return pose[0], pose[1], pose[2], pose[3], car.route_index
-    pose = nodes.poses[parent]
-    return pose[0], pose[1], pose[2], pose[3], nodes.route_index[parent]
+    poses = nodes.poses
+    return poses[parent, 0], poses[parent, 1], poses[parent, 2], poses[parent, 3], nodes.route_index[parent]
 
 
 @njit(cache=True)
@@ -197,33 +206,35 @@ def expand_children(first_child, parent, car, model, nodes, scratch):
     float64 (A, 3). Both the exhaustive search and the branch and bound
     (:mod:`agents.drivers.branch_and_bound`) build their nodes here."""
     generation = nodes.generation[0]
-    if nodes.stamp[first_child] == generation:
+    stamp = nodes.stamp
+    if stamp[first_child] == generation:
         return
     px, py, ph, pv, pk = node_state(parent, car, nodes)
-    controls, twins = model.controls, model.twins
+    poses, route_index, own = nodes.poses, nodes.route_index, nodes.own
+    route, exit_arm = car.route, car.exit_arm
+    controls, twins, table = model.controls, model.twins, model.table
+    dt, v_max, zones, weights = model.dt, model.v_max, model.zones, model.weights
     for action in range(controls.shape[0]):
         node = first_child + action
         x, y, h, v, k = advance_car(
-            px, py, ph, pv, controls[action, 0], controls[action, 1], car.route, pk, model.dt, model.v_max
+            px, py, ph, pv, controls[action, 0], controls[action, 1], route, pk, dt, v_max
         )
-        nodes.poses[node, 0] = x
-        nodes.poses[node, 1] = y
-        nodes.poses[node, 2] = h
-        nodes.poses[node, 3] = v
-        nodes.route_index[node] = k
+        poses[node, 0] = x
+        poses[node, 1] = y
+        poses[node, 2] = h
+        poses[node, 3] = v
+        route_index[node] = k
         twin = twins[action]
         if twin == action:
             scratch[action, 0], scratch[action, 1], scratch[action, 2], _ = own_features(
-                x, y, h, v, car.route, k, car.exit_arm, model.table, model.zones
+                x, y, h, v, route, k, exit_arm, table, zones
             )
         else:
             scratch[action, 0] = scratch[twin, 0]
             scratch[action, 1] = scratch[twin, 1]
             scratch[action, 2] = scratch[twin, 2]
-        nodes.own[node] = own_reward(
-            scratch[action, 0], scratch[action, 1], scratch[action, 2], v, model.weights
-        )
-        nodes.stamp[node] = generation
+        own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
+        stamp[node] = generation
 
 
 def expand_tree(model: SearchModel, car: CarProblem) -> tuple[np.ndarray, np.ndarray]:
@@ -299,6 +310,7 @@ def path_values_against(model, poses, own, others, others_present):
     are fixed (:func:`pair_reward_against`: others (M, n, ≥3), others_present (M,)). float64
     (N,), depth-major like the tree."""
     n_actions = model.controls.shape[0]
+    powers, zones, weights = model.powers, model.zones, model.weights
     path_value = np.empty(poses.shape[0])
     any_present = False
     for m in range(others.shape[0]):
@@ -306,7 +318,7 @@ def path_values_against(model, poses, own, others, others_present):
     start = 0
     width = 1
     for depth in range(model.horizon):
-        weight = model.powers[depth]
+        weight = powers[depth]
         for node in range(start, start + width * n_actions):
             reward = own[node]
             if any_present:
@@ -317,8 +329,8 @@ def path_values_against(model, poses, own, others, others_present):
                     others,
                     others_present,
                     depth,
-                    model.zones,
-                    model.weights,
+                    zones,
+                    weights,
                 )
             if depth == 0:
                 path_value[node] = weight * reward
