@@ -143,25 +143,46 @@ def distance_to_go_bound(x: float, y: float, radius: float, route, gate: int) ->
     return disc_l1_distance(route[gate, 0] - x, route[gate, 1] - y, radius) + route[gate, 5], gate
 
 
+class RestBoundModel(NamedTuple):
+    """The numbers :func:`remaining_reward_bound` needs (no arrays, so a per-child call costs no
+    reference counting): dt [s], v_max [m/s], a_max [m/s²] (as in
+    :class:`~agents.drivers.tree_search.SearchModel`), horizon n, and the weights w3 (distance
+    to go) and w6 (speed)."""
+
+    dt: float
+    v_max: float
+    a_max: float
+    horizon: int
+    w_distance: float
+    w_speed: float
+
+
 @njit(cache=True)
-def remaining_reward_bound(next_x, next_y, speed, gate, depth, route, model):
+def rest_bound_model(model):
+    """The :class:`RestBoundModel` of a :class:`~agents.drivers.tree_search.SearchModel`."""
+    weights = model.weights
+    return RestBoundModel(
+        model.dt, model.v_max, model.a_max, model.horizon, weights[Feature.DISTANCE], weights[Feature.SPEED]
+    )
+
+
+@njit(cache=True)
+def remaining_reward_bound(next_x, next_y, speed, gate, depth, route, powers, limits):
     """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below a node at ``depth`` with speed
     ``speed`` [m/s] and route index ``gate`` on ``route`` (K, 6), whose next position
     X(t+depth+1) is (next_x, next_y) [m] (the same for every action: eq. (1) moves with the old
-    speed and heading); model a :class:`~agents.drivers.tree_search.SearchModel`. The discs grow
-    with j around that position, so the furthest passable gate is searched on from where the
-    last one stopped."""
-    dt, v_max, a_max, horizon = model.dt, model.v_max, model.a_max, model.horizon
-    w_distance, w_speed = model.weights[Feature.DISTANCE], model.weights[Feature.SPEED]
-    powers = model.powers
+    speed and heading); powers float64 (n,) the λ^j, limits a :class:`RestBoundModel`. The discs
+    grow with j around that position, so the furthest passable gate is searched on from where
+    the last one stopped."""
+    dt, v_max, a_max = limits.dt, limits.v_max, limits.a_max
     radius = 0.0
     speed_bound = speed
     total = 0.0
-    for j in range(depth, horizon):
+    for j in range(depth, limits.horizon):
         if a_max > 0.0:
             speed_bound = min(speed_bound + a_max * dt, v_max)
         distance, gate = distance_to_go_bound(next_x, next_y, radius, route, gate)
-        total += powers[j] * (-w_distance * distance + w_speed * speed_bound)
+        total += powers[j] * (-limits.w_distance * distance + limits.w_speed * speed_bound)
         radius += speed_bound * dt
     return total
 
@@ -255,7 +276,7 @@ def _fill_level(level, model, car, nodes, others, present, stack):
         model.weights,
         model.powers,
     )
-    leaves, dt = level + 1 >= model.horizon, model.dt
+    leaves, dt, limits = level + 1 >= model.horizon, model.dt, rest_bound_model(model)
     poses, own, route_index, route = nodes.poses, nodes.own, nodes.route_index, car.route
     rest_bound, rest_stamp, generation = nodes.rest_bound, nodes.rest_stamp, nodes.generation[0]
     child_local, child_value, child_bound = stack.child_local, stack.child_value, stack.child_bound
@@ -285,7 +306,7 @@ def _fill_level(level, model, car, nodes, others, present, stack):
             next_x = poses[node, 0] + speed * heading[action, 1] * dt
             next_y = poses[node, 1] + speed * heading[action, 2] * dt
             rest_bound[node] = remaining_reward_bound(
-                next_x, next_y, speed, route_index[node], level + 1, route, model
+                next_x, next_y, speed, route_index[node], level + 1, route, powers, limits
             )
             rest_stamp[node] = generation
         bound = value if leaves else value + (rest_bound[node] + BOUND_MARGIN * (1.0 + abs(value)))
@@ -302,11 +323,10 @@ def _fill_level(level, model, car, nodes, others, present, stack):
 
 
 @njit(cache=True)
-def _keep_better(group, local, value, best_leaf, best_value):
-    """Make (local, value) the incumbent of ``group`` if strictly better, or equal with a smaller index."""
-    if value > best_value[group] or (value == best_value[group] and local < best_leaf[group]):
-        best_value[group] = value
-        best_leaf[group] = local
+def _better(local, value, incumbent_leaf, incumbent_value):
+    """Whether leaf (local, value) replaces the incumbent: strictly better, or equal with a
+    smaller index (numbers only, so the search loop holds no extra array reference)."""
+    return value > incumbent_value or (value == incumbent_value and local < incumbent_leaf)
 
 
 @njit(cache=True)
@@ -335,7 +355,9 @@ def search_against(model, car, nodes, others, present, per_first_action):
     stack = _new_stack(n_actions, horizon)
     for action in range(n_actions):
         local, value = _constant_sequence(action, model, car, nodes, others, present, stack.scratch)
-        _keep_better(action if per_first_action else 0, local, value, best_leaf, best_value)
+        group = action if per_first_action else 0
+        if _better(local, value, best_leaf[group], best_value[group]):
+            best_leaf[group], best_value[group] = local, value
     cursor, child_local, child_value, child_bound = (
         stack.cursor,
         stack.child_local,
@@ -361,7 +383,8 @@ def search_against(model, car, nodes, others, present, per_first_action):
                 cursor[level] = n_actions  # sorted: no later sibling can do better
             continue
         if level + 1 == horizon:  # a leaf: its bound is its value
-            _keep_better(group, local, child_value[level, slot], best_leaf, best_value)
+            if _better(local, child_value[level, slot], best_leaf[group], best_value[group]):
+                best_leaf[group], best_value[group] = local, child_value[level, slot]
             continue
         level += 1
         path_local[level] = local

@@ -205,16 +205,14 @@ def expand_children(first_child, parent, car, model, nodes, scratch):
     (``model.twins``). car a :class:`CarProblem`, model a :class:`SearchModel`, ``scratch``
     float64 (A, 3). Both the exhaustive search and the branch and bound
     (:mod:`agents.drivers.branch_and_bound`) build their nodes here."""
-    generation = nodes.generation[0]
-    stamp = nodes.stamp
-    if stamp[first_child] == generation:
-        return
-    px, py, ph, pv, pk = node_state(parent, car, nodes)
+    generation, stamp = nodes.generation[0], nodes.stamp
     poses, route_index, own = nodes.poses, nodes.route_index, nodes.own
     route, exit_arm = car.route, car.exit_arm
     controls, twins, table = model.controls, model.twins, model.table
     dt, v_max, zones, weights = model.dt, model.v_max, model.zones, model.weights
-    for action in range(controls.shape[0]):
+    px, py, ph, pv, pk = node_state(parent, car, nodes)
+    done = stamp[first_child] == generation
+    for action in range(0 if done else controls.shape[0]):
         node = first_child + action
         x, y, h, v, k = advance_car(
             px, py, ph, pv, controls[action, 0], controls[action, 1], route, pk, dt, v_max
