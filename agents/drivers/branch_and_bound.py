@@ -263,8 +263,9 @@ def _constant_sequence(action, model, car, nodes, others, present, scratch):
 
 @njit(cache=True)
 def _fill_level(level, model, car, nodes, others, present, stack):
-    """Stack level ``level``: the children of the path's node at that depth, with their values
-    and bounds, sorted by bound, descending (stable: the smaller action first on equal bounds).
+    """Stack level ``level``: the children of the path's node at that depth (built by the
+    caller), with their values and bounds, sorted by bound, descending (stable: the smaller
+    action first on equal bounds).
     A child's bound is its value plus the bound of the reward below it (kept in ``nodes``'
     rest_bound, valid where rest_stamp is this generation) and the margin; a leaf's is its value.
     Every array is read out of the tuples before the first branch (module docstring of
@@ -281,11 +282,10 @@ def _fill_level(level, model, car, nodes, others, present, stack):
     rest_bound, rest_stamp, generation = nodes.rest_bound, nodes.rest_stamp, nodes.generation[0]
     child_local, child_value, child_bound = stack.child_local, stack.child_value, stack.child_bound
     heading, path_local, parent_value = stack.heading, stack.path_local[level], stack.path_value[level]
+    stack.cursor[level] = 0
     n_actions = twins.shape[0]
     other_present = _any(present)
-    parent = offsets[level - 1] + path_local if level > 0 else -1
     first_child = offsets[level] + path_local * n_actions
-    expand_children(first_child, parent, car, model, nodes, stack.scratch)
     for action in range(n_actions):
         node = first_child + action
         twin = twins[action]
@@ -319,7 +319,6 @@ def _fill_level(level, model, car, nodes, others, present, stack):
         child_local[level, slot] = path_local * n_actions + action
         child_value[level, slot] = value
         child_bound[level, slot] = bound
-    stack.cursor[level] = 0
 
 
 @njit(cache=True)
@@ -364,11 +363,14 @@ def search_against(model, car, nodes, others, present, per_first_action):
         stack.child_value,
         stack.child_bound,
     )
-    path_local, path_value = stack.path_local, stack.path_value
+    path_local, path_value, offsets = stack.path_local, stack.path_value, model.offsets
     level = 0
     expand = True
     while level >= 0:
-        if expand:
+        if expand:  # the children of the path's node, here where the tuples are held anyway
+            parent = offsets[level - 1] + path_local[level] if level > 0 else -1
+            first_child = offsets[level] + path_local[level] * n_actions
+            expand_children(first_child, parent, car, model, nodes, stack.scratch)
             _fill_level(level, model, car, nodes, others, present, stack)
             expand = False
         if cursor[level] >= n_actions:

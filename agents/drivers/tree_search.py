@@ -27,12 +27,14 @@ as plain records (no boxing per call); a structref or jitclass would add a type 
 keep in step for nothing the searches need (they only read the fields).
 
 The functions that run once per node read the arrays they need out of these tuples at their top,
-before any branch or loop, index 2-D arrays element by element (``poses[node, 0]``, never the
-view ``poses[node]``) and take the zones as a tuple of numbers: numba counts references
-to every array a function holds (an atomic ``NRT_incref``/``NRT_decref`` call each) and removes
-those counts only in straight-line code, so an array read out of a tuple inside a loop, a view, or
-a tuple of arrays handed to a per-node call costs a pair of calls each time (docs/design.md
-section 5 has the measured cost).
+before any branch or loop, and index 2-D arrays element by element (``poses[node, 0]``, never the
+view ``poses[node]``); a call made once per child gets numbers and the one or two arrays it reads
+(:func:`agents.drivers.branch_and_bound.remaining_reward_bound`), not the tuples. numba counts
+references to every array a function holds (an atomic ``NRT_incref``/``NRT_decref`` call each,
+for every array of a NamedTuple argument) and removes those counts only where it can pair them in
+straight-line code, so an array read out of a tuple inside a loop, a view, or a tuple of arrays
+handed to a per-child call costs a pair of calls per array each time (docs/design.md section 5
+has the measured cost).
 
 Ties are broken deterministically: among sequences of equal cumulative reward, the one with the
 smallest base-6 index wins, i.e. the lexicographically smallest sequence of action ids (paper
@@ -56,12 +58,11 @@ class SearchModel(NamedTuple):
 
     controls float64 (A, 2) of (a [m/s²], ω [rad/s]); twins int64 (A,) (:func:`heading_twins`);
     dt [s]; v_max [m/s]; a_max [m/s²], the largest acceleration of the action set; horizon n;
-    table, the road table of :class:`roundabout_env.geometry.RoadGeometry`; zones, a tuple of the
-    4 c-zone and s-zone half sizes [m] (numbers: no reference counting, module docstring);
-    weights float64 (6,), w indexed by :class:`roundabout_env.features.Feature`; discount λ;
-    powers float64 (n,), λ^j for j = 0..n−1 (multiplied up from 1 as the searches always did);
-    offsets int64 (n + 1,), the first node of each depth 1..n in the flat node arrays and their
-    total (:func:`layer_offsets`).
+    table, the road table of :class:`roundabout_env.geometry.RoadGeometry`; zones float64 (4,),
+    the c-zone and s-zone half sizes [m]; weights float64 (6,), w indexed by
+    :class:`roundabout_env.features.Feature`; discount λ; powers float64 (n,), λ^j for j = 0..n−1
+    (multiplied up from 1 as the searches always did); offsets int64 (n + 1,), the first node of
+    each depth 1..n in the flat node arrays and their total (:func:`layer_offsets`).
     """
 
     controls: np.ndarray
@@ -71,7 +72,7 @@ class SearchModel(NamedTuple):
     a_max: float
     horizon: int
     table: np.ndarray
-    zones: tuple[float, float, float, float]
+    zones: np.ndarray
     weights: np.ndarray
     discount: float
     powers: np.ndarray
@@ -159,7 +160,7 @@ def search_model(model: RoundaboutModel) -> SearchModel:
         float(controls[:, 0].max()),
         int(cfg.horizon),
         model.table,
-        tuple(float(size) for size in model.zones),
+        model.zones,
         model.weights,
         float(cfg.discount),
         powers,
@@ -186,16 +187,6 @@ def heading_twins(controls) -> np.ndarray:
 
 
 @njit(cache=True)
-def node_state(parent, car, nodes):
-    """(x, y, θ, v, route index) of a node of ``nodes``, or of the car's root pose for parent −1."""
-    if parent < 0:
-        pose = car.pose
-        return pose[0], pose[1], pose[2], pose[3], car.route_index
-    poses = nodes.poses
-    return poses[parent, 0], poses[parent, 1], poses[parent, 2], poses[parent, 3], nodes.route_index[parent]
-
-
-@njit(cache=True)
 def expand_children(first_child, parent, car, model, nodes, scratch):
     """Compute the A children ``first_child .. first_child + A − 1`` of node ``parent`` (−1: the
     root, the car's pose) into ``nodes`` (:class:`NodeArrays`), unless their stamp says they are
@@ -210,7 +201,10 @@ def expand_children(first_child, parent, car, model, nodes, scratch):
     route, exit_arm = car.route, car.exit_arm
     controls, twins, table = model.controls, model.twins, model.table
     dt, v_max, zones, weights = model.dt, model.v_max, model.zones, model.weights
-    px, py, ph, pv, pk = node_state(parent, car, nodes)
+    root = (car.pose[0], car.pose[1], car.pose[2], car.pose[3], car.route_index)
+    if parent >= 0:
+        root = (poses[parent, 0], poses[parent, 1], poses[parent, 2], poses[parent, 3], route_index[parent])
+    px, py, ph, pv, pk = root  # the parent's (x, y, θ, v, route index)
     done = stamp[first_child] == generation
     for action in range(0 if done else controls.shape[0]):
         node = first_child + action
