@@ -265,11 +265,10 @@ def _constant_sequence(action, model, car, nodes, others, present, scratch):
 def _fill_level(level, model, car, nodes, others, present, stack):
     """Stack level ``level``: the children of the path's node at that depth (built by the
     caller), with their values and bounds, sorted by bound, descending (stable: the smaller
-    action first on equal bounds).
-    A child's bound is its value plus the bound of the reward below it (kept in ``nodes``'
-    rest_bound, valid where rest_stamp is this generation) and the margin; a leaf's is its value.
-    Every array is read out of the tuples before the first branch (module docstring of
-    :mod:`agents.drivers.tree_search`)."""
+    action first on equal bounds). A child's bound is its value plus the bound of the reward
+    below it (kept in ``nodes``' rest_bound, valid where rest_stamp is this generation) and the
+    margin; a leaf's is its value. Every array is read out of the tuples before the first branch
+    (module docstring of :mod:`agents.drivers.tree_search`)."""
     twins, offsets, zones, weights, powers = (
         model.twins,
         model.offsets,
