@@ -24,6 +24,9 @@ from agents.explicit.model_file import save_model
 from agents.explicit.nets import EXTRA_SIZE, build_torch_net
 from agents.explicit.policy import ExplicitPolicy
 
+# One pytest-xdist worker runs this module, so that it makes the data set and weights of `small` once.
+pytestmark = pytest.mark.xdist_group("explicit")
+
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):

@@ -21,6 +21,8 @@ from agents.experiments.tournament import (
 
 POLICIES = "random,level0,gap-acceptance"  # a rule-based driver: the machinery, not the search, is tested
 EPISODES = 3  # with chunk=2 each pairing is two jobs of unequal size
+# One pytest-xdist worker runs this module, so that it plays the tournament of `serial` once.
+pytestmark = pytest.mark.xdist_group("tournament")
 
 
 def _square(x: int) -> int:
