@@ -225,4 +225,6 @@ class RoundaboutGymEnv(gym.Env):
 def _driving_info(info: dict) -> dict:
     """Car_0's parallel-env info without its numeric ``result`` and ``outcome`` codes: this view
     gives both by name, once, when the episode ends."""
-    return {key: value for key, value in info.items() if key not in ("result", "outcome")}
+    info = dict(info)
+    del info["result"], info["outcome"]
+    return info
