@@ -52,6 +52,8 @@ class Driver(Protocol):
     writes into ``out`` int64 (B, N) the action of every car k of every copy b with ``mask[b, k]``
     (bool (B, N)), from the :class:`~roundabout_env.vector_env.VectorTraffic` ``traffic``. The
     same seed and traffic give the same action in any copy, whatever B (tests/test_vector_env.py).
+    A driver that reads nothing of the traffic but its ``steps`` (the random driver) sets
+    ``reads_traffic = False``, and its scalar view then copies only the step out of the info.
     """
 
     name: str
@@ -188,7 +190,10 @@ class DriverPolicy:
         n_cars = self._config.n_cars
         check_observation(observation, self._label, n_cars)
         check_info(info, self._label, n_cars)
-        read_info(info, self._traffic, self._config)
+        if getattr(self.driver, "reads_traffic", True):
+            read_info(info, self._traffic, self._config)
+        else:
+            self._traffic.steps[0] = info.get("step", 0)
         self.driver.act(self._traffic, self._mask, self._out)
         return int(self._out[0, self._car])
 
@@ -308,6 +313,7 @@ class RandomDriver:
     and takes draw ``steps[b]`` at step ``steps[b]`` of its encounter."""
 
     name = "random"
+    reads_traffic = False  # only ``steps``
 
     def __init__(self):
         self._stream: np.ndarray | None = None
