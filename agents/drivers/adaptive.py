@@ -59,7 +59,7 @@ class AdaptiveDriver(PlannerDriver):
         prior: P2(0), the initial probability that another car is type-2 (paper: 0.5).
         exhaustive: search every node (the reference) instead of branch and bound; the same
             decisions, only slower.
-        threads: numba threads of the parallel loop over the copies.
+        threads: threads deciding the copies (:class:`~agents.drivers.game.PlannerDriver`).
 
     Per (copy, car) it keeps the histories a scalar view reads (``view_attributes``): each other
     car's P2 after every decision, whether each decision's state was critical for it, and for

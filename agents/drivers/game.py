@@ -40,7 +40,7 @@ from roundabout_env import RoundaboutConfig
 from roundabout_env.model import shared_model
 from roundabout_env.vector_env import VectorTraffic
 
-#: The kinds of :func:`decide_copies`: the level-k action, the adaptive action, the level-k
+#: The kinds of :func:`decide_copy`: the level-k action, the adaptive action, the level-k
 #: driver's best value below each first action (for the quantal driver; no action).
 LEVEL_K, ADAPTIVE, LEVEL_K_VALUES = 0, 1, 2
 #: The deepest level the adaptive controller needs (type-2 = level-2 of the others).
@@ -383,13 +383,13 @@ def adaptive_action(copy, car, state):
     return first_action(copy, best_response(copy, car, False)[0][0])
 
 
-#: What the drivers of :func:`decide_copies` are (flat, as numba's parallel loop takes
-#: NamedTuples): kind LEVEL_K (car k of copy b drives at level ``levels[b, k]``, int64 (B, N)),
-#: LEVEL_K_VALUES (the values of :func:`level_values` at that level into ``values[b, k]``,
-#: float64 (B, N, A); no action) or ADAPTIVE (with the fields of an :class:`AdaptiveState`,
-#: updated by every decision); ``threads`` slots of the pools take part (copy b in slot b mod
-#: threads); ``exhaustive`` searches every node; ``prune`` leaves the cars that cannot interact
-#: out of each search (:func:`interacts`).
+#: What the drivers of :func:`decide_copy` are: kind LEVEL_K (car k of copy b drives at level
+#: ``levels[b, k]``, int64 (B, N)), LEVEL_K_VALUES (the values of :func:`level_values` at that
+#: level into ``values[b, k]``, float64 (B, N, A); no action) or ADAPTIVE (with the fields of an
+#: :class:`AdaptiveState`, updated by every decision); ``threads`` slots of the pools take part
+#: (each Python thread of :meth:`PlannerDriver.act` decides in its own slot); ``exhaustive``
+#: searches every node; ``prune`` leaves the cars that cannot interact out of each search
+#: (:func:`interacts`).
 Plan = NamedTuple(
     "Plan",
     [
@@ -418,9 +418,9 @@ def make_plan(driver: PlannerDriver) -> Plan:
     )
 
 
-#: The work arrays of T thread slots, flat (numba's parallel loop takes no nested NamedTuple):
-#: the fields of the node trees (:class:`~agents.drivers.tree_search.NodeArrays` with leading
-#: (T, N) axes), then those of the decision memos (:class:`Memo` with a leading T axis).
+#: The work arrays of T thread slots, flat: the fields of the node trees
+#: (:class:`~agents.drivers.tree_search.NodeArrays` with leading (T, N) axes), then those of the
+#: decision memos (:class:`Memo` with a leading T axis).
 Pools = NamedTuple("Pools", [(field, np.ndarray) for field in NodeArrays._fields + Memo._fields])
 
 
@@ -562,7 +562,7 @@ class PlannerDriver:
         self._pools = slot_pools(config, self.levels_needed())
 
     def set_threads(self, threads: int) -> None:
-        """Use ``threads`` numba threads (1 .. NUMBA_NUM_THREADS) for the loop over the copies."""
+        """Decide the copies on ``threads`` threads (1 .. NUMBA_NUM_THREADS, the slots of the pools)."""
         self.threads = check_threads(threads)
 
     def set_pruning(self, prune: bool) -> None:

@@ -228,7 +228,8 @@ class LevelKDriver(PlannerDriver):
         k: the level (≥ 0); ignored with ``mixed``.
         mixed: draw k per car at each reset as the paper's test opponent.
         exhaustive: search every node (the reference) instead of branch and bound; the same actions.
-        threads: numba threads of the parallel loop over the copies (1 .. NUMBA_NUM_THREADS).
+        threads: threads deciding the copies (1 .. NUMBA_NUM_THREADS;
+            :class:`~agents.drivers.game.PlannerDriver`).
     """
 
     def __init__(self, k: int = 1, mixed: bool = False, exhaustive: bool = False, threads: int = 1):

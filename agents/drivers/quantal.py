@@ -79,7 +79,7 @@ class QuantalLevelKDriver(PlannerDriver):
         temperature: τ > 0 in reward units (τ = 1 is sharp; see the module docstring).
         exhaustive: search every node (the reference search) instead of branch and bound; the
             same Q values, only slower.
-        threads: numba threads of the compiled values' loop over the copies.
+        threads: threads deciding the copies' values (:class:`~agents.drivers.game.PlannerDriver`).
 
     ``probabilities`` (a view attribute) is each car's last decision's P(γ) (A,), for inspection.
     """
