@@ -16,6 +16,7 @@ import inspect
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 from roundabout_env import RoundaboutConfig, agent_names
 from roundabout_env.core import NO_ACTION
@@ -327,14 +328,28 @@ class RandomDriver:
     def reset(self, copy: int, seeds: tuple) -> None:
         if self._stream is None:
             raise RuntimeError("random: used before bind(num_envs, config)")
+        # a stream costs about 40 µs (most of a reset of the Gymnasium view), and the one-copy view
+        # gives every car its policy's seed: each distinct seed is drawn once
+        drawn: dict = {}
         for car, seed in enumerate(seeds):
-            self._stream[copy, car] = np.random.default_rng(seed).integers(
-                self._n_actions, size=self._stream.shape[2]
-            )
+            if seed not in drawn or seed is None:
+                stream = np.random.default_rng(seed).integers(self._n_actions, size=self._stream.shape[2])
+                drawn[seed] = stream
+            self._stream[copy, car] = drawn[seed]
 
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
-        copies, cars = np.nonzero(mask)
-        out[copies, cars] = self._stream[copies, cars, traffic.steps[copies]]
+        take_from_streams(self._stream, traffic.steps, mask, out)
+
+
+@njit(cache=True, nogil=True)
+def take_from_streams(stream, steps, mask, out):
+    """out[b, k] = stream[b, k, steps[b]] for every masked (b, k): stream int64 (B, N, max_steps),
+    steps int64 (B,), mask bool (B, N), out int64 (B, N). One compiled loop: three numpy fancy
+    indexes cost about 4 µs a call, most of the one-copy view's act."""
+    for b in range(mask.shape[0]):
+        for k in range(mask.shape[1]):
+            if mask[b, k]:
+                out[b, k] = stream[b, k, steps[b]]
 
 
 class RandomPolicy(DriverPolicy):

@@ -1,0 +1,209 @@
+"""Time the same work in this checkout and in another one, in alternating bursts, and print the ratio.
+
+    python benchmarks/side_by_side.py --base ../roundabout-env-old --work gym:random   # new: this checkout
+    python benchmarks/side_by_side.py --base ../old --work gym:adaptive --work parallel:2 --bursts 30
+
+Two runs of a benchmark a minute apart differ by up to about 10 % on a shared virtual machine,
+which hides a 5 % change. Here one worker process per checkout (its own ``PYTHONPATH``) does the
+same burst of work in turn, ABBA order, so that both see the same noise of the moment; the figure
+is the median over bursts of the per-pair ratio (new / base, > 1: new faster), with the
+spread of the middle half of the pairs.
+
+A work item (``--work``, repeatable) uses only the public API both checkouts share:
+
+* ``gym:NAME``: ``gymnasium.make("roundabout_env/Roundabout-v0", opponent=NAME)``, car_0 random;
+  the time of ``env.step`` calls only (resets are not counted), steps per second;
+* ``parallel:N``: ``roundabout_env.parallel_env(config={"n_cars": N})``, every car random;
+  ``step`` calls only.
+
+Each burst steps the same episodes in both checkouts (the same seeds and random actions), so the
+work is identical as long as the two behave the same. Workers run on one thread each, one at a
+time (never side by side); the process is not pinned to a core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    parser.add_argument("--base", type=Path, help="the other checkout (a folder with roundabout_env/)")
+    parser.add_argument(
+        "--new",
+        type=Path,
+        default=Path(__file__).resolve().parents[1],
+        help="the checkout compared with --base",
+    )
+    parser.add_argument(
+        "--work", action="append", help="a work item, gym:NAME or parallel:N (repeatable; default gym:random)"
+    )
+    parser.add_argument("--bursts", type=int, default=20, help="timed bursts of each checkout per work item")
+    parser.add_argument("--steps", type=int, default=3000, help="env steps per burst")
+    parser.add_argument("--warmup", type=int, default=2000, help="untimed steps before the first burst")
+    parser.add_argument("--worker", help=argparse.SUPPRESS)  # internal: run as a worker on this item
+    args = parser.parse_args(argv)
+    if args.worker is None:
+        for name in ("base", "new"):
+            tree = getattr(args, name)
+            if tree is None or not (tree / "roundabout_env").is_dir():
+                parser.error(
+                    f"--{name} must be a checkout of this repository (with roundabout_env/), got {tree!s}"
+                )
+        for item in args.work or ["gym:random"]:
+            kind, _, value = item.partition(":")
+            if kind not in ("gym", "parallel") or not value:
+                parser.error(f"--work must be gym:NAME or parallel:N, got {item!r}")
+        for name in ("bursts", "steps"):
+            if getattr(args, name) < 1:
+                parser.error(f"--{name} must be at least 1, got {getattr(args, name)}")
+    return args
+
+
+# -- the worker: one checkout, one work item ---------------------------------------------------
+
+
+def gym_stepper(opponent: str):
+    """A function (steps, start) -> seconds of ``env.step`` calls for ``steps`` steps of the
+    Gymnasium view; episodes are reset with seeds start, start + 1, ... (not timed)."""
+    import gymnasium as gym
+    import numpy as np
+
+    import roundabout_env  # noqa: F401  (registers the env ids)
+
+    env = gym.make("roundabout_env/Roundabout-v0", opponent=opponent)
+
+    def run(steps: int, start: int) -> float:
+        actions = np.random.default_rng(start).integers(6, size=steps).tolist()
+        seed = start
+        env.reset(seed=seed)
+        elapsed = 0.0
+        for action in actions:
+            begin = time.perf_counter()
+            _, _, terminated, truncated, _ = env.step(action)
+            elapsed += time.perf_counter() - begin
+            if terminated or truncated:
+                seed += 1
+                env.reset(seed=seed)
+        return elapsed
+
+    return run
+
+
+def parallel_stepper(n_cars: int):
+    """As :func:`gym_stepper` for the parallel env of ``n_cars`` cars, every car random."""
+    import numpy as np
+
+    import roundabout_env
+
+    env = roundabout_env.parallel_env(config={"n_cars": n_cars})
+
+    def run(steps: int, start: int) -> float:
+        draws = np.random.default_rng(start).integers(6, size=(steps, n_cars)).tolist()
+        seed = start
+        env.reset(seed=seed)
+        elapsed = 0.0
+        for row in draws:
+            actions = {agent: row[k] for k, agent in enumerate(env.possible_agents) if agent in env.agents}
+            begin = time.perf_counter()
+            env.step(actions)
+            elapsed += time.perf_counter() - begin
+            if not env.agents:
+                seed += 1
+                env.reset(seed=seed)
+        return elapsed
+
+    return run
+
+
+def worker(item: str, warmup: int) -> None:
+    """Serve bursts on stdin/stdout: a line "steps start" in, the burst's seconds out."""
+    kind, _, value = item.partition(":")
+    run = gym_stepper(value) if kind == "gym" else parallel_stepper(int(value))
+    run(warmup, 10**6)
+    for line in sys.stdin:
+        steps, start = (int(word) for word in line.split())
+        print(run(steps, start), flush=True)
+
+
+# -- the driver ----------------------------------------------------------------------------------
+
+
+def start_worker(tree: Path, item: str, warmup: int) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(tree.resolve()), OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    return subprocess.Popen(
+        [sys.executable, str(Path(__file__).resolve()), "--worker", item, "--warmup", str(warmup)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=tree,
+    )
+
+
+def burst(process: subprocess.Popen, steps: int, start: int) -> float:
+    process.stdin.write(f"{steps} {start}\n")
+    process.stdin.flush()
+    answer = process.stdout.readline()
+    if not answer:
+        code = process.wait()
+        raise RuntimeError(f"a worker ended early (exit code {code}); run it alone to see its error")
+    return float(answer)
+
+
+def compare(base: Path, new: Path, item: str, bursts: int, steps: int, warmup: int) -> dict:
+    """Alternate bursts (ABBA) of the same work in both checkouts; the per-pair ratios."""
+    workers = {"base": start_worker(base, item, warmup), "new": start_worker(new, item, warmup)}
+    rates = {"base": [], "new": []}
+    try:
+        for k in range(bursts):
+            order = ("base", "new") if k % 2 == 0 else ("new", "base")
+            for name in order:
+                rates[name].append(steps / burst(workers[name], steps, 1000 * k))
+            print(f"  {item} burst {k + 1}/{bursts}", file=sys.stderr, flush=True)
+    finally:
+        for process in workers.values():
+            process.stdin.close()
+            process.wait()
+    ratios = sorted(new / old for new, old in zip(rates["new"], rates["base"]))
+    quartiles = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else [ratios[0]] * 3
+    return {
+        "base": statistics.median(rates["base"]),
+        "new": statistics.median(rates["new"]),
+        "ratio": statistics.median(ratios),
+        "low": quartiles[0],
+        "high": quartiles[2],
+    }
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    if args.worker is not None:
+        worker(args.worker, args.warmup)
+        return
+    print(f"base: {args.base.resolve()}; new: {args.new.resolve()}")
+    print(f"{args.bursts} bursts of {args.steps} steps each, ABBA\n")
+    print("| work | base steps/s (median) | new | ratio new/base (median) | middle half of the pairs |")
+    print("|---|---:|---:|---:|---|")
+    for item in args.work or ["gym:random"]:
+        row = compare(args.base, args.new, item, args.bursts, args.steps, args.warmup)
+        print(
+            f"| {item} | {row['base']:,.0f} | {row['new']:,.0f} | {row['ratio']:.3f} "
+            f"| {row['low']:.3f}–{row['high']:.3f} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
