@@ -80,6 +80,7 @@ for _name, _entry_point, _fixed in (
     ("sb3", "agents.rl.policy:SB3Policy", {}),
     ("ppo", "agents.rl.policy:shipped_policy", {"name": "ppo"}),
     ("dqn", "agents.rl.policy:shipped_policy", {"name": "dqn"}),
+    ("selfplay", "agents.rl.selfplay_policy:SelfPlayPolicy", {}),
     ("explicit", "agents.explicit.policy:ExplicitPolicy", {}),
     ("distilled", "agents.explicit.policy:ExplicitPolicy", {}),
     ("quantal", "agents.drivers.quantal:QuantalLevelKPolicy", {}),

@@ -1,0 +1,187 @@
+"""A self-play policy trained with torchrl (``benchmarks/marl_selfplay.py``): its actor network,
+the file it is saved in, and the policy that drives one car with it,
+``make_policy("selfplay", path=FILE)``.
+
+The actor is one network shared by every car (parameter sharing): the car's observation
+(float32 (25 + 14·(N − 2),), :func:`roundabout_env.observations.observation_size`) divided by the
+bounds of its Box (each value in [-1, 1]), an MLP of tanh layers, and 6 logits, one per action.
+Its linear layers act on the last axis, so the same module takes one observation (obs,), a batch
+(B, obs) or torchrl's (..., N, obs) of all cars at once.
+
+The file is written with ``torch.save`` and read with ``torch.load(weights_only=True)`` (plain
+dicts, lists, numbers, strings and tensors, no pickled code). Besides the weights it holds what
+made them: the format, the config (its fields and hash), the package version and the training
+settings and progress of the run. A file of another format, or for a config other than the env's,
+is refused with a ValueError naming both (``allow_other_config=True`` drives it anyway, with a
+warning, where the observation sizes agree).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+import roundabout_env
+from agents.checksums import sha256_file
+from agents.policy import agent_index, check_config, check_flag, check_observation, check_reset
+from agents.torch_threads import import_torch
+from roundabout_env import RoundaboutConfig
+from roundabout_env.config import coerce_config
+from roundabout_env.observations import observation_space
+
+MODEL_FORMAT = "roundabout-selfplay-actor/1"
+#: The actions a car has (the logits of the actor).
+N_ACTIONS = 6
+
+torch = import_torch()
+
+
+class SelfPlayActor(torch.nn.Module):
+    """The shared actor (module docstring): observations (..., obs) -> logits (..., 6).
+
+    Args:
+        config: the config it drives in (its observation space gives the input size and scale).
+        hidden: the hidden layer widths.
+    """
+
+    def __init__(self, config: RoundaboutConfig, hidden: tuple[int, ...] = (256, 256)):
+        super().__init__()
+        space = observation_space(config)
+        bound = np.maximum(np.abs(space.low), np.abs(space.high)).astype(np.float32)
+        bound[bound == 0] = 1.0
+        self.register_buffer("scale", torch.as_tensor(1.0 / bound))
+        layers, width = [], space.shape[0]
+        for size in hidden:
+            layers += [torch.nn.Linear(width, size), torch.nn.Tanh()]
+            width = size
+        layers.append(torch.nn.Linear(width, N_ACTIONS))
+        self.net = torch.nn.Sequential(*layers)
+        self.hidden = tuple(int(size) for size in hidden)
+
+    def forward(self, observation):
+        return self.net(observation * self.scale)
+
+
+def save_actor(path: str | Path, actor: SelfPlayActor, config: RoundaboutConfig, made_with: dict) -> Path:
+    """Write ``actor`` with its config, the package version and ``made_with`` (the training
+    settings and progress: plain numbers, strings, lists, dicts) to ``path``, atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": MODEL_FORMAT,
+        "state_dict": {key: value.detach().clone() for key, value in actor.state_dict().items()},
+        "hidden": list(actor.hidden),
+        "config": config.to_dict(),
+        "config_hash": config.config_hash(),
+        "package_version": roundabout_env.__version__,
+        "made_with": made_with,
+    }
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(payload, temporary)
+    os.replace(temporary, path)
+    return path
+
+
+def load_actor(path: str | Path) -> tuple[SelfPlayActor, dict]:
+    """(the actor, the file's payload without the weights) from a file :func:`save_actor` wrote;
+    FileNotFoundError for a missing file, ValueError naming the file for any other."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no self-play model file at {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # noqa: BLE001 - torch raises many kinds on a file of another kind
+        raise ValueError(
+            f"{path} is not a self-play model file ({MODEL_FORMAT}): {type(error).__name__}: {error}"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(
+            f"{path} is not a self-play model file (format {found!r}, expected {MODEL_FORMAT!r})"
+        )
+    try:
+        config = coerce_config(payload["config"])
+        actor = SelfPlayActor(config, tuple(payload["hidden"]))
+        actor.load_state_dict(payload["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as error:
+        raise ValueError(
+            f"{path}: a damaged self-play model file ({type(error).__name__}: {error})"
+        ) from None
+    actor.eval()
+    return actor, {key: value for key, value in payload.items() if key != "state_dict"}
+
+
+class SelfPlayPolicy:
+    """A saved self-play actor driving one car (:class:`agents.policy.Policy`).
+
+    Args:
+        path: the model file (``OUT/policy.pt`` of ``benchmarks/marl_selfplay.py train``).
+        deterministic: the most likely action (True) or one sampled from the logits (seeded by
+            ``reset``).
+        label: the policy's name in tables (default ``selfplay:FILENAME``).
+        allow_other_config: drive an env whose config differs from the one the actor was
+            trained on (a warning instead of a ValueError; the observation size must agree).
+    """
+
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        deterministic: bool = True,
+        label: str | None = None,
+        allow_other_config: bool = False,
+    ):
+        if path is None:
+            raise ValueError("the selfplay policy needs path=FILE, a model of benchmarks/marl_selfplay.py")
+        check_flag("deterministic", deterministic, "selfplay")
+        check_flag("allow_other_config", allow_other_config, "selfplay")
+        self.path = Path(path)
+        self.actor, self.metadata = load_actor(self.path)
+        self.deterministic = deterministic
+        self.allow_other_config = allow_other_config
+        self.name = label or f"selfplay:{self.path.name}"
+        self._n_cars: int | None = None
+        self._generator = torch.Generator()
+        self._warned = False
+
+    @cached_property
+    def fingerprint(self) -> str:
+        """SHA-256 of the model file (:func:`agents.policy.model_fingerprint`)."""
+        return sha256_file(self.path)
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        check_config(config, self.name)
+        agent_index(agent, config.n_cars)
+        trained_on = self.metadata["config_hash"]
+        if trained_on != config.config_hash():
+            message = (
+                f"{self.name} ({self.path}) was trained on another RoundaboutConfig (hash {trained_on}, "
+                f"n_cars = {self.metadata['config'].get('n_cars')}); this env's is {config.config_hash()} "
+                f"(n_cars = {config.n_cars})"
+            )
+            size = observation_space(config).shape[0]
+            if not self.allow_other_config or size != self.actor.scale.shape[0]:
+                raise ValueError(
+                    f"{message}: train one for this config (benchmarks/marl_selfplay.py train), or pass "
+                    "allow_other_config=True to drive it anyway (same number of cars only)"
+                )
+            if not self._warned:
+                warnings.warn(f"{message}; expect it to drive worse", stacklevel=2)
+                self._warned = True
+        self._n_cars = config.n_cars
+        if seed is None:
+            self._generator.seed()  # fresh entropy
+        else:
+            self._generator.manual_seed(int(seed))
+
+    def act(self, observation: np.ndarray, info: dict) -> int:
+        check_reset(self._n_cars is not None, self.name)
+        array = check_observation(observation, self.name, self._n_cars)
+        with torch.no_grad():
+            logits = self.actor(torch.as_tensor(array, dtype=torch.float32))
+        if self.deterministic:
+            return int(torch.argmax(logits))
+        return int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self._generator))
