@@ -23,8 +23,10 @@ so a 25-minute run reaches a few hundred thousand env steps.
 
 **Warm start.** Trained from scratch, the single-agent PPO of ``roundabout train-rl`` reached no
 objective in 100k steps (README, "RL baselines"), so by default the shared actor first imitates
-the level-1 driver: ``--demo-episodes`` self-play encounters of level-1 in every car, each car's
-(observation, action) pairs, ``--demo-epochs`` of cross-entropy. ``--demo-episodes 0`` is pure RL.
+the level-1 driver, as ``train-rl`` does: ``--demo-episodes`` self-play encounters of level-1 in
+every car, each car's (observation, action) pairs, ``--demo-epochs`` of cross-entropy, then
+``--dagger-rounds`` rounds in which the actor drives every car and level-1 labels the states it
+visits. ``--demo-episodes 0`` is pure RL.
 
 **Checkpoints and resume.** After every batch ``OUT/checkpoint.pt`` holds the actor, the critic,
 the optimiser, the counters and the curve; a rerun with the same settings (``OUT/settings.json``)
@@ -84,6 +86,7 @@ class SelfPlaySettings:
     max_grad_norm: float = 1.0
     demo_episodes: int = 100
     demo_epochs: int = 30
+    dagger_rounds: int = 2
     eval_every: int = 20_000
     eval_episodes: int = 50
 
@@ -118,26 +121,32 @@ def check_settings(settings: SelfPlaySettings) -> None:
 # --- training ------------------------------------------------------------------------------------
 
 
-def demonstrations(config, episodes: int, seed: int):
-    """(observations float32 (M, obs), actions int64 (M,)) of every car of ``episodes`` level-1
-    self-play encounters from seed ``seed + DEMO_SEED_OFFSET``."""
+def demonstrations(config, episodes: int, seed: int, actor=None):
+    """(observations float32 (M, obs), actions int64 (M,)) of every car of ``episodes`` self-play
+    encounters from seed ``seed + DEMO_SEED_OFFSET``, labelled by the level-1 driver: driven by
+    level-1 in every car, or, given an ``actor``, by the actor's most likely actions (a DAgger
+    round: level-1 labels the states the actor visits)."""
     import numpy as np
+    import torch
 
     import roundabout_env
     from agents.experiments.runner import start_encounter
     from agents.registry import make_policy
 
     env = roundabout_env.parallel_env(config=config)
-    policies = {agent: make_policy("level1") for agent in env.possible_agents}
+    labellers = {agent: make_policy("level1") for agent in env.possible_agents}
     observations, actions = [], []
     for episode in range(episodes):
-        obs, infos = start_encounter(env, policies, seed + DEMO_SEED_OFFSET + episode)
+        obs, infos = start_encounter(env, labellers, seed + DEMO_SEED_OFFSET + episode)
         while env.agents:
-            step = {agent: policies[agent].act(obs[agent], infos[agent]) for agent in env.agents}
-            for agent, action in step.items():
-                observations.append(obs[agent])
-                actions.append(action)
-            obs, _, _, _, infos = env.step(step)
+            labels = {agent: labellers[agent].act(obs[agent], infos[agent]) for agent in env.agents}
+            observations += [obs[agent] for agent in env.agents]
+            actions += list(labels.values())
+            if actor is not None:
+                with torch.no_grad():
+                    chosen = actor(torch.as_tensor(np.stack([obs[agent] for agent in env.agents])))
+                labels = dict(zip(env.agents, chosen.argmax(-1).tolist()))
+            obs, _, _, _, infos = env.step(labels)
     return np.asarray(observations, dtype=np.float32), np.asarray(actions, dtype=np.int64)
 
 
@@ -267,7 +276,10 @@ def batch_episodes(data) -> tuple[int, int, float]:
     import torch
 
     ended = data["next", "done"].reshape(-1)
-    outcomes = data["next", GROUP, "info", "outcome"][..., 0].reshape(-1)[ended]
+    # the outcome is in the info of the cars still driving at the last step (a car that left
+    # before has a zero info, and 0 is the code of success)
+    outcome = data["next", GROUP, "info", "outcome"].masked_fill(~data[GROUP, "mask"], -1)
+    outcomes = outcome.max(-1).values.reshape(-1)[ended]
     rewards = data["next", GROUP, "reward"].squeeze(-1)  # (T, N)
     returns = torch.cumsum(rewards.sum(-1), 0)[ended]
     starts = torch.cat([returns.new_zeros(1), returns[:-1]])
@@ -278,6 +290,7 @@ def batch_episodes(data) -> tuple[int, int, float]:
 
 
 def train(settings: SelfPlaySettings, out: Path, overwrite: bool) -> None:
+    import numpy as np
     import torch
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
@@ -313,16 +326,30 @@ def train(settings: SelfPlaySettings, out: Path, overwrite: bool) -> None:
         start = time.perf_counter()
         observations, actions = demonstrations(config, settings.demo_episodes, settings.seed)
         agreement = imitate(actor, observations, actions, settings.demo_epochs, settings.seed)
+        rounds = []
+        for round_ in range(1, settings.dagger_rounds + 1):
+            more = demonstrations(config, settings.demo_episodes, settings.seed + round_ * 100_000, actor)
+            observations, actions = (
+                np.concatenate([observations, more[0]]),
+                np.concatenate([actions, more[1]]),
+            )
+            agreement = imitate(actor, observations, actions, settings.demo_epochs, settings.seed + round_)
+            rounds.append(agreement)
+            print(
+                f"DAgger round {round_}: {len(actions)} labelled states, agreement {agreement:.1%}",
+                flush=True,
+            )
         state["demo"] = {
             "pairs": len(actions),
             "agreement": agreement,
+            "dagger_agreement": rounds,
             "seconds": time.perf_counter() - start,
             "success": evaluate_actor(
                 actor, config, settings.eval_episodes, settings.seed + EVAL_SEED_OFFSET
             ),
         }
         print(
-            f"warm start: {len(actions)} level-1 pairs, agreement {agreement:.1%}, "
+            f"warm start: {len(actions)} level-1 labels, agreement {agreement:.1%}, "
             f"eval success {state['demo']['success']:.0%} ({state['demo']['seconds']:.0f} s)",
             flush=True,
         )
@@ -461,7 +488,7 @@ def evaluate(model: Path, egos: list[str], episodes: int, out: Path, workers: in
         file = out / f"encounters_{'selfplay' if ego == spec else ego}.jsonl"
         records[label] = run_encounters(ego, seeds, file, workers=workers, config=config)
     lines = [
-        f"{episodes} encounters (seeds 0..{episodes - 1}) against the mixed opponent, n_cars = {config.n_cars}",
+        f"{episodes} encounters (seeds 0..{episodes - 1}), mixed opponents, n_cars = {config.n_cars}",
         "",
         "| ego (car_0) | encounters | success | 95 % Wilson | paired with the self-play policy |",
         "|---|---:|---:|---|---|",

@@ -43,27 +43,33 @@ class RoundaboutFeatures(BaseFeaturesExtractor):
         self.position_bound = float(bound[0])
 
     def forward(self, obs):
-        x, y, c, s = obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3]
-        present = obs[:, 10]
+        return torch.cat([obs * self.scale, own_frame_values(obs, self.position_bound)], dim=1)
 
-        def own_frame(dx, dy):
-            return dx * c + dy * s, -dx * s + dy * c
 
-        ref_ahead, ref_left = own_frame(obs[:, 13] - x, obs[:, 14] - y)
-        centre_ahead, centre_left = own_frame(-x, -y)
-        oc, os_ = obs[:, 7], obs[:, 8]
-        extra = torch.stack(
-            [
-                torch.tanh(ref_ahead / 5.0),
-                torch.tanh(ref_left / 5.0),
-                centre_ahead / self.position_bound,
-                centre_left / self.position_bound,
-                torch.sqrt(x * x + y * y) / self.position_bound,
-                (oc * c + os_ * s) * present,
-                (os_ * c - oc * s) * present,
-                torch.tanh(obs[:, 11] / 10.0) * present,
-                torch.tanh(obs[:, 12] / 10.0) * present,
-            ],
-            dim=1,
-        )
-        return torch.cat([obs * self.scale, extra], dim=1)
+def own_frame_values(obs, position_bound: float):
+    """The 9 values of :class:`RoundaboutFeatures`' table, (..., 9), from observations (..., obs)
+    of any number of cars (the first 25 values, own car and car slot 1, are laid out alike for
+    every N); ``position_bound`` the bound of the position values [m]."""
+    x, y, c, s = obs[..., 0], obs[..., 1], obs[..., 2], obs[..., 3]
+    present = obs[..., 10]
+
+    def own_frame(dx, dy):
+        return dx * c + dy * s, -dx * s + dy * c
+
+    ref_ahead, ref_left = own_frame(obs[..., 13] - x, obs[..., 14] - y)
+    centre_ahead, centre_left = own_frame(-x, -y)
+    oc, os_ = obs[..., 7], obs[..., 8]
+    return torch.stack(
+        [
+            torch.tanh(ref_ahead / 5.0),
+            torch.tanh(ref_left / 5.0),
+            centre_ahead / position_bound,
+            centre_left / position_bound,
+            torch.sqrt(x * x + y * y) / position_bound,
+            (oc * c + os_ * s) * present,
+            (os_ * c - oc * s) * present,
+            torch.tanh(obs[..., 11] / 10.0) * present,
+            torch.tanh(obs[..., 12] / 10.0) * present,
+        ],
+        dim=-1,
+    )

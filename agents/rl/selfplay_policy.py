@@ -4,7 +4,10 @@ the file it is saved in, and the policy that drives one car with it,
 
 The actor is one network shared by every car (parameter sharing): the car's observation
 (float32 (25 + 14·(N − 2),), :func:`roundabout_env.observations.observation_size`) divided by the
-bounds of its Box (each value in [-1, 1]), an MLP of tanh layers, and 6 logits, one per action.
+bounds of its Box (each value in [-1, 1]) and the 9 values in the car's own frame of the SB3
+models' input layer (:func:`agents.rl.features.own_frame_values`: without them a small MLP
+imitating level-1 left the road in every encounter), an MLP of tanh layers, and 6 logits, one
+per action.
 Its linear layers act on the last axis, so the same module takes one observation (obs,), a batch
 (B, obs) or torchrl's (..., N, obs) of all cars at once.
 
@@ -28,6 +31,7 @@ import numpy as np
 import roundabout_env
 from agents.checksums import sha256_file
 from agents.policy import agent_index, check_config, check_flag, check_observation, check_reset
+from agents.rl.features import own_frame_values
 from agents.torch_threads import import_torch
 from roundabout_env import RoundaboutConfig
 from roundabout_env.config import coerce_config
@@ -36,6 +40,8 @@ from roundabout_env.observations import observation_space
 MODEL_FORMAT = "roundabout-selfplay-actor/1"
 #: The actions a car has (the logits of the actor).
 N_ACTIONS = 6
+#: The own-frame values added to the scaled observation.
+OWN_FRAME_VALUES = 9
 
 torch = import_torch()
 
@@ -54,7 +60,8 @@ class SelfPlayActor(torch.nn.Module):
         bound = np.maximum(np.abs(space.low), np.abs(space.high)).astype(np.float32)
         bound[bound == 0] = 1.0
         self.register_buffer("scale", torch.as_tensor(1.0 / bound))
-        layers, width = [], space.shape[0]
+        self.position_bound = float(bound[0])
+        layers, width = [], space.shape[0] + OWN_FRAME_VALUES
         for size in hidden:
             layers += [torch.nn.Linear(width, size), torch.nn.Tanh()]
             width = size
@@ -63,7 +70,8 @@ class SelfPlayActor(torch.nn.Module):
         self.hidden = tuple(int(size) for size in hidden)
 
     def forward(self, observation):
-        return self.net(observation * self.scale)
+        extra = own_frame_values(observation, self.position_bound)
+        return self.net(torch.cat([observation * self.scale, extra], dim=-1))
 
 
 def save_actor(path: str | Path, actor: SelfPlayActor, config: RoundaboutConfig, made_with: dict) -> Path:
