@@ -29,7 +29,8 @@ every car, each car's (observation, action) pairs, ``--demo-epochs`` of cross-en
 visits. ``--demo-episodes 0`` is pure RL.
 
 **Checkpoints and resume.** After every batch ``OUT/checkpoint.pt`` holds the actor, the critic,
-the optimiser, the counters and the curve; a rerun with the same settings (``OUT/settings.json``)
+the optimiser, the counters and the curve; a rerun with the same settings (``OUT/train.json``)
+(``--steps`` may differ: a larger budget trains on)
 continues from it with a fresh encounter in the env (so not bit-identical to an uninterrupted
 run); other settings stop with an error (``--overwrite`` starts afresh). Every
 ``--eval-every`` env steps the deterministic actor drives car_0 against mixed opponents on
@@ -301,15 +302,18 @@ def train(settings: SelfPlaySettings, out: Path, overwrite: bool) -> None:
     import_torch()  # one torch thread (agents/torch_threads.py)
     check_settings(settings)
     out.mkdir(parents=True, exist_ok=True)
-    settings_file, checkpoint_file = out / "settings.json", out / "checkpoint.pt"
+    # train.json as train-rl writes it: roundabout plot-training reads the episodes per evaluation
+    settings_file, checkpoint_file = out / "train.json", out / "checkpoint.pt"
     if overwrite:
         for path in (settings_file, checkpoint_file, out / "eval.csv", out / "train.csv"):
             path.unlink(missing_ok=True)
-    if settings_file.is_file() and json.loads(settings_file.read_text()) != asdict(settings):
-        raise SystemExit(
-            f"{out} holds a run of other settings ({settings_file}); use another --out or --overwrite"
-        )
-    settings_file.write_text(json.dumps(asdict(settings), indent=1) + "\n")
+    if settings_file.is_file():
+        saved = json.loads(settings_file.read_text())["settings"]
+        if {**saved, "steps": settings.steps} != asdict(settings):  # the budget may grow
+            raise SystemExit(
+                f"{out} holds a run of other settings ({settings_file}); use another --out or --overwrite"
+            )
+    settings_file.write_text(json.dumps({"settings": asdict(settings)}, indent=1) + "\n")
     torch.manual_seed(settings.seed)
     config = settings.config()
     env, actor, policy, critic, loss, optimiser = build(settings)

@@ -158,6 +158,7 @@ POLICY_MODULES = (
     "agents.drivers.adaptive",
     "agents.explicit.policy",
     "agents.rl.policy",
+    "agents.rl.selfplay_policy",
     "agents.drivers.keyboard",
 )
 #: What a policy must not depend on: running experiments, training, the command line.
