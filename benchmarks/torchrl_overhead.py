@@ -7,13 +7,12 @@ torchrl's ``PettingZooWrapper`` and tensordict around them, by cProfile.
 The env is ``roundabout_env.parallel_env(reward="training")`` wrapped as the README shows
 (``use_mask=True, done_on_any=False, return_state=True``); ``env.rollout`` takes ``--steps``
 steps with random actions (torchrl's own, from the action spec) and resets whenever an encounter
-ends (``break_when_any_done=False``), under cProfile. The table gives the cumulative time of
-``RoundaboutParallelEnv.step`` and ``reset`` (everything our env does, its observations, infos
-and ``state()`` included) and of the rest: the wrapper, tensordict and the random actions. The
-shares are ratios of one profiled run (cProfile adds a cost per Python call, more to the
-wrapper's many small calls than to our compiled step, so the env's share without the profiler
-is higher still); the steps/s beside them are of the profiled run, and depend on the machine's
-load.
+ends (``break_when_any_done=False``), twice: once without a profiler, with our env's ``step`` and
+``reset`` timed on the env object the wrapper calls (everything our env does, its observations,
+infos and ``state()`` included), and once under cProfile (cumulative times of the same two
+methods). The rest is the wrapper, tensordict and the random actions. cProfile adds a cost per
+Python call, more to the wrapper's many small calls than to our compiled step, so its shares put
+more on the wrapper than the timed run does. The steps/s depend on the machine's load.
 """
 
 from __future__ import annotations
@@ -44,20 +43,37 @@ def main() -> int:
 
     import_torch()
     torch.manual_seed(args.seed)
-    env = PettingZooWrapper(
-        roundabout_env.parallel_env(reward="training", config={"n_cars": args.cars}),
-        use_mask=True,
-        done_on_any=False,
-        return_state=True,
-        seed=args.seed,
-    )
+    raw = roundabout_env.parallel_env(reward="training", config={"n_cars": args.cars})
+    env = PettingZooWrapper(raw, use_mask=True, done_on_any=False, return_state=True, seed=args.seed)
     env.rollout(50, break_when_any_done=False)  # compiled code and caches warm
-    profile = cProfile.Profile()
+
+    # 1. without the profiler: the wall time of the rollout, and of our step and reset inside it
+    # (timed on the env object the wrapper calls)
+    spent = {"step": 0.0, "reset": 0.0}
+
+    def timed(name):
+        method = getattr(raw, name)
+
+        def call(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - start
+
+        return call
+
+    raw.step, raw.reset = timed("step"), timed("reset")
     start = time.perf_counter()
+    env.rollout(args.steps, break_when_any_done=False)
+    wall = time.perf_counter() - start
+    del raw.step, raw.reset  # the class's methods again
+
+    # 2. under cProfile: where the rest goes
+    profile = cProfile.Profile()
     profile.enable()
     data = env.rollout(args.steps, break_when_any_done=False)
     profile.disable()
-    wall = time.perf_counter() - start
     stats = pstats.Stats(profile)
     ours = {"step": 0.0, "reset": 0.0}
     for (filename, _, name), (_, _, _, cumulative, _) in stats.stats.items():
@@ -65,22 +81,27 @@ def main() -> int:
             ours[name] += cumulative
     profiled = stats.total_tt
     episodes = int(data["next", "done"].sum())
-    rest = profiled - ours["step"] - ours["reset"]
-    print(
-        f"torchrl rollout, {args.cars} cars, {args.steps} env steps ({episodes} encounters ended), cProfile"
+    print(f"torchrl rollout, {args.cars} cars, {args.steps} env steps ({episodes} encounters ended)")
+    print()
+    print("| part | timed, s | share | cProfile, s | share |")
+    print("|---|---:|---:|---:|---:|")
+    rows = (
+        ("RoundaboutParallelEnv.step", spent["step"], ours["step"]),
+        ("RoundaboutParallelEnv.reset", spent["reset"], ours["reset"]),
+        (
+            "torchrl wrapper, tensordict, random actions",
+            wall - spent["step"] - spent["reset"],
+            profiled - ours["step"] - ours["reset"],
+        ),
+        ("whole rollout", wall, profiled),
     )
+    for label, seconds, under_profile in rows:
+        print(
+            f"| {label} | {seconds:.2f} | {seconds / wall:.1%} | {under_profile:.2f} | "
+            f"{under_profile / profiled:.1%} |"
+        )
     print()
-    print("| part | seconds | share |")
-    print("|---|---:|---:|")
-    for label, seconds in (
-        ("RoundaboutParallelEnv.step", ours["step"]),
-        ("RoundaboutParallelEnv.reset", ours["reset"]),
-        ("torchrl wrapper, tensordict, random actions", rest),
-    ):
-        print(f"| {label} | {seconds:.2f} | {seconds / profiled:.1%} |")
-    print(f"| total (profiled) | {profiled:.2f} | 100 % |")
-    print()
-    print(f"{args.steps / wall:.0f} env steps/s under the profiler")
+    print(f"{args.steps / wall:.0f} env steps/s without the profiler, {args.steps / profiled:.0f} under it")
     if args.top:
         stats.sort_stats("tottime").print_stats(args.top)
     return 0
