@@ -5,6 +5,7 @@ loop (benchmarks/marl_selfplay.py, torchrl) runs, checkpoints and resumes."""
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -56,7 +57,7 @@ def test_a_model_of_another_config_is_refused_naming_both_hashes(tmp_path):
     with pytest.raises(ValueError, match="trained on another RoundaboutConfig") as error:
         policy.reset("car_0", four, seed=0)
     assert four.config_hash() in str(error.value) and policy.metadata["config_hash"] in str(error.value)
-    other = roundabout_env.parallel_env(config={"v_max": 4.0}).config
+    other = roundabout_env.parallel_env(config={"max_steps": 123}).config
     with pytest.raises(ValueError, match="allow_other_config"):
         policy.reset("car_0", other, seed=0)
     with pytest.warns(UserWarning, match="expect it to drive worse"):
@@ -74,13 +75,13 @@ def test_a_file_that_is_not_a_selfplay_model_is_refused(tmp_path):
         make_policy("selfplay", path=str(tmp_path / "text.pt"))
 
 
-@pytest.mark.slow
-def test_the_benchmark_trains_checkpoints_and_resumes(tmp_path):
+def test_the_benchmark_trains_checkpoints_and_resumes(tmp_path, monkeypatch):
     """Two batches of MAPPO without warm start, then a rerun with a larger budget continues
     from the checkpoint rather than starting again."""
     pytest.importorskip("torchrl", reason="the self-play benchmark trains with torchrl (the marl extra)")
     spec = importlib.util.spec_from_file_location("marl_selfplay", ROOT / "benchmarks" / "marl_selfplay.py")
     benchmark = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "marl_selfplay", benchmark)  # dataclasses look the module up
     spec.loader.exec_module(benchmark)
     small = {
         "frames_per_batch": 64,
