@@ -28,6 +28,7 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 import roundabout_env  # noqa: E402
 from agents.experiments.recovery import recovery_sample
+from roundabout_env.config import TERMINAL_VALUES
 
 
 def draw_failures(road, failures, path: str) -> None:
@@ -86,15 +87,23 @@ def main() -> None:
         default=roundabout_env.RoundaboutConfig().horizon,
         help="planning horizon n of the level-0 car",
     )
+    parser.add_argument(
+        "--terminal-value",
+        choices=TERMINAL_VALUES,
+        default=roundabout_env.RoundaboutConfig().terminal_value,
+        help="the search's terminal term (RoundaboutConfig.terminal_value; none: the paper's form)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the first state")
     parser.add_argument("--png", default=None, help="draw the failing start states into this PNG")
     args = parser.parse_args()
-    env = roundabout_env.parallel_env(config={"horizon": args.horizon})
+    env = roundabout_env.parallel_env(config={"horizon": args.horizon, "terminal_value": args.terminal_value})
     samples = {
         "moving (0-2.5 m/s)": recovery_sample(env, args.count, at_rest=False, first_seed=args.seed),
         "at rest (v = 0)": recovery_sample(env, args.rest_count, at_rest=True, first_seed=args.seed),
     }
-    print(f"horizon n = {args.horizon}, level0, seeds from {args.seed}\n")
+    print(
+        f"horizon n = {args.horizon}, terminal value {args.terminal_value}, level0, seeds from {args.seed}\n"
+    )
     print("| sample | states | recovered | rate | failures: ring | failures: mouth | failure results |")
     print("|---|---|---|---|---|---|---|")
     failures = []

@@ -20,6 +20,10 @@ from .names import DEFAULT_CARS, MAX_CARS, MIN_CARS
 
 #: The paper's action set (Table I): (acceleration a [m/s^2], yaw rate omega [rad/s]), in the
 #: order maintain, accelerate, decelerate, hard brake, turn left, turn right.
+#: The forms of the cumulative reward's end (``RoundaboutConfig.terminal_value``): the paper's,
+#: none, and the lone car's cost-to-go at the leaves (agents/drivers/cost_to_go.py).
+TERMINAL_VALUES = ("none", "lone_car")
+
 PAPER_ACTIONS: tuple[tuple[float, float], ...] = (
     (0.0, 0.0),
     (2.5, 0.0),
@@ -85,7 +89,9 @@ class RoundaboutConfig:
         v_max takes v_max / 5 m/s² = 1 s = 4 steps, and a car that brakes to yield must also see
         the turn back onto its route beyond the stop, 2–3 steps of π/4 rad/s; at n = 4 the stop
         fills the whole horizon. docs/horizon.md has the figures). discount: λ of the cumulative
-        reward.
+        reward. terminal_value: "none" (the paper's form: the cumulative reward stops at the
+        horizon) or "lone_car" (a terminal term λ^n·V(X(t+n)), V the lone car's cost-to-go on its
+        route, so a planner sees a dead end beyond its horizon: agents/drivers/cost_to_go.py).
     Road (docs/design.md section 2; the default is a single-lane four-arm roundabout)
         island_radius: radius of the central island [m]. ring_width: width of the circulating
         lane [m], so the ring's outer radius is island_radius + ring_width; the default 4.5 m is
@@ -128,6 +134,7 @@ class RoundaboutConfig:
 
     horizon: int = 7
     discount: float = 0.8
+    terminal_value: str = "none"
 
     island_radius: float = 10.0
     ring_width: float = 4.5
@@ -179,6 +186,16 @@ class RoundaboutConfig:
             _check_range("weights", weight, 0.0, 1e6)
         _check_int("horizon", self.horizon, 1, 8)
         _check_range("discount", self.discount, 0.0, 1.0)
+        if self.terminal_value not in TERMINAL_VALUES:
+            raise ValueError(
+                f"RoundaboutConfig.terminal_value must be one of {TERMINAL_VALUES}, "
+                f"got {self.terminal_value!r}"
+            )
+        if self.terminal_value != "none" and self.discount >= 1.0:
+            raise ValueError(
+                f"RoundaboutConfig.terminal_value={self.terminal_value!r} needs discount < 1 (the value of "
+                f"an endless sum), got discount = {self.discount}"
+            )
         _check_range("island_radius", self.island_radius, 1.0, 200.0)
         _check_range("ring_width", self.ring_width, self.czone_width, 50.0)
         _check_range("lane_width", self.lane_width, self.czone_width, 20.0)
@@ -247,12 +264,15 @@ class RoundaboutConfig:
     def config_hash(self) -> str:
         """A short stable hash of every field, to tie saved models and data to a config.
 
-        ``n_cars`` enters the hash only when it is not the default 2, so that the two-car
-        configs keep the hashes they had before the field existed (saved models and data sets
+        ``n_cars`` enters the hash only when it is not the default 2 (``terminal_value`` only
+        when it is not "none"), so that the two-car configs keep the hashes they had before the
+        field existed (saved models and data sets
         carry them); any other number of cars gives another hash."""
         fields = self.to_dict()
         if fields["n_cars"] == DEFAULT_CARS:
             del fields["n_cars"]
+        if fields["terminal_value"] == "none":  # the paper's form keeps the hashes it had
+            del fields["terminal_value"]
         text = json.dumps(fields, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -9,7 +9,8 @@ import pytest
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.drivers.branch_and_bound import NodeCache, disc_l1_distance, distance_to_go_bound, search
+from agents.drivers.bounds import disc_l1_distance, distance_to_go_bound
+from agents.drivers.branch_and_bound import NodeCache, search
 from agents.drivers.level_k import GameSnapshot
 from agents.drivers.tree_search import (
     CarProblem,
@@ -47,15 +48,15 @@ def random_problem(rng, model):
     other = np.column_stack(
         [start + steps * [math.cos(other_heading), math.sin(other_heading)], np.full(horizon, other_heading)]
     )
-    return pose, route, route_index, exit_arm, other, present
+    return pose, route, route_index, exit_arm, other, present, entry
 
 
 def both_searches(model, problem):
     """(exhaustive leaf, value, per-first values), (pruned leaf, value, per-first values)."""
     cfg = model.config
-    pose, route, route_index, exit_arm, other, present = problem
+    pose, route, route_index, exit_arm, other, present, entry = problem
     searched = search_model(model)
-    car = CarProblem(pose, route, route_index, exit_arm)
+    car = CarProblem(pose, route, route_index, exit_arm, entry)
     poses, own = expand_tree(searched, car)
     leaf, value = best_response(searched, poses, own, other, present)
     values = first_action_values(searched, poses, own, other, present)
@@ -89,7 +90,7 @@ def test_ties_go_to_the_smallest_sequence_as_in_the_exhaustive_search():
     model = shared_model(roundabout_env.RoundaboutConfig(horizon=4))
     route = model.route(0, 2)
     pose = np.array([40.0, 2.0, math.pi, 0.0])
-    problem = (pose, route, 0, 2, np.zeros((4, 3)), False)
+    problem = (pose, route, 0, 2, np.zeros((4, 3)), False, 0)
     (leaf, value, values), (pruned_leaf, pruned_value, pruned_values) = both_searches(model, problem)
     assert len(set(values.tolist())) < len(values)  # a real tie between first actions
     assert (pruned_leaf, pruned_value) == (leaf, value)

@@ -87,7 +87,7 @@ def test_tree_search_equals_brute_force_on_random_states(horizon):
                 [start + steps * [math.cos(heading), math.sin(heading)], np.full(horizon, heading)]
             )
         searched = search_model(model)
-        poses, own = expand_tree(searched, CarProblem(pose, route, route_index, exit_arm))
+        poses, own = expand_tree(searched, CarProblem(pose, route, route_index, exit_arm, entry))
         trajectory = other if other is not None else np.zeros((horizon, 3))
         leaf, value = best_response(searched, poses, own, trajectory, other is not None)
         expected_sequence, expected_value = brute_force_best(
@@ -102,7 +102,7 @@ def test_tree_evaluates_each_node_once():
     cfg = model.config
     route = model.route(3, 1)
     poses, own = expand_tree(
-        search_model(model), CarProblem(np.array([2.0, -25.0, math.pi / 2, 3.0]), route, 0, 1)
+        search_model(model), CarProblem(np.array([2.0, -25.0, math.pi / 2, 3.0]), route, 0, 1, 3)
     )
     assert poses.shape == (6 + 36 + 216 + 1296, 4)
     # The node of sequence (accelerate, accelerate) is the child 1 of node 1 of depth 1.

@@ -49,19 +49,17 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from agents.drivers.bounds import remaining_reward_bound, rest_bound_model
 from agents.drivers.tree_search import (
     expand_children,
     node_arrays,
     pair_reward_against,
     single_other,
 )
-from roundabout_env.features import Feature
 
 #: Absolute slack [reward units] added to every bound, far above the rounding error of the bound's
 #: few dozen floating-point operations on values of magnitude < 1e6, far below any reward step.
 BOUND_MARGIN = 1e-6
-
-_SQRT2 = math.sqrt(2.0)
 
 
 class NodeCache:
@@ -95,96 +93,6 @@ class NodeCache:
     def computed(self) -> int:
         """How many nodes of the current traffic state have been evaluated."""
         return int((self.nodes.stamp == self.generation).sum())
-
-
-@njit(cache=True)
-def disc_l1_distance(dx: float, dy: float, radius: float) -> float:
-    """Smallest L1 norm of (dx, dy) − u over all u with |u|₂ ≤ radius: the exact L1 distance [m]
-    from a disc of that radius to a point at offset (dx, dy) from its centre."""
-    a, b = abs(dx), abs(dy)
-    if radius <= 0.0:
-        return a + b
-    low, high = min(a, b), max(a, b)
-    if low * _SQRT2 >= radius:  # move diagonally: both coordinates shrink by radius/√2
-        return a + b - radius * _SQRT2
-    # zero the small coordinate, spend the rest of the radius on the large one
-    return max(high - math.sqrt(radius * radius - low * low), 0.0)
-
-
-@njit(cache=True)
-def passable_gate(x: float, y: float, radius: float, route, gate: int) -> int:
-    """The first gate from ``gate`` on whose half-strip (the region
-    :func:`roundabout_env.routes.advance_route` tests) a disc of ``radius`` [m] around (x, y) does
-    not meet: a car staying in the disc cannot advance its route index beyond it. ``len(route)``
-    if every gate up to the objective's can be passed."""
-    count = route.shape[0]
-    reach = radius + 1e-9  # a gate touched by the disc's rim counts as passable
-    while gate < count:
-        dx = x - route[gate, 0]
-        dy = y - route[gate, 1]
-        along = dx * route[gate, 2] + dy * route[gate, 3]
-        outside = max(abs(-dx * route[gate, 3] + dy * route[gate, 2]) - route[gate, 4], 0.0)
-        behind = min(along, 0.0)
-        if outside * outside + behind * behind > reach * reach:
-            break
-        gate += 1
-    return gate
-
-
-@njit(cache=True)
-def distance_to_go_bound(x: float, y: float, radius: float, route, gate: int) -> tuple[float, int]:
-    """(A lower bound [m] of :func:`roundabout_env.routes.distance_to_go` anywhere within
-    ``radius`` of (x, y), with the route index ``gate`` advanced by any gates passed on the way;
-    the first gate the disc cannot pass). The distance to go never rises as the index advances,
-    so the bound is the exact L1 distance from the disc to that gate's point plus its ``rest``."""
-    gate = passable_gate(x, y, radius, route, gate)
-    if gate >= route.shape[0]:
-        return 0.0, gate
-    return disc_l1_distance(route[gate, 0] - x, route[gate, 1] - y, radius) + route[gate, 5], gate
-
-
-class RestBoundModel(NamedTuple):
-    """The numbers :func:`remaining_reward_bound` needs (no arrays, so a per-child call costs no
-    reference counting): dt [s], v_max [m/s], a_max [m/s²] (as in
-    :class:`~agents.drivers.tree_search.SearchModel`), horizon n, and the weights w3 (distance
-    to go) and w6 (speed)."""
-
-    dt: float
-    v_max: float
-    a_max: float
-    horizon: int
-    w_distance: float
-    w_speed: float
-
-
-@njit(cache=True)
-def rest_bound_model(model):
-    """The :class:`RestBoundModel` of a :class:`~agents.drivers.tree_search.SearchModel`."""
-    weights = model.weights
-    return RestBoundModel(
-        model.dt, model.v_max, model.a_max, model.horizon, weights[Feature.DISTANCE], weights[Feature.SPEED]
-    )
-
-
-@njit(cache=True)
-def remaining_reward_bound(next_x, next_y, speed, gate, depth, route, powers, limits):
-    """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below a node at ``depth`` with speed
-    ``speed`` [m/s] and route index ``gate`` on ``route`` (K, 6), whose next position
-    X(t+depth+1) is (next_x, next_y) [m] (the same for every action: eq. (1) moves with the old
-    speed and heading); powers float64 (n,) the λ^j, limits a :class:`RestBoundModel`. The discs
-    grow with j around that position, so the furthest passable gate is searched on from where
-    the last one stopped."""
-    dt, v_max, a_max = limits.dt, limits.v_max, limits.a_max
-    radius = 0.0
-    speed_bound = speed
-    total = 0.0
-    for j in range(depth, limits.horizon):
-        if a_max > 0.0:
-            speed_bound = min(speed_bound + a_max * dt, v_max)
-        distance, gate = distance_to_go_bound(next_x, next_y, radius, route, gate)
-        total += powers[j] * (-limits.w_distance * distance + limits.w_speed * speed_bound)
-        radius += speed_bound * dt
-    return total
 
 
 @njit(cache=True)

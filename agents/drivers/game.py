@@ -195,7 +195,11 @@ def car_problem(copy, car):
     t = copy.traffic
     b = copy.b
     return CarProblem(
-        t.poses[b, car], t.routes[b, car, : t.route_length[b, car]], t.route_index[b, car], t.exit_arm[b, car]
+        t.poses[b, car],
+        t.routes[b, car, : t.route_length[b, car]],
+        t.route_index[b, car],
+        t.exit_arm[b, car],
+        t.entry_arm[b, car],
     )
 
 

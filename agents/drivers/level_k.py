@@ -87,7 +87,13 @@ class GameSnapshot:
         """Car's part of a search at this state: its pose, route, route index and exit arm."""
         t = self._traffic
         route = t.routes[0, car, : t.route_length[0, car]]
-        return CarProblem(t.poses[0, car], route, int(t.route_index[0, car]), int(t.exit_arm[0, car]))
+        return CarProblem(
+            t.poses[0, car],
+            route,
+            int(t.route_index[0, car]),
+            int(t.exit_arm[0, car]),
+            int(t.entry_arm[0, car]),
+        )
 
     def car_tree(self, car: int) -> NodeArrays:
         """Car's lazily filled search tree, shared by every search of this state."""

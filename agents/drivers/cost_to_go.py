@@ -1,0 +1,357 @@
+"""The lone car's cost-to-go: what a car can still earn beyond the search horizon (issue 21).
+
+The receding-horizon search sees n steps; a car that parks where it can never leave (docs/road.md:
+at rest facing a kerb, on the wrong side of a marking near its exit) pays for it only beyond
+them. With ``RoundaboutConfig.terminal_value = "lone_car"`` the cumulative reward of a sequence
+gets a terminal term λ^n·V(X(t+n)), where V estimates the discounted reward Σ_{j≥0} λ^j R(X(t+n+j+1))
+a lone car can still earn from its state along its route.
+
+V is the value of the lone car's problem, by value iteration on a grid, for each of the twelve
+routes, built once per road config (:func:`cost_to_go_tables`, cached on disk under the config
+hash and the road fingerprint):
+
+* the state is (x, y) on a square grid of ``CELL`` metres over the whole road, the heading on
+  H = 2π / (ω·Δt) slices (32 for the paper's π/4 rad/s turn: a turn moves exactly one slice) and
+  the speed on the multiples of the smallest speed change of an action (9 values, 0..5 m/s at
+  0.625 m/s), so the dynamics of eq. (1) move a grid state to a grid heading and speed exactly
+  and only the position is interpolated (bilinear);
+* the stage reward is the env's own part of R (φ2, φ3, φ5, φ6, as the search scores it) at the
+  state reached; φ3 with the route index of the nearest route point, advanced through its gates
+  (as :func:`roundabout_env.core.start_route_index` places a car);
+* a state whose c-zone is off the road ends the lone car's encounter: it keeps its stage reward
+  forever (R / (1 − λ)); a state past the objective's gate earns φ6 at v_max forever (the most a
+  car that left can be credited).
+
+The search uses min(V, U), U the search's own optimistic bound of the same sum
+(:func:`agents.drivers.branch_and_bound.continuation_bound`), so the branch and bound stays exact
+with the terminal term: its bounds are computed by the same arithmetic one level up.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from roundabout_env.features import Feature, own_features
+from roundabout_env.geometry import N_ARMS
+from roundabout_env.model import RoundaboutModel, road_fingerprint
+
+#: Grid cell [m] of the position; 1 m keeps a table at 7,921 cells × 288 (heading, speed) slices.
+CELL = 1.0
+
+#: Value-iteration sweeps: the error falls as λ^sweeps (0.8^40 ≈ 1.3e-4 of the first one).
+SWEEPS = 40
+
+#: The format of the cached tables; a cache of another version is rebuilt.
+TABLE_VERSION = 1
+
+
+class CostToGoGrid(NamedTuple):
+    """The grid of every route's table: origin (x0, y0) [m] of cell (0, 0), cell size [m], nx, ny
+    cells, headings H (slice h is heading h·2π/H − π... see :func:`heading_slice`), speeds S
+    (speed s·speed_step [m/s])."""
+
+    x0: float
+    y0: float
+    cell: float
+    nx: int
+    ny: int
+    headings: int
+    speeds: int
+    speed_step: float
+
+
+def grid_of(model: RoundaboutModel) -> CostToGoGrid:
+    """The :class:`CostToGoGrid` of a model, or a ValueError when its actions do not move a grid
+    heading and speed onto the grid (turn steps and speed changes must be whole slices)."""
+    cfg = model.config
+    turn_steps = sorted({abs(w) * cfg.dt for _, w in cfg.actions if w != 0.0})
+    speed_steps = sorted({abs(a) * cfg.dt for a, _ in cfg.actions if a != 0.0})
+    if not turn_steps or not speed_steps:
+        raise ValueError("terminal_value='lone_car' needs actions that turn and actions that change speed")
+    headings = round(2.0 * math.pi / turn_steps[0])
+    speed_step = speed_steps[0]
+    speeds = round(cfg.v_max / speed_step) + 1
+    exact = all(abs(s / turn_steps[0] - round(s / turn_steps[0])) < 1e-9 for s in turn_steps) and all(
+        abs(s / speed_step - round(s / speed_step)) < 1e-9 for s in speed_steps
+    )
+    if (
+        not exact
+        or abs(headings * turn_steps[0] - 2.0 * math.pi) > 1e-9
+        or abs((speeds - 1) * speed_step - cfg.v_max) > 1e-9
+    ):
+        raise ValueError(
+            "terminal_value='lone_car' needs turn steps ω·Δt that divide 2π and are multiples of the "
+            "smallest one, and speed changes a·Δt that divide v_max likewise; got turn steps "
+            f"{turn_steps} rad and speed changes {speed_steps} m/s with v_max = {cfg.v_max}"
+        )
+    extent = cfg.outer_radius + cfg.arm_length + CELL
+    cells = int(math.ceil(2.0 * extent / CELL)) + 1
+    return CostToGoGrid(-extent, -extent, CELL, cells, cells, headings, speeds, speed_step)
+
+
+@njit(cache=True)
+def heading_of(slice_index, headings):
+    """The heading [rad] in [−π, π) of slice ``slice_index`` of ``headings``."""
+    return -math.pi + 2.0 * math.pi * slice_index / headings
+
+
+@njit(cache=True)
+def route_indices(route, x0, y0, cell, nx, ny):
+    """int64 (ny, nx): the route index of a car at each cell centre (nearest route point, its gates
+    passed: as a car placed there by hand)."""
+    out = np.empty((ny, nx), dtype=np.int64)
+    for iy in range(ny):
+        for ix in range(nx):
+            x = x0 + ix * cell
+            y = y0 + iy * cell
+            best = 0
+            best_d = np.inf
+            for k in range(route.shape[0]):
+                d = (route[k, 0] - x) ** 2 + (route[k, 1] - y) ** 2
+                if d < best_d:
+                    best_d = d
+                    best = k
+            index = best
+            while index < route.shape[0]:  # advance_route, inlined to keep this module's imports small
+                dx = x - route[index, 0]
+                dy = y - route[index, 1]
+                along = dx * route[index, 2] + dy * route[index, 3]
+                lateral = -dx * route[index, 3] + dy * route[index, 2]
+                if along >= 0.0 and abs(lateral) <= route[index, 4]:
+                    index += 1
+                else:
+                    break
+            out[iy, ix] = index
+    return out
+
+
+@njit(cache=True, parallel=True)
+def stage_table(route, exit_arm, index, grid, table, zones, weights):
+    """(reward float64 (ny, nx, H, S), kind int8 (ny, nx, H)): the own stage reward of each grid
+    state and whether it is on the road (0), off the road (1, the encounter ends) or past the
+    objective (2)."""
+    x0, y0, cell, v_step = grid[0], grid[1], grid[2], grid[7]
+    nx, ny, headings, speeds = int(grid[3]), int(grid[4]), int(grid[5]), int(grid[6])
+    reward = np.empty((ny, nx, headings, speeds))
+    kind = np.zeros((ny, nx, headings), dtype=np.int8)
+    for iy in prange(ny):
+        for ix in range(nx):
+            x = x0 + ix * cell
+            y = y0 + iy * cell
+            k = index[iy, ix]
+            for h in range(headings):
+                off_road, distance, marking, _ = own_features(
+                    x, y, heading_of(h, headings), 0.0, route, k, exit_arm, table, zones
+                )
+                if off_road < 0.0:
+                    kind[iy, ix, h] = 1
+                elif k >= route.shape[0]:
+                    kind[iy, ix, h] = 2
+                base = (
+                    weights[Feature.OFF_ROAD] * off_road
+                    + weights[Feature.DISTANCE] * distance
+                    + weights[Feature.MARKING] * marking
+                )
+                for s in range(speeds):
+                    reward[iy, ix, h, s] = base + weights[Feature.SPEED] * s * v_step
+    return reward, kind
+
+
+@njit(cache=True)
+def bilinear(values, x, y, h, s, grid):
+    """values (ny, nx, H, S) at position (x, y) [m], slice (h, s), bilinear in the position;
+    grid float64 (9,) (:func:`packed_grid`); its last entry beyond the grid."""
+    x0, y0, cell, nx, ny = grid[0], grid[1], grid[2], int(grid[3]), int(grid[4])
+    fx = (x - x0) / cell
+    fy = (y - y0) / cell
+    ix = int(math.floor(fx))
+    iy = int(math.floor(fy))
+    if ix < 0 or iy < 0 or ix + 1 >= nx or iy + 1 >= ny:
+        return grid[8]
+    tx = fx - ix
+    ty = fy - iy
+    return (1.0 - ty) * ((1.0 - tx) * values[iy, ix, h, s] + tx * values[iy, ix + 1, h, s]) + ty * (
+        (1.0 - tx) * values[iy + 1, ix, h, s] + tx * values[iy + 1, ix + 1, h, s]
+    )
+
+
+@njit(cache=True)
+def ends_of_encounters(reward, kind, discount, gone):
+    """W float64 (ny, nx, H, S) to start from: R / (1 − λ) (staying put for ever) on and off the
+    road, R + λ·gone past the objective (gone = w6·v_max / (1 − λ))."""
+    after = np.empty_like(reward)
+    ny, nx, headings, speeds = reward.shape
+    for iy in range(ny):
+        for ix in range(nx):
+            for h in range(headings):
+                for s in range(speeds):
+                    if kind[iy, ix, h] == 2:
+                        after[iy, ix, h, s] = reward[iy, ix, h, s] + discount * gone
+                    else:
+                        after[iy, ix, h, s] = reward[iy, ix, h, s] / (1.0 - discount)
+    return after
+
+
+@njit(cache=True, parallel=True)
+def bellman_sweep(after, kind, grid, moves, dt, value):
+    """value ← max_a W(f(s, a)) on every road state s (kind 0), W = ``after``: the position by
+    eq. (1), the heading and speed slice by ``moves`` int64 (A, 2) (slices turned, slices of
+    speed changed)."""
+    x0, y0, cell = grid[0], grid[1], grid[2]
+    nx, ny, headings, speeds, v_step = int(grid[3]), int(grid[4]), int(grid[5]), int(grid[6]), grid[7]
+    for iy in prange(ny):
+        for ix in range(nx):
+            for h in range(headings):
+                if kind[iy, ix, h] != 0:
+                    continue
+                heading = heading_of(h, headings)
+                step_x = math.cos(heading) * dt
+                step_y = math.sin(heading) * dt
+                for s in range(speeds):
+                    x = x0 + ix * cell + s * v_step * step_x
+                    y = y0 + iy * cell + s * v_step * step_y
+                    best = -np.inf
+                    for a in range(moves.shape[0]):
+                        h2 = (h + moves[a, 0]) % headings
+                        s2 = min(max(s + moves[a, 1], 0), speeds - 1)
+                        best = max(best, bilinear(after, x, y, h2, s2, grid))
+                    value[iy, ix, h, s] = best
+
+
+@njit(cache=True, parallel=True)
+def back_up(reward, kind, discount, value, after):
+    """after ← R + λ·value on the road states (kind 0)."""
+    ny, nx, headings, speeds = reward.shape
+    for iy in prange(ny):
+        for ix in range(nx):
+            for h in range(headings):
+                if kind[iy, ix, h] == 0:
+                    for s in range(speeds):
+                        after[iy, ix, h, s] = reward[iy, ix, h, s] + discount * value[iy, ix, h, s]
+
+
+def value_iteration(reward, kind, grid, moves, model) -> np.ndarray:
+    """V float32 (ny, nx, H, S) of the lone car: V(s) = max_a W(f(s, a)), W = R + λV on the road,
+    R / (1 − λ) off it, R + λ·w6·v_max / (1 − λ) past the objective (module docstring); off the
+    road and past the objective V is W less the stage reward, over λ (the search never looks a
+    state up beyond an encounter's end; kept finite). ``SWEEPS`` Jacobi sweeps."""
+    cfg = model.config
+    gone = model.weights[Feature.SPEED] * cfg.v_max / (1.0 - cfg.discount)
+    after = ends_of_encounters(reward, kind, cfg.discount, gone)
+    grid = grid.copy()
+    grid[8] = after.min()
+    value = (after - reward) / cfg.discount
+    for _ in range(SWEEPS):
+        bellman_sweep(after, kind, grid, moves, cfg.dt, value)
+        back_up(reward, kind, cfg.discount, value, after)
+    return value.astype(np.float32)
+
+
+def slice_moves(model: RoundaboutModel, grid: CostToGoGrid) -> np.ndarray:
+    """int64 (A, 2): the heading slices each action turns by and the speed slices it changes by."""
+    cfg = model.config
+    return np.array(
+        [
+            [round(w * cfg.dt * grid.headings / (2.0 * math.pi)), round(a * cfg.dt / grid.speed_step)]
+            for a, w in cfg.actions
+        ],
+        dtype=np.int64,
+    )
+
+
+@njit(cache=True)
+def terminal_value(tables, grid, entry_arm, exit_arm, x, y, heading, speed):
+    """V of route (entry_arm, exit_arm) at pose (x [m], y [m], heading [rad], speed [m/s]):
+    ``tables`` float32 (4, 4, ny, nx, H, S) from :func:`cost_to_go_tables`, ``grid`` float64 (9,)
+    (:func:`packed_grid`); interpolated linearly in position, heading (periodic) and speed, the
+    table's minimum beyond the grid (off the road)."""
+    x0, y0, cell, v_step = grid[0], grid[1], grid[2], grid[7]
+    nx, ny, headings, speeds = int(grid[3]), int(grid[4]), int(grid[5]), int(grid[6])
+    fx = (x - x0) / cell
+    fy = (y - y0) / cell
+    ix = int(math.floor(fx))
+    iy = int(math.floor(fy))
+    if ix < 0 or iy < 0 or ix + 1 >= nx or iy + 1 >= ny:
+        return grid[8]
+    fh = (heading + math.pi) / (2.0 * math.pi) * headings
+    h0 = int(math.floor(fh))
+    th = fh - h0
+    h0 = h0 % headings
+    h1 = (h0 + 1) % headings
+    fs = min(max(speed / v_step, 0.0), speeds - 1.0)
+    s0 = min(int(math.floor(fs)), speeds - 2)
+    ts = fs - s0
+    tx = fx - ix
+    ty = fy - iy
+    total = 0.0
+    for cy in range(2):
+        wy = ty if cy else 1.0 - ty
+        for cx in range(2):
+            wxy = wy * (tx if cx else 1.0 - tx)
+            for ch in range(2):
+                h = h1 if ch else h0
+                wh = wxy * (th if ch else 1.0 - th)
+                for cs in range(2):
+                    ws = wh * (ts if cs else 1.0 - ts)
+                    total += ws * tables[entry_arm, exit_arm, iy + cy, ix + cx, h, s0 + cs]
+    return total
+
+
+def packed_grid(model: RoundaboutModel, tables: np.ndarray) -> np.ndarray:
+    """float64 (9,): the :class:`CostToGoGrid` of the model and the tables' minimum (the value
+    beyond the grid), as :func:`terminal_value` reads them."""
+    return np.array([*grid_of(model), float(np.min(tables))], dtype=np.float64)
+
+
+def _cache_path(model: RoundaboutModel) -> Path:
+    folder = Path(os.environ.get("ROUNDABOUT_CACHE", Path.home() / ".cache" / "roundabout-env"))
+    key = hashlib.sha256(
+        f"{model.config.config_hash()}-{road_fingerprint(model)}-{TABLE_VERSION}-{CELL}-{SWEEPS}".encode()
+    ).hexdigest()[:16]
+    return folder / f"cost_to_go-{key}.npy"
+
+
+def build_tables(model: RoundaboutModel) -> np.ndarray:
+    """float32 (4, 4, ny, nx, H, S): V of route (entry, exit) (entry == exit rows are unused zeros)."""
+    grid = grid_of(model)
+    packed = np.array([*grid, 0.0], dtype=np.float64)
+    moves = slice_moves(model, grid)
+    tables = np.zeros((N_ARMS, N_ARMS, grid.ny, grid.nx, grid.headings, grid.speeds), dtype=np.float32)
+    for entry in range(N_ARMS):
+        for exit_arm in range(N_ARMS):
+            if entry == exit_arm:
+                continue
+            route = model.route(entry, exit_arm)
+            index = route_indices(route, grid.x0, grid.y0, grid.cell, grid.nx, grid.ny)
+            reward, kind = stage_table(
+                route, exit_arm, index, packed, model.table, model.zones, model.weights
+            )
+            tables[entry, exit_arm] = value_iteration(reward, kind, packed, moves, model)
+    return tables
+
+
+def cost_to_go_tables(model: RoundaboutModel) -> np.ndarray:
+    """:func:`build_tables` of the model, from the disk cache when it holds this config's (the
+    file name carries the config hash, the road fingerprint and the table format), built and saved
+    otherwise (written to a temporary file and renamed, so parallel builders never see half a file)."""
+    path = _cache_path(model)
+    grid = grid_of(model)
+    shape = (N_ARMS, N_ARMS, grid.ny, grid.nx, grid.headings, grid.speeds)
+    if path.exists():
+        tables = np.load(path, mmap_mode="r")
+        if tables.shape == shape and tables.dtype == np.float32:
+            return tables
+    tables = build_tables(model)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npy", delete=False) as handle:
+        np.save(handle, tables)
+    os.replace(handle.name, path)
+    return np.load(path, mmap_mode="r")
