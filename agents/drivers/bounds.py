@@ -3,11 +3,11 @@
 The reasoning is in :mod:`agents.drivers.branch_and_bound`'s docstring: the next position does not
 depend on the action, later positions lie in discs of the distance that can still be driven, the
 route index can only pass gates those discs meet, and the distance to go never rises as the index
-advances. :func:`remaining_reward_bound` sums that over the steps left in the horizon and, with a
-terminal term (``RoundaboutConfig.terminal_value``, :mod:`agents.drivers.cost_to_go`), over
-``terminal_steps`` more steps beyond it plus φ6 at v_max for ever after: the same sum a leaf's
-terminal term is capped by (:func:`continuation_bound`), so a node's bound covers every leaf below it
-with its terminal term (the discs of a node contain those of its descendants, step by step).
+advances. :func:`remaining_reward_bound` sums that over the steps left in the horizon; with a
+terminal term (``RoundaboutConfig.terminal_value``, :mod:`agents.drivers.cost_to_go`) the leaves'
+positions lie in the disc of :func:`leaf_disc_radius`, and the terminal value, interpolated from
+the table's grid nodes (a convex combination), is at most the largest node value of the cells that
+disc touches (:func:`agents.drivers.cost_to_go.disc_maximum`).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ class RestBoundModel(NamedTuple):
     """The numbers :func:`remaining_reward_bound` needs (no arrays, so a per-child call costs no
     reference counting): dt [s], v_max [m/s], a_max [m/s²] (as in
     :class:`~agents.drivers.tree_search.SearchModel`), horizon n, the weights w3 (distance
-    to go) and w6 (speed), the discount λ and terminal_steps J (0: no terminal term)."""
+    to go) and w6 (speed)."""
 
     dt: float
     v_max: float
@@ -80,8 +80,6 @@ class RestBoundModel(NamedTuple):
     horizon: int
     w_distance: float
     w_speed: float
-    discount: float
-    terminal_steps: int
 
 
 @njit(cache=True)
@@ -95,29 +93,7 @@ def rest_bound_model(model):
         model.horizon,
         weights[Feature.DISTANCE],
         weights[Feature.SPEED],
-        model.discount,
-        model.terminal_steps,
     )
-
-
-@njit(cache=True)
-def disc_sum(next_x, next_y, speed, gate, route, limits, weight, steps):
-    """(Σ over ``steps`` steps of weight·λ^m·(−w3·D_m + w6·S_m), the weight after them): S_m the
-    speed bound after m + 1 more steps from ``speed`` [m/s], D_m the distance-to-go bound
-    (:func:`distance_to_go_bound`) over the disc of the distance driven before it around the next
-    position (next_x, next_y) [m], from route index ``gate`` on ``route`` (K, 6)."""
-    dt, v_max, a_max = limits.dt, limits.v_max, limits.a_max
-    radius = 0.0
-    speed_bound = speed
-    total = 0.0
-    for _ in range(steps):
-        if a_max > 0.0:
-            speed_bound = min(speed_bound + a_max * dt, v_max)
-        distance, gate = distance_to_go_bound(next_x, next_y, radius, route, gate)
-        total += weight * (-limits.w_distance * distance + limits.w_speed * speed_bound)
-        radius += speed_bound * dt
-        weight *= limits.discount
-    return total, weight
 
 
 @njit(cache=True)
@@ -125,20 +101,31 @@ def remaining_reward_bound(next_x, next_y, speed, gate, depth, route, powers, li
     """Upper bound of Σ_{j=depth}^{n−1} λ^j R(X(t+j+1)) below a node at ``depth`` with speed
     ``speed`` [m/s] and route index ``gate`` on ``route`` (K, 6), whose next position
     X(t+depth+1) is (next_x, next_y) [m] (the same for every action: eq. (1) moves with the old
-    speed and heading); powers float64 (n,) the λ^j, limits a :class:`RestBoundModel`. With a
-    terminal term (``limits.terminal_steps`` J > 0) it also bounds λ^n times the leaves' terminal
-    value: the same sum over J steps more, then λ^(n+J)·w6·v_max / (1 − λ)."""
-    steps = limits.horizon - depth + limits.terminal_steps
-    total, weight = disc_sum(next_x, next_y, speed, gate, route, limits, powers[depth], steps)
-    if limits.terminal_steps > 0:
-        total += weight * limits.w_speed * limits.v_max / (1.0 - limits.discount)
+    speed and heading); powers float64 (n,) the λ^j, limits a :class:`RestBoundModel`. The discs
+    grow with j around that position, so the furthest passable gate is searched on from where
+    the last one stopped."""
+    dt, v_max, a_max = limits.dt, limits.v_max, limits.a_max
+    radius = 0.0
+    speed_bound = speed
+    total = 0.0
+    for j in range(depth, limits.horizon):
+        if a_max > 0.0:
+            speed_bound = min(speed_bound + a_max * dt, v_max)
+        distance, gate = distance_to_go_bound(next_x, next_y, radius, route, gate)
+        total += powers[j] * (-limits.w_distance * distance + limits.w_speed * speed_bound)
+        radius += speed_bound * dt
     return total
 
 
 @njit(cache=True)
-def continuation_bound(next_x, next_y, speed, gate, route, limits):
-    """The cap of a leaf's terminal value: Σ_{m<J} λ^m·(−w3·D_m + w6·S_m) + λ^J·w6·v_max / (1 − λ)
-    from the leaf's next position, speed and route index (as :func:`remaining_reward_bound` of
-    its ancestors continues past the horizon, so λ^n times this never exceeds their bounds)."""
-    total, weight = disc_sum(next_x, next_y, speed, gate, route, limits, 1.0, limits.terminal_steps)
-    return total + weight * limits.w_speed * limits.v_max / (1.0 - limits.discount)
+def leaf_disc_radius(speed, depth, limits):
+    """The radius [m] of the disc around the next position X(t+depth+1) that holds every leaf
+    position X(t+n) below the node (the disc :func:`remaining_reward_bound` uses at j = n − 1)."""
+    dt, v_max, a_max = limits.dt, limits.v_max, limits.a_max
+    radius = 0.0
+    speed_bound = speed
+    for _ in range(depth, limits.horizon - 1):
+        if a_max > 0.0:
+            speed_bound = min(speed_bound + a_max * dt, v_max)
+        radius += speed_bound * dt
+    return radius

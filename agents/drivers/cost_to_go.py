@@ -22,9 +22,10 @@ hash and the road fingerprint):
   forever (R / (1 − λ)); a state past the objective's gate earns φ6 at v_max forever (the most a
   car that left can be credited).
 
-The search uses min(V, U), U the search's own optimistic bound of the same sum
-(:func:`agents.drivers.branch_and_bound.continuation_bound`), so the branch and bound stays exact
-with the terminal term: its bounds are computed by the same arithmetic one level up.
+The branch and bound stays exact with the terminal term: below a node, every leaf position lies
+in a disc the search knows (:func:`agents.drivers.bounds.leaf_disc_radius`), and an interpolated
+value is a convex combination of its cell's node values, so the largest node value of the cells
+the disc touches bounds every leaf's (:func:`disc_maximum`).
 """
 
 from __future__ import annotations
@@ -303,6 +304,30 @@ def terminal_value(tables, grid, entry_arm, exit_arm, x, y, heading, speed):
                     ws = wh * (ts if cs else 1.0 - ts)
                     total += ws * tables[entry_arm, exit_arm, iy + cy, ix + cx, h, s0 + cs]
     return total
+
+
+@njit(cache=True)
+def disc_maximum(maxima, entry_arm, exit_arm, x, y, radius, grid):
+    """The largest table value of route (entry_arm, exit_arm) over every grid node of the cells a
+    disc of ``radius`` [m] around (x, y) touches: an upper bound of :func:`terminal_value` anywhere
+    in the disc (an interpolated value is a convex combination of its cell's node values).
+    maxima float64 (4, 4, ny, nx): each node's largest value over headings and speeds
+    (:func:`node_maxima`); grid as :func:`terminal_value` reads it."""
+    x0, y0, cell, nx, ny = grid[0], grid[1], grid[2], int(grid[3]), int(grid[4])
+    low_x = int(math.floor((x - radius - x0) / cell))
+    low_y = int(math.floor((y - radius - y0) / cell))
+    high_x = int(math.floor((x + radius - x0) / cell)) + 1
+    high_y = int(math.floor((y + radius - y0) / cell)) + 1
+    best = grid[8]  # the value beyond the grid, if the disc reaches out of it
+    for iy in range(max(low_y, 0), min(high_y, ny - 1) + 1):
+        for ix in range(max(low_x, 0), min(high_x, nx - 1) + 1):
+            best = max(best, maxima[entry_arm, exit_arm, iy, ix])
+    return best
+
+
+def node_maxima(tables: np.ndarray) -> np.ndarray:
+    """float64 (4, 4, ny, nx): the largest value of each grid node over headings and speeds."""
+    return tables.max(axis=(4, 5)).astype(np.float64)
 
 
 def packed_grid(model: RoundaboutModel, tables: np.ndarray) -> np.ndarray:

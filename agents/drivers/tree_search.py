@@ -43,14 +43,12 @@ order: maintain, accelerate, decelerate, hard brake, turn left, turn right), fir
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from agents.drivers.bounds import continuation_bound, rest_bound_model
-from agents.drivers.cost_to_go import cost_to_go_tables, packed_grid, terminal_value
+from agents.drivers.cost_to_go import cost_to_go_tables, node_maxima, packed_grid, terminal_value
 from roundabout_env.core import advance_car
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
 from roundabout_env.model import RoundaboutModel
@@ -66,10 +64,10 @@ class SearchModel(NamedTuple):
     :class:`roundabout_env.features.Feature`; discount λ; powers float64 (n,), λ^j for j = 0..n−1
     (multiplied up from 1 as the searches always did); offsets int64 (n + 1,), the first node of
     each depth 1..n in the flat node arrays and their total (:func:`layer_offsets`);
-    terminal_steps J, 0 without a terminal term (``RoundaboutConfig.terminal_value`` "none"), else
-    the steps past the horizon that cap it (:data:`TERMINAL_STEPS`); terminal float32 (4, 4, ny,
-    nx, H, S) and terminal_grid float64 (9,), the lone car's cost-to-go tables
-    (:mod:`agents.drivers.cost_to_go`; (1, 1, 1, 1, 1, 1) zeros and (9,) zeros without one).
+    has_terminal, whether the leaves get a terminal term (``RoundaboutConfig.terminal_value``);
+    terminal float32 (4, 4, ny, nx, H, S), terminal_maxima float64 (4, 4, ny, nx) and
+    terminal_grid float64 (9,), the lone car's cost-to-go tables, their node maxima and grid
+    (:mod:`agents.drivers.cost_to_go`; arrays of ones' shapes, zeros, without a terminal term).
     """
 
     controls: np.ndarray
@@ -84,8 +82,9 @@ class SearchModel(NamedTuple):
     discount: float
     powers: np.ndarray
     offsets: np.ndarray
-    terminal_steps: int
+    has_terminal: bool
     terminal: np.ndarray
+    terminal_maxima: np.ndarray
     terminal_grid: np.ndarray
 
 
@@ -149,11 +148,6 @@ def layer_offsets(n_actions: int, horizon: int) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
 
 
-#: The steps past the horizon over which a leaf's terminal value is capped by the search's own
-#: optimistic bound (:func:`agents.drivers.bounds.continuation_bound`): the cost-to-go table
-#: decides where it is below that cap, the cap keeps the branch and bound exact.
-TERMINAL_STEPS = 10
-
 _SEARCH_MODELS: dict[int, tuple[RoundaboutModel, SearchModel]] = {}
 
 
@@ -166,9 +160,10 @@ def search_model(model: RoundaboutModel) -> SearchModel:
     controls = model.controls
     if cfg.terminal_value == "lone_car":
         terminal = np.ascontiguousarray(cost_to_go_tables(model))
-        terminal_grid, terminal_steps = packed_grid(model, terminal), TERMINAL_STEPS
+        terminal_maxima, terminal_grid = node_maxima(terminal), packed_grid(model, terminal)
     else:
-        terminal, terminal_grid, terminal_steps = np.zeros((1,) * 6, dtype=np.float32), np.zeros(9), 0
+        terminal, terminal_maxima = np.zeros((1,) * 6, dtype=np.float32), np.zeros((1,) * 4)
+        terminal_grid = np.zeros(9)
     powers = np.empty(cfg.horizon)
     weight = 1.0
     for depth in range(cfg.horizon):
@@ -187,8 +182,9 @@ def search_model(model: RoundaboutModel) -> SearchModel:
         float(cfg.discount),
         powers,
         layer_offsets(cfg.n_actions, cfg.horizon),
-        terminal_steps,
+        cfg.terminal_value != "none",
         terminal,
+        terminal_maxima,
         terminal_grid,
     )
     _SEARCH_MODELS[id(model)] = (model, built)
@@ -225,8 +221,8 @@ def expand_children(first_child, parent, car, model, nodes, scratch):
     poses, route_index, own = nodes.poses, nodes.route_index, nodes.own
     route, exit_arm, entry_arm = car.route, car.exit_arm, car.entry_arm
     controls, twins, table = model.controls, model.twins, model.table
-    terminal, terminal_grid, limits = model.terminal, model.terminal_grid, rest_bound_model(model)
-    leaves = model.terminal_steps > 0 and first_child >= model.offsets[model.horizon - 1]
+    terminal, terminal_grid = model.terminal, model.terminal_grid
+    leaves = model.has_terminal and first_child >= model.offsets[model.horizon - 1]
     dt, v_max, zones, weights = model.dt, model.v_max, model.zones, model.weights
     root = (car.pose[0], car.pose[1], car.pose[2], car.pose[3], car.route_index)
     if parent >= 0:
@@ -254,9 +250,9 @@ def expand_children(first_child, parent, car, model, nodes, scratch):
             scratch[action, 2] = scratch[twin, 2]
         own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
         if leaves:  # λ^(n−1)·(R + λ·V) is the leaf's stage reward plus its terminal term λ^n·V
-            cap = continuation_bound(x + v * math.cos(h) * dt, y + v * math.sin(h) * dt, v, k, route, limits)
-            value = terminal_value(terminal, terminal_grid, entry_arm, exit_arm, x, y, h, v)
-            own[node] += model.discount * min(value, cap)
+            own[node] += model.discount * terminal_value(
+                terminal, terminal_grid, entry_arm, exit_arm, x, y, h, v
+            )
         stamp[node] = generation
 
 
