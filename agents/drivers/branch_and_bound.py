@@ -50,7 +50,7 @@ import numpy as np
 from numba import njit
 
 from agents.drivers.bounds import leaf_disc_radius, remaining_reward_bound, rest_bound_model
-from agents.drivers.cost_to_go import disc_maximum
+from agents.drivers.cost_to_go import LeafRegion, region_maximum
 from agents.drivers.tree_search import (
     expand_children,
     node_arrays,
@@ -188,7 +188,7 @@ def _fill_level(level, model, car, nodes, others, present, stack):
     leaves, dt, limits = level + 1 >= model.horizon, model.dt, rest_bound_model(model)
     poses, own, route_index, route = nodes.poses, nodes.own, nodes.route_index, car.route
     rest_bound, rest_stamp, generation = nodes.rest_bound, nodes.rest_stamp, nodes.generation[0]
-    has_terminal, maxima, grid = model.has_terminal, model.terminal_maxima, model.terminal_grid
+    has_terminal = model.has_terminal
     child_local, child_value, child_bound = stack.child_local, stack.child_value, stack.child_bound
     heading, path_local, parent_value = stack.heading, stack.path_local[level], stack.path_value[level]
     stack.cursor[level] = 0
@@ -217,10 +217,8 @@ def _fill_level(level, model, car, nodes, others, present, stack):
             rest_bound[node] = remaining_reward_bound(
                 next_x, next_y, speed, route_index[node], level + 1, route, powers, limits
             )
-            if has_terminal:  # λ^n times the largest terminal value the leaves below can reach
-                radius = leaf_disc_radius(speed, level + 1, limits)
-                reach = disc_maximum(maxima, car.entry_arm, car.exit_arm, next_x, next_y, radius, grid)
-                rest_bound[node] += powers[model.horizon - 1] * model.discount * reach
+            if has_terminal:
+                rest_bound[node] += terminal_bound(model, car, next_x, next_y, poses[node, 2], speed, level)
             rest_stamp[node] = generation
         bound = value if leaves else value + (rest_bound[node] + BOUND_MARGIN * (1.0 + abs(value)))
         slot = action
@@ -232,6 +230,26 @@ def _fill_level(level, model, car, nodes, others, present, stack):
         child_local[level, slot] = path_local * n_actions + action
         child_value[level, slot] = value
         child_bound[level, slot] = bound
+
+
+@njit(cache=True)
+def terminal_bound(model, car, next_x, next_y, heading, speed, level):
+    """λ^n times the largest terminal value a leaf below a node at ``level`` can have: the node's
+    next position (next_x, next_y) [m], heading [rad] and speed [m/s]; its leaves lie n − 1 −
+    level actions further (:class:`agents.drivers.cost_to_go.LeafRegion`)."""
+    controls, dt = model.controls, model.dt
+    actions = model.horizon - 1 - level
+    region = LeafRegion(
+        next_x,
+        next_y,
+        leaf_disc_radius(speed, level + 1, rest_bound_model(model)),
+        heading,
+        actions,
+        speed + actions * controls[:, 0].min() * dt,
+        min(speed + actions * model.a_max * dt, model.v_max),
+    )
+    reach = region_maximum(model.terminal, car.entry_arm, car.exit_arm, region, model.terminal_grid)
+    return model.powers[model.horizon - 1] * model.discount * reach
 
 
 @njit(cache=True)

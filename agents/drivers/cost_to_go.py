@@ -25,7 +25,8 @@ hash and the road fingerprint):
 The branch and bound stays exact with the terminal term: below a node, every leaf position lies
 in a disc the search knows (:func:`agents.drivers.bounds.leaf_disc_radius`), and an interpolated
 value is a convex combination of its cell's node values, so the largest node value of the cells
-the disc touches bounds every leaf's (:func:`disc_maximum`).
+the disc touches, of the headings and speeds the leaves can have, bounds every leaf's
+(:func:`region_maximum`).
 """
 
 from __future__ import annotations
@@ -306,28 +307,49 @@ def terminal_value(tables, grid, entry_arm, exit_arm, x, y, heading, speed):
     return total
 
 
+class LeafRegion(NamedTuple):
+    """Where the leaves below a search node can be (numbers only: no reference counting per
+    call): position within ``radius`` [m] of (x, y) [m], heading within ``turns`` turn steps of
+    ``heading`` [rad], speed in [speed_low, speed_high] [m/s]."""
+
+    x: float
+    y: float
+    radius: float
+    heading: float
+    turns: int
+    speed_low: float
+    speed_high: float
+
+
 @njit(cache=True)
-def disc_maximum(maxima, entry_arm, exit_arm, x, y, radius, grid):
-    """The largest table value of route (entry_arm, exit_arm) over every grid node of the cells a
-    disc of ``radius`` [m] around (x, y) touches: an upper bound of :func:`terminal_value` anywhere
-    in the disc (an interpolated value is a convex combination of its cell's node values).
-    maxima float64 (4, 4, ny, nx): each node's largest value over headings and speeds
-    (:func:`node_maxima`); grid as :func:`terminal_value` reads it."""
-    x0, y0, cell, nx, ny = grid[0], grid[1], grid[2], int(grid[3]), int(grid[4])
-    low_x = int(math.floor((x - radius - x0) / cell))
-    low_y = int(math.floor((y - radius - y0) / cell))
-    high_x = int(math.floor((x + radius - x0) / cell)) + 1
-    high_y = int(math.floor((y + radius - y0) / cell)) + 1
+def region_maximum(tables, entry_arm, exit_arm, region, grid):
+    """The largest table value of route (entry_arm, exit_arm) over every grid node that
+    :func:`terminal_value` can weigh for a pose in ``region`` (a :class:`LeafRegion`): the nodes of
+    the cells its disc touches, of the heading slices around its headings and the speed slices
+    around its speeds. An interpolated value is a convex combination of such nodes, so this
+    bounds the terminal value of every leaf in the region."""
+    x0, y0, cell, v_step = grid[0], grid[1], grid[2], grid[7]
+    nx, ny, headings, speeds = int(grid[3]), int(grid[4]), int(grid[5]), int(grid[6])
+    low_x = max(int(math.floor((region.x - region.radius - x0) / cell)), 0)
+    low_y = max(int(math.floor((region.y - region.radius - y0) / cell)), 0)
+    high_x = min(int(math.floor((region.x + region.radius - x0) / cell)) + 1, nx - 1)
+    high_y = min(int(math.floor((region.y + region.radius - y0) / cell)) + 1, ny - 1)
+    spread = region.turns * 2.0 * math.pi / headings
+    first_h = int(math.floor((region.heading - spread + math.pi) / (2.0 * math.pi) * headings))
+    last_h = min(
+        int(math.floor((region.heading + spread + math.pi) / (2.0 * math.pi) * headings)) + 1,
+        first_h + headings - 1,
+    )
+    low_s = min(int(math.floor(max(region.speed_low, 0.0) / v_step)), speeds - 2)
+    high_s = min(int(math.floor(region.speed_high / v_step)) + 1, speeds - 1)
     best = grid[8]  # the value beyond the grid, if the disc reaches out of it
-    for iy in range(max(low_y, 0), min(high_y, ny - 1) + 1):
-        for ix in range(max(low_x, 0), min(high_x, nx - 1) + 1):
-            best = max(best, maxima[entry_arm, exit_arm, iy, ix])
+    for iy in range(low_y, high_y + 1):
+        for ix in range(low_x, high_x + 1):
+            for slice_index in range(first_h, last_h + 1):
+                h = slice_index % headings
+                for s in range(low_s, high_s + 1):
+                    best = max(best, tables[entry_arm, exit_arm, iy, ix, h, s])
     return best
-
-
-def node_maxima(tables: np.ndarray) -> np.ndarray:
-    """float64 (4, 4, ny, nx): the largest value of each grid node over headings and speeds."""
-    return tables.max(axis=(4, 5)).astype(np.float64)
 
 
 def packed_grid(model: RoundaboutModel, tables: np.ndarray) -> np.ndarray:

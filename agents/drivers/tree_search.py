@@ -48,7 +48,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from agents.drivers.cost_to_go import cost_to_go_tables, node_maxima, packed_grid, terminal_value
+from agents.drivers.cost_to_go import cost_to_go_tables, packed_grid, terminal_value
 from roundabout_env.core import advance_car
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
 from roundabout_env.model import RoundaboutModel
@@ -65,9 +65,9 @@ class SearchModel(NamedTuple):
     (multiplied up from 1 as the searches always did); offsets int64 (n + 1,), the first node of
     each depth 1..n in the flat node arrays and their total (:func:`layer_offsets`);
     has_terminal, whether the leaves get a terminal term (``RoundaboutConfig.terminal_value``);
-    terminal float32 (4, 4, ny, nx, H, S), terminal_maxima float64 (4, 4, ny, nx) and
-    terminal_grid float64 (9,), the lone car's cost-to-go tables, their node maxima and grid
-    (:mod:`agents.drivers.cost_to_go`; arrays of ones' shapes, zeros, without a terminal term).
+    terminal float32 (4, 4, ny, nx, H, S) and terminal_grid float64 (9,), the lone car's
+    cost-to-go tables and their grid (:mod:`agents.drivers.cost_to_go`; a (1, 1, 1, 1, 1, 1)
+    and a (9,) array of zeros without a terminal term).
     """
 
     controls: np.ndarray
@@ -84,7 +84,6 @@ class SearchModel(NamedTuple):
     offsets: np.ndarray
     has_terminal: bool
     terminal: np.ndarray
-    terminal_maxima: np.ndarray
     terminal_grid: np.ndarray
 
 
@@ -160,10 +159,9 @@ def search_model(model: RoundaboutModel) -> SearchModel:
     controls = model.controls
     if cfg.terminal_value == "lone_car":
         terminal = np.ascontiguousarray(cost_to_go_tables(model))
-        terminal_maxima, terminal_grid = node_maxima(terminal), packed_grid(model, terminal)
+        terminal_grid = packed_grid(model, terminal)
     else:
-        terminal, terminal_maxima = np.zeros((1,) * 6, dtype=np.float32), np.zeros((1,) * 4)
-        terminal_grid = np.zeros(9)
+        terminal, terminal_grid = np.zeros((1,) * 6, dtype=np.float32), np.zeros(9)
     powers = np.empty(cfg.horizon)
     weight = 1.0
     for depth in range(cfg.horizon):
@@ -184,7 +182,6 @@ def search_model(model: RoundaboutModel) -> SearchModel:
         layer_offsets(cfg.n_actions, cfg.horizon),
         cfg.terminal_value != "none",
         terminal,
-        terminal_maxima,
         terminal_grid,
     )
     _SEARCH_MODELS[id(model)] = (model, built)
