@@ -11,6 +11,11 @@ The process is pinned to one core where the OS allows.
     python benchmarks/decision_latency.py --horizons 6 --episodes 20
     python benchmarks/decision_latency.py --opponents-only     # the drivers that are not level-k
     python benchmarks/decision_latency.py --cars 2,3,4,6        # adaptive among N cars, n = 7
+    python benchmarks/decision_latency.py --horizons 7 --terminal-values none,lone_car
+
+With several ``--terminal-values`` (``RoundaboutConfig.terminal_value``) every form decides on the
+same states (recorded with the first), one after the other in this run, and a last column gives
+each median over the first form's.
 """
 
 from __future__ import annotations
@@ -114,6 +119,11 @@ def main() -> None:
         help="states the exhaustive search is timed on at n <= 6 (n = 7: a fifth, n = 8: a fortieth)",
     )
     parser.add_argument(
+        "--terminal-values",
+        default="none",
+        help="comma-separated terminal_value forms, timed on the same states (the first records them)",
+    )
+    parser.add_argument(
         "--opponents-only", action="store_true", help="only the table of the drivers that are not level-k"
     )
     parser.add_argument(
@@ -130,11 +140,18 @@ def main() -> None:
     if args.cars:
         cars_section([int(n) for n in args.cars.split(",")], args.episodes, args.max_states)
         return
-    print("| policy | n | search | decisions | median ms | p90 ms | max ms |")
-    print("|---|---:|---|---:|---:|---:|---:|")
+    forms = args.terminal_values.split(",")
+    for form in forms:
+        roundabout_env.RoundaboutConfig(terminal_value=form)  # a bad name fails before any work
+    columns = ["policy", "n", "terminal value", "search", "decisions", "median ms", "p90 ms", "max ms"]
+    print("| " + " | ".join([*columns, "median / first form's"]) + " |")
+    print("|---|---:|---|---|---:|---:|---:|---:|---:|")
     for horizon in [int(h) for h in args.horizons.split(",")]:
-        config = roundabout_env.RoundaboutConfig(horizon=horizon)
-        states = recorded_states(config, args.episodes, args.max_states)
+        states = recorded_states(
+            roundabout_env.RoundaboutConfig(horizon=horizon, terminal_value=forms[0]),
+            args.episodes,
+            args.max_states,
+        )
         exhaustive_cap = max(
             1,
             {7: args.exhaustive_states // 5, 8: args.exhaustive_states // 40}.get(
@@ -143,14 +160,19 @@ def main() -> None:
         )
         for name in POLICIES:
             for search, subset in (("pruned", states), ("exhaustive", capped(states, exhaustive_cap))):
-                kwargs = {"exhaustive": search == "exhaustive"}
-                time_policy(name, config, [states[0][:2]], **kwargs)  # compile and warm up
-                seconds = 1000 * time_policy(name, config, subset, **kwargs)
-                print(
-                    f"| {name} | {horizon} | {search} | {len(seconds)} | {np.median(seconds):.3f} | "
-                    f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} |",
-                    flush=True,
-                )
+                first = None
+                for form in forms:
+                    config = roundabout_env.RoundaboutConfig(horizon=horizon, terminal_value=form)
+                    kwargs = {"exhaustive": search == "exhaustive"}
+                    time_policy(name, config, [states[0][:2]], **kwargs)  # compile and warm up
+                    seconds = 1000 * time_policy(name, config, subset, **kwargs)
+                    median = np.median(seconds)
+                    first = median if first is None else first
+                    print(
+                        f"| {name} | {horizon} | {form} | {search} | {len(seconds)} | {median:.3f} | "
+                        f"{np.percentile(seconds, 90):.3f} | {seconds.max():.2f} | {median / first:.2f} |",
+                        flush=True,
+                    )
 
 
 def cars_section(cars: list[int], episodes: int, max_states: int) -> None:

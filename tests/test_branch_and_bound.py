@@ -70,11 +70,22 @@ def both_searches(model, problem):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("horizon, count", [(3, 3000), (4, 7000), (6, 150)])
-def test_pruned_search_equals_exhaustive_on_random_states(horizon, count):
+@pytest.mark.parametrize(
+    "horizon, count, terminal_value",
+    [
+        (3, 3000, "none"),
+        (4, 7000, "none"),
+        (6, 150, "none"),
+        (3, 1500, "lone_car"),
+        (4, 1500, "lone_car"),
+        (6, 60, "lone_car"),
+    ],
+)
+def test_pruned_search_equals_exhaustive_on_random_states(horizon, count, terminal_value):
     """10,000 random problems at n = 3 and 4, 150 at n = 6: same leaf (tie-break included),
-    bit-identical value, and bit-identical best value below every first action."""
-    model = shared_model(roundabout_env.RoundaboutConfig(horizon=horizon))
+    bit-identical value, and bit-identical best value below every first action; and 3,060 with
+    the lone car's terminal value at the leaves (the bound of the terminal term held too)."""
+    model = shared_model(roundabout_env.RoundaboutConfig(horizon=horizon, terminal_value=terminal_value))
     rng = np.random.default_rng(horizon)
     for _ in range(count):
         problem = random_problem(rng, model)

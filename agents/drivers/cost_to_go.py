@@ -358,7 +358,8 @@ def packed_grid(model: RoundaboutModel, tables: np.ndarray) -> np.ndarray:
     return np.array([*grid_of(model), float(np.min(tables))], dtype=np.float64)
 
 
-def _cache_path(model: RoundaboutModel) -> Path:
+def cache_path(model: RoundaboutModel) -> Path:
+    """Where the model's tables are cached (:func:`cost_to_go_tables`)."""
     folder = Path(os.environ.get("ROUNDABOUT_CACHE", Path.home() / ".cache" / "roundabout-env"))
     key = hashlib.sha256(
         f"{model.config.config_hash()}-{road_fingerprint(model)}-{TABLE_VERSION}-{CELL}-{SWEEPS}".encode()
@@ -387,18 +388,22 @@ def build_tables(model: RoundaboutModel) -> np.ndarray:
 
 def cost_to_go_tables(model: RoundaboutModel) -> np.ndarray:
     """:func:`build_tables` of the model, from the disk cache when it holds this config's (the
-    file name carries the config hash, the road fingerprint and the table format), built and saved
-    otherwise (written to a temporary file and renamed, so parallel builders never see half a file)."""
-    path = _cache_path(model)
+    file name carries the config hash, the road fingerprint and the table format; a file that does
+    not load as a table of the grid's shape is built again), built and saved otherwise (written to
+    a temporary file and renamed, so parallel builders never see half a file). The folder is
+    ``$ROUNDABOUT_CACHE``, by default ``~/.cache/roundabout-env``."""
+    path = cache_path(model)
     grid = grid_of(model)
     shape = (N_ARMS, N_ARMS, grid.ny, grid.nx, grid.headings, grid.speeds)
-    if path.exists():
-        tables = np.load(path, mmap_mode="r")
+    try:
+        tables = np.load(path)
         if tables.shape == shape and tables.dtype == np.float32:
             return tables
+    except (OSError, ValueError, EOFError):  # absent, truncated or not an array file
+        pass
     tables = build_tables(model)
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npy", delete=False) as handle:
         np.save(handle, tables)
     os.replace(handle.name, path)
-    return np.load(path, mmap_mode="r")
+    return tables

@@ -1,0 +1,77 @@
+"""The lone car's cost-to-go at the search leaves (RoundaboutConfig.terminal_value, issue 21):
+built from the config alone, cached on disk and rebuilt when the file is bad, and what it is for:
+a lone car that the paper's form leaves in a dead end of an arm's mouth drives out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import roundabout_env
+from agents import make_policy, run_episode
+from agents.drivers.cost_to_go import cache_path, cost_to_go_tables, packed_grid, terminal_value
+from agents.experiments.recovery import disturbed_start
+from roundabout_env.model import RoundaboutModel, shared_model
+
+LONE_CAR = roundabout_env.RoundaboutConfig(terminal_value="lone_car")
+
+
+def test_the_paper_form_is_one_value_away_and_keeps_its_hash():
+    paper = roundabout_env.RoundaboutConfig()
+    assert paper.terminal_value == "none"
+    assert LONE_CAR.replace(terminal_value="none") == paper
+    assert LONE_CAR.config_hash() != paper.config_hash()
+    # the shipped models carry the paper form's hash; the field left it as it was
+    assert paper.config_hash() == roundabout_env.RoundaboutConfig(horizon=7).config_hash()
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        ({"terminal_value": "cost"}, "terminal_value must be one of ('none', 'lone_car'), got 'cost'"),
+        ({"terminal_value": "lone_car", "discount": 1.0}, "needs discount < 1"),
+    ],
+)
+def test_bad_terminal_value_settings_are_refused(changes, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        roundabout_env.RoundaboutConfig(**changes)
+
+
+def test_the_value_is_low_facing_a_kerb_and_high_along_the_route():
+    """On the south arm's entry lane (x = 2 m, heading north, the route 3 → 1 straight across),
+    a car at rest aligned with its lane can earn far more than one turned 90° towards the kerb,
+    and a car nearer the objective more than one further back."""
+    model = shared_model(LONE_CAR)
+    tables = cost_to_go_tables(model)
+    grid = packed_grid(model, tables)
+    aligned = terminal_value(tables, grid, 3, 1, 2.0, -25.0, np.pi / 2, 0.0)
+    nearer = terminal_value(tables, grid, 3, 1, 2.0, -20.0, np.pi / 2, 0.0)
+    turned = terminal_value(tables, grid, 3, 1, 2.0, -25.0, 0.0, 0.0)
+    assert nearer > aligned > turned + 200.0
+
+
+def test_tables_are_rebuilt_from_a_corrupt_cache_file_to_the_same_values(tmp_path, monkeypatch):
+    model = shared_model(LONE_CAR)
+    expected = cost_to_go_tables(model)  # the shared cache's (built once per machine)
+    monkeypatch.setenv("ROUNDABOUT_CACHE", str(tmp_path))
+    path = cache_path(model)
+    path.write_bytes(b"not an array")
+    rebuilt = cost_to_go_tables(model)
+    np.testing.assert_array_equal(rebuilt, expected)  # deterministic: the config alone makes it
+    assert np.load(path).shape == expected.shape  # and the bad file was replaced
+    other = RoundaboutModel(LONE_CAR.replace(arm_length=31.0))
+    assert cache_path(other) != path  # another road, another file
+
+
+def test_a_lone_car_at_rest_in_a_mouth_drives_out_with_the_terminal_value():
+    """Disturbed start 100074 (benchmarks/recovery.py's at-rest sample): in the west arm's mouth,
+    at rest; the paper's form at n = 7 sees no feature change within its horizon and deadlocks,
+    the terminal value sees the way out."""
+    results = {}
+    for config in (roundabout_env.RoundaboutConfig(), LONE_CAR):
+        env = roundabout_env.parallel_env(config=config)
+        scenario = disturbed_start(env.config, 100074, True)
+        policies = {"car_0": make_policy("level0"), "car_1": make_policy("level0")}
+        episode = run_episode(env, policies, seed=0, scenario=scenario.reset_options())
+        results[config.terminal_value] = episode.results["car_0"]
+    assert results == {"none": "deadlock", "lone_car": "objective"}
