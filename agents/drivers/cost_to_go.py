@@ -44,8 +44,9 @@ from numba import njit, prange
 from roundabout_env.features import Feature, own_features
 from roundabout_env.geometry import N_ARMS
 from roundabout_env.model import RoundaboutModel, road_fingerprint
+from roundabout_env.routes import advance_route
 
-#: Grid cell [m] of the position; 1 m keeps a table at 7,921 cells × 288 (heading, speed) slices.
+#: Grid cell [m] of the position; 1 m keeps a route's table at 92 × 92 nodes × 288 (heading, speed) slices.
 CELL = 1.0
 
 #: Value-iteration sweeps: the error falls as λ^sweeps (0.8^40 ≈ 1.3e-4 of the first one).
@@ -57,8 +58,8 @@ TABLE_VERSION = 1
 
 class CostToGoGrid(NamedTuple):
     """The grid of every route's table: origin (x0, y0) [m] of cell (0, 0), cell size [m], nx, ny
-    cells, headings H (slice h is heading h·2π/H − π... see :func:`heading_slice`), speeds S
-    (speed s·speed_step [m/s])."""
+    nodes, headings H (slice h is heading −π + h·2π/H, :func:`heading_of`), speeds S (speed
+    s·speed_step [m/s])."""
 
     x0: float
     y0: float
@@ -121,17 +122,7 @@ def route_indices(route, x0, y0, cell, nx, ny):
                 if d < best_d:
                     best_d = d
                     best = k
-            index = best
-            while index < route.shape[0]:  # advance_route, inlined to keep this module's imports small
-                dx = x - route[index, 0]
-                dy = y - route[index, 1]
-                along = dx * route[index, 2] + dy * route[index, 3]
-                lateral = -dx * route[index, 3] + dy * route[index, 2]
-                if along >= 0.0 and abs(lateral) <= route[index, 4]:
-                    index += 1
-                else:
-                    break
-            out[iy, ix] = index
+            out[iy, ix] = advance_route(x, y, route, best)
     return out
 
 
@@ -168,18 +159,25 @@ def stage_table(route, exit_arm, index, grid, table, zones, weights):
 
 
 @njit(cache=True)
+def grid_cell(x, y, grid):
+    """(ix, iy, tx, ty): the cell of position (x, y) [m] on the grid (float64 (9,),
+    :func:`packed_grid`) and the position's fractions across it, 0..1; ix = −1 beyond the grid."""
+    fx = (x - grid[0]) / grid[2]
+    fy = (y - grid[1]) / grid[2]
+    ix = int(math.floor(fx))
+    iy = int(math.floor(fy))
+    if ix < 0 or iy < 0 or ix + 1 >= int(grid[3]) or iy + 1 >= int(grid[4]):
+        return -1, -1, 0.0, 0.0
+    return ix, iy, fx - ix, fy - iy
+
+
+@njit(cache=True)
 def bilinear(values, x, y, h, s, grid):
     """values (ny, nx, H, S) at position (x, y) [m], slice (h, s), bilinear in the position;
     grid float64 (9,) (:func:`packed_grid`); its last entry beyond the grid."""
-    x0, y0, cell, nx, ny = grid[0], grid[1], grid[2], int(grid[3]), int(grid[4])
-    fx = (x - x0) / cell
-    fy = (y - y0) / cell
-    ix = int(math.floor(fx))
-    iy = int(math.floor(fy))
-    if ix < 0 or iy < 0 or ix + 1 >= nx or iy + 1 >= ny:
+    ix, iy, tx, ty = grid_cell(x, y, grid)
+    if ix < 0:
         return grid[8]
-    tx = fx - ix
-    ty = fy - iy
     return (1.0 - ty) * ((1.0 - tx) * values[iy, ix, h, s] + tx * values[iy, ix + 1, h, s]) + ty * (
         (1.0 - tx) * values[iy + 1, ix, h, s] + tx * values[iy + 1, ix + 1, h, s]
     )
@@ -275,13 +273,9 @@ def terminal_value(tables, grid, entry_arm, exit_arm, x, y, heading, speed):
     ``tables`` float32 (4, 4, ny, nx, H, S) from :func:`cost_to_go_tables`, ``grid`` float64 (9,)
     (:func:`packed_grid`); interpolated linearly in position, heading (periodic) and speed, the
     table's minimum beyond the grid (off the road)."""
-    x0, y0, cell, v_step = grid[0], grid[1], grid[2], grid[7]
-    nx, ny, headings, speeds = int(grid[3]), int(grid[4]), int(grid[5]), int(grid[6])
-    fx = (x - x0) / cell
-    fy = (y - y0) / cell
-    ix = int(math.floor(fx))
-    iy = int(math.floor(fy))
-    if ix < 0 or iy < 0 or ix + 1 >= nx or iy + 1 >= ny:
+    v_step, headings, speeds = grid[7], int(grid[5]), int(grid[6])
+    ix, iy, tx, ty = grid_cell(x, y, grid)
+    if ix < 0:
         return grid[8]
     fh = (heading + math.pi) / (2.0 * math.pi) * headings
     h0 = int(math.floor(fh))
@@ -291,8 +285,6 @@ def terminal_value(tables, grid, entry_arm, exit_arm, x, y, heading, speed):
     fs = min(max(speed / v_step, 0.0), speeds - 1.0)
     s0 = min(int(math.floor(fs)), speeds - 2)
     ts = fs - s0
-    tx = fx - ix
-    ty = fy - iy
     total = 0.0
     for cy in range(2):
         wy = ty if cy else 1.0 - ty
