@@ -9,7 +9,8 @@ import pytest
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.drivers.branch_and_bound import NodeCache, disc_l1_distance, distance_to_go_bound, search
+from agents.drivers.bounds import disc_l1_distance, distance_to_go_bound
+from agents.drivers.branch_and_bound import NodeCache, search
 from agents.drivers.level_k import GameSnapshot
 from agents.drivers.tree_search import (
     CarProblem,
@@ -47,15 +48,15 @@ def random_problem(rng, model):
     other = np.column_stack(
         [start + steps * [math.cos(other_heading), math.sin(other_heading)], np.full(horizon, other_heading)]
     )
-    return pose, route, route_index, exit_arm, other, present
+    return pose, route, route_index, exit_arm, other, present, entry
 
 
 def both_searches(model, problem):
     """(exhaustive leaf, value, per-first values), (pruned leaf, value, per-first values)."""
     cfg = model.config
-    pose, route, route_index, exit_arm, other, present = problem
+    pose, route, route_index, exit_arm, other, present, entry = problem
     searched = search_model(model)
-    car = CarProblem(pose, route, route_index, exit_arm)
+    car = CarProblem(pose, route, route_index, exit_arm, entry)
     poses, own = expand_tree(searched, car)
     leaf, value = best_response(searched, poses, own, other, present)
     values = first_action_values(searched, poses, own, other, present)
@@ -69,11 +70,22 @@ def both_searches(model, problem):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("horizon, count", [(3, 3000), (4, 7000), (6, 150)])
-def test_pruned_search_equals_exhaustive_on_random_states(horizon, count):
+@pytest.mark.parametrize(
+    "horizon, count, terminal_value",
+    [
+        (3, 3000, "none"),
+        (4, 7000, "none"),
+        (6, 150, "none"),
+        (3, 1500, "lone_car"),
+        (4, 1500, "lone_car"),
+        (6, 60, "lone_car"),
+    ],
+)
+def test_pruned_search_equals_exhaustive_on_random_states(horizon, count, terminal_value):
     """10,000 random problems at n = 3 and 4, 150 at n = 6: same leaf (tie-break included),
-    bit-identical value, and bit-identical best value below every first action."""
-    model = shared_model(roundabout_env.RoundaboutConfig(horizon=horizon))
+    bit-identical value, and bit-identical best value below every first action; and 3,060 with
+    the lone car's terminal value at the leaves (the bound of the terminal term held too)."""
+    model = shared_model(roundabout_env.RoundaboutConfig(horizon=horizon, terminal_value=terminal_value))
     rng = np.random.default_rng(horizon)
     for _ in range(count):
         problem = random_problem(rng, model)
@@ -89,7 +101,7 @@ def test_ties_go_to_the_smallest_sequence_as_in_the_exhaustive_search():
     model = shared_model(roundabout_env.RoundaboutConfig(horizon=4))
     route = model.route(0, 2)
     pose = np.array([40.0, 2.0, math.pi, 0.0])
-    problem = (pose, route, 0, 2, np.zeros((4, 3)), False)
+    problem = (pose, route, 0, 2, np.zeros((4, 3)), False, 0)
     (leaf, value, values), (pruned_leaf, pruned_value, pruned_values) = both_searches(model, problem)
     assert len(set(values.tolist())) < len(values)  # a real tie between first actions
     assert (pruned_leaf, pruned_value) == (leaf, value)
