@@ -17,9 +17,11 @@ observation); the critic is torchrl's ``MultiAgentMLP`` with ``centralised=True`
 car's value from every car's observation; ``--critic ippo`` gives each car a critic of its own
 observation). A car that has finished is masked (``loss_mask_key = ("car", "mask")``): its
 steps after its end, zero reward with a stale observation, enter no loss term. SuperSuit + SB3
-(about 1,500 agent-steps/s in issue 25's measurement) was not needed: a torchrl batch runs at a
-few hundred env steps/s here (printed as it trains), and the opponent-free self-play env is cheap,
-so a 25-minute run reaches a few hundred thousand env steps.
+(about 1,500 agent-steps/s in issue 25's measurement; not measured here) was not needed for a
+useful budget: torchrl trained at 100-140 env steps/s on one core beside other work (printed as
+it trains), so a 28-minute two-car run reached 162k env steps and 91 % success against the mixed
+opponent (docs/marl.md). About 94 % of a torchrl rollout is torchrl's wrapper, not the env
+(``benchmarks/torchrl_overhead.py``): SB3's faster loop is the way to a larger budget.
 
 **Warm start.** Trained from scratch, the single-agent PPO of ``roundabout train-rl`` reached no
 objective in 100k steps (README, "RL baselines"), so by default the shared actor first imitates
@@ -30,9 +32,8 @@ visits. ``--demo-episodes 0`` is pure RL.
 
 **Checkpoints and resume.** After every batch ``OUT/checkpoint.pt`` holds the actor, the critic,
 the optimiser, the counters and the curve; a rerun with the same settings (``OUT/train.json``)
-(``--steps`` may differ: a larger budget trains on)
-continues from it with a fresh encounter in the env (so not bit-identical to an uninterrupted
-run); other settings stop with an error (``--overwrite`` starts afresh). Every
+(``--steps`` may differ: a larger budget trains on) continues from it, the env restarting
+from the seed's first encounter (so not bit-identical to an uninterrupted run); other settings stop with an error (``--overwrite`` starts afresh). Every
 ``--eval-every`` env steps the deterministic actor drives car_0 against mixed opponents on
 ``--eval-episodes`` encounters from seed ``1_000_003 + seed`` (apart from the test encounters
 0..999): a row of ``OUT/eval.csv`` (``roundabout plot-training`` draws it) and, when best so far,
