@@ -33,8 +33,9 @@ visits. ``--demo-episodes 0`` is pure RL.
 **Checkpoints and resume.** After every batch ``OUT/checkpoint.pt`` holds the actor, the critic,
 the optimiser, the counters and the curve; a rerun with the same settings (``OUT/train.json``)
 (``--steps`` may differ: a larger budget trains on) continues from it, the env restarting
-from the seed's first encounter (so not bit-identical to an uninterrupted run); other settings stop with an error (``--overwrite`` starts afresh). Every
-``--eval-every`` env steps the deterministic actor drives car_0 against mixed opponents on
+from the seed's first encounter (so not bit-identical to an uninterrupted run); other settings
+stop with an error (``--overwrite`` starts afresh). Every ``--eval-every`` env steps the
+deterministic actor drives car_0 against mixed opponents on
 ``--eval-episodes`` encounters from seed ``1_000_003 + seed`` (apart from the test encounters
 0..999): a row of ``OUT/eval.csv`` (``roundabout plot-training`` draws it) and, when best so far,
 ``OUT/best_policy.pt``. ``OUT/policy.pt`` is the last actor. Both are
