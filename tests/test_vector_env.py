@@ -128,7 +128,9 @@ def test_every_registered_name_has_a_driver_but_the_keyboard():
     from agents.registry import make_policy, policy_names
 
     for name in policy_names():
-        if name in ("keyboard", "sb3"):
+        # sb3 needs a model file; selfplay needs one too and is a scalar policy only so far (the
+        # self-play actor of benchmarks/marl_selfplay.py has no batched driver yet: issue 25)
+        if name in ("keyboard", "sb3", "selfplay"):
             continue
         policy = make_policy(name, k=1) if name == "level-k" else make_policy(name)
         assert callable(getattr(policy.driver, "act", None)), name
