@@ -237,7 +237,7 @@ def terminal_bound(model, car, next_x, next_y, heading, speed, level):
     """λ^n times the largest terminal value a leaf below a node at ``level`` can have: the node's
     next position (next_x, next_y) [m], heading [rad] and speed [m/s]; its leaves lie n − 1 −
     level actions further (:class:`agents.drivers.cost_to_go.LeafRegion`)."""
-    controls, dt = model.controls, model.dt
+    dt = model.dt
     actions = model.horizon - 1 - level
     region = LeafRegion(
         next_x,
@@ -245,7 +245,7 @@ def terminal_bound(model, car, next_x, next_y, heading, speed, level):
         leaf_disc_radius(speed, level + 1, rest_bound_model(model)),
         heading,
         actions,
-        speed + actions * controls[:, 0].min() * dt,
+        speed + actions * model.a_min * dt,
         min(speed + actions * model.a_max * dt, model.v_max),
     )
     reach = region_maximum(model.terminal, car.entry_arm, car.exit_arm, region, model.terminal_grid)

@@ -16,8 +16,8 @@ hash and the road fingerprint):
   0.625 m/s), so the dynamics of eq. (1) move a grid state to a grid heading and speed exactly
   and only the position is interpolated (bilinear);
 * the stage reward is the env's own part of R (φ2, φ3, φ5, φ6, as the search scores it) at the
-  state reached; φ3 with the route index of the nearest route point, advanced through its gates
-  (as :func:`roundabout_env.core.start_route_index` places a car);
+  state reached; φ3 with the route index of a car placed there by hand
+  (:func:`roundabout_env.core.start_route_index`);
 * a state whose c-zone is off the road ends the lone car's encounter: it keeps its stage reward
   forever (R / (1 − λ)); a state past the objective's gate earns φ6 at v_max forever (the most a
   car that left can be credited).
@@ -41,10 +41,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from roundabout_env.core import start_route_index
 from roundabout_env.features import Feature, own_features
 from roundabout_env.geometry import N_ARMS
 from roundabout_env.model import RoundaboutModel, road_fingerprint
-from roundabout_env.routes import advance_route
 
 #: Grid cell [m] of the position; 1 m keeps a route's table at 92 × 92 nodes × 288 (heading, speed) slices.
 CELL = 1.0
@@ -53,7 +53,7 @@ CELL = 1.0
 SWEEPS = 40
 
 #: The format of the cached tables; a cache of another version is rebuilt.
-TABLE_VERSION = 1
+TABLE_VERSION = 2
 
 
 class CostToGoGrid(NamedTuple):
@@ -106,24 +106,19 @@ def heading_of(slice_index, headings):
     return -math.pi + 2.0 * math.pi * slice_index / headings
 
 
-@njit(cache=True)
-def route_indices(route, x0, y0, cell, nx, ny):
-    """int64 (ny, nx): the route index of a car at each cell centre (nearest route point, its gates
-    passed: as a car placed there by hand)."""
-    out = np.empty((ny, nx), dtype=np.int64)
-    for iy in range(ny):
-        for ix in range(nx):
-            x = x0 + ix * cell
-            y = y0 + iy * cell
-            best = 0
-            best_d = np.inf
-            for k in range(route.shape[0]):
-                d = (route[k, 0] - x) ** 2 + (route[k, 1] - y) ** 2
-                if d < best_d:
-                    best_d = d
-                    best = k
-            out[iy, ix] = advance_route(x, y, route, best)
-    return out
+def route_indices(route: np.ndarray, grid: CostToGoGrid) -> np.ndarray:
+    """int64 (ny, nx): the route index of a car at each node (placed there by hand:
+    :func:`roundabout_env.core.start_route_index`)."""
+    return np.array(
+        [
+            [
+                start_route_index((grid.x0 + ix * grid.cell, grid.y0 + iy * grid.cell), route)
+                for ix in range(grid.nx)
+            ]
+            for iy in range(grid.ny)
+        ],
+        dtype=np.int64,
+    )
 
 
 @njit(cache=True, parallel=True)
@@ -370,7 +365,7 @@ def build_tables(model: RoundaboutModel) -> np.ndarray:
             if entry == exit_arm:
                 continue
             route = model.route(entry, exit_arm)
-            index = route_indices(route, grid.x0, grid.y0, grid.cell, grid.nx, grid.ny)
+            index = route_indices(route, grid)
             reward, kind = stage_table(
                 route, exit_arm, index, packed, model.table, model.zones, model.weights
             )

@@ -29,7 +29,7 @@ keep in step for nothing the searches need (they only read the fields).
 The functions that run once per node read the arrays they need out of these tuples at their top,
 before any branch or loop, and index 2-D arrays element by element (``poses[node, 0]``, never the
 view ``poses[node]``); a call made once per child gets numbers and the one or two arrays it reads
-(:func:`agents.drivers.branch_and_bound.remaining_reward_bound`), not the tuples. numba counts
+(:func:`agents.drivers.bounds.remaining_reward_bound`), not the tuples. numba counts
 references to every array a function holds (an atomic ``NRT_incref``/``NRT_decref`` call each,
 for every array of a NamedTuple argument) and removes those counts only where it can pair them in
 straight-line code, so an array read out of a tuple inside a loop, a view, or a tuple of arrays
@@ -58,7 +58,8 @@ class SearchModel(NamedTuple):
     """What every search of one config shares, built once per config by :func:`search_model`.
 
     controls float64 (A, 2) of (a [m/s²], ω [rad/s]); twins int64 (A,) (:func:`heading_twins`);
-    dt [s]; v_max [m/s]; a_max [m/s²], the largest acceleration of the action set; horizon n;
+    dt [s]; v_max [m/s]; a_max and a_min [m/s²], the largest and smallest acceleration of the
+    action set; horizon n;
     table, the road table of :class:`roundabout_env.geometry.RoadGeometry`; zones float64 (4,),
     the c-zone and s-zone half sizes [m]; weights float64 (6,), w indexed by
     :class:`roundabout_env.features.Feature`; discount λ; powers float64 (n,), λ^j for j = 0..n−1
@@ -75,6 +76,7 @@ class SearchModel(NamedTuple):
     dt: float
     v_max: float
     a_max: float
+    a_min: float
     horizon: int
     table: np.ndarray
     zones: np.ndarray
@@ -106,7 +108,7 @@ class NodeArrays(NamedTuple):
     poses float64 (M, 4), the pose reached; route_index int64 (M,), the route index there; own
     float64 (M,), the own part of the stage reward (φ2, φ3, φ5, φ6); stamp int64 (M,), the
     generation in which a node was computed; rest_bound float64 (M,), the bound of the reward
-    below a node (:func:`agents.drivers.branch_and_bound.remaining_reward_bound`), valid where
+    below a node (:func:`agents.drivers.bounds.remaining_reward_bound`), valid where
     rest_stamp int64 (M,) equals the generation; generation int64 (1,), the current traffic
     state's generation (a node is valid where its stamp equals it)."""
 
@@ -173,6 +175,7 @@ def search_model(model: RoundaboutModel) -> SearchModel:
         float(cfg.dt),
         float(cfg.v_max),
         float(controls[:, 0].max()),
+        float(controls[:, 0].min()),
         int(cfg.horizon),
         model.table,
         model.zones,
