@@ -9,7 +9,7 @@ import pytest
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.drivers.cost_to_go import cache_path, cost_to_go_tables, packed_grid, terminal_value
+from agents.drivers.cost_to_go import cache_path, cost_to_go, cost_to_go_tables, terminal_value
 from agents.experiments.recovery import disturbed_start
 from roundabout_env.model import RoundaboutModel, shared_model
 
@@ -42,11 +42,10 @@ def test_the_value_is_low_facing_a_kerb_and_high_along_the_route():
     a car at rest aligned with its lane can earn far more than one turned 90° towards the kerb,
     and a car nearer the objective more than one further back."""
     model = shared_model(LONE_CAR)
-    tables = cost_to_go_tables(model)
-    grid = packed_grid(model, tables)
-    aligned = terminal_value(tables, grid, 3, 1, 2.0, -25.0, np.pi / 2, 0.0)
-    nearer = terminal_value(tables, grid, 3, 1, 2.0, -20.0, np.pi / 2, 0.0)
-    turned = terminal_value(tables, grid, 3, 1, 2.0, -25.0, 0.0, 0.0)
+    terminal = cost_to_go(model)
+    aligned = terminal_value(terminal, 3, 1, 2.0, -25.0, np.pi / 2, 0.0)
+    nearer = terminal_value(terminal, 3, 1, 2.0, -20.0, np.pi / 2, 0.0)
+    turned = terminal_value(terminal, 3, 1, 2.0, -25.0, 0.0, 0.0)
     assert nearer > aligned > turned + 200.0
 
 

@@ -49,8 +49,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from agents.drivers.bounds import leaf_disc_radius, remaining_reward_bound, rest_bound_model
-from agents.drivers.cost_to_go import LeafRegion, region_maximum
+from agents.drivers.bounds import (
+    leaf_disc_radius,
+    remaining_reward_bound,
+    rest_bound_model,
+)
+from agents.drivers.cost_to_go import ENUMERATED_ACTIONS, LeafRegion, enumerated_maximum, region_maximum
 from agents.drivers.tree_search import (
     expand_children,
     node_arrays,
@@ -236,19 +240,26 @@ def _fill_level(level, model, car, nodes, others, present, stack):
 def terminal_bound(model, car, next_x, next_y, heading, speed, level):
     """λ^n times the largest terminal value a leaf below a node at ``level`` can have: the node's
     next position (next_x, next_y) [m], heading [rad] and speed [m/s]; its leaves lie n − 1 −
-    level actions further (:class:`agents.drivers.cost_to_go.LeafRegion`)."""
-    dt = model.dt
+    level actions further (:class:`agents.drivers.cost_to_go.LeafRegion`): each evaluated when
+    they are few, else in the disc of :func:`~agents.drivers.bounds.leaf_disc_radius` and the
+    cone of the turns the steps between them can make."""
+    terminal = model.terminal
     actions = model.horizon - 1 - level
     region = LeafRegion(
         next_x,
         next_y,
         leaf_disc_radius(speed, level + 1, rest_bound_model(model)),
+        (actions - 1) * terminal.turn_step,
         heading,
         actions,
-        speed + actions * model.a_min * dt,
-        min(speed + actions * model.a_max * dt, model.v_max),
+        speed,
     )
-    reach = region_maximum(model.terminal, car.entry_arm, car.exit_arm, region, model.terminal_grid)
+    if actions <= ENUMERATED_ACTIONS:
+        reach = enumerated_maximum(
+            terminal, model.controls, car.entry_arm, car.exit_arm, region, model.dt, model.v_max
+        )
+    else:
+        reach = region_maximum(terminal, car.entry_arm, car.exit_arm, region)
     return model.powers[model.horizon - 1] * model.discount * reach
 
 

@@ -22,10 +22,14 @@ hash and the road fingerprint):
   forever (R / (1 − λ)); a state past the objective's gate earns φ6 at v_max forever (the most a
   car that left can be credited).
 
-The branch and bound stays exact with the terminal term: below a node, every leaf position lies
-in a disc the search knows (:func:`agents.drivers.bounds.leaf_disc_radius`), and an interpolated
-value is a convex combination of its cell's node values, so the largest node value of the cells
-the disc touches, of the headings and speeds the leaves can have, bounds every leaf's
+The branch and bound stays exact with the terminal term. A node this few actions from the leaves
+(``ENUMERATED_ACTIONS``) is bounded by V at each of its leaves, evaluated without the rest of
+the search's work (:func:`enumerated_maximum`). Further up, every leaf position lies in a disc
+the search knows (:func:`agents.drivers.bounds.leaf_disc_radius`) and in the cone of headings
+the steps between can take (the car never reverses); an interpolated value is a convex
+combination of its cell's node values, and at each node the leaves' headings lie whole slices
+from the node's (a turn is whole slices) with speeds each turn allows (:func:`turn_speed_reach`),
+so the largest such node value over the cells the disc and cone meet bounds every leaf's
 (:func:`region_maximum`).
 """
 
@@ -42,6 +46,7 @@ import numpy as np
 from numba import njit, prange
 
 from roundabout_env.core import start_route_index
+from roundabout_env.dynamics import step_pose, wrap_angle
 from roundabout_env.features import Feature, own_features
 from roundabout_env.geometry import N_ARMS
 from roundabout_env.model import RoundaboutModel, road_fingerprint
@@ -263,11 +268,11 @@ def slice_moves(model: RoundaboutModel, grid: CostToGoGrid) -> np.ndarray:
 
 
 @njit(cache=True)
-def terminal_value(tables, grid, entry_arm, exit_arm, x, y, heading, speed):
+def terminal_value(terminal, entry_arm, exit_arm, x, y, heading, speed):
     """V of route (entry_arm, exit_arm) at pose (x [m], y [m], heading [rad], speed [m/s]):
-    ``tables`` float32 (4, 4, ny, nx, H, S) from :func:`cost_to_go_tables`, ``grid`` float64 (9,)
-    (:func:`packed_grid`); interpolated linearly in position, heading (periodic) and speed, the
-    table's minimum beyond the grid (off the road)."""
+    ``terminal`` a :class:`CostToGo`; interpolated linearly in position, heading (periodic) and
+    speed, the tables' minimum beyond the grid (off the road)."""
+    tables, grid = terminal.tables, terminal.grid
     v_step, headings, speeds = grid[7], int(grid[5]), int(grid[6])
     ix, iy, tx, ty = grid_cell(x, y, grid)
     if ix < 0:
@@ -294,48 +299,236 @@ def terminal_value(tables, grid, entry_arm, exit_arm, x, y, heading, speed):
     return total
 
 
+def turn_speed_reach(model: RoundaboutModel, grid: CostToGoGrid) -> np.ndarray:
+    """float64 (n + 1, 2·J + 1, 2), J = n·(the most heading slices one action turns): for m
+    actions whose turns add up to j heading slices (index j + J), the largest sum of their speed
+    gains max(a, 0)·Δt and the smallest sum of their speed losses min(a, 0)·Δt [m/s]; −inf and
+    +inf where no m actions turn by j. Speed saturation only narrows the speeds these sums allow
+    (a car at rest stays at 0 when it brakes), so a leaf m actions below a node of speed v whose
+    heading is j slices from the node's has a speed in [max(v + loss, 0), min(v + gain, v_max)]:
+    with the paper's actions a step spent turning is a step the speed does not change."""
+    cfg = model.config
+    turns = slice_moves(model, grid)[:, 0]
+    gains = [max(a, 0.0) * cfg.dt for a, _ in cfg.actions]
+    losses = [min(a, 0.0) * cfg.dt for a, _ in cfg.actions]
+    widest = cfg.horizon * int(np.abs(turns).max())
+    reach = np.empty((cfg.horizon + 1, 2 * widest + 1, 2))
+    reach[..., 0], reach[..., 1] = -np.inf, np.inf
+    reach[0, widest] = 0.0
+    for m in range(1, cfg.horizon + 1):
+        for j in np.flatnonzero(np.isfinite(reach[m - 1, :, 0])):
+            for turn, gain, loss in zip(turns, gains, losses):
+                reach[m, j + turn, 0] = max(reach[m, j + turn, 0], reach[m - 1, j, 0] + gain)
+                reach[m, j + turn, 1] = min(reach[m, j + turn, 1], reach[m - 1, j, 1] + loss)
+    return reach
+
+
+class CostToGo(NamedTuple):
+    """What a search reads of the terminal term: ``tables`` float32 (4, 4, ny, nx, H, S) of V
+    (:func:`cost_to_go_tables`); ``speed_max`` float32 (4, 4, ny, nx, H), their largest value
+    over the speeds; ``grid`` float64 (9,) (:func:`packed_grid`); ``reach`` float64
+    (n + 1, 2·J + 1, 2) (:func:`turn_speed_reach`); ``turn_step`` [rad], the largest heading
+    change of one action, |ω|·Δt."""
+
+    tables: np.ndarray
+    speed_max: np.ndarray
+    grid: np.ndarray
+    reach: np.ndarray
+    turn_step: float
+
+
+def cost_to_go(model: RoundaboutModel) -> CostToGo:
+    """The model's :class:`CostToGo`: its tables from the disk cache (built there the first time)."""
+    tables = np.ascontiguousarray(cost_to_go_tables(model))
+    return CostToGo(
+        tables,
+        np.ascontiguousarray(tables.max(axis=-1)),
+        packed_grid(model, tables),
+        turn_speed_reach(model, grid_of(model)),
+        float(np.abs(model.controls[:, 1]).max() * model.config.dt),
+    )
+
+
+def no_cost_to_go() -> CostToGo:
+    """The placeholder :class:`CostToGo` of a config without a terminal term (never read)."""
+    return CostToGo(
+        np.zeros((1,) * 6, dtype=np.float32),
+        np.zeros((1,) * 5, dtype=np.float32),
+        np.zeros(9),
+        np.zeros((1, 1, 2)),
+        0.0,
+    )
+
+
 class LeafRegion(NamedTuple):
-    """Where the leaves below a search node can be (numbers only: no reference counting per
-    call): position within ``radius`` [m] of (x, y) [m], heading within ``turns`` turn steps of
-    ``heading`` [rad], speed in [speed_low, speed_high] [m/s]."""
+    """Where the leaves ``actions`` actions below a search node can be (numbers only: no
+    reference counting per call): the node's next position (x, y) [m] (the same for all its
+    children), heading [rad] and speed [m/s]; the leaves' positions lie within ``radius`` [m] of
+    (x, y) and, when ``cone`` [rad] < π/2, within ``cone`` of the node's heading seen from there
+    (each step moves along a heading at most that far from the node's: the car never reverses)."""
 
     x: float
     y: float
     radius: float
+    cone: float
     heading: float
-    turns: int
-    speed_low: float
-    speed_high: float
+    actions: int
+    speed: float
 
 
 @njit(cache=True)
-def region_maximum(tables, entry_arm, exit_arm, region, grid):
-    """The largest table value of route (entry_arm, exit_arm) over every grid node that
-    :func:`terminal_value` can weigh for a pose in ``region`` (a :class:`LeafRegion`): the nodes of
-    the cells its disc touches, of the heading slices around its headings and the speed slices
-    around its speeds. An interpolated value is a convex combination of such nodes, so this
-    bounds the terminal value of every leaf in the region."""
-    x0, y0, cell, v_step = grid[0], grid[1], grid[2], grid[7]
-    nx, ny, headings, speeds = int(grid[3]), int(grid[4]), int(grid[5]), int(grid[6])
-    low_x = max(int(math.floor((region.x - region.radius - x0) / cell)), 0)
-    low_y = max(int(math.floor((region.y - region.radius - y0) / cell)), 0)
-    high_x = min(int(math.floor((region.x + region.radius - x0) / cell)) + 1, nx - 1)
-    high_y = min(int(math.floor((region.y + region.radius - y0) / cell)) + 1, ny - 1)
-    spread = region.turns * 2.0 * math.pi / headings
-    first_h = int(math.floor((region.heading - spread + math.pi) / (2.0 * math.pi) * headings))
-    last_h = min(
-        int(math.floor((region.heading + spread + math.pi) / (2.0 * math.pi) * headings)) + 1,
-        first_h + headings - 1,
-    )
-    low_s = min(int(math.floor(max(region.speed_low, 0.0) / v_step)), speeds - 2)
-    high_s = min(int(math.floor(region.speed_high / v_step)) + 1, speeds - 1)
+def _box_meets_cone(x0, x1, y0, y1, region):
+    """Whether the box [x0, x1] × [y0, y1] [m] meets both half-planes whose intersection is the
+    region's cone (convex: cone < π/2), tested at the box's corners."""
+    inside_left = -np.inf
+    inside_right = -np.inf
+    left, right = region.heading + region.cone, region.heading - region.cone
+    for corner_x in (x0, x1):
+        for corner_y in (y0, y1):
+            dx, dy = corner_x - region.x, corner_y - region.y
+            inside_left = max(inside_left, dx * math.sin(left) - dy * math.cos(left))
+            inside_right = max(inside_right, dy * math.cos(right) - dx * math.sin(right))
+    return inside_left >= -1e-9 and inside_right >= -1e-9
+
+
+@njit(cache=True)
+def _node_maximum(terminal, entry_arm, exit_arm, ix, iy, region):
+    """The largest V a leaf of the region can take from node (ix, iy): V interpolated in heading
+    and speed at the node, over every turn of j slices the leaves can make and every speed they
+    can have after it (``terminal.reach``, :func:`turn_speed_reach`). A turn moves the heading by
+    whole slices, so every leaf's heading lies the same fraction across its slice as the node's;
+    a speed change moves the speed by whole slices too, so a leaf's speed is the node's plus a
+    whole number of slices, or 0 or v_max where it saturated. Where a turn's speeds span every
+    slice, the two headings' largest values over the speeds bound it at less cost."""
+    tables, speed_max, grid, reach = terminal.tables, terminal.speed_max, terminal.grid, terminal.reach
+    v_step, headings, speeds = grid[7], int(grid[5]), int(grid[6])
+    fh = (region.heading + math.pi) / (2.0 * math.pi) * headings
+    base = int(math.floor(fh))
+    across = fh - base
+    if across < 1e-6 or across > 1.0 - 1e-6:  # on a slice's edge: rounding may take either side
+        return _node_maximum_any_heading(terminal, entry_arm, exit_arm, ix, iy, region)
+    widest = (reach.shape[1] - 1) // 2
+    speed, v_max = region.speed, (speeds - 1) * v_step
+    best = -np.inf
+    for j in range(-widest, widest + 1):
+        gain, loss = reach[region.actions, j + widest, 0], reach[region.actions, j + widest, 1]
+        if gain == -np.inf:
+            continue
+        h0 = (base + j) % headings
+        h1 = (h0 + 1) % headings
+        low, high = max(speed + loss, 0.0), min(speed + gain, v_max)
+        if low == 0.0 and high == v_max:
+            best = max(
+                best,
+                (1.0 - across) * speed_max[entry_arm, exit_arm, iy, ix, h0]
+                + across * speed_max[entry_arm, exit_arm, iy, ix, h1],
+            )
+            continue
+        first = int(math.ceil((low - speed) / v_step - 1e-9))
+        last = int(math.floor((high - speed) / v_step + 1e-9))
+        for step in range(first - 1, last + 2):  # the saturated ends, 0 and v_max, as well
+            fs = min(max(speed + step * v_step, low), high) / v_step
+            s0 = min(int(math.floor(fs)), speeds - 2)
+            ts = fs - s0
+            slow = (1.0 - across) * tables[entry_arm, exit_arm, iy, ix, h0, s0]
+            slow += across * tables[entry_arm, exit_arm, iy, ix, h1, s0]
+            fast = (1.0 - across) * tables[entry_arm, exit_arm, iy, ix, h0, s0 + 1]
+            fast += across * tables[entry_arm, exit_arm, iy, ix, h1, s0 + 1]
+            best = max(best, (1.0 - ts) * slow + ts * fast)
+    return best
+
+
+@njit(cache=True)
+def _node_maximum_any_heading(terminal, entry_arm, exit_arm, ix, iy, region):
+    """:func:`_node_maximum` for a heading on a slice's edge: the largest node value of the slices
+    on both sides of every turned heading and of the speed slices around each turn's speed range."""
+    tables, grid, reach = terminal.tables, terminal.grid, terminal.reach
+    v_step, headings, speeds = grid[7], int(grid[5]), int(grid[6])
+    base = int(math.floor((region.heading + math.pi) / (2.0 * math.pi) * headings))
+    widest = (reach.shape[1] - 1) // 2
+    v_max = (speeds - 1) * v_step
+    best = -np.inf
+    for j in range(-widest, widest + 1):
+        gain, loss = reach[region.actions, j + widest, 0], reach[region.actions, j + widest, 1]
+        if gain == -np.inf:
+            continue
+        low_s = min(int(math.floor(max(region.speed + loss, 0.0) / v_step)), speeds - 2)
+        high_s = min(int(math.floor(min(region.speed + gain, v_max) / v_step)) + 1, speeds - 1)
+        for offset in range(-1, 3):
+            h = (base + j + offset) % headings
+            for s in range(low_s, high_s + 1):
+                best = max(best, tables[entry_arm, exit_arm, iy, ix, h, s])
+    return best
+
+
+@njit(cache=True)
+def region_maximum(terminal, entry_arm, exit_arm, region):
+    """An upper bound of the terminal value V (:func:`terminal_value`) of every leaf of route
+    (entry_arm, exit_arm) in ``region`` (a :class:`LeafRegion`), ``terminal`` a
+    :class:`CostToGo`: a leaf in a cell takes V as a convex combination of the cell's four nodes,
+    so the bound is the largest, over the cells that meet the disc and the cone, of their nodes'
+    :func:`_node_maximum` (each node once)."""
+    grid = terminal.grid
+    x0, y0, cell = grid[0], grid[1], grid[2]
+    nx, ny = int(grid[3]), int(grid[4])
+    x, y, radius = region.x, region.y, region.radius
+    low_x = max(int(math.floor((x - radius - x0) / cell)), 0)
+    low_y = max(int(math.floor((y - radius - y0) / cell)), 0)
+    high_x = min(int(math.floor((x + radius - x0) / cell)), nx - 2)
+    high_y = min(int(math.floor((y + radius - y0) / cell)), ny - 2)
+    convex = region.cone < 0.5 * math.pi - 1e-6
     best = grid[8]  # the value beyond the grid, if the disc reaches out of it
+    if high_x < low_x or high_y < low_y:
+        return best
+    node_values = np.full((high_y - low_y + 2, high_x - low_x + 2), np.nan)  # filled when needed
     for iy in range(low_y, high_y + 1):
+        cell_y = y0 + iy * cell
+        box_y0, box_y1 = max(cell_y, y - radius), min(cell_y + cell, y + radius)
+        gap_y = max(box_y0 - y, 0.0, y - box_y1)
         for ix in range(low_x, high_x + 1):
-            for slice_index in range(first_h, last_h + 1):
-                h = slice_index % headings
-                for s in range(low_s, high_s + 1):
-                    best = max(best, tables[entry_arm, exit_arm, iy, ix, h, s])
+            cell_x = x0 + ix * cell
+            box_x0, box_x1 = max(cell_x, x - radius), min(cell_x + cell, x + radius)
+            gap_x = max(box_x0 - x, 0.0, x - box_x1)
+            if gap_x * gap_x + gap_y * gap_y > radius * radius * (1.0 + 1e-9) + 1e-12:
+                continue  # no leaf in the disc lies in this cell
+            if convex and not _box_meets_cone(box_x0, box_x1, box_y0, box_y1, region):
+                continue
+            for corner_y in range(2):
+                for corner_x in range(2):
+                    row, column = iy - low_y + corner_y, ix - low_x + corner_x
+                    if np.isnan(node_values[row, column]):
+                        node_values[row, column] = _node_maximum(
+                            terminal, entry_arm, exit_arm, ix + corner_x, iy + corner_y, region
+                        )
+                    best = max(best, node_values[row, column])
+    return best
+
+
+#: Below a node this few actions from the leaves, the terminal term is bounded by its value at
+#: every leaf (6 or 36 of them): exact, and cheaper than any region bound that prunes as well.
+ENUMERATED_ACTIONS = 2
+
+
+@njit(cache=True)
+def enumerated_maximum(terminal, controls, entry_arm, exit_arm, region, dt, v_max):
+    """The largest terminal value V of the leaves ``region.actions`` (1 or 2) actions below a node,
+    each evaluated: the leaves' poses by eq. (1) (the arithmetic of the search's own nodes,
+    :func:`roundabout_env.dynamics.step_pose`) from the node's next position (region.x,
+    region.y), heading and speed; controls float64 (A, 2) of (a, ω), dt [s], v_max [m/s]."""
+    best = -np.inf
+    for first in range(controls.shape[0]):
+        speed = min(max(region.speed + controls[first, 0] * dt, 0.0), v_max)
+        heading = wrap_angle(region.heading + controls[first, 1] * dt)
+        if region.actions == 1:
+            best = max(
+                best, terminal_value(terminal, entry_arm, exit_arm, region.x, region.y, heading, speed)
+            )
+            continue
+        for second in range(controls.shape[0]):
+            x, y, leaf_heading, leaf_speed = step_pose(
+                region.x, region.y, heading, speed, controls[second, 0], controls[second, 1], dt, v_max
+            )
+            best = max(best, terminal_value(terminal, entry_arm, exit_arm, x, y, leaf_heading, leaf_speed))
     return best
 
 

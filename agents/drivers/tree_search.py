@@ -48,7 +48,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from agents.drivers.cost_to_go import cost_to_go_tables, packed_grid, terminal_value
+from agents.drivers.cost_to_go import CostToGo, cost_to_go, no_cost_to_go, terminal_value
 from roundabout_env.core import advance_car
 from roundabout_env.features import own_features, own_reward, pair_features, pair_reward
 from roundabout_env.model import RoundaboutModel
@@ -66,9 +66,8 @@ class SearchModel(NamedTuple):
     (multiplied up from 1 as the searches always did); offsets int64 (n + 1,), the first node of
     each depth 1..n in the flat node arrays and their total (:func:`layer_offsets`);
     has_terminal, whether the leaves get a terminal term (``RoundaboutConfig.terminal_value``);
-    terminal float32 (4, 4, ny, nx, H, S) and terminal_grid float64 (9,), the lone car's
-    cost-to-go tables and their grid (:mod:`agents.drivers.cost_to_go`; a (1, 1, 1, 1, 1, 1)
-    and a (9,) array of zeros without a terminal term).
+    terminal, the lone car's cost-to-go (:class:`agents.drivers.cost_to_go.CostToGo`; arrays of
+    zeros without a terminal term).
     """
 
     controls: np.ndarray
@@ -85,8 +84,7 @@ class SearchModel(NamedTuple):
     powers: np.ndarray
     offsets: np.ndarray
     has_terminal: bool
-    terminal: np.ndarray
-    terminal_grid: np.ndarray
+    terminal: CostToGo
 
 
 class CarProblem(NamedTuple):
@@ -159,11 +157,7 @@ def search_model(model: RoundaboutModel) -> SearchModel:
         return known[1]
     cfg = model.config
     controls = model.controls
-    if cfg.terminal_value == "lone_car":
-        terminal = np.ascontiguousarray(cost_to_go_tables(model))
-        terminal_grid = packed_grid(model, terminal)
-    else:
-        terminal, terminal_grid = np.zeros((1,) * 6, dtype=np.float32), np.zeros(9)
+    terminal = cost_to_go(model) if cfg.terminal_value == "lone_car" else no_cost_to_go()
     powers = np.empty(cfg.horizon)
     weight = 1.0
     for depth in range(cfg.horizon):
@@ -185,7 +179,6 @@ def search_model(model: RoundaboutModel) -> SearchModel:
         layer_offsets(cfg.n_actions, cfg.horizon),
         cfg.terminal_value != "none",
         terminal,
-        terminal_grid,
     )
     _SEARCH_MODELS[id(model)] = (model, built)
     return built
@@ -221,7 +214,7 @@ def expand_children(first_child, parent, car, model, nodes, scratch):
     poses, route_index, own = nodes.poses, nodes.route_index, nodes.own
     route, exit_arm, entry_arm = car.route, car.exit_arm, car.entry_arm
     controls, twins, table = model.controls, model.twins, model.table
-    terminal, terminal_grid = model.terminal, model.terminal_grid
+    terminal = model.terminal
     leaves = model.has_terminal and first_child >= model.offsets[model.horizon - 1]
     dt, v_max, zones, weights = model.dt, model.v_max, model.zones, model.weights
     root = (car.pose[0], car.pose[1], car.pose[2], car.pose[3], car.route_index)
@@ -250,9 +243,7 @@ def expand_children(first_child, parent, car, model, nodes, scratch):
             scratch[action, 2] = scratch[twin, 2]
         own[node] = own_reward(scratch[action, 0], scratch[action, 1], scratch[action, 2], v, weights)
         if leaves:  # λ^(n−1)·(R + λ·V) is the leaf's stage reward plus its terminal term λ^n·V
-            own[node] += model.discount * terminal_value(
-                terminal, terminal_grid, entry_arm, exit_arm, x, y, h, v
-            )
+            own[node] += model.discount * terminal_value(terminal, entry_arm, exit_arm, x, y, h, v)
         stamp[node] = generation
 
 
