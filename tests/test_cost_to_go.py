@@ -4,12 +4,23 @@ a lone car that the paper's form leaves in a dead end of an arm's mouth drives o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
+from test_branch_and_bound import random_problem
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.drivers.cost_to_go import cache_path, cost_to_go, cost_to_go_tables, terminal_value
+from agents.drivers.branch_and_bound import terminal_bound
+from agents.drivers.cost_to_go import (
+    ENUMERATED_ACTIONS,
+    cache_path,
+    cost_to_go,
+    cost_to_go_tables,
+    terminal_value,
+)
+from agents.drivers.tree_search import CarProblem, expand_all, node_arrays, search_model
 from agents.experiments.recovery import disturbed_start
 from roundabout_env.model import RoundaboutModel, shared_model
 
@@ -74,3 +85,40 @@ def test_a_lone_car_at_rest_in_a_mouth_drives_out_with_the_terminal_value():
         episode = run_episode(env, policies, seed=0, scenario=scenario.reset_options())
         results[config.terminal_value] = episode.results["car_0"]
     assert results == {"none": "deadlock", "lone_car": "objective"}
+
+
+def test_the_terminal_bound_holds_every_leaf_and_is_exact_where_leaves_are_enumerated():
+    """At n = 5, below every node of 30 random trees (tests/test_branch_and_bound.py's problems):
+    λ^n times the largest terminal value of its leaves is at most the node's terminal bound, and
+    equal to it within one and two actions of the leaves (ENUMERATED_ACTIONS: each leaf
+    evaluated)."""
+    model = shared_model(LONE_CAR.replace(horizon=5))
+    searched, cfg = search_model(model), model.config
+    n, n_actions, offsets = cfg.horizon, cfg.n_actions, searched.offsets
+    factor = searched.powers[n - 1] * searched.discount
+    rng = np.random.default_rng(5)
+    tight = 0
+    for _ in range(30):
+        pose, route, route_index, exit_arm, _, _, entry = random_problem(rng, model)
+        car = CarProblem(pose, route, route_index, exit_arm, entry)
+        nodes = node_arrays(n_actions, n)
+        expand_all(searched, car, nodes)
+        leaf_poses = nodes.poses[offsets[n - 1] : offsets[n]]
+        leaf_values = factor * np.array(
+            [terminal_value(searched.terminal, entry, exit_arm, *p) for p in leaf_poses]
+        )
+        for level in range(n - 1):
+            below = n_actions ** (n - 1 - level)
+            for local in range(offsets[level + 1] - offsets[level]):
+                x, y, heading, speed = nodes.poses[offsets[level] + local]
+                next_x, next_y = (
+                    x + speed * math.cos(heading) * cfg.dt,
+                    y + speed * math.sin(heading) * cfg.dt,
+                )
+                bound = terminal_bound(searched, car, next_x, next_y, heading, speed, level)
+                best = leaf_values[local * below : (local + 1) * below].max()
+                assert best <= bound + 1e-9 * (1.0 + abs(best))
+                if n - 1 - level <= ENUMERATED_ACTIONS:
+                    assert bound == pytest.approx(best, rel=1e-12, abs=1e-9)
+                    tight += 1
+    assert tight > 30 * n_actions**3  # the last two inner levels were all checked

@@ -505,30 +505,53 @@ def region_maximum(terminal, entry_arm, exit_arm, region):
 
 
 #: Below a node this few actions from the leaves, the terminal term is bounded by its value at
-#: every leaf (6 or 36 of them): exact, and cheaper than any region bound that prunes as well.
+#: every leaf (6, 36 or 216 of them): exact, and cheaper than a region bound that prunes less.
 ENUMERATED_ACTIONS = 2
 
 
 @njit(cache=True)
 def enumerated_maximum(terminal, controls, entry_arm, exit_arm, region, dt, v_max):
-    """The largest terminal value V of the leaves ``region.actions`` (1 or 2) actions below a node,
-    each evaluated: the leaves' poses by eq. (1) (the arithmetic of the search's own nodes,
-    :func:`roundabout_env.dynamics.step_pose`) from the node's next position (region.x,
-    region.y), heading and speed; controls float64 (A, 2) of (a, ω), dt [s], v_max [m/s]."""
+    """The largest terminal value V of the A^m leaves m = ``region.actions`` actions below a node,
+    each evaluated, depth first: the leaves' poses by eq. (1) (the arithmetic of the search's
+    own nodes, :func:`roundabout_env.dynamics.step_pose`) from the node's next position
+    (region.x, region.y), heading and speed (the first action changes only the heading and
+    speed: every child of the node is at its next position); controls float64 (A, 2) of (a, ω),
+    dt [s], v_max [m/s]."""
+    n_actions, depth_of_leaves = controls.shape[0], region.actions
+    poses = np.empty((depth_of_leaves + 1, 4))
+    poses[0, 0], poses[0, 1], poses[0, 2], poses[0, 3] = region.x, region.y, region.heading, region.speed
+    choice = np.zeros(depth_of_leaves + 1, dtype=np.int64)
     best = -np.inf
-    for first in range(controls.shape[0]):
-        speed = min(max(region.speed + controls[first, 0] * dt, 0.0), v_max)
-        heading = wrap_angle(region.heading + controls[first, 1] * dt)
-        if region.actions == 1:
-            best = max(
-                best, terminal_value(terminal, entry_arm, exit_arm, region.x, region.y, heading, speed)
-            )
+    depth = 1
+    while depth >= 1:
+        action = choice[depth]
+        if action >= n_actions:
+            depth -= 1
+            choice[depth] += 1
             continue
-        for second in range(controls.shape[0]):
-            x, y, leaf_heading, leaf_speed = step_pose(
-                region.x, region.y, heading, speed, controls[second, 0], controls[second, 1], dt, v_max
+        a, w = controls[action, 0], controls[action, 1]
+        if depth == 1:  # the child: at the node's next position whatever its action
+            x, y = poses[0, 0], poses[0, 1]
+            heading = wrap_angle(poses[0, 2] + w * dt)
+            speed = min(max(poses[0, 3] + a * dt, 0.0), v_max)
+        else:
+            x, y, heading, speed = step_pose(
+                poses[depth - 1, 0],
+                poses[depth - 1, 1],
+                poses[depth - 1, 2],
+                poses[depth - 1, 3],
+                a,
+                w,
+                dt,
+                v_max,
             )
-            best = max(best, terminal_value(terminal, entry_arm, exit_arm, x, y, leaf_heading, leaf_speed))
+        if depth == depth_of_leaves:
+            best = max(best, terminal_value(terminal, entry_arm, exit_arm, x, y, heading, speed))
+            choice[depth] += 1
+            continue
+        poses[depth, 0], poses[depth, 1], poses[depth, 2], poses[depth, 3] = x, y, heading, speed
+        depth += 1
+        choice[depth] = 0
     return best
 
 
