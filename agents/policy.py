@@ -13,6 +13,7 @@ drives cars 1 .. N − 1 with it; a :class:`DriverPolicy` drives one car of one 
 from __future__ import annotations
 
 import inspect
+import warnings
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -22,7 +23,7 @@ from roundabout_env import RoundaboutConfig, agent_names
 from roundabout_env.core import NO_ACTION
 from roundabout_env.model import shared_model
 from roundabout_env.names import DEFAULT_CARS
-from roundabout_env.observations import observation_size
+from roundabout_env.observations import build_observations, observation_size
 from roundabout_env.vector_env import VectorTraffic
 
 
@@ -129,6 +130,31 @@ def read_info(info: dict, traffic: VectorTraffic, config: RoundaboutConfig) -> N
         traffic.exit_arm[0, car] = exit_arm[car]
 
 
+def masked_observations(traffic: VectorTraffic, mask: np.ndarray, rows: np.ndarray):
+    """(copies, cars, batch): the observation every masked (copy, car) of ``traffic`` gets from
+    the env (:func:`roundabout_env.observations.build_observations` of its copy's arrays), for a
+    learned driver's one forward pass. ``mask`` bool (B, N); ``rows`` a float32 (N, obs) buffer the
+    copies are built in; copies and cars int64 (M,) of the M masked pairs in row order, batch
+    float32 (M, obs)."""
+    copies, cars = np.nonzero(mask)
+    batch = np.empty((len(copies), rows.shape[1]), dtype=np.float32)
+    built = -1
+    for row, (b, car) in enumerate(zip(copies.tolist(), cars.tolist())):
+        if b != built:
+            build_observations(
+                traffic.poses[b],
+                traffic.active[b],
+                traffic.routes[b],
+                traffic.route_index[b],
+                traffic.route_length[b],
+                traffic.exit_arm[b],
+                rows,
+            )
+            built = b
+        batch[row] = rows[car]
+    return copies, cars, batch
+
+
 class DriverPolicy:
     """The scalar :class:`Policy` of a :class:`Driver`: the driver bound to one copy (B = 1),
     deciding for this policy's car from the traffic arrays its info dict carries.
@@ -220,6 +246,34 @@ def check_flag(name: str, value, policy_name: str) -> None:
     """Raise a ValueError unless a policy's on/off argument is a bool."""
     if not isinstance(value, bool):
         raise ValueError(f"{policy_name}: {name} must be True or False, got {value!r}")
+
+
+def check_trained_config(
+    policy_name: str,
+    path,
+    trained_on: str | None,
+    config: RoundaboutConfig,
+    allow_other: bool,
+    retrain: str,
+    warned: bool = False,
+) -> bool:
+    """Check that a learned driver's model (file ``path``, trained on the config of hash
+    ``trained_on``; None: the file does not say) drives on ``config`` as trained, the one check of
+    the SB3 and self-play drivers. Another config is a ValueError naming both hashes, the env's
+    n_cars and how to make a fitting model (``retrain``, e.g. "retrain it for this config
+    (roundabout train-rl)"); with ``allow_other`` it is a UserWarning instead, given once per
+    driver: pass what the last call returned as ``warned``. Returns whether it has been given."""
+    if not trained_on or trained_on == config.config_hash():
+        return warned
+    message = (
+        f"{policy_name} ({path}) was trained on another RoundaboutConfig (hash {trained_on}, e.g. older "
+        f"defaults or another n_cars); this env's is {config.config_hash()} (n_cars = {config.n_cars})"
+    )
+    if not allow_other:
+        raise ValueError(f"{message}: {retrain}, or pass allow_other_config=True to drive it anyway")
+    if not warned:
+        warnings.warn(f"{message}; expect it to drive worse", stacklevel=3)
+    return True
 
 
 def check_cars(config: RoundaboutConfig, policy_name: str, allowed=(DEFAULT_CARS,), why: str = "") -> int:

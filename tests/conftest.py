@@ -100,3 +100,32 @@ def _assert_tree_equal(a, b, path="result"):
         assert np.asarray(a).dtype == np.asarray(b).dtype, path
     else:
         assert a == b, f"{path}: {a!r} != {b!r}"
+
+
+@pytest.fixture(scope="session")
+def selfplay_model(tmp_path_factory):
+    """Factory: ``make(config=None)`` is the path of a small self-play actor file for that
+    RoundaboutConfig (a dict of fields or None; one hidden layer of 32, torch seed 0, written by
+    ``agents.rl.selfplay_policy.save_actor`` as ``benchmarks/marl_selfplay.py`` writes it), made
+    once per session and config; its last layer's weights are scaled ×20 so that its greedy
+    action changes with the observation (unscaled, it brakes in most states)."""
+    made = {}
+
+    def make(config: dict | None = None):
+        torch = pytest.importorskip("torch", reason="the self-play actor is a torch network (the rl extra)")
+        from agents.rl.selfplay_policy import SelfPlayActor, save_actor
+
+        config = roundabout_env.parallel_env(config=config).config
+        key = config.config_hash()
+        if key not in made:
+            torch.manual_seed(0)
+            actor = SelfPlayActor(config, (32,))
+            with torch.no_grad():
+                actor.net[-1].weight.mul_(20.0)
+            folder = tmp_path_factory.mktemp("selfplay")
+            made[key] = save_actor(
+                folder / f"selfplay_{key}.pt", actor, config, {"settings": {"note": "test"}}
+            )
+        return made[key]
+
+    return make

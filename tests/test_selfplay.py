@@ -15,19 +15,13 @@ from agents import make_policy, run_episode
 from roundabout_env import OUTCOMES
 
 torch = pytest.importorskip("torch", reason="the self-play policy runs a torch network (the rl extra)")
-from agents.rl.selfplay_policy import SelfPlayActor, save_actor  # noqa: E402
+from agents.rl.selfplay_policy import SelfPlayActor  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def saved_actor(path: Path, n_cars: int = 2) -> Path:
-    torch.manual_seed(0)
-    config = roundabout_env.parallel_env(config={"n_cars": n_cars}).config
-    return save_actor(path, SelfPlayActor(config, (32,)), config, {"settings": {"note": "test"}})
-
-
-def test_a_saved_actor_drives_car_0_through_run_episode_and_the_same_seed_replays(tmp_path):
-    path = saved_actor(tmp_path / "policy.pt")
+def test_a_saved_actor_drives_car_0_through_run_episode_and_the_same_seed_replays(selfplay_model):
+    path = selfplay_model()
     env = roundabout_env.parallel_env()
     results = []
     for _ in range(2):
@@ -50,8 +44,8 @@ def test_the_actor_takes_one_observation_a_batch_and_all_cars_of_a_torchrl_batch
     assert actor(torch.zeros(7, 4, size)).shape == (7, 4, 6)
 
 
-def test_a_model_of_another_config_is_refused_naming_both_hashes(tmp_path):
-    path = saved_actor(tmp_path / "two.pt", n_cars=2)
+def test_a_model_of_another_config_is_refused_naming_both_hashes(selfplay_model):
+    path = selfplay_model()
     four = roundabout_env.parallel_env(config={"n_cars": 4}).config
     policy = make_policy("selfplay", path=str(path))
     with pytest.raises(ValueError, match="trained on another RoundaboutConfig") as error:
@@ -62,6 +56,10 @@ def test_a_model_of_another_config_is_refused_naming_both_hashes(tmp_path):
         policy.reset("car_0", other, seed=0)
     with pytest.warns(UserWarning, match="expect it to drive worse"):
         make_policy("selfplay", path=str(path), allow_other_config=True).reset("car_0", other, seed=0)
+    with pytest.raises(ValueError, match="takes observations of 25 values .* have 39 .*n_cars = 3"):
+        make_policy("selfplay", path=str(path), allow_other_config=True).reset(
+            "car_0", roundabout_env.parallel_env(config={"n_cars": 3}).config
+        )
 
 
 def test_a_file_that_is_not_a_selfplay_model_is_refused(tmp_path):

@@ -99,40 +99,53 @@ def test_copies_play_the_single_env_episodes(opponent):
 
 
 #: Every registered policy name with a driver, as the vector env's opponent ("distilled" is
-#: "explicit"; "level-k" is "levelK"; "sb3" is "ppo" or "dqn" with a file of its own).
+#: "explicit"; "level-k" is "levelK"; "sb3" is "ppo" or "dqn" with a file of its own; "selfplay"
+#: a small actor file of the test's config, greedy and sampled).
 EVERY_DRIVER = [
     "random", "level0", "level3", "mixed", "adaptive", "quantal", "noisy", "switching",
-    "gap-acceptance", "explicit", "ppo", "dqn",
+    "gap-acceptance", "explicit", "ppo", "dqn", "selfplay", "selfplay:deterministic=false",
 ]  # fmt: skip
+
+SHORT = {"max_steps": 12, "horizon": 3}
+
+
+def _with_model(opponent: str, selfplay_model, config: dict | None) -> str:
+    """The spec of ``opponent``, a self-play one with the path of a model file for ``config``."""
+    name, _, rest = opponent.partition(":")
+    if name != "selfplay":
+        return opponent
+    return ":".join([name, f"path={selfplay_model(config)}", *([rest] if rest else [])])
 
 
 @pytest.mark.parametrize("opponent", EVERY_DRIVER)
-def test_every_driver_plays_the_single_env_episodes_in_the_vector_env(opponent):
-    """Short encounters (12 steps, horizon 3) of three copies, autoresets included; the learned
-    drivers on the config they were trained on, for the first 20 steps."""
+def test_every_driver_plays_the_single_env_episodes_in_the_vector_env(opponent, selfplay_model):
+    """Short encounters (12 steps, horizon 3) of three copies, autoresets included; the shipped
+    learned drivers on the config they were trained on, for the first 20 steps."""
     if opponent in ("explicit", "ppo", "dqn"):
         _play(opponent, steps=20)
     else:
-        assert len(_play(opponent, steps=26, config={"max_steps": 12, "horizon": 3})) >= len(SEEDS)
+        opponent = _with_model(opponent, selfplay_model, SHORT)
+        assert len(_play(opponent, steps=26, config=SHORT)) >= len(SEEDS)
 
 
-@pytest.mark.parametrize("opponent", ["level1", "adaptive", "quantal"])
-def test_one_driver_drives_every_other_car_of_three_as_the_single_env_does(opponent):
-    """N = 3: the vector env's one driver decides for car_1 and car_2 of each copy; the single env
-    drives each with a policy of its own."""
-    config = {"n_cars": 3, "max_steps": 12, "horizon": 3}
+@pytest.mark.parametrize("opponent", ["level1", "adaptive", "quantal", "selfplay:deterministic=false"])
+def test_one_driver_drives_every_other_car_of_three_as_the_single_env_does(opponent, selfplay_model):
+    """N = 3: the vector env's one driver decides for car_1 and car_2 of each copy (the self-play
+    actor in one forward pass for all of them); the single env drives each with a policy of its
+    own."""
+    config = {"n_cars": 3, **SHORT}
+    opponent = _with_model(opponent, selfplay_model, config)
     assert len(_play(opponent, steps=26, config=config)) >= len(SEEDS)
 
 
-def test_every_registered_name_has_a_driver_but_the_keyboard():
+def test_every_registered_name_has_a_driver_but_the_keyboard(selfplay_model):
     from agents.registry import make_policy, policy_names
 
+    arguments = {"level-k": {"k": 1}, "selfplay": {"path": selfplay_model()}}
     for name in policy_names():
-        # sb3 needs a model file; selfplay needs one too and is a scalar policy only so far (the
-        # self-play actor of benchmarks/marl_selfplay.py has no batched driver yet: issue 25)
-        if name in ("keyboard", "sb3", "selfplay"):
+        if name in ("keyboard", "sb3"):  # sb3 needs a model file (test_rl.py drives one)
             continue
-        policy = make_policy(name, k=1) if name == "level-k" else make_policy(name)
+        policy = make_policy(name, **arguments.get(name, {}))
         assert callable(getattr(policy.driver, "act", None)), name
     assert {"explicit", "ppo", "dqn", "quantal", "noisy", "switching", "gap-acceptance"} <= set(
         policy_names()

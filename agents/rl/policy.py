@@ -1,21 +1,20 @@
 """A saved stable-baselines3 model as a driver and policy: ``make_policy("sb3", path=FILE)``,
 ``"ppo"``, ``"dqn"``. The driver decides for all masked (copy, car) of B copies in one batched
-forward pass over their observations (:func:`roundabout_env.observations.build_observations` of
-each copy's traffic arrays, the observation the env gives that car)."""
+forward pass over their observations (:func:`agents.policy.masked_observations`, the observation
+the env gives that car)."""
 
 from __future__ import annotations
 
-import warnings
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
 from agents.checksums import sha256_file
-from agents.policy import DriverPolicy, check_bind, check_cars
+from agents.policy import DriverPolicy, check_bind, check_cars, check_trained_config, masked_observations
 from agents.rl.model_file import load_model, shipped_model_path
 from roundabout_env import RoundaboutConfig
-from roundabout_env.observations import build_observations, observation_size
+from roundabout_env.observations import observation_size
 from roundabout_env.vector_env import VectorTraffic
 
 
@@ -89,21 +88,15 @@ class SB3Driver:
                 f"{self.name}: sampled actions (deterministic=False) come from one torch generator, so they "
                 f"drive one copy only, got num_envs = {num_envs}; use deterministic=True"
             )
-        trained_on = self.metadata.get("config_hash")
-        if trained_on and trained_on != config.config_hash():
-            message = (
-                f"{self.name} ({self.path}) was trained on another RoundaboutConfig (hash {trained_on}; this "
-                "env's is "
-                f"{config.config_hash()}, e.g. older defaults)"
-            )
-            if not self.allow_other_config:
-                raise ValueError(
-                    f"{message}: retrain it for this config (roundabout train-rl), or pass "
-                    "allow_other_config=True to drive it anyway"
-                )
-            if not self._warned:
-                warnings.warn(f"{message}; expect it to drive worse", stacklevel=2)
-                self._warned = True
+        self._warned = check_trained_config(
+            self.name,
+            self.path,
+            self.metadata.get("config_hash"),
+            config,
+            self.allow_other_config,
+            "retrain it for this config (roundabout train-rl)",
+            self._warned,
+        )
         self._rows = np.zeros((config.n_cars, observation_size(config.n_cars)), dtype=np.float32)
         self._ready = True
 
@@ -115,24 +108,9 @@ class SB3Driver:
 
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         """One forward pass over the observations of every masked (copy, car)."""
-        copies, cars = np.nonzero(mask)
+        copies, cars, batch = masked_observations(traffic, mask, self._rows)
         if not len(copies):
             return
-        batch = np.empty((len(copies), self._rows.shape[1]), dtype=np.float32)
-        built = -1
-        for row, (b, car) in enumerate(zip(copies, cars)):
-            if b != built:
-                build_observations(
-                    traffic.poses[b],
-                    traffic.active[b],
-                    traffic.routes[b],
-                    traffic.route_index[b],
-                    traffic.route_length[b],
-                    traffic.exit_arm[b],
-                    self._rows,
-                )
-                built = b
-            batch[row] = self._rows[car]
         actions, _ = self.model.predict(batch, deterministic=self.deterministic)
         out[copies, cars] = actions
 

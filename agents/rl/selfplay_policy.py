@@ -1,6 +1,8 @@
 """A self-play policy trained with torchrl (``benchmarks/marl_selfplay.py``): its actor network,
-the file it is saved in, and the policy that drives one car with it,
-``make_policy("selfplay", path=FILE)``.
+the file it is saved in, and the driver that drives cars of B copies with it in one forward
+pass (:class:`SelfPlayDriver`; ``make_policy("selfplay", path=FILE)`` its one-car view,
+``make_driver("selfplay", path=FILE)`` or ``opponent="selfplay:path=FILE"`` of the vector env the
+batched form).
 
 The actor is one network shared by every car (parameter sharing): the car's observation
 (float32 (25 + 14·(N − 2),), :func:`roundabout_env.observations.observation_size`) divided by the
@@ -22,7 +24,6 @@ warning, where the observation sizes agree).
 from __future__ import annotations
 
 import os
-import warnings
 from functools import cached_property
 from pathlib import Path
 
@@ -30,12 +31,13 @@ import numpy as np
 
 import roundabout_env
 from agents.checksums import sha256_file
-from agents.policy import agent_index, check_config, check_flag, check_observation, check_reset
+from agents.policy import DriverPolicy, check_bind, check_flag, check_trained_config, masked_observations
 from agents.rl.features import own_frame_values
 from agents.torch_threads import import_torch
 from roundabout_env import RoundaboutConfig
 from roundabout_env.config import coerce_config
-from roundabout_env.observations import observation_space
+from roundabout_env.observations import observation_size, observation_space
+from roundabout_env.vector_env import VectorTraffic
 
 MODEL_FORMAT = "roundabout-selfplay-actor/1"
 #: The actions a car has (the logits of the actor).
@@ -123,13 +125,16 @@ def load_actor(path: str | Path) -> tuple[SelfPlayActor, dict]:
     return actor, {key: value for key, value in payload.items() if key != "state_dict"}
 
 
-class SelfPlayPolicy:
-    """A saved self-play actor driving one car (:class:`agents.policy.Policy`).
+class SelfPlayDriver:
+    """A saved self-play actor driving cars of B copies (:class:`agents.policy.Driver`): one
+    forward pass over the observations of every masked (copy, car)
+    (:func:`agents.policy.masked_observations`, the observation the env gives that car).
 
     Args:
         path: the model file (``OUT/policy.pt`` of ``benchmarks/marl_selfplay.py train``).
-        deterministic: the most likely action (True) or one sampled from the logits (seeded by
-            ``reset``).
+        deterministic: the most likely action (True) or one sampled from the logits, car k of a
+            copy drawing from ``numpy.random.default_rng(seeds[k])`` of its ``reset`` (so the
+            same seed and traffic give the same action in any copy, whatever B).
         label: the policy's name in tables (default ``selfplay:FILENAME``).
         allow_other_config: drive an env whose config differs from the one the actor was
             trained on (a warning instead of a ValueError; the observation size must agree).
@@ -151,45 +156,61 @@ class SelfPlayPolicy:
         self.deterministic = deterministic
         self.allow_other_config = allow_other_config
         self.name = label or f"selfplay:{self.path.name}"
-        self._n_cars: int | None = None
-        self._generator = torch.Generator()
         self._warned = False
+        self._rows: np.ndarray | None = None
 
     @cached_property
     def fingerprint(self) -> str:
         """SHA-256 of the model file (:func:`agents.policy.model_fingerprint`)."""
         return sha256_file(self.path)
 
-    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
-        check_config(config, self.name)
-        agent_index(agent, config.n_cars)
-        trained_on = self.metadata["config_hash"]
-        if trained_on != config.config_hash():
-            message = (
-                f"{self.name} ({self.path}) was trained on another RoundaboutConfig (hash {trained_on}, "
-                f"n_cars = {self.metadata['config'].get('n_cars')}); this env's is {config.config_hash()} "
-                f"(n_cars = {config.n_cars})"
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        num_envs = check_bind(config, num_envs, self.name)
+        self._warned = check_trained_config(
+            self.name,
+            self.path,
+            self.metadata["config_hash"],
+            config,
+            self.allow_other_config,
+            "train one for this config (benchmarks/marl_selfplay.py train)",
+            self._warned,
+        )
+        size, takes = observation_size(config.n_cars), self.actor.scale.shape[0]
+        if size != takes:
+            trained_cars = self.metadata["config"].get("n_cars")
+            raise ValueError(
+                f"{self.name}: the actor takes observations of {takes} values (n_cars = {trained_cars}), "
+                f"this env's have {size} (n_cars = {config.n_cars}); allow_other_config drives on another "
+                "config of the same number of cars only"
             )
-            size = observation_space(config).shape[0]
-            if not self.allow_other_config or size != self.actor.scale.shape[0]:
-                raise ValueError(
-                    f"{message}: train one for this config (benchmarks/marl_selfplay.py train), or pass "
-                    "allow_other_config=True to drive it anyway (same number of cars only)"
-                )
-            if not self._warned:
-                warnings.warn(f"{message}; expect it to drive worse", stacklevel=2)
-                self._warned = True
-        self._n_cars = config.n_cars
-        if seed is None:
-            self._generator.seed()  # fresh entropy
-        else:
-            self._generator.manual_seed(int(seed))
+        self._rows = np.zeros((config.n_cars, size), dtype=np.float32)
+        self._generators = [[None] * config.n_cars for _ in range(num_envs)]
 
-    def act(self, observation: np.ndarray, info: dict) -> int:
-        check_reset(self._n_cars is not None, self.name)
-        array = check_observation(observation, self.name, self._n_cars)
+    def reset(self, copy: int, seeds: tuple) -> None:
+        if self._rows is None:
+            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
+        if not self.deterministic:
+            self._generators[copy] = [np.random.default_rng(seed) for seed in seeds]
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        """One forward pass over the observations of every masked (copy, car)."""
+        copies, cars, batch = masked_observations(traffic, mask, self._rows)
+        if not len(copies):
+            return
         with torch.no_grad():
-            logits = self.actor(torch.as_tensor(array, dtype=torch.float32))
+            logits = self.actor(torch.from_numpy(batch))
         if self.deterministic:
-            return int(torch.argmax(logits))
-        return int(torch.multinomial(torch.softmax(logits, -1), 1, generator=self._generator))
+            out[copies, cars] = torch.argmax(logits, -1).numpy()
+            return
+        cumulative = torch.softmax(logits.double(), -1).cumsum(-1).numpy()
+        for row, (b, car) in enumerate(zip(copies.tolist(), cars.tolist())):
+            draw = self._generators[b][car].random() * cumulative[row, -1]
+            out[b, car] = min(int(np.searchsorted(cumulative[row], draw, side="right")), N_ACTIONS - 1)
+
+
+class SelfPlayPolicy(DriverPolicy):
+    """A saved self-play actor driving one car: ``make_policy("selfplay", path=FILE)`` (the scalar
+    view of :class:`SelfPlayDriver`; arguments as there; ``actor``, ``metadata``, ``path``,
+    ``fingerprint`` read through)."""
+
+    driver_class = SelfPlayDriver
