@@ -2,14 +2,18 @@
 ``roundabout_env.parallel_env()``, its checker, and a few hundred training steps.
 
 SuperSuit, torchrl and Tianshou install with this package's pins (``pip install -e .[marl]``, which
-README command 2 and CI run), so a missing one fails. RLlib (ray[rllib] 2.61 pins gymnasium 1.2.2)
-runs in a venv of its own (README, "Multi-agent RL"); its test skips, saying so, elsewhere.
+README command 2 and CI run), so a missing one fails. RLlib (ray[rllib] 2.61 pins gymnasium 1.2.2),
+BenchMARL (1.5.2 pins torchrl < 0.12) and AgileRL (2.58 pins pettingzoo < 1.27 and tensordict
+0.13) run in venvs of their own (docs/marl.md, "The clients in venvs of their own", has the
+commands); their tests skip, saying so, elsewhere.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 
+import numpy as np
 import pytest
 
 import roundabout_env
@@ -127,9 +131,9 @@ def test_rllib_ppo_multi_agent_one_iteration():
     training iteration (RLlib's "__all__" rule steps once more after a last step that ends one
     car by termination and the other by truncation: the env returns empty dicts then)."""
     # RLlib alone is outside the marl extra: ray[rllib] 2.61 pins gymnasium 1.2.2, so it runs in a
-    # venv of its own (README, "Multi-agent RL") and is skipped, with that reason, everywhere else.
+    # venv of its own (docs/marl.md) and is skipped, with that reason, everywhere else.
     pytest.importorskip(
-        "ray.rllib", reason="ray[rllib] pins gymnasium 1.2.2: a venv of its own, see the README"
+        "ray.rllib", reason="ray[rllib] 2.61 pins gymnasium 1.2.2: a venv of its own, see docs/marl.md"
     )
     import ray
     from ray.rllib.algorithms.ppo import PPOConfig
@@ -175,3 +179,169 @@ def test_tianshou_pettingzoo_env_plays_whole_encounters_on_the_absorbing_view(se
     assert raw.outcome is not None  # every car finished: the encounter's outcome
     assert None not in raw.results.values()
     assert len(rewards) == 2 and turns >= 2 * raw.step_count
+
+
+def _parameters(module) -> list:
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def _changed(before: list, module) -> bool:
+    return any(not np.array_equal(a.numpy(), b.detach().numpy()) for a, b in zip(before, module.parameters()))
+
+
+if importlib.util.find_spec("benchmarl") is not None:  # at module level: BenchMARL pickles the task
+    from benchmarl.environments.common import TaskClass
+    from torchrl.data import Composite
+    from torchrl.envs import PettingZooWrapper
+
+    class BenchmarlRoundaboutTask(TaskClass):
+        """The env as a BenchMARL task (BenchMARL's examples/extending/task): torchrl's
+        PettingZooWrapper with the flat global state; the env's keyword arguments are the config."""
+
+        def get_env_fun(self, num_envs, continuous_actions, seed, device):
+            return lambda: PettingZooWrapper(
+                roundabout_env.parallel_env(**self.config),
+                categorical_actions=True,
+                device=device,
+                seed=seed,
+                return_state=True,
+                done_on_any=False,
+            )
+
+        def supports_continuous_actions(self):
+            return False
+
+        def supports_discrete_actions(self):
+            return True
+
+        def has_render(self, env):
+            return False
+
+        def max_steps(self, env):
+            return self.config["max_cycles"]
+
+        def group_map(self, env):
+            return env.group_map
+
+        def state_spec(self, env):
+            return Composite({"state": env.observation_spec["state"].clone()})
+
+        def action_mask_spec(self, env):
+            return None
+
+        def observation_spec(self, env):
+            spec = env.observation_spec.clone()
+            del spec["state"]
+            for group in self.group_map(env):
+                for key in list(spec[group].keys()):
+                    if key != "observation":
+                        del spec[group][key]
+            return spec
+
+        def info_spec(self, env):
+            return None
+
+        def action_spec(self, env):
+            return env.full_action_spec
+
+        @staticmethod
+        def env_name():
+            return "roundabout"
+
+
+@pytest.mark.parametrize("n_cars", [2, 4])
+def test_benchmarl_mappo_trains_on_the_absorbing_view(n_cars, tmp_path):
+    """BenchMARL's way to a new environment (its examples/extending/task): a TaskClass whose
+    get_env_fun wraps the env in torchrl's PettingZooWrapper, with the flat global state for the
+    centralised critic; two MAPPO iterations of 200 frames. BenchMARL reads no agent mask, so it
+    gets every car every step: the absorbing view (on the raw env with use_mask=True it runs too,
+    but would train on the rows of cars that have left)."""
+    pytest.importorskip(
+        "benchmarl",
+        reason="BenchMARL 1.5.2 pins torchrl < 0.12 (the marl extra has 0.15): a venv of its "
+        "own, see docs/marl.md",
+    )
+    import torch
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+
+    torch.manual_seed(0)
+    env_config = {"absorbing": True, "reward": "training", "max_cycles": 100, "config": {"n_cars": n_cars}}
+    config = ExperimentConfig.get_from_yaml()
+    config.loggers, config.evaluation, config.render, config.create_json = [], False, False, False
+    config.on_policy_collected_frames_per_batch, config.on_policy_n_envs_per_worker = 200, 1
+    config.on_policy_minibatch_size, config.on_policy_n_minibatch_iters = 100, 1
+    config.max_n_frames, config.save_folder = 400, str(tmp_path)
+    experiment = Experiment(
+        task=BenchmarlRoundaboutTask(name="roundabout", config=env_config),
+        algorithm_config=MappoConfig.get_from_yaml(),
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=0,
+        config=config,
+    )
+    assert experiment.group_map == {"car": list(roundabout_env.agent_names(n_cars))}
+    before = _parameters(experiment.policy)
+    experiment.run()
+    assert (experiment.total_frames, experiment.n_iters_performed) == (400, 2)
+    assert _changed(before, experiment.policy)
+
+
+@pytest.mark.parametrize("n_cars", [2, 4])
+@pytest.mark.parametrize("algorithm", ["IPPO", "MADDPG"])
+def test_agilerl_trains_ippo_and_maddpg(algorithm, n_cars):
+    """AgileRL's multi-agent training loops (train_multi_agent_on_policy / _off_policy) on two
+    envs in its AsyncPettingZooVecEnv, 400 steps. MADDPG takes the raw env (AgileRL puts -1 in
+    the observations of cars that have left); IPPO passes those as NaN to its actor
+    (placeholder_value=None), so it gets the absorbing view."""
+    pytest.importorskip(
+        "agilerl",
+        reason="AgileRL 2.58 pins pettingzoo < 1.27 and tensordict 0.13 (the marl extra has 1.28 "
+        "and 0.15): a venv of its own, see docs/marl.md",
+    )
+    import torch
+    from agilerl.algorithms import IPPO, MADDPG
+    from agilerl.components.replay_buffer import ReplayBuffer
+    from agilerl.training.train_multi_agent_off_policy import train_multi_agent_off_policy
+    from agilerl.training.train_multi_agent_on_policy import train_multi_agent_on_policy
+    from agilerl.vector.pz_async_vec_env import AsyncPettingZooVecEnv
+
+    torch.manual_seed(0)
+    kwargs = {"reward": "training", "max_cycles": 100, "config": {"n_cars": n_cars}}
+    if algorithm == "IPPO":
+        kwargs["absorbing"] = True
+    env = AsyncPettingZooVecEnv([functools.partial(roundabout_env.parallel_env, **kwargs)] * 2)
+    try:
+        env.reset(seed=0)
+        agent_ids = list(env.agents)
+        assert agent_ids == list(roundabout_env.agent_names(n_cars))
+        spaces = (
+            [env.single_observation_space(agent) for agent in agent_ids],
+            [env.single_action_space(agent) for agent in agent_ids],
+        )
+        common = {"max_steps": 400, "eval_steps": 50, "verbose": False}
+        if algorithm == "IPPO":
+            agent = IPPO(*spaces, agent_ids=agent_ids, learn_step=128, batch_size=64, update_epochs=1)
+            before = _parameters(agent.actors)
+            population, fitness = train_multi_agent_on_policy(
+                env, "roundabout", algorithm, [agent], evo_steps=128, **common
+            )
+        else:
+            agent = MADDPG(*spaces, agent_ids=agent_ids, batch_size=32, learn_step=20, vect_noise_dim=2)
+            before = _parameters(agent.actors)
+            population, fitness = train_multi_agent_off_policy(
+                env,
+                "roundabout",
+                algorithm,
+                [agent],
+                ReplayBuffer(10_000),
+                evo_steps=200,
+                learning_delay=64,
+                **common,
+            )
+    finally:
+        env.close()
+    assert population[0].steps >= 400
+    assert np.isfinite(np.asarray(fitness, dtype=float)).all()
+    assert _changed(before, population[0].actors)
