@@ -126,8 +126,9 @@ def test_torchrl_pettingzoo_wrapper_checks_and_a_mappo_step(n_cars):
     assert any(not torch.equal(a, b) for a, b in zip(before, actor.parameters()))
 
 
-def test_rllib_ppo_multi_agent_one_iteration():
-    """RLlib's ParallelPettingZooEnv on the raw env, one policy shared by both cars, one PPO
+@pytest.mark.parametrize("n_cars", [2, 4])
+def test_rllib_ppo_multi_agent_one_iteration(n_cars):
+    """RLlib's ParallelPettingZooEnv on the raw env, one policy shared by all cars, one PPO
     training iteration (RLlib's "__all__" rule steps once more after a last step that ends one
     car by termination and the other by truncation: the env returns empty dicts then)."""
     # RLlib alone is outside the marl extra: ray[rllib] 2.61 pins gymnasium 1.2.2, so it runs in a
@@ -145,7 +146,10 @@ def test_rllib_ppo_multi_agent_one_iteration():
     try:
         config = (
             PPOConfig()
-            .environment("roundabout", env_config={"reward": "training", "max_cycles": 60})
+            .environment(
+                "roundabout",
+                env_config={"reward": "training", "max_cycles": 60, "config": {"n_cars": n_cars}},
+            )
             .env_runners(num_env_runners=0)
             .multi_agent(policies={"shared"}, policy_mapping_fn=lambda agent_id, *args, **kwargs: "shared")
             .training(train_batch_size=200, minibatch_size=100, num_epochs=1)
@@ -157,6 +161,7 @@ def test_rllib_ppo_multi_agent_one_iteration():
     finally:
         ray.shutdown()
     assert result["env_runners"]["num_env_steps_sampled"] >= 200
+    assert set(result["env_runners"]["num_agent_steps_sampled"]) == set(roundabout_env.agent_names(n_cars))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
