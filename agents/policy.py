@@ -55,6 +55,10 @@ class Driver(Protocol):
     same seed and traffic give the same action in any copy, whatever B (tests/test_vector_env.py).
     A driver that reads nothing of the traffic but its ``steps`` (the random driver) sets
     ``reads_traffic = False``, and its scalar view then copies only the step out of the info.
+
+    A driver for continuous traffic (:mod:`roundabout_env.traffic`, where a row of the arrays
+    holds one car after another) also has ``reset_car(copy, car, seed)``: a new car in that row,
+    with its own seed, the other cars' state kept.
     """
 
     name: str
@@ -336,6 +340,14 @@ class RandomDriver:
                 stream = np.random.default_rng(seed).integers(self._n_actions, size=self._stream.shape[2])
                 drawn[seed] = stream
             self._stream[copy, car] = drawn[seed]
+
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        """A new car in row ``car`` of copy ``copy`` (continuous traffic): its own stream."""
+        if self._stream is None:
+            raise RuntimeError("random: used before bind(num_envs, config)")
+        self._stream[copy, car] = np.random.default_rng(seed).integers(
+            self._n_actions, size=self._stream.shape[2]
+        )
 
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         take_from_streams(self._stream, traffic.steps, mask, out)

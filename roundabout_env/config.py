@@ -112,7 +112,8 @@ class RoundaboutConfig:
         away from the direction of travel there drives the wrong way (counts for φ5) [deg].
     Traffic
         n_cars: the number of cars, ``car_0`` .. ``car_{n_cars-1}`` (default 2, the paper's game;
-        1 to 8; docs/traffic_core.md).
+        1 to 8 in an encounter; up to 32 on the road at once in continuous traffic,
+        :mod:`roundabout_env.traffic`; docs/traffic_core.md).
     Scenarios
         start_distance_range: (min, max) distance of a car's centre before the ring's outer
         radius at the start [m]. start_speed_range: (min, max) initial speed [m/s].

@@ -29,7 +29,7 @@ from .episode_rules import (
 from .features import FEATURE_NAMES, Feature
 from .global_state import global_state, state_space
 from .model import RoundaboutModel
-from .names import AGENTS, agent_names
+from .names import AGENTS, agent_names, check_encounter_cars
 from .observations import observation_space, observe
 from .scenarios import scenario_from_options
 from .seeds import encounter_seeds
@@ -198,7 +198,7 @@ class RoundaboutParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.model = RoundaboutModel(_with_max_cycles(coerce_config(config), max_cycles))
         self.config: RoundaboutConfig = self.model.config
-        self.possible_agents = list(agent_names(self.config.n_cars))
+        self.possible_agents = list(agent_names(check_encounter_cars(self.config.n_cars)))
         self._index = {agent: k for k, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._observation_space = observation_space(self.config)

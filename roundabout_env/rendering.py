@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
 from .geometry import N_ARMS, ROW_MARKINGS, arm_axes, box_corners
-from .names import MAX_CARS, agent_names
+from .names import MAX_ENCOUNTER_CARS, agent_names
 
 RENDER_MODES = ("human", "rgb_array")
 
@@ -43,7 +43,7 @@ CAR_COLOURS = (
     (120, 80, 40),
     (0, 200, 230),
 )
-assert len(CAR_COLOURS) == MAX_CARS
+assert len(CAR_COLOURS) == MAX_ENCOUNTER_CARS
 GRASS = (104, 146, 82)
 ISLAND = (86, 128, 68)
 KERB = (196, 196, 188)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .names import DEFAULT_CARS, agent_names
+from .names import DEFAULT_CARS, check_encounter_cars
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class EncounterSeeds:
 
 def encounter_seeds(seed: int | None, n_cars: int = DEFAULT_CARS) -> EncounterSeeds:
     """The scenario seed and the ``n_cars`` policies' seeds of encounter ``seed`` (None: all unseeded)."""
-    agent_names(n_cars)  # checks n_cars
+    check_encounter_cars(n_cars)
     if seed is not None and not (isinstance(seed, int) and seed >= 0):
         raise ValueError(
             f"an encounter seed must be a non-negative int or None, got {seed!r} of type "

@@ -52,7 +52,7 @@ from .episode_rules import (
 from .features import N_FEATURES, Feature, stage_reward
 from .gym_env import POLICY_PROVIDERS, is_entry_point, load_entry_point
 from .model import RoundaboutModel
-from .names import agent_names
+from .names import agent_names, check_encounter_cars
 from .observations import build_observations, observation_size
 from .observations import observation_space as car_observation_space
 from .scenarios import scenario_from_options
@@ -335,7 +335,7 @@ class RoundaboutVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.model = RoundaboutModel(config)
         self.config: RoundaboutConfig = self.model.config
-        self.n_cars = self.config.n_cars
+        self.n_cars = check_encounter_cars(self.config.n_cars)
         self.agents = agent_names(self.n_cars)
         self.opponent = resolve_batched_opponent(opponent) if self.n_cars > 1 else None
         if self.opponent is not None:

@@ -273,10 +273,7 @@ def test_n_car_drivers_refuse_infos_of_another_number_of_cars(name):
             make_policy(name).reset("car_3", config)
 
 
-@pytest.mark.parametrize(
-    "name, why",
-    [("switching", "watches the one other car"), ("gap-acceptance", "watches the one other car")],
-)
+@pytest.mark.parametrize("name, why", [("switching", "watches the one other car")])
 def test_two_car_drivers_refuse_n_cars_at_reset(name, why):
     with pytest.raises(
         ValueError,

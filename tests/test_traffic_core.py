@@ -198,17 +198,28 @@ def test_with_two_cars_the_transition_gives_car_features():
 # -- n_cars in the config -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("bad", [0, 9, -1, 2.5, True, "3", None])
+@pytest.mark.parametrize("bad", [0, 33, -1, 2.5, True, "3", None])
 def test_a_bad_n_cars_is_refused_naming_field_value_and_range(bad):
     with pytest.raises(ValueError, match=r"RoundaboutConfig\.n_cars") as caught:
         RoundaboutConfig(n_cars=bad)
     assert repr(bad) in str(caught.value)
     if isinstance(bad, int) and not isinstance(bad, bool):
-        assert "[1, 8]" in str(caught.value)
+        assert "[1, 32]" in str(caught.value)
     with pytest.raises(ValueError, match=r"n_cars"):
         roundabout_env.parallel_env(config={"n_cars": bad})
     with pytest.raises(ValueError, match=r"n_cars"):
         gymnasium.make(roundabout_env.ENV_ID, config={"n_cars": bad})
+
+
+def test_an_encounter_of_more_than_eight_cars_is_refused_naming_the_range_and_continuous_traffic():
+    assert RoundaboutConfig(n_cars=9).n_cars == 9  # the traffic arrays may have up to 32 rows
+    for make in (
+        lambda: roundabout_env.parallel_env(config={"n_cars": 9}),
+        lambda: gymnasium.make(roundabout_env.ENV_ID, config={"n_cars": 9}),
+        lambda: gymnasium.make_vec(roundabout_env.ENV_ID, num_envs=2, config={"n_cars": 9}),
+    ):
+        with pytest.raises(ValueError, match=r"n_cars = 9: an encounter has n_cars in \[1, 8\].*continuous"):
+            make()
 
 
 def test_the_default_config_hash_is_unchanged_and_n_cars_enters_it_otherwise():

@@ -89,6 +89,20 @@ class AdaptiveDriver(PlannerDriver):
         state.critical[copy] = False
         self._history[copy] = {}
 
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        """A new car in row ``car``: its beliefs of every other car, and every other car's belief
+        of it, back to the prior; its histories empty."""
+        self.check_bound()
+        state = self._adaptive
+        state.beliefs[copy, car, :] = self.prior
+        state.beliefs[copy, :, car] = self.prior
+        state.decided[copy, car] = False
+        state.pending[copy, car] = -1
+        state.pending[copy, :, car] = -1
+        state.critical[copy, car] = False
+        state.critical[copy, :, car] = False
+        self._history[copy].pop(car, None)
+
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         self._decide(traffic, mask, out)
         self._record(mask)

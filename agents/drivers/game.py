@@ -577,6 +577,12 @@ class PlannerDriver:
             raise ValueError(f"{self.name}: prune must be True or False, got {prune!r}")
         self.prune = prune
 
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        """A new car in row ``car`` of copy ``copy`` (continuous traffic, :mod:`roundabout_env.traffic`),
+        with its policy seed: what :meth:`reset` sets for one car, the other cars' state kept. A
+        level-k driver keeps no state of a car; subclasses that do override this."""
+        self.check_bound()
+
     def levels_needed(self) -> int:
         """How many levels (0 .. L − 1) a decision reads."""
         return ADAPTIVE_LEVELS + 1

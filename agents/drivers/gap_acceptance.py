@@ -6,7 +6,9 @@ entry it yields: it stops before the ring while a circulating car would reach th
 point** (where its own path joins the ring's centre circle) within the **critical gap**, and
 otherwise goes. 4 s is the usual critical gap of a single-lane roundabout entry in traffic
 engineering (the HCM 2010 roundabout model: critical headway 4.1–4.6 s, follow-up 2.6–3.1 s).
-No tree search: a few closed-form tests per decision.
+No tree search: a few closed-form tests per decision. Every other car on the road counts: the
+gap is refused if any circulating car refuses it, and the driver brakes for the soonest contact
+with any of them (with two cars, the one other car).
 
 Each decision, in order:
 
@@ -15,7 +17,9 @@ Each decision, in order:
 2. **Brake for a car ahead.** Both cars are rolled forward at their current speed for 1.5 s (the
    driver along its path, the other car straight on); if the driver's s-zone (8 m × 2.4 m) would
    overlap the other car's c-zone while the other car is ahead of it, it brakes (the hard brake
-   when that is 0.5 s away or less).
+   when that is 0.5 s away or less). A car at rest is rolled forward at the speed one step of
+   acceleration gives, and stays at rest if that would overlap (a queued car waits behind the
+   one ahead instead of creeping into it).
 3. **Yield.** Before it has passed its stop point (where its centre is 0.5 m plus half a car
    length outside the ring's outer circle), the gap is refused while the other car is circulating
    (its centre inside the ring's outer circle), will pass the conflict point before it leaves the
@@ -41,7 +45,7 @@ import math
 import numpy as np
 
 from agents.drivers.params import check_number
-from agents.policy import DriverPolicy, check_bind, check_cars
+from agents.policy import DriverPolicy, check_bind
 from roundabout_env import RoundaboutConfig
 from roundabout_env.geometry import boxes_overlap
 from roundabout_env.model import shared_model
@@ -97,9 +101,9 @@ def _action_indices(controls: np.ndarray) -> dict[str, int]:
 
 
 class GapAcceptanceDriver:
-    """Gap-acceptance drivers (see the module docstring) of car 0 or 1 of two-car encounters in B
-    copies (:class:`agents.policy.Driver`): one :class:`GapAcceptanceCar` per (copy, car), made
-    at each reset.
+    """Gap-acceptance drivers (see the module docstring) of any car among N in B copies
+    (:class:`agents.policy.Driver`): one :class:`GapAcceptanceCar` per (copy, car), made at each
+    reset (and at :meth:`reset_car`, a new car in a row of continuous traffic).
 
     Args:
         critical_gap: the smallest time gap [s] (> 0) to a circulating car it enters in front of
@@ -129,7 +133,6 @@ class GapAcceptanceDriver:
 
     def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
         num_envs = check_bind(config, num_envs, self.name)
-        check_cars(config, self.name, why="it watches the one other car")
         if self.speed > config.v_max:
             raise ValueError(
                 f"gap-acceptance policy: speed must be at most the config's v_max = {config.v_max:g} m/s, "
@@ -146,6 +149,14 @@ class GapAcceptanceDriver:
             GapAcceptanceCar(self.critical_gap, self.speed, self._config, car, self._actions)
             for car in range(len(seeds))
         ]
+
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        """A new car in row ``car`` of copy ``copy`` (continuous traffic): its own driver."""
+        if self._config is None:
+            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
+        self._cars[copy][car] = GapAcceptanceCar(
+            self.critical_gap, self.speed, self._config, car, self._actions
+        )
 
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         for b, car in zip(*np.nonzero(mask)):
@@ -175,6 +186,9 @@ class GapAcceptanceCar:
         self._model = shared_model(config)
         self._actions = actions
         self._turn_step = float(np.max(np.abs(self._model.controls[:, 1]))) * config.dt
+        self._start_speed = float(self._model.controls[actions["accelerate"], 0]) * config.dt
+        zones = self._model.zones  # the s-zone's and the c-zone's half-diagonals, and a metre
+        self._reach = math.hypot(zones[2], zones[3]) + math.hypot(zones[0], zones[1]) + 1.0
         self._route_key: tuple[int, int] | None = None
         self._station = None
         self.yielding: list[bool] = []
@@ -219,16 +233,17 @@ class GapAcceptanceCar:
         if key != self._route_key:
             self._set_route(*key, x, y)
         station = self._locate(x, y)
-        other = 1 - self._car
-        present = bool(traffic.active[b, other])
-        ox, oy, oheading, ov = (float(value) for value in state[other])
+        others = [j for j in np.flatnonzero(traffic.active[b]).tolist() if j != self._car]
 
         # 3. the yield at the entry (judged first, so that ``yielding`` records it every step)
         target = self.speed
         refused = False
-        if present and station < self._stop_index + STOP_GRACE:
-            exit_other = int(traffic.exit_arm[b, other])
-            refused = self._gap_refused(ox, oy, ov, exit_other)
+        if others and station < self._stop_index + STOP_GRACE:
+            exits = traffic.exit_arm[b]
+            refused = any(
+                self._gap_refused(float(state[j, 0]), float(state[j, 1]), float(state[j, 3]), int(exits[j]))
+                for j in others
+            )
             if refused:
                 to_stop = (self._stop_index - station) * PATH_SPACING
                 if to_stop - v * self._config.dt < STOP_MARGIN:
@@ -237,11 +252,21 @@ class GapAcceptanceCar:
                     target = min(target, math.sqrt(2.0 * STOP_DECELERATION * (to_stop - STOP_MARGIN)))
         self.yielding.append(refused)
 
-        # 2. a car ahead to brake for
-        if present and v > 0.0:
-            steps = self._steps_to_contact(x, y, heading, v, station, ox, oy, oheading, ov)
+        # 2. a car ahead to brake for (the soonest contact with any other car); a car at rest
+        # looks ahead at the speed one step of acceleration gives, and stays at rest if that
+        # would run into a car (without this a queued car crept into the one ahead of it)
+        if others:
+            probe = v if v > 0.0 else self._start_speed
+            # a car further than both can drive in the look-ahead plus the zones' reach cannot touch
+            reach = (probe + self._config.v_max) * self._config.dt * BRAKE_LOOKAHEAD_STEPS + self._reach
+            contacts = [
+                self._steps_to_contact(x, y, heading, probe, station, *(float(value) for value in state[j]))
+                for j in others
+                if math.hypot(float(state[j, 0]) - x, float(state[j, 1]) - y) <= reach
+            ]
+            steps = min((step for step in contacts if step is not None), default=None)
             if steps is not None:
-                return moves["hard_brake"] if steps <= 2 else moves["decelerate"]
+                return moves["hard_brake"] if steps <= 2 or v == 0.0 else moves["decelerate"]
 
         # 4. steer by pure pursuit
         ahead = min(station + int(max(3.0, 1.2 * v) / PATH_SPACING), len(self._path_x) - 1)

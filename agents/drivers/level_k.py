@@ -261,6 +261,11 @@ class LevelKDriver(PlannerDriver):
             for car, seed in enumerate(seeds):
                 self._levels[copy, car] = int(np.random.default_rng(seed).integers(1, 3))
 
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        self.check_bound()
+        if self.mixed:
+            self._levels[copy, car] = int(np.random.default_rng(seed).integers(1, 3))
+
     @property
     def levels(self) -> np.ndarray:
         """The level of every car in each copy, int64 (B, N) (a copy)."""

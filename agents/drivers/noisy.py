@@ -62,6 +62,13 @@ class NoisyLevelKDriver:
         self._rngs[copy] = [np.random.default_rng(seed) for seed in seeds]
         self._noisy[copy] = [[] for _ in seeds]
 
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        if self._rngs is None:
+            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
+        self.level_k.reset_car(copy, car, seed)
+        self._rngs[copy][car] = np.random.default_rng(seed)
+        self._noisy[copy][car] = []
+
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         """Each masked car draws (noisy?, a random action) from its generator, every decision (one
         stream per seed); the level-k driver decides for the cars that are not noisy."""

@@ -109,6 +109,11 @@ class QuantalLevelKDriver(PlannerDriver):
         self._rngs[copy] = [np.random.default_rng(seed) for seed in seeds]
         self._probabilities[copy] = [None] * len(seeds)
 
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        self.check_bound()
+        self._rngs[copy][car] = np.random.default_rng(seed)
+        self._probabilities[copy][car] = None
+
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         super().act(traffic, mask, out)  # Q of every masked (copy, car) into self._values
         for b, car in zip(*np.nonzero(mask)):

@@ -112,6 +112,12 @@ class SwitchingDriver(LevelKDriver):
         self._switch_step[copy] = [None] * len(seeds)
         self._history[copy] = [[] for _ in seeds]
 
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        self.check_bound()
+        self._levels[copy, car] = self.first
+        self._switch_step[copy][car] = None
+        self._history[copy][car] = []
+
     def _switches(self, traffic: VectorTraffic, b: int) -> bool:
         if self.at is not None:
             return int(traffic.steps[b]) * self._dt >= self.at - 1e-9
