@@ -6,6 +6,8 @@ env = roundabout_env.parallel_env()                        # PettingZoo, both ca
 env = roundabout_env.parallel_env(config={"n_cars": 4})    # four cars
 env = gymnasium.make("roundabout_env/Roundabout-v0")       # Gymnasium, car_0 vs a policy
 envs = gymnasium.make_vec("roundabout_env/Roundabout-v0", num_envs=256)  # 256 copies in one call
+env = gymnasium.make("roundabout_env/RoundaboutTraffic-v0")  # an ego in continuous traffic
+env = roundabout_env.traffic_env.traffic_parallel_env()   # PettingZoo, cars joining and leaving
 """
 
 from gymnasium.envs.registration import register, registry
@@ -33,6 +35,8 @@ from .seeds import EncounterSeeds, encounter_seeds
 __version__ = "0.1.0"
 
 ENV_ID = "roundabout_env/Roundabout-v0"
+#: Continuous traffic, one ego among cars of a driver mix (roundabout_env/traffic_gym_env.py).
+TRAFFIC_ENV_ID = "roundabout_env/RoundaboutTraffic-v0"
 
 if ENV_ID not in registry:
     register(
@@ -40,6 +44,8 @@ if ENV_ID not in registry:
         entry_point="roundabout_env.gym_env:RoundaboutGymEnv",
         vector_entry_point="roundabout_env.vector_env:RoundaboutVectorEnv",
     )
+if TRAFFIC_ENV_ID not in registry:
+    register(id=TRAFFIC_ENV_ID, entry_point="roundabout_env.traffic_gym_env:TrafficGymEnv")
 
 __all__ = [
     "AGENTS",
@@ -57,6 +63,7 @@ __all__ = [
     "RoundaboutModel",
     "RoundaboutParallelEnv",
     "SCENARIOS",
+    "TRAFFIC_ENV_ID",
     "Traffic",
     "agent_names",
     "encounter_seeds",

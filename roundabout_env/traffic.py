@@ -99,8 +99,12 @@ class TrafficSim:
         self.model = RoundaboutModel(self.config)
         self.capacity = self.arrivals.capacity
         given = drivers or {}
+        #: the drivers' names, the mix's and "agent" (the ego of :meth:`reset` with ``ego_after``)
+        self.driver_names = self.arrivals.driver_names + (
+            (AGENT,) if AGENT not in self.arrivals.driver_names else ()
+        )
         self.drivers = []
-        for name in self.arrivals.driver_names:
+        for name in self.driver_names:
             if name == AGENT:
                 self.drivers.append(None)
                 continue
@@ -136,10 +140,17 @@ class TrafficSim:
         self._has_reset = False
 
     # -- reset --------------------------------------------------------------------------------
-    def reset(self, seed: int) -> None:
+    def reset(self, seed: int, ego_after: float | None = None) -> None:
+        """Start run ``seed``: its schedule (:func:`~roundabout_env.arrivals.arrival_schedule`), an
+        empty road. With ``ego_after`` [s], the first vehicle arriving then or later is an agent
+        car whatever its drawn driver (its index is :attr:`ego`; None if none arrives)."""
         self.schedule = arrival_schedule(self.arrivals, seed)
         s = self.schedule
         names = self.arrivals.driver_names
+        self.ego = None
+        if ego_after is not None:
+            later = np.flatnonzero(s.time >= ego_after)
+            self.ego = int(later[0]) if len(later) else None
         self.vehicles = [
             Vehicle(
                 v,
@@ -151,6 +162,8 @@ class TrafficSim:
             )
             for v in range(len(s.time))
         ]
+        if self.ego is not None:
+            self.vehicles[self.ego].driver = AGENT
         t = self.traffic
         for array in (t.poses, t.route_index, t.routes, t.steps):
             array[...] = 0
@@ -172,7 +185,7 @@ class TrafficSim:
         self._mask = np.zeros((1, self.capacity), dtype=bool)
         self._out = np.full((1, self.capacity), core.NO_ACTION, dtype=np.int64)
         self._has_reset = True
-        self._admit()
+        self.admit()
 
     # -- step ---------------------------------------------------------------------------------
     @property
@@ -196,11 +209,12 @@ class TrafficSim:
     def vehicle_of(self, row: int) -> Vehicle:
         return self.vehicles[self.row_vehicle[row]]
 
-    def step(self, actions: dict | None = None) -> list[int]:
+    def step(self, actions: dict | None = None, admit: bool = True) -> list[int]:
         """Advance Δt with ``actions`` {row: action id} for the agent cars (every agent row needs
         one); returns the vehicles (indices) that left the road in this step, their records set.
-        The new arrivals enter at the end of the step, so that an agent that entered is observed
-        before it acts."""
+        The new arrivals enter at the end of the step (:meth:`admit`), so that an agent that
+        entered is observed before it acts; with ``admit=False`` the caller calls :meth:`admit`
+        (after reading the rows of the cars that left, which a new car may take)."""
         if not self._has_reset:
             raise RuntimeError("TrafficSim.step() before reset(seed)")
         if self.done:
@@ -274,13 +288,16 @@ class TrafficSim:
         for row, _ in ended:
             active[row] = False
             self.row_vehicle[row] = NO_VEHICLE
-        if not self.done:
-            self._admit()
+        if admit:
+            self.admit()
         return left
 
     # -- arrivals -----------------------------------------------------------------------------
-    def _admit(self) -> None:
-        """Arrivals up to now into their queues, then each queue's head onto the road if it can."""
+    def admit(self) -> None:
+        """Arrivals up to now into their queues, then each queue's head onto the road if it can
+        (none once the run is over); the queue lengths recorded."""
+        if self.done:
+            return
         s, now = self.schedule, self.time
         while self.next_arrival < len(s.time) and s.time[self.next_arrival] <= now:
             self.queues[int(s.entry_arm[self.next_arrival])].append(self.next_arrival)
@@ -321,7 +338,7 @@ class TrafficSim:
         t.results[0, row] = RESULT_NONE
         self.stopped[row] = 0
         self.row_vehicle[row] = v
-        driver_index = self.arrivals.driver_names.index(vehicle.driver)
+        driver_index = self.driver_names.index(vehicle.driver)
         self.row_driver[row] = driver_index
         vehicle.entered, vehicle.row = self.time, row
         driver = self.drivers[driver_index]
