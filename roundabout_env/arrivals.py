@@ -89,7 +89,7 @@ class ArrivalConfig:
     duration: float = 600.0
     max_vehicles: int | None = None
     mix: tuple[tuple[str, float], ...] = DEFAULT_MIX
-    capacity: int = 16
+    capacity: int = 24
     spawn_distance: float = 25.0
     spawn_speed: float = 4.0
     spawn_clearance: float = 10.0

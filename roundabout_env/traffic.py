@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import core
-from .arrivals import AGENT, ArrivalConfig, arrival_schedule, coerce_arrivals
+from .arrivals import AGENT, ArrivalConfig, Schedule, arrival_schedule, coerce_arrivals
 from .config import RoundaboutConfig, coerce_config
 from .episode_rules import RESULT_DEADLOCK, RESULT_NAMES, RESULT_NONE, RESULT_TIMEOUT
 from .features import Feature
@@ -140,11 +140,12 @@ class TrafficSim:
         self._has_reset = False
 
     # -- reset --------------------------------------------------------------------------------
-    def reset(self, seed: int, ego_after: float | None = None) -> None:
+    def reset(self, seed: int, ego_after: float | None = None, schedule: Schedule | None = None) -> None:
         """Start run ``seed``: its schedule (:func:`~roundabout_env.arrivals.arrival_schedule`), an
         empty road. With ``ego_after`` [s], the first vehicle arriving then or later is an agent
-        car whatever its drawn driver (its index is :attr:`ego`; None if none arrives)."""
-        self.schedule = arrival_schedule(self.arrivals, seed)
+        car whatever its drawn driver (its index is :attr:`ego`; None if none arrives). A given
+        ``schedule`` is played instead of the seed's (a lone car, for free-flow times)."""
+        self.schedule = arrival_schedule(self.arrivals, seed) if schedule is None else schedule
         s = self.schedule
         names = self.arrivals.driver_names
         self.ego = None

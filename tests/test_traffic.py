@@ -168,3 +168,41 @@ def test_a_new_car_in_a_row_resets_only_that_row_of_the_adaptive_beliefs():
     assert (state.beliefs[0, 2] == 0.5).all() and (state.beliefs[0, :, 2] == 0.5).all()
     assert state.beliefs[0, 0, 1] == 0.9 and state.beliefs[0, 3, 1] == 0.9
     assert not state.decided[0, 2] and state.decided[0, 0]
+
+
+def test_the_traffic_command_writes_its_measures_resumes_and_refuses_other_settings(tmp_path, capsys):
+    import csv
+    import json
+
+    from agents.cli import main
+
+    out = tmp_path / "traffic"
+    argv = ["traffic", "--flow", "200,500", "--minutes", "1", "--mix", "gap-acceptance", "--out", str(out)]
+    assert main([*argv, "--no-progress-bar"]) == 0
+    for name in (
+        "results.md",
+        "results.csv",
+        "traffic.png",
+        "runs.jsonl",
+        "vehicles_200.csv",
+        "vehicles_500.csv",
+    ):
+        assert (out / name).exists(), name
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert [r["flow"] for r in records] == [200.0, 500.0]
+    for record in records:
+        rows = list(csv.DictReader(open(out / f"vehicles_{record['flow']:g}.csv")))
+        assert len(rows) == record["arrived"]
+        reached = sum(row["result"] == "objective" for row in rows)
+        assert record["objective"] == reached and record["throughput_veh_h"] == pytest.approx(reached * 60)
+        assert record["entered"] == sum(row["entered"] != "" for row in rows)
+        assert record["settings"]["mix"] == [["gap-acceptance", 1.0]]
+    assert records[1]["queue_mean"] > records[0]["queue_mean"]
+    capsys.readouterr()
+    before = (out / "runs.jsonl").read_text()
+    assert main([*argv, "--no-progress-bar"]) == 0  # both flows kept: nothing run again
+    assert (out / "runs.jsonl").read_text() == before
+    assert main([*argv[:-2], "--seed", "1", "--out", str(out), "--no-progress-bar"]) == 2
+    assert "holds results of another run (seed: 0 in the file, 1 now)" in capsys.readouterr().err
+    assert main(["traffic", "--mix", "nosuch=1", "--out", str(tmp_path / "x")]) == 2
+    assert "unknown policy 'nosuch'" in capsys.readouterr().err

@@ -8,6 +8,9 @@
   car_0's policy, columns car_1's) as an annotated heatmap.
 * :func:`plot_training_curves`: the evaluation success rate of ``roundabout train-rl`` runs
   against the training steps, one line per run (with its 95 % Wilson band).
+* :func:`plot_traffic`: continuous traffic's measures (``roundabout traffic``) over time and
+  against the flow; :func:`plot_capacity`: entry capacity against the circulating flow beside
+  the HCM model (``roundabout capacity``).
 
 Episodes are :class:`~agents.episode.EpisodeResult` objects or their saved JSON (a file written
 by :func:`agents.media.episode_file.save_result`, or a play-session folder). The figures are made with
@@ -376,5 +379,48 @@ def plot_training_curves(runs: dict, path, title: str, references: dict | None =
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     ax.set_title(title)
+    figure.tight_layout()
+    return _save(figure, path)
+
+
+def plot_traffic(records: list[dict], path) -> Path:
+    """The traffic measures of ``roundabout traffic`` runs (records of
+    :mod:`agents.experiments.traffic_runs`): cars on the road and cars queued off it over each
+    run (one line per flow), and, for two flows or more, throughput, mean delay, mean queue and
+    collisions / off-road exits per 1000 vehicles against the flow."""
+    if not records:
+        raise ValueError("give at least one traffic run record")
+    several = len(records) > 1
+    figure = _figure(12.0 if several else 8.0, 7.0 if several else 3.5)
+    rows = 2 if several else 1
+    alive, queued = figure.add_subplot(rows, 2, 1), figure.add_subplot(rows, 2, 2)
+    for record in records:
+        timeline = np.array(record["timeline"], dtype=float).reshape(-1, 3)
+        label = f"{record['flow']:g} veh/h/arm"
+        alive.plot(timeline[:, 0] / 60.0, timeline[:, 1], label=label)
+        queued.plot(timeline[:, 0] / 60.0, timeline[:, 2], label=label)
+    for axis, what in ((alive, "cars on the road"), (queued, "cars queued off the road")):
+        axis.set_xlabel("time [min]")
+        axis.set_ylabel(what)
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=8)
+    if several:
+        flows = [record["flow"] for record in records]
+        left, right = figure.add_subplot(2, 2, 3), figure.add_subplot(2, 2, 4)
+        left.plot(flows, [record["throughput_veh_h"] for record in records], "o-", label="throughput [veh/h]")
+        left.plot(flows, [4 * flow for flow in flows], "k:", label="demand (4 arms) [veh/h]")
+        left.set_xlabel("flow per arm [veh/h]")
+        left.legend(fontsize=8)
+        left.grid(alpha=0.3)
+        twin = left.twinx()
+        twin.plot(flows, [record["delay_mean_s"] for record in records], "s--", color="tab:red")
+        twin.set_ylabel("mean delay [s]", color="tab:red")
+        right.plot(flows, [record["collisions_per_1000"] for record in records], "o-", label="collisions")
+        right.plot(flows, [record["off_road_per_1000"] for record in records], "s-", label="off road")
+        right.plot(flows, [record["removed_per_1000"] for record in records], "^-", label="stuck, removed")
+        right.set_xlabel("flow per arm [veh/h]")
+        right.set_ylabel("per 1000 vehicles")
+        right.legend(fontsize=8)
+        right.grid(alpha=0.3)
     figure.tight_layout()
     return _save(figure, path)

@@ -1,0 +1,83 @@
+"""``roundabout traffic``: continuous traffic at given flows, and its measures."""
+
+from __future__ import annotations
+
+from agents.help_format import DefaultsHelpFormatter
+
+DEFAULT_MIX = "level1=0.4,level2=0.3,adaptive=0.2,gap-acceptance=0.1"
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "traffic",
+        help="run continuous traffic at given flows and write its measures (table, plots)",
+        description="Cars arrive on every arm at FLOW veh/h (Poisson or fixed headways, seeded), each "
+        "driven by a driver drawn from the mix, for MINUTES simulated minutes per flow. Writes "
+        "OUT/results.md and results.csv (throughput, delay against the free-flow travel time, queues, "
+        "collisions, off-road exits and stuck cars removed per 1000 vehicles, deadlock events), "
+        "OUT/traffic.png, and the vehicles of each run in OUT/vehicles_FLOW.csv. Each finished flow is kept "
+        "in OUT/runs.jsonl and skipped when the command runs again with the same settings; other settings "
+        "stop the run (--overwrite starts afresh). docs/traffic.md defines the measures.",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    parser.add_argument("--flow", default="300", help="comma-separated flows per arm [veh/h], one run each")
+    parser.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per run")
+    parser.add_argument(
+        "--mix", default=DEFAULT_MIX, help="drivers and their shares, NAME=SHARE,... (policy names or specs)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="the runs' seed (arrivals, drivers)")
+    parser.add_argument("--headway", choices=("poisson", "fixed"), default="poisson", help="headways")
+    parser.add_argument("--capacity", type=int, default=24, help="the most cars on the road at once")
+    parser.add_argument(
+        "--stuck-timeout", type=float, default=60.0, help="seconds without moving before a car is removed"
+    )
+    parser.add_argument("--out", default="runs/traffic", help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help="delete the finished runs in OUT first")
+    parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def parse_flows(text: str) -> list[float]:
+    from agents.errors import UsageError
+
+    try:
+        flows = [float(item) for item in text.split(",") if item.strip()]
+    except ValueError:
+        raise UsageError(f"--flow {text!r}: give comma-separated numbers of veh/h, e.g. 200,400") from None
+    if not flows or len(set(flows)) != len(flows):
+        raise UsageError(f"--flow {text!r}: give one or more different flows")
+    return flows
+
+
+def run(args) -> int:
+    from agents.errors import UsageError, user_input
+    from agents.experiments.traffic_runs import markdown, run_flows, write_tables
+    from agents.media.plots import plot_traffic
+    from agents.outputs import folder_lock
+    from roundabout_env.arrivals import ArrivalConfig, parse_mix
+
+    flows = parse_flows(args.flow)
+    with user_input():
+        arrivals = ArrivalConfig(
+            flow=max(flows),
+            headway=args.headway,
+            duration=args.minutes * 60.0,
+            mix=parse_mix(args.mix),
+            capacity=args.capacity,
+            stuck_timeout=args.stuck_timeout,
+        )
+        for flow in flows:
+            arrivals.replace(flow=flow)
+        from roundabout_env.traffic import TrafficSim
+
+        TrafficSim(arrivals.replace(duration=1.0))  # the mix's drivers, resolved before any run
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    with folder_lock(args.out) as lock:
+        out = lock.parent
+        records = run_flows(flows, arrivals, args.seed, out, args.overwrite, not args.no_progress_bar)
+        write_tables(records, out)
+        plot_traffic(records, out / "traffic.png")
+    print(markdown(records))
+    print(f"wrote {args.out}/results.md, results.csv, traffic.png, vehicles_*.csv")
+    return 0
