@@ -37,15 +37,16 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def parse_flows(text: str) -> list[float]:
+def parse_flows(text: str, option: str = "--flow") -> list[float]:
+    """Comma-separated flows [veh/h], different and non-negative, or a UsageError naming ``option``."""
     from agents.errors import UsageError
 
     try:
         flows = [float(item) for item in text.split(",") if item.strip()]
     except ValueError:
-        raise UsageError(f"--flow {text!r}: give comma-separated numbers of veh/h, e.g. 200,400") from None
-    if not flows or len(set(flows)) != len(flows):
-        raise UsageError(f"--flow {text!r}: give one or more different flows")
+        raise UsageError(f"{option} {text!r}: give comma-separated numbers of veh/h, e.g. 200,400") from None
+    if not flows or len(set(flows)) != len(flows) or min(flows) < 0:
+        raise UsageError(f"{option} {text!r}: give one or more different flows >= 0")
     return flows
 
 

@@ -215,11 +215,11 @@ TABLE = (
 )
 
 
-def markdown(records: list[dict]) -> str:
-    """The records as a markdown table (the columns of TABLE)."""
-    lines = ["| " + " | ".join(header for _, header, _ in TABLE) + " |", "|" + "---:|" * len(TABLE)]
+def markdown(records: list[dict], table=TABLE) -> str:
+    """The records as a markdown table of the columns ``table`` ((key, header, format), ...)."""
+    lines = ["| " + " | ".join(header for _, header, _ in table) + " |", "|" + "---:|" * len(table)]
     for record in records:
-        lines.append("| " + " | ".join(fmt.format(record[key]) for key, _, fmt in TABLE) + " |")
+        lines.append("| " + " | ".join(fmt.format(record[key]) for key, _, fmt in table) + " |")
     return "\n".join(lines)
 
 
