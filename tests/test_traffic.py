@@ -206,3 +206,31 @@ def test_the_traffic_command_writes_its_measures_resumes_and_refuses_other_setti
     assert "holds results of another run (seed: 0 in the file, 1 now)" in capsys.readouterr().err
     assert main(["traffic", "--mix", "nosuch=1", "--out", str(tmp_path / "x")]) == 2
     assert "unknown policy 'nosuch'" in capsys.readouterr().err
+
+
+def test_the_hcm_single_lane_capacity_is_the_sixth_editions_form():
+    from agents.experiments.capacity import hcm_capacity
+
+    assert hcm_capacity(0.0) == pytest.approx(1380.0)
+    assert hcm_capacity(1000.0) == pytest.approx(1380.0 * np.exp(-1.02))  # 498 pc/h
+    assert np.all(np.diff(hcm_capacity(np.arange(0.0, 2000.0, 100.0))) < 0)
+
+
+def test_entry_capacity_falls_as_the_circulating_flow_in_front_of_it_grows(tmp_path, capsys):
+    import json
+
+    from agents.cli import main
+
+    out = tmp_path / "capacity"
+    argv = ["capacity", "--conflicting", "0,400", "--minutes", "2", "--warmup", "30", "--out", str(out)]
+    assert main([*argv, "--no-progress-bar"]) == 0
+    free, opposed = [json.loads(line) for line in (out / "capacity.jsonl").read_text().splitlines()]
+    assert free["circulating_veh_h"] == 0.0  # the east cars' own joining is not counted
+    assert free["entry_veh_h"] > 600.0 and free["saturated_pct"] == 100.0
+    assert opposed["circulating_veh_h"] > 300.0
+    assert opposed["entry_veh_h"] < free["entry_veh_h"] - 200.0
+    assert opposed["hcm_veh_h"] == pytest.approx(1380.0 * np.exp(-1.02e-3 * opposed["circulating_veh_h"]))
+    assert (out / "capacity.png").exists() and "entry capacity" in (out / "results.md").read_text()
+    capsys.readouterr()
+    assert main([*argv, "--no-progress-bar"]) == 0  # resumed: both points kept
+    assert len((out / "capacity.jsonl").read_text().splitlines()) == 2
