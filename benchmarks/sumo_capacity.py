@@ -22,6 +22,7 @@ insertion backlog is SUMO's queue off the road). Step 0.25 s, as ours.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import subprocess
@@ -154,6 +155,14 @@ def main(argv=None) -> int:
     parser.add_argument("--demand", type=float, default=1800.0)
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--warmup", type=float, default=60.0)
+    parser.add_argument(
+        "--ours",
+        nargs="*",
+        default=[],
+        metavar="LABEL=FILE",
+        help="capacity.jsonl files of `roundabout capacity` runs to draw beside SUMO's points",
+    )
+    parser.add_argument("--plot", default=None, help="a PNG of SUMO's points, the --ours runs and the HCM")
     args = parser.parse_args(argv)
     try:
         import libsumo  # noqa: F401
@@ -170,17 +179,28 @@ def main(argv=None) -> int:
         "| HCM c(v_c) [pc/h] | SUMO steps/s |"
     )
     print("|---:|---:|---:|---:|---:|")
+    points = []
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         net = write_network(config, folder)
         for q in [float(item) for item in args.conflicting.split(",")]:
             routes = write_routes(folder, args.demand, q, seconds, config)
             point = capacity_point(net, routes, seconds, args.warmup, config.dt)
+            points.append(point)
             print(
                 f"| {q:g} | {point['circulating_veh_h']:.0f} | {point['entry_veh_h']:.0f} | "
                 f"{point['hcm_veh_h']:.0f} | {point['steps_per_s']:.0f} |",
                 flush=True,
             )
+    if args.plot:
+        from agents.media.plots import plot_capacity
+
+        series = {}
+        for item in args.ours:
+            label, _, file = item.rpartition("=")
+            series[label or file] = [json.loads(line) for line in Path(file).read_text().splitlines()]
+        series["Eclipse SUMO (Krauss, its junction model, v ≤ 5 m/s)"] = points
+        print(f"wrote {plot_capacity(series, args.plot)}")
     return 0
 
 

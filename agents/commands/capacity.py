@@ -74,7 +74,7 @@ def run(args) -> int:
         )
         table = markdown(records, TABLE)
         (out / "results.md").write_text(table + "\n")
-        plot_capacity(records, out / "capacity.png", label=args.mix)
+        plot_capacity({f"{args.mix} (v ≤ 5 m/s, 10 m island)": records}, out / "capacity.png")
     print(table)
     print(f"wrote {args.out}/results.md, capacity.png, capacity.jsonl")
     return 0

@@ -426,18 +426,25 @@ def plot_traffic(records: list[dict], path) -> Path:
     return _save(figure, path)
 
 
-def plot_capacity(records: list[dict], path, label: str = "this package") -> Path:
-    """Entry capacity against the circulating flow (records of :mod:`agents.experiments.capacity`)
-    beside the HCM 6th edition's single-lane model c = 1380·exp(−1.02·10⁻³·v_c)."""
-    if not records:
-        raise ValueError("give at least one capacity record")
+def plot_capacity(series: dict, path) -> Path:
+    """Entry capacity against the circulating flow, one line per {label: records} (records with
+    ``circulating_veh_h`` and ``entry_veh_h``: :mod:`agents.experiments.capacity`'s, or SUMO's
+    from benchmarks/sumo_capacity.py), beside the HCM 6th edition's single-lane model
+    c = 1380·exp(−1.02·10⁻³·v_c)."""
+    if not series or not all(series.values()):
+        raise ValueError("give at least one labelled list of capacity records")
     figure = _figure(6.5, 4.5)
     axis = figure.add_subplot(1, 1, 1)
-    circulating = np.array([record["circulating_veh_h"] for record in records])
-    entry = np.array([record["entry_veh_h"] for record in records])
-    axis.plot(circulating, entry, "o-", label=f"{label} (v ≤ 5 m/s, 10 m island)")
-    grid = np.linspace(0.0, max(1500.0, float(circulating.max()) * 1.1), 100)
-    axis.plot(grid, 1380.0 * np.exp(-1.02e-3 * grid), "k--", label="HCM 6th ed.: 1380·exp(−1.02e-3·v_c)")
+    largest = 0.0
+    for label, records in series.items():
+        circulating = np.array([record["circulating_veh_h"] for record in records])
+        entry = np.array([record["entry_veh_h"] for record in records])
+        axis.plot(circulating, entry, "o-", label=label)
+        largest = max(largest, float(circulating.max()))
+    grid = np.linspace(0.0, max(1200.0, largest * 1.1), 100)
+    axis.plot(
+        grid, 1380.0 * np.exp(-1.02e-3 * grid), "k--", label="HCM 6th ed.: 1380·exp(−1.02e-3·v_c) [pc/h]"
+    )
     axis.set_xlabel("circulating flow in front of the entry v_c [veh/h]")
     axis.set_ylabel("entry capacity [veh/h]")
     axis.set_ylim(bottom=0.0)
