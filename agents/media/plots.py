@@ -439,7 +439,8 @@ def plot_capacity(series: dict, path) -> Path:
     for label, records in series.items():
         circulating = np.array([record["circulating_veh_h"] for record in records])
         entry = np.array([record["entry_veh_h"] for record in records])
-        axis.plot(circulating, entry, "o-", label=label)
+        order = np.argsort(circulating, kind="stable")  # a point per demand, drawn along v_c
+        axis.plot(circulating[order], entry[order], "o-", label=label)
         largest = max(largest, float(circulating.max()))
     grid = np.linspace(0.0, max(1200.0, largest * 1.1), 100)
     axis.plot(
