@@ -26,7 +26,11 @@ def register(subparsers) -> None:
     parser.add_argument("--demand", type=float, default=1800.0, help="the east arm's demand [veh/h]")
     parser.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per point")
     parser.add_argument("--warmup", type=float, default=60.0, help="seconds before the counting starts")
-    parser.add_argument("--mix", default="gap-acceptance", help="drivers and shares, NAME=SHARE,...")
+    parser.add_argument(
+        "--mix",
+        default="gap-acceptance",
+        help="drivers and shares, NAME=SHARE,... (default: gap-acceptance alone)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="the runs' seed")
     parser.add_argument("--capacity", type=int, default=32, help="the most cars on the road at once")
     parser.add_argument(

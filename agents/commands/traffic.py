@@ -23,7 +23,9 @@ def register(subparsers) -> None:
     parser.add_argument("--flow", default="300", help="comma-separated flows per arm [veh/h], one run each")
     parser.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per run")
     parser.add_argument(
-        "--mix", default=DEFAULT_MIX, help="drivers and their shares, NAME=SHARE,... (policy names or specs)"
+        "--mix",
+        default=DEFAULT_MIX,
+        help=f"drivers and their shares, NAME=SHARE,... (policy names or specs; default: {DEFAULT_MIX})",
     )
     parser.add_argument("--seed", type=int, default=0, help="the runs' seed (arrivals, drivers)")
     parser.add_argument("--headway", choices=("poisson", "fixed"), default="poisson", help="headways")

@@ -11,7 +11,8 @@ Definitions (per run of ``minutes`` at ``flow`` veh/h on every arm):
 * **delay** of a vehicle that reached its exit: (exit time − arrival time) − its free-flow time,
   so it holds the wait in the queue off the road and the time lost on it;
 * **queue**: vehicles waiting off the road on an arm, every step;
-* **per 1000 vehicles**: of the vehicles that entered the road;
+* **per 1000 vehicles**: the vehicles whose drive ended so (a collision, off road, removed), per
+  1000 vehicles that entered the road (a crash of two cars counts two);
 * **reached exit** [%]: of the vehicles that entered and left the road before the run's end
   (the cars still on the road at the end are not counted);
 * **removed**: cars taken off the road after ``stuck_timeout`` without moving (counted, result
