@@ -87,18 +87,16 @@ class TrafficSim:
         arrivals: an :class:`~roundabout_env.arrivals.ArrivalConfig`, a dict of overrides or None.
         config: the road (a RoundaboutConfig or a dict of overrides; n_cars and max_steps are set
             from ``arrivals``).
-        drivers: {policy name: driver} to use instead of resolving the mix's names (tests).
 
     ``reset(seed)`` starts run ``seed``; ``step(actions)`` advances Δt, ``actions`` {row: action id}
     for the rows of agent cars (:attr:`agent_rows`); ``done`` when the duration is over.
     """
 
-    def __init__(self, arrivals=None, config=None, drivers: dict | None = None):
+    def __init__(self, arrivals=None, config=None):
         self.arrivals = coerce_arrivals(arrivals)
         self.config = road_config(config, self.arrivals)
         self.model = RoundaboutModel(self.config)
         self.capacity = self.arrivals.capacity
-        given = drivers or {}
         #: the drivers' names, the mix's and "agent" (the ego of :meth:`reset` with ``ego_after``)
         self.driver_names = self.arrivals.driver_names + (
             (AGENT,) if AGENT not in self.arrivals.driver_names else ()
@@ -108,7 +106,7 @@ class TrafficSim:
             if name == AGENT:
                 self.drivers.append(None)
                 continue
-            driver = given.get(name) or resolve_batched_opponent(name)
+            driver = resolve_batched_opponent(name)
             if not callable(getattr(driver, "reset_car", None)):
                 raise ValueError(
                     f"mix driver {name!r} cannot drive in continuous traffic: it has no reset_car(copy, car, "
