@@ -125,7 +125,8 @@ class TrafficParallelEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start run ``seed`` (without a seed: the next seed drawn from the generator of the last
-        seeded reset); the env steps on until the first agent's car is on the road."""
+        seeded reset); the env steps on until the first agent's car is on the road. ``options``
+        are accepted (PettingZoo passes them) and not used: a run is its arrivals and its seed."""
         if seed is not None or not self._has_reset:
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         run = seed if seed is not None else int(self._np_random.integers(2**31))
