@@ -14,7 +14,9 @@ A work item (``--work``, repeatable) uses only the public API both checkouts sha
 * ``gym:NAME``: ``gymnasium.make("roundabout_env/Roundabout-v0", opponent=NAME)``, car_0 random;
   the time of ``env.step`` calls only (resets are not counted), steps per second;
 * ``parallel:N``: ``roundabout_env.parallel_env(config={"n_cars": N})``, every car random;
-  ``step`` calls only.
+  ``step`` calls only;
+* ``reset:N``: the same env's ``reset(seed=...)``, a new seed each call (``--steps`` resets a
+  burst).
 
 Each burst steps the same episodes in both checkouts (the same seeds and random actions), so the
 work is identical as long as the two behave the same. Workers run on one thread each, one at a
@@ -47,7 +49,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="the checkout compared with --base",
     )
     parser.add_argument(
-        "--work", action="append", help="a work item, gym:NAME or parallel:N (repeatable; default gym:random)"
+        "--work",
+        action="append",
+        help="a work item, gym:NAME, parallel:N or reset:N (repeatable; default gym:random)",
     )
     parser.add_argument("--bursts", type=int, default=20, help="timed bursts of each checkout per work item")
     parser.add_argument("--steps", type=int, default=3000, help="env steps per burst")
@@ -63,8 +67,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                 )
         for item in args.work or ["gym:random"]:
             kind, _, value = item.partition(":")
-            if kind not in ("gym", "parallel") or not value:
-                parser.error(f"--work must be gym:NAME or parallel:N, got {item!r}")
+            if kind not in ("gym", "parallel", "reset") or not value:
+                parser.error(f"--work must be gym:NAME, parallel:N or reset:N, got {item!r}")
         for name in ("bursts", "steps"):
             if getattr(args, name) < 1:
                 parser.error(f"--{name} must be at least 1, got {getattr(args, name)}")
@@ -127,10 +131,31 @@ def parallel_stepper(n_cars: int):
     return run
 
 
+def resetter(n_cars: int):
+    """A function (resets, start) -> seconds of ``reset(seed=start + i)`` calls of the parallel env
+    of ``n_cars`` cars."""
+    import roundabout_env
+
+    env = roundabout_env.parallel_env(config={"n_cars": n_cars})
+
+    def run(resets: int, start: int) -> float:
+        begin = time.perf_counter()
+        for seed in range(start, start + resets):
+            env.reset(seed=seed)
+        return time.perf_counter() - begin
+
+    return run
+
+
 def worker(item: str, warmup: int) -> None:
     """Serve bursts on stdin/stdout: a line "steps start" in, the burst's seconds out."""
     kind, _, value = item.partition(":")
-    run = gym_stepper(value) if kind == "gym" else parallel_stepper(int(value))
+    makers = {
+        "gym": gym_stepper,
+        "parallel": lambda cars: parallel_stepper(int(cars)),
+        "reset": lambda cars: resetter(int(cars)),
+    }
+    run = makers[kind](value)
     run(warmup, 10**6)
     for line in sys.stdin:
         steps, start = (int(word) for word in line.split())

@@ -34,6 +34,7 @@ bit (tests/test_n2_fixture.py).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -95,8 +96,19 @@ def start_route_index(pose: np.ndarray, route: np.ndarray) -> int:
     it counts as passed, so that a car placed by hand on the ring or its exit lane aims ahead
     instead of back at the far end of its entry lane (for a car on its entry lane this is the
     same as passing the gates from the route's start)."""
-    nearest = int(np.argmin(np.hypot(route[:, 0] - pose[0], route[:, 1] - pose[1])))
-    return int(advance_route(pose[0], pose[1], route, nearest))
+    return int(_start_route_index(float(pose[0]), float(pose[1]), route))
+
+
+@njit(cache=True)
+def _start_route_index(x, y, route):
+    """:func:`start_route_index` of a car at (x, y) [m], compiled: the first route point nearest
+    to it, then the gates passed from there."""
+    nearest, least = 0, np.inf
+    for k in range(route.shape[0]):
+        distance = math.hypot(route[k, 0] - x, route[k, 1] - y)
+        if distance < least:
+            nearest, least = k, distance
+    return advance_route(x, y, route, nearest)
 
 
 def step(traffic: Traffic, actions: np.ndarray, model) -> tuple[Traffic, np.ndarray, np.ndarray]:
