@@ -32,7 +32,7 @@ from .model import RoundaboutModel
 from .names import AGENTS, agent_names, check_encounter_cars
 from .observations import observation_space, observe
 from .scenarios import scenario_from_options
-from .seeds import encounter_seeds
+from .seeds import scenario_seed
 from .training_reward import RewardShaping
 
 __all__ = [
@@ -232,7 +232,7 @@ class RoundaboutParallelEnv(ParallelEnv):
     # -- reset ----------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None or not self._has_reset:
-            rng, rng_seed = seeding.np_random(encounter_seeds(seed).scenario)
+            rng, rng_seed = seeding.np_random(scenario_seed(seed))
         else:
             rng, rng_seed = self._np_random, self._np_random_seed
         scenario = scenario_from_options(self.config, options, rng)  # raises before any change

@@ -50,14 +50,22 @@ class EncounterSeeds:
     policies: tuple[int | None, ...]
 
 
-def encounter_seeds(seed: int | None, n_cars: int = DEFAULT_CARS) -> EncounterSeeds:
-    """The scenario seed and the ``n_cars`` policies' seeds of encounter ``seed`` (None: all unseeded)."""
-    check_encounter_cars(n_cars)
+def scenario_seed(seed: int | None) -> int | None:
+    """The seed of encounter ``seed``'s scenario generator: the encounter seed itself, checked
+    (a ValueError unless it is a non-negative int or None); :func:`encounter_seeds` without the
+    policies' seeds, for the env's reset."""
     if seed is not None and not (isinstance(seed, int) and seed >= 0):
         raise ValueError(
             f"an encounter seed must be a non-negative int or None, got {seed!r} of type "
             f"{type(seed).__name__}"
         )
+    return seed
+
+
+def encounter_seeds(seed: int | None, n_cars: int = DEFAULT_CARS) -> EncounterSeeds:
+    """The scenario seed and the ``n_cars`` policies' seeds of encounter ``seed`` (None: all unseeded)."""
+    check_encounter_cars(n_cars)
+    scenario_seed(seed)
     if seed is None:
         return EncounterSeeds(scenario=None, policies=(None,) * n_cars)
     policies = tuple(int(word) for word in np.random.SeedSequence(seed).generate_state(n_cars))
