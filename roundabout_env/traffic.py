@@ -115,6 +115,8 @@ class TrafficSim:
             driver.bind(1, self.config)
             self.drivers.append(driver)
         self.duration_steps = self.config.max_steps
+        #: steps a car may stand still before it is removed (``ArrivalConfig.stuck_timeout``)
+        self.stuck_steps = int(round(self.arrivals.stuck_timeout / self.config.dt))
         longest = max(len(self.model.route(a, b)) for a in range(4) for b in range(4) if a != b)
         c = self.capacity
         self.traffic = VectorTraffic(
@@ -269,9 +271,8 @@ class TrafficSim:
         else:
             self._standstill = 0
         ended_rows = {row for row, _ in ended}
-        timeout_steps = int(round(self.arrivals.stuck_timeout / self.config.dt))
         on_road = [row for row in np.flatnonzero(active).tolist() if row not in ended_rows]
-        stuck = [row for row in on_road if self.stopped[row] >= timeout_steps]
+        stuck = [row for row in on_road if self.stopped[row] >= self.stuck_steps]
         if stuck:
             longest = max(stuck, key=lambda row: (self.stopped[row], -self.row_vehicle[row]))
             ended.append((longest, RESULT_DEADLOCK))

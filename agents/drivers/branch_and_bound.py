@@ -49,11 +49,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from agents.drivers.bounds import (
-    leaf_disc_radius,
-    remaining_reward_bound,
-    rest_bound_model,
-)
+from agents.drivers.bounds import leaf_disc_radius, remaining_reward_bound, rest_bound_model
 from agents.drivers.cost_to_go import ENUMERATED_ACTIONS, LeafRegion, enumerated_maximum, region_maximum
 from agents.drivers.tree_search import (
     expand_children,
