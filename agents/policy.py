@@ -88,23 +88,26 @@ def check_bind(config, num_envs, driver_name: str) -> int:
     return int(num_envs)
 
 
-def one_copy_traffic(config: RoundaboutConfig) -> VectorTraffic:
-    """Zeroed :class:`~roundabout_env.vector_env.VectorTraffic` arrays of one copy (B = 1) of
-    ``config.n_cars`` cars, routes padded to the longest route of the road."""
+def empty_traffic(config: RoundaboutConfig, num_envs: int = 1) -> VectorTraffic:
+    """Zeroed :class:`~roundabout_env.vector_env.VectorTraffic` arrays of ``num_envs`` copies of
+    ``config.n_cars`` cars, no car on the road (arms −1), routes padded to the longest route of
+    the road."""
     model = shared_model(config)
-    n = config.n_cars
-    longest = max(len(model.route(a, b)) for a in range(4) for b in range(4) if a != b)
+    b, n = num_envs, config.n_cars
+    longest = max(
+        len(model.route(entry, exit_arm)) for entry in range(4) for exit_arm in range(4) if entry != exit_arm
+    )
     return VectorTraffic(
-        poses=np.zeros((1, n, 4)),
-        route_index=np.zeros((1, n), dtype=np.int64),
-        active=np.zeros((1, n), dtype=bool),
-        entry_arm=np.full((1, n), -1, dtype=np.int64),
-        exit_arm=np.full((1, n), -1, dtype=np.int64),
-        routes=np.zeros((1, n, longest, 6)),
-        route_length=np.ones((1, n), dtype=np.int64),
-        last_action=np.full((1, n), -1, dtype=np.int64),
-        results=np.zeros((1, n), dtype=np.int8),
-        steps=np.zeros(1, dtype=np.int64),
+        poses=np.zeros((b, n, 4)),
+        route_index=np.zeros((b, n), dtype=np.int64),
+        active=np.zeros((b, n), dtype=bool),
+        entry_arm=np.full((b, n), -1, dtype=np.int64),
+        exit_arm=np.full((b, n), -1, dtype=np.int64),
+        routes=np.zeros((b, n, longest, 6)),
+        route_length=np.ones((b, n), dtype=np.int64),
+        last_action=np.full((b, n), -1, dtype=np.int64),
+        results=np.zeros((b, n), dtype=np.int8),
+        steps=np.zeros(b, dtype=np.int64),
     )
 
 
@@ -203,7 +206,7 @@ class DriverPolicy:
         self._car = agent_index(agent, config.n_cars)
         if config != self._config:
             self.driver.bind(1, config)
-            self._traffic = one_copy_traffic(config)
+            self._traffic = empty_traffic(config)
             self._mask = np.zeros((1, config.n_cars), dtype=bool)
             self._out = np.full((1, config.n_cars), -1, dtype=np.int64)
             self._config = config

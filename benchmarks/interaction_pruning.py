@@ -25,7 +25,7 @@ from agents.drivers.adaptive import AdaptiveDriver
 from agents.drivers.game import PlannerDriver, slot_pools
 from agents.drivers.level_k import LevelKDriver
 from agents.drivers.quantal import QuantalLevelKDriver
-from agents.policy import one_copy_traffic, read_info
+from agents.policy import empty_traffic, read_info
 
 sys.path.insert(0, os.path.dirname(__file__))
 from decision_latency import recorded_states  # noqa: E402
@@ -41,7 +41,7 @@ DRIVERS = {
 def replay(make, config, episodes, prune: bool):
     """(actions, values, searches, CPU ms) per state of a fresh driver per episode, every car on
     the road deciding."""
-    traffic = one_copy_traffic(config)
+    traffic = empty_traffic(config)
     out = np.full((1, config.n_cars), -1, dtype=np.int64)
     actions, values, searches, times = [], [], [], []
     for states in episodes:

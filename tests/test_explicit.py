@@ -257,11 +257,11 @@ def test_features_match_between_the_traffic_arrays_and_records():
     builder = FeatureBuilder(shared_model(env.config))
     _, infos = states[-1]
     from agents.distill.labels import info_state
-    from agents.policy import one_copy_traffic, read_info
+    from agents.policy import empty_traffic, read_info
 
     poses, arms, index, active = info_state(infos["car_0"])
     rows = builder.from_records(poses[None], arms[None], index[None], active[None], np.array([1]))
-    traffic = one_copy_traffic(env.config)
+    traffic = empty_traffic(env.config)
     read_info(infos["car_1"], traffic, env.config)  # what the explicit controller's view reads
     np.testing.assert_allclose(rows[0], builder.from_traffic(traffic, 0, 1).astype(np.float32))
 

@@ -14,7 +14,7 @@ from agents.drivers.game import PlannerDriver, reach_discs, slot_pools
 from agents.drivers.level_k import LevelKDriver
 from agents.drivers.quantal import QuantalLevelKDriver
 from agents.drivers.tree_search import search_model
-from agents.policy import one_copy_traffic, read_info
+from agents.policy import empty_traffic, read_info
 from roundabout_env import RoundaboutConfig
 from roundabout_env.dynamics import step_pose
 from roundabout_env.model import shared_model
@@ -52,7 +52,7 @@ def decide_all(driver, config, infos, prune: bool):
     driver.bind(1, config)
     driver.set_pruning(prune)
     driver.reset(0, tuple(range(config.n_cars)))
-    traffic = one_copy_traffic(config)
+    traffic = empty_traffic(config)
     out = np.full((1, config.n_cars), -1, dtype=np.int64)
     actions, values, searches = [], [], []
     for info in infos:
@@ -115,7 +115,7 @@ def test_far_car_is_left_out():
     counts = {}
     for prune in (True, False):
         driver = LevelKDriver(1)
-        traffic = one_copy_traffic(config)
+        traffic = empty_traffic(config)
         driver.bind(1, config)
         driver.set_pruning(prune)
         read_info(info, traffic, config)

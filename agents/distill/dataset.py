@@ -29,12 +29,12 @@ from pathlib import Path
 import numpy as np
 
 import roundabout_env
-from agents.distill.labels import RECORD_FIELDS, closed_loop_records, random_records
+from agents.distill.labels import LABEL_LEVELS, RECORD_FIELDS, closed_loop_records, random_records
 from agents.errors import UsageError
 from roundabout_env import RoundaboutConfig
 from roundabout_env.model import road_fingerprint, shared_model
 
-DATASET_FORMAT = "roundabout-explicit-dataset/2"
+DATASET_FORMAT = "roundabout-explicit-dataset/3"
 SOURCES = ("random", "closed", "dagger")
 _SOURCE_IDS = {name: i for i, name in enumerate(SOURCES)}
 
@@ -46,11 +46,9 @@ class DatasetError(UsageError):
 def solver_settings(config: RoundaboutConfig) -> dict:
     """What the labels depend on besides the road: the exact solver and its parameters."""
     return {
-        # The text names the solver in every data set's metadata (a resumed data set must match it),
-        # so it keeps the module path the solver had when the shipped data sets were labelled.
         "solver": (
-            "agents.level_k.GameSnapshot (exact branch and bound, equal to the exhaustive tree search; "
-            "ties to the smallest sequence index)"
+            "agents.drivers.game.copy_level_labels (exact branch and bound, equal to the exhaustive tree "
+            "search; ties to the smallest sequence index), levels 0..3 of both cars"
         ),
         "horizon": config.horizon,
         "discount": config.discount,
@@ -58,7 +56,7 @@ def solver_settings(config: RoundaboutConfig) -> dict:
         "actions": [list(a) for a in config.actions],
         "dt": config.dt,
         "v_max": config.v_max,
-        "opponent_types": [1, 2],
+        "levels": LABEL_LEVELS,
     }
 
 

@@ -1,23 +1,29 @@
 """Traffic states and their labels from the exact solver.
 
 A *record* is one traffic state seen by one car (the ego): both poses, both routes (entry and
-exit arm), both route indices, which cars are on the road, and the ego's index. Its labels come
-from :class:`agents.drivers.level_k.GameSnapshot` only, exactly as
-:class:`agents.drivers.adaptive.AdaptivePolicy` computes them (ego e, opponent o):
+exit arm), both route indices, which cars are on the road, and the ego's index. Its labels are
+the level-k game of the state, for both cars and every level k = 0 .. 3 (:data:`LABEL_LEVELS`):
 
-* ``opp_type1``, ``opp_type2``: the opponent's first action as a type-1 (level-1) and as a type-2
-  (level-2) driver; ζ(X) = ``opp_type1 != opp_type2`` (a critical state, NN_B's label);
-* ``ego_best[η-1]``: γ_ego*(X, η), the ego's first action of its best response to the opponent's
-  type-η trajectory (NN_A's label);
-* ``ego_q``, ``opp_q``: the best cumulative reward of each first action (the maximum over the
-  leaves below it) in the same searches; auxiliary training targets only (the labels are the
-  solver's own argmax);
-* η(X, γ_opp) (NN_C's label) is :func:`agents.drivers.adaptive.nearest_type` of γ_opp against the two
-  opponent actions, on critical states only; it is derived from the two stored actions when the
-  data set is loaded.
+* ``level_q[car, k]``: the best cumulative reward below each first action of the car's level-k
+  best response (level 0: the other car held still; level k ≥ 1: against the other car's
+  level-(k−1) sequence), :func:`agents.drivers.game.level_values`;
+* ``level_action[car, k]``: that car's level-k first action, the first action of the best value
+  (ties to the smallest action, as the solver's smallest sequence index); −1 for a car off the road.
 
-With the opponent off the road there is no opponent action (-1) and ``ego_best`` holds the ego's
-best sequence alone (what the adaptive controller does then) for both η.
+Every label of the explicit controller is one of these (:func:`adaptive_labels`), exactly as
+:class:`agents.drivers.adaptive.AdaptivePolicy` computes them (ego e, opponent o): the opponent's
+type-1 and type-2 first actions ``opp_type1``, ``opp_type2`` are its level-1 and level-2 ones, and
+ζ(X) = ``opp_type1 != opp_type2`` (a critical state, NN_B's label); γ_ego*(X, η), the ego's best
+response to the opponent's type-η trajectory (NN_A's label), is the ego's level-(η + 1) action;
+η(X, γ_opp) (NN_C's label) is :func:`agents.drivers.adaptive.nearest_type` of γ_opp against the
+two opponent actions, on critical states only. The distilled level-k drivers
+(:mod:`agents.explicit.level_k`) learn the ego's level-0, 1 and 2 actions. With the opponent off
+the road every level of the ego is its best sequence alone (what the adaptive controller does then).
+
+The labels are computed by :class:`Labeller`: the compiled game of :mod:`agents.drivers.game` on
+many states at once (one copy per state, every (car, level) sequence of a state searched once,
+the copies shared dynamically between threads), equal to the reference :class:`GameSnapshot`
+(:func:`label_snapshot`; tests/test_distill_labels.py).
 
 States come from two sources: random states over the roadway (:func:`random_records`) and the
 states visited in closed-loop encounters (:func:`closed_loop_records`), the latter also with the
@@ -27,29 +33,42 @@ explicit controller driving (DAgger rounds).
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from agents.drivers.game import check_threads, copy_level_labels, share_copies, slot_pools
 from agents.drivers.level_k import GameSnapshot
+from agents.drivers.tree_search import search_model
+from agents.policy import empty_traffic
 from roundabout_env import AGENTS, RoundaboutModel
 from roundabout_env.features import Feature, car_features
 from roundabout_env.routes import advance_route
 from roundabout_env.seeds import encounter_seeds
 
+#: Levels labelled for each car: 0 .. 3 (the level-k drivers read 0 .. 2, the adaptive
+#: controller's best responses to type-1 and type-2 are levels 2 and 3).
+LABEL_LEVELS = 4
 #: The record arrays and their dtypes (first axis: records).
 RECORD_FIELDS = {
-    "poses": np.float64,  # (N, 2, 4) x, y, θ, v of car_0 and car_1
+    "poses": np.float64,  # (N, 2, 4) x [m], y [m], θ [rad], v [m/s] of car_0 and car_1
     "arms": np.int8,  # (N, 2, 2) entry arm, exit arm
     "route_index": np.int16,  # (N, 2)
     "active": np.bool_,  # (N, 2)
     "ego": np.int8,  # (N,)
-    "opp_type1": np.int8,  # (N,) -1 without an opponent
-    "opp_type2": np.int8,
-    "ego_best": np.int8,  # (N, 2) for η = 1, 2
-    "ego_q": np.float32,  # (N, 2, 6) the ego's best value per first action, for η = 1, 2
-    "opp_q": np.float32,  # (N, 2, 6) the opponent's, as type-1 and type-2 (0 without an opponent)
+    "level_action": np.int8,  # (N, 2, LABEL_LEVELS) each car's level-k first action, −1 off the road
+    "level_q": np.float32,  # (N, 2, LABEL_LEVELS, 6) each car's level-k best value per first action
 }
 STATE_FIELDS = ("poses", "arms", "route_index", "active", "ego")
+_FIELD_SHAPES = {
+    "poses": (2, 4),
+    "arms": (2, 2),
+    "route_index": (2,),
+    "active": (2,),
+    "ego": (),
+    "level_action": (2, LABEL_LEVELS),
+    "level_q": (2, LABEL_LEVELS, 6),
+}
 
 
 def record_info(poses, arms, route_index, active) -> dict:
@@ -80,7 +99,8 @@ def action_values(game: GameSnapshot, car: int, other_trajectory) -> np.ndarray:
 
 
 def label_snapshot(game: GameSnapshot, ego: int) -> tuple[int, int, int, int]:
-    """(opp_type1, opp_type2, ego_best η=1, ego_best η=2) of one state for one ego, exact."""
+    """(opp_type1, opp_type2, ego_best η=1, ego_best η=2) of one state for one ego, exact: the
+    reference form of :func:`adaptive_labels`, on a :class:`GameSnapshot`."""
     opponent = 1 - ego
     if not game.other_present(ego):
         alone = game.first_action(game.level_leaf(ego, 0))
@@ -97,22 +117,6 @@ def label_snapshot(game: GameSnapshot, ego: int) -> tuple[int, int, int, int]:
     )
 
 
-def snapshot_values(game: GameSnapshot, ego: int) -> tuple[np.ndarray, np.ndarray]:
-    """(ego_q (2, 6), opp_q (2, 6)): per-first-action values of the searches behind the labels."""
-    opponent = 1 - ego
-    n = game.n_actions
-    if not game.other_present(ego):
-        alone = action_values(game, ego, None)
-        return np.stack([alone, alone]), np.zeros((2, n))
-    ego_q = np.stack(
-        [action_values(game, ego, game.trajectory(opponent, game.level_leaf(opponent, k))) for k in (1, 2)]
-    )
-    opp_q = np.stack(
-        [action_values(game, opponent, game.trajectory(ego, game.level_leaf(ego, k))) for k in (0, 1)]
-    )
-    return ego_q, opp_q
-
-
 def label_info(model: RoundaboutModel, info: dict, ego: int) -> dict:
     """The labels of one state (an env info dict, or :func:`record_info`) for ego car ``ego``."""
     type1, type2, best1, best2 = label_snapshot(GameSnapshot(model, info), ego)
@@ -124,53 +128,156 @@ def label_info(model: RoundaboutModel, info: dict, ego: int) -> dict:
     }
 
 
-class RecordBuffer:
-    """Accumulates labelled records; ``arrays()`` gives the RECORD_FIELDS arrays."""
+def adaptive_labels(records: dict) -> dict[str, np.ndarray]:
+    """The explicit controller's labels of every record, from its level labels (module docstring):
+    ``opp_type1``, ``opp_type2`` int8 (N,) (−1 without an opponent), ``ego_best`` int8 (N, 2) for
+    η = 1, 2, ``ego_q`` float32 (N, 2, 6) the ego's values behind them, ``opp_q`` float32 (N, 2, 6)
+    the opponent's as type-1 and type-2 (zeros without an opponent)."""
+    rows = np.arange(len(records["ego"]))
+    ego = records["ego"].astype(np.int64)
+    opponent = 1 - ego
+    action, q = records["level_action"], records["level_q"]
+    return {
+        "opp_type1": action[rows, opponent, 1],
+        "opp_type2": action[rows, opponent, 2],
+        "ego_best": action[rows, ego, 2:4],
+        "ego_q": q[rows, ego, 2:4],
+        "opp_q": q[rows, opponent, 1:3],
+    }
 
-    def __init__(self, model: RoundaboutModel):
+
+class Labeller:
+    """The level labels of many two-car states in one call: one copy of the compiled game per
+    state (:func:`agents.drivers.game.copy_level_labels`), the copies handed out one at a time to
+    ``threads`` threads (:func:`agents.drivers.game.share_copies`). Labels do not depend on the
+    thread count or on which states are labelled together (each copy starts a new memo).
+
+    Args:
+        model: the shared RoundaboutModel (two cars).
+        threads: 1 .. NUMBA_NUM_THREADS.
+        with_values: also the best value per first action of every (car, level) (``level_q``;
+            one search per first action's bound, several times the cost of the actions alone);
+            without them ``level_q`` is zeros.
+        chunk: states per call of the compiled game (bounds the traffic arrays: about 20 kB a state).
+    """
+
+    def __init__(self, model: RoundaboutModel, threads: int = 1, with_values: bool = True, chunk: int = 2048):
+        if model.config.n_cars != 2:
+            raise ValueError(
+                f"the labels are of two-car states; the model has n_cars = {model.config.n_cars}"
+            )
+        if not isinstance(with_values, bool):
+            raise ValueError(f"with_values must be True or False, got {with_values!r}")
         self.model = model
-        self.rows: dict[str, list] = {name: [] for name in RECORD_FIELDS}
+        self.threads = check_threads(threads)
+        self.with_values = with_values
+        self.chunk = int(chunk)
+        self._search_model = search_model(model)
+        self._pools = slot_pools(model.config, LABEL_LEVELS)
+        self._traffic = empty_traffic(model.config, self.chunk)
+        self._actions = np.full((self.chunk, 2, LABEL_LEVELS), -1, dtype=np.int64)
+        self._values = np.zeros((self.chunk, 2, LABEL_LEVELS, model.config.n_actions))
+        self._executor = (
+            ThreadPoolExecutor(self.threads, thread_name_prefix="labeller") if self.threads > 1 else None
+        )
+
+    def label(self, poses, arms, route_index, active) -> tuple[np.ndarray, np.ndarray]:
+        """(level_action int8 (M, 2, LABEL_LEVELS), level_q float64 (M, 2, LABEL_LEVELS, A)) of M
+        states: poses (M, 2, 4), arms (M, 2, 2) of (entry, exit), route_index (M, 2), active (M, 2)."""
+        count = len(poses)
+        actions = np.full((count, 2, LABEL_LEVELS), -1, dtype=np.int8)
+        q = np.zeros((count, 2, LABEL_LEVELS, self.model.config.n_actions))
+        for start in range(0, count, self.chunk):
+            stop = min(count, start + self.chunk)
+            self._load(poses[start:stop], arms[start:stop], route_index[start:stop], active[start:stop])
+            self._run(stop - start)
+            actions[start:stop] = self._actions[: stop - start]
+            q[start:stop] = self._values[: stop - start]
+        return actions, q
+
+    def _load(self, poses, arms, route_index, active) -> None:
+        t = self._traffic
+        count = len(poses)
+        t.poses[:count] = poses
+        t.route_index[:count] = route_index
+        t.active[:count] = active
+        t.active[count:] = False
+        for b in range(count):
+            for car in range(2):
+                entry, exit_arm = int(arms[b][car][0]), int(arms[b][car][1])
+                if (entry, exit_arm) == (t.entry_arm[b, car], t.exit_arm[b, car]):
+                    continue
+                route = self.model.route(entry, exit_arm)
+                t.routes[b, car] = 0.0
+                t.routes[b, car, : len(route)] = route
+                t.route_length[b, car] = len(route)
+                t.entry_arm[b, car], t.exit_arm[b, car] = entry, exit_arm
+
+    def _run(self, count: int) -> None:
+        self._actions[:] = -1
+        self._values[:] = 0.0
+        args = (LABEL_LEVELS, self.with_values, self._search_model, self._traffic, self._pools)
+        out = (self._actions, self._values)
+        if self._executor is None:
+            for b in range(count):
+                copy_level_labels(b, 0, *args, *out)
+            return
+        share_copies(
+            self._executor,
+            self.threads,
+            list(range(count)),
+            lambda b, slot: copy_level_labels(b, slot, *args, *out),
+        )
+
+
+class RecordBuffer:
+    """Accumulates traffic states and their records (one per ego); ``arrays()`` labels the states
+    not labelled yet in one batch (:class:`Labeller`, each state once for all its egos) and gives
+    the RECORD_FIELDS arrays."""
+
+    def __init__(self, model: RoundaboutModel, threads: int = 1):
+        self.model = model
+        self.labeller = Labeller(model, threads)
+        self.states: list[tuple] = []  # (poses, arms, route_index, active) per state
+        self.record_state: list[int] = []  # the state of each record
+        self.record_ego: list[int] = []
+        self.level_action = np.zeros((0, 2, LABEL_LEVELS), dtype=np.int8)
+        self.level_q = np.zeros((0, 2, LABEL_LEVELS, model.config.n_actions))
 
     def __len__(self) -> int:
-        return len(self.rows["ego"])
+        return len(self.record_ego)
 
     def add_state(self, poses, arms, route_index, active, egos=(0, 1)) -> None:
-        """Label one traffic state for each listed ego on the road (one shared snapshot)."""
-        info = record_info(poses, arms, route_index, active)
-        game = GameSnapshot(self.model, info)
+        """One traffic state, a record for each listed ego on the road (labelled by ``arrays``)."""
+        egos = [int(ego) for ego in egos if active[ego]]
+        if not egos:
+            return
+        self.states.append((poses, arms, route_index, active))
         for ego in egos:
-            if not active[ego]:
-                continue
-            type1, type2, best1, best2 = label_snapshot(game, ego)
-            ego_q, opp_q = snapshot_values(game, ego)
-            for name, value in (
-                ("poses", poses),
-                ("arms", arms),
-                ("route_index", route_index),
-                ("active", active),
-                ("ego", ego),
-                ("opp_type1", type1),
-                ("opp_type2", type2),
-                ("ego_best", (best1, best2)),
-                ("ego_q", ego_q),
-                ("opp_q", opp_q),
-            ):
-                self.rows[name].append(value)
+            self.record_state.append(len(self.states) - 1)
+            self.record_ego.append(ego)
 
     def arrays(self, limit: int | None = None) -> dict[str, np.ndarray]:
+        done = len(self.level_action)
+        if done < len(self.states):
+            poses, arms, route_index, active = (np.array(field) for field in zip(*self.states[done:]))
+            actions, q = self.labeller.label(poses, arms, route_index, active)
+            self.level_action = np.concatenate([self.level_action, actions])
+            self.level_q = np.concatenate([self.level_q, q])
+        rows = np.array(self.record_state[:limit], dtype=np.int64)
+        stored = (
+            [np.array([self.states[i][field] for i in rows]) for field in range(4)] if len(rows) else None
+        )
         out = {}
         for name, dtype in RECORD_FIELDS.items():
-            values = self.rows[name][:limit]
-            shape = {
-                "poses": (0, 2, 4),
-                "arms": (0, 2, 2),
-                "route_index": (0, 2),
-                "active": (0, 2),
-                "ego_best": (0, 2),
-                "ego_q": (0, 2, 6),
-                "opp_q": (0, 2, 6),
-            }.get(name, (0,))
-            out[name] = np.array(values, dtype=dtype) if values else np.zeros(shape, dtype=dtype)
+            if stored is None:
+                out[name] = np.zeros((0, *_FIELD_SHAPES[name]), dtype=dtype)
+            elif name in STATE_FIELDS[:4]:
+                out[name] = stored[STATE_FIELDS.index(name)].astype(dtype)
+            elif name == "ego":
+                out[name] = np.array(self.record_ego[:limit], dtype=dtype)
+            else:
+                out[name] = getattr(self, name)[rows].astype(dtype)
         return out
 
 

@@ -31,6 +31,7 @@ import numpy as np
 
 import roundabout_env
 from agents.distill.dataset import SOURCES, load_dataset, read_meta, road_fingerprint, solver_settings
+from agents.distill.labels import adaptive_labels
 from agents.distill.settings import NetTrainSettings
 from agents.explicit.features import FEATURE_VERSION, FeatureBuilder
 from agents.explicit.model_file import MODEL_FORMAT, save_model
@@ -217,6 +218,7 @@ def train(
     model = shared_model(config)
     meta = read_meta(data_dir)
     records = load_dataset(data_dir, config)
+    records.update(adaptive_labels(records))
     if meta.get("road_fingerprint") != road_fingerprint(model):
         log(
             f"warning: {data_dir} was labelled on road fingerprint {meta.get('road_fingerprint')}, the "

@@ -480,6 +480,24 @@ def decide_copy(b, slot, mask, plan, model, traffic, pools, out):
             out[b, car] = adaptive_action(copy, car, adaptive)
 
 
+@njit(cache=True, nogil=True)
+def copy_level_labels(b, slot, levels, with_values, model, traffic, pools, actions, values):
+    """For every car on the road of copy b and every level k < ``levels``: ``actions[b, car, k]``
+    (int64 (B, N, L)) the first action of the car's level-k sequence (:func:`level_leaf`) and,
+    with ``with_values``, ``values[b, car, k]`` (float64 (B, N, L, A)) the best cumulative reward
+    below each first action of that best response (:func:`level_values`), all from one decision
+    memo of the copy (each (car, level) sequence searched once). The distillation labels
+    (:mod:`agents.distill.labels`); releases the GIL (:func:`share_copies`)."""
+    trees, memo = _slot_work(pools, slot)
+    copy = start_copy(model, traffic, b, trees, memo, False, True)
+    for car in range(traffic.active.shape[1]):
+        if traffic.active[b, car]:
+            for k in range(levels):
+                actions[b, car, k] = first_action(copy, level_leaf(copy, car, k))
+                if with_values:
+                    values[b, car, k] = level_values(copy, car, k)
+
+
 @njit(cache=True)
 def decide_every_copy(mask, plan, model, traffic, pools, out):
     """:func:`decide_copy` for every copy with a masked car, one after another in slot 0 (one
@@ -597,17 +615,29 @@ class PlannerDriver:
         if self.threads == 1:
             decide_every_copy(mask, plan, self._model, traffic, self._pools, out)
             return
-        pending = np.flatnonzero(mask.any(axis=1)).tolist()
-        handed_out = itertools.count()  # next() on it is atomic under the GIL: a shared counter
-
-        def work(slot: int) -> None:
-            index = next(handed_out)
-            while index < len(pending):
-                decide_copy(pending[index], slot, mask, plan, self._model, traffic, self._pools, out)
-                index = next(handed_out)
-
         if self._executor is None or self._executor_threads != self.threads:
             self._executor = ThreadPoolExecutor(self.threads, thread_name_prefix=self.name)
             self._executor_threads = self.threads
-        for future in [self._executor.submit(work, slot) for slot in range(self.threads)]:
-            future.result()  # waits, and raises what a worker raised
+        share_copies(
+            self._executor,
+            self.threads,
+            np.flatnonzero(mask.any(axis=1)).tolist(),
+            lambda b, slot: decide_copy(b, slot, mask, plan, self._model, traffic, self._pools, out),
+        )
+
+
+def share_copies(executor: ThreadPoolExecutor, threads: int, copies: list[int], work) -> None:
+    """``work(b, slot)`` for every copy b of ``copies`` on ``threads`` threads of ``executor``
+    (slots 0 .. threads − 1), each thread taking the next copy not yet taken from a shared
+    counter (dynamic scheduling, :class:`PlannerDriver`); ``work`` must release the GIL to run
+    side by side. Returns when every copy is done; raises what a thread raised."""
+    handed_out = itertools.count()  # next() on it is atomic under the GIL: a shared counter
+
+    def run(slot: int) -> None:
+        index = next(handed_out)
+        while index < len(copies):
+            work(copies[index], slot)
+            index = next(handed_out)
+
+    for future in [executor.submit(run, slot) for slot in range(threads)]:
+        future.result()

@@ -40,7 +40,7 @@ from agents.drivers.tree_search import (
     search_model,
     sequence_trajectory,
 )
-from agents.policy import DriverPolicy, check_flag, check_info, one_copy_traffic, read_info
+from agents.policy import DriverPolicy, check_flag, check_info, empty_traffic, read_info
 from roundabout_env import RoundaboutConfig, RoundaboutModel, agent_names
 
 
@@ -73,7 +73,7 @@ class GameSnapshot:
         self.active = np.asarray(info["active"], dtype=bool)
         self.n_cars = len(self.state)
         self.agents = agent_names(self.n_cars)
-        self._traffic = one_copy_traffic(cfg)
+        self._traffic = empty_traffic(cfg)
         read_info(info, self._traffic, cfg)
         #: one node tree per car (a leading car axis), shared by the game and the searches here
         self._trees = node_arrays(self.n_actions, self.horizon, (self.n_cars,))
