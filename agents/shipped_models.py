@@ -23,8 +23,9 @@ class ShippedModel:
     Attributes:
         name: its policy name.
         file: its file in :data:`MODELS_DIR`.
-        kind: "sb3" (a stable-baselines3 zip, :mod:`agents.rl`) or "explicit" (the distilled
-            controller's weights, :mod:`agents.explicit`).
+        kind: "sb3" (a stable-baselines3 zip, :mod:`agents.rl`) or "explicit" (distilled nets,
+            :mod:`agents.explicit`: the explicit controller's, or the distilled level-k drivers' of
+            ``explicit-level0``, ``-level1``, ``-level2`` and ``explicit-mixed``, listed under the last).
         success_floor: the successes out of 20 that ``tests/test_rl.py`` requires of it as car_0
             against the mixed opponent on encounters 0..19, or None when its own tests hold it
             (the explicit controller: ``tests/test_explicit.py``). Measured with the models of
@@ -43,6 +44,7 @@ SHIPPED_MODELS = {
     model.name: model
     for model in (
         ShippedModel("explicit", "explicit.pt", "explicit"),
+        ShippedModel("explicit-mixed", "explicit_level_k.pt", "explicit"),
         ShippedModel("ppo", "ppo_mixed.zip", "sb3", success_floor=18),
         ShippedModel("dqn", "dqn_mixed.zip", "sb3", success_floor=10),
     )

@@ -3,8 +3,10 @@
 roundabout distill dataset   --states N --out DIR        label states with the exact solver
 roundabout distill dagger    --data DIR --model FILE --states N --round R
 roundabout distill train     --data DIR --out FILE       train NN_A, NN_B, NN_C
+roundabout distill level-k   --data DIR --out FILE       train NN_L (the distilled level-k drivers)
 roundabout distill build     --data DIR --out FILE ...   all of the above, with DAgger rounds
 roundabout distill agreement --episodes N [--model FILE] action agreement with the exact controller
+                             [--level K]                 ... of explicit-levelK with the exact levelK
 """
 
 from __future__ import annotations
@@ -82,6 +84,19 @@ def register(subparsers) -> None:
     p.set_defaults(func=run_train)
 
     p = sub.add_parser(
+        "level-k",
+        help="train NN_L, the distilled level-0/1/2 drivers (explicit-level0 .. explicit-mixed)",
+        formatter_class=fmt,
+        description="Train NN_L (torch, CPU, seeded) on an 8:2 split of DIR: the ego's level-0, level-1 and "
+        "level-2 first actions of every record, the level one-hot as its extra input; save FILE (format "
+        "roundabout-explicit-level-k/1) and print the validation accuracy per level.",
+    )
+    p.add_argument("--data", required=True, help="data set directory")
+    p.add_argument("--out", required=True, help="weights file to write (.pt)")
+    add_dataclass_arguments(p, NetTrainSettings)
+    p.set_defaults(func=run_level_k)
+
+    p = sub.add_parser(
         "build",
         help="dataset, train, then DAgger rounds (dagger + train) in one go",
         formatter_class=fmt,
@@ -123,6 +138,14 @@ def register(subparsers) -> None:
         action="store_true",
         help="also run the exact adaptive controller on the same encounters",
     )
+    p.add_argument(
+        "--level",
+        type=int,
+        choices=(0, 1, 2),
+        default=None,
+        help="instead: drive car_0 with explicit-levelK (--model: its NN_L file) and count its agreement "
+        "with the exact levelK driver",
+    )
     p.set_defaults(func=run_agreement)
     parser.set_defaults(func=lambda args: parser.print_help() or 2)
 
@@ -137,9 +160,9 @@ def _dataset(out, states, fraction, labelling: LabellingSettings, command) -> di
         raise UsageError(f"--closed-loop-fraction must be in [0, 1], got {fraction}")
     output_folder(out, "--out" if command == "dataset" else "--data")
     closed = round(states * fraction)
-    jobs = plan_jobs(out, "random", states - closed, labelling.shard_size, labelling.seed) + plan_jobs(
-        out, "closed", closed, labelling.shard_size, labelling.seed
-    )
+    jobs = plan_jobs(
+        out, "random", states - closed, labelling.shard_size, labelling.seed, values=labelling.values
+    ) + plan_jobs(out, "closed", closed, labelling.shard_size, labelling.seed, values=labelling.values)
     write_meta(
         out,
         RoundaboutConfig(),
@@ -149,6 +172,7 @@ def _dataset(out, states, fraction, labelling: LabellingSettings, command) -> di
             "closed_loop_fraction": fraction,
             "shard_size": labelling.shard_size,
             "seed": labelling.seed,
+            "values": labelling.values,
             "time": time.strftime("%Y-%m-%d %H:%M:%S"),
         },
     )
@@ -169,7 +193,16 @@ def _dagger(data, model, states, round_, labelling: LabellingSettings, command) 
     if round_ < 1:
         raise UsageError(f"--round must be >= 1, got {round_}")
     load_model(model, RoundaboutConfig())  # fail early on a bad file
-    jobs = plan_jobs(data, "dagger", states, labelling.shard_size, labelling.seed, round_, model_path=model)
+    jobs = plan_jobs(
+        data,
+        "dagger",
+        states,
+        labelling.shard_size,
+        labelling.seed,
+        round_,
+        model_path=model,
+        values=labelling.values,
+    )
     write_meta(
         data,
         RoundaboutConfig(),
@@ -243,6 +276,14 @@ def run_train(args) -> int:
     return 0
 
 
+def run_level_k(args) -> int:
+    from agents.distill.train import train_level_k
+
+    _check_training(args)
+    train_level_k(args.data, args.out, dataclass_from_args(NetTrainSettings, args))
+    return 0
+
+
 def run_build(args) -> int:
     _check_training(args)
     out = Path(args.out)
@@ -268,6 +309,17 @@ def run_agreement(args) -> int:
 
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.level is not None:
+        from agents.distill.agreement import level_agreement
+        from agents.explicit.model_file import LEVEL_K_FORMAT
+
+        if args.compare_exact:
+            raise UsageError("--compare-exact compares the explicit controller; leave it out with --level")
+        load_model(args.model, RoundaboutConfig(), kind=LEVEL_K_FORMAT)  # a bad file fails early
+        summary = level_agreement(args.level, args.episodes, args.model, args.workers, args.first_seed)
+        for line in summary.lines():
+            print(line)
+        return 0
     load_model(args.model, RoundaboutConfig())  # a bad file fails before the workers start
     summary = agreement(args.episodes, args.model, workers=args.workers, first_seed=args.first_seed)
     for line in summary.lines():

@@ -1,5 +1,6 @@
 """How often the explicit controller does what the exact adaptive controller would, along its
-own trajectories.
+own trajectories (:func:`agreement`); and how often a distilled level-k driver does what the exact
+level-k driver would, along its own (:func:`level_agreement`).
 
 The explicit controller drives car_0 against the paper's test opponent (``mixed``: a level-1 or
 level-2 driver drawn from the seed) on the seeded random encounters 0..N-1, the encounters of
@@ -147,6 +148,86 @@ def agreement(
         critical_decisions=int(sum(r["exact_critical"] for r in rows)),
         eta_agreement=float(np.mean([r["eta"] == r["exact_eta"] for r in etas])) if etas else float("nan"),
         eta_updates=len(etas),
+        success_rate=outcomes.get("success", 0) / episodes,
+        outcomes=dict(sorted(outcomes.items())),
+    )
+
+
+@dataclass
+class LevelAgreementSummary:
+    """Agreement of a distilled level-k driver (car_0) with the exact level-k driver along its own
+    trajectories against ``mixed``: the share of decisions where both give the same action."""
+
+    level: int
+    episodes: int
+    decisions: int
+    action_agreement: float
+    success_rate: float
+    outcomes: dict
+
+    def lines(self) -> list[str]:
+        return [
+            f"episodes: {self.episodes}, decisions of explicit-level{self.level}: {self.decisions}",
+            f"action agreement with the exact level{self.level} driver on the same states: "
+            f"{100 * self.action_agreement:.2f} %",
+            f"closed-loop success of explicit-level{self.level}: {100 * self.success_rate:.1f} %  outcomes "
+            f"{self.outcomes}",
+        ]
+
+
+class ShadowedLevelKPolicy:
+    """A distilled level-k driver whose every decision is logged beside the exact level-k driver's
+    on the same observation and info (:class:`agents.policy.Policy`)."""
+
+    def __init__(self, level: int, path=None):
+        from agents.drivers.level_k import LevelKPolicy
+        from agents.explicit.level_k import ExplicitLevelKPolicy
+
+        self.distilled, self.exact = ExplicitLevelKPolicy(level, path=path), LevelKPolicy(level)
+        self.name = self.distilled.name
+
+    def reset(self, agent, config, seed=None):
+        self.distilled.reset(agent, config, seed)
+        self.exact.reset(agent, config, seed)
+        self.log: list[tuple[int, int]] = []
+
+    def act(self, observation, info) -> int:
+        action = self.distilled.act(observation, info)
+        self.log.append((action, self.exact.act(observation, info)))
+        return action
+
+
+def _level_episode(job) -> dict:
+    seed, level, path = job
+    import roundabout_env
+    from agents.experiments.runner import run_episode
+    from agents.registry import make_policy
+
+    env = roundabout_env.parallel_env()
+    ego = ShadowedLevelKPolicy(level, path)
+    result = run_episode(env, {"car_0": ego, "car_1": make_policy("mixed")}, seed=seed)
+    return {"outcome": result.outcome, "log": ego.log}
+
+
+def level_agreement(
+    level: int, episodes: int = 100, path=None, workers: int = 1, first_seed: int = 0, progress: bool = True
+) -> LevelAgreementSummary:
+    """Drive car_0 with ``explicit-level{level}`` against ``mixed`` on encounters first_seed ..
+    first_seed + episodes − 1 and count its agreement with the exact level-k driver."""
+    from agents.experiments.parallel import imap_ordered
+
+    seeds = range(first_seed, first_seed + episodes)
+    jobs = [(seed, level, None if path is None else str(path)) for seed in seeds]
+    pairs, outcomes = [], {}
+    description = f"explicit-level{level} agreement" if progress else None
+    for result in imap_ordered(_level_episode, jobs, workers=workers, description=description):
+        pairs.extend(result["log"])
+        outcomes[result["outcome"]] = outcomes.get(result["outcome"], 0) + 1
+    return LevelAgreementSummary(
+        level=level,
+        episodes=episodes,
+        decisions=len(pairs),
+        action_agreement=float(np.mean([a == b for a, b in pairs])) if pairs else float("nan"),
         success_rate=outcomes.get("success", 0) / episodes,
         outcomes=dict(sorted(outcomes.items())),
     )

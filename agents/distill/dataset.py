@@ -80,6 +80,7 @@ class ShardJob:
     round: int = 0
     model_path: str | None = None
     model_sha256: str | None = None
+    values: bool = True  # label each (car, level)'s values per first action, not only its actions
 
     @property
     def path(self) -> Path:
@@ -102,6 +103,7 @@ class ShardJob:
             "shard_seed": self.shard_seed(),
             "records": self.size,
             "model_sha256": self.model_sha256,
+            "values": self.values,
         }
 
 
@@ -145,9 +147,9 @@ def make_shard(job: ShardJob) -> dict:
     model = shared_model(config)
     episodes: list[int] = []
     if job.source == "random":
-        arrays = random_records(model, job.size, job.shard_seed())
+        arrays = random_records(model, job.size, job.shard_seed(), with_values=job.values)
     elif job.source == "closed":
-        arrays, episodes = closed_loop_records(model, job.size, job.shard_seed())
+        arrays, episodes = closed_loop_records(model, job.size, job.shard_seed(), with_values=job.values)
     elif job.source == "dagger":
         pairings = ((("explicit", "mixed"), 1.0),)
         arrays, episodes = closed_loop_records(
@@ -156,6 +158,7 @@ def make_shard(job: ShardJob) -> dict:
             job.shard_seed(),
             pairings=pairings,
             policy_kwargs={"explicit": {"path": job.model_path}},
+            with_values=job.values,
         )
     else:
         raise ValueError(f"unknown source {job.source!r}; known: {SOURCES}")
@@ -180,9 +183,17 @@ def make_shard(job: ShardJob) -> dict:
 
 
 def plan_jobs(
-    directory, source: str, states: int, shard_size: int, seed: int, round_: int = 0, model_path=None
+    directory,
+    source: str,
+    states: int,
+    shard_size: int,
+    seed: int,
+    round_: int = 0,
+    model_path=None,
+    values: bool = True,
 ) -> list[ShardJob]:
-    """The shards of ``states`` records of one source (the last shard may be smaller)."""
+    """The shards of ``states`` records of one source (the last shard may be smaller), labelled
+    with the values per first action or (``values=False``) the actions only."""
     if states < 0 or shard_size < 1:
         raise ValueError(f"need states >= 0 and shard_size >= 1, got {states}, {shard_size}")
     sha = file_sha256(model_path) if model_path is not None else None
@@ -199,6 +210,7 @@ def plan_jobs(
                 int(round_),
                 None if model_path is None else str(model_path),
                 sha,
+                bool(values),
             )
         )
     return jobs
@@ -289,8 +301,9 @@ def run_jobs(
 
 
 def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str, np.ndarray]:
-    """All shards of a data set concatenated, plus ``source`` (index into SOURCES) and ``round``
-    per record. DatasetError for another config, or for an unreadable shard."""
+    """All shards of a data set concatenated, plus ``source`` (index into SOURCES), ``round`` and
+    ``valued`` (its shard has the values per first action) per record. DatasetError for another
+    config, or for an unreadable shard."""
     config = config or RoundaboutConfig()
     meta = read_meta(directory)
     if meta["config_hash"] != config.config_hash():
@@ -300,7 +313,7 @@ def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str,
     paths = sorted(Path(directory).glob("*/shard_*.npz"))
     if not paths:
         raise DatasetError(f"data set {directory} holds no shards yet")
-    parts: dict[str, list] = {name: [] for name in (*RECORD_FIELDS, "source", "round")}
+    parts: dict[str, list] = {name: [] for name in (*RECORD_FIELDS, "source", "round", "valued")}
     for path in paths:
         shard_meta, arrays = read_shard(path)
         if shard_meta.get("config_hash") != config.config_hash():
@@ -313,6 +326,7 @@ def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str,
         count = shard_meta["records"]
         parts["source"].append(np.full(count, _SOURCE_IDS[shard_meta["source"]], dtype=np.int8))
         parts["round"].append(np.full(count, shard_meta["round"], dtype=np.int8))
+        parts["valued"].append(np.full(count, shard_meta["values"], dtype=bool))
     return {name: np.concatenate(values) for name, values in parts.items()}
 
 

@@ -235,9 +235,9 @@ class RecordBuffer:
     not labelled yet in one batch (:class:`Labeller`, each state once for all its egos) and gives
     the RECORD_FIELDS arrays."""
 
-    def __init__(self, model: RoundaboutModel, threads: int = 1):
+    def __init__(self, model: RoundaboutModel, threads: int = 1, with_values: bool = True):
         self.model = model
-        self.labeller = Labeller(model, threads)
+        self.labeller = Labeller(model, threads, with_values)
         self.states: list[tuple] = []  # (poses, arms, route_index, active) per state
         self.record_state: list[int] = []  # the state of each record
         self.record_ego: list[int] = []
@@ -381,10 +381,13 @@ def random_state(
         return poses, arms, index, active
 
 
-def random_records(model: RoundaboutModel, count: int, seed) -> dict[str, np.ndarray]:
-    """``count`` labelled random states (one ego each: the car on the road / a random car)."""
+def random_records(
+    model: RoundaboutModel, count: int, seed, with_values: bool = True
+) -> dict[str, np.ndarray]:
+    """``count`` labelled random states (one ego each: the car on the road / a random car);
+    ``with_values`` as for :class:`Labeller`."""
     rng = np.random.default_rng(seed)
-    buffer = RecordBuffer(model)
+    buffer = RecordBuffer(model, with_values=with_values)
     while len(buffer) < count:
         poses, arms, index, active = random_state(model, rng)
         egos = [int(np.flatnonzero(active)[0])] if not active.all() else [int(rng.integers(2))]
@@ -413,9 +416,15 @@ def visit_states(env, policies: dict, seed: int):
 
 
 def closed_loop_records(
-    model: RoundaboutModel, count: int, seed, pairings=CLOSED_LOOP_PAIRINGS, policy_kwargs: dict | None = None
+    model: RoundaboutModel,
+    count: int,
+    seed,
+    pairings=CLOSED_LOOP_PAIRINGS,
+    policy_kwargs: dict | None = None,
+    with_values: bool = True,
 ) -> tuple[dict, list[int]]:
-    """Labelled states visited in seeded encounters until ``count`` records are gathered.
+    """Labelled states visited in seeded encounters until ``count`` records are gathered
+    (``with_values`` as for :class:`Labeller`).
 
     Encounter seeds are drawn from ``seed`` in [10^6, 2^31) so that they never coincide with the
     evaluation encounters (seeds 0..N-1 of ``roundabout reproduce``). Returns the arrays and the
@@ -426,7 +435,7 @@ def closed_loop_records(
 
     rng = np.random.default_rng(seed)
     env = roundabout_env.parallel_env(config=model.config)
-    buffer = RecordBuffer(model)
+    buffer = RecordBuffer(model, with_values=with_values)
     names = [p for p, _ in pairings]
     weights = np.array([w for _, w in pairings], dtype=float)
     seeds = []

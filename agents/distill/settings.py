@@ -22,6 +22,12 @@ class LabellingSettings:
     address: str | None = option(None, "with --backend ray: the cluster to join (default: start a local Ray)")
     workers: int = option(1, "worker processes for labelling")
     seed: int = option(0, "data seed")
+    values: bool = option(
+        True,
+        "label the actions only, not each (car, level)'s value per first action (the auxiliary training "
+        "targets, which cost several times the actions; train such data with --aux-weight 0)",
+        flag="--no-values",
+    )
 
     def pool(self) -> dict:
         """The worker settings, as keyword arguments of :func:`agents.distill.dataset.run_jobs`."""

@@ -1,4 +1,5 @@
-"""Training NN_A, NN_B and NN_C on a labelled data set (torch, CPU, seeded).
+"""Training NN_A, NN_B and NN_C (the explicit controller, :func:`train`) and NN_L (the distilled
+level-k drivers, :func:`train_level_k`) on a labelled data set (torch, CPU, seeded).
 
 Samples per net, from the records of :mod:`agents.distill.labels`:
 
@@ -33,15 +34,30 @@ import roundabout_env
 from agents.distill.dataset import SOURCES, load_dataset, read_meta, road_fingerprint, solver_settings
 from agents.distill.labels import adaptive_labels
 from agents.distill.settings import NetTrainSettings
+from agents.errors import UsageError
 from agents.explicit.features import FEATURE_VERSION, FeatureBuilder
-from agents.explicit.model_file import MODEL_FORMAT, save_model
-from agents.explicit.nets import DEFAULT_HYPER, EXTRA_SIZE, N_CLASSES, NETS, PAPER_ACCURACY, build_torch_net
+from agents.explicit.model_file import LEVEL_K_FORMAT, MODEL_FORMAT, save_model
+from agents.explicit.nets import (
+    DEFAULT_HYPER,
+    EXTRA_SIZE,
+    LEVEL_NET,
+    LEVEL_NET_LEVELS,
+    N_CLASSES,
+    NETS,
+    PAPER_ACCURACY,
+    build_torch_net,
+)
 from roundabout_env import RoundaboutConfig
 
 ADV_CLIP = 25.0
 ADV_SCALE = 5.0
 
-TASKS = {"A": "(X, η) → γ_ego*", "B": "X → ζ (critical)", "C": "(X, γ_opp) → η"}
+TASKS = {
+    "A": "(X, η) → γ_ego*",
+    "B": "X → ζ (critical)",
+    "C": "(X, γ_opp) → η",
+    "L": "(X, k) → level-k action",
+}
 
 
 @dataclass
@@ -197,27 +213,40 @@ def train_net(
     return module, {"history": history, "best_epoch": best[2]}
 
 
-def train(
-    data_dir,
-    out,
-    settings: NetTrainSettings | None = None,
-    hyper: dict | None = None,
-    progress: bool = True,
-    log=print,
-) -> dict:
-    """Train the three nets on ``data_dir`` with ``settings`` (default: :class:`NetTrainSettings`)
-    and save them to ``out``; returns the payload saved. ``hyper`` overrides the layer sizes of
-    :data:`agents.explicit.nets.DEFAULT_HYPER`."""
+@dataclass
+class Prepared:
+    """A data set ready to train on: its records (with the explicit controller's labels added,
+    :func:`agents.distill.labels.adaptive_labels`), their normalised features ``x`` (a torch
+    float32 (N, STATE_SIZE)), the normalisation (mean, std) and the 8:2 split (``is_train``)."""
+
+    config: RoundaboutConfig
+    model: object
+    meta: dict
+    records: dict
+    x: object
+    mean: np.ndarray
+    std: np.ndarray
+    is_train: np.ndarray
+
+
+def prepare(data_dir, settings: NetTrainSettings, log=print) -> Prepared:
+    """Read ``data_dir``, build and normalise its features and split it (``settings.seed``). A
+    UsageError when the auxiliary targets are asked for (``aux_weight`` > 0) but shards were
+    labelled without values (``--no-values``)."""
     import torch
 
-    settings = NetTrainSettings() if settings is None else settings
-    torch.set_num_threads(settings.threads)
-    config = RoundaboutConfig()
     from roundabout_env.model import shared_model
 
+    torch.set_num_threads(settings.threads)
+    config = RoundaboutConfig()
     model = shared_model(config)
     meta = read_meta(data_dir)
     records = load_dataset(data_dir, config)
+    if settings.aux_weight > 0 and not records["valued"].all():
+        raise UsageError(
+            f"{data_dir}: {int((~records['valued']).sum())} records were labelled without values "
+            "(--no-values), so they have no auxiliary targets; train with --aux-weight 0"
+        )
     records.update(adaptive_labels(records))
     if meta.get("road_fingerprint") != road_fingerprint(model):
         log(
@@ -239,73 +268,82 @@ def train(
     std = features[is_train].std(axis=0)
     std = np.where(std < 1e-6, 1.0, std).astype(np.float32)
     x = torch.from_numpy((features - mean) / std)
-    samples = build_samples(records, model.controls)
-    epochs_for = {name: settings.epochs for name in NETS}
-    payload_nets, results = {}, {}
-    for name in NETS:
-        s = samples[name]
-        train_mask, val_mask = is_train[s.record], ~is_train[s.record]
-        t0 = time.perf_counter()
-        module, info = train_net(
-            name,
-            x,
-            s.subset(train_mask),
-            s.subset(val_mask),
-            settings.arch,
-            hyper,
-            epochs_for[name],
-            settings.batch_size,
-            settings.lr,
-            settings.weight_decay,
-            settings.seed + NETS.index(name),
-            progress,
-            settings.aux_weight,
-        )
-        val = s.subset(val_mask)
-        result = {
-            "task": TASKS[name],
-            "train_accuracy": _accuracy(module, x, s.subset(train_mask), name),
-            "val_accuracy": _accuracy(module, x, val, name),
-            "n_train": int(train_mask.sum()),
-            "n_val": int(val_mask.sum()),
-            "paper_accuracy": PAPER_ACCURACY[name],
-            "best_epoch": info["best_epoch"],
-            "seconds": time.perf_counter() - t0,
-        }
-        result.update(_breakdown(name, module, x, val, records))
-        results[name] = result
-        payload_nets[name] = {
-            "arch": settings.arch,
-            "hyper": dict(DEFAULT_HYPER[settings.arch], **(hyper or {})),
-            "state_dict": {k: v.detach().clone().contiguous() for k, v in module.state_dict().items()},
-            **{k: v for k, v in result.items()},
-            "history": info["history"],
-        }
-        log(
-            f"NN_{name}: validation accuracy {result['val_accuracy']:.2f} % ({result['n_val']} samples), "
-            f"best epoch {info['best_epoch']}, {result['seconds']:.0f} s"
-        )
-    payload = {
-        "format": MODEL_FORMAT,
-        "config_hash": config.config_hash(),
+    return Prepared(config, model, meta, records, x, mean, std, is_train)
+
+
+def _train_and_score(name, samples: Samples, data: Prepared, settings, hyper, seed, progress, log):
+    """Train net ``name`` on the training side of ``samples``; (payload entry, result dict)."""
+    train_mask, val_mask = data.is_train[samples.record], ~data.is_train[samples.record]
+    t0 = time.perf_counter()
+    module, info = train_net(
+        name,
+        data.x,
+        samples.subset(train_mask),
+        samples.subset(val_mask),
+        settings.arch,
+        hyper,
+        settings.epochs,
+        settings.batch_size,
+        settings.lr,
+        settings.weight_decay,
+        seed,
+        progress,
+        settings.aux_weight,
+    )
+    val = samples.subset(val_mask)
+    result = {
+        "task": TASKS[name],
+        "train_accuracy": _accuracy(module, data.x, samples.subset(train_mask), name),
+        "val_accuracy": _accuracy(module, data.x, val, name),
+        "n_train": int(train_mask.sum()),
+        "n_val": int(val_mask.sum()),
+        "paper_accuracy": PAPER_ACCURACY.get(name),
+        "best_epoch": info["best_epoch"],
+        "seconds": time.perf_counter() - t0,
+    }
+    result.update(_breakdown(name, module, data.x, val, data.records))
+    entry = {
+        "arch": settings.arch,
+        "hyper": dict(DEFAULT_HYPER[settings.arch], **(hyper or {})),
+        "state_dict": {k: v.detach().clone().contiguous() for k, v in module.state_dict().items()},
+        **result,
+        "history": info["history"],
+    }
+    log(
+        f"NN_{name}: validation accuracy {result['val_accuracy']:.2f} % ({result['n_val']} samples), "
+        f"best epoch {info['best_epoch']}, {result['seconds']:.0f} s"
+    )
+    return entry, result
+
+
+def _payload(file_format: str, data: Prepared, nets: dict, settings: NetTrainSettings, data_dir) -> dict:
+    """What a weights file holds besides the nets: what they were made for and from."""
+    import torch
+
+    return {
+        "format": file_format,
+        "config_hash": data.config.config_hash(),
         "package_version": roundabout_env.__version__,
         "feature_version": FEATURE_VERSION,
-        "road_fingerprint": road_fingerprint(model),
-        "solver": solver_settings(config),
-        "normalisation": {"mean": torch.from_numpy(mean.astype(np.float32)), "std": torch.from_numpy(std)},
-        "nets": payload_nets,
+        "road_fingerprint": road_fingerprint(data.model),
+        "solver": solver_settings(data.config),
+        "normalisation": {
+            "mean": torch.from_numpy(data.mean.astype(np.float32)),
+            "std": torch.from_numpy(data.std),
+        },
+        "nets": nets,
         "data": {
             "directory": str(data_dir),
-            "records": count,
-            "sources": sources,
-            "runs": meta.get("runs", []),
+            "records": len(data.records["ego"]),
+            "sources": source_counts(data.records),
+            "runs": data.meta.get("runs", []),
         },
         "training": {
             "arch": settings.arch,
             "aux_weight": settings.aux_weight,
             "adv_clip": ADV_CLIP,
             "adv_scale": ADV_SCALE,
-            "epochs": epochs_for,
+            "epochs": settings.epochs,
             "batch_size": settings.batch_size,
             "lr": settings.lr,
             "weight_decay": settings.weight_decay,
@@ -315,8 +353,72 @@ def train(
         },
         "created": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
+
+
+def train(
+    data_dir,
+    out,
+    settings: NetTrainSettings | None = None,
+    hyper: dict | None = None,
+    progress: bool = True,
+    log=print,
+) -> dict:
+    """Train the three nets on ``data_dir`` with ``settings`` (default: :class:`NetTrainSettings`)
+    and save them to ``out``; returns the payload saved. ``hyper`` overrides the layer sizes of
+    :data:`agents.explicit.nets.DEFAULT_HYPER`."""
+    settings = NetTrainSettings() if settings is None else settings
+    data = prepare(data_dir, settings, log)
+    samples = build_samples(data.records, data.model.controls)
+    nets, results = {}, {}
+    for name in NETS:
+        seed = settings.seed + NETS.index(name)
+        nets[name], results[name] = _train_and_score(
+            name, samples[name], data, settings, hyper, seed, progress, log
+        )
+    payload = _payload(MODEL_FORMAT, data, nets, settings, data_dir)
     save_model(out, payload)
     log(accuracy_table(results))
+    log(f"wrote {out}")
+    return payload
+
+
+def level_samples(records: dict) -> Samples:
+    """NN_L's samples: every record three times, its ego at level k = 0, 1, 2 (extra input k),
+    labelled with the ego's level-k action; auxiliary targets its level-k advantages."""
+    count = len(records["ego"])
+    record = np.tile(np.arange(count), LEVEL_NET_LEVELS)
+    level = np.repeat(np.arange(LEVEL_NET_LEVELS), count)
+    ego = records["ego"][record].astype(np.int64)
+    return Samples(
+        record,
+        level,
+        records["level_action"][record, ego, level].astype(np.int64),
+        advantages(records["level_q"][record, ego, level].astype(np.float64)),
+    )
+
+
+def train_level_k(
+    data_dir,
+    out,
+    settings: NetTrainSettings | None = None,
+    hyper: dict | None = None,
+    progress: bool = True,
+    log=print,
+) -> dict:
+    """Train NN_L, the distilled level-k drivers' net, on ``data_dir`` and save it to ``out``
+    (format :data:`agents.explicit.model_file.LEVEL_K_FORMAT`); returns the payload saved."""
+    settings = NetTrainSettings() if settings is None else settings
+    data = prepare(data_dir, settings, log)
+    entry, result = _train_and_score(
+        LEVEL_NET, level_samples(data.records), data, settings, hyper, settings.seed, progress, log
+    )
+    payload = _payload(LEVEL_K_FORMAT, data, {LEVEL_NET: entry}, settings, data_dir)
+    save_model(out, payload)
+    log(
+        f"NN_L: validation accuracy {result['val_accuracy']:.2f} %; by level "
+        + ", ".join(f"{k}: {result[f'val_accuracy_level{k}']:.2f} %" for k in range(LEVEL_NET_LEVELS))
+        + f"; closed-loop states only {result['val_accuracy_closed_loop']:.2f} %"
+    )
     log(f"wrote {out}")
     return payload
 
@@ -350,6 +452,9 @@ def _breakdown(name, module, x, val: Samples, records) -> dict:
         )
     if name == "B":
         out["majority_class_accuracy"] = float(100.0 * max(np.mean(val.label == 0), np.mean(val.label == 1)))
+    if name == LEVEL_NET:
+        for k in range(LEVEL_NET_LEVELS):
+            out[f"val_accuracy_level{k}"] = _accuracy(module, x, val.subset(val.extra == k), name)
     if name == "C":
         paper = (val.extra == records["opp_type1"][val.record]) | (
             val.extra == records["opp_type2"][val.record]

@@ -217,6 +217,12 @@ def snapshot_level(model, traffic, trees, memo, exhaustive, car, k):
     return leaf, level_path(copy, car, k).copy()
 
 
+def mixed_level(seed) -> int:
+    """The level of a mixed (paper's test opponent) car with policy seed ``seed``: 1 or 2,
+    probability 1/2 each, ``numpy.random.default_rng(seed).integers(1, 3)``."""
+    return int(np.random.default_rng(seed).integers(1, 3))
+
+
 def check_level(k, what: str = "level-k policy") -> int:
     """k as an int ≥ 0, or a ValueError."""
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
@@ -227,8 +233,7 @@ def check_level(k, what: str = "level-k policy") -> int:
 class LevelKDriver(PlannerDriver):
     """Level-k drivers (:class:`agents.policy.Driver`) of any car among N, in B copies: the
     compiled level-k game of :mod:`agents.drivers.game`; or with ``mixed=True`` the paper's test
-    opponent, k ∈ {1, 2} per (copy, car) drawn from the car's policy seed,
-    ``numpy.random.default_rng(seed).integers(1, 3)``.
+    opponent, k ∈ {1, 2} per (copy, car) drawn from the car's policy seed (:func:`mixed_level`).
 
     Args:
         k: the level (≥ 0); ignored with ``mixed``.
@@ -259,12 +264,12 @@ class LevelKDriver(PlannerDriver):
         self.check_bound()
         if self.mixed:
             for car, seed in enumerate(seeds):
-                self._levels[copy, car] = int(np.random.default_rng(seed).integers(1, 3))
+                self._levels[copy, car] = mixed_level(seed)
 
     def reset_car(self, copy: int, car: int, seed) -> None:
         self.check_bound()
         if self.mixed:
-            self._levels[copy, car] = int(np.random.default_rng(seed).integers(1, 3))
+            self._levels[copy, car] = mixed_level(seed)
 
     @property
     def levels(self) -> np.ndarray:

@@ -329,6 +329,52 @@ def state_features(
         )
 
 
+@njit(cache=True)
+def traffic_features(
+    out,
+    copies,
+    cars,
+    traffic,
+    v_max,
+    half_length,
+    half_width,
+    controls,
+    dt,
+    table,
+    zones,
+):
+    """Fill row i of ``out`` (float64 (M, STATE_SIZE)) with the feature vector of car ``cars[i]``
+    (0 or 1) of copy ``copies[i]`` (int64 (M,)) of the two-car
+    :class:`roundabout_env.vector_env.VectorTraffic` ``traffic`` (its routes as stored there)."""
+    for row in range(copies.shape[0]):
+        b, ego = copies[row], cars[row]
+        opp = 1 - ego
+        present = traffic.active[b, opp]
+        ego_route = traffic.routes[b, ego, : traffic.route_length[b, ego]]
+        opp_route = traffic.routes[b, opp, : traffic.route_length[b, opp]] if present else ego_route
+        state_features(
+            out[row],
+            traffic.poses[b, ego],
+            traffic.poses[b, opp],
+            ego_route,
+            opp_route,
+            traffic.route_index[b, ego],
+            traffic.route_index[b, opp] if present else 0,
+            traffic.entry_arm[b, ego],
+            traffic.exit_arm[b, ego],
+            traffic.entry_arm[b, opp],
+            traffic.exit_arm[b, opp],
+            present,
+            v_max,
+            half_length,
+            half_width,
+            controls,
+            dt,
+            table,
+            zones,
+        )
+
+
 class FeatureBuilder:
     """Feature vectors from the traffic arrays (online) and from stored records (data set), one model."""
 
@@ -347,23 +393,19 @@ class FeatureBuilder:
         :class:`roundabout_env.vector_env.VectorTraffic` (its routes as stored there)."""
         if out is None:
             out = np.empty(STATE_SIZE)
-        opp = 1 - ego
-        present = bool(traffic.active[b, opp])
-        ego_route = traffic.routes[b, ego, : traffic.route_length[b, ego]]
-        opp_route = traffic.routes[b, opp, : traffic.route_length[b, opp]] if present else ego_route
-        state_features(
+        self.from_traffic_batch(traffic, np.array([b]), np.array([ego]), out[None])
+        return out
+
+    def from_traffic_batch(
+        self, traffic, copies: np.ndarray, cars: np.ndarray, out: np.ndarray
+    ) -> np.ndarray:
+        """float64 (M, STATE_SIZE) ``out``: the vector of car ``cars[i]`` in copy ``copies[i]``
+        (int64 (M,)) in row i, in one compiled call (:func:`traffic_features`)."""
+        traffic_features(
             out,
-            traffic.poses[b, ego],
-            traffic.poses[b, opp],
-            ego_route,
-            opp_route,
-            int(traffic.route_index[b, ego]),
-            int(traffic.route_index[b, opp]) if present else 0,
-            int(traffic.entry_arm[b, ego]),
-            int(traffic.exit_arm[b, ego]),
-            int(traffic.entry_arm[b, opp]),
-            int(traffic.exit_arm[b, opp]),
-            present,
+            copies,
+            cars,
+            traffic,
             self.v_max,
             self.half_length,
             self.half_width,

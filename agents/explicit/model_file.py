@@ -1,5 +1,7 @@
-"""The saved explicit controller: weights of NN_A, NN_B, NN_C, the input normalisation, and what
-they were made for (config hash, feature version, road fingerprint, package version).
+"""The saved distilled nets: the explicit controller's weights of NN_A, NN_B, NN_C (format
+:data:`MODEL_FORMAT`), or the distilled level-k drivers' NN_L (format :data:`LEVEL_K_FORMAT`),
+each with the input normalisation and what they were made for (config hash, feature version,
+road fingerprint, package version).
 
 The file is written with ``torch.save`` and read with ``torch.load(weights_only=True)`` (plain
 dicts, lists, numbers, strings and tensors only); the controller then evaluates the nets in numpy.
@@ -27,16 +29,25 @@ import roundabout_env
 from agents.checksums import ChecksumError, check_model_file
 from agents.errors import UsageError
 from agents.explicit.features import FEATURE_VERSION, STATE_SIZE
-from agents.explicit.nets import EXTRA_SIZE, N_CLASSES, NETS, NumpyNet
+from agents.explicit.nets import EXTRA_SIZE, LEVEL_NET, N_CLASSES, NETS, NumpyNet
 from agents.shipped_models import MODELS_DIR, SHIPPED_MODELS
 from agents.torch_threads import import_torch
 from roundabout_env import RoundaboutConfig
 
 MODEL_FORMAT = "roundabout-explicit-controller/2"
+#: The distilled level-k drivers' weights (NN_L).
+LEVEL_K_FORMAT = "roundabout-explicit-level-k/1"
 #: The format before the payload carried its checksum (refused on load).
 UNCHECKED_FORMAT = "roundabout-explicit-controller/1"
+#: The nets each kind of file holds, and what the kind is called in messages.
+FILE_NETS = {MODEL_FORMAT: NETS, LEVEL_K_FORMAT: (LEVEL_NET,)}
+FILE_KINDS = {MODEL_FORMAT: "explicit-controller", LEVEL_K_FORMAT: "distilled level-k"}
 #: The weights shipped with the package (trained on the default config).
 DEFAULT_MODEL_PATH = MODELS_DIR / SHIPPED_MODELS["explicit"].file
+DEFAULT_PATHS = {
+    MODEL_FORMAT: DEFAULT_MODEL_PATH,
+    LEVEL_K_FORMAT: MODELS_DIR / SHIPPED_MODELS["explicit-mixed"].file,
+}
 
 
 class ExplicitModelError(UsageError):
@@ -88,11 +99,13 @@ def save_model(path, payload: dict) -> Path:
 
 
 class ExplicitModel:
-    """NN_A, NN_B, NN_C ready for single-state inference (numpy)."""
+    """The nets of a weights file ready for inference (numpy): NN_A, NN_B, NN_C of the explicit
+    controller, or NN_L of the distilled level-k drivers (``payload["format"]``)."""
 
     def __init__(self, payload: dict, path: str):
         self.path = path
         self.payload = payload
+        self.format = payload["format"]
         self.config_hash = payload["config_hash"]
         self.package_version = payload["package_version"]
         norm = payload["normalisation"]
@@ -105,9 +118,8 @@ class ExplicitModel:
                 EXTRA_SIZE[name],
                 N_CLASSES[name],
             )
-            for name in NETS
+            for name in FILE_NETS[self.format]
         }
-        self._a, self._b, self._c = self.nets["A"], self.nets["B"], self.nets["C"]
         self._road_checked = False
 
     def check_config(self, config: RoundaboutConfig) -> None:
@@ -115,8 +127,8 @@ class ExplicitModel:
         another geometry than the one the labels were computed on."""
         if config.config_hash() != self.config_hash:
             raise ExplicitModelError(
-                f"explicit controller weights {self.path} were trained for config {self.config_hash}, but "
-                "the env's config is "
+                f"{FILE_KINDS[self.format]} weights {self.path} were trained for config "
+                f"{self.config_hash}, but the env's config is "
                 f"{config.config_hash()}; train weights for this config (roundabout distill dataset / train) "
                 "and pass path=..."
             )
@@ -125,14 +137,16 @@ class ExplicitModel:
             now = _road_fingerprint(config)
             if now != trained_on:
                 raise ExplicitModelError(
-                    f"explicit controller weights {self.path} were trained on road geometry {trained_on}, "
-                    "the installed "
+                    f"{FILE_KINDS[self.format]} weights {self.path} were trained on road geometry "
+                    f"{trained_on}, the installed "
                     f"road/route code gives {now} for the same config; retrain them (roundabout distill "
                     "build)"
                 )
             self._road_checked = True
 
     def normalise(self, features: np.ndarray) -> np.ndarray:
+        """The nets' input: features (STATE_SIZE,) or (M, STATE_SIZE) less the training mean, over
+        its standard deviation, float32."""
         x = features.astype(np.float32)
         x -= self.mean
         x *= self.scale
@@ -140,21 +154,27 @@ class ExplicitModel:
 
     def action(self, x: np.ndarray, eta: int) -> int:
         """NN_A: γ_ego*(X, η) for a normalised state."""
-        return int(np.argmax(self._a.logits(x, eta - 1)))
+        return int(np.argmax(self.nets["A"].logits(x, eta - 1)))
 
     def critical(self, x: np.ndarray) -> bool:
         """NN_B: ζ(X), whether the type-1 and type-2 opponent actions differ."""
-        logits = self._b.logits(x)
+        logits = self.nets["B"].logits(x)
         return bool(logits[1] > logits[0])
 
     def eta(self, x: np.ndarray, applied: int) -> int:
         """NN_C: η(X, γ_opp), the opponent type (1 or 2) its applied action points to."""
-        logits = self._c.logits(x, int(applied))
+        logits = self.nets["C"].logits(x, int(applied))
         return 2 if logits[1] > logits[0] else 1
+
+    def level_actions(self, x: np.ndarray, levels: np.ndarray) -> np.ndarray:
+        """NN_L: the level-k first action, int64 (M,), of normalised states x (M, STATE_SIZE) at
+        levels int (M,) in 0 .. 2, in one forward pass."""
+        return self.nets[LEVEL_NET].logits_batch(x, levels).argmax(axis=1)
 
     def summary(self) -> dict:
         return {
-            name: {k: v for k, v in self.payload["nets"][name].items() if k != "state_dict"} for name in NETS
+            name: {k: v for k, v in self.payload["nets"][name].items() if k != "state_dict"}
+            for name in FILE_NETS[self.format]
         }
 
 
@@ -165,16 +185,17 @@ def _road_fingerprint(config: RoundaboutConfig) -> str:
     return road_fingerprint(shared_model(config))
 
 
-def _validate(payload, path: str) -> None:
+def _validate(payload, path: str, expected: str) -> None:
     if isinstance(payload, dict) and payload.get("format") == UNCHECKED_FORMAT:
         raise ExplicitModelError(
             f"{path} was written before weights files carried a checksum (format {UNCHECKED_FORMAT!r}), "
             "so damage to it cannot be detected; retrain it with `roundabout distill train`"
         )
-    if not isinstance(payload, dict) or payload.get("format") != MODEL_FORMAT:
+    if not isinstance(payload, dict) or payload.get("format") != expected:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ExplicitModelError(
-            f"{path} is not an explicit-controller weights file (format {found!r}, expected {MODEL_FORMAT!r})"
+            f"{path} is not {'an' if FILE_KINDS[expected][0] in 'aeiou' else 'a'} {FILE_KINDS[expected]} "
+            f"weights file (format {found!r}, expected {expected!r})"
         )
     if payload.get("sha256") != payload_digest(payload):
         raise ExplicitModelError(
@@ -192,7 +213,7 @@ def _validate(payload, path: str) -> None:
             raise ExplicitModelError(
                 f"{path}: input normalisation has the wrong size (expected {STATE_SIZE} features)"
             )
-        for name in NETS:
+        for name in FILE_NETS[expected]:
             entry = payload["nets"][name]
             if entry["arch"] not in ("paper", "mlp") or not entry["state_dict"]:
                 raise ExplicitModelError(f"{path}: net {name} has no usable weights")
@@ -205,7 +226,7 @@ def _validate(payload, path: str) -> None:
 
 
 @lru_cache(maxsize=8)
-def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
+def _load_cached(path: str, mtime_ns: int, size: int, expected: str) -> ExplicitModel:
     torch = import_torch()
     try:
         check_model_file(path)
@@ -225,7 +246,7 @@ def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
             f"cannot read explicit-controller weights {path}: the file is corrupt or not a torch file "
             f"({type(error).__name__}: {first_line})"
         ) from None
-    _validate(payload, path)
+    _validate(payload, path, expected)
     try:
         model = ExplicitModel(payload, path)
     except (KeyError, ValueError, IndexError, AttributeError) as error:
@@ -241,17 +262,20 @@ def _load_cached(path: str, mtime_ns: int, size: int) -> ExplicitModel:
     return model
 
 
-def load_model(path=None, config: RoundaboutConfig | None = None) -> ExplicitModel:
-    """The explicit controller's nets from ``path`` (default: the shipped weights), checked
-    against ``config`` when given. Cached per file (path, modification time, size)."""
-    path = Path(path) if path is not None else DEFAULT_MODEL_PATH
+def load_model(path=None, config: RoundaboutConfig | None = None, kind: str = MODEL_FORMAT) -> ExplicitModel:
+    """The nets of a weights file of format ``kind`` (:data:`MODEL_FORMAT`, the explicit
+    controller; :data:`LEVEL_K_FORMAT`, the distilled level-k drivers) from ``path`` (default:
+    the shipped weights of that kind), checked against ``config`` when given. Cached per file
+    (path, modification time, size)."""
+    path = Path(path) if path is not None else DEFAULT_PATHS[kind]
     if not path.is_file():
+        command = "train" if kind == MODEL_FORMAT else "level-k"
         raise ExplicitModelError(
-            f"no explicit-controller weights at {path}; train some with `roundabout distill train` or pass "
-            "path=..."
+            f"no {FILE_KINDS[kind]} weights at {path}; train some with `roundabout distill {command}` or "
+            "pass path=..."
         )
     stat = path.stat()
-    model = _load_cached(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    model = _load_cached(str(path.resolve()), stat.st_mtime_ns, stat.st_size, kind)
     if config is not None:
         model.check_config(config)
     return model

@@ -1,7 +1,7 @@
 """The three networks: torch modules for training, and a numpy forward pass for the controller.
 
 Every net reads the normalised state vector X (two tokens, one per car, see
-:mod:`agents.explicit.features`) and, NN_A and NN_C, one extra one-hot input:
+:mod:`agents.explicit.features`) and, NN_A, NN_C and NN_L, one extra one-hot input:
 
 ====  ===================  =========================  ======================
 net   extra input          label                      classes
@@ -9,7 +9,11 @@ net   extra input          label                      classes
 A     η one-hot (2)        γ_ego*(X, η)               6 actions
 B     none                 ζ(X) (critical state)      2
 C     γ_opp one-hot (6)    η(X, γ_opp)                2 (type-1, type-2)
+L     k one-hot (3)        the ego's level-k action   6 actions
 ====  ===================  =========================  ======================
+
+A, B and C are the explicit controller (:mod:`agents.explicit.policy`); L is the distilled
+level-k drivers' one net for levels 0, 1 and 2 (:mod:`agents.explicit.level_k`).
 
 Architectures:
 
@@ -32,11 +36,14 @@ import numpy as np
 from agents.explicit.features import N_TOKENS, STATE_SIZE, TOKEN_SIZE
 
 NETS = ("A", "B", "C")
-EXTRA_SIZE = {"A": 2, "B": 0, "C": 6}
-N_CLASSES = {"A": 6, "B": 2, "C": 2}
+#: The distilled level-k drivers' net, and the levels it knows (0 .. LEVEL_NET_LEVELS − 1).
+LEVEL_NET, LEVEL_NET_LEVELS = "L", 3
+EXTRA_SIZE = {"A": 2, "B": 0, "C": 6, "L": LEVEL_NET_LEVELS}
+N_CLASSES = {"A": 6, "B": 2, "C": 2, "L": 6}
 #: Auxiliary outputs used in training only: NN_A the ego's advantage per first action (6), NN_B
-#: and NN_C the opponent's advantages per first action as type-1 and as type-2 (12).
-AUX_SIZE = {"A": 6, "B": 12, "C": 12}
+#: and NN_C the opponent's advantages per first action as type-1 and as type-2 (12), NN_L the
+#: ego's level-k advantages (6).
+AUX_SIZE = {"A": 6, "B": 12, "C": 12, "L": 6}
 PAPER_ACCURACY = {"A": 97.4, "B": 98.2, "C": 96.7}
 ARCHITECTURES = ("paper", "mlp")
 DEFAULT_HYPER = {
@@ -152,7 +159,8 @@ class NumpyNet:
         return out
 
     def logits_batch(self, states: np.ndarray, extra_index: np.ndarray | None = None) -> np.ndarray:
-        """Logits for a batch (N, STATE_SIZE), e.g. to check against torch."""
+        """Logits (N, classes) for a batch of normalised states (N, STATE_SIZE) float32, with the
+        hot position of each row's extra one-hot input (int (N,); None for NN_B)."""
         if self.conv:
             hidden = states.reshape(-1, N_TOKENS, TOKEN_SIZE)
             for w, b in self.conv:

@@ -1,0 +1,115 @@
+"""Distilled level-k drivers: NN_L in place of the level-0, level-1 and level-2 tree searches.
+
+NN_L (:mod:`agents.explicit.nets`) maps the car's own view of the state X (the explicit
+controller's features, :mod:`agents.explicit.features`) and a level k ∈ {0, 1, 2} (one-hot) to the
+level-k driver's first action, as distilled from the exact labels (:mod:`agents.distill.labels`,
+``roundabout distill level-k``). The drivers:
+
+* ``explicit-level0``, ``explicit-level1``, ``explicit-level2``: one level for every car;
+* ``explicit-mixed``: the paper's test opponent on top of them, each car's level drawn from its
+  policy seed exactly as the exact ``mixed`` driver draws it (:func:`agents.drivers.level_k.mixed_level`),
+  so the same seed gives the same level for both.
+
+A step of B copies is one compiled call that builds the feature vectors of every deciding
+(copy, car) (:func:`agents.explicit.features.traffic_features`) and one numpy forward pass for all
+of them; no search. Two-car encounters only (the features are two tokens).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.drivers.level_k import mixed_level
+from agents.explicit.features import STATE_SIZE, FeatureBuilder
+from agents.explicit.model_file import LEVEL_K_FORMAT, load_model
+from agents.explicit.nets import LEVEL_NET_LEVELS
+from agents.policy import DriverPolicy, check_bind, check_cars, check_flag
+from roundabout_env import RoundaboutConfig
+from roundabout_env.model import shared_model
+from roundabout_env.vector_env import VectorTraffic
+
+
+class ExplicitLevelKDriver:
+    """The distilled level-k drivers of car 0 or 1 of two-car encounters in B copies
+    (:class:`agents.policy.Driver`).
+
+    Args:
+        k: the level, 0, 1 or 2; ignored with ``mixed``.
+        mixed: draw each car's level (1 or 2) from its policy seed at every reset, as ``mixed``.
+        path: NN_L weights file (default: the shipped ``agents/models/explicit_level_k.pt``).
+    """
+
+    def __init__(self, k: int = 1, mixed: bool = False, path=None):
+        check_flag("mixed", mixed, "explicit level-k policy")
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < LEVEL_NET_LEVELS:
+            raise ValueError(
+                f"explicit level-k policy: k must be 0, 1 or 2 (the levels NN_L was trained on), got {k!r}"
+            )
+        self.k, self.mixed = int(k), mixed
+        self.name = "explicit-mixed" if mixed else f"explicit-level{self.k}"
+        self.nets = load_model(path, kind=LEVEL_K_FORMAT)
+        self.path = self.nets.path
+        #: the weights' checksum (agents.policy.model_fingerprint)
+        self.fingerprint = self.nets.payload["sha256"]
+        #: what a scalar view reads per car: a mixed driver's k and the name it checks input under
+        self.view_attributes = ("k", "label") if mixed else ()
+        self.num_envs = 0
+
+    def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
+        self.num_envs = check_bind(config, num_envs, self.name)
+        check_cars(config, self.name, why="NN_L was trained on two-car states; use the exact level-k drivers")
+        self.nets.check_config(config)
+        self._builder = FeatureBuilder(shared_model(config))
+        self._levels = np.full((self.num_envs, config.n_cars), self.k, dtype=np.int64)
+
+    def check_bound(self) -> None:
+        if not self.num_envs:
+            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
+
+    def reset(self, copy: int, seeds: tuple) -> None:
+        self.check_bound()
+        if self.mixed:
+            for car, seed in enumerate(seeds):
+                self._levels[copy, car] = mixed_level(seed)
+
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        self.check_bound()
+        if self.mixed:
+            self._levels[copy, car] = mixed_level(seed)
+
+    def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
+        """NN_L's action of every masked (copy, car) at its level, one forward pass for all."""
+        self.check_bound()
+        copies, cars = np.nonzero(mask)
+        if not len(copies):
+            return
+        features = self._builder.from_traffic_batch(
+            traffic, copies, cars, np.empty((len(copies), STATE_SIZE))
+        )
+        out[copies, cars] = self.nets.level_actions(self.nets.normalise(features), self._levels[copies, cars])
+
+    @property
+    def levels(self) -> np.ndarray:
+        """The level of every car in each copy, int64 (B, N) (a copy)."""
+        return self._levels.copy()
+
+    def view_attribute(self, name: str, copy: int, car: int):
+        """``k``: the level of car in copy this encounter; ``label``: its level's name."""
+        k = int(self._levels[copy, car])
+        return k if name == "k" else f"explicit-level{k}"
+
+
+class ExplicitLevelKPolicy(DriverPolicy):
+    """A distilled level-k driver of one car (``k`` 0, 1 or 2; ``path`` as for
+    :class:`ExplicitLevelKDriver`), the scalar view of :class:`ExplicitLevelKDriver`."""
+
+    def __init__(self, k: int, path=None):
+        super().__init__(ExplicitLevelKDriver(k, path=path))
+
+
+class ExplicitMixedPolicy(DriverPolicy):
+    """The paper's test opponent on the distilled level-k drivers: level 1 or 2 (probability 1/2
+    each) drawn from the reset seed as ``mixed`` draws it; ``k`` tells the level of the episode."""
+
+    def __init__(self, path=None):
+        super().__init__(ExplicitLevelKDriver(mixed=True, path=path))
