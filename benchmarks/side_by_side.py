@@ -16,7 +16,10 @@ A work item (``--work``, repeatable) uses only the public API both checkouts sha
 * ``parallel:N``: ``roundabout_env.parallel_env(config={"n_cars": N})``, every car random;
   ``step`` calls only;
 * ``reset:N``: the same env's ``reset(seed=...)``, a new seed each call (``--steps`` resets a
-  burst).
+  burst);
+* ``labels:random``: ``agents.distill.labels.random_records(model, steps, seed)``, the explicit
+  controller's labelled random states with their values (``--steps`` records a burst; records
+  per second): the same states in both checkouts, whichever labeller each has.
 
 Each burst steps the same episodes in both checkouts (the same seeds and random actions), so the
 work is identical as long as the two behave the same. Workers run on one thread each, one at a
@@ -67,8 +70,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                 )
         for item in args.work or ["gym:random"]:
             kind, _, value = item.partition(":")
-            if kind not in ("gym", "parallel", "reset") or not value:
-                parser.error(f"--work must be gym:NAME, parallel:N or reset:N, got {item!r}")
+            if kind not in ("gym", "parallel", "reset", "labels") or not value:
+                parser.error(f"--work must be gym:NAME, parallel:N, reset:N or labels:random, got {item!r}")
         for name in ("bursts", "steps"):
             if getattr(args, name) < 1:
                 parser.error(f"--{name} must be at least 1, got {getattr(args, name)}")
@@ -147,6 +150,25 @@ def resetter(n_cars: int):
     return run
 
 
+def labeller(source: str):
+    """A function (records, start) -> seconds of labelling ``records`` random states drawn from
+    seed ``start`` (:func:`agents.distill.labels.random_records`)."""
+    if source != "random":
+        raise ValueError(f"labels:{source}: only labels:random is known")
+    from agents.distill.labels import random_records
+    from roundabout_env import RoundaboutConfig
+    from roundabout_env.model import shared_model
+
+    model = shared_model(RoundaboutConfig())
+
+    def run(records: int, start: int) -> float:
+        begin = time.perf_counter()
+        random_records(model, records, start)
+        return time.perf_counter() - begin
+
+    return run
+
+
 def worker(item: str, warmup: int) -> None:
     """Serve bursts on stdin/stdout: a line "steps start" in, the burst's seconds out."""
     kind, _, value = item.partition(":")
@@ -154,6 +176,7 @@ def worker(item: str, warmup: int) -> None:
         "gym": gym_stepper,
         "parallel": lambda cars: parallel_stepper(int(cars)),
         "reset": lambda cars: resetter(int(cars)),
+        "labels": labeller,
     }
     run = makers[kind](value)
     run(warmup, 10**6)
