@@ -20,6 +20,10 @@ from agents.errors import UsageError
 from agents.help_format import DefaultsHelpFormatter
 from agents.outputs import output_folder
 
+#: The drivers whose own states a DAgger round labels: the explicit controller, or a distilled
+#: level-k driver.
+DAGGER_DRIVERS = ("explicit", "explicit-mixed", "explicit-level0", "explicit-level1", "explicit-level2")
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -67,6 +71,13 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, help="weights file that drives")
     p.add_argument("--states", type=int, required=True, help="number of records to add")
     p.add_argument("--round", type=int, required=True, help="DAgger round number (1, 2, ...)")
+    p.add_argument(
+        "--driver",
+        choices=DAGGER_DRIVERS,
+        default="explicit",
+        help="the distilled driver of car_0 whose states are labelled (--model: its weights; explicit-*: "
+        "an NN_L file of `roundabout distill level-k`)",
+    )
     add_dataclass_arguments(p, LabellingSettings)
     p.set_defaults(func=run_dagger)
 
@@ -185,14 +196,16 @@ def _dataset(out, states, fraction, labelling: LabellingSettings, command) -> di
     return summary
 
 
-def _dagger(data, model, states, round_, labelling: LabellingSettings, command) -> dict:
+def _dagger(data, model, states, round_, labelling: LabellingSettings, command, driver="explicit") -> dict:
     from agents.distill.dataset import plan_jobs, run_jobs, write_meta
     from agents.explicit import load_model
+    from agents.explicit.model_file import LEVEL_K_FORMAT, MODEL_FORMAT
     from roundabout_env import RoundaboutConfig
 
     if round_ < 1:
         raise UsageError(f"--round must be >= 1, got {round_}")
-    load_model(model, RoundaboutConfig())  # fail early on a bad file
+    kind = MODEL_FORMAT if driver == "explicit" else LEVEL_K_FORMAT
+    load_model(model, RoundaboutConfig(), kind=kind)  # fail early on a bad file
     jobs = plan_jobs(
         data,
         "dagger",
@@ -202,6 +215,7 @@ def _dagger(data, model, states, round_, labelling: LabellingSettings, command) 
         round_,
         model_path=model,
         values=labelling.values,
+        driver=driver,
     )
     write_meta(
         data,
@@ -209,6 +223,7 @@ def _dagger(data, model, states, round_, labelling: LabellingSettings, command) 
         {
             "command": command,
             "dagger_round": round_,
+            "driver": driver,
             "model": str(model),
             "model_sha256": jobs[0].model_sha256 if jobs else None,
             "states": states,
@@ -264,9 +279,8 @@ def run_dataset(args) -> int:
 
 
 def run_dagger(args) -> int:
-    _dagger(
-        args.data, args.model, args.states, args.round, dataclass_from_args(LabellingSettings, args), "dagger"
-    )
+    labelling = dataclass_from_args(LabellingSettings, args)
+    _dagger(args.data, args.model, args.states, args.round, labelling, "dagger", args.driver)
     return 0
 
 

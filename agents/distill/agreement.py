@@ -29,7 +29,7 @@ from agents.distill.labels import action_values, label_snapshot
 from agents.drivers.adaptive import nearest_type
 from agents.drivers.level_k import GameSnapshot
 from agents.explicit.policy import ExplicitPolicy
-from agents.policy import applied_action
+from agents.policy import agent_index, applied_action
 from roundabout_env.model import shared_model
 
 
@@ -162,6 +162,7 @@ class LevelAgreementSummary:
     episodes: int
     decisions: int
     action_agreement: float
+    optimal_rate: float
     success_rate: float
     outcomes: dict
 
@@ -170,6 +171,8 @@ class LevelAgreementSummary:
             f"episodes: {self.episodes}, decisions of explicit-level{self.level}: {self.decisions}",
             f"action agreement with the exact level{self.level} driver on the same states: "
             f"{100 * self.action_agreement:.2f} %",
+            f"  an optimal action of the level-{self.level} search (exact ties count): "
+            f"{100 * self.optimal_rate:.2f} %",
             f"closed-loop success of explicit-level{self.level}: {100 * self.success_rate:.1f} %  outcomes "
             f"{self.outcomes}",
         ]
@@ -177,23 +180,34 @@ class LevelAgreementSummary:
 
 class ShadowedLevelKPolicy:
     """A distilled level-k driver whose every decision is logged beside the exact level-k driver's
-    on the same observation and info (:class:`agents.policy.Policy`)."""
+    on the same observation and info (:class:`agents.policy.Policy`): (distilled action, exact
+    action, whether the distilled action's best value equals the best of all, an exact tie)."""
 
     def __init__(self, level: int, path=None):
         from agents.drivers.level_k import LevelKPolicy
         from agents.explicit.level_k import ExplicitLevelKPolicy
 
         self.distilled, self.exact = ExplicitLevelKPolicy(level, path=path), LevelKPolicy(level)
-        self.name = self.distilled.name
+        self.level, self.name = level, self.distilled.name
 
     def reset(self, agent, config, seed=None):
         self.distilled.reset(agent, config, seed)
         self.exact.reset(agent, config, seed)
-        self.log: list[tuple[int, int]] = []
+        self.log: list[tuple[int, int, bool]] = []
+        self._car = agent_index(agent, config.n_cars)
 
     def act(self, observation, info) -> int:
         action = self.distilled.act(observation, info)
-        self.log.append((action, self.exact.act(observation, info)))
+        game = GameSnapshot(shared_model(self.distilled.driver.config), info)
+        car, other = self._car, 1 - self._car
+        if not game.other_present(car):
+            predicted = None
+        elif self.level == 0:
+            predicted = game.stationary_trajectory(other)
+        else:
+            predicted = game.level_trajectory(other, self.level - 1)
+        q = game.first_action_values(car, predicted)
+        self.log.append((action, self.exact.act(observation, info), bool(q[action] == q.max())))
         return action
 
 
@@ -218,16 +232,17 @@ def level_agreement(
 
     seeds = range(first_seed, first_seed + episodes)
     jobs = [(seed, level, None if path is None else str(path)) for seed in seeds]
-    pairs, outcomes = [], {}
+    rows, outcomes = [], {}
     description = f"explicit-level{level} agreement" if progress else None
     for result in imap_ordered(_level_episode, jobs, workers=workers, description=description):
-        pairs.extend(result["log"])
+        rows.extend(result["log"])
         outcomes[result["outcome"]] = outcomes.get(result["outcome"], 0) + 1
     return LevelAgreementSummary(
         level=level,
         episodes=episodes,
-        decisions=len(pairs),
-        action_agreement=float(np.mean([a == b for a, b in pairs])) if pairs else float("nan"),
+        decisions=len(rows),
+        action_agreement=float(np.mean([a == b for a, b, _ in rows])) if rows else float("nan"),
+        optimal_rate=float(np.mean([optimal for _, _, optimal in rows])) if rows else float("nan"),
         success_rate=outcomes.get("success", 0) / episodes,
         outcomes=dict(sorted(outcomes.items())),
     )

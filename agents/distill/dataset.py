@@ -81,6 +81,7 @@ class ShardJob:
     model_path: str | None = None
     model_sha256: str | None = None
     values: bool = True  # label each (car, level)'s values per first action, not only its actions
+    driver: str = "explicit"  # DAgger: the distilled driver of car_0 (its weights: model_path)
 
     @property
     def path(self) -> Path:
@@ -104,6 +105,7 @@ class ShardJob:
             "records": self.size,
             "model_sha256": self.model_sha256,
             "values": self.values,
+            "driver": self.driver if self.source == "dagger" else None,
         }
 
 
@@ -151,13 +153,13 @@ def make_shard(job: ShardJob) -> dict:
     elif job.source == "closed":
         arrays, episodes = closed_loop_records(model, job.size, job.shard_seed(), with_values=job.values)
     elif job.source == "dagger":
-        pairings = ((("explicit", "mixed"), 1.0),)
+        pairings = (((job.driver, "mixed"), 1.0),)
         arrays, episodes = closed_loop_records(
             model,
             job.size,
             job.shard_seed(),
             pairings=pairings,
-            policy_kwargs={"explicit": {"path": job.model_path}},
+            policy_kwargs={job.driver: {"path": job.model_path}},
             with_values=job.values,
         )
     else:
@@ -191,9 +193,11 @@ def plan_jobs(
     round_: int = 0,
     model_path=None,
     values: bool = True,
+    driver: str = "explicit",
 ) -> list[ShardJob]:
     """The shards of ``states`` records of one source (the last shard may be smaller), labelled
-    with the values per first action or (``values=False``) the actions only."""
+    with the values per first action or (``values=False``) the actions only; a DAgger source's
+    car_0 is ``driver`` with the weights ``model_path``."""
     if states < 0 or shard_size < 1:
         raise ValueError(f"need states >= 0 and shard_size >= 1, got {states}, {shard_size}")
     sha = file_sha256(model_path) if model_path is not None else None
@@ -211,6 +215,7 @@ def plan_jobs(
                 None if model_path is None else str(model_path),
                 sha,
                 bool(values),
+                driver,
             )
         )
     return jobs

@@ -13,8 +13,20 @@ from agents.dataclass_options import option
 from agents.rl.model_file import ALGOS
 
 VEC_ENVS = ("batched", "subproc", "dummy")
-#: The policies a run trains against (``--opponent``) and imitates (``--teacher``).
-OPPONENTS = ("mixed", "level0", "level1", "level2", "adaptive", "random")
+#: The policies a run trains against (``--opponent``) and imitates (``--teacher``): the exact
+#: drivers, and the distilled level-k ones (no search: many times faster to train against).
+OPPONENTS = (
+    "mixed",
+    "level0",
+    "level1",
+    "level2",
+    "adaptive",
+    "random",
+    "explicit-mixed",
+    "explicit-level0",
+    "explicit-level1",
+    "explicit-level2",
+)
 #: Evaluations start from encounter ``settings.seed + EVAL_SEED_OFFSET``, apart from the training ones.
 EVAL_SEED_OFFSET = 1_000_003
 
