@@ -151,10 +151,20 @@ def test_reproduce_against_other_opponents_writes_the_versus_table(tmp_path, cap
         ("mixed", "level1"),
     ]
     assert all(row["encounters"] == 2 for row in versus["rows"])
-    assert {(c["first"], c["second"]) for c in versus["paired"]} == {("level0", "level1")}
-    subsets = [c["subset"] for c in versus["paired"]]  # split by type against the mixed one only
+    egos_paired = [c for c in versus["paired"] if c["subset"] != "same ego"]
+    assert {(c["first"], c["second"]) for c in egos_paired} == {("level0", "level1")}
+    subsets = [c["subset"] for c in egos_paired]  # split by type against the mixed one only
     assert subsets[:2] == [f"all, vs {gap}", "all, vs mixed"]
     assert set(subsets[2:]) <= {"vs type-1, vs mixed", "vs type-2, vs mixed"} and subsets[2:]
+    # each ego against mixed, paired with itself against the first opponent on the same encounters
+    same_ego = {c["first"]: c for c in versus["paired"] if c["subset"] == "same ego"}
+    assert set(same_ego) == {f"level0 vs {gap}", f"level1 vs {gap}"}
+    rows = {(row["opponent"], row["ego"]): row for row in versus["rows"]}
+    for ego in ("level0", "level1"):
+        c = same_ego[f"{ego} vs {gap}"]
+        assert c["second"] == f"{ego} vs mixed" and c["encounters"] == 2
+        assert c["both"] + c["only_first"] == round(2 * rows[(gap, ego)]["success_rate"])
+        assert c["both"] + c["only_second"] == round(2 * rows[("mixed", ego)]["success_rate"])
     assert "only A" in (tmp_path / "versus.md").read_text()
 
 

@@ -235,8 +235,15 @@ def _paper_table(out: Path, config, egos, records: dict, path_of) -> None:
 
 def _versus_table(out: Path, config, egos, opponents, by_opponent, path_of) -> None:
     """The ego x opponent table (``versus.md``/``.json``), with the pairs of :func:`_comparisons`
-    against each opponent (split by the opponent's type for the mixed one only)."""
-    from agents.experiments.encounters import OPPONENT, crossing_share, summarise, versus_table
+    against each opponent (split by the opponent's type for the mixed one only), and each ego
+    against every other opponent paired with itself against the first one (the same encounters)."""
+    from agents.experiments.encounters import (
+        OPPONENT,
+        crossing_share,
+        paired_comparisons,
+        summarise,
+        versus_table,
+    )
 
     rows, comparisons = [], []
     for opponent in opponents:
@@ -250,6 +257,13 @@ def _versus_table(out: Path, config, egos, opponents, by_opponent, path_of) -> N
             if c.subset == "all" or opponent == OPPONENT:
                 c.subset = f"{c.subset}, vs {opponent}"
                 comparisons.append(c)
+    first = opponents[0]
+    for opponent in opponents[1:]:  # each ego against each opponent, paired with the first opponent
+        for ego in egos:
+            a, b = by_opponent[first][ego], by_opponent[opponent][ego]
+            c = paired_comparisons(f"{ego} vs {first}", a, f"{ego} vs {opponent}", b)[0]  # all encounters
+            c.subset = "same ego"
+            comparisons.append(c)
     table = versus_table(rows)
     print(table)
     payload = {

@@ -195,10 +195,11 @@ class ShadowedLevelKPolicy:
         self.exact.reset(agent, config, seed)
         self.log: list[tuple[int, int, bool]] = []
         self._car = agent_index(agent, config.n_cars)
+        self._model = shared_model(config)
 
     def act(self, observation, info) -> int:
         action = self.distilled.act(observation, info)
-        game = GameSnapshot(shared_model(self.distilled.driver.config), info)
+        game = GameSnapshot(self._model, info)
         car, other = self._car, 1 - self._car
         if not game.other_present(car):
             predicted = None

@@ -64,7 +64,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from roundabout_env.core import advance_car
 from roundabout_env.dynamics import step_pose
@@ -329,7 +329,7 @@ def state_features(
         )
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def traffic_features(
     out,
     copies,
@@ -345,8 +345,10 @@ def traffic_features(
 ):
     """Fill row i of ``out`` (float64 (M, STATE_SIZE)) with the feature vector of car ``cars[i]``
     (0 or 1) of copy ``copies[i]`` (int64 (M,)) of the two-car
-    :class:`roundabout_env.vector_env.VectorTraffic` ``traffic`` (its routes as stored there)."""
-    for row in range(copies.shape[0]):
+    :class:`roundabout_env.vector_env.VectorTraffic` ``traffic`` (its routes as stored there),
+    the rows shared between numba's threads (each row is written by one thread only, so the
+    vectors do not depend on the thread count)."""
+    for row in prange(copies.shape[0]):
         b, ego = copies[row], cars[row]
         opp = 1 - ego
         present = traffic.active[b, opp]
