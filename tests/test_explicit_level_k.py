@@ -95,6 +95,17 @@ def test_distilled_drivers_drive_and_the_vector_env_plays_the_single_env(level_n
             np.testing.assert_array_equal(observations[i], single_observations[i])
             assert rewards[i] == reward
             done[i] = term or trunc
+    traffic = venv.unwrapped.traffic  # the same actions on one thread and on two
+    mask = traffic.active.copy()
+    actions_by_threads = []
+    for threads in (1, 2):
+        driver = ExplicitLevelKDriver(2, path=level_net, threads=threads)
+        driver.bind(len(seeds), venv.unwrapped.config)
+        out = np.full(mask.shape, -1, dtype=np.int64)
+        driver.act(traffic, mask, out)
+        actions_by_threads.append(out)
+    np.testing.assert_array_equal(*actions_by_threads)
+    assert (actions_by_threads[0][mask] >= 0).all()
     result = run_episode(
         roundabout_env.parallel_env(),
         {"car_0": ExplicitLevelKPolicy(0, path=level_net), "car_1": make_policy("level1")},

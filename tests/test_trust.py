@@ -22,6 +22,7 @@ from agents.cli import main
 from agents.experiments.encounters import run_encounters
 from agents.experiments.tournament import run_tournament
 from agents.explicit import DEFAULT_MODEL_PATH, ExplicitModelError, load_model
+from agents.explicit.model_file import LEVEL_K_FORMAT, MODEL_FORMAT
 from agents.shipped_models import SHIPPED_MODELS
 
 torch = pytest.importorskip("torch")
@@ -104,9 +105,10 @@ def test_a_damaged_shipped_model_is_refused_before_it_is_read(tmp_path, monkeypa
 
     monkeypatch.setattr(stable_baselines3.PPO, "load", never)
     monkeypatch.setattr(stable_baselines3.DQN, "load", never)
-    if name == "explicit.pt":
+    if name.endswith(".pt"):  # the explicit controller's or the distilled level-k drivers' nets
+        kind = MODEL_FORMAT if name == "explicit.pt" else LEVEL_K_FORMAT
         with pytest.raises(ExplicitModelError, match=f"{tmp_path / name} is damaged or was replaced"):
-            load_model(tmp_path / name)
+            load_model(tmp_path / name, kind=kind)
     else:
         with pytest.raises(ValueError, match=f"{tmp_path / name} is damaged or was replaced"):
             make_policy("sb3", path=tmp_path / name)

@@ -99,11 +99,12 @@ def test_copies_play_the_single_env_episodes(opponent):
 
 
 #: Every registered policy name with a driver, as the vector env's opponent ("distilled" is
-#: "explicit"; "level-k" is "levelK"; "sb3" is "ppo" or "dqn" with a file of its own; "selfplay"
-#: a small actor file of the test's config, greedy and sampled).
+#: "explicit"; "level-k" is "levelK"; "explicit-levelK" is "explicit-mixed" at one level; "sb3" is
+#: "ppo" or "dqn" with a file of its own; "selfplay" a small actor file of the test's config,
+#: greedy and sampled).
 EVERY_DRIVER = [
     "random", "level0", "level3", "mixed", "adaptive", "quantal", "noisy", "switching",
-    "gap-acceptance", "explicit", "ppo", "dqn", "selfplay", "selfplay:deterministic=false",
+    "gap-acceptance", "explicit", "explicit-mixed", "ppo", "dqn", "selfplay", "selfplay:deterministic=false",
 ]  # fmt: skip
 
 SHORT = {"max_steps": 12, "horizon": 3}
@@ -121,7 +122,7 @@ def _with_model(opponent: str, selfplay_model, config: dict | None) -> str:
 def test_every_driver_plays_the_single_env_episodes_in_the_vector_env(opponent, selfplay_model):
     """Short encounters (12 steps, horizon 3) of three copies, autoresets included; the shipped
     learned drivers on the config they were trained on, for the first 20 steps."""
-    if opponent in ("explicit", "ppo", "dqn"):
+    if opponent in ("explicit", "explicit-mixed", "ppo", "dqn"):
         _play(opponent, steps=20)
     else:
         opponent = _with_model(opponent, selfplay_model, SHORT)

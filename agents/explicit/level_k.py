@@ -17,8 +17,10 @@ of them; no search. Two-car encounters only (the features are two tokens).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
+from agents.drivers.game import check_threads
 from agents.drivers.level_k import mixed_level
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import LEVEL_K_FORMAT, load_model
@@ -37,9 +39,11 @@ class ExplicitLevelKDriver:
         k: the level, 0, 1 or 2; ignored with ``mixed``.
         mixed: draw each car's level (1 or 2) from its policy seed at every reset, as ``mixed``.
         path: NN_L weights file (default: the shipped ``agents/models/explicit_level_k.pt``).
+        threads: numba threads that build the feature vectors of a step (1 .. NUMBA_NUM_THREADS;
+            the forward pass runs on numpy's own BLAS threads). The actions do not depend on it.
     """
 
-    def __init__(self, k: int = 1, mixed: bool = False, path=None):
+    def __init__(self, k: int = 1, mixed: bool = False, path=None, threads: int = 1):
         check_flag("mixed", mixed, "explicit level-k policy")
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < LEVEL_NET_LEVELS:
             raise ValueError(
@@ -53,7 +57,12 @@ class ExplicitLevelKDriver:
         self.fingerprint = self.nets.payload["sha256"]
         #: what a scalar view reads per car: a mixed driver's k and the name it checks input under
         self.view_attributes = ("k", "label") if mixed else ()
+        self.threads = check_threads(threads)
         self.num_envs = 0
+
+    def set_threads(self, threads: int) -> None:
+        """Build the feature vectors on ``threads`` numba threads (1 .. NUMBA_NUM_THREADS)."""
+        self.threads = check_threads(threads)
 
     def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
         self.num_envs = check_bind(config, num_envs, self.name)
@@ -83,10 +92,15 @@ class ExplicitLevelKDriver:
         copies, cars = np.nonzero(mask)
         if not len(copies):
             return
-        features = self._builder.from_traffic_batch(
-            traffic, copies, cars, np.empty((len(copies), STATE_SIZE))
-        )
-        out[copies, cars] = self.nets.level_actions(self.nets.normalise(features), self._levels[copies, cars])
+        features = np.empty((len(copies), STATE_SIZE))
+        calling = numba.get_num_threads()
+        numba.set_num_threads(self.threads)
+        try:
+            self._builder.from_traffic_batch(traffic, copies, cars, features)
+        finally:
+            numba.set_num_threads(calling)
+        levels = self._levels[copies, cars]
+        out[copies, cars] = self.nets.level_actions(self.nets.normalise(features), levels)
 
     @property
     def levels(self) -> np.ndarray:
@@ -103,13 +117,13 @@ class ExplicitLevelKPolicy(DriverPolicy):
     """A distilled level-k driver of one car (``k`` 0, 1 or 2; ``path`` as for
     :class:`ExplicitLevelKDriver`), the scalar view of :class:`ExplicitLevelKDriver`."""
 
-    def __init__(self, k: int, path=None):
-        super().__init__(ExplicitLevelKDriver(k, path=path))
+    def __init__(self, k: int, path=None, threads: int = 1):
+        super().__init__(ExplicitLevelKDriver(k, path=path, threads=threads))
 
 
 class ExplicitMixedPolicy(DriverPolicy):
     """The paper's test opponent on the distilled level-k drivers: level 1 or 2 (probability 1/2
     each) drawn from the reset seed as ``mixed`` draws it; ``k`` tells the level of the episode."""
 
-    def __init__(self, path=None):
-        super().__init__(ExplicitLevelKDriver(mixed=True, path=path))
+    def __init__(self, path=None, threads: int = 1):
+        super().__init__(ExplicitLevelKDriver(mixed=True, path=path, threads=threads))
