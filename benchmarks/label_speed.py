@@ -1,5 +1,5 @@
-"""Records per second of the exact labeller (agents.distill.labels.Labeller), with and without the
-values per first action, on one and on two threads, on the same random and closed-loop states.
+"""Records per second of the exact labeller (agents.distill.labels.RecordBuffer), with and without
+the values per first action, on one and on two threads, on the same random and closed-loop states.
 
     python benchmarks/label_speed.py                  # 400 random + the states of 4 encounters
     python benchmarks/label_speed.py --states 1000 --threads 1,2
@@ -30,7 +30,7 @@ def main(argv=None) -> None:
     import numpy as np
 
     import roundabout_env
-    from agents.distill.labels import Labeller, random_state, visit_states
+    from agents.distill.labels import RecordBuffer, random_state, visit_states
     from agents.registry import make_policy
     from roundabout_env import RoundaboutConfig
     from roundabout_env.model import shared_model
@@ -38,12 +38,18 @@ def main(argv=None) -> None:
     model = shared_model(RoundaboutConfig())
     rng = np.random.default_rng(args.seed)
     sources = {"random": [random_state(model, rng) for _ in range(args.states)], "closed-loop": []}
+    # the ego of a random record as random_records draws it; both cars of a closed-loop state
+    ego_lists = {
+        "random": [[0] if not state[3][1] else [1] for state in sources["random"]],
+        "closed-loop": [],
+    }
     records = {"random": args.states, "closed-loop": 0}
     env = roundabout_env.parallel_env()
     for episode in range(args.episodes):
         policies = {"car_0": make_policy("adaptive"), "car_1": make_policy("mixed")}
         for poses, arms, index, active, egos in visit_states(env, policies, 10**6 + args.seed + episode):
             sources["closed-loop"].append((poses, arms, index, active))
+            ego_lists["closed-loop"].append(egos)
             records["closed-loop"] += len(egos)
     threads = [int(t) for t in args.threads.split(",")]
     print(
@@ -53,13 +59,17 @@ def main(argv=None) -> None:
     print("| source | values | threads | records/s | ms per record (per thread) |")
     print("|---|---|---:|---:|---:|")
     for name, states in sources.items():
-        arrays = [np.array(field) for field in zip(*states)]
         for with_values in (True, False):
             for count in threads:
-                labeller = Labeller(model, threads=count, with_values=with_values)
-                labeller.label(*(a[:4] for a in arrays))  # compile, warm the trees
+                buffer = RecordBuffer(model, threads=count, with_values=with_values)
+                for state, egos in zip(states[:4], ego_lists[name][:4]):  # compile, warm the trees
+                    buffer.add_state(*state, egos=egos)
+                buffer.arrays()
+                buffer = RecordBuffer(model, threads=count, with_values=with_values)
+                for state, egos in zip(states, ego_lists[name]):
+                    buffer.add_state(*state, egos=egos)
                 begin = time.perf_counter()
-                labeller.label(*arrays)
+                buffer.arrays()
                 seconds = time.perf_counter() - begin
                 rate = records[name] / seconds
                 print(

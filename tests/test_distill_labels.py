@@ -53,7 +53,8 @@ def _reference(game: GameSnapshot, car: int, k: int):
 @pytest.mark.slow
 def test_batched_labels_equal_the_game_snapshot():
     model, (poses, arms, index, active) = _states(40, seed=5)
-    actions, q = Labeller(model).label(poses, arms, index, active)
+    every = np.ones((len(poses), 2, LABEL_LEVELS), dtype=bool)
+    actions, q = Labeller(model).label(poses, arms, index, active, every)
     assert actions.shape == (len(poses), 2, LABEL_LEVELS) and q.shape == (len(poses), 2, LABEL_LEVELS, 6)
     checked = 0
     for i in range(len(poses)):
@@ -73,16 +74,21 @@ def test_batched_labels_equal_the_game_snapshot():
 @pytest.mark.slow
 def test_labels_do_not_depend_on_threads_or_batches():
     model, (poses, arms, index, active) = _states(30, seed=8)
-    one = Labeller(model).label(poses, arms, index, active)
+    mask = np.random.default_rng(0).random((len(poses), 2, LABEL_LEVELS)) < 0.5
+    one = Labeller(model).label(poses, arms, index, active, mask)
     for labeller in (Labeller(model, threads=2), Labeller(model, chunk=7)):
-        other = labeller.label(poses, arms, index, active)
+        other = labeller.label(poses, arms, index, active, mask)
         np.testing.assert_array_equal(one[0], other[0])
         np.testing.assert_array_equal(one[1], other[1])
-    reversed_ = Labeller(model).label(poses[::-1], arms[::-1], index[::-1], active[::-1])
+    reversed_ = Labeller(model).label(poses[::-1], arms[::-1], index[::-1], active[::-1], mask[::-1])
     np.testing.assert_array_equal(one[0], reversed_[0][::-1])
-    actions_only, zeros = Labeller(model, with_values=False).label(poses, arms, index, active)
+    np.testing.assert_array_equal(one[1], reversed_[1][::-1])
+    actions_only, zeros = Labeller(model).label(poses, arms, index, active)
     np.testing.assert_array_equal(one[0], actions_only)
     assert not zeros.any()
+    searched = mask & active[:, :, None]  # where a value was asked for, only there, and it is a real one
+    assert np.isfinite(one[1][searched]).all() and (one[1][searched] != 0).any(axis=-1).all()
+    assert not one[1][~mask].any()
 
 
 @pytest.mark.slow
@@ -103,6 +109,12 @@ def test_records_carry_the_adaptive_controllers_labels():
     assert len(records["ego"]) == len(buffer) and records["active"][-1].tolist() == [True, False]
     labels = adaptive_labels(records)
     for i in range(len(records["ego"])):
+        ego = int(records["ego"][i])
+        info = record_info(*(records[name][i] for name in ("poses", "arms", "route_index", "active")))
+        game = GameSnapshot(model, info)
+        for eta in (1, 2):  # the auxiliary targets: the ego's values against type-η, searched
+            _, values = _reference(game, ego, eta + 1)
+            np.testing.assert_array_equal(labels["ego_q"][i, eta - 1], values.astype(np.float32))
         info = record_info(
             records["poses"][i], records["arms"][i], records["route_index"][i], records["active"][i]
         )

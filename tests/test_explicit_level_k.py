@@ -116,11 +116,13 @@ def test_distilled_drivers_drive_and_the_vector_env_plays_the_single_env(level_n
 
 @pytest.mark.slow
 def test_bad_input_is_refused_clearly(level_net, tmp_path):
-    from agents.distill.train import train_level_k
+    from agents.distill.train import train, train_level_k
     from agents.errors import UsageError
 
-    with pytest.raises(UsageError, match="labelled without values .* train with --aux-weight 0"):
+    with pytest.raises(UsageError, match="NN_L trains on the level-k actions only"):
         train_level_k(level_net.parent / "data", tmp_path / "x.pt", progress=False)
+    with pytest.raises(UsageError, match="labelled without values .* train with --aux-weight 0"):
+        train(level_net.parent / "data", tmp_path / "x.pt", progress=False)  # the explicit controller's
     assert not (tmp_path / "x.pt").exists()
     with pytest.raises(ValueError, match="k must be 0, 1 or 2"):
         ExplicitLevelKDriver(3, path=level_net)

@@ -6,7 +6,9 @@ the level-k game of the state, for both cars and every level k = 0 .. 3 (:data:`
 
 * ``level_q[car, k]``: the best cumulative reward below each first action of the car's level-k
   best response (level 0: the other car held still; level k ≥ 1: against the other car's
-  level-(k−1) sequence), :func:`agents.drivers.game.level_values`;
+  level-(k−1) sequence), :func:`agents.drivers.game.level_values`, searched only where the
+  explicit controller's training reads it (the ego's levels 2 and 3, the opponent's 1 and 2;
+  zeros elsewhere, and everywhere in data sets labelled without values);
 * ``level_action[car, k]``: that car's level-k first action, the first action of the best value
   (ties to the smallest action, as the solver's smallest sequence index); −1 for a car off the road.
 
@@ -152,44 +154,51 @@ class Labeller:
     ``threads`` threads (:func:`agents.drivers.game.share_copies`). Labels do not depend on the
     thread count or on which states are labelled together (each copy starts a new memo).
 
+    Every car's actions at every level are labelled (they cost little: each (car, level) sequence
+    is one search); its values per first action (one search per first action's bound, several
+    times the cost) only where the caller's mask asks for them.
+
     Args:
         model: the shared RoundaboutModel (two cars).
         threads: 1 .. NUMBA_NUM_THREADS.
-        with_values: also the best value per first action of every (car, level) (``level_q``;
-            one search per first action's bound, several times the cost of the actions alone);
-            without them ``level_q`` is zeros.
         chunk: states per call of the compiled game (bounds the traffic arrays: about 20 kB a state).
     """
 
-    def __init__(self, model: RoundaboutModel, threads: int = 1, with_values: bool = True, chunk: int = 2048):
+    def __init__(self, model: RoundaboutModel, threads: int = 1, chunk: int = 2048):
         if model.config.n_cars != 2:
             raise ValueError(
                 f"the labels are of two-car states; the model has n_cars = {model.config.n_cars}"
             )
-        if not isinstance(with_values, bool):
-            raise ValueError(f"with_values must be True or False, got {with_values!r}")
         self.model = model
         self.threads = check_threads(threads)
-        self.with_values = with_values
         self.chunk = int(chunk)
         self._search_model = search_model(model)
         self._pools = slot_pools(model.config, LABEL_LEVELS)
         self._traffic = empty_traffic(model.config, self.chunk)
         self._actions = np.full((self.chunk, 2, LABEL_LEVELS), -1, dtype=np.int64)
         self._values = np.zeros((self.chunk, 2, LABEL_LEVELS, model.config.n_actions))
+        self._mask = np.zeros((self.chunk, 2, LABEL_LEVELS), dtype=bool)
         self._executor = (
             ThreadPoolExecutor(self.threads, thread_name_prefix="labeller") if self.threads > 1 else None
         )
 
-    def label(self, poses, arms, route_index, active) -> tuple[np.ndarray, np.ndarray]:
+    def label(self, poses, arms, route_index, active, value_mask=None) -> tuple[np.ndarray, np.ndarray]:
         """(level_action int8 (M, 2, LABEL_LEVELS), level_q float64 (M, 2, LABEL_LEVELS, A)) of M
-        states: poses (M, 2, 4), arms (M, 2, 2) of (entry, exit), route_index (M, 2), active (M, 2)."""
+        states: poses (M, 2, 4), arms (M, 2, 2) of (entry, exit), route_index (M, 2), active (M, 2);
+        ``value_mask`` bool (M, 2, LABEL_LEVELS): the (state, car, level) values to search (None:
+        none; the others are zeros)."""
         count = len(poses)
+        if value_mask is None:
+            value_mask = np.zeros((count, 2, LABEL_LEVELS), dtype=bool)
+        value_mask = np.asarray(value_mask, dtype=bool)
+        if value_mask.shape != (count, 2, LABEL_LEVELS):
+            raise ValueError(f"value_mask must be bool ({count}, 2, {LABEL_LEVELS}), got {value_mask.shape}")
         actions = np.full((count, 2, LABEL_LEVELS), -1, dtype=np.int8)
         q = np.zeros((count, 2, LABEL_LEVELS, self.model.config.n_actions))
         for start in range(0, count, self.chunk):
             stop = min(count, start + self.chunk)
             self._load(poses[start:stop], arms[start:stop], route_index[start:stop], active[start:stop])
+            self._mask[: stop - start] = value_mask[start:stop]
             self._run(stop - start)
             actions[start:stop] = self._actions[: stop - start]
             q[start:stop] = self._values[: stop - start]
@@ -216,7 +225,7 @@ class Labeller:
     def _run(self, count: int) -> None:
         self._actions[:] = -1
         self._values[:] = 0.0
-        args = (LABEL_LEVELS, self.with_values, self._search_model, self._traffic, self._pools)
+        args = (LABEL_LEVELS, self._mask, self._search_model, self._traffic, self._pools)
         out = (self._actions, self._values)
         if self._executor is None:
             for b in range(count):
@@ -230,14 +239,21 @@ class Labeller:
         )
 
 
+#: The values a record of the explicit controller's data needs (its auxiliary training targets,
+#: :func:`adaptive_labels`): the ego's at levels 2 and 3, the opponent's at levels 1 and 2.
+EGO_VALUE_LEVELS, OPPONENT_VALUE_LEVELS = (2, 3), (1, 2)
+
+
 class RecordBuffer:
     """Accumulates traffic states and their records (one per ego); ``arrays()`` labels the states
     not labelled yet in one batch (:class:`Labeller`, each state once for all its egos) and gives
-    the RECORD_FIELDS arrays."""
+    the RECORD_FIELDS arrays. ``with_values``: also search the values the records' auxiliary
+    targets need (:data:`EGO_VALUE_LEVELS`, :data:`OPPONENT_VALUE_LEVELS`; False: actions only)."""
 
     def __init__(self, model: RoundaboutModel, threads: int = 1, with_values: bool = True):
         self.model = model
-        self.labeller = Labeller(model, threads, with_values)
+        self.with_values = with_values
+        self.labeller = Labeller(model, threads)
         self.states: list[tuple] = []  # (poses, arms, route_index, active) per state
         self.record_state: list[int] = []  # the state of each record
         self.record_ego: list[int] = []
@@ -257,11 +273,27 @@ class RecordBuffer:
             self.record_state.append(len(self.states) - 1)
             self.record_ego.append(ego)
 
+    def _value_mask(self, first: int) -> np.ndarray:
+        """bool (S, 2, LABEL_LEVELS) for the states from ``first`` on: the values their records need
+        (:data:`EGO_VALUE_LEVELS` of each ego, :data:`OPPONENT_VALUE_LEVELS` of its opponent on
+        the road), or none without ``with_values``."""
+        mask = np.zeros((len(self.states) - first, 2, LABEL_LEVELS), dtype=bool)
+        if not self.with_values:
+            return mask
+        for state, ego in zip(self.record_state, self.record_ego):
+            if state < first:
+                continue
+            row = mask[state - first]
+            row[ego, list(EGO_VALUE_LEVELS)] = True
+            if self.states[state][3][1 - ego]:
+                row[1 - ego, list(OPPONENT_VALUE_LEVELS)] = True
+        return mask
+
     def arrays(self, limit: int | None = None) -> dict[str, np.ndarray]:
         done = len(self.level_action)
         if done < len(self.states):
             poses, arms, route_index, active = (np.array(field) for field in zip(*self.states[done:]))
-            actions, q = self.labeller.label(poses, arms, route_index, active)
+            actions, q = self.labeller.label(poses, arms, route_index, active, self._value_mask(done))
             self.level_action = np.concatenate([self.level_action, actions])
             self.level_q = np.concatenate([self.level_q, q])
         rows = np.array(self.record_state[:limit], dtype=np.int64)
@@ -385,7 +417,7 @@ def random_records(
     model: RoundaboutModel, count: int, seed, with_values: bool = True
 ) -> dict[str, np.ndarray]:
     """``count`` labelled random states (one ego each: the car on the road / a random car);
-    ``with_values`` as for :class:`Labeller`."""
+    ``with_values`` as for :class:`RecordBuffer`."""
     rng = np.random.default_rng(seed)
     buffer = RecordBuffer(model, with_values=with_values)
     while len(buffer) < count:
@@ -424,7 +456,7 @@ def closed_loop_records(
     with_values: bool = True,
 ) -> tuple[dict, list[int]]:
     """Labelled states visited in seeded encounters until ``count`` records are gathered
-    (``with_values`` as for :class:`Labeller`).
+    (``with_values`` as for :class:`RecordBuffer`).
 
     Encounter seeds are drawn from ``seed`` in [10^6, 2^31) so that they never coincide with the
     evaluation encounters (seeds 0..N-1 of ``roundabout reproduce``). Returns the arrays and the

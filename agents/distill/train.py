@@ -408,6 +408,12 @@ def train_level_k(
     """Train NN_L, the distilled level-k drivers' net, on ``data_dir`` and save it to ``out``
     (format :data:`agents.explicit.model_file.LEVEL_K_FORMAT`); returns the payload saved."""
     settings = NetTrainSettings() if settings is None else settings
+    if settings.aux_weight > 0:
+        raise UsageError(
+            "NN_L trains on the level-k actions only (the data sets store the values the explicit "
+            f"controller's nets read, not the ego's level-0 and level-1 ones); got --aux-weight "
+            f"{settings.aux_weight}, train with --aux-weight 0"
+        )
     data = prepare(data_dir, settings, log)
     entry, result = _train_and_score(
         LEVEL_NET, level_samples(data.records), data, settings, hyper, settings.seed, progress, log

@@ -481,10 +481,11 @@ def decide_copy(b, slot, mask, plan, model, traffic, pools, out):
 
 
 @njit(cache=True, nogil=True)
-def copy_level_labels(b, slot, levels, with_values, model, traffic, pools, actions, values):
+def copy_level_labels(b, slot, levels, value_mask, model, traffic, pools, actions, values):
     """For every car on the road of copy b and every level k < ``levels``: ``actions[b, car, k]``
     (int64 (B, N, L)) the first action of the car's level-k sequence (:func:`level_leaf`) and,
-    with ``with_values``, ``values[b, car, k]`` (float64 (B, N, L, A)) the best cumulative reward
+    where ``value_mask[b, car, k]`` (bool (B, N, L)), ``values[b, car, k]`` (float64 (B, N, L,
+    A)) the best cumulative reward
     below each first action of that best response (:func:`level_values`), all from one decision
     memo of the copy (each (car, level) sequence searched once). The distillation labels
     (:mod:`agents.distill.labels`); releases the GIL (:func:`share_copies`)."""
@@ -494,7 +495,7 @@ def copy_level_labels(b, slot, levels, with_values, model, traffic, pools, actio
         if traffic.active[b, car]:
             for k in range(levels):
                 actions[b, car, k] = first_action(copy, level_leaf(copy, car, k))
-                if with_values:
+                if value_mask[b, car, k]:
                     values[b, car, k] = level_values(copy, car, k)
 
 
