@@ -2,7 +2,8 @@
 
 The picture follows the paper's Fig. 1(a): car_0 (the ego) a blue box, car_1 (the opponent) a
 red one (further cars of an N-car encounter in the other colours of CAR_COLOURS, each named in the
-panel), a double line across each car's front end, each car's c-zone as a dashed box around it;
+panel; beyond eight cars the colours repeat), a double line across each car's front end, each car's
+c-zone as a dashed box around it;
 blue arrows give the direction of travel on the entry and exit lanes, orange ones the
 counter-clockwise circulation on the ring. Off-road area is grass, the roadway asphalt with
 white edge lines, a solid white marking between the entry and exit lane of every arm (the marking
@@ -16,6 +17,11 @@ blits it and draws only the cars, their trails and the text, about 0.3 ms at 600
 Optionally a frame also shows belief bars (an adaptive car's P2, one bar per opponent it holds a
 belief about, bottom left) and an outcome banner (a band across the bottom), both from arguments
 of :meth:`RoundaboutRenderer.draw`.
+
+Continuous traffic (:meth:`RoundaboutRenderer.draw_traffic`) draws the rows of the traffic
+arrays: each car in the colour the caller gives it (one per driver type, say) with its number
+on its body, a legend panel at the top right, and the cars waiting off the road as "queue n"
+beside each arm's entry lane; a row that takes a new car starts a new trail.
 """
 
 from __future__ import annotations
@@ -63,6 +69,9 @@ BODY_FRACTION = (0.88, 0.8)
 #: Positions of the two front lines, as fractions of the body's half length from its centre.
 FRONT_LINES = (0.45, 0.8)
 TRAIL_LENGTH = 20  # positions kept per car
+#: Where an arm's "queue n" label sits: this far in from the arm's end along it, and this far out
+#: from its axis on the entry lane's side (beyond the lane, on the grass) [m].
+QUEUE_LABEL_INSET_M, QUEUE_LABEL_OFFSET_M = 5.0, 7.5
 DASH_M, GAP_M = 0.5, 0.35  # c-zone outline dash and gap lengths [m]
 SUPERSAMPLE = 2  # the background is drawn at this multiple of the frame size, then smoothed down
 EDGE_LINE_INSET_M = 0.4  # edge lines run this far inside the road's boundary [m]
@@ -142,6 +151,7 @@ class RoundaboutRenderer:
         self.show_szones = bool(show_szones)
         self.scale = min(self.width, self.height) / (2.0 * model.road.arm_end)  # [px/m]
         self._font = pygame.font.Font(None, max(14, self.height // 30))
+        self._small_font = pygame.font.Font(None, max(12, self.height // 45))  # traffic's car numbers
         self._banner_font = None  # made on first use
         self._background = self._draw_background()
         self._canvas = self._new_surface(self.width, self.height)
@@ -149,19 +159,21 @@ class RoundaboutRenderer:
         self._clock = None
         self.agents = agent_names(model.config.n_cars)
         self._trails = [deque(maxlen=TRAIL_LENGTH) for _ in self.agents]
+        self._trail_owner = np.full(len(self.agents), -1, dtype=np.int64)  # whose positions a trail holds
         hl, hw, shl, shw = (float(z) for z in model.zones)
         self._body_half = (hl * BODY_FRACTION[0], hw * BODY_FRACTION[1])
         self._czone_half = (hl, hw)
         self._szone_half = (shl, shw)
         self._dashes = self._dash_pattern(hl, hw)
-        self._colours = [
+        self._palette = [
             {
                 "body": colour,
                 "edge": _tint(colour, (0, 0, 0), 0.45),
                 "zone": _tint(colour, (255, 255, 255), 0.55),
                 "trail": _tint(colour, (255, 255, 255), 0.35),
+                "text": _tint(colour, (0, 0, 0), 0.2),
             }
-            for colour in CAR_COLOURS[: len(self.agents)]
+            for colour in CAR_COLOURS
         ]
 
     # -- coordinates ----------------------------------------------------------------------
@@ -270,6 +282,21 @@ class RoundaboutRenderer:
         """Forget the trails (call at the start of an episode)."""
         for trail in self._trails:
             trail.clear()
+        self._trail_owner[:] = -1
+
+    def _check_cars(self, poses, active) -> tuple[np.ndarray, np.ndarray]:
+        """``poses`` as float64 (N, 4) and ``active`` as bool (N,), N the rows of the model's
+        ``config.n_cars``, or a ValueError naming the shape wanted."""
+        n_cars = len(self.agents)
+        poses = np.asarray(poses, dtype=np.float64)
+        active = np.asarray(active, dtype=bool)
+        if poses.shape != (n_cars, 4):
+            raise ValueError(
+                f"poses must have shape ({n_cars}, 4) as (x, y, heading, speed) per car, got {poses.shape}"
+            )
+        if active.shape != (n_cars,):
+            raise ValueError(f"active must have shape ({n_cars},), got {active.shape}")
+        return poses, active
 
     def draw(
         self,
@@ -302,42 +329,127 @@ class RoundaboutRenderer:
         """
         agents = self.agents
         n_cars = len(agents)
-        poses = np.asarray(poses, dtype=np.float64)
-        active = np.asarray(active, dtype=bool)
-        if poses.shape != (n_cars, 4):
-            raise ValueError(
-                f"poses must have shape ({n_cars}, 4) as (x, y, heading, speed) per car, got {poses.shape}"
-            )
-        if active.shape != (n_cars,):
-            raise ValueError(f"active must have shape ({n_cars},), got {active.shape}")
+        poses, active = self._check_cars(poses, active)
         labels = {} if labels is None else labels
         unknown = set(labels) - set(agents)
         if unknown:
             raise ValueError(f"labels has unknown agent(s) {sorted(unknown)}; agents are {list(agents)}")
         bars = self._belief_bars({} if beliefs is None else beliefs)
+        self._check_banner(banner)
+
+        canvas = self._canvas
+        canvas.blit(self._background, (0, 0))
+        cars = np.arange(n_cars)
+        numbers = [str(k) for k in cars] if n_cars > 2 else None
+        self._draw_cars(canvas, poses, active, cars, cars, numbers, self._font)
+        lines = [(f"t = {time_s:.2f} s", TEXT)]
+        for i, agent in enumerate(agents):
+            text = agent if agent not in labels else f"{agent}  {labels[agent]}"
+            if not active[i]:
+                text += "  (finished)"
+            lines.append((text, self._colour(i)["text"]))
+        self._draw_panel(canvas, lines)
+        return self._finish(canvas, banner, bars)
+
+    def draw_traffic(
+        self,
+        poses: np.ndarray,
+        active: np.ndarray,
+        time_s: float,
+        colours: np.ndarray,
+        numbers: np.ndarray,
+        legend=(),
+        queues=None,
+        banner: str | None = None,
+    ):
+        """Draw one frame of continuous traffic: the rows of the traffic arrays.
+
+        Args:
+            poses: float64 (C, 4), (x [m], y [m], heading [rad], speed [m/s]) of each row (C =
+                the model's ``config.n_cars``).
+            active: bool (C,), which rows hold a car on the road; the others are not drawn.
+            time_s: the simulated time shown in the legend panel [s].
+            colours: int (C,), each row's colour: CAR_COLOURS[colours[row] % 8].
+            numbers: int (C,), the number drawn on each car's body (its vehicle); a row whose
+                number changes starts a new trail (a new car took it).
+            legend: lines under the time in the panel at the top right, each (colour, text):
+                ``colour`` an index of CAR_COLOURS as in ``colours`` (None: black).
+            queues: optional four counts, the cars waiting off the road on the east, north, west and
+                south arms, each drawn as "queue n" beside its arm's entry lane.
+            banner: optional text drawn large on a band across the bottom (as in :meth:`draw`).
+
+        Returns:
+            "rgb_array": the frame, uint8 (height, width, 3). "human": None (the window shows it).
+        """
+        poses, active = self._check_cars(poses, active)
+        colours = self._check_rows(colours, "colours")
+        numbers = self._check_rows(numbers, "numbers")
+        lines = [(f"t = {time_s:.2f} s", TEXT)]
+        for entry in legend:
+            if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[1], str)):
+                raise ValueError(f"legend lines must be (colour index or None, text), got {entry!r}")
+            colour, text = entry
+            lines.append((text, TEXT if colour is None else self._colour(int(colour))["text"]))
+        if queues is not None:
+            queues = np.asarray(queues)
+            if queues.shape != (N_ARMS,) or not np.issubdtype(queues.dtype, np.integer) or (queues < 0).any():
+                raise ValueError(
+                    f"queues must be {N_ARMS} counts >= 0 (east, north, west, south), got {queues!r}"
+                )
+        self._check_banner(banner)
+
+        canvas = self._canvas
+        canvas.blit(self._background, (0, 0))
+        self._draw_cars(canvas, poses, active, colours, numbers, [str(k) for k in numbers], self._small_font)
+        self._draw_panel(canvas, lines, right=True)
+        if queues is not None:
+            self._draw_queues(canvas, queues)
+        return self._finish(canvas, banner, [])
+
+    def _check_rows(self, values, name: str) -> np.ndarray:
+        """``values`` as int64 (N,), N the rows, or a ValueError naming ``name``."""
+        values = np.asarray(values)
+        if values.shape != (len(self.agents),) or not np.issubdtype(values.dtype, np.integer):
+            raise ValueError(
+                f"{name} must be ints of shape ({len(self.agents)},), one per row, got {values!r}"
+            )
+        return values.astype(np.int64)
+
+    @staticmethod
+    def _check_banner(banner) -> None:
         if banner is not None and not isinstance(banner, str):
             raise TypeError(f"banner must be a string or None, got {type(banner).__name__}")
 
+    def _colour(self, k: int) -> dict:
+        """The body, edge, zone, trail and text colours of colour index ``k`` (CAR_COLOURS, cycled)."""
+        return self._palette[k % len(self._palette)]
+
+    def _draw_cars(self, canvas, poses, active, colours, owners, numbers, font) -> None:
+        """Every active row's trail, then its car in colour ``colours[row]`` with the text
+        ``numbers[row]`` on its body (none if ``numbers`` is None); a row's trail starts afresh
+        when it is inactive or its owner (``owners[row]``, the car in it) changed."""
         pygame = self._pygame
-        canvas = self._canvas
-        canvas.blit(self._background, (0, 0))
-        for i in range(n_cars):
+        for i in range(len(self.agents)):
+            trail = self._trails[i]
+            if not active[i] or owners[i] != self._trail_owner[i]:
+                trail.clear()
+                self._trail_owner[i] = owners[i] if active[i] else -1
             if active[i]:
-                self._trails[i].append(self.to_pixels(poses[i, :2]).tolist())
-                if len(self._trails[i]) > 1:
-                    pygame.draw.lines(canvas, self._colours[i]["trail"], False, list(self._trails[i]), 2)
-        for i in range(n_cars):
-            if active[i]:
-                self._draw_car(canvas, poses[i], self._colours[i])
-                if n_cars > 2:
-                    self._draw_car_number(canvas, poses[i], i)
-        self._draw_text(canvas, active, time_s, labels)
+                trail.append(self.to_pixels(poses[i, :2]).tolist())
+                if len(trail) > 1:
+                    pygame.draw.lines(canvas, self._colour(colours[i])["trail"], False, list(trail), 2)
+        for i in np.flatnonzero(active):
+            self._draw_car(canvas, poses[i], self._colour(colours[i]))
+            if numbers is not None:
+                self._draw_car_number(canvas, poses[i], numbers[i], font)
+
+    def _finish(self, canvas, banner: str | None, bars: list):
+        """The banner and belief bars on ``canvas``, then the frame (or the window's update)."""
         bottom = self.height
         if banner:
             bottom = self._draw_banner(canvas, banner)
         if bars:
             self._draw_beliefs(canvas, bars, bottom)
-
         if self.mode == "human":
             self._show(canvas)
             return None
@@ -367,28 +479,37 @@ class RoundaboutRenderer:
             szone = self.to_pixels(box_corners(x, y, heading, *self._szone_half))
             pygame.draw.lines(canvas, colours["zone"], True, szone.tolist(), 1)
 
-    def _draw_car_number(self, canvas, pose: np.ndarray, car: int) -> None:
-        """With more than two cars, car k's number k in white on its body, so that cars of similar
-        colours can be told apart (the panel names car_k in the same colour)."""
-        text = self._font.render(str(car), True, MARKING)
+    def _draw_car_number(self, canvas, pose: np.ndarray, number: str, font) -> None:
+        """A car's number in white on its body, so that cars of one colour can be told apart (an
+        encounter of more than two cars: car k's k, named car_k in the panel in the same colour;
+        traffic: its vehicle's number)."""
+        text = font.render(number, True, MARKING)
         x, y = self.to_pixels(pose[:2])
         canvas.blit(text, (round(x - text.get_width() / 2), round(y - text.get_height() / 2)))
 
-    def _draw_text(self, canvas, active: np.ndarray, time_s: float, labels: dict) -> None:
-        """The time and one line per car in a panel at the top left."""
-        lines = [(f"t = {time_s:.2f} s", TEXT)]
-        for i, agent in enumerate(self.agents):
-            text = agent if agent not in labels else f"{agent}  {labels[agent]}"
-            if not active[i]:
-                text += "  (finished)"
-            lines.append((text, _tint(CAR_COLOURS[i], (0, 0, 0), 0.2)))
+    def _draw_panel(self, canvas, lines: list[tuple[str, tuple]], right: bool = False) -> None:
+        """Lines of (text, colour) in a panel at the top left (top right with ``right``)."""
         rendered = [self._font.render(text, True, colour) for text, colour in lines]
         pad = 4
         line_height = self._font.get_linesize()
         width = max(surface.get_width() for surface in rendered) + 2 * pad
-        canvas.fill(PANEL, (0, 0, width, line_height * len(rendered) + 2 * pad))
+        left = self.width - width if right else 0
+        canvas.fill(PANEL, (left, 0, width, line_height * len(rendered) + 2 * pad))
         for row, surface in enumerate(rendered):
-            canvas.blit(surface, (pad, pad + row * line_height))
+            canvas.blit(surface, (left + pad, pad + row * line_height))
+
+    def _draw_queues(self, canvas, queues: np.ndarray) -> None:
+        """ "queue n" beside each arm's entry lane, near the map's edge, on a panel-coloured box."""
+        road = self.model.road
+        for arm in range(N_ARMS):
+            u, n = arm_axes(arm)
+            x, y = self.to_pixels((road.arm_end - QUEUE_LABEL_INSET_M) * u + n * QUEUE_LABEL_OFFSET_M)
+            text = self._font.render(f"queue {int(queues[arm])}", True, TEXT)
+            w, h = text.get_width() + 4, text.get_height() + 2
+            left = min(max(round(x - w / 2), 0), self.width - w)
+            top = min(max(round(y - h / 2), 0), self.height - h)
+            canvas.fill(PANEL, (left, top, w, h))
+            canvas.blit(text, (left + 2, top + 1))
 
     def _belief_bars(self, beliefs: dict) -> list[tuple[str, float, int]]:
         """The bars of ``beliefs`` (see :meth:`draw`) as (text, P2, colour index) in car order, or a
@@ -444,7 +565,7 @@ class RoundaboutRenderer:
             canvas.blit(text, (pad, y))
             bar = pygame.Rect(2 * pad + text_width, y + 2, bar_width, max(4, line_height - 4))
             canvas.fill(BAR_EMPTY, bar)
-            canvas.fill(CAR_COLOURS[colour], (bar.x, bar.y, round(bar.width * value), bar.height))
+            canvas.fill(self._colour(colour)["body"], (bar.x, bar.y, round(bar.width * value), bar.height))
             pygame.draw.rect(canvas, TEXT, bar, 1)
             middle = bar.x + bar.width // 2
             pygame.draw.line(canvas, TEXT, (middle, bar.y - 2), (middle, bar.bottom + 1), 1)

@@ -199,6 +199,24 @@ class TrafficSim:
         return self.step_count >= self.duration_steps
 
     @property
+    def has_reset(self) -> bool:
+        """Whether :meth:`reset` has started a run."""
+        return self._has_reset
+
+    def rows(self) -> core.Traffic:
+        """The road's C rows as the core's traffic state (views of copy 0 of :attr:`traffic`)."""
+        t = self.traffic
+        return core.Traffic(
+            t.poses[0],
+            t.route_index[0],
+            t.active[0],
+            t.entry_arm[0],
+            t.exit_arm[0],
+            t.routes[0],
+            t.route_length[0],
+        )
+
+    @property
     def agent_rows(self) -> list[int]:
         """The rows of the agent cars on the road, in order."""
         return [
@@ -237,16 +255,7 @@ class TrafficSim:
             np.logical_and(t.active[0], self.row_driver == d, out=self._mask[0])
             if self._mask.any():
                 driver.act(t, self._mask, ids)
-        state = core.Traffic(
-            t.poses[0],
-            t.route_index[0],
-            t.active[0],
-            t.entry_arm[0],
-            t.exit_arm[0],
-            t.routes[0],
-            t.route_length[0],
-        )
-        moved, phi, events = core.step(state, ids[0].copy(), self.model)
+        moved, phi, events = core.step(self.rows(), ids[0].copy(), self.model)
         t.poses[0] = moved.poses
         t.route_index[0] = moved.route_index
         t.last_action[0] = np.where(t.active[0], ids[0], core.NO_ACTION)

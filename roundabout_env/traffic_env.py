@@ -21,10 +21,14 @@ from .env import validate_action
 from .episode_rules import RESULT_DEADLOCK, RESULT_NAMES, RESULT_NONE, RESULT_TIMEOUT
 from .observations import build_observations, observation_size
 from .observations import observation_space as car_observation_space
+from .rendering import CAR_COLOURS, RENDER_MODES, RoundaboutRenderer
 from .traffic import TrafficSim
 
 #: The nearest other cars an observation holds by default.
 OBSERVED_CARS = 8
+#: Frames per second of the traffic envs' "human" mode and of their videos: one frame per step of
+#: the default Δt = 0.25 s, real time (as the encounter envs).
+TRAFFIC_RENDER_FPS = 4
 
 
 def check_observed(observed: int) -> int:
@@ -64,6 +68,106 @@ class TrafficObserver:
         return self._rows[:, : self.size]
 
 
+def check_render_mode(render_mode):
+    """``render_mode`` if it is None, "rgb_array" or "human", else a ValueError naming them."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be one of {list(RENDER_MODES)} or None, got {render_mode!r}")
+    return render_mode
+
+
+class TrafficRendering:
+    """The frames of a run of continuous traffic (:class:`~roundabout_env.traffic.TrafficSim`),
+    drawn by :meth:`roundabout_env.rendering.RoundaboutRenderer.draw_traffic` (made on the first
+    frame, so that pygame is needed only when something is drawn).
+
+    Each car is coloured by its driver: ``"agent"`` cars (the agents, or the Gymnasium view's
+    ego) blue, the mix's other drivers red, teal, purple, amber, pink, brown, cyan in the mix's
+    order (CAR_COLOURS[1:], cycled beyond seven drivers); its vehicle number on its body. The
+    panel at the top right holds the time, the cars on the road and waiting, and one line per
+    driver with its cars on the road, in its colour; each arm's queue off the road is drawn
+    beside its entry lane.
+
+    Args:
+        sim: the run.
+        render_mode: None (no frames), "rgb_array" or "human" (a pygame window).
+        agent_label: the name of the ``"agent"`` cars in the legend ("ego" in the Gymnasium view).
+        size: (width, height) of a frame [px].
+
+    Raises:
+        ValueError: another render_mode.
+    """
+
+    def __init__(
+        self,
+        sim: TrafficSim,
+        render_mode=None,
+        agent_label: str = AGENT,
+        fps: float = TRAFFIC_RENDER_FPS,
+        size=(600, 600),
+    ):
+        self.sim, self.mode, self.agent_label = sim, check_render_mode(render_mode), agent_label
+        self.fps, self.size = fps, tuple(size)
+        others = [name for name in sim.driver_names if name != AGENT]
+        #: each driver's colour index (CAR_COLOURS), in the order of ``sim.driver_names``
+        self.driver_colours = np.array(
+            [
+                0 if name == AGENT else 1 + others.index(name) % (len(CAR_COLOURS) - 1)
+                for name in sim.driver_names
+            ]
+        )
+        self._renderer = None
+
+    def frame(self):
+        """The run now: a uint8 (height, width, 3) frame ("rgb_array"), None ("human": the window
+        shows it; or no render_mode: a warning, as Gymnasium's envs do)."""
+        if self.mode is None:
+            from gymnasium import logger
+
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        sim = self.sim
+        if not sim.has_reset:
+            raise RuntimeError("render() before reset(); call env.reset() first")
+        if self._renderer is None:
+            self._renderer = RoundaboutRenderer(sim.model, mode=self.mode, fps=self.fps, size=self.size)
+        t = sim.traffic
+        active = t.active[0]
+        drivers = np.where(active, sim.row_driver, 0)
+        on_road = np.bincount(drivers[active], minlength=len(sim.driver_names))
+        legend = [(None, f"{int(active.sum())} on the road, {sim.waiting()} waiting")]
+        for d in sorted(range(len(sim.driver_names)), key=lambda d: sim.driver_names[d] != AGENT):
+            name = sim.driver_names[d]  # the agents first, then the mix in its order
+            if name == AGENT and AGENT not in sim.arrivals.driver_names and sim.ego is None:
+                continue  # no agent car in this run
+            label = self.agent_label if name == AGENT else name
+            legend.append((int(self.driver_colours[d]), f"{label}: {int(on_road[d])}"))
+        return self._renderer.draw_traffic(
+            t.poses[0],
+            active,
+            sim.time,
+            self.driver_colours[drivers],
+            np.where(active, sim.row_vehicle, -1),
+            legend=legend,
+            queues=[len(queue) for queue in sim.queues],
+        )
+
+    def reset(self) -> None:
+        """Forget the trails (a new run); in "human" mode, show its first frame."""
+        if self._renderer is not None:
+            self._renderer.reset()
+        self.stepped()
+
+    def stepped(self) -> None:
+        """After a step: in "human" mode, show the frame."""
+        if self.mode == "human":
+            self.frame()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
 class TrafficParallelEnv(ParallelEnv):
     """``roundabout_env.traffic_parallel_env(arrivals=..., config=..., observed=8)``.
 
@@ -72,6 +176,9 @@ class TrafficParallelEnv(ParallelEnv):
             mix must hold ``"agent"`` (default here: every car an agent, ``(("agent", 1.0),)``).
         config: the road (a RoundaboutConfig or dict; n_cars and max_steps come from ``arrivals``).
         observed: the nearest other cars in an observation (1 to 31; default 8).
+        render_mode: None, "rgb_array" (``render()`` returns a uint8 (600, 600, 3) frame, off
+            screen) or "human" (a pygame window, updated at every reset and step); the picture
+            is :class:`TrafficRendering`'s.
 
     Each agent: ``Discrete(6)`` actions, a float32 Box of 25 + 14·(observed − 1) values (the
     encounter's layout, :mod:`roundabout_env.observations`), the paper's reward R = wᵀΦ of its
@@ -84,14 +191,15 @@ class TrafficParallelEnv(ParallelEnv):
     driving), ``time`` [s].
     """
 
-    metadata = {"render_modes": [], "name": "roundabout_traffic_v0", "is_parallelizable": True}
+    metadata = {
+        "render_modes": list(RENDER_MODES),
+        "render_fps": TRAFFIC_RENDER_FPS,
+        "name": "roundabout_traffic_v0",
+        "is_parallelizable": True,
+    }
 
     def __init__(self, arrivals=None, config=None, observed: int = OBSERVED_CARS, render_mode=None):
-        if render_mode is not None:
-            raise ValueError(
-                f"render_mode: continuous traffic is not drawn yet; give None, got {render_mode!r}"
-            )
-        self.render_mode = None
+        self.render_mode = check_render_mode(render_mode)
         arrivals = coerce_arrivals(arrivals if arrivals is not None else {"mix": ((AGENT, 1.0),)})
         if AGENT not in arrivals.driver_names:
             raise ValueError(
@@ -101,6 +209,7 @@ class TrafficParallelEnv(ParallelEnv):
         self.sim = TrafficSim(arrivals, config)
         self.arrivals, self.config = self.sim.arrivals, self.sim.config
         self.observer = TrafficObserver(self.sim, check_observed(observed))
+        self.rendering = TrafficRendering(self.sim, render_mode, fps=self.metadata["render_fps"])
         self.possible_agents = [f"car_{v}" for v in range(self.arrivals.vehicle_limit)]
         self._index = {agent: v for v, agent in enumerate(self.possible_agents)}
         self._action_space = spaces.Discrete(self.config.n_actions)
@@ -135,6 +244,7 @@ class TrafficParallelEnv(ParallelEnv):
         self._has_reset = True
         self.agents = []
         joined = self._step_on()
+        self.rendering.reset()
         return self._observe(joined, self._agent_cars()), self._infos(joined, np.zeros((len(joined), 6)))
 
     def _agent_cars(self) -> dict[str, int]:
@@ -190,6 +300,7 @@ class TrafficParallelEnv(ParallelEnv):
             rewards[agent], terminations[agent], truncations[agent] = 0.0, False, False
         observations.update(self._observe(joined, self._agent_cars()))
         infos.update(self._infos(joined, np.zeros((len(joined), 6))))
+        self.rendering.stepped()
         return observations, rewards, terminations, truncations, infos
 
     def _observe(self, agents, rows: dict) -> dict:
@@ -221,10 +332,17 @@ class TrafficParallelEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         raise NotImplementedError("continuous traffic has no global state() yet")
 
+    def render(self):
+        """A uint8 (600, 600, 3) frame of the road now ("rgb_array"), None otherwise
+        (:class:`TrafficRendering`)."""
+        return self.rendering.frame()
+
     def close(self):
-        pass
+        self.rendering.close()
 
 
-def traffic_parallel_env(arrivals=None, config=None, observed: int = OBSERVED_CARS) -> TrafficParallelEnv:
+def traffic_parallel_env(
+    arrivals=None, config=None, observed: int = OBSERVED_CARS, render_mode=None
+) -> TrafficParallelEnv:
     """The PettingZoo ParallelEnv of continuous traffic (arguments: :class:`TrafficParallelEnv`)."""
-    return TrafficParallelEnv(arrivals=arrivals, config=config, observed=observed)
+    return TrafficParallelEnv(arrivals=arrivals, config=config, observed=observed, render_mode=render_mode)

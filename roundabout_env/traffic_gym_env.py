@@ -10,8 +10,16 @@ import numpy as np
 from .arrivals import AGENT, DEFAULT_MIX, coerce_arrivals
 from .env import validate_action
 from .episode_rules import RESULT_DEADLOCK, RESULT_NAMES, RESULT_TIMEOUT
+from .rendering import RENDER_MODES
 from .traffic import TrafficSim
-from .traffic_env import OBSERVED_CARS, TrafficObserver, check_observed
+from .traffic_env import (
+    OBSERVED_CARS,
+    TRAFFIC_RENDER_FPS,
+    TrafficObserver,
+    TrafficRendering,
+    check_observed,
+    check_render_mode,
+)
 
 #: The Gymnasium view's defaults: 300 veh/h on every arm for five minutes, the issue's mix.
 DEFAULT_ARRIVALS = {"flow": 300.0, "duration": 300.0, "mix": DEFAULT_MIX}
@@ -36,9 +44,14 @@ class TrafficGymEnv(gym.Env):
     (``stuck_timeout``) or the run ends. ``info``: ``vehicle`` (the ego's index in the run),
     ``time`` [s], ``features`` float64 (6,), ``waiting`` (cars queued off the road), and at the
     end ``result`` (a name of ``roundabout_env.RESULT_NAMES``).
+
+    ``render_mode``: None, "rgb_array" (``render()`` returns a uint8 (600, 600, 3) frame, off
+    screen) or "human" (a pygame window, updated at every reset and step); the ego is the blue
+    car, the other drivers of the mix in their colours
+    (:class:`roundabout_env.traffic_env.TrafficRendering`).
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": TRAFFIC_RENDER_FPS}
 
     def __init__(
         self,
@@ -48,10 +61,7 @@ class TrafficGymEnv(gym.Env):
         warmup: float = 30.0,
         render_mode=None,
     ):
-        if render_mode is not None:
-            raise ValueError(
-                f"render_mode: continuous traffic is not drawn yet; give None, got {render_mode!r}"
-            )
+        self.render_mode = check_render_mode(render_mode)
         arrivals = coerce_arrivals(DEFAULT_ARRIVALS if arrivals is None else arrivals)
         if AGENT in arrivals.driver_names:
             raise ValueError(
@@ -70,6 +80,9 @@ class TrafficGymEnv(gym.Env):
         self.sim = TrafficSim(arrivals, config)
         self.arrivals, self.config = self.sim.arrivals, self.sim.config
         self.observer = TrafficObserver(self.sim, check_observed(observed))
+        self.rendering = TrafficRendering(
+            self.sim, render_mode, agent_label="ego", fps=self.metadata["render_fps"]
+        )
         self.observation_space = self.observer.space
         self.action_space = gym.spaces.Discrete(self.config.n_actions)
         self._done = True
@@ -90,6 +103,7 @@ class TrafficGymEnv(gym.Env):
         if self._ego.entered is None:
             raise RuntimeError(f"run {run}: the ego (vehicle {ego}) never entered the road; raise duration")
         self._done = False
+        self.rendering.reset()
         return self._observation(), {**self._info(np.zeros(6)), "run_seed": run}
 
     def _observation(self) -> np.ndarray:
@@ -122,4 +136,12 @@ class TrafficGymEnv(gym.Env):
         self._done = terminated or truncated
         if self._done:
             info["result"] = result
+        self.rendering.stepped()
         return observation, reward, terminated, truncated, info
+
+    def render(self):
+        """A uint8 (600, 600, 3) frame of the road now ("rgb_array"), None otherwise."""
+        return self.rendering.frame()
+
+    def close(self):
+        self.rendering.close()

@@ -5,6 +5,41 @@ from __future__ import annotations
 from agents.help_format import DefaultsHelpFormatter
 
 DEFAULT_MIX = "level1=0.4,level2=0.3,adaptive=0.2,gap-acceptance=0.1"
+#: The options of a run's arrivals and their defaults (destination: default), shared with
+#: ``roundabout record --traffic`` (:func:`add_arrival_arguments`, :func:`run_arrivals`).
+ARRIVAL_DEFAULTS = {
+    "flow": "300",
+    "minutes": 10.0,
+    "mix": DEFAULT_MIX,
+    "headway": "poisson",
+    "capacity": 24,
+    "stuck_timeout": 60.0,
+}
+
+
+def add_arrival_arguments(parser, flow_help: str, minutes: float = ARRIVAL_DEFAULTS["minutes"]) -> None:
+    """The options of a run's arrivals (:data:`ARRIVAL_DEFAULTS`; ``minutes`` the default of
+    --minutes) on ``parser`` (a parser or an argument group); :func:`run_arrivals` reads them."""
+    defaults = ARRIVAL_DEFAULTS
+    parser.add_argument("--flow", default=defaults["flow"], help=flow_help)
+    parser.add_argument("--minutes", type=float, default=minutes, help="simulated minutes per run")
+    parser.add_argument(
+        "--mix",
+        default=defaults["mix"],
+        help=f"drivers and their shares, NAME=SHARE,... (policy names or specs; default: {DEFAULT_MIX})",
+    )
+    parser.add_argument(
+        "--headway", choices=("poisson", "fixed"), default=defaults["headway"], help="headways"
+    )
+    parser.add_argument(
+        "--capacity", type=int, default=defaults["capacity"], help="the most cars on the road at once"
+    )
+    parser.add_argument(
+        "--stuck-timeout",
+        type=float,
+        default=defaults["stuck_timeout"],
+        help="seconds without moving before a car is removed",
+    )
 
 
 def register(subparsers) -> None:
@@ -20,19 +55,8 @@ def register(subparsers) -> None:
         "stop the run (--overwrite starts afresh). docs/traffic.md defines the measures.",
         formatter_class=DefaultsHelpFormatter,
     )
-    parser.add_argument("--flow", default="300", help="comma-separated flows per arm [veh/h], one run each")
-    parser.add_argument("--minutes", type=float, default=10.0, help="simulated minutes per run")
-    parser.add_argument(
-        "--mix",
-        default=DEFAULT_MIX,
-        help=f"drivers and their shares, NAME=SHARE,... (policy names or specs; default: {DEFAULT_MIX})",
-    )
+    add_arrival_arguments(parser, "comma-separated flows per arm [veh/h], one run each")
     parser.add_argument("--seed", type=int, default=0, help="the runs' seed (arrivals, drivers)")
-    parser.add_argument("--headway", choices=("poisson", "fixed"), default="poisson", help="headways")
-    parser.add_argument("--capacity", type=int, default=24, help="the most cars on the road at once")
-    parser.add_argument(
-        "--stuck-timeout", type=float, default=60.0, help="seconds without moving before a car is removed"
-    )
     parser.add_argument("--out", default="runs/traffic", help="output folder")
     parser.add_argument("--overwrite", action="store_true", help="delete the finished runs in OUT first")
     parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
@@ -52,14 +76,15 @@ def parse_flows(text: str, option: str = "--flow") -> list[float]:
     return flows
 
 
-def run(args) -> int:
+def run_arrivals(args, flows: list[float]):
+    """The :class:`~roundabout_env.arrivals.ArrivalConfig` of the options of
+    :func:`add_arrival_arguments` at the largest of ``flows``, every flow checked, the mix's
+    drivers resolved and ``args.seed`` (the runs' seed) checked, before any run; a UsageError
+    naming what is wrong."""
     from agents.errors import UsageError, user_input
-    from agents.experiments.traffic_runs import markdown, run_flows, write_tables
-    from agents.media.plots import plot_traffic
-    from agents.outputs import folder_lock
     from roundabout_env.arrivals import ArrivalConfig, parse_mix
+    from roundabout_env.traffic import TrafficSim
 
-    flows = parse_flows(args.flow)
     with user_input():
         arrivals = ArrivalConfig(
             flow=max(flows),
@@ -71,11 +96,19 @@ def run(args) -> int:
         )
         for flow in flows:
             arrivals.replace(flow=flow)
-        from roundabout_env.traffic import TrafficSim
-
         TrafficSim(arrivals.replace(duration=1.0))  # the mix's drivers, resolved before any run
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    return arrivals
+
+
+def run(args) -> int:
+    from agents.experiments.traffic_runs import markdown, run_flows, write_tables
+    from agents.media.plots import plot_traffic
+    from agents.outputs import folder_lock
+
+    flows = parse_flows(args.flow)
+    arrivals = run_arrivals(args, flows)
     with folder_lock(args.out) as lock:
         out = lock.parent
         records = run_flows(flows, arrivals, args.seed, out, args.overwrite, not args.no_progress_bar)
