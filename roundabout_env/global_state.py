@@ -20,6 +20,10 @@ b+12       1 while the car is on the road (presence), else 0               [0, 1
 so the vector has :func:`state_size` = 13·N values (26 for the paper's two cars). P is the
 observations' position bound (:mod:`roundabout_env.observations`). The raw (x, y, θ, v) of every
 car, float64 (N, 4), is ``env.state_array`` and ``info["state"]``.
+
+Continuous traffic (:class:`roundabout_env.traffic_env.TrafficParallelEnv`) has one slot of this
+layout per vehicle a run can have (its ``possible_agents``), slot v of car_v, instead of one per
+row of the traffic arrays.
 """
 
 from __future__ import annotations
@@ -39,14 +43,16 @@ def state_size(n_cars: int) -> int:
     return STATE_SLOT_SIZE * n_cars
 
 
-def state_space(config: RoundaboutConfig) -> spaces.Box:
-    """The float32 Box of :func:`global_state` for ``config.n_cars``, bounds as in the table."""
+def state_space(config: RoundaboutConfig, slots: int | None = None) -> spaces.Box:
+    """The float32 Box of ``slots`` slots of the table (default: ``config.n_cars``, the Box of
+    :func:`global_state`), bounds as in the table."""
+    slots = config.n_cars if slots is None else slots
     p = position_bound(config)
     slot_high = [p, p, 1, 1, config.v_max, 1, p, p, 1, 1, 1, 1, 1]
     slot_low = [-p, -p, -1, -1, 0, 0, -p, -p, 0, 0, 0, 0, 0]
     return spaces.Box(
-        low=np.array(slot_low * config.n_cars, dtype=np.float32),
-        high=np.array(slot_high * config.n_cars, dtype=np.float32),
+        low=np.array(slot_low * slots, dtype=np.float32),
+        high=np.array(slot_high * slots, dtype=np.float32),
         dtype=np.float32,
     )
 

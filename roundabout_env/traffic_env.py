@@ -19,6 +19,7 @@ from pettingzoo import ParallelEnv
 from .arrivals import AGENT, coerce_arrivals
 from .env import validate_action
 from .episode_rules import RESULT_DEADLOCK, RESULT_NAMES, RESULT_NONE, RESULT_TIMEOUT
+from .global_state import STATE_SLOT_SIZE, global_state, state_space
 from .observations import build_observations, observation_size
 from .observations import observation_space as car_observation_space
 from .rendering import CAR_COLOURS, RENDER_MODES, RoundaboutRenderer
@@ -189,6 +190,26 @@ class TrafficParallelEnv(ParallelEnv):
     not done). Infos (numbers only): ``vehicle`` (v of car_v), ``entry_arm``, ``exit_arm``,
     ``features`` float64 (6,), ``result`` (a code of ``roundabout_env.RESULT_NAMES``, 0 while
     driving), ``time`` [s].
+
+    Global state, for centralised critics: ``state()`` is a flat float32 vector of 13·V values in
+    ``state_space`` (V = ``len(possible_agents)``), one slot per vehicle a run can have, slot v
+    (values 13·v .. 13·v + 12) of car_v whoever drives it (an agent or a driver of the mix), in
+    the world frame, the layout of the encounter's state (:mod:`roundabout_env.global_state`):
+
+    ==========  =====================================================  ==============
+    slot index  meaning (all 0 while car_v waits off the road or after  range
+                it has left it)
+    ==========  =====================================================  ==============
+    0, 1        position x, y [m]                                      ±P
+    2, 3        heading cos θ, sin θ                                   [-1, 1]
+    4           speed v [m/s]                                          [0, v_max]
+    5           route progress: route index / route length             [0, 1]
+    6, 7        current route reference point x_r, y_r [m]             ±P
+    8..11       objective exit arm, one-hot (east, north, west, south) [0, 1]
+    12          1 while car_v is on the road (presence), else 0        [0, 1]
+    ==========  =====================================================  ==============
+
+    P is the observations' position bound (:func:`roundabout_env.observations.position_bound`).
     """
 
     metadata = {
@@ -213,6 +234,7 @@ class TrafficParallelEnv(ParallelEnv):
         self.possible_agents = [f"car_{v}" for v in range(self.arrivals.vehicle_limit)]
         self._index = {agent: v for v, agent in enumerate(self.possible_agents)}
         self._action_space = spaces.Discrete(self.config.n_actions)
+        self.state_space = state_space(self.config, slots=len(self.possible_agents))
         self.agents: list[str] = []
         self._np_random, self._np_random_seed = seeding.np_random(None)
         self._has_reset = False
@@ -330,7 +352,16 @@ class TrafficParallelEnv(ParallelEnv):
         return self.sim.traffic
 
     def state(self) -> np.ndarray:
-        raise NotImplementedError("continuous traffic has no global state() yet")
+        """PettingZoo's global state: a fresh float32 (13·V,) array in ``state_space``, slot v of
+        car_v (the class docstring's table)."""
+        if not self._has_reset:
+            raise RuntimeError("state() used before reset(); call env.reset() first")
+        sim = self.sim
+        rows = global_state(sim.rows()).reshape(sim.capacity, STATE_SLOT_SIZE)
+        slots = np.zeros((len(self.possible_agents), STATE_SLOT_SIZE), dtype=np.float32)
+        on_road = sim.traffic.active[0]
+        slots[sim.row_vehicle[on_road]] = rows[on_road]
+        return slots.reshape(-1)
 
     def render(self):
         """A uint8 (600, 600, 3) frame of the road now ("rgb_array"), None otherwise

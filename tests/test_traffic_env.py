@@ -1,16 +1,24 @@
 """The two faces of continuous traffic: the PettingZoo parallel env with agents joining and
-leaving (roundabout_env/traffic_env.py) and the Gymnasium view of one ego among the stream
-(roundabout_env/traffic_gym_env.py, roundabout_env/RoundaboutTraffic-v0)."""
+leaving (roundabout_env/traffic_env.py) and its global state, and the Gymnasium view of one ego
+among the stream (roundabout_env/traffic_gym_env.py, roundabout_env/RoundaboutTraffic-v0)."""
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import gymnasium
 import numpy as np
 import pytest
 
+with warnings.catch_warnings():  # pettingzoo.test imports an env through PettingZoo's deprecated API
+    warnings.filterwarnings("ignore", message="The old environment creation API", category=DeprecationWarning)
+    from pettingzoo.test.state_test import test_parallel_env as parallel_state_test
+    from pettingzoo.test.state_test import test_state as aec_state_test
+    from pettingzoo.test.state_test import test_state_space as state_space_test
+
 import roundabout_env
+from roundabout_env.global_state import STATE_SLOT_SIZE
 from roundabout_env.observations import OBS_SIZE, SLOT_SIZE
 from roundabout_env.traffic_env import traffic_parallel_env
 
@@ -128,3 +136,66 @@ def test_ppo_trains_on_the_gym_view():
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
     model.learn(128)
     assert model.num_timesteps >= 128
+
+
+# -- the global state ------------------------------------------------------------------------------
+
+
+def test_the_global_state_has_one_slot_per_possible_agent_laid_out_as_the_encounters():
+    env = traffic_parallel_env(HALF_AGENTS)
+    vehicles = len(env.possible_agents)
+    assert env.state_space.shape == (STATE_SLOT_SIZE * vehicles,) and env.state_space.dtype == np.float32
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.state()
+    observations, infos = env.reset(seed=1)
+    sim, seen_others, left = env.sim, set(), set()
+    while env.agents:
+        state = env.state()
+        assert state.dtype == np.float32 and env.state_space.contains(state)
+        slots = state.reshape(vehicles, STATE_SLOT_SIZE)
+        t = sim.traffic
+        on_road = {int(sim.row_vehicle[row]): int(row) for row in np.flatnonzero(t.active[0])}
+        assert set(np.flatnonzero(slots[:, 12])) == set(on_road)  # presence: the cars on the road
+        for v, row in on_road.items():
+            x, y, heading, speed = t.poses[0, row]
+            np.testing.assert_allclose(
+                slots[v, :5], [x, y, math.cos(heading), math.sin(heading), speed], rtol=1e-6, atol=1e-6
+            )
+            index, length = t.route_index[0, row], t.route_length[0, row]
+            assert slots[v, 5] == pytest.approx(min(index, length) / length)
+            np.testing.assert_allclose(slots[v, 6:8], t.routes[0, row, min(index, length - 1), :2], rtol=1e-6)
+            assert slots[v, 8:12].tolist() == [float(arm == sim.vehicles[v].exit_arm) for arm in range(4)]
+            if sim.vehicles[v].driver != "agent":
+                seen_others.add(v)  # the mix's cars have their slots too
+        for agent in env.agents:  # an agent's slot is its car's: slot v of car_v
+            v = infos[agent]["vehicle"]
+            assert agent == f"car_{v}" and slots[v, 12] == 1.0
+        waiting_or_gone = [v for v in range(vehicles) if v not in on_road]
+        assert not slots[waiting_or_gone].any()
+        left.update(v.index for v in sim.vehicles if v.result is not None)
+        observations, rewards, terminations, truncations, infos = env.step({agent: 1 for agent in env.agents})
+    assert seen_others and left  # cars of the mix were in the state; cars that left are all zeros
+
+
+def test_pettingzoo_state_tests_pass_and_the_state_replays_by_seed():
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    state_space_test(traffic_parallel_env(HALF_AGENTS))
+    parallel_state_test(traffic_parallel_env(HALF_AGENTS))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        aec_state_test(parallel_to_aec(traffic_parallel_env(HALF_AGENTS)), 1000)
+    # the one warning: after the run's last step every car has left the road (timeout), all zeros
+    assert {str(w.message) for w in caught} <= {"State numpy array is all zeros."}
+
+    def states(seed):
+        env = traffic_parallel_env(HALF_AGENTS)
+        env.reset(seed=seed)
+        trace = [env.state()]
+        while env.agents and len(trace) < 60:
+            env.step({agent: 2 for agent in env.agents})
+            trace.append(env.state())
+        return np.array(trace)
+
+    np.testing.assert_array_equal(states(5), states(5))
+    assert not np.array_equal(states(5), states(6))
