@@ -19,7 +19,7 @@ vehicle number, the cars on the road and waiting, and each arm's queue
     roundabout record --traffic --flow 300 --minutes 1 --mix gap-acceptance --out traffic.mp4
 
 The frames are held in memory until the video is written: about 1 MB each at 600 × 600, four
-per simulated second (240 MB a minute; ``--size`` makes them smaller).
+per simulated second (about 260 MB a minute; ``--size`` makes them smaller).
 
 mp4 and gif need the ``video`` extra (imageio, imageio-ffmpeg); without it a PNG filmstrip is
 written instead.
