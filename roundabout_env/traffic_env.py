@@ -92,6 +92,7 @@ class TrafficRendering:
         sim: the run.
         render_mode: None (no frames), "rgb_array" or "human" (a pygame window).
         agent_label: the name of the ``"agent"`` cars in the legend ("ego" in the Gymnasium view).
+        fps: the frames per second of the "human" window [1/s].
         size: (width, height) of a frame [px].
 
     Raises:
@@ -170,7 +171,8 @@ class TrafficRendering:
 
 
 class TrafficParallelEnv(ParallelEnv):
-    """``roundabout_env.traffic_parallel_env(arrivals=..., config=..., observed=8)``.
+    """``roundabout_env.traffic_env.traffic_parallel_env(arrivals=..., config=..., observed=8,
+    render_mode=None)``.
 
     Args:
         arrivals: an :class:`~roundabout_env.arrivals.ArrivalConfig` or a dict of overrides; its
