@@ -16,7 +16,17 @@ A work item (``--work``, repeatable) uses only the public API both checkouts sha
 * ``parallel:N``: ``roundabout_env.parallel_env(config={"n_cars": N})``, every car random;
   ``step`` calls only;
 * ``reset:N``: the same env's ``reset(seed=...)``, a new seed each call (``--steps`` resets a
-  burst).
+  burst);
+* ``traffic:FLOW:CAPACITY:MIX``: continuous traffic (``roundabout_env.traffic.TrafficSim``) at
+  FLOW veh/h on every arm with at most CAPACITY cars on the road, drivers of MIX (the
+  ``roundabout traffic --mix`` form, e.g. ``gap-acceptance`` or ``level1=0.5,level2=0.5``;
+  ``default``: the default mix); each burst is run ``start`` from its start, the first
+  TRAFFIC_WARMUP simulated seconds untimed (the road fills), then ``--steps`` timed steps
+  (:func:`traffic_burst`);
+* ``traffic-gym:FLOW:CAPACITY:MIX``: the Gymnasium view of that traffic
+  (``roundabout_env/RoundaboutTraffic-v0``, the ego the first car to arrive after
+  TRAFFIC_WARMUP, its actions random); ``env.step`` calls only, the resets (which run the
+  traffic up to the ego's arrival) not counted (:func:`traffic_gym_burst`).
 
 Each burst steps the same episodes in both checkouts (the same seeds and random actions), so the
 work is identical as long as the two behave the same. Workers run on one thread each, one at a
@@ -51,7 +61,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument(
         "--work",
         action="append",
-        help="a work item, gym:NAME, parallel:N or reset:N (repeatable; default gym:random)",
+        help="a work item, gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX or "
+        "traffic-gym:FLOW:CAPACITY:MIX (repeatable; default gym:random)",
     )
     parser.add_argument("--bursts", type=int, default=20, help="timed bursts of each checkout per work item")
     parser.add_argument("--steps", type=int, default=3000, help="env steps per burst")
@@ -67,8 +78,16 @@ def parse_args(argv=None) -> argparse.Namespace:
                 )
         for item in args.work or ["gym:random"]:
             kind, _, value = item.partition(":")
-            if kind not in ("gym", "parallel", "reset") or not value:
-                parser.error(f"--work must be gym:NAME, parallel:N or reset:N, got {item!r}")
+            if kind not in ("gym", "parallel", "reset", "traffic", "traffic-gym") or not value:
+                parser.error(
+                    "--work must be gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX or "
+                    f"traffic-gym:FLOW:CAPACITY:MIX, got {item!r}"
+                )
+            if kind in ("traffic", "traffic-gym"):
+                try:
+                    traffic_arrivals(value)
+                except ValueError as error:
+                    parser.error(f"--work {item!r}: {error}")
         for name in ("bursts", "steps"):
             if getattr(args, name) < 1:
                 parser.error(f"--{name} must be at least 1, got {getattr(args, name)}")
@@ -147,6 +166,97 @@ def resetter(n_cars: int):
     return run
 
 
+#: Simulated seconds of a traffic burst before its timed steps [s].
+TRAFFIC_WARMUP = 120.0
+
+
+def traffic_arrivals(spec: str) -> dict:
+    """The ArrivalConfig overrides of ``FLOW:CAPACITY:MIX`` (a ValueError naming what is wrong)."""
+    from roundabout_env.arrivals import parse_mix
+
+    parts = spec.split(":", 2)
+    if len(parts) != 3:
+        raise ValueError(f"give FLOW:CAPACITY:MIX, e.g. 600:16:gap-acceptance, got {spec!r}")
+    flow, capacity, mix = parts
+    try:
+        arrivals = {"flow": float(flow), "capacity": int(capacity)}
+    except ValueError:
+        raise ValueError(
+            f"FLOW must be a number [veh/h] and CAPACITY an int, got {flow!r} and {capacity!r}"
+        ) from None
+    if mix != "default":
+        arrivals["mix"] = parse_mix(mix)
+    return arrivals
+
+
+def traffic_burst(arrivals: dict, steps: int, seed: int) -> tuple[float, float]:
+    """(seconds of ``steps`` timed ``TrafficSim.step`` calls, the mean number of cars on the road
+    in them) of run ``seed`` of ``arrivals`` after TRAFFIC_WARMUP simulated seconds."""
+    from roundabout_env.traffic import TrafficSim
+
+    probe = TrafficSim({**arrivals, "duration": 1.0})
+    warmup = int(round(TRAFFIC_WARMUP / probe.config.dt))
+    sim = TrafficSim({**arrivals, "duration": (warmup + steps) * probe.config.dt})
+    sim.reset(seed)
+    for _ in range(warmup):
+        sim.step()
+    active = sim.traffic.active[0]
+    alive = 0
+    elapsed = 0.0
+    for _ in range(steps):
+        begin = time.perf_counter()
+        sim.step()
+        elapsed += time.perf_counter() - begin
+        alive += int(active.sum())
+    return elapsed, alive / steps
+
+
+def traffic_gym_burst(env, steps: int, start: int) -> tuple[float, float]:
+    """(seconds of ``steps`` timed ``env.step`` calls, the mean number of cars on the road in them)
+    of the Gymnasium traffic view ``env`` (:func:`traffic_gym_env`), its ego's actions random
+    (seeded by ``start``), runs ``start``, ``start + 1``, ... (their resets not timed)."""
+    import numpy as np
+
+    actions = np.random.default_rng(start).integers(6, size=steps).tolist()
+    seed = start
+    env.reset(seed=seed)
+    active = env.unwrapped.sim.traffic.active[0]
+    elapsed, alive = 0.0, 0
+    for action in actions:
+        begin = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        elapsed += time.perf_counter() - begin
+        alive += int(active.sum())
+        if terminated or truncated:
+            seed += 1
+            env.reset(seed=seed)
+    return elapsed, alive / steps
+
+
+def traffic_gym_env(arrivals: dict):
+    """``roundabout_env/RoundaboutTraffic-v0`` of ``arrivals`` for ten simulated minutes, the ego the
+    first car to arrive after TRAFFIC_WARMUP."""
+    import gymnasium as gym
+
+    import roundabout_env
+
+    return gym.make(
+        roundabout_env.TRAFFIC_ENV_ID, arrivals={**arrivals, "duration": 600.0}, warmup=TRAFFIC_WARMUP
+    )
+
+
+def traffic_stepper(spec: str):
+    """A function (steps, start) -> seconds of a traffic burst (:func:`traffic_burst`)."""
+    arrivals = traffic_arrivals(spec)
+    return lambda steps, start: traffic_burst(arrivals, steps, start)[0]
+
+
+def traffic_gym_stepper(spec: str):
+    """A function (steps, start) -> seconds of a burst of the Gymnasium traffic view."""
+    env = traffic_gym_env(traffic_arrivals(spec))
+    return lambda steps, start: traffic_gym_burst(env, steps, start)[0]
+
+
 def worker(item: str, warmup: int) -> None:
     """Serve bursts on stdin/stdout: a line "steps start" in, the burst's seconds out."""
     kind, _, value = item.partition(":")
@@ -154,6 +264,8 @@ def worker(item: str, warmup: int) -> None:
         "gym": gym_stepper,
         "parallel": lambda cars: parallel_stepper(int(cars)),
         "reset": lambda cars: resetter(int(cars)),
+        "traffic": traffic_stepper,
+        "traffic-gym": traffic_gym_stepper,
     }
     run = makers[kind](value)
     run(warmup, 10**6)

@@ -29,25 +29,34 @@ Every vehicle's record (arrival, entry and end times, route, driver, result, whe
 marking) is kept in :attr:`TrafficSim.vehicles`; the queue lengths of every step in
 :attr:`TrafficSim.queue_history`. Same seed, same traffic: the schedule is fixed by the seed, and
 every driver decides from the traffic and its own seed.
+
+Steps 3 and 4 over all rows are one compiled call (:func:`advance_rows`: the core's transition,
+the rewards, the stopped counters, who leaves and why), and a spawn point's test one more
+(:func:`spawn_row`); Python touches a vehicle's record only when it enters, leaves or crosses a
+marking. docs/traffic.md ("Speed") has the measured steps per second.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from . import core
 from .arrivals import AGENT, ArrivalConfig, Schedule, arrival_schedule, coerce_arrivals
 from .config import RoundaboutConfig, coerce_config
 from .episode_rules import RESULT_DEADLOCK, RESULT_NAMES, RESULT_NONE, RESULT_TIMEOUT
-from .features import Feature
+from .features import N_FEATURES, Feature, stage_reward
 from .model import RoundaboutModel
 from .scenarios import entry_pose
 from .vector_env import VectorTraffic, resolve_batched_opponent
 
 #: The row of an empty slot's vehicle.
 NO_VEHICLE = -1
+#: What :func:`spawn_row` returns when no row is free, and when the spawn point is occupied.
+ROAD_FULL, SPAWN_OCCUPIED = -1, -2
 
 
 @dataclass
@@ -137,6 +146,12 @@ class TrafficSim:
                 for arm in range(4)
             ]
         )
+        #: (index, driver) of the mix's drivers that decide (not the agents')
+        self._deciding = [(d, driver) for d, driver in enumerate(self.drivers) if driver is not None]
+        self._moved_poses, self._moved_index = np.zeros((c, 4)), np.zeros(c, dtype=np.int64)
+        self._events = np.zeros(c, dtype=np.int64)
+        self._ended = np.zeros((c, 2), dtype=np.int64)
+        self._marked = np.zeros(c, dtype=np.int64)
         self._has_reset = False
 
     # -- reset --------------------------------------------------------------------------------
@@ -174,6 +189,7 @@ class TrafficSim:
         t.results[...] = RESULT_NONE
         self.row_vehicle = np.full(self.capacity, NO_VEHICLE, dtype=np.int64)
         self.row_driver = np.full(self.capacity, -1, dtype=np.int64)
+        self._row_agent = np.zeros(self.capacity, dtype=bool)
         self.stopped = np.zeros(self.capacity, dtype=np.int64)
         self.phi = np.zeros((self.capacity, 6))
         self.rewards = np.zeros(self.capacity)
@@ -219,11 +235,7 @@ class TrafficSim:
     @property
     def agent_rows(self) -> list[int]:
         """The rows of the agent cars on the road, in order."""
-        return [
-            int(row)
-            for row in np.flatnonzero(self.traffic.active[0])
-            if self.drivers[self.row_driver[row]] is None
-        ]
+        return np.flatnonzero(self.traffic.active[0] & self._row_agent).tolist()
 
     def vehicle_of(self, row: int) -> Vehicle:
         return self.vehicles[self.row_vehicle[row]]
@@ -239,63 +251,69 @@ class TrafficSim:
         if self.done:
             raise RuntimeError("TrafficSim.step() after the run's duration; reset(seed) first")
         t = self.traffic
-        actions = actions or {}
         ids = self._out
-        ids[...] = core.NO_ACTION
-        for row in self.agent_rows:
-            if row not in actions:
-                raise ValueError(
-                    f"no action for the agent car in row {row} (vehicle {self.row_vehicle[row]})"
-                )
-            ids[0, row] = actions[row]
+        ids.fill(core.NO_ACTION)
+        if self._row_agent.any():
+            actions = actions or {}
+            for row in self.agent_rows:
+                if row not in actions:
+                    raise ValueError(
+                        f"no action for the agent car in row {row} (vehicle {self.row_vehicle[row]})"
+                    )
+                ids[0, row] = actions[row]
         t.steps[0] = self.step_count
-        for d, driver in enumerate(self.drivers):
-            if driver is None:
-                continue
-            np.logical_and(t.active[0], self.row_driver == d, out=self._mask[0])
+        active = t.active[0]
+        for d, driver in self._deciding:
+            np.logical_and(active, self.row_driver == d, out=self._mask[0])
             if self._mask.any():
                 driver.act(t, self._mask, ids)
-        moved, phi, events = core.step(self.rows(), ids[0].copy(), self.model)
-        t.poses[0] = moved.poses
-        t.route_index[0] = moved.route_index
-        t.last_action[0] = np.where(t.active[0], ids[0], core.NO_ACTION)
-        self.phi = phi
-        self.rewards = core.stage_rewards(phi, self.model.weights)
+        self.phi = np.empty((self.capacity, N_FEATURES))
+        self.rewards = np.empty(self.capacity)
         self.step_count += 1
-        now = self.time
-        ended = []
-        active = t.active[0]
-        for row in np.flatnonzero(active).tolist():
-            vehicle = self.vehicle_of(row)
-            if phi[row, Feature.MARKING] < 0.0:
-                vehicle.marking = True
-            if events[row] != core.EVENT_NONE:
-                ended.append((row, int(events[row])))
-        moving = t.poses[0, :, 3] > self.config.stop_speed
-        self.stopped = np.where(active & ~moving, self.stopped + 1, 0)
-        if active.any() and not (active & moving).any():
+        model, cfg = self.model, self.config
+        ended, standstill, marked = advance_rows(
+            t.poses[0],
+            t.route_index[0],
+            active,
+            ids[0],
+            t.routes[0],
+            t.route_length[0],
+            t.exit_arm[0],
+            t.last_action[0],
+            t.results[0],
+            model.controls,
+            cfg.dt,
+            cfg.v_max,
+            model.table,
+            model.zones,
+            model.weights,
+            cfg.stop_speed,
+            self.stuck_steps,
+            self.row_vehicle,
+            self.done,
+            self.stopped,
+            self._moved_poses,
+            self._moved_index,
+            self.phi,
+            self._events,
+            self.rewards,
+            self._ended,
+            self._marked,
+        )
+        for row in self._marked[:marked].tolist():
+            self.vehicles[self.row_vehicle[row]].marking = True
+        if standstill:
             self._standstill += 1
-            if self._standstill == self.config.deadlock_steps:
+            if self._standstill == cfg.deadlock_steps:
                 self.deadlock_events += 1
         else:
             self._standstill = 0
-        ended_rows = {row for row, _ in ended}
-        on_road = [row for row in np.flatnonzero(active).tolist() if row not in ended_rows]
-        stuck = [row for row in on_road if self.stopped[row] >= self.stuck_steps]
-        if stuck:
-            longest = max(stuck, key=lambda row: (self.stopped[row], -self.row_vehicle[row]))
-            ended.append((longest, RESULT_DEADLOCK))
-            ended_rows.add(longest)
-        if self.done:
-            ended += [(row, RESULT_TIMEOUT) for row in on_road if row not in ended_rows]
+        now = self.time
         left = []
-        for row, code in ended:
-            vehicle = self.vehicle_of(row)
+        for row, code in self._ended[:ended].tolist():
+            vehicle = self.vehicles[self.row_vehicle[row]]
             vehicle.ended, vehicle.result = now, RESULT_NAMES[code]
-            t.results[0, row] = code
             left.append(vehicle.index)
-        for row, _ in ended:
-            active[row] = False
             self.row_vehicle[row] = NO_VEHICLE
         if admit:
             self.admit()
@@ -311,23 +329,17 @@ class TrafficSim:
         while self.next_arrival < len(s.time) and s.time[self.next_arrival] <= now:
             self.queues[int(s.entry_arm[self.next_arrival])].append(self.next_arrival)
             self.next_arrival += 1
-        t = self.traffic
+        poses, active = self.traffic.poses[0], self.traffic.active[0]
         for arm in range(4):
             queue = self.queues[arm]
             if not queue:
                 continue
-            free = np.flatnonzero(~t.active[0])
-            if not len(free):
-                break
             spawn = self._spawn_points[arm]
-            if t.active[0].any():
-                on_road = t.poses[0, t.active[0]]
-                if (
-                    np.min(np.hypot(on_road[:, 0] - spawn[0], on_road[:, 1] - spawn[1]))
-                    < self.arrivals.spawn_clearance
-                ):
-                    continue
-            self._enter(queue.pop(0), int(free[0]))
+            row = spawn_row(poses, active, spawn[0], spawn[1], self.arrivals.spawn_clearance)
+            if row == ROAD_FULL:
+                break
+            if row != SPAWN_OCCUPIED:
+                self._enter(queue.pop(0), row)
         self.queue_history.append(tuple(len(queue) for queue in self.queues))
 
     def _enter(self, v: int, row: int) -> None:
@@ -351,6 +363,7 @@ class TrafficSim:
         self.row_driver[row] = driver_index
         vehicle.entered, vehicle.row = self.time, row
         driver = self.drivers[driver_index]
+        self._row_agent[row] = driver is None
         if driver is not None:
             driver.reset_car(0, row, vehicle.policy_seed)
 
@@ -358,3 +371,129 @@ class TrafficSim:
     def waiting(self) -> int:
         """Vehicles in the queues now."""
         return sum(len(queue) for queue in self.queues)
+
+
+# -- the compiled parts of a step ------------------------------------------------------------
+
+
+@njit(cache=True)
+def advance_rows(
+    poses,
+    route_index,
+    active,
+    actions,
+    routes,
+    route_length,
+    exit_arm,
+    last_action,
+    results,
+    controls,
+    dt,
+    v_max,
+    table,
+    zones,
+    weights,
+    stop_speed,
+    stuck_steps,
+    row_vehicle,
+    done,
+    stopped,
+    moved_poses,
+    moved_index,
+    phi,
+    events,
+    rewards,
+    ended,
+    marked,
+):
+    """Steps 3 and 4 of a step (module docstring) over the C rows, in place.
+
+    In: the rows' arrays (poses float64 (C, 4), route_index, active, actions int64 (C,) (action
+    ids, NO_ACTION for rows without a car), routes, route_length, exit_arm; as
+    :func:`roundabout_env.core.transition` reads them), the model's controls, dt [s], v_max
+    [m/s], road table, zones and reward weights, stop_speed [m/s], stuck_steps, row_vehicle int64
+    (C,), and ``done`` (the run's last step). Written: poses, route_index (the transition),
+    last_action int64 (C,) (the action taken, NO_ACTION off the road), phi float64 (C, 6),
+    rewards float64 (C,) (R = wᵀΦ), stopped int64 (C,) (steps at rest of each car on the road, 0
+    elsewhere), and for the cars that leave: active False, results int8 (C,) their result code,
+    ended int64 (C, 2) their (row, result code): the end events in row order, then the car stuck
+    longest (ties: the earlier vehicle), then at ``done`` every other car ("timeout"); marked
+    int64 (C,) the rows whose car is on a marking. moved_poses, moved_index and events are scratch.
+
+    Returns (cars that leave, whether every car on the road is at rest (and one is), rows on a
+    marking)."""
+    core.transition(
+        poses,
+        route_index,
+        active,
+        actions,
+        routes,
+        route_length,
+        exit_arm,
+        controls,
+        dt,
+        v_max,
+        table,
+        zones,
+        moved_poses,
+        moved_index,
+        phi,
+        events,
+    )
+    poses[:] = moved_poses
+    route_index[:] = moved_index
+    rows = poses.shape[0]
+    on_road, moving, leaving, marking = False, False, 0, 0
+    for row in range(rows):
+        rewards[row] = stage_reward(phi[row], weights)
+        last_action[row] = actions[row] if active[row] else core.NO_ACTION
+        at_rest = not poses[row, 3] > stop_speed
+        stopped[row] = stopped[row] + 1 if active[row] and at_rest else 0
+        if not active[row]:
+            continue
+        on_road = True
+        moving = moving or not at_rest
+        if phi[row, Feature.MARKING] < 0.0:
+            marked[marking] = row
+            marking += 1
+        if events[row] != core.EVENT_NONE:
+            ended[leaving, 0], ended[leaving, 1] = row, events[row]
+            leaving += 1
+    longest = -1
+    for row in range(rows):
+        if active[row] and events[row] == core.EVENT_NONE and stopped[row] >= stuck_steps:
+            if (
+                longest < 0
+                or stopped[row] > stopped[longest]
+                or (stopped[row] == stopped[longest] and row_vehicle[row] < row_vehicle[longest])
+            ):
+                longest = row
+    if longest >= 0:
+        ended[leaving, 0], ended[leaving, 1] = longest, RESULT_DEADLOCK
+        leaving += 1
+    if done:
+        for row in range(rows):
+            if active[row] and events[row] == core.EVENT_NONE and row != longest:
+                ended[leaving, 0], ended[leaving, 1] = row, RESULT_TIMEOUT
+                leaving += 1
+    for k in range(leaving):
+        results[ended[k, 0]] = ended[k, 1]
+        active[ended[k, 0]] = False
+    return leaving, on_road and not moving, marking
+
+
+@njit(cache=True)
+def spawn_row(poses, active, x, y, clearance):
+    """The lowest free row for a car spawning at (x, y) [m]: ROAD_FULL if every row (poses (C, 4),
+    active (C,)) holds a car, SPAWN_OCCUPIED if a car's centre is closer than ``clearance`` [m]."""
+    free = ROAD_FULL
+    for row in range(active.shape[0]):
+        if not active[row]:
+            free = row
+            break
+    if free == ROAD_FULL:
+        return ROAD_FULL
+    for row in range(active.shape[0]):
+        if active[row] and math.hypot(poses[row, 0] - x, poses[row, 1] - y) < clearance:
+            return SPAWN_OCCUPIED
+    return free

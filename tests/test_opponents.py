@@ -210,6 +210,33 @@ def test_gap_acceptance_with_a_shorter_critical_gap_goes_in_front(env, cfg, plac
     assert brave.yielding == [False]
 
 
+def test_gap_acceptance_records_every_decision_and_names_a_car_without_a_route(cfg):
+    from agents.drivers.gap_acceptance import YIELD_RECORD, GapAcceptanceDriver
+    from agents.policy import one_copy_traffic
+    from roundabout_env.scenarios import entry_pose
+
+    driver, traffic = GapAcceptanceDriver(), one_copy_traffic(cfg)
+    driver.bind(1, cfg)
+    driver.reset(0, (None, None))
+    traffic.poses[0, 1] = entry_pose(cfg, 0, 20.0, 3.0)
+    traffic.entry_arm[0], traffic.exit_arm[0] = (1, 0), (3, 2)
+    traffic.active[0, 1] = True
+    mask, out = np.array([[False, True]]), np.full((1, 2), -1, dtype=np.int64)
+    for _ in range(2 * YIELD_RECORD + 1):  # past the record's first size twice: it grows
+        driver.act(traffic, mask, out)
+    assert driver.view_attribute("yielding", 0, 1) == [False] * (
+        2 * YIELD_RECORD + 1
+    )  # alone: no gap to refuse
+    assert out[0, 1] in range(cfg.n_actions) and driver.view_attribute("yielding", 0, 0) == []
+    driver.reset_car(0, 1, None)
+    assert driver.view_attribute("yielding", 0, 1) == []
+    with pytest.raises(AttributeError, match="beliefs"):
+        driver.view_attribute("beliefs", 0, 1)
+    traffic.exit_arm[0, 1] = 0  # entry arm 0 and exit arm 0: no route
+    with pytest.raises(ValueError, match=r"car 1 of copy 0 has \(entry arm, exit arm\) = \(0, 0\)"):
+        driver.act(traffic, mask, out)
+
+
 @pytest.mark.slow
 def test_gap_acceptance_drives_whole_encounters(env):
     outcomes = [

@@ -36,14 +36,25 @@ Each decision, in order:
    or the yield cap).
 
 Deterministic (no randomness): the seed is not used.
+
+Compiled: one call (:func:`decide_cars`) decides every masked car of every copy, the paths of the
+twelve routes built once per config (:func:`route_paths`), each car's route and station kept in
+arrays. It is the Python driver it replaced (commit daf7368) bit for bit, including CPython's
+rounding of ``math.hypot`` and ``**`` (:mod:`agents.drivers.cpython_math`):
+tests/test_traffic_fingerprint.py holds traffic runs, encounters and the vector env to digests
+recorded from that driver.
 """
 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
+from agents.drivers.cpython_math import python_hypot, python_pow
 from agents.drivers.params import check_number
 from agents.policy import DriverPolicy, check_bind
 from roundabout_env import RoundaboutConfig
@@ -72,12 +83,14 @@ BLOCKING_UPSTREAM = 12.0
 STOP_GRACE = 2
 #: Speed band around the target inside which the driver holds its speed [m/s].
 SPEED_BAND = 0.3
+#: How far back and ahead of its last station [path points] a car looks for its new one.
+LOCATE_BEHIND, LOCATE_AHEAD = 8, 60
+#: A car's route id before its first decision (route ids are entry_arm · 4 + exit_arm).
+NO_ROUTE = -1
+#: Decisions kept per car before the ``yielding`` record grows (it doubles when full).
+YIELD_RECORD = 64
 
 _TWO_PI = 2.0 * math.pi
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % _TWO_PI - math.pi
 
 
 def _action_indices(controls: np.ndarray) -> dict[str, int]:
@@ -100,10 +113,131 @@ def _action_indices(controls: np.ndarray) -> dict[str, int]:
     return found
 
 
+class RoutePaths(NamedTuple):
+    """The driver's paths of the twelve routes of a config, route id r = entry_arm · 4 + exit_arm
+    (the four ids with entry = exit unused), P the most points of a path; read-only.
+
+    points float64 (16, P, 4): each point's (x [m], y [m]) and the unit direction (cos, sin) to the
+    next point (the last point's: (0, 0) / 1, as the Python driver took it); length int64 (16,):
+    the points of each path; stop int64 (16,): the stop point's index (where the centre is
+    ``czone_length / 2 + STOP_MARGIN`` outside the ring's outer circle); conflict float64 (4,): the
+    polar angle [rad] of each entry arm's conflict point."""
+
+    points: np.ndarray
+    length: np.ndarray
+    stop: np.ndarray
+    conflict: np.ndarray
+
+
+def _resampled_path(config: RoundaboutConfig, entry_arm: int, exit_arm: int) -> np.ndarray:
+    """The route's reference path every PATH_SPACING metres, then straight on for EXTENSION metres
+    beyond the objective (so that the pursuit point never closes in at the end), (M, 2) [m]."""
+    dense = reference_path(config, entry_arm, exit_arm)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+    stations = np.arange(0.0, arc[-1], PATH_SPACING)
+    path = np.column_stack([np.interp(stations, arc, dense[:, 0]), np.interp(stations, arc, dense[:, 1])])
+    direction = (dense[-1] - dense[-20]) / np.linalg.norm(dense[-1] - dense[-20])
+    beyond = dense[-1] + np.outer(np.arange(1, int(EXTENSION / PATH_SPACING) + 1) * PATH_SPACING, direction)
+    return np.vstack([path, beyond])
+
+
+@lru_cache(maxsize=8)
+def route_paths(config: RoundaboutConfig) -> RoutePaths:
+    """The paths of every route of ``config`` (:class:`RoutePaths`), made once per config."""
+    paths = {
+        (entry, exit_arm): _resampled_path(config, entry, exit_arm)
+        for entry in range(4)
+        for exit_arm in range(4)
+        if entry != exit_arm
+    }
+    longest = max(len(path) for path in paths.values())
+    points = np.zeros((16, longest, 4))
+    length = np.zeros(16, dtype=np.int64)
+    stop = np.zeros(16, dtype=np.int64)
+    stop_radius = config.outer_radius + config.czone_length / 2.0 + STOP_MARGIN
+    for (entry, exit_arm), path in paths.items():
+        r = entry * 4 + exit_arm
+        xs, ys = path[:, 0].tolist(), path[:, 1].tolist()
+        last = len(xs) - 1
+        for index in range(len(xs)):  # Python floats, as the look-ahead of the Python driver had them
+            nxt = min(index + 1, last)
+            dx, dy = xs[nxt] - xs[index], ys[nxt] - ys[index]
+            norm = math.hypot(dx, dy) or 1.0
+            points[r, index] = (xs[index], ys[index], dx / norm, dy / norm)
+        length[r] = len(xs)
+        stop[r] = int(np.argmax(np.hypot(path[:, 0], path[:, 1]) < stop_radius))
+    conflict = np.array([entry * math.pi / 2.0 + merge_angle(config) for entry in range(4)])
+    for array in (points, length, stop, conflict):
+        array.setflags(write=False)
+    return RoutePaths(points, length, stop, conflict)
+
+
+class GapSettings(NamedTuple):
+    """The numbers a decision reads (one per driver and config): the driver's ``critical_gap``
+    [s] and ``speed`` [m/s]; the config's dt [s], v_max [m/s], outer radius [m], the ring's centre
+    circle radius [m] and merge angle [rad]; ``clearance`` (czone_length + 1 m: a car this close to
+    the conflict point blocks it), the s-zone's and c-zone's half length and width [m]; ``reach``
+    (the two zones' half-diagonals and a metre [m]); ``start_speed`` (one step of acceleration
+    [m/s]), ``turn_step`` (the largest yaw change of a step [rad]); ``square`` = 2.0 (the exponent
+    of the Python driver's ``t ** 2``, a run-time value for :func:`python_pow`); the action ids of
+    maintain, accelerate, decelerate, hard brake, left, right."""
+
+    critical_gap: float
+    speed: float
+    dt: float
+    v_max: float
+    outer_radius: float
+    ring: float
+    merge: float
+    clearance: float
+    s_half_length: float
+    s_half_width: float
+    c_half_length: float
+    c_half_width: float
+    reach: float
+    start_speed: float
+    turn_step: float
+    square: float
+    maintain: int
+    accelerate: int
+    decelerate: int
+    hard_brake: int
+    left: int
+    right: int
+
+
+def gap_settings(critical_gap: float, speed: float, config: RoundaboutConfig) -> GapSettings:
+    """The :class:`GapSettings` of a driver of these parameters on ``config`` (a ValueError if the
+    config's actions lack a move the driver uses)."""
+    model = shared_model(config)
+    moves = _action_indices(model.controls)
+    zones = model.zones  # the c-zone's and the s-zone's half length and width
+    return GapSettings(
+        critical_gap=critical_gap,
+        speed=speed,
+        dt=config.dt,
+        v_max=config.v_max,
+        outer_radius=config.outer_radius,
+        ring=config.island_radius + config.ring_width / 2.0,
+        merge=merge_angle(config),
+        clearance=config.czone_length + 1.0,
+        s_half_length=float(zones[2]),
+        s_half_width=float(zones[3]),
+        c_half_length=float(zones[0]),
+        c_half_width=float(zones[1]),
+        reach=math.hypot(zones[2], zones[3]) + math.hypot(zones[0], zones[1]) + 1.0,
+        start_speed=float(model.controls[moves["accelerate"], 0]) * config.dt,
+        turn_step=float(np.max(np.abs(model.controls[:, 1]))) * config.dt,
+        square=2.0,
+        **moves,
+    )
+
+
 class GapAcceptanceDriver:
     """Gap-acceptance drivers (see the module docstring) of any car among N in B copies
-    (:class:`agents.policy.Driver`): one :class:`GapAcceptanceCar` per (copy, car), made at each
-    reset (and at :meth:`reset_car`, a new car in a row of continuous traffic).
+    (:class:`agents.policy.Driver`): per (copy, car) a route and a station along its path, set at
+    the car's first decision after each reset (and after :meth:`reset_car`, a new car in a row of
+    continuous traffic); every masked car decided in one compiled call.
 
     Args:
         critical_gap: the smallest time gap [s] (> 0) to a circulating car it enters in front of
@@ -138,34 +272,67 @@ class GapAcceptanceDriver:
                 f"gap-acceptance policy: speed must be at most the config's v_max = {config.v_max:g} m/s, "
                 f"got speed={self.speed!r}"
             )
-        self._actions = _action_indices(shared_model(config).controls)
+        self._settings = gap_settings(self.critical_gap, self.speed, config)
+        self._paths = route_paths(config)
         self._config = config
-        self._cars = [[None] * config.n_cars for _ in range(num_envs)]
+        shape = (num_envs, config.n_cars)
+        self._route = np.full(shape, NO_ROUTE, dtype=np.int64)
+        self._station = np.zeros(shape, dtype=np.int64)
+        self._yielded = np.zeros((*shape, YIELD_RECORD), dtype=bool)
+        self._decisions = np.zeros(shape, dtype=np.int64)
 
-    def reset(self, copy: int, seeds: tuple) -> None:
+    def _check_bound(self) -> None:
         if self._config is None:
             raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
-        self._cars[copy] = [
-            GapAcceptanceCar(self.critical_gap, self.speed, self._config, car, self._actions)
-            for car in range(len(seeds))
-        ]
+
+    def reset(self, copy: int, seeds: tuple) -> None:
+        self._check_bound()
+        self._route[copy] = NO_ROUTE
+        self._decisions[copy] = 0
 
     def reset_car(self, copy: int, car: int, seed) -> None:
         """A new car in row ``car`` of copy ``copy`` (continuous traffic): its own driver."""
-        if self._config is None:
-            raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
-        self._cars[copy][car] = GapAcceptanceCar(
-            self.critical_gap, self.speed, self._config, car, self._actions
-        )
+        self._check_bound()
+        self._route[copy, car] = NO_ROUTE
+        self._decisions[copy, car] = 0
 
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
-        for b, car in zip(*np.nonzero(mask)):
-            out[b, car] = self._cars[b][car].decide(traffic, b)
+        self._check_bound()
+        while True:
+            status = decide_cars(
+                traffic.poses,
+                traffic.active,
+                traffic.entry_arm,
+                traffic.exit_arm,
+                mask,
+                out,
+                self._route,
+                self._station,
+                self._yielded,
+                self._decisions,
+                self._paths,
+                self._settings,
+            )
+            if status == 0:
+                return
+            if status > 0:
+                b, car = divmod(status - 1, mask.shape[1])
+                arms = (int(traffic.entry_arm[b, car]), int(traffic.exit_arm[b, car]))
+                raise ValueError(
+                    f"{self.name}: car {car} of copy {b} has (entry arm, exit arm) = {arms}; a car needs "
+                    "two different arms in 0..3"
+                )
+            grown = np.zeros((*self._yielded.shape[:2], 2 * self._yielded.shape[2]), dtype=bool)
+            grown[:, :, : self._yielded.shape[2]] = self._yielded
+            self._yielded = grown
 
     def view_attribute(self, name: str, copy: int, car: int):
-        """``yielding``: car's flags in copy, one per decision."""
-        driver = self._cars[copy][car] if self._config is not None else None
-        return driver.yielding if driver is not None else []
+        """``yielding``: car's flags in copy, one per decision (a list of bools)."""
+        if name != "yielding":
+            raise AttributeError(f"{self.name} has no view attribute {name!r}; it has {self.view_attributes}")
+        if self._config is None:
+            return []
+        return self._yielded[copy, car, : self._decisions[copy, car]].tolist()
 
 
 class GapAcceptancePolicy(DriverPolicy):
@@ -175,162 +342,213 @@ class GapAcceptancePolicy(DriverPolicy):
     driver_class = GapAcceptanceDriver
 
 
-class GapAcceptanceCar:
-    """One car's gap-acceptance driver in one encounter: its path, its station on it, its
-    decisions from the traffic arrays (:meth:`decide`)."""
+# -- the compiled decision -------------------------------------------------------------------
 
-    def __init__(self, critical_gap: float, speed: float, config: RoundaboutConfig, car: int, actions: dict):
-        self.critical_gap, self.speed = critical_gap, speed
-        self._config = config
-        self._car = car
-        self._model = shared_model(config)
-        self._actions = actions
-        self._turn_step = float(np.max(np.abs(self._model.controls[:, 1]))) * config.dt
-        self._start_speed = float(self._model.controls[actions["accelerate"], 0]) * config.dt
-        zones = self._model.zones  # the s-zone's and the c-zone's half-diagonals, and a metre
-        self._reach = math.hypot(zones[2], zones[3]) + math.hypot(zones[0], zones[1]) + 1.0
-        self._route_key: tuple[int, int] | None = None
-        self._station = None
-        self.yielding: list[bool] = []
 
-    # -- the path ------------------------------------------------------------------------------
+@njit(cache=True)
+def decide_cars(poses, active, entry_arm, exit_arm, mask, out, route, station, yielded, decisions, paths, s):
+    """The action of every masked car, written into ``out`` int64 (B, N): ``mask`` bool (B, N);
+    poses float64 (B, N, 4), active bool (B, N), entry_arm and exit_arm int64 (B, N) (the
+    :class:`~roundabout_env.vector_env.VectorTraffic` arrays); each car's state, updated: route
+    int64 (B, N) (its route id, NO_ROUTE before its first decision), station int64 (B, N) (its
+    nearest path point), yielded bool (B, N, L) and decisions int64 (B, N) (the flags of its
+    decisions so far); ``paths`` the :class:`RoutePaths`, ``s`` the :class:`GapSettings`.
 
-    def _set_route(self, entry_arm: int, exit_arm: int, x: float, y: float) -> None:
-        cfg = self._config
-        dense = reference_path(cfg, entry_arm, exit_arm)
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
-        stations = np.arange(0.0, arc[-1], PATH_SPACING)
-        path = np.column_stack([np.interp(stations, arc, dense[:, 0]), np.interp(stations, arc, dense[:, 1])])
-        # straight on beyond the objective, so that the pursuit point never closes in at the end
-        direction = (dense[-1] - dense[-20]) / np.linalg.norm(dense[-1] - dense[-20])
-        beyond = dense[-1] + np.outer(
-            np.arange(1, int(EXTENSION / PATH_SPACING) + 1) * PATH_SPACING, direction
-        )
-        self._path = np.vstack([path, beyond])
-        self._path_x, self._path_y = self._path[:, 0].tolist(), self._path[:, 1].tolist()
-        radius = np.hypot(self._path[:, 0], self._path[:, 1])
-        stop_radius = cfg.outer_radius + cfg.czone_length / 2.0 + STOP_MARGIN
-        self._stop_index = int(np.argmax(radius < stop_radius))
-        self._conflict_angle = entry_arm * math.pi / 2.0 + merge_angle(cfg)
-        self._route_key = (entry_arm, exit_arm)
-        self._station = int(np.argmin((self._path[:, 0] - x) ** 2 + (self._path[:, 1] - y) ** 2))
-
-    def _locate(self, x: float, y: float) -> int:
-        """The index of the nearest path point in a window from the last one (the car moves on)."""
-        low = max(self._station - 8, 0)
-        window = self._path[low : self._station + 60]
-        self._station = low + int(np.argmin((window[:, 0] - x) ** 2 + (window[:, 1] - y) ** 2))
-        return self._station
-
-    # -- the decision --------------------------------------------------------------------------
-
-    def decide(self, traffic: VectorTraffic, b: int) -> int:
-        """The action of this car in copy b of ``traffic``."""
-        moves = self._actions
-        state = traffic.poses[b]
-        x, y, heading, v = (float(value) for value in state[self._car])
-        key = (int(traffic.entry_arm[b, self._car]), int(traffic.exit_arm[b, self._car]))
-        if key != self._route_key:
-            self._set_route(*key, x, y)
-        station = self._locate(x, y)
-        others = [j for j in np.flatnonzero(traffic.active[b]).tolist() if j != self._car]
-
-        # 3. the yield at the entry (judged first, so that ``yielding`` records it every step)
-        target = self.speed
-        refused = False
-        if others and station < self._stop_index + STOP_GRACE:
-            exits = traffic.exit_arm[b]
-            refused = any(
-                self._gap_refused(float(state[j, 0]), float(state[j, 1]), float(state[j, 3]), int(exits[j]))
-                for j in others
+    Returns 0; −1 (nothing decided) if a masked car's record of flags is full (L decisions);
+    1 + b·N + car if masked car (b, car) has no route (its arms equal, or outside 0..3)."""
+    copies, cars = mask.shape
+    for b in range(copies):
+        for car in range(cars):
+            if mask[b, car]:
+                entry, leave = entry_arm[b, car], exit_arm[b, car]
+                if entry < 0 or entry > 3 or leave < 0 or leave > 3 or entry == leave:
+                    return 1 + b * cars + car
+                if decisions[b, car] >= yielded.shape[2]:
+                    return -1
+    # what a decision reads of every car, computed once per copy: cos and sin of its heading,
+    # whether it circulates (its centre within the outer circle) and its polar angle
+    trig, angle, circulating = np.empty((cars, 2)), np.empty(cars), np.empty(cars, dtype=np.bool_)
+    for b in range(copies):
+        if not mask[b].any():
+            continue
+        for j in range(cars):
+            if active[b, j] or mask[b, j]:
+                trig[j, 0], trig[j, 1] = math.cos(poses[b, j, 2]), math.sin(poses[b, j, 2])
+                circulating[j] = _within(poses[b, j, 0], poses[b, j, 1], s.outer_radius)
+                angle[j] = math.atan2(poses[b, j, 1], poses[b, j, 0])
+        for car in range(cars):
+            if not mask[b, car]:
+                continue
+            r = entry_arm[b, car] * 4 + exit_arm[b, car]
+            x, y = poses[b, car, 0], poses[b, car, 1]
+            if route[b, car] != r:
+                route[b, car] = r
+                station[b, car] = _nearest(paths.points[r], 0, paths.length[r], x, y)
+            low = max(station[b, car] - LOCATE_BEHIND, 0)
+            high = min(station[b, car] + LOCATE_AHEAD, paths.length[r])
+            station[b, car] = _nearest(paths.points[r], low, high, x, y)
+            action, refused = _decide(
+                poses[b], active[b], exit_arm[b], trig, angle, circulating, car, r, station[b, car], paths, s
             )
-            if refused:
-                to_stop = (self._stop_index - station) * PATH_SPACING
-                if to_stop - v * self._config.dt < STOP_MARGIN:
-                    target = 0.0
-                else:
-                    target = min(target, math.sqrt(2.0 * STOP_DECELERATION * (to_stop - STOP_MARGIN)))
-        self.yielding.append(refused)
+            out[b, car] = action
+            yielded[b, car, decisions[b, car]] = refused
+            decisions[b, car] += 1
+    return 0
 
-        # 2. a car ahead to brake for (the soonest contact with any other car); a car at rest
-        # looks ahead at the speed one step of acceleration gives, and stays at rest if that
-        # would run into a car (without this a queued car crept into the one ahead of it)
-        if others:
-            probe = v if v > 0.0 else self._start_speed
-            # a car further than both can drive in the look-ahead plus the zones' reach cannot touch
-            reach = (probe + self._config.v_max) * self._config.dt * BRAKE_LOOKAHEAD_STEPS + self._reach
-            contacts = [
-                self._steps_to_contact(x, y, heading, probe, station, *(float(value) for value in state[j]))
-                for j in others
-                if math.hypot(float(state[j, 0]) - x, float(state[j, 1]) - y) <= reach
-            ]
-            steps = min((step for step in contacts if step is not None), default=None)
-            if steps is not None:
-                return moves["hard_brake"] if steps <= 2 or v == 0.0 else moves["decelerate"]
 
-        # 4. steer by pure pursuit
-        ahead = min(station + int(max(3.0, 1.2 * v) / PATH_SPACING), len(self._path_x) - 1)
-        error = _wrap(math.atan2(self._path_y[ahead] - y, self._path_x[ahead] - x) - heading)
-        if v > 0.0 and abs(error) > self._turn_step / 2.0 and target > 0.0:
-            return moves["left"] if error > 0 else moves["right"]
+@njit(cache=True)
+def _within(dx, dy, distance):
+    """Whether ``math.hypot(dx, dy) <= distance`` (CPython's hypot, :func:`python_hypot`; a
+    component longer than ``distance`` settles it first: the hypot is at least either)."""
+    if abs(dx) > distance or abs(dy) > distance:
+        return False
+    return python_hypot(dx, dy) <= distance
 
-        # 5. speed
-        if v < target - SPEED_BAND:
-            return moves["accelerate"]
-        if v > target + SPEED_BAND:
-            return moves["hard_brake"] if v - target > 2.0 else moves["decelerate"]
-        return moves["maintain"]
 
-    def _gap_refused(self, ox: float, oy: float, ov: float, exit_other: int) -> bool:
-        """Whether the other car, circulating, is or will be at the conflict point within the critical gap."""
-        cfg = self._config
-        if math.hypot(ox, oy) > cfg.outer_radius:
-            return False  # not circulating (still in its arm, or gone out along its exit)
-        ring = cfg.island_radius + cfg.ring_width / 2.0
-        angle = math.atan2(oy, ox)
-        to_conflict = (self._conflict_angle - angle) % _TWO_PI * ring  # counter-clockwise arc [m]
-        past_conflict = (angle - self._conflict_angle) % _TWO_PI * ring
-        clearance = cfg.czone_length + 1.0
-        if to_conflict < clearance or past_conflict < clearance:
-            return True  # at the conflict point
-        to_exit = (exit_other * math.pi / 2.0 - merge_angle(cfg) - angle) % _TWO_PI * ring
-        if to_exit < to_conflict:
-            return False  # it leaves the ring before it reaches the conflict point
-        if ov > 0.5 and to_conflict < BLOCKING_UPSTREAM:
-            return True
-        return self._time_to(to_conflict, ov) < self.critical_gap
+@njit(cache=True)
+def _nearest(points, low, high, x, y):
+    """The index in [low, high) of the path point nearest to (x, y) (the first of equals)."""
+    best, least = low, np.inf
+    for index in range(low, high):
+        dx, dy = points[index, 0] - x, points[index, 1] - y
+        distance = dx * dx + dy * dy
+        if distance < least:
+            best, least = index, distance
+    return best
 
-    def _time_to(self, distance: float, speed: float) -> float:
-        """Time [s] a car at ``speed`` needs for ``distance`` when it accelerates at
-        ASSUMED_ACCELERATION up to v_max."""
-        a, v_max = ASSUMED_ACCELERATION, self._config.v_max
-        to_top = max(v_max - speed, 0.0) / a
-        reach = speed * to_top + 0.5 * a * to_top**2
-        if distance >= reach:
-            return to_top + (distance - reach) / v_max
-        return (-speed + math.sqrt(speed * speed + 2.0 * a * distance)) / a
 
-    def _steps_to_contact(self, x, y, heading, v, station, ox, oy, oheading, ov) -> int | None:
-        """The first of the next steps at which this car's s-zone (driven along its path at speed
-        v) overlaps the other car's c-zone (driven straight on at its speed) with the other car
-        ahead, or None."""
-        cfg, zones = self._config, self._model.zones
-        dt, last = cfg.dt, len(self._path_x) - 1
-        ocos, osin = math.cos(oheading), math.sin(oheading)
-        if (ox - x) * math.cos(heading) + (oy - y) * math.sin(heading) < -1.0:
-            return None  # the other car is behind: braking would not help
-        for step in range(1, BRAKE_LOOKAHEAD_STEPS + 1):
-            if step == 1:
-                px, py, pc, ps = x + v * dt * math.cos(heading), y + v * dt * math.sin(heading), 0.0, 0.0
-                pc, ps = math.cos(heading), math.sin(heading)
+@njit(cache=True)
+def _decide(poses, active, exit_arm, trig, angle, circulating, car, r, station, paths, s):
+    """(action, refused) of car ``car`` of one copy (poses (N, 4), active (N,), exit_arm (N,);
+    trig (N, 2) the cos and sin of each car's heading, angle (N,) its polar angle [rad],
+    circulating bool (N,)) on route r at ``station``: steps 3, 2, 4, 5 of the module docstring,
+    in that order."""
+    x, y, heading, v = poses[car, 0], poses[car, 1], poses[car, 2], poses[car, 3]
+    others = 0
+    for j in range(poses.shape[0]):
+        if j != car and active[j]:
+            others += 1
+    # 3. the yield at the entry (judged first, so that every decision records it)
+    target = s.speed
+    refused = False
+    if others and station < paths.stop[r] + STOP_GRACE:
+        conflict = paths.conflict[r // 4]
+        for j in range(poses.shape[0]):
+            if (
+                j != car
+                and active[j]
+                and circulating[j]
+                and _gap_refused(angle[j], poses[j, 3], exit_arm[j], conflict, s)
+            ):
+                refused = True
+                break
+        if refused:
+            to_stop = (paths.stop[r] - station) * PATH_SPACING
+            if to_stop - v * s.dt < STOP_MARGIN:
+                target = 0.0
             else:
-                index = min(station + int(round(v * dt * step / PATH_SPACING)), last)
-                nxt = min(index + 1, last)
-                px, py = self._path_x[index], self._path_y[index]
-                dx, dy = self._path_x[nxt] - px, self._path_y[nxt] - py
-                norm = math.hypot(dx, dy) or 1.0
-                pc, ps = dx / norm, dy / norm
-            qx, qy = ox + ov * dt * step * ocos, oy + ov * dt * step * osin
-            if boxes_overlap(px, py, pc, ps, zones[2], zones[3], qx, qy, ocos, osin, zones[0], zones[1]):
-                return step
-        return None
+                cap = math.sqrt(2.0 * STOP_DECELERATION * (to_stop - STOP_MARGIN))
+                if cap < target:
+                    target = cap
+    # 2. a car ahead to brake for (the soonest contact with any other car); a car at rest looks
+    # ahead at the speed one step of acceleration gives, and stays at rest if that would run
+    # into a car (without this a queued car crept into the one ahead of it)
+    if others:
+        probe = v if v > 0.0 else s.start_speed
+        # a car further than both can drive in the look-ahead plus the zones' reach cannot touch
+        reach = (probe + s.v_max) * s.dt * BRAKE_LOOKAHEAD_STEPS + s.reach
+        soonest = 0
+        for j in range(poses.shape[0]):
+            if j == car or not active[j] or not _within(poses[j, 0] - x, poses[j, 1] - y, reach):
+                continue
+            step = _steps_to_contact(
+                x, y, trig[car], probe, station, poses[j], trig[j], paths.points[r], paths.length[r], s
+            )
+            if step > 0 and (soonest == 0 or step < soonest):
+                soonest = step
+        if soonest > 0:
+            return (s.hard_brake if soonest <= 2 or v == 0.0 else s.decelerate), refused
+    # 4. steer by pure pursuit
+    look = 1.2 * v
+    if not look > 3.0:
+        look = 3.0
+    ahead = min(station + int(look / PATH_SPACING), paths.length[r] - 1)
+    points = paths.points[r]
+    error = (math.atan2(points[ahead, 1] - y, points[ahead, 0] - x) - heading + math.pi) % _TWO_PI - math.pi
+    if v > 0.0 and abs(error) > s.turn_step / 2.0 and target > 0.0:
+        return (s.left if error > 0 else s.right), refused
+    # 5. speed
+    if v < target - SPEED_BAND:
+        return s.accelerate, refused
+    if v > target + SPEED_BAND:
+        return (s.hard_brake if v - target > 2.0 else s.decelerate), refused
+    return s.maintain, refused
+
+
+@njit(cache=True)
+def _gap_refused(angle, ov, exit_other, conflict, s):
+    """Whether the other car, circulating at polar angle ``angle`` [rad] at ov [m/s] and bound for
+    arm ``exit_other``, is or will be at the conflict point (polar angle ``conflict``) within the
+    critical gap."""
+    to_conflict = (conflict - angle) % _TWO_PI * s.ring  # counter-clockwise arc [m]
+    past_conflict = (angle - conflict) % _TWO_PI * s.ring
+    if to_conflict < s.clearance or past_conflict < s.clearance:
+        return True  # at the conflict point
+    to_exit = (exit_other * math.pi / 2.0 - s.merge - angle) % _TWO_PI * s.ring
+    if to_exit < to_conflict:
+        return False  # it leaves the ring before it reaches the conflict point
+    if ov > 0.5 and to_conflict < BLOCKING_UPSTREAM:
+        return True
+    return _time_to(to_conflict, ov, s) < s.critical_gap
+
+
+@njit(cache=True)
+def _time_to(distance, speed, s):
+    """Time [s] a car at ``speed`` needs for ``distance`` when it accelerates at
+    ASSUMED_ACCELERATION up to v_max."""
+    a = ASSUMED_ACCELERATION
+    to_top = s.v_max - speed
+    if 0.0 > to_top:
+        to_top = 0.0
+    to_top = to_top / a
+    reach = speed * to_top + 0.5 * a * python_pow(to_top, s.square)
+    if distance >= reach:
+        return to_top + (distance - reach) / s.v_max
+    return (-speed + math.sqrt(speed * speed + 2.0 * a * distance)) / a
+
+
+@njit(cache=True)
+def _steps_to_contact(x, y, own_trig, v, station, other, other_trig, points, length, s):
+    """The first of the next steps at which this car's s-zone (at (x, y) [m], heading of cos and
+    sin ``own_trig``, driven along its path ``points`` at speed v) overlaps the c-zone of the other
+    car (pose ``other``, heading of cos and sin ``other_trig``, driven straight on at its speed)
+    with the other car ahead, or 0."""
+    ox, oy, ov = other[0], other[1], other[3]
+    dt, last = s.dt, length - 1
+    cos, sin = own_trig[0], own_trig[1]
+    ocos, osin = other_trig[0], other_trig[1]
+    if (ox - x) * cos + (oy - y) * sin < -1.0:
+        return 0  # the other car is behind: braking would not help
+    for step in range(1, BRAKE_LOOKAHEAD_STEPS + 1):
+        if step == 1:
+            px, py, pc, ps = x + v * dt * cos, y + v * dt * sin, cos, sin
+        else:
+            index = min(station + int(round(v * dt * step / PATH_SPACING)), last)
+            px, py, pc, ps = points[index, 0], points[index, 1], points[index, 2], points[index, 3]
+        qx, qy = ox + ov * dt * step * ocos, oy + ov * dt * step * osin
+        if boxes_overlap(
+            px,
+            py,
+            pc,
+            ps,
+            s.s_half_length,
+            s.s_half_width,
+            qx,
+            qy,
+            ocos,
+            osin,
+            s.c_half_length,
+            s.c_half_width,
+        ):
+            return step
+    return 0
