@@ -2,12 +2,12 @@
 the same bits (the gap-acceptance driver, :mod:`agents.drivers.gap_acceptance`).
 
 Numba's ``math.hypot`` calls the C library's ``hypot``, which differs in the last bit from
-CPython's ``math.hypot`` for about one pair in 180 (5,655 of 1,000,000 normal pairs on this
-machine's glibc); CPython computes a correctly rounded hypot of its own (``vector_norm`` in
-Modules/mathmodule.c), ported here. CPython's ``x ** 2`` is the C library's ``pow(x, 2.0)``,
-which differs from ``x * x`` for about one number in 1,200; a compiled ``x ** 2.0`` with the
+CPython's ``math.hypot`` for some pairs; CPython computes a correctly rounded hypot of its own
+(``vector_norm`` in Modules/mathmodule.c), ported here. CPython's ``x ** 2`` is the C library's
+``pow(x, 2.0)``, which differs from ``x * x`` for some numbers; a compiled ``x ** 2.0`` with the
 constant exponent becomes ``x * x``, so :func:`python_pow` takes its exponent at run time (the
 compiler cannot fold it and calls the C library's ``pow``, as CPython does).
+tests/test_cpython_math.py holds both to CPython's results and finds such pairs and numbers.
 """
 
 from __future__ import annotations
