@@ -10,15 +10,17 @@ import pytest
 
 import roundabout_env
 from agents import make_policy, run_episode
-from agents.drivers.gap_acceptance import GapAcceptancePolicy
+from agents.drivers.gap_acceptance import YIELD_RECORD, GapAcceptanceDriver, GapAcceptancePolicy
 from agents.drivers.quantal import QuantalLevelKPolicy
 from agents.drivers.switching import SwitchingPolicy, szones_overlap
 from agents.experiments.encounters import belief_crossings, encounter_settings, run_encounters
 from agents.experiments.opponents import canonical_spec, parse_opponents
 from agents.experiments.records import StaleResultsError
+from agents.policy import one_copy_traffic
 from agents.policy_specs import parse_spec
 from roundabout_env import RoundaboutConfig
 from roundabout_env.routes import merge_angle
+from roundabout_env.scenarios import entry_pose
 from roundabout_env.seeds import encounter_seeds
 
 
@@ -211,10 +213,6 @@ def test_gap_acceptance_with_a_shorter_critical_gap_goes_in_front(env, cfg, plac
 
 
 def test_gap_acceptance_records_every_decision_and_names_a_car_without_a_route(cfg):
-    from agents.drivers.gap_acceptance import YIELD_RECORD, GapAcceptanceDriver
-    from agents.policy import one_copy_traffic
-    from roundabout_env.scenarios import entry_pose
-
     driver, traffic = GapAcceptanceDriver(), one_copy_traffic(cfg)
     driver.bind(1, cfg)
     driver.reset(0, (None, None))
