@@ -150,3 +150,17 @@ def test_shipped_level_net_drives_a_full_episode(name):
     env = roundabout_env.parallel_env()
     result = run_episode(env, {"car_0": make_policy(name), "car_1": make_policy("mixed")}, seed=0)
     assert result.outcome in roundabout_env.OUTCOMES and not env.agents
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not DEFAULT_PATHS[LEVEL_K_FORMAT].exists(), reason="no shipped NN_L in this checkout")
+@pytest.mark.parametrize(("level", "floor"), [(1, 0.865), (2, 0.855)])
+def test_shipped_level_net_agrees_with_the_exact_drivers(level, floor):
+    """Along its own trajectories against mixed on encounters 0-3, measured with the weights of this
+    commit: level-1 88.58 %, level-2 87.85 % of actions the exact driver's (100 encounters: 90.33 %,
+    92.70 %). Floors two points below; measure again after retraining."""
+    from agents.distill.agreement import level_agreement
+
+    summary = level_agreement(level, episodes=4, progress=False)
+    assert summary.action_agreement >= floor, summary.lines()
+    assert summary.optimal_rate >= summary.action_agreement
