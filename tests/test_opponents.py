@@ -16,7 +16,7 @@ from agents.drivers.switching import SwitchingPolicy, szones_overlap
 from agents.experiments.encounters import belief_crossings, encounter_settings, run_encounters
 from agents.experiments.opponents import canonical_spec, parse_opponents
 from agents.experiments.records import StaleResultsError
-from agents.policy import one_copy_traffic
+from agents.policy import empty_traffic
 from agents.policy_specs import parse_spec
 from roundabout_env import RoundaboutConfig
 from roundabout_env.routes import merge_angle
@@ -213,7 +213,7 @@ def test_gap_acceptance_with_a_shorter_critical_gap_goes_in_front(env, cfg, plac
 
 
 def test_gap_acceptance_records_every_decision_and_names_a_car_without_a_route(cfg):
-    driver, traffic = GapAcceptanceDriver(), one_copy_traffic(cfg)
+    driver, traffic = GapAcceptanceDriver(), empty_traffic(cfg)
     driver.bind(1, cfg)
     driver.reset(0, (None, None))
     traffic.poses[0, 1] = entry_pose(cfg, 0, 20.0, 3.0)
