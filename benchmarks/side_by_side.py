@@ -26,7 +26,10 @@ A work item (``--work``, repeatable) uses only the public API both checkouts sha
 * ``traffic-gym:FLOW:CAPACITY:MIX``: the Gymnasium view of that traffic
   (``roundabout_env/RoundaboutTraffic-v0``, the ego the first car to arrive after
   TRAFFIC_WARMUP, its actions random); ``env.step`` calls only, the resets (which run the
-  traffic up to the ego's arrival) not counted (:func:`traffic_gym_burst`).
+  traffic up to the ego's arrival) not counted (:func:`traffic_gym_burst`);
+* ``labels:random``: ``agents.distill.labels.random_records(model, steps, seed)``, the explicit
+  controller's labelled random states with their values (``--steps`` records a burst; records
+  per second): the same states in both checkouts, whichever labeller each has.
 
 Each burst steps the same episodes in both checkouts (the same seeds and random actions), so the
 work is identical as long as the two behave the same. Workers run on one thread each, one at a
@@ -61,8 +64,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument(
         "--work",
         action="append",
-        help="a work item, gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX or "
-        "traffic-gym:FLOW:CAPACITY:MIX (repeatable; default gym:random)",
+        help="a work item, gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX, "
+        "traffic-gym:FLOW:CAPACITY:MIX or labels:random (repeatable; default gym:random)",
     )
     parser.add_argument("--bursts", type=int, default=20, help="timed bursts of each checkout per work item")
     parser.add_argument("--steps", type=int, default=3000, help="env steps per burst")
@@ -78,10 +81,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                 )
         for item in args.work or ["gym:random"]:
             kind, _, value = item.partition(":")
-            if kind not in ("gym", "parallel", "reset", "traffic", "traffic-gym") or not value:
+            if kind not in ("gym", "parallel", "reset", "traffic", "traffic-gym", "labels") or not value:
                 parser.error(
-                    "--work must be gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX or "
-                    f"traffic-gym:FLOW:CAPACITY:MIX, got {item!r}"
+                    "--work must be gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX, "
+                    f"traffic-gym:FLOW:CAPACITY:MIX or labels:random, got {item!r}"
                 )
             if kind in ("traffic", "traffic-gym"):
                 try:
@@ -257,6 +260,25 @@ def traffic_gym_stepper(spec: str):
     return lambda steps, start: traffic_gym_burst(env, steps, start)[0]
 
 
+def labeller(source: str):
+    """A function (records, start) -> seconds of labelling ``records`` random states drawn from
+    seed ``start`` (:func:`agents.distill.labels.random_records`)."""
+    if source != "random":
+        raise ValueError(f"labels:{source}: only labels:random is known")
+    from agents.distill.labels import random_records
+    from roundabout_env import RoundaboutConfig
+    from roundabout_env.model import shared_model
+
+    model = shared_model(RoundaboutConfig())
+
+    def run(records: int, start: int) -> float:
+        begin = time.perf_counter()
+        random_records(model, records, start)
+        return time.perf_counter() - begin
+
+    return run
+
+
 def worker(item: str, warmup: int) -> None:
     """Serve bursts on stdin/stdout: a line "steps start" in, the burst's seconds out."""
     kind, _, value = item.partition(":")
@@ -266,6 +288,7 @@ def worker(item: str, warmup: int) -> None:
         "reset": lambda cars: resetter(int(cars)),
         "traffic": traffic_stepper,
         "traffic-gym": traffic_gym_stepper,
+        "labels": labeller,
     }
     run = makers[kind](value)
     run(warmup, 10**6)

@@ -29,12 +29,12 @@ from pathlib import Path
 import numpy as np
 
 import roundabout_env
-from agents.distill.labels import RECORD_FIELDS, closed_loop_records, random_records
+from agents.distill.labels import LABEL_LEVELS, RECORD_FIELDS, closed_loop_records, random_records
 from agents.errors import UsageError
 from roundabout_env import RoundaboutConfig
 from roundabout_env.model import road_fingerprint, shared_model
 
-DATASET_FORMAT = "roundabout-explicit-dataset/2"
+DATASET_FORMAT = "roundabout-explicit-dataset/3"
 SOURCES = ("random", "closed", "dagger")
 _SOURCE_IDS = {name: i for i, name in enumerate(SOURCES)}
 
@@ -46,11 +46,9 @@ class DatasetError(UsageError):
 def solver_settings(config: RoundaboutConfig) -> dict:
     """What the labels depend on besides the road: the exact solver and its parameters."""
     return {
-        # The text names the solver in every data set's metadata (a resumed data set must match it),
-        # so it keeps the module path the solver had when the shipped data sets were labelled.
         "solver": (
-            "agents.level_k.GameSnapshot (exact branch and bound, equal to the exhaustive tree search; "
-            "ties to the smallest sequence index)"
+            "agents.drivers.game.copy_level_labels (exact branch and bound, equal to the exhaustive tree "
+            "search; ties to the smallest sequence index), levels 0..3 of both cars"
         ),
         "horizon": config.horizon,
         "discount": config.discount,
@@ -58,7 +56,7 @@ def solver_settings(config: RoundaboutConfig) -> dict:
         "actions": [list(a) for a in config.actions],
         "dt": config.dt,
         "v_max": config.v_max,
-        "opponent_types": [1, 2],
+        "levels": LABEL_LEVELS,
     }
 
 
@@ -82,6 +80,8 @@ class ShardJob:
     round: int = 0
     model_path: str | None = None
     model_sha256: str | None = None
+    values: bool = True  # label each (car, level)'s values per first action, not only its actions
+    driver: str = "explicit"  # DAgger: the distilled driver of car_0 (its weights: model_path)
 
     @property
     def path(self) -> Path:
@@ -104,6 +104,8 @@ class ShardJob:
             "shard_seed": self.shard_seed(),
             "records": self.size,
             "model_sha256": self.model_sha256,
+            "values": self.values,
+            "driver": self.driver if self.source == "dagger" else None,
         }
 
 
@@ -147,17 +149,18 @@ def make_shard(job: ShardJob) -> dict:
     model = shared_model(config)
     episodes: list[int] = []
     if job.source == "random":
-        arrays = random_records(model, job.size, job.shard_seed())
+        arrays = random_records(model, job.size, job.shard_seed(), with_values=job.values)
     elif job.source == "closed":
-        arrays, episodes = closed_loop_records(model, job.size, job.shard_seed())
+        arrays, episodes = closed_loop_records(model, job.size, job.shard_seed(), with_values=job.values)
     elif job.source == "dagger":
-        pairings = ((("explicit", "mixed"), 1.0),)
+        pairings = (((job.driver, "mixed"), 1.0),)
         arrays, episodes = closed_loop_records(
             model,
             job.size,
             job.shard_seed(),
             pairings=pairings,
-            policy_kwargs={"explicit": {"path": job.model_path}},
+            policy_kwargs={job.driver: {"path": job.model_path}},
+            with_values=job.values,
         )
     else:
         raise ValueError(f"unknown source {job.source!r}; known: {SOURCES}")
@@ -182,9 +185,19 @@ def make_shard(job: ShardJob) -> dict:
 
 
 def plan_jobs(
-    directory, source: str, states: int, shard_size: int, seed: int, round_: int = 0, model_path=None
+    directory,
+    source: str,
+    states: int,
+    shard_size: int,
+    seed: int,
+    round_: int = 0,
+    model_path=None,
+    values: bool = True,
+    driver: str = "explicit",
 ) -> list[ShardJob]:
-    """The shards of ``states`` records of one source (the last shard may be smaller)."""
+    """The shards of ``states`` records of one source (the last shard may be smaller), labelled
+    with the values per first action or (``values=False``) the actions only; a DAgger source's
+    car_0 is ``driver`` with the weights ``model_path``."""
     if states < 0 or shard_size < 1:
         raise ValueError(f"need states >= 0 and shard_size >= 1, got {states}, {shard_size}")
     sha = file_sha256(model_path) if model_path is not None else None
@@ -201,6 +214,8 @@ def plan_jobs(
                 int(round_),
                 None if model_path is None else str(model_path),
                 sha,
+                bool(values),
+                driver,
             )
         )
     return jobs
@@ -291,8 +306,9 @@ def run_jobs(
 
 
 def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str, np.ndarray]:
-    """All shards of a data set concatenated, plus ``source`` (index into SOURCES) and ``round``
-    per record. DatasetError for another config, or for an unreadable shard."""
+    """All shards of a data set concatenated, plus ``source`` (index into SOURCES), ``round`` and
+    ``valued`` (its shard has the values per first action) per record. DatasetError for another
+    config, or for an unreadable shard."""
     config = config or RoundaboutConfig()
     meta = read_meta(directory)
     if meta["config_hash"] != config.config_hash():
@@ -302,7 +318,7 @@ def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str,
     paths = sorted(Path(directory).glob("*/shard_*.npz"))
     if not paths:
         raise DatasetError(f"data set {directory} holds no shards yet")
-    parts: dict[str, list] = {name: [] for name in (*RECORD_FIELDS, "source", "round")}
+    parts: dict[str, list] = {name: [] for name in (*RECORD_FIELDS, "source", "round", "valued")}
     for path in paths:
         shard_meta, arrays = read_shard(path)
         if shard_meta.get("config_hash") != config.config_hash():
@@ -315,6 +331,7 @@ def load_dataset(directory, config: RoundaboutConfig | None = None) -> dict[str,
         count = shard_meta["records"]
         parts["source"].append(np.full(count, _SOURCE_IDS[shard_meta["source"]], dtype=np.int8))
         parts["round"].append(np.full(count, shard_meta["round"], dtype=np.int8))
+        parts["valued"].append(np.full(count, shard_meta["values"], dtype=bool))
     return {name: np.concatenate(values) for name, values in parts.items()}
 
 

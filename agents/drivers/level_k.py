@@ -40,7 +40,7 @@ from agents.drivers.tree_search import (
     search_model,
     sequence_trajectory,
 )
-from agents.policy import DriverPolicy, check_flag, check_info, one_copy_traffic, read_info
+from agents.policy import DriverPolicy, check_flag, check_info, empty_traffic, read_info
 from roundabout_env import RoundaboutConfig, RoundaboutModel, agent_names
 
 
@@ -73,7 +73,7 @@ class GameSnapshot:
         self.active = np.asarray(info["active"], dtype=bool)
         self.n_cars = len(self.state)
         self.agents = agent_names(self.n_cars)
-        self._traffic = one_copy_traffic(cfg)
+        self._traffic = empty_traffic(cfg)
         read_info(info, self._traffic, cfg)
         #: one node tree per car (a leading car axis), shared by the game and the searches here
         self._trees = node_arrays(self.n_actions, self.horizon, (self.n_cars,))
@@ -217,6 +217,12 @@ def snapshot_level(model, traffic, trees, memo, exhaustive, car, k):
     return leaf, level_path(copy, car, k).copy()
 
 
+def mixed_level(seed) -> int:
+    """The level of a mixed (paper's test opponent) car with policy seed ``seed``: 1 or 2,
+    probability 1/2 each, ``numpy.random.default_rng(seed).integers(1, 3)``."""
+    return int(np.random.default_rng(seed).integers(1, 3))
+
+
 def check_level(k, what: str = "level-k policy") -> int:
     """k as an int ≥ 0, or a ValueError."""
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
@@ -227,8 +233,7 @@ def check_level(k, what: str = "level-k policy") -> int:
 class LevelKDriver(PlannerDriver):
     """Level-k drivers (:class:`agents.policy.Driver`) of any car among N, in B copies: the
     compiled level-k game of :mod:`agents.drivers.game`; or with ``mixed=True`` the paper's test
-    opponent, k ∈ {1, 2} per (copy, car) drawn from the car's policy seed,
-    ``numpy.random.default_rng(seed).integers(1, 3)``.
+    opponent, k ∈ {1, 2} per (copy, car) drawn from the car's policy seed (:func:`mixed_level`).
 
     Args:
         k: the level (≥ 0); ignored with ``mixed``.
@@ -259,12 +264,12 @@ class LevelKDriver(PlannerDriver):
         self.check_bound()
         if self.mixed:
             for car, seed in enumerate(seeds):
-                self._levels[copy, car] = int(np.random.default_rng(seed).integers(1, 3))
+                self._levels[copy, car] = mixed_level(seed)
 
     def reset_car(self, copy: int, car: int, seed) -> None:
         self.check_bound()
         if self.mixed:
-            self._levels[copy, car] = int(np.random.default_rng(seed).integers(1, 3))
+            self._levels[copy, car] = mixed_level(seed)
 
     @property
     def levels(self) -> np.ndarray:
