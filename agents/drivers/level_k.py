@@ -223,6 +223,36 @@ def mixed_level(seed) -> int:
     return int(np.random.default_rng(seed).integers(1, 3))
 
 
+class CarLevels:
+    """What a level-k driver keeps of each car: its level, ``k`` for every car, or with ``mixed``
+    drawn per car from its policy seed at each reset (:func:`mixed_level`). The driver sets
+    ``mixed``, ``_levels`` (int64 (B, N)) at bind, ``level_label`` (a level's name is
+    ``f"{level_label}{k}"``) and ``check_bound``."""
+
+    level_label = "level"
+
+    def reset(self, copy: int, seeds: tuple) -> None:
+        self.check_bound()
+        if self.mixed:
+            for car, seed in enumerate(seeds):
+                self._levels[copy, car] = mixed_level(seed)
+
+    def reset_car(self, copy: int, car: int, seed) -> None:
+        self.check_bound()
+        if self.mixed:
+            self._levels[copy, car] = mixed_level(seed)
+
+    @property
+    def levels(self) -> np.ndarray:
+        """The level of every car in each copy, int64 (B, N) (a copy)."""
+        return self._levels.copy()
+
+    def view_attribute(self, name: str, copy: int, car: int):
+        """``k``: the level of car in copy this encounter; ``label``: its level's name."""
+        k = int(self._levels[copy, car])
+        return k if name == "k" else f"{self.level_label}{k}"
+
+
 def check_level(k, what: str = "level-k policy") -> int:
     """k as an int ≥ 0, or a ValueError."""
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
@@ -230,7 +260,7 @@ def check_level(k, what: str = "level-k policy") -> int:
     return int(k)
 
 
-class LevelKDriver(PlannerDriver):
+class LevelKDriver(CarLevels, PlannerDriver):
     """Level-k drivers (:class:`agents.policy.Driver`) of any car among N, in B copies: the
     compiled level-k game of :mod:`agents.drivers.game`; or with ``mixed=True`` the paper's test
     opponent, k ∈ {1, 2} per (copy, car) drawn from the car's policy seed (:func:`mixed_level`).
@@ -259,27 +289,6 @@ class LevelKDriver(PlannerDriver):
     def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
         super().bind(num_envs, config)
         self._levels[:] = self.k
-
-    def reset(self, copy: int, seeds: tuple) -> None:
-        self.check_bound()
-        if self.mixed:
-            for car, seed in enumerate(seeds):
-                self._levels[copy, car] = mixed_level(seed)
-
-    def reset_car(self, copy: int, car: int, seed) -> None:
-        self.check_bound()
-        if self.mixed:
-            self._levels[copy, car] = mixed_level(seed)
-
-    @property
-    def levels(self) -> np.ndarray:
-        """The level of every car in each copy, int64 (B, N) (a copy)."""
-        return self._levels.copy()
-
-    def view_attribute(self, name: str, copy: int, car: int):
-        """``k``: the level of car in copy this encounter; ``label``: its level's name."""
-        k = int(self._levels[copy, car])
-        return k if name == "k" else f"level{k}"
 
 
 class LevelKPolicy(DriverPolicy):

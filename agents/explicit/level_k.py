@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from agents.drivers.game import check_threads
-from agents.drivers.level_k import mixed_level
+from agents.drivers.level_k import CarLevels
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import LEVEL_K_FORMAT, load_model
 from agents.explicit.nets import LEVEL_NET_LEVELS
@@ -31,9 +31,10 @@ from roundabout_env.model import shared_model
 from roundabout_env.vector_env import VectorTraffic
 
 
-class ExplicitLevelKDriver:
+class ExplicitLevelKDriver(CarLevels):
     """The distilled level-k drivers of car 0 or 1 of two-car encounters in B copies
-    (:class:`agents.policy.Driver`).
+    (:class:`agents.policy.Driver`; the levels of the cars kept as the exact level-k driver
+    keeps them, :class:`agents.drivers.level_k.CarLevels`).
 
     Args:
         k: the level, 0, 1 or 2; ignored with ``mixed``.
@@ -50,6 +51,7 @@ class ExplicitLevelKDriver:
                 f"explicit level-k policy: k must be 0, 1 or 2 (the levels NN_L was trained on), got {k!r}"
             )
         self.k, self.mixed = int(k), mixed
+        self.level_label = "explicit-level"
         self.name = "explicit-mixed" if mixed else f"explicit-level{self.k}"
         self.nets = load_model(path, kind=LEVEL_K_FORMAT)
         self.path = self.nets.path
@@ -75,17 +77,6 @@ class ExplicitLevelKDriver:
         if not self.num_envs:
             raise RuntimeError(f"{self.name}: used before bind(num_envs, config)")
 
-    def reset(self, copy: int, seeds: tuple) -> None:
-        self.check_bound()
-        if self.mixed:
-            for car, seed in enumerate(seeds):
-                self._levels[copy, car] = mixed_level(seed)
-
-    def reset_car(self, copy: int, car: int, seed) -> None:
-        self.check_bound()
-        if self.mixed:
-            self._levels[copy, car] = mixed_level(seed)
-
     def act(self, traffic: VectorTraffic, mask: np.ndarray, out: np.ndarray) -> None:
         """NN_L's action of every masked (copy, car) at its level, one forward pass for all."""
         self.check_bound()
@@ -101,16 +92,6 @@ class ExplicitLevelKDriver:
             numba.set_num_threads(calling)
         levels = self._levels[copies, cars]
         out[copies, cars] = self.nets.level_actions(self.nets.normalise(features), levels)
-
-    @property
-    def levels(self) -> np.ndarray:
-        """The level of every car in each copy, int64 (B, N) (a copy)."""
-        return self._levels.copy()
-
-    def view_attribute(self, name: str, copy: int, car: int):
-        """``k``: the level of car in copy this encounter; ``label``: its level's name."""
-        k = int(self._levels[copy, car])
-        return k if name == "k" else f"explicit-level{k}"
 
 
 class ExplicitLevelKPolicy(DriverPolicy):
