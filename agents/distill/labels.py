@@ -225,7 +225,7 @@ class Labeller:
     def _run(self, count: int) -> None:
         self._actions[:] = -1
         self._values[:] = 0.0
-        args = (LABEL_LEVELS, self._mask, self._search_model, self._traffic, self._pools)
+        args = (self._mask, self._search_model, self._traffic, self._pools)
         out = (self._actions, self._values)
         if self._executor is None:
             for b in range(count):

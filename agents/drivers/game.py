@@ -481,8 +481,8 @@ def decide_copy(b, slot, mask, plan, model, traffic, pools, out):
 
 
 @njit(cache=True, nogil=True)
-def copy_level_labels(b, slot, levels, value_mask, model, traffic, pools, actions, values):
-    """For every car on the road of copy b and every level k < ``levels``: ``actions[b, car, k]``
+def copy_level_labels(b, slot, value_mask, model, traffic, pools, actions, values):
+    """For every car on the road of copy b and every level k < L: ``actions[b, car, k]``
     (int64 (B, N, L)) the first action of the car's level-k sequence (:func:`level_leaf`) and,
     where ``value_mask[b, car, k]`` (bool (B, N, L)), ``values[b, car, k]`` (float64 (B, N, L,
     A)) the best cumulative reward
@@ -493,7 +493,7 @@ def copy_level_labels(b, slot, levels, value_mask, model, traffic, pools, action
     copy = start_copy(model, traffic, b, trees, memo, False, True)
     for car in range(traffic.active.shape[1]):
         if traffic.active[b, car]:
-            for k in range(levels):
+            for k in range(actions.shape[2]):
                 actions[b, car, k] = first_action(copy, level_leaf(copy, car, k))
                 if value_mask[b, car, k]:
                     values[b, car, k] = level_values(copy, car, k)

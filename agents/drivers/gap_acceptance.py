@@ -300,16 +300,10 @@ class GapAcceptanceDriver:
         self._check_bound()
         while True:
             status = decide_cars(
-                traffic.poses,
-                traffic.active,
-                traffic.entry_arm,
-                traffic.exit_arm,
+                (traffic.poses, traffic.active, traffic.entry_arm, traffic.exit_arm),
                 mask,
                 out,
-                self._route,
-                self._station,
-                self._yielded,
-                self._decisions,
+                (self._route, self._station, self._yielded, self._decisions),
                 self._paths,
                 self._settings,
             )
@@ -346,16 +340,19 @@ class GapAcceptancePolicy(DriverPolicy):
 
 
 @njit(cache=True)
-def decide_cars(poses, active, entry_arm, exit_arm, mask, out, route, station, yielded, decisions, paths, s):
+def decide_cars(cars_on_road, mask, out, records, paths, s):
     """The action of every masked car, written into ``out`` int64 (B, N): ``mask`` bool (B, N);
-    poses float64 (B, N, 4), active bool (B, N), entry_arm and exit_arm int64 (B, N) (the
-    :class:`~roundabout_env.vector_env.VectorTraffic` arrays); each car's state, updated: route
-    int64 (B, N) (its route id, NO_ROUTE before its first decision), station int64 (B, N) (its
-    nearest path point), yielded bool (B, N, L) and decisions int64 (B, N) (the flags of its
-    decisions so far); ``paths`` the :class:`RoutePaths`, ``s`` the :class:`GapSettings`.
+    ``cars_on_road`` the tuple (poses float64 (B, N, 4), active bool (B, N), entry_arm and
+    exit_arm int64 (B, N)) of the :class:`~roundabout_env.vector_env.VectorTraffic` arrays;
+    ``records`` each car's state, updated, the tuple (route int64 (B, N): its route id, NO_ROUTE
+    before its first decision; station int64 (B, N): its nearest path point; yielded bool (B, N,
+    L) and decisions int64 (B, N): the flags of its decisions so far); ``paths`` the
+    :class:`RoutePaths`, ``s`` the :class:`GapSettings`.
 
     Returns 0; −1 (nothing decided) if a masked car's record of flags is full (L decisions);
     1 + b·N + car if masked car (b, car) has no route (its arms equal, or outside 0..3)."""
+    poses, active, entry_arm, exit_arm = cars_on_road
+    route, station, yielded, decisions = records
     copies, cars = mask.shape
     for b in range(copies):
         for car in range(cars):
@@ -387,9 +384,8 @@ def decide_cars(poses, active, entry_arm, exit_arm, mask, out, route, station, y
             low = max(station[b, car] - LOCATE_BEHIND, 0)
             high = min(station[b, car] + LOCATE_AHEAD, paths.length[r])
             station[b, car] = _nearest(paths.points[r], low, high, x, y)
-            action, refused = _decide(
-                poses[b], active[b], exit_arm[b], trig, angle, circulating, car, r, station[b, car], paths, s
-            )
+            view = (poses[b], active[b], exit_arm[b], trig, angle, circulating)
+            action, refused = _decide(view, car, r, station[b, car], paths, s)
             out[b, car] = action
             yielded[b, car, decisions[b, car]] = refused
             decisions[b, car] += 1
@@ -418,11 +414,12 @@ def _nearest(points, low, high, x, y):
 
 
 @njit(cache=True)
-def _decide(poses, active, exit_arm, trig, angle, circulating, car, r, station, paths, s):
-    """(action, refused) of car ``car`` of one copy (poses (N, 4), active (N,), exit_arm (N,);
-    trig (N, 2) the cos and sin of each car's heading, angle (N,) its polar angle [rad],
-    circulating bool (N,)) on route r at ``station``: steps 3, 2, 4, 5 of the module docstring,
-    in that order."""
+def _decide(view, car, r, station, paths, s):
+    """(action, refused) of car ``car`` of one copy on route r at ``station``: steps 3, 2, 4, 5
+    of the module docstring, in that order. ``view`` is the copy: (poses (N, 4), active (N,),
+    exit_arm (N,), trig (N, 2) the cos and sin of each car's heading, angle (N,) its polar angle
+    [rad], circulating bool (N,))."""
+    poses, active, exit_arm, trig, angle, circulating = view
     x, y, heading, v = poses[car, 0], poses[car, 1], poses[car, 2], poses[car, 3]
     others = 0
     for j in range(poses.shape[0]):
@@ -461,9 +458,8 @@ def _decide(poses, active, exit_arm, trig, angle, circulating, car, r, station, 
         for j in range(poses.shape[0]):
             if j == car or not active[j] or not _within(poses[j, 0] - x, poses[j, 1] - y, reach):
                 continue
-            step = _steps_to_contact(
-                x, y, trig[car], probe, station, poses[j], trig[j], paths.points[r], paths.length[r], s
-            )
+            path = (paths.points[r], paths.length[r])
+            step = _steps_to_contact(poses[car], trig[car], probe, station, poses[j], trig[j], path, s)
             if step > 0 and (soonest == 0 or step < soonest):
                 soonest = step
         if soonest > 0:
@@ -518,11 +514,13 @@ def _time_to(distance, speed, s):
 
 
 @njit(cache=True)
-def _steps_to_contact(x, y, own_trig, v, station, other, other_trig, points, length, s):
-    """The first of the next steps at which this car's s-zone (at (x, y) [m], heading of cos and
-    sin ``own_trig``, driven along its path ``points`` at speed v) overlaps the c-zone of the other
-    car (pose ``other``, heading of cos and sin ``other_trig``, driven straight on at its speed)
-    with the other car ahead, or 0."""
+def _steps_to_contact(own, own_trig, v, station, other, other_trig, path, s):
+    """The first of the next steps at which this car's s-zone (pose ``own``, heading of cos and
+    sin ``own_trig``, driven along its path at speed v from point ``station``; ``path`` the
+    (points, length) of its route) overlaps the c-zone of the other car (pose ``other``, heading
+    of cos and sin ``other_trig``, driven straight on at its speed) with the other car ahead, or 0."""
+    x, y = own[0], own[1]
+    points, length = path
     ox, oy, ov = other[0], other[1], other[3]
     dt, last = s.dt, length - 1
     cos, sin = own_trig[0], own_trig[1]
