@@ -213,3 +213,31 @@ def test_paired_comparison_counts_the_encounters_only_one_side_wins():
     overall, type1, type2 = paired_comparisons("adaptive", first, "level2", second)
     assert (overall.encounters, overall.both, overall.only_first, overall.only_second) == (4, 1, 2, 1)
     assert (type1.encounters, type1.both) == (1, 1) and (type2.only_first, type2.only_second) == (2, 1)
+
+
+@pytest.mark.slow
+def test_reproduce_keeps_the_records_of_an_ego_spec_with_a_path_in_its_folder(tmp_path, capsys):
+    """An ego given as ``sb3:path=...`` writes its records as one file in OUT (its name a slug of the
+    spec), not under folders named after the path."""
+    from agents.shipped_models import MODELS_DIR
+
+    ego = f"sb3:path={MODELS_DIR / 'ppo_mixed.zip'}"
+    assert (
+        main(
+            [
+                "reproduce",
+                "--episodes",
+                "1",
+                "--ego",
+                ego,
+                "--out",
+                str(tmp_path),
+                "--skip-fig3",
+                "--skip-fig6",
+            ]
+        )
+        == 0
+    )
+    files = [p for p in tmp_path.rglob("encounters_*") if p.is_file()]
+    assert len(files) == 1 and files[0].parent == tmp_path and files[0].suffix == ".jsonl"
+    assert len([line for line in files[0].read_text().splitlines() if line.strip()]) >= 1

@@ -138,8 +138,9 @@ def _reproduce(args, out: Path, config, egos: list[str], opponents: list[str]) -
     from agents.experiments.opponents import spec_slug
 
     def path_of(ego: str, opponent: str) -> Path:
+        # both as file-name-safe slugs: an ego spec may hold a path (sb3:path=runs/x/model.zip)
         suffix = "" if opponent == OPPONENT else f"_vs_{spec_slug(opponent)}"
-        return out / f"encounters_{ego}{suffix}.jsonl"
+        return out / f"encounters_{spec_slug(ego)}{suffix}.jsonl"
 
     if not args.overwrite:
         for opponent in opponents:
