@@ -40,14 +40,7 @@ def _states(count: int, seed: int):
 
 def _reference(game: GameSnapshot, car: int, k: int):
     """(first action, values per first action) of car's level-k best response on the snapshot."""
-    other = 1 - car
-    if not game.other_present(car):
-        trajectory = None
-    elif k == 0:
-        trajectory = game.stationary_trajectory(other)
-    else:
-        trajectory = game.level_trajectory(other, k - 1)
-    return game.first_action(game.level_leaf(car, k)), game.first_action_values(car, trajectory)
+    return game.first_action(game.level_leaf(car, k)), game.first_action_values(car, game.predictions(car, k))
 
 
 @pytest.mark.slow

@@ -81,31 +81,28 @@ def register(subparsers) -> None:
     add_dataclass_arguments(p, LabellingSettings)
     p.set_defaults(func=run_dagger)
 
-    p = sub.add_parser(
-        "train",
-        help="train NN_A, NN_B, NN_C and save the weights",
-        formatter_class=fmt,
-        description="Train the three nets (torch, CPU, seeded) on an 8:2 split of DIR and save FILE; prints "
-        "the "
-        "validation accuracies beside the paper's.",
-    )
-    p.add_argument("--data", required=True, help="data set directory")
-    p.add_argument("--out", required=True, help="weights file to write (.pt)")
-    add_dataclass_arguments(p, NetTrainSettings)
-    p.set_defaults(func=run_train)
-
-    p = sub.add_parser(
-        "level-k",
-        help="train NN_L, the distilled level-0/1/2 drivers (explicit-level0 .. explicit-mixed)",
-        formatter_class=fmt,
-        description="Train NN_L (torch, CPU, seeded) on an 8:2 split of DIR: the ego's level-0, level-1 and "
-        "level-2 first actions of every record, the level one-hot as its extra input; save FILE (format "
-        "roundabout-explicit-level-k/1) and print the validation accuracy per level.",
-    )
-    p.add_argument("--data", required=True, help="data set directory")
-    p.add_argument("--out", required=True, help="weights file to write (.pt)")
-    add_dataclass_arguments(p, NetTrainSettings)
-    p.set_defaults(func=run_level_k)
+    for name, help_text, description, func in (
+        (
+            "train",
+            "train NN_A, NN_B, NN_C and save the weights",
+            "Train the three nets (torch, CPU, seeded) on an 8:2 split of DIR and save FILE; prints the "
+            "validation accuracies beside the paper's.",
+            run_train,
+        ),
+        (
+            "level-k",
+            "train NN_L, the distilled level-0/1/2 drivers (explicit-level0 .. explicit-mixed)",
+            "Train NN_L (torch, CPU, seeded) on an 8:2 split of DIR: the ego's level-0, level-1 and level-2 "
+            "first actions of every record, the level one-hot as its extra input; save FILE (format "
+            "roundabout-explicit-level-k/1) and print the validation accuracy per level.",
+            run_level_k,
+        ),
+    ):
+        p = sub.add_parser(name, help=help_text, formatter_class=fmt, description=description)
+        p.add_argument("--data", required=True, help="data set directory")
+        p.add_argument("--out", required=True, help="weights file to write (.pt)")
+        add_dataclass_arguments(p, NetTrainSettings)
+        p.set_defaults(func=func)
 
     p = sub.add_parser(
         "build",

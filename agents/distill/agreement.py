@@ -179,20 +179,19 @@ class LevelAgreementSummary:
 
 
 class ShadowedLevelKPolicy:
-    """A distilled level-k driver whose every decision is logged beside the exact level-k driver's
-    on the same observation and info (:class:`agents.policy.Policy`): (distilled action, exact
-    action, whether the distilled action's best value equals the best of all, an exact tie)."""
+    """A distilled level-k driver whose every decision is logged beside the exact level-k
+    driver's on the same state (:class:`agents.policy.Policy`; the exact answer from a
+    :class:`GameSnapshot` of the info): (distilled action, exact action, whether the distilled
+    action's best value equals the best of all, an exact tie)."""
 
     def __init__(self, level: int, path=None):
-        from agents.drivers.level_k import LevelKPolicy
         from agents.explicit.level_k import ExplicitLevelKPolicy
 
-        self.distilled, self.exact = ExplicitLevelKPolicy(level, path=path), LevelKPolicy(level)
+        self.distilled = ExplicitLevelKPolicy(level, path=path)
         self.level, self.name = level, self.distilled.name
 
     def reset(self, agent, config, seed=None):
         self.distilled.reset(agent, config, seed)
-        self.exact.reset(agent, config, seed)
         self.log: list[tuple[int, int, bool]] = []
         self._car = agent_index(agent, config.n_cars)
         self._model = shared_model(config)
@@ -200,15 +199,9 @@ class ShadowedLevelKPolicy:
     def act(self, observation, info) -> int:
         action = self.distilled.act(observation, info)
         game = GameSnapshot(self._model, info)
-        car, other = self._car, 1 - self._car
-        if not game.other_present(car):
-            predicted = None
-        elif self.level == 0:
-            predicted = game.stationary_trajectory(other)
-        else:
-            predicted = game.level_trajectory(other, self.level - 1)
-        q = game.first_action_values(car, predicted)
-        self.log.append((action, self.exact.act(observation, info), bool(q[action] == q.max())))
+        exact = game.first_action(game.level_leaf(self._car, self.level))
+        q = game.first_action_values(self._car, game.predictions(self._car, self.level))
+        self.log.append((action, exact, bool(q[action] == q.max())))
         return action
 
 

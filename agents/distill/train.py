@@ -38,6 +38,7 @@ from agents.errors import UsageError
 from agents.explicit.features import FEATURE_VERSION, FeatureBuilder
 from agents.explicit.model_file import LEVEL_K_FORMAT, MODEL_FORMAT, save_model
 from agents.explicit.nets import (
+    AUX_SIZE,
     DEFAULT_HYPER,
     EXTRA_SIZE,
     LEVEL_NET,
@@ -384,17 +385,14 @@ def train(
 
 def level_samples(records: dict) -> Samples:
     """NN_L's samples: every record three times, its ego at level k = 0, 1, 2 (extra input k),
-    labelled with the ego's level-k action; auxiliary targets its level-k advantages."""
+    labelled with the ego's level-k action. No auxiliary targets (zeros; :func:`train_level_k`
+    trains with aux_weight 0): the data sets search the ego's values at levels 2 and 3 only."""
     count = len(records["ego"])
     record = np.tile(np.arange(count), LEVEL_NET_LEVELS)
     level = np.repeat(np.arange(LEVEL_NET_LEVELS), count)
     ego = records["ego"][record].astype(np.int64)
-    return Samples(
-        record,
-        level,
-        records["level_action"][record, ego, level].astype(np.int64),
-        advantages(records["level_q"][record, ego, level].astype(np.float64)),
-    )
+    labels = records["level_action"][record, ego, level].astype(np.int64)
+    return Samples(record, level, labels, np.zeros((len(record), AUX_SIZE[LEVEL_NET]), dtype=np.float32))
 
 
 def train_level_k(
