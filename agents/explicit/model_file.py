@@ -152,9 +152,13 @@ class ExplicitModel:
         x *= self.scale
         return x
 
+    def action_logits(self, x: np.ndarray, eta: int) -> np.ndarray:
+        """NN_A's logits (6,) of the ego's actions for a normalised state and η."""
+        return self.nets["A"].logits(x, eta - 1)
+
     def action(self, x: np.ndarray, eta: int) -> int:
         """NN_A: γ_ego*(X, η) for a normalised state."""
-        return int(np.argmax(self.nets["A"].logits(x, eta - 1)))
+        return int(np.argmax(self.action_logits(x, eta)))
 
     def critical(self, x: np.ndarray) -> bool:
         """NN_B: ζ(X), whether the type-1 and type-2 opponent actions differ."""

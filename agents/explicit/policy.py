@@ -6,7 +6,9 @@ At every step, as :class:`agents.drivers.adaptive.AdaptivePolicy` does, and with
 1. Belief update: if NN_B found the previous state critical, NN_C maps (previous state, the
    opponent's applied action) to η ∈ {1, 2} and P2 ← (1 − β) P2 + β·1{η = 2}.
 2. NN_B decides whether the current state is critical (ζ), which arms the next update.
-3. NN_A gives the ego's action for the current state and η = 2 if P2 ≥ 0.5, else 1.
+3. NN_A gives the ego's action for the current state and η = 2 if P2 ≥ 0.5, else 1; with
+   ``safety_check`` the first of NN_A's actions, best first, that passes a short kinematic
+   look-ahead (:mod:`agents.explicit.safety`, not in the paper).
 
 ``beliefs`` and ``critical`` are kept exactly as by the adaptive controller. With the opponent off
 the road the state is not critical and NN_A gives the ego's action alone (its opponent-token is
@@ -22,6 +24,7 @@ from agents.drivers.adaptive import AdaptiveDriver, AdaptivePolicy
 from agents.drivers.game import updated_belief
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import load_model
+from agents.explicit.safety import SafetyCheck
 from agents.policy import check_cars
 from roundabout_env import RoundaboutConfig
 from roundabout_env.model import shared_model
@@ -36,12 +39,18 @@ class ExplicitDriver(AdaptiveDriver):
     Args:
         path: weights file (default: the weights shipped in ``agents/models/explicit.pt``).
         beta, prior: as for :class:`~agents.drivers.adaptive.AdaptiveDriver`.
+        safety_check: true to take NN_A's best action that passes the look-ahead of
+            :mod:`agents.explicit.safety` (an addition to the paper's scheme), false (the default)
+            for NN_A's action as the paper applies it.
     """
 
     name = "explicit"
 
-    def __init__(self, path=None, beta: float = 0.6, prior: float = 0.5):
+    def __init__(self, path=None, beta: float = 0.6, prior: float = 0.5, safety_check: bool = False):
         super().__init__(beta=beta, prior=prior)
+        if not isinstance(safety_check, bool):
+            raise ValueError(f"explicit: safety_check must be true or false, got {safety_check!r}")
+        self.safety_check = safety_check
         self.nets = load_model(path)
         self.path = self.nets.path
         self.fingerprint = self.nets.payload[
@@ -55,7 +64,9 @@ class ExplicitDriver(AdaptiveDriver):
         )
         self.nets.check_config(config)
         super().bind(num_envs, config)
-        self._builder = FeatureBuilder(shared_model(config))
+        model = shared_model(config)
+        self._builder = FeatureBuilder(model)
+        self._safety = SafetyCheck(model) if self.safety_check else None
         #: the normalised state of each (copy, car)'s last decision, where NN_B found it critical
         self.critical_states: dict[tuple[int, int], np.ndarray] = {}
         #: NN_C's η of each (copy, car)'s last belief update (None: no update at that decision)
@@ -89,12 +100,16 @@ class ExplicitDriver(AdaptiveDriver):
             x = self.nets.normalise(self._builder.from_traffic(traffic, b, car, self._buffer))
             is_critical = bool(traffic.active[b, opponent]) and self.nets.critical(x)
             state.critical[b, car, opponent] = is_critical
-            if not traffic.active[b, opponent]:
-                out[b, car] = self.nets.action(x, 1)
-                continue
             if is_critical:
                 self.critical_states[(b, car)] = x
-            out[b, car] = self.nets.action(x, 2 if state.beliefs[b, car, opponent] >= 0.5 else 1)
+            eta = 2 if traffic.active[b, opponent] and state.beliefs[b, car, opponent] >= 0.5 else 1
+            out[b, car] = self._action(x, eta, traffic, b, car)
+
+    def _action(self, x: np.ndarray, eta: int, traffic: VectorTraffic, b: int, car: int) -> int:
+        """NN_A's action for η, through the safety check when it is on."""
+        if self._safety is None:
+            return self.nets.action(x, eta)
+        return self._safety.action(self.nets.action_logits(x, eta), traffic, b, car)
 
 
 class ExplicitPolicy(AdaptivePolicy):
