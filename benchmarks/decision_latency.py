@@ -10,6 +10,7 @@ The process is pinned to one core where the OS allows.
     python benchmarks/decision_latency.py                      # n = 4 .. 8
     python benchmarks/decision_latency.py --horizons 6 --episodes 20
     python benchmarks/decision_latency.py --opponents-only     # the drivers that are not level-k
+    python benchmarks/decision_latency.py --nets-only          # the explicit controller, PPO, DQN
     python benchmarks/decision_latency.py --cars 2,3,4,6        # adaptive among N cars, n = 7
     python benchmarks/decision_latency.py --horizons 7 --terminal-values none,lone_car
 
@@ -127,6 +128,11 @@ def main() -> None:
         "--opponents-only", action="store_true", help="only the table of the drivers that are not level-k"
     )
     parser.add_argument(
+        "--nets-only",
+        action="store_true",
+        help="only the table of the explicit controller (with and without its safety check), PPO and DQN",
+    )
+    parser.add_argument(
         "--cars",
         default=None,
         help="comma-separated N: only the table of the adaptive controller among N cars at the default n",
@@ -135,7 +141,7 @@ def main() -> None:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
         print("pinned to one core")
-    if args.opponents_only:
+    if args.opponents_only or args.nets_only:
         return
     if args.cars:
         cars_section([int(n) for n in args.cars.split(",")], args.episodes, args.max_states)
@@ -237,7 +243,7 @@ def explicit_section() -> None:
     )
     print("| what | calls | median ms | p90 ms |")
     print("|---|---:|---:|---:|")
-    for name in ("adaptive", "explicit", "ppo", "dqn"):
+    for name in ("adaptive", "explicit", "explicit:safety_check=true", "ppo", "dqn"):
         time_policy(name, config, [states[0][:3]])
         seconds = time_policy(name, config, states)
         print(
@@ -321,4 +327,5 @@ if __name__ == "__main__":
         sys.exit(0)
     if "--opponents-only" not in sys.argv:
         explicit_section()
-    opponents_section()
+    if "--nets-only" not in sys.argv:
+        opponents_section()

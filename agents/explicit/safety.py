@@ -8,7 +8,8 @@ sequence of :data:`ESCAPE_STEPS` more actions keeps the car's c-zone on the road
 markings (φ5) and clear of the other car's c-zone (φ1) at every step, the other car keeping its
 speed and heading. The sequences are searched depth first and the search stops at the first safe
 one (braking, tried first, usually is). The check takes the net's actions best first and returns
-the first that passes; when none does it returns the net's own choice.
+the first that passes; when none does, the one that puts the failure off longest (the next
+decisions may still find a way out: the other car may not keep its speed).
 
 Why "then some sequence": a car that can still stop, keep going or turn away after ``a`` has not
 committed to leaving the road; one whose every continuation leaves it has. Holding one action
@@ -50,9 +51,10 @@ def _safe_at(x, y, heading, speed, k, t, car, other_path, other_present, zones_t
 
 
 @njit(cache=True)
-def _viable(first, car, other_path, other_present, search):
-    """Whether some sequence of ESCAPE_STEPS actions after ``first`` keeps the car safe at every
-    step (a depth-first search that stops at the first such sequence)."""
+def _safe_depth(first, car, other_path, other_present, search):
+    """How many steps, from 1 (``first``'s) to ESCAPE_STEPS + 1, the car's best continuation of
+    ``first`` stays safe (0: ``first`` itself is not): a depth-first search over the sequences
+    of ESCAPE_STEPS actions that stops at the first one safe at every step."""
     controls, dt, v_max, table, zones = search
     pose, route = car[0], car[1]
     depth_limit = ESCAPE_STEPS + 1
@@ -63,12 +65,13 @@ def _viable(first, car, other_path, other_present, search):
         pose[0], pose[1], pose[2], pose[3], controls[first, 0], controls[first, 1], route, car[2], dt, v_max
     )
     if not _safe_at(x, y, h, v, k, 1, car, other_path, other_present, (table, zones)):
-        return False
+        return 0
     poses[1, 0], poses[1, 1], poses[1, 2], poses[1, 3], index[1] = x, y, h, v, k
-    depth = 1
+    depth, deepest = 1, 1
     while depth >= 1:
+        deepest = max(deepest, depth)
         if depth == depth_limit:
-            return True
+            return depth
         if child[depth] == ESCAPE_ORDER.shape[0]:
             depth -= 1
             continue
@@ -82,13 +85,13 @@ def _viable(first, car, other_path, other_present, search):
             depth += 1
             poses[depth, 0], poses[depth, 1], poses[depth, 2], poses[depth, 3], index[depth] = x, y, h, v, k
             child[depth] = 0
-    return False
+    return deepest
 
 
 @njit(cache=True)
 def first_safe_action(order, car, other, other_present, search):
     """The first action of ``order`` (int64 (6,), the net's actions best first) that passes the
-    check, or ``order[0]`` when none does.
+    check; when none does, the first of those whose continuation stays safe longest.
 
     car: (pose (4,) = (x [m], y [m], θ [rad], v [m/s]), route (K, 6), route index, exit arm);
     other: the other car's pose (4,), read when ``other_present``; search: (controls (6, 2),
@@ -102,10 +105,14 @@ def first_safe_action(order, car, other, other_present, search):
         other_path[t, 0], other_path[t, 1], other_path[t, 2], other_path[t, 3] = step_pose(
             q[0], q[1], q[2], q[3], 0.0, 0.0, dt, v_max
         )
+    best, best_depth = order[0], -1
     for i in range(order.shape[0]):
-        if _viable(order[i], car, other_path, other_present, search):
+        depth = _safe_depth(order[i], car, other_path, other_present, search)
+        if depth == ESCAPE_STEPS + 1:
             return order[i]
-    return order[0]
+        if depth > best_depth:
+            best, best_depth = order[i], depth
+    return best
 
 
 class SafetyCheck:
@@ -129,6 +136,10 @@ class SafetyCheck:
         other = 1 - car
         return int(
             first_safe_action(
-                order, state, traffic.poses[b, other], bool(traffic.active[b, other]), self.search
+                order,
+                state,
+                traffic.poses[b, other],
+                bool(traffic.active[b, other]),
+                self.search,
             )
         )
