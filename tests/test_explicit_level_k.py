@@ -164,3 +164,23 @@ def test_shipped_level_net_agrees_with_the_exact_drivers(level, floor):
     summary = level_agreement(level, episodes=4, progress=False)
     assert summary.action_agreement >= floor, summary.lines()
     assert summary.optimal_rate >= summary.action_agreement
+
+
+@pytest.mark.slow
+def test_nets_trained_without_values_report_no_tie_aware_figure(level_net, tmp_path):
+    """Records of --no-values have no values to tell an optimal action by: the table says so,
+    where it once claimed 100 % "an optimal action, ties included"."""
+    from agents.distill.settings import NetTrainSettings
+    from agents.distill.train import train
+
+    lines = []
+    payload = train(
+        level_net.parent / "data",
+        tmp_path / "abc.pt",
+        NetTrainSettings(epochs=1, aux_weight=0.0),
+        progress=False,
+        log=lines.append,
+    )
+    table = "\n".join(lines)
+    assert "no values labelled, so no tie-aware figure" in table and "ties included" not in table
+    assert "val_optimal_rate" not in payload["nets"]["A"]

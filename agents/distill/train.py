@@ -447,13 +447,16 @@ def _breakdown(name, module, x, val: Samples, records) -> dict:
     if name == "A":
         critical = (records["opp_type1"] >= 0) & (records["opp_type1"] != records["opp_type2"])
         out["val_accuracy_critical"] = _accuracy(module, x, val.subset(critical[val.record]), name)
-        # how far from optimal the wrong answers are: the regret Q(label) - Q(prediction)
-        regret = _regret(module, x, val, records)
-        out["val_optimal_rate"] = float(100.0 * np.mean(regret <= 0.0))
-        out["val_regret_below_1"] = float(100.0 * np.mean(regret < 1.0))
-        out["val_median_regret_of_errors"] = (
-            float(np.median(regret[regret > 0])) if np.any(regret > 0) else 0.0
-        )
+        # how far from optimal the wrong answers are: the regret Q(label) - Q(prediction), on the
+        # records labelled with values only (a record of --no-values has none to compare)
+        valued = records["valued"][val.record]
+        if valued.any():
+            regret = _regret(module, x, val.subset(valued), records)
+            out["val_optimal_rate"] = float(100.0 * np.mean(regret <= 0.0))
+            out["val_regret_below_1"] = float(100.0 * np.mean(regret < 1.0))
+            out["val_median_regret_of_errors"] = (
+                float(np.median(regret[regret > 0])) if np.any(regret > 0) else 0.0
+            )
     if name == "B":
         out["majority_class_accuracy"] = float(100.0 * max(np.mean(val.label == 0), np.mean(val.label == 1)))
     if name == LEVEL_NET:
@@ -488,6 +491,11 @@ def _regret(module, x, samples: Samples, records, batch: int = 8192) -> np.ndarr
     return np.concatenate(out) if out else np.zeros(0)
 
 
+def _percent(value: float) -> str:
+    """A percentage for the table; "–" where there were no samples (NaN)."""
+    return "–" if math.isnan(value) else f"{value:.2f} %"
+
+
 def accuracy_table(results: dict) -> str:
     """Markdown table of validation accuracies beside the paper's."""
     lines = [
@@ -500,16 +508,18 @@ def accuracy_table(results: dict) -> str:
         r = results[name]
         note = ""
         if "val_accuracy_critical" in r:
-            note = (
-                f" (critical states: {r['val_accuracy_critical']:.2f} %; an optimal action, ties included: "
-                f"{r['val_optimal_rate']:.2f} %)"
+            ties = (
+                f"; an optimal action, ties included: {r['val_optimal_rate']:.2f} %"
+                if "val_optimal_rate" in r
+                else "; no values labelled, so no tie-aware figure"
             )
+            note = f" (critical states: {r['val_accuracy_critical']:.2f} %{ties})"
         if "majority_class_accuracy" in r:
             note = f" (always 'not critical': {r['majority_class_accuracy']:.2f} %)"
         if "val_accuracy_paper_pairs" in r:
             note = f" (paper's pairs γ_opp ∈ {{γ^(1), γ^(2)}}: {r['val_accuracy_paper_pairs']:.2f} %)"
         lines.append(
             f"| NN_{name} | {r['task']} | {r['val_accuracy']:.2f} %{note} | {r['paper_accuracy']:.1f} % | "
-            f"{r['n_val']} | {r['val_accuracy_closed_loop']:.2f} % |"
+            f"{r['n_val']} | {_percent(r['val_accuracy_closed_loop'])} |"
         )
     return "\n".join(lines)
