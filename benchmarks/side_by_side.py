@@ -27,6 +27,9 @@ A work item (``--work``, repeatable) uses only the public API both checkouts sha
   (``roundabout_env/RoundaboutTraffic-v0``, the ego the first car to arrive after
   TRAFFIC_WARMUP, its actions random); ``env.step`` calls only, the resets (which run the
   traffic up to the ego's arrival) not counted (:func:`traffic_gym_burst`);
+* ``vector:NAME:B``: the vector env (``roundabout_env.vector_env.RoundaboutVectorEnv``) of B
+  copies against the batched driver NAME (``agents.registry.make_driver``, one thread), car_0
+  random; ``step`` calls only (autoresets included), vector steps per second (B env steps each);
 * ``labels:random``: ``agents.distill.labels.random_records(model, steps, seed)``, the explicit
   controller's labelled random states with their values (``--steps`` records a burst; records
   per second): the same states in both checkouts, whichever labeller each has.
@@ -65,7 +68,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--work",
         action="append",
         help="a work item, gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX, "
-        "traffic-gym:FLOW:CAPACITY:MIX or labels:random (repeatable; default gym:random)",
+        "traffic-gym:FLOW:CAPACITY:MIX, vector:NAME:B or labels:random (repeatable; default gym:random)",
     )
     parser.add_argument("--bursts", type=int, default=20, help="timed bursts of each checkout per work item")
     parser.add_argument("--steps", type=int, default=3000, help="env steps per burst")
@@ -81,10 +84,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                 )
         for item in args.work or ["gym:random"]:
             kind, _, value = item.partition(":")
-            if kind not in ("gym", "parallel", "reset", "traffic", "traffic-gym", "labels") or not value:
+            known = ("gym", "parallel", "reset", "traffic", "traffic-gym", "vector", "labels")
+            if kind not in known or not value or (kind == "vector" and not _vector_spec_ok(value)):
                 parser.error(
                     "--work must be gym:NAME, parallel:N, reset:N, traffic:FLOW:CAPACITY:MIX, "
-                    f"traffic-gym:FLOW:CAPACITY:MIX or labels:random, got {item!r}"
+                    f"traffic-gym:FLOW:CAPACITY:MIX, vector:NAME:B or labels:random, got {item!r}"
                 )
             if kind in ("traffic", "traffic-gym"):
                 try:
@@ -149,6 +153,35 @@ def parallel_stepper(n_cars: int):
                 seed += 1
                 env.reset(seed=seed)
         return elapsed
+
+    return run
+
+
+def _vector_spec_ok(spec: str) -> bool:
+    """Whether ``NAME:B`` names a driver and a positive copy count."""
+    name, _, copies = spec.rpartition(":")
+    return bool(name) and copies.isdigit() and int(copies) > 0
+
+
+def vector_stepper(spec: str):
+    """A function (steps, start) -> seconds of ``steps`` calls of the vector env's ``step`` with B
+    copies against the batched driver NAME (``spec`` = NAME:B), car_0 random, from
+    ``reset(seed=start)``."""
+    import numpy as np
+
+    from agents.registry import make_driver
+    from roundabout_env.vector_env import RoundaboutVectorEnv
+
+    name, _, copies = spec.rpartition(":")
+    env = RoundaboutVectorEnv(num_envs=int(copies), opponent=make_driver(name, threads=1))
+
+    def run(steps: int, start: int) -> float:
+        draws = np.random.default_rng(start).integers(0, 6, size=(steps, int(copies)))
+        env.reset(seed=start)
+        begin = time.perf_counter()
+        for actions in draws:
+            env.step(actions)
+        return time.perf_counter() - begin
 
     return run
 
@@ -288,6 +321,7 @@ def worker(item: str, warmup: int) -> None:
         "reset": lambda cars: resetter(int(cars)),
         "traffic": traffic_stepper,
         "traffic-gym": traffic_gym_stepper,
+        "vector": vector_stepper,
         "labels": labeller,
     }
     run = makers[kind](value)
