@@ -71,24 +71,42 @@ class Traffic(NamedTuple):
 def start_traffic(model, poses, arms) -> Traffic:
     """The traffic state of cars starting at ``poses`` (N, 4) on routes ``arms`` ((entry, exit), ...)
     of the RoundaboutModel ``model``, all active, each route index at its start
-    (:func:`start_route_index`)."""
+    (:func:`start_route_index`): the routes cut from ``model.route_table()`` and the indices
+    found in one compiled call (:func:`_start_routes`)."""
     poses = np.array(poses, dtype=np.float64)
-    car_routes = [model.route(entry, exit_arm) for entry, exit_arm in arms]
-    length = np.array([len(route) for route in car_routes], dtype=np.int64)
-    routes = np.zeros((len(car_routes), int(length.max()), 6))
-    for car, route in enumerate(car_routes):
-        routes[car, : len(route)] = route
+    for entry, exit_arm in arms:
+        model.route(entry, exit_arm)  # validates the arms (cached: a dict look-up)
+    entry_arm, exit_arm = np.array(arms, dtype=np.int64).reshape(-1, 2).T.copy()
+    routes, length, index = _start_routes(poses, entry_arm, exit_arm, *model.route_table())
     routes.setflags(write=False)
-    index = np.array([start_route_index(p, r) for p, r in zip(poses, car_routes)], dtype=np.int64)
     return Traffic(
         poses=poses,
         route_index=index,
         active=np.ones(len(poses), dtype=bool),
-        entry_arm=np.array([entry for entry, _ in arms], dtype=np.int64),
-        exit_arm=np.array([exit_arm for _, exit_arm in arms], dtype=np.int64),
+        entry_arm=entry_arm,
+        exit_arm=exit_arm,
         routes=routes,
         route_length=length,
     )
+
+
+@njit(cache=True)
+def _start_routes(poses, entry_arm, exit_arm, table, lengths):
+    """(routes float64 (N, K, 6), route_length int64 (N,), route_index int64 (N,)) of
+    :func:`start_traffic`: car k's route ``table[entry_arm[k], exit_arm[k]]`` (the model's
+    route table), padded with zeros to K, the longest of the N, and its
+    :func:`start_route_index` from ``poses[k]``."""
+    n = poses.shape[0]
+    length = np.empty(n, dtype=np.int64)
+    for car in range(n):
+        length[car] = lengths[entry_arm[car], exit_arm[car]]
+    routes = np.zeros((n, length.max(), 6))
+    index = np.empty(n, dtype=np.int64)
+    for car in range(n):
+        route = routes[car, : length[car]]
+        route[:] = table[entry_arm[car], exit_arm[car], : length[car]]
+        index[car] = _start_route_index(poses[car, 0], poses[car, 1], route)
+    return routes, length, index
 
 
 def start_route_index(pose: np.ndarray, route: np.ndarray) -> int:

@@ -12,7 +12,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 from pettingzoo.utils.wrappers import BaseWrapper
 
-from . import core
+from . import core, pcg64
 from .actions import Action
 from .config import RoundaboutConfig, coerce_config
 from .core import start_route_index  # noqa: F401  (re-exported: roundabout_env.env.start_route_index)
@@ -207,6 +207,10 @@ class RoundaboutParallelEnv(ParallelEnv):
         #: The training reward's parameters, or None for the paper's reward.
         self.reward_shaping = _reward_shaping(reward)
         self._np_random, self._np_random_seed = seeding.np_random(None)
+        #: The Generator a seeded reset sets to its seed's state (pcg64.seeded_state: that of
+        #: seeding.np_random(seed), without building one, ~30 µs) and swaps in once its scenario
+        #: is drawn, so that a reset that raises leaves the env's generator as it was.
+        self._spare_random = np.random.Generator(np.random.PCG64(0))
         self._renderer = None
         self._has_reset = False
 
@@ -231,11 +235,16 @@ class RoundaboutParallelEnv(ParallelEnv):
 
     # -- reset ----------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None or not self._has_reset:
-            rng, rng_seed = seeding.np_random(scenario_seed(seed))
+        if seed is not None:  # the generator of seeding.np_random(seed), on the spare Generator
+            rng, rng_seed = self._spare_random, scenario_seed(seed)
+            pcg64.store(rng, pcg64.seeded_state(rng_seed))
+        elif not self._has_reset:
+            rng, rng_seed = seeding.np_random(None)
         else:
             rng, rng_seed = self._np_random, self._np_random_seed
         scenario = scenario_from_options(self.config, options, rng)  # raises before any change
+        if rng is self._spare_random:
+            self._spare_random = self._np_random
         self._np_random, self._np_random_seed = rng, rng_seed
         self._traffic = core.start_traffic(self.model, scenario.poses, scenario.routes)
         traffic = self._traffic

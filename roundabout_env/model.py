@@ -8,8 +8,13 @@ from functools import lru_cache
 import numpy as np
 
 from .config import RoundaboutConfig, coerce_config
-from .geometry import RoadGeometry
+from .geometry import N_ARMS, RoadGeometry
 from .routes import build_route
+
+#: The twelve routes (entry_arm, exit_arm), exit_arm != entry_arm.
+ROUTES = tuple(
+    (entry, exit_arm) for entry in range(N_ARMS) for exit_arm in range(N_ARMS) if exit_arm != entry
+)
 
 
 class RoundaboutModel:
@@ -35,6 +40,7 @@ class RoundaboutModel:
         self.weights = np.array(cfg.weights, dtype=np.float64)
         self.controls = np.array(cfg.actions, dtype=np.float64)
         self._routes: dict[tuple[int, int], np.ndarray] = {}
+        self._route_table: tuple[np.ndarray, np.ndarray] | None = None
 
     def route(self, entry_arm: int, exit_arm: int) -> np.ndarray:
         """The (read-only, cached) route array (K, 6) from entry_arm to exit_arm."""
@@ -44,6 +50,22 @@ class RoundaboutModel:
             route.setflags(write=False)
             self._routes[key] = route
         return self._routes[key]
+
+    def route_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every route at once, built on first use, for the compiled traffic start: (routes
+        float64 (4, 4, K, 6), route ``[entry_arm, exit_arm]`` padded with zeros to K, the
+        longest route's length; lengths int64 (4, 4), 0 where entry_arm == exit_arm). Read-only."""
+        if self._route_table is None:
+            lengths = np.zeros((N_ARMS, N_ARMS), dtype=np.int64)
+            for entry, exit_arm in ROUTES:
+                lengths[entry, exit_arm] = len(self.route(entry, exit_arm))
+            routes = np.zeros((N_ARMS, N_ARMS, int(lengths.max()), 6))
+            for entry, exit_arm in ROUTES:
+                routes[entry, exit_arm, : lengths[entry, exit_arm]] = self.route(entry, exit_arm)
+            for table in (routes, lengths):
+                table.setflags(write=False)
+            self._route_table = routes, lengths
+        return self._route_table
 
 
 @lru_cache(maxsize=8)
@@ -56,8 +78,6 @@ def road_fingerprint(model: RoundaboutModel) -> str:
     """SHA-256 (16 hex) of the compiled road table and all twelve routes: what a planner sees of
     the geometry code, which the config hash does not cover (saved weights carry it)."""
     digest = hashlib.sha256(np.ascontiguousarray(model.table).tobytes())
-    for entry in range(4):
-        for exit_arm in range(4):
-            if entry != exit_arm:
-                digest.update(np.ascontiguousarray(model.route(entry, exit_arm)).tobytes())
+    for entry, exit_arm in ROUTES:
+        digest.update(np.ascontiguousarray(model.route(entry, exit_arm)).tobytes())
     return digest.hexdigest()[:16]

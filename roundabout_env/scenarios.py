@@ -8,7 +8,8 @@ arm; up to four cars on different arms, and with N > 4 a second car on some arms
 least an s-zone length (8 m) apart from the first. Drawn independently, cars mostly chase each
 other round the ring and never interact; so by default (``meet_time_window``) the start distance
 of every car but car_0 is solved for so that it meets one of the cars before it. The draws are
-compiled, one call per encounter for any N, on numpy's own random streams (:func:`random_scenario`).
+compiled, one call per encounter for any N, on numpy's own random streams, drawn on the
+generator's state array (:mod:`roundabout_env.pcg64`; :func:`random_scenario`).
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from typing import NamedTuple
 import numpy as np
 from gymnasium import logger
 from numba import njit
-from numba.np.random.random_methods import buffered_bounded_lemire_uint32, random_interval
 
+from . import pcg64
 from .config import RoundaboutConfig
 from .dynamics import step_pose
 from .geometry import (
@@ -123,7 +124,8 @@ class Encounter(NamedTuple):
     meeting, the one solved for); speeds: float64 [m/s]; placed: int64, the cars placed, in the
     order they were (the first ones valid); waiting: int64, the cars still to place, in order;
     missing: int64 (4,), the route pair (entry0, exit0, entry1, exit1) whose meeting point a
-    draw stopped at (status ``_NEEDS_MEETING``).
+    draw stopped at (status ``_NEEDS_MEETING``); poses: float64 (n_cars, 4), every car's entry
+    pose (x, y, θ, v) once the encounter is drawn (:func:`_entry_poses`).
     """
 
     entries: np.ndarray
@@ -133,14 +135,23 @@ class Encounter(NamedTuple):
     placed: np.ndarray
     waiting: np.ndarray
     missing: np.ndarray
+    poses: np.ndarray
 
 
 def _encounter(n_cars: int) -> Encounter:
-    """An :class:`Encounter` of ``n_cars`` cars, zeros (rows of two blocks: one allocation for
-    the ints, one for the floats)."""
+    """An :class:`Encounter` of ``n_cars`` cars, zeros (the ints one allocation, the floats
+    another: the poses are a block of their own, handed out as the scenario's)."""
     ints, floats = np.zeros((5, max(n_cars, 4)), dtype=np.int64), np.zeros((2, n_cars))
-    entries, exits, placed, waiting = (row[:n_cars] for row in ints[:4])
-    return Encounter(entries, exits, floats[0], floats[1], placed, waiting, ints[4, :4])
+    return Encounter(
+        ints[0, :n_cars],
+        ints[1, :n_cars],
+        floats[0],
+        floats[1],
+        ints[2, :n_cars],
+        ints[3, :n_cars],
+        ints[4, :4],
+        np.zeros((n_cars, 4)),
+    )
 
 
 @njit(cache=True)
@@ -153,8 +164,9 @@ def _entry_pose(s, arm, distance, speed):
 
 
 @njit(cache=True)
-def _entry_poses(s, e, poses):
-    """Every car's entry pose into ``poses``, float64 (n_cars, 4)."""
+def _entry_poses(s, e):
+    """Every car's entry pose into ``e.poses``, float64 (n_cars, 4)."""
+    poses = e.poses
     for car in range(e.entries.shape[0]):
         poses[car, 0], poses[car, 1], poses[car, 2], poses[car, 3] = _entry_pose(
             s, e.entries[car], e.distances[car], e.speeds[car]
@@ -162,60 +174,58 @@ def _entry_poses(s, e, poses):
 
 
 @njit(cache=True)
-def _integer(rng, low, high):
-    """``Generator.integers(low, high)`` (int64, ``high − low`` at most 2³²) as numpy draws it:
-    ``low`` without a draw when the range holds one value, else Lemire's rejection on 32-bit
-    outputs (numba's ``buffered_bounded_lemire_uint32``, the function its own ``integers``
-    calls). numba's scalar ``integers`` allocates a one-element array per draw, ~150 ns, 25
-    times a ``uniform`` draw; an eight-car encounter draws a few hundred integers."""
+def _integer(state, low, high):
+    """``Generator.integers(low, high)`` (int64, ``high − low`` at most 2³²) as numpy draws it on
+    the PCG64 state array ``state``: ``low`` without a draw when the range holds one value, else
+    Lemire's rejection on 32-bit outputs (:func:`roundabout_env.pcg64.bounded`)."""
     if high - low == 1:
         return low
-    return low + np.int64(buffered_bounded_lemire_uint32(rng.bit_generator, high - low - 1))
+    return low + np.int64(pcg64.bounded(state, high - low - 1))
 
 
 @njit(cache=True)
-def draw_car(rng, s, entry):
+def draw_car(state, s, entry):
     """(exit_arm, start distance [m], start speed [m/s]) of a car entering from arm ``entry``: an
     exit other than its own arm, a distance and a speed uniform in ``s.ranges`` (the draws of
     ``numpy.random.Generator`` ``integers`` and ``uniform``, in this order)."""
-    exit_arm = (entry + _integer(rng, 1, N_ARMS)) % N_ARMS
-    distance = rng.uniform(s.ranges[0], s.ranges[1])
-    speed = rng.uniform(s.ranges[2], s.ranges[3])
+    exit_arm = (entry + _integer(state, 1, N_ARMS)) % N_ARMS
+    distance = pcg64.uniform(state, s.ranges[0], s.ranges[1])
+    speed = pcg64.uniform(state, s.ranges[2], s.ranges[3])
     return exit_arm, distance, speed
 
 
 @njit(cache=True)
-def _redraw(rng, s, e, car):
+def _redraw(state, s, e, car):
     """Draw car ``car``'s exit, distance and speed again (:func:`draw_car`)."""
-    e.exits[car], e.distances[car], e.speeds[car] = draw_car(rng, s, e.entries[car])
+    e.exits[car], e.distances[car], e.speeds[car] = draw_car(state, s, e.entries[car])
 
 
 @njit(cache=True)
-def _choose_arms(rng, count, out):
+def _choose_arms(state, count, out):
     """``count`` different arms into ``out[:count]``: ``Generator.choice(N_ARMS, size=count,
     replace=False)``, as numpy draws it for so small a population (Floyd's algorithm, then a
     shuffle; tests/fixtures replays encounters drawn by numpy itself)."""
     for filled, top in enumerate(range(N_ARMS - count, N_ARMS)):
-        value = _integer(rng, 0, top + 1)
+        value = _integer(state, 0, top + 1)
         for earlier in range(filled):
             if out[earlier] == value:
                 value = top
                 break
         out[filled] = value
     for i in range(count - 1, 0, -1):
-        j = _integer(rng, 0, i + 1)
+        j = _integer(state, 0, i + 1)
         out[i], out[j] = out[j], out[i]
 
 
 @njit(cache=True)
-def _draw_entries(rng, entries):
+def _draw_entries(state, entries):
     """The entry arms of ``len(entries)`` cars into ``entries``: different arms for the first
     four, and with more than four cars the fifth and later cars on different arms again (so at
     most two per arm)."""
     n_cars = entries.shape[0]
-    _choose_arms(rng, min(n_cars, N_ARMS), entries)
+    _choose_arms(state, min(n_cars, N_ARMS), entries)
     if n_cars > N_ARMS:
-        _choose_arms(rng, n_cars - N_ARMS, entries[N_ARMS:])
+        _choose_arms(state, n_cars - N_ARMS, entries[N_ARMS:])
 
 
 @njit(cache=True)
@@ -274,7 +284,7 @@ def _meeting(s, e, car0, car1):
 
 
 @njit(cache=True)
-def _first_pair(rng, s, e, tries):
+def _first_pair(state, s, e, tries):
     """Draw encounters until one is accepted, at most ``tries``: the entries, then every car's
     exit, distance and speed (:func:`draw_car`), then, with a window and two cars or more, the
     offset [s] in ±window and car_1's start distance so that it meets car_0
@@ -284,16 +294,16 @@ def _first_pair(rng, s, e, tries):
     draw that needs a meeting point not known yet."""
     n_cars = e.entries.shape[0]
     for attempt in range(tries):
-        _draw_entries(rng, e.entries)
+        _draw_entries(state, e.entries)
         for car in range(n_cars):
-            _redraw(rng, s, e, car)
+            _redraw(state, s, e, car)
         if math.isnan(s.window):
             if _queued_apart(e.entries, e.distances, s.gap):
                 return _DRAWN, attempt + 1
             continue
         if n_cars == 1:
             return _DRAWN, attempt + 1
-        offset = rng.uniform(-s.window, s.window)
+        offset = pcg64.uniform(state, -s.window, s.window)
         meeting = _meeting(s, e, 0, 1)
         if math.isnan(meeting[0]):
             return _NEEDS_MEETING, attempt
@@ -353,7 +363,7 @@ def _meeting_offsets(s, meeting, start0, speed0, speed1, allowed, offsets):
 
 
 @njit(cache=True)
-def _pick_offset(rng, offsets):
+def _pick_offset(state, offsets):
     """An offset [s] uniform over the (low, high) intervals ``offsets`` (one ``uniform`` draw
     over their total length, then the interval it falls in); NaN, and nothing drawn, if they
     are empty."""
@@ -362,7 +372,7 @@ def _pick_offset(rng, offsets):
         total += high - low
     if total <= 0.0:
         return math.nan
-    pick = rng.uniform(0.0, total)
+    pick = pcg64.uniform(state, 0.0, total)
     low = high = 0.0
     for low, high in offsets:
         if pick <= high - low:
@@ -372,22 +382,20 @@ def _pick_offset(rng, offsets):
 
 
 @njit(cache=True)
-def _shuffled(rng, cars, out):
+def _shuffled(state, cars, out):
     """``cars`` (int64) in a random order, written to ``out`` (as long) and returned:
     ``Generator.permutation(cars)`` as numpy draws it (Fisher–Yates from the last element down,
-    each index by ``random_interval``, the masked rejection numpy's shuffle uses). numba's own
-    ``Generator.permutation`` calls the same ``random_interval`` but, through its n-d path (a
-    swapped-axes view and a 0-d buffer per swap, a new array per call), ~5× slower, and an
-    eight-car encounter takes some 200 permutations."""
+    each index by ``random_interval``, the masked rejection numpy's shuffle uses:
+    :func:`roundabout_env.pcg64.interval`)."""
     out[:] = cars
     for i in range(out.shape[0] - 1, 0, -1):
-        j = np.int64(random_interval(rng.bit_generator, i))
+        j = np.int64(pcg64.interval(state, i))
         out[i], out[j] = out[j], out[i]
     return out
 
 
 @njit(cache=True)
-def _join(rng, s, e, placed, waiting):
+def _join(state, s, e, placed, waiting):
     """The car of ``waiting`` (int64 car indices) placed so that it meets one of the ``placed``
     ones (its distance written to ``e.distances``), or ``_NO_CAR`` if none can (``_NO_MEETING_YET``:
     a meeting point is needed). The waiting cars are tried in a random order; each tries the
@@ -398,25 +406,25 @@ def _join(rng, s, e, placed, waiting):
     rejecting, most cars after the third fail, and encounters of four or more cars would almost
     never be accepted.)"""
     partners = np.empty_like(placed)
-    for car in _shuffled(rng, waiting, np.empty_like(waiting)):
+    for car in _shuffled(state, waiting, np.empty_like(waiting)):
         queued = _queue(e, placed, car)
         allowed = _allowed_starts(s, queued)
         offsets = np.empty_like(allowed)
         for _ in range(LATER_CAR_TRIES):
-            for partner in _shuffled(rng, placed, partners):
+            for partner in _shuffled(state, placed, partners):
                 meeting = _meeting(s, e, partner, car)
                 if math.isnan(meeting[0]):
                     return _NO_MEETING_YET
                 start0, speed0 = e.distances[partner], e.speeds[partner]
                 count = _meeting_offsets(s, meeting, start0, speed0, e.speeds[car], allowed, offsets)
-                offset = _pick_offset(rng, offsets[:count])
+                offset = _pick_offset(state, offsets[:count])
                 if math.isnan(offset):
                     continue
                 distance = meeting_distance(s, meeting, start0, speed0, e.speeds[car], offset)
                 if not math.isnan(distance) and _apart(distance, queued, s.gap):
                     e.distances[car] = distance
                     return car
-            _redraw(rng, s, e, car)
+            _redraw(state, s, e, car)
     return _NO_CAR
 
 
@@ -431,26 +439,26 @@ def _without(cars, count, car):
 
 
 @njit(cache=True)
-def _join_pair(rng, s, e, n_placed, n_waiting):
+def _join_pair(state, s, e, n_placed, n_waiting):
     """Place two of the ``n_waiting`` waiting cars, on different arms, that meet each other,
     when no waiting car can meet a placed one: the first at its drawn start distance (drawn
     again, up to LATER_CAR_TRIES times, until it is ``s.gap`` from the placed cars on its lane),
     the second joining it as in :func:`_join`. Appends both to ``e.placed`` and removes them
     from ``e.waiting``; returns the first, or ``_NO_CAR`` if no pair could (``_NO_MEETING_YET``)."""
     waiting = e.waiting[:n_waiting]
-    for first in _shuffled(rng, waiting, np.empty_like(waiting)):
+    for first in _shuffled(state, waiting, np.empty_like(waiting)):
         queued = _queue(e, e.placed[:n_placed], first)
         for _ in range(LATER_CAR_TRIES):
             if _apart(e.distances[first], queued, s.gap):
                 break
-            _redraw(rng, s, e, first)
+            _redraw(state, s, e, first)
         else:
             continue
         partners = waiting[(waiting != first) & (e.entries[waiting] != e.entries[first])]
         if partners.shape[0] == 0:
             continue
         e.placed[n_placed] = first
-        joined = _join(rng, s, e, e.placed[: n_placed + 1], partners)
+        joined = _join(state, s, e, e.placed[: n_placed + 1], partners)
         if joined == _NO_MEETING_YET:
             return joined
         if joined >= 0:
@@ -461,7 +469,7 @@ def _join_pair(rng, s, e, n_placed, n_waiting):
 
 
 @njit(cache=True)
-def _join_later_cars(rng, s, e):
+def _join_later_cars(state, s, e):
     """Place car_2 and later, car_0 and car_1 being placed: one at a time (:func:`_join`) or,
     when none can join, two at a time (:func:`_join_pair`). Returns ``_DRAWN``, ``_REDRAW`` if
     some car could not join, or ``_NEEDS_MEETING``."""
@@ -470,13 +478,13 @@ def _join_later_cars(rng, s, e):
     e.waiting[: n_cars - 2] = np.arange(2, n_cars)
     n_placed, n_waiting = 2, n_cars - 2
     while n_waiting > 0:
-        car = _join(rng, s, e, e.placed[:n_placed], e.waiting[:n_waiting])
+        car = _join(state, s, e, e.placed[:n_placed], e.waiting[:n_waiting])
         if car >= 0:
             e.placed[n_placed] = car
             n_placed, n_waiting = n_placed + 1, _without(e.waiting, n_waiting, car)
             continue
         if car == _NO_CAR:
-            car = _join_pair(rng, s, e, n_placed, n_waiting)
+            car = _join_pair(state, s, e, n_placed, n_waiting)
         if car == _NO_MEETING_YET:
             return _NEEDS_MEETING
         if car == _NO_CAR:
@@ -486,43 +494,45 @@ def _join_later_cars(rng, s, e):
 
 
 @njit(cache=True)
-def _draw_encounter(rng, s, e):
+def _draw_encounter(state, s, e):
     """Draw a whole encounter into ``e`` (:func:`random_scenario`): car_0 and car_1
     (:func:`_first_pair`), then with a window the later cars (:func:`_join_later_cars`), the
     whole encounter drawn again when they cannot join; ENCOUNTER_TRIES draws of the first pair
-    in all. Returns ``_DRAWN``, ``_EXHAUSTED`` or ``_NEEDS_MEETING``."""
+    in all; the cars' entry poses once drawn (:func:`_entry_poses`). Returns ``_DRAWN``,
+    ``_EXHAUSTED`` or ``_NEEDS_MEETING``."""
     tries = ENCOUNTER_TRIES
     while tries > 0:
-        status, used = _first_pair(rng, s, e, tries)
+        status, used = _first_pair(state, s, e, tries)
         if status != _DRAWN:
             return status
         tries -= used
         if not math.isnan(s.window) and e.entries.shape[0] > 2:
-            status = _join_later_cars(rng, s, e)
+            status = _join_later_cars(state, s, e)
             if status == _NEEDS_MEETING:
                 return status
             if status == _REDRAW:
                 continue
+        _entry_poses(s, e)
         return _DRAWN
     return _EXHAUSTED
 
 
-def _draw(config: RoundaboutConfig, s: SamplerSettings, rng: np.random.Generator, e: Encounter) -> bool:
-    """:func:`_draw_encounter` with the config's settings, computing each meeting point it needs:
-    the generator is put back to where it was and the encounter drawn again, which repeats the
-    same draws up to that point (the meeting points only decide between draws, they are not
-    drawn), so the encounter is the one drawn with every meeting point known. A config needs at
-    most 144 meeting points (12 × 12 routes), each computed once. True if an encounter was
-    drawn, False if the tries were used up."""
-    state = rng.bit_generator.state
+def _draw(config: RoundaboutConfig, s: SamplerSettings, state: np.ndarray, e: Encounter) -> bool:
+    """:func:`_draw_encounter` with the config's settings on the PCG64 state array ``state``,
+    computing each meeting point it needs: the state is put back to where it was and the
+    encounter drawn again, which repeats the same draws up to that point (the meeting points only
+    decide between draws, they are not drawn), so the encounter is the one drawn with every
+    meeting point known. A config needs at most 144 meeting points (12 × 12 routes), each
+    computed once. True if an encounter was drawn, False if the tries were used up."""
+    start = state.copy()
     while True:
-        status = _draw_encounter(rng, s, e)
+        status = _draw_encounter(state, s, e)
         if status != _NEEDS_MEETING:
             return status == _DRAWN
         pair = tuple(int(arm) for arm in e.missing)
         meeting = _meeting_point(config, pair[:2], pair[2:])
         s.meetings[pair] = (-1.0, -1.0) if meeting is None else meeting
-        rng.bit_generator.state = state
+        state[:] = start
 
 
 def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scenario:
@@ -540,21 +550,22 @@ def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scena
     either, the whole encounter is drawn again. Without the window the distances are drawn, and
     drawn again until queued cars are apart.
 
-    Every draw is compiled (:func:`_draw_encounter`) on the generator's own streams (numba's
-    ``Generator`` methods draw as numpy's do): the same encounters, and the same generator state
-    afterwards, as when the joins were Python (tests/test_scenario_sampler.py holds 9,830 seeds
-    to digests recorded then). RuntimeError if ENCOUNTER_TRIES draws of car_0 and car_1 give no
-    encounter.
+    Every draw is compiled (:func:`_draw_encounter`, the entry poses included) on the state of
+    ``rng``'s PCG64 bit generator (:func:`roundabout_env.pcg64.load`, then ``store``d back; a
+    TypeError for any other bit generator), with numpy's algorithms: the same encounters, and the
+    same generator state afterwards, as when the joins were Python and drew on the Generator
+    itself (tests/test_scenario_sampler.py holds 9,830 seeds to digests recorded then).
+    RuntimeError if ENCOUNTER_TRIES draws of car_0 and car_1 give no encounter.
     """
-    s, e = sampler_settings(config), _encounter(config.n_cars)
-    if not _draw(config, s, rng, e):
+    s, e, state = sampler_settings(config), _encounter(config.n_cars), pcg64.load(rng)
+    drawn = _draw(config, s, state, e)
+    pcg64.store(rng, state)
+    if not drawn:
         raise RuntimeError(
             f"could not draw an encounter of {config.n_cars} cars in {ENCOUNTER_TRIES} tries; widen "
             "start_distance_range or meet_time_window"
         )
-    poses = np.empty((config.n_cars, 4))
-    _entry_poses(s, e, poses)
-    return Scenario(poses, tuple(zip(e.entries.tolist(), e.exits.tolist())))
+    return Scenario(e.poses, tuple(zip(e.entries.tolist(), e.exits.tolist())))
 
 
 @njit(cache=True)
