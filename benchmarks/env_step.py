@@ -11,7 +11,10 @@ Prints a markdown table:
   per second (with Gymnasium's default wrappers, and the opponent policy's ``act`` included);
 * render: median and 90th percentile of ``render()`` in "rgb_array" mode at 600×600 [ms], and the
   first call, which also draws the static road;
-* reset: median ``reset(seed=...)`` time of the parallel env [ms], for each N.
+* reset: median ``reset(seed=...)`` time of the parallel env [ms] and its quartiles, for each
+  N: ``--resets`` resets of seeds seed, seed + 1, ..., after ``--warmup`` untimed resets of
+  other seeds (they compute the meeting points the sampler needs once per config, milliseconds
+  each, and load the compiled functions).
 
 The Gymnasium view and the render figures are for the default two cars.
 
@@ -60,7 +63,7 @@ def parse_args() -> argparse.Namespace:
         type=int,
         default=200,
         help="untimed steps (parallel with rendering, and Gymnasium) run once first, to load the "
-        "compiled functions",
+        "compiled functions, and untimed resets before each N's timed ones",
     )
     args = parser.parse_args()
     for name in ("steps", "frames", "resets"):
@@ -132,8 +135,12 @@ def first_render(seed: int) -> float:
     return elapsed
 
 
-def reset_times(resets: int, seed: int, n_cars: int = 2) -> list[float]:
+def reset_times(resets: int, seed: int, n_cars: int = 2, warmup: int = 0) -> list[float]:
+    """Seconds of each of ``resets`` timed ``reset(seed=seed + k)`` calls of the parallel env of
+    ``n_cars`` cars, after ``warmup`` untimed resets of seeds 10⁹, 10⁹ + 1, ..."""
     env = roundabout_env.parallel_env(config={"n_cars": n_cars})
+    for k in range(warmup):
+        env.reset(seed=10**9 + k)
     times = []
     for k in range(resets):
         start = time.perf_counter()
@@ -153,7 +160,7 @@ def main() -> None:
     first_frame = first_render(args.seed)
     _, frames = parallel_steps(args.frames, args.seed, render=True)
     frames_ms = np.array(frames) * 1e3
-    resets_ms = {n: np.array(reset_times(args.resets, args.seed, n_cars=n)) * 1e3 for n in args.cars}
+    resets_ms = {n: np.array(reset_times(args.resets, args.seed, n, args.warmup)) * 1e3 for n in args.cars}
 
     print(
         f"roundabout-env {roundabout_env.__version__}, Python {platform.python_version()}, "
@@ -173,7 +180,11 @@ def main() -> None:
     print(f"| first render() incl. drawing the road [ms] | {first_frame * 1e3:.1f} | 1 |")
     for n in args.cars:
         what = "" if n == 2 else f", N = {n}"
-        print(f"| reset(seed=...) median{what} [ms] | {np.median(resets_ms[n]):.3f} | {args.resets} |")
+        low, median, high = np.percentile(resets_ms[n], [25, 50, 75])
+        print(
+            f"| reset(seed=...) median{what} [ms] (quartiles) | {median:.3f} ({low:.3f}–{high:.3f}) "
+            f"| {args.resets} |"
+        )
 
 
 if __name__ == "__main__":

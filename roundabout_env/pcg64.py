@@ -17,8 +17,10 @@ own algorithms, so that the draws, and the generator's state afterwards, are num
   ``gymnasium.utils.seeding.np_random(seed)`` makes it: ``SeedSequence(seed)``'s pool,
   ``generate_state(4, uint64)``, PCG64's seeding), without building the SeedSequence (~25 µs).
 
-State array (uint64): [state high 64 bits, state low, increment high, increment low, has_uint32
-(0 or 1), uinteger (the kept upper half)], the fields of ``bit_generator.state``.
+The draws are inlined into the kernels that call them (``inline="always"``: no reference counted
+on the state array per draw). State array (uint64): [state high 64 bits, state low, increment
+high, increment low, has_uint32 (0 or 1), uinteger (the kept upper half)], the fields of
+``bit_generator.state``.
 """
 
 from __future__ import annotations
@@ -137,7 +139,7 @@ def _seed(entropy, state):
     state[4], state[5] = 0, 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mul_high(a, b):
     """The upper 64 bits of the 128-bit product of the uint64 ``a`` and ``b``."""
     a0, a1, b0, b1 = a & _LOW32, a >> np.uint64(32), b & _LOW32, b >> np.uint64(32)
@@ -146,7 +148,7 @@ def _mul_high(a, b):
     return a1 * b1 + (cross0 >> np.uint64(32)) + (cross1 >> np.uint64(32)) + (middle >> np.uint64(32))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step(state):
     """PCG's LCG step on the 128-bit state: state = state × multiplier + increment."""
     high, low = state[0], state[1]
@@ -157,7 +159,7 @@ def _step(state):
     state[1] = new_low
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def next_uint64(state):
     """numpy's ``pcg64_next64``: step, then the XSL-RR output of the new state."""
     _step(state)
@@ -166,7 +168,7 @@ def next_uint64(state):
     return (value >> rotation) | (value << ((np.uint64(64) - rotation) & np.uint64(63)))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def next_uint32(state):
     """numpy's ``pcg64_next32``: the kept upper half of the last 64-bit output if there is one,
     else the lower half of a new one (its upper half kept)."""
@@ -178,13 +180,13 @@ def next_uint32(state):
     return value & _LOW32
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def uniform(state, low, high):
     """``Generator.uniform(low, high)``: low + (high − low) × a double of 53 random bits."""
     return low + (high - low) * (np.float64(next_uint64(state) >> np.uint64(11)) * (1.0 / 9007199254740992.0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def bounded(state, span):
     """A uint64 uniform in 0..``span`` (``span`` < 2³² − 1): numpy's
     ``buffered_bounded_lemire_uint32``, Lemire's multiply-and-reject on 32-bit outputs."""
@@ -199,7 +201,7 @@ def bounded(state, span):
     return product >> np.uint64(32)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def interval(state, top):
     """A uint64 uniform in 0..``top`` (``top`` < 2³²): numpy's ``random_interval``, masked
     rejection on 32-bit outputs (0 without a draw for ``top`` = 0)."""

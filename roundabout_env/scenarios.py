@@ -9,7 +9,10 @@ least an s-zone length (8 m) apart from the first. Drawn independently, cars mos
 other round the ring and never interact; so by default (``meet_time_window``) the start distance
 of every car but car_0 is solved for so that it meets one of the cars before it. The draws are
 compiled, one call per encounter for any N, on numpy's own random streams, drawn on the
-generator's state array (:mod:`roundabout_env.pcg64`; :func:`random_scenario`).
+generator's state array (:mod:`roundabout_env.pcg64`; :func:`random_scenario`). The small kernels
+the draw calls in its loops are inlined into their callers (``inline="always"``): each call
+passes the settings and encounter tuples, and numba counts a reference to every array in them
+on the way in and out, which took a third of an eight-car draw (127 µs against 85 µs a draw).
 """
 
 from __future__ import annotations
@@ -173,7 +176,7 @@ def _entry_poses(s, e):
         )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _integer(state, low, high):
     """``Generator.integers(low, high)`` (int64, ``high − low`` at most 2³²) as numpy draws it on
     the PCG64 state array ``state``: ``low`` without a draw when the range holds one value, else
@@ -183,7 +186,7 @@ def _integer(state, low, high):
     return low + np.int64(pcg64.bounded(state, high - low - 1))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def draw_car(state, s, entry):
     """(exit_arm, start distance [m], start speed [m/s]) of a car entering from arm ``entry``: an
     exit other than its own arm, a distance and a speed uniform in ``s.ranges`` (the draws of
@@ -194,7 +197,7 @@ def draw_car(state, s, entry):
     return exit_arm, distance, speed
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _redraw(state, s, e, car):
     """Draw car ``car``'s exit, distance and speed again (:func:`draw_car`)."""
     e.exits[car], e.distances[car], e.speeds[car] = draw_car(state, s, e.entries[car])
@@ -238,7 +241,7 @@ def _queued_apart(entries, distances, gap) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _queue(e, placed, car):
     """float64 (k,): the start distances [m] of the ``placed`` cars on ``car``'s entry lane."""
     queued = np.empty(placed.shape[0])
@@ -250,7 +253,7 @@ def _queue(e, placed, car):
     return queued[:count]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _apart(distance, queued, gap) -> bool:
     """Is a start ``distance`` [m] at least ``gap`` from each of the ``queued`` ones?"""
     for other in queued:
@@ -271,7 +274,7 @@ _DRAWN, _EXHAUSTED, _NEEDS_MEETING, _REDRAW = 0, 1, 2, 3
 _NO_CAR, _NO_MEETING_YET = -1, -2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _meeting(s, e, car0, car1):
     """(arc length along car0's route, along car1's) [m] of the two cars' meeting point
     (:func:`_meeting_point`; −1 where the routes never meet), NaN with the route pair written to
@@ -316,7 +319,7 @@ def _first_pair(state, s, e, tries):
     return _EXHAUSTED, tries
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _allowed_starts(s, queued):
     """float64 (k, 2): the start distances [m] in ``s.ranges`` at least ``s.gap`` from each of
     the ``queued`` ones, as disjoint increasing (low, high) intervals."""
@@ -335,7 +338,7 @@ def _allowed_starts(s, queued):
     return allowed[:count]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _meeting_offsets(s, meeting, start0, speed0, speed1, allowed, offsets):
     """The offsets [s] in ±``s.window`` for which :func:`meeting_distance` (meeting point
     ``meeting``, the placed car ``start0`` [m] out at ``speed0`` [m/s], the joining car at
@@ -362,7 +365,7 @@ def _meeting_offsets(s, meeting, start0, speed0, speed1, allowed, offsets):
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _pick_offset(state, offsets):
     """An offset [s] uniform over the (low, high) intervals ``offsets`` (one ``uniform`` draw
     over their total length, then the interval it falls in); NaN, and nothing drawn, if they
@@ -381,7 +384,7 @@ def _pick_offset(state, offsets):
     return min(low + pick, high)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _shuffled(state, cars, out):
     """``cars`` (int64) in a random order, written to ``out`` (as long) and returned:
     ``Generator.permutation(cars)`` as numpy draws it (Fisher–Yates from the last element down,
@@ -428,7 +431,7 @@ def _join(state, s, e, placed, waiting):
     return _NO_CAR
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _without(cars, count, car):
     """Remove ``car`` from ``cars[:count]``, keeping the order; returns the new count."""
     at = 0
@@ -568,7 +571,7 @@ def random_scenario(config: RoundaboutConfig, rng: np.random.Generator) -> Scena
     return Scenario(e.poses, tuple(zip(e.entries.tolist(), e.exits.tolist())))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _travel_time(distance: float, speed: float, accel: float, v_max: float) -> float:
     """Time [s] to cover ``distance`` [m] from ``speed``, accelerating at ``accel`` up to v_max."""
     ramp_time = (v_max - speed) / accel
@@ -578,7 +581,7 @@ def _travel_time(distance: float, speed: float, accel: float, v_max: float) -> f
     return ramp_time + (distance - ramp_distance) / v_max
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _travel_distance(time: float, speed: float, accel: float, v_max: float) -> float:
     """Distance [m] covered in ``time`` [s] from ``speed``, accelerating at ``accel`` up to v_max."""
     ramp_time = min(time, (v_max - speed) / accel)
@@ -601,7 +604,7 @@ def _meeting_point(
     return float(lengths[0][i]), float(lengths[1][j])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def meeting_distance(s, meeting, distance0, speed0, speed1, offset):
     """The start distance before the ring [m] of a car starting at ``speed1`` [m/s] such that it
     reaches the meeting point ``meeting`` of two routes (arc lengths along the first, along the
