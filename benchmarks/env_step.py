@@ -2,6 +2,7 @@
 
     python benchmarks/env_step.py                     # defaults: --steps 20000 --seed 0 --cars 2,4,8
     python benchmarks/env_step.py --steps 50000 --frames 500 --resets 500 --cars 2
+    python benchmarks/env_step.py --steps 2000 --frames 50 --resets 1000 --reset-passes 5   # resets
 
 Prints a markdown table:
 
@@ -12,9 +13,11 @@ Prints a markdown table:
 * render: median and 90th percentile of ``render()`` in "rgb_array" mode at 600×600 [ms], and the
   first call, which also draws the static road;
 * reset: median ``reset(seed=...)`` time of the parallel env [ms] and its quartiles, for each
-  N: ``--resets`` resets of seeds seed, seed + 1, ..., after ``--warmup`` untimed resets of
-  other seeds (they compute the meeting points the sampler needs once per config, milliseconds
-  each, and load the compiled functions).
+  N: ``--reset-passes`` passes over seeds seed .. seed + ``--resets`` − 1, after ``--warmup``
+  untimed resets of other seeds (they compute the meeting points the sampler needs once per
+  config, milliseconds each, and load the compiled functions); over every timed reset, and over
+  each seed's fastest pass (a reset is the same work every pass, so its fastest is the one least
+  disturbed by other work on the machine).
 
 The Gymnasium view and the render figures are for the default two cars.
 
@@ -57,7 +60,8 @@ def parse_args() -> argparse.Namespace:
         "--cars", default="2,4,8", help="comma-separated numbers of cars (1..8) for the parallel-env figures"
     )
     parser.add_argument("--frames", type=int, default=300, help="timed render() calls")
-    parser.add_argument("--resets", type=int, default=200, help="timed reset() calls")
+    parser.add_argument("--resets", type=int, default=200, help="seeds of the timed reset() calls")
+    parser.add_argument("--reset-passes", type=int, default=3, help="timed passes over those seeds")
     parser.add_argument(
         "--warmup",
         type=int,
@@ -66,9 +70,9 @@ def parse_args() -> argparse.Namespace:
         "compiled functions, and untimed resets before each N's timed ones",
     )
     args = parser.parse_args()
-    for name in ("steps", "frames", "resets"):
+    for name in ("steps", "frames", "resets", "reset_passes"):
         if getattr(args, name) < 1:
-            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.warmup < 0:
         parser.error(f"--warmup must be >= 0, got {args.warmup}")
     try:
@@ -135,17 +139,19 @@ def first_render(seed: int) -> float:
     return elapsed
 
 
-def reset_times(resets: int, seed: int, n_cars: int = 2, warmup: int = 0) -> list[float]:
-    """Seconds of each of ``resets`` timed ``reset(seed=seed + k)`` calls of the parallel env of
-    ``n_cars`` cars, after ``warmup`` untimed resets of seeds 10⁹, 10⁹ + 1, ..."""
+def reset_times(resets: int, seed: int, n_cars: int = 2, warmup: int = 0, passes: int = 1) -> np.ndarray:
+    """Seconds of the timed ``reset(seed=seed + k)`` calls of the parallel env of ``n_cars``
+    cars, float64 (passes, resets): ``passes`` passes over k = 0 .. resets − 1, after ``warmup``
+    untimed resets of seeds 10⁹, 10⁹ + 1, ..."""
     env = roundabout_env.parallel_env(config={"n_cars": n_cars})
     for k in range(warmup):
         env.reset(seed=10**9 + k)
-    times = []
-    for k in range(resets):
-        start = time.perf_counter()
-        env.reset(seed=seed + k)
-        times.append(time.perf_counter() - start)
+    times = np.empty((passes, resets))
+    for row in times:
+        for k in range(resets):
+            start = time.perf_counter()
+            env.reset(seed=seed + k)
+            row[k] = time.perf_counter() - start
     return times
 
 
@@ -160,7 +166,8 @@ def main() -> None:
     first_frame = first_render(args.seed)
     _, frames = parallel_steps(args.frames, args.seed, render=True)
     frames_ms = np.array(frames) * 1e3
-    resets_ms = {n: np.array(reset_times(args.resets, args.seed, n, args.warmup)) * 1e3 for n in args.cars}
+    passes = args.reset_passes
+    resets_ms = {n: reset_times(args.resets, args.seed, n, args.warmup, passes) * 1e3 for n in args.cars}
 
     print(
         f"roundabout-env {roundabout_env.__version__}, Python {platform.python_version()}, "
@@ -180,11 +187,15 @@ def main() -> None:
     print(f"| first render() incl. drawing the road [ms] | {first_frame * 1e3:.1f} | 1 |")
     for n in args.cars:
         what = "" if n == 2 else f", N = {n}"
-        low, median, high = np.percentile(resets_ms[n], [25, 50, 75])
-        print(
-            f"| reset(seed=...) median{what} [ms] (quartiles) | {median:.3f} ({low:.3f}–{high:.3f}) "
-            f"| {args.resets} |"
-        )
+        for times, which, calls in (
+            (resets_ms[n], "", resets_ms[n].size),
+            (resets_ms[n].min(axis=0), f", each seed's fastest of {args.reset_passes}", args.resets),
+        ):
+            low, median, high = np.percentile(times, [25, 50, 75])
+            print(
+                f"| reset(seed=...) median{what}{which} [ms] (quartiles) | {median:.3f} "
+                f"({low:.3f}–{high:.3f}) | {calls} |"
+            )
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 Encounter seed ``s`` (a non-negative int) fixes the scenario and every policy's seed:
 
 * the scenario (poses, routes): the parallel env draws it from
-  ``gymnasium.utils.seeding.np_random(s)``, so ``scenario == s``;
+  ``gymnasium.utils.seeding.np_random(s)``'s generator (set to its state,
+  :func:`roundabout_env.pcg64.seeded_state`), so ``scenario == s``;
 * the policies: car_0's and car_1's policies are reset with the two words of
   ``numpy.random.SeedSequence(s).generate_state(2)``, in the order of ``roundabout_env.AGENTS``;
   with N cars (``RoundaboutConfig.n_cars``) car_k's policy gets word k of
