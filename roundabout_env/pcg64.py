@@ -60,6 +60,7 @@ def store(rng: np.random.Generator, state: np.ndarray) -> None:
 
 
 def _pcg64_state(rng) -> dict:
+    """``rng.bit_generator.state``, or a TypeError naming what was given unless it is PCG64."""
     bit_generator = getattr(rng, "bit_generator", None)
     if not isinstance(bit_generator, np.random.PCG64):
         raise TypeError(
