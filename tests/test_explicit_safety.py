@@ -127,6 +127,7 @@ def test_the_check_keeps_the_explicit_controller_on_the_road_in_encounter_319():
     assert outcomes == {"explicit": "off_road", "explicit:safety_check=true": "objective"}
 
 
-def test_a_safety_check_that_is_not_a_bool_is_refused():
-    with pytest.raises(ValueError, match="safety_check must be true or false"):
-        make_policy("explicit", safety_check="yes")
+@pytest.mark.parametrize("name", ["explicit", "explicit-mixed", "explicit-level1"])
+def test_a_safety_check_that_is_not_a_bool_is_refused(name):
+    with pytest.raises(ValueError, match="safety_check must be True or False"):
+        make_policy(name, safety_check="yes")

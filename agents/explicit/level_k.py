@@ -25,6 +25,7 @@ from agents.drivers.level_k import CarLevels
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import LEVEL_K_FORMAT, load_model
 from agents.explicit.nets import LEVEL_NET_LEVELS
+from agents.explicit.safety import SafetyCheck
 from agents.policy import DriverPolicy, check_bind, check_cars, check_flag
 from roundabout_env import RoundaboutConfig
 from roundabout_env.model import shared_model
@@ -42,10 +43,16 @@ class ExplicitLevelKDriver(CarLevels):
         path: NN_L weights file (default: the shipped ``agents/models/explicit_level_k.pt``).
         threads: numba threads that build the feature vectors of a step (1 .. NUMBA_NUM_THREADS;
             the forward pass runs on numpy's own BLAS threads). The actions do not depend on it.
+        safety_check: true to take NN_L's best action that passes the look-ahead of
+            :mod:`agents.explicit.safety` (not in the exact drivers), false (the default) for NN_L's own.
     """
 
-    def __init__(self, k: int = 1, mixed: bool = False, path=None, threads: int = 1):
+    def __init__(
+        self, k: int = 1, mixed: bool = False, path=None, threads: int = 1, safety_check: bool = False
+    ):
         check_flag("mixed", mixed, "explicit level-k policy")
+        check_flag("safety_check", safety_check, "explicit level-k policy")
+        self.safety_check = safety_check
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < LEVEL_NET_LEVELS:
             raise ValueError(
                 f"explicit level-k policy: k must be 0, 1 or 2 (the levels NN_L was trained on), got {k!r}"
@@ -70,7 +77,9 @@ class ExplicitLevelKDriver(CarLevels):
         self.num_envs = check_bind(config, num_envs, self.name)
         check_cars(config, self.name, why="NN_L was trained on two-car states; use the exact level-k drivers")
         self.nets.check_config(config)
-        self._builder = FeatureBuilder(shared_model(config))
+        model = shared_model(config)
+        self._builder = FeatureBuilder(model)
+        self._safety = SafetyCheck(model) if self.safety_check else None
         self._levels = np.full((self.num_envs, config.n_cars), self.k, dtype=np.int64)
 
     def check_bound(self) -> None:
@@ -90,21 +99,26 @@ class ExplicitLevelKDriver(CarLevels):
             self._builder.from_traffic_batch(traffic, copies, cars, features)
         finally:
             numba.set_num_threads(calling)
-        levels = self._levels[copies, cars]
-        out[copies, cars] = self.nets.level_actions(self.nets.normalise(features), levels)
+        logits = self.nets.level_logits(self.nets.normalise(features), self._levels[copies, cars])
+        if self._safety is None:
+            out[copies, cars] = logits.argmax(axis=1)
+        else:
+            out[copies, cars] = self._safety.actions(logits, traffic, copies, cars)
 
 
 class ExplicitLevelKPolicy(DriverPolicy):
     """A distilled level-k driver of one car (``k`` 0, 1 or 2; ``path`` as for
     :class:`ExplicitLevelKDriver`), the scalar view of :class:`ExplicitLevelKDriver`."""
 
-    def __init__(self, k: int, path=None, threads: int = 1):
-        super().__init__(ExplicitLevelKDriver(k, path=path, threads=threads))
+    def __init__(self, k: int, path=None, threads: int = 1, safety_check: bool = False):
+        super().__init__(ExplicitLevelKDriver(k, path=path, threads=threads, safety_check=safety_check))
 
 
 class ExplicitMixedPolicy(DriverPolicy):
     """The paper's test opponent on the distilled level-k drivers: level 1 or 2 (probability 1/2
     each) drawn from the reset seed as ``mixed`` draws it; ``k`` tells the level of the episode."""
 
-    def __init__(self, path=None, threads: int = 1):
-        super().__init__(ExplicitLevelKDriver(mixed=True, path=path, threads=threads))
+    def __init__(self, path=None, threads: int = 1, safety_check: bool = False):
+        super().__init__(
+            ExplicitLevelKDriver(mixed=True, path=path, threads=threads, safety_check=safety_check)
+        )

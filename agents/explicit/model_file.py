@@ -170,10 +170,14 @@ class ExplicitModel:
         logits = self.nets["C"].logits(x, int(applied))
         return 2 if logits[1] > logits[0] else 1
 
+    def level_logits(self, x: np.ndarray, levels: np.ndarray) -> np.ndarray:
+        """NN_L's logits (M, 6) of the level-k first action of normalised states x (M, STATE_SIZE)
+        at levels int (M,) in 0 .. 2, in one forward pass."""
+        return self.nets[LEVEL_NET].logits_batch(x, levels)
+
     def level_actions(self, x: np.ndarray, levels: np.ndarray) -> np.ndarray:
-        """NN_L: the level-k first action, int64 (M,), of normalised states x (M, STATE_SIZE) at
-        levels int (M,) in 0 .. 2, in one forward pass."""
-        return self.nets[LEVEL_NET].logits_batch(x, levels).argmax(axis=1)
+        """NN_L: the level-k first action, int64 (M,) (:meth:`level_logits`' best)."""
+        return self.level_logits(x, levels).argmax(axis=1)
 
     def summary(self) -> dict:
         return {

@@ -25,7 +25,7 @@ from agents.drivers.game import updated_belief
 from agents.explicit.features import STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import load_model
 from agents.explicit.safety import SafetyCheck
-from agents.policy import check_cars
+from agents.policy import check_cars, check_flag
 from roundabout_env import RoundaboutConfig
 from roundabout_env.model import shared_model
 from roundabout_env.vector_env import VectorTraffic
@@ -48,8 +48,7 @@ class ExplicitDriver(AdaptiveDriver):
 
     def __init__(self, path=None, beta: float = 0.6, prior: float = 0.5, safety_check: bool = False):
         super().__init__(beta=beta, prior=prior)
-        if not isinstance(safety_check, bool):
-            raise ValueError(f"explicit: safety_check must be true or false, got {safety_check!r}")
+        check_flag("safety_check", safety_check, "explicit")
         self.safety_check = safety_check
         self.nets = load_model(path)
         self.path = self.nets.path

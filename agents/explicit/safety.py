@@ -115,31 +115,43 @@ def first_safe_action(order, car, other, other_present, search):
     return best
 
 
+@njit(cache=True)
+def traffic_safe_actions(orders, copies, cars, traffic, search, out):
+    """``out[i]`` = :func:`first_safe_action` of ``orders[i]`` (int64 (M, 6)) for car ``cars[i]``
+    of copy ``copies[i]`` (int64 (M,)) of a two-car :class:`roundabout_env.vector_env.VectorTraffic`."""
+    for i in range(copies.shape[0]):
+        b, car = copies[i], cars[i]
+        route = traffic.routes[b, car, : traffic.route_length[b, car]]
+        state = (traffic.poses[b, car], route, traffic.route_index[b, car], traffic.exit_arm[b, car])
+        other = 1 - car
+        out[i] = first_safe_action(
+            orders[i], state, traffic.poses[b, other], traffic.active[b, other], search
+        )
+
+
 class SafetyCheck:
-    """:func:`first_safe_action` for car ``car`` of copy ``b`` of a two-car
-    :class:`roundabout_env.vector_env.VectorTraffic`, with the arrays of one shared model."""
+    """The check for the (copy, car)s of a two-car :class:`roundabout_env.vector_env.VectorTraffic`,
+    with the arrays of one shared model."""
 
     def __init__(self, model):
         config = model.config
         self.search = (model.controls, float(config.dt), float(config.v_max), model.table, model.zones)
 
+    def actions(self, logits: np.ndarray, traffic, copies: np.ndarray, cars: np.ndarray) -> np.ndarray:
+        """int64 (M,): per row of ``logits`` (M, 6), the net's best action for car ``cars[i]`` of
+        copy ``copies[i]`` that passes the check, else the one that fails latest."""
+        orders = np.argsort(-logits, axis=1, kind="stable").astype(np.int64)
+        out = np.empty(len(copies), dtype=np.int64)
+        traffic_safe_actions(
+            orders,
+            np.asarray(copies, dtype=np.int64),
+            np.asarray(cars, dtype=np.int64),
+            traffic,
+            self.search,
+            out,
+        )
+        return out
+
     def action(self, logits: np.ndarray, traffic, b: int, car: int) -> int:
-        """The net's best action (logits (6,)) that passes the check, else its best."""
-        order = np.argsort(-logits, kind="stable").astype(np.int64)
-        route = traffic.routes[b, car, : traffic.route_length[b, car]]
-        state = (
-            traffic.poses[b, car],
-            route,
-            int(traffic.route_index[b, car]),
-            int(traffic.exit_arm[b, car]),
-        )
-        other = 1 - car
-        return int(
-            first_safe_action(
-                order,
-                state,
-                traffic.poses[b, other],
-                bool(traffic.active[b, other]),
-                self.search,
-            )
-        )
+        """:meth:`actions` of one (copy, car), logits (6,)."""
+        return int(self.actions(logits[None], traffic, np.array([b]), np.array([car]))[0])
