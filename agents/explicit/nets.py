@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.explicit.features import N_TOKENS, STATE_SIZE, TOKEN_SIZE
+from agents.torch_threads import import_torch
 
 NETS = ("A", "B", "C")
 #: The distilled level-k drivers' net, and the levels it knows (0 .. LEVEL_NET_LEVELS − 1).
@@ -104,7 +105,8 @@ def build_torch_net(net: str, arch: str = "paper", hyper: dict | None = None, au
 
 
 class NumpyNet:
-    """The forward pass of a trained net in numpy (float32), for one state at a time.
+    """The forward pass of a trained net, float32: in numpy for one state at a time (no torch call
+    overhead: 0.05 ms against 0.25 ms), on torch for batches (:meth:`logits_batch`).
 
     Args:
         arch: "paper" or "mlp". state_dict: name -> numpy array, as saved. extra: size of the
@@ -135,6 +137,7 @@ class NumpyNet:
         self.first_b = first_b
         self.layers = weights[1:]
         self.n_out = self.layers[-1][1].size if self.layers else self.first_b.size
+        self._torch = None  # the weights as torch tensors, for logits_batch
 
     def logits(self, state: np.ndarray, extra_index: int | None = None) -> np.ndarray:
         """Logits for one normalised state (STATE_SIZE,) float32; ``extra_index`` is the hot
@@ -160,17 +163,37 @@ class NumpyNet:
 
     def logits_batch(self, states: np.ndarray, extra_index: np.ndarray | None = None) -> np.ndarray:
         """Logits (N, classes) for a batch of normalised states (N, STATE_SIZE) float32, with the
-        hot position of each row's extra one-hot input (int (N,); None for NN_B)."""
-        if self.conv:
-            hidden = states.reshape(-1, N_TOKENS, TOKEN_SIZE)
-            for w, b in self.conv:
-                hidden = np.maximum(hidden @ w + b, 0.0)
-            hidden = hidden.transpose(0, 2, 1).reshape(len(states), -1)
-        else:
-            hidden = states
-        out = hidden @ self.first_w + self.first_b
-        if extra_index is not None:
-            out = out + self.extra_rows[extra_index]
-        for w, b in self.layers:
-            out = np.maximum(out, 0.0) @ w + b
-        return out
+        hot position of each row's extra one-hot input (int (N,); None for NN_B).
+
+        The same layers on torch's matrix products, held to the package's torch threads
+        (:mod:`agents.torch_threads`): numpy's BLAS runs its own thread per core, and with the
+        other core busy (a learner, another job) 256 states took 42.8 ms on it against 2.4 ms on
+        one thread (NN_L, this machine); torch with one thread took 2.2 ms."""
+        torch = import_torch()
+        with torch.inference_mode():
+            tensors = self._tensors(torch)
+            hidden = torch.from_numpy(np.ascontiguousarray(states, dtype=np.float32))
+            if self.conv:
+                hidden = hidden.reshape(-1, N_TOKENS, TOKEN_SIZE)
+                for w, b in tensors["conv"]:
+                    hidden = torch.relu(hidden @ w + b)
+                hidden = hidden.transpose(1, 2).reshape(len(states), -1)
+            out = hidden @ tensors["first_w"] + tensors["first_b"]
+            if extra_index is not None:
+                out = out + tensors["extra_rows"][torch.from_numpy(np.asarray(extra_index, dtype=np.int64))]
+            for w, b in tensors["layers"]:
+                out = torch.relu(out) @ w + b
+            return out.numpy()
+
+    def _tensors(self, torch) -> dict:
+        """The weights as torch tensors sharing the numpy arrays' memory, made once."""
+        if self._torch is None:
+            as_tensor = torch.from_numpy
+            self._torch = {
+                "conv": [(as_tensor(w), as_tensor(b)) for w, b in self.conv],
+                "first_w": as_tensor(self.first_w),
+                "first_b": as_tensor(self.first_b),
+                "extra_rows": as_tensor(self.extra_rows),
+                "layers": [(as_tensor(w), as_tensor(b)) for w, b in self.layers],
+            }
+        return self._torch
