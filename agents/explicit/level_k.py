@@ -11,7 +11,7 @@ level-k driver's first action, as distilled from the exact labels (:mod:`agents.
   so the same seed gives the same level for both.
 
 A step of B copies is one compiled call that builds the feature vectors of every deciding
-(copy, car) (:func:`agents.explicit.features.traffic_features`) and one numpy forward pass for all
+(copy, car) (:func:`agents.explicit.features.traffic_features`) and one forward pass for all
 of them; no search. Two-car encounters only (the features are two tokens).
 """
 
