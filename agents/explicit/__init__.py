@@ -5,7 +5,7 @@ NN_A (X, η) → γ_ego*, NN_B X → ζ (is the state critical), NN_C (X, γ_opp
 This package is the controller at run time:
 
 * :mod:`.features`  the traffic state X as a feature vector (canonical, ego-centric tokens);
-* :mod:`.nets`      the networks (paper: 2 conv + 6 FC; or an MLP) and their forward pass (numpy; torch for batches);
+* :mod:`.nets`      the networks (paper: 2 conv + 6 FC; or an MLP), their forward pass (numpy, torch);
 * :mod:`.model_file` the saved weights file and its checks;
 * :mod:`.policy`    :class:`ExplicitPolicy`, ``make_policy("explicit")`` (alias ``"distilled"``).
 

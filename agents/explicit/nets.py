@@ -1,4 +1,4 @@
-"""The three networks: torch modules for training, and a forward pass for the controller (numpy, one state; torch, batches).
+"""The networks: torch modules for training, and a forward pass at run time (numpy; batches: torch).
 
 Every net reads the normalised state vector X (two tokens, one per car, see
 :mod:`agents.explicit.features`) and, NN_A, NN_C and NN_L, one extra one-hot input:
