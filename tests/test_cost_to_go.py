@@ -18,10 +18,12 @@ from agents.drivers.cost_to_go import (
     cache_path,
     cost_to_go,
     cost_to_go_tables,
+    interpolated,
     terminal_value,
 )
 from agents.drivers.tree_search import CarProblem, expand_all, node_arrays, search_model
 from agents.experiments.recovery import disturbed_start
+from roundabout_env.dynamics import wrap_angle
 from roundabout_env.model import RoundaboutModel, shared_model
 
 LONE_CAR = roundabout_env.RoundaboutConfig(terminal_value="lone_car")
@@ -87,17 +89,59 @@ def test_a_lone_car_at_rest_in_a_mouth_drives_out_with_the_terminal_value():
     assert results == {"none": "deadlock", "lone_car": "objective"}
 
 
-def test_the_terminal_bound_holds_every_leaf_and_is_exact_where_leaves_are_enumerated():
+def test_the_last_action_table_bounds_every_child_and_equals_the_best_at_grid_nodes():
+    """The table of the largest V over one action (CostToGo.last_action), interpolated at a pose,
+    is at least V of each of its six children before the position moves (same position, heading
+    turned, speed changed and clipped): on 3,000 random poses, with speeds and headings on and off
+    the slices; and at a grid node, heading and speed exactly the children's best."""
+    model = shared_model(LONE_CAR)
+    terminal, cfg = cost_to_go(model), model.config
+    grid = terminal.grid
+    rng = np.random.default_rng(3)
+    on_node = 0
+    for trial in range(3000):
+        entry = int(rng.integers(4))
+        exit_arm = (entry + int(rng.integers(1, 4))) % 4
+        x, y = rng.uniform(-40.0, 40.0, size=2)
+        heading, speed = rng.uniform(-math.pi, math.pi), rng.uniform(0.0, cfg.v_max)
+        if trial % 3 == 0:  # a grid node, a heading slice, a speed slice
+            x, y = (
+                grid[0] + round((x - grid[0]) / grid[2]) * grid[2],
+                grid[1] + round((y - grid[1]) / grid[2]) * grid[2],
+            )
+            heading = -math.pi + int(rng.integers(int(grid[5]))) * 2.0 * math.pi / grid[5]
+            speed = int(rng.integers(int(grid[6]))) * grid[7]
+        children = [
+            terminal_value(
+                terminal,
+                entry,
+                exit_arm,
+                x,
+                y,
+                wrap_angle(heading + w * cfg.dt),
+                min(max(speed + a * cfg.dt, 0.0), cfg.v_max),
+            )
+            for a, w in cfg.actions
+        ]
+        bound = interpolated(terminal.last_action, grid, entry, exit_arm, x, y, heading, speed)
+        assert max(children) <= bound + 1e-9 * (1.0 + abs(bound))
+        if trial % 3 == 0:
+            assert bound == pytest.approx(max(children), rel=1e-12, abs=1e-9)
+            on_node += 1
+    assert on_node == 1000
+
+
+def test_the_terminal_bound_holds_every_leaf_and_is_exact_one_action_from_them():
     """At n = 5, below every node of 30 random trees (tests/test_branch_and_bound.py's problems):
     λ^n times the largest terminal value of its leaves is at most the node's terminal bound, and
-    equal to it within one and two actions of the leaves (ENUMERATED_ACTIONS: each leaf
-    evaluated)."""
+    equal to it one action from the leaves (each leaf evaluated); up to ENUMERATED_ACTIONS from
+    them the bound is the last-action table at each of the leaves' parents."""
     model = shared_model(LONE_CAR.replace(horizon=5))
     searched, cfg = search_model(model), model.config
     n, n_actions, offsets = cfg.horizon, cfg.n_actions, searched.offsets
     factor = searched.powers[n - 1] * searched.discount
     rng = np.random.default_rng(5)
-    tight = 0
+    tight, enumerated = 0, 0
     for _ in range(30):
         pose, route, route_index, exit_arm, _, _, entry = random_problem(rng, model)
         car = CarProblem(pose, route, route_index, exit_arm, entry)
@@ -118,7 +162,9 @@ def test_the_terminal_bound_holds_every_leaf_and_is_exact_where_leaves_are_enume
                 bound = terminal_bound(searched, car, next_x, next_y, heading, speed, level)
                 best = leaf_values[local * below : (local + 1) * below].max()
                 assert best <= bound + 1e-9 * (1.0 + abs(best))
-                if n - 1 - level <= ENUMERATED_ACTIONS:
+                if n - 1 - level == 1:
                     assert bound == pytest.approx(best, rel=1e-12, abs=1e-9)
                     tight += 1
-    assert tight > 30 * n_actions**3  # the last two inner levels were all checked
+                enumerated += n - 1 - level <= ENUMERATED_ACTIONS
+    assert tight == 30 * n_actions ** (n - 1)  # the last inner level was all checked
+    assert enumerated > 30 * n_actions ** (n - 2)

@@ -272,7 +272,15 @@ def terminal_value(terminal, entry_arm, exit_arm, x, y, heading, speed):
     """V of route (entry_arm, exit_arm) at pose (x [m], y [m], heading [rad], speed [m/s]):
     ``terminal`` a :class:`CostToGo`; interpolated linearly in position, heading (periodic) and
     speed, the tables' minimum beyond the grid (off the road)."""
-    tables, grid = terminal.tables, terminal.grid
+    return interpolated(terminal.values, terminal.grid, entry_arm, exit_arm, x, y, heading, speed)
+
+
+@njit(cache=True)
+def interpolated(flat, grid, entry_arm, exit_arm, x, y, heading, speed):
+    """A table of shape (4, 4, ny, nx, H, S), given flat (C order, float32), of route
+    (entry_arm, exit_arm) at pose (x [m], y [m], heading [rad], speed [m/s]), linear in position,
+    heading (periodic) and speed (16 nodes); grid float64 (9,) (:func:`packed_grid`), its last
+    entry beyond the grid. Flat, so each node is one offset from the first (no index of six)."""
     v_step, headings, speeds = grid[7], int(grid[5]), int(grid[6])
     ix, iy, tx, ty = grid_cell(x, y, grid)
     if ix < 0:
@@ -285,18 +293,48 @@ def terminal_value(terminal, entry_arm, exit_arm, x, y, heading, speed):
     fs = min(max(speed / v_step, 0.0), speeds - 1.0)
     s0 = min(int(math.floor(fs)), speeds - 2)
     ts = fs - s0
+    step_x = headings * speeds
+    step_y = int(grid[3]) * step_x
+    first = (((entry_arm * N_ARMS + exit_arm) * int(grid[4]) + iy) * int(grid[3]) + ix) * step_x + s0
     total = 0.0
     for cy in range(2):
         wy = ty if cy else 1.0 - ty
         for cx in range(2):
             wxy = wy * (tx if cx else 1.0 - tx)
             for ch in range(2):
-                h = h1 if ch else h0
+                node = first + cy * step_y + cx * step_x + (h1 if ch else h0) * speeds
                 wh = wxy * (th if ch else 1.0 - th)
                 for cs in range(2):
                     ws = wh * (ts if cs else 1.0 - ts)
-                    total += ws * tables[entry_arm, exit_arm, iy + cy, ix + cx, h, s0 + cs]
+                    total += ws * flat[node + cs]
     return total
+
+
+@njit(cache=True, parallel=True)
+def last_action_maxima(tables, moves):
+    """float32 like ``tables`` (4, 4, ny, nx, H, S): at each node (h, s) the largest V over the
+    nodes one action moves it to, (h + turned slices) mod H and the speed slice s + changed
+    slices clipped to 0..S − 1 (``moves`` int64 (A, 2), :func:`slice_moves`).
+
+    An action moves neither the position nor the fraction a heading lies across its slice, and
+    moves a speed by whole slices, clipped where the speed saturates (then both of its
+    interpolation nodes clip to the same end); so V of each of a pose's A children, before the
+    position moves on, is the same convex combination of these shifted nodes, and the table
+    interpolated at the pose (:func:`interpolated`) bounds the largest of them."""
+    routes, _, ny, nx, headings, speeds = tables.shape
+    out = np.empty_like(tables)
+    for row in prange(routes * routes * ny):
+        entry, exit_arm, iy = row // (routes * ny), (row // ny) % routes, row % ny
+        for ix in range(nx):
+            for h in range(headings):
+                for s in range(speeds):
+                    best = -np.inf
+                    for a in range(moves.shape[0]):
+                        h2 = (h + moves[a, 0]) % headings
+                        s2 = min(max(s + moves[a, 1], 0), speeds - 1)
+                        best = max(best, tables[entry, exit_arm, iy, ix, h2, s2])
+                    out[entry, exit_arm, iy, ix, h, s] = best
+    return out
 
 
 def turn_speed_reach(model: RoundaboutModel, grid: CostToGoGrid) -> np.ndarray:
@@ -325,13 +363,17 @@ def turn_speed_reach(model: RoundaboutModel, grid: CostToGoGrid) -> np.ndarray:
 
 class CostToGo(NamedTuple):
     """What a search reads of the terminal term: ``tables`` float32 (4, 4, ny, nx, H, S) of V
-    (:func:`cost_to_go_tables`); ``speed_max`` float32 (4, 4, ny, nx, H), their largest value
-    over the speeds; ``grid`` float64 (9,) (:func:`packed_grid`); ``reach`` float64
-    (n + 1, 2·J + 1, 2) (:func:`turn_speed_reach`); ``turn_step`` [rad], the largest heading
-    change of one action, |ω|·Δt."""
+    (:func:`cost_to_go_tables`) and ``values`` the same, flat (:func:`interpolated`);
+    ``speed_max`` float32 (4, 4, ny, nx, H), their largest value over the speeds;
+    ``last_action`` their largest value over one action's heading and speed change
+    (:func:`last_action_maxima`), flat like ``values``; ``grid`` float64 (9,)
+    (:func:`packed_grid`); ``reach`` float64 (n + 1, 2·J + 1, 2) (:func:`turn_speed_reach`);
+    ``turn_step`` [rad], the largest heading change of one action, |ω|·Δt."""
 
     tables: np.ndarray
+    values: np.ndarray
     speed_max: np.ndarray
+    last_action: np.ndarray
     grid: np.ndarray
     reach: np.ndarray
     turn_step: float
@@ -342,7 +384,9 @@ def cost_to_go(model: RoundaboutModel) -> CostToGo:
     tables = np.ascontiguousarray(cost_to_go_tables(model))
     return CostToGo(
         tables,
+        tables.reshape(-1),
         np.ascontiguousarray(tables.max(axis=-1)),
+        last_action_maxima(tables, slice_moves(model, grid_of(model))).reshape(-1),
         packed_grid(model, tables),
         turn_speed_reach(model, grid_of(model)),
         float(np.abs(model.controls[:, 1]).max() * model.config.dt),
@@ -353,7 +397,9 @@ def no_cost_to_go() -> CostToGo:
     """The placeholder :class:`CostToGo` of a config without a terminal term (never read)."""
     return CostToGo(
         np.zeros((1,) * 6, dtype=np.float32),
+        np.zeros(1, dtype=np.float32),
         np.zeros((1,) * 5, dtype=np.float32),
+        np.zeros(1, dtype=np.float32),
         np.zeros(9),
         np.zeros((1, 1, 2)),
         0.0,
@@ -504,26 +550,29 @@ def region_maximum(terminal, entry_arm, exit_arm, region):
     return best
 
 
-#: Below a node this few actions from the leaves, the terminal term is bounded by its value at
-#: every leaf (6, 36 or 216 of them): exact, and cheaper than a region bound that prunes less.
-ENUMERATED_ACTIONS = 2
+#: Below a node this few actions from the leaves, the terminal term is bounded by enumerating
+#: the leaves' parents (1, 6 or 36 of them: :func:`enumerated_maximum`); further up by the
+#: region of :func:`region_maximum`.
+ENUMERATED_ACTIONS = 4
 
 
 @njit(cache=True)
 def enumerated_maximum(terminal, controls, entry_arm, exit_arm, region, dt, v_max):
-    """The largest terminal value V of the A^m leaves m = ``region.actions`` actions below a node,
-    each evaluated, depth first: the leaves' poses by eq. (1) (the arithmetic of the search's
-    own nodes, :func:`roundabout_env.dynamics.step_pose`) from the node's next position
-    (region.x, region.y), heading and speed (the first action changes only the heading and
-    speed: every child of the node is at its next position); controls float64 (A, 2) of (a, ω),
-    dt [s], v_max [m/s]."""
-    n_actions, depth_of_leaves = controls.shape[0], region.actions
-    poses = np.empty((depth_of_leaves + 1, 4))
+    """An upper bound of the terminal value V of the A^m leaves m = ``region.actions`` actions
+    below a node: the leaves' parents (m − 1 actions below, A^(m−1) of them) are enumerated,
+    depth first, their poses by eq. (1) (the arithmetic of the search's own nodes,
+    :func:`roundabout_env.dynamics.step_pose`) from the node's next position (region.x,
+    region.y), heading and speed (the first action changes only the heading and speed: every
+    child of the node is at its next position); at each parent the table of
+    :func:`last_action_maxima` interpolated at its next position, heading and speed bounds V of
+    its A children. controls float64 (A, 2) of (a, ω), dt [s], v_max [m/s]."""
+    n_actions, parents = controls.shape[0], region.actions - 1
+    poses = np.empty((parents + 1, 4))
     poses[0, 0], poses[0, 1], poses[0, 2], poses[0, 3] = region.x, region.y, region.heading, region.speed
-    choice = np.zeros(depth_of_leaves + 1, dtype=np.int64)
+    choice = np.zeros(parents + 1, dtype=np.int64)
     best = -np.inf
     depth = 1
-    while depth >= 1:
+    while depth >= 1 and parents > 0:
         action = choice[depth]
         if action >= n_actions:
             depth -= 1
@@ -545,13 +594,24 @@ def enumerated_maximum(terminal, controls, entry_arm, exit_arm, region, dt, v_ma
                 dt,
                 v_max,
             )
-        if depth == depth_of_leaves:
-            best = max(best, terminal_value(terminal, entry_arm, exit_arm, x, y, heading, speed))
+        if depth == parents:
+            x, y = x + speed * math.cos(heading) * dt, y + speed * math.sin(heading) * dt
+            best = max(
+                best,
+                interpolated(terminal.last_action, terminal.grid, entry_arm, exit_arm, x, y, heading, speed),
+            )
             choice[depth] += 1
             continue
         poses[depth, 0], poses[depth, 1], poses[depth, 2], poses[depth, 3] = x, y, heading, speed
         depth += 1
         choice[depth] = 0
+    if parents == 0:  # the node's children are the leaves, at its next position: each evaluated
+        for action in range(n_actions):
+            heading = wrap_angle(region.heading + controls[action, 1] * dt)
+            speed = min(max(region.speed + controls[action, 0] * dt, 0.0), v_max)
+            best = max(
+                best, terminal_value(terminal, entry_arm, exit_arm, region.x, region.y, heading, speed)
+            )
     return best
 
 
