@@ -112,7 +112,11 @@ class _Stack(NamedTuple):
     current path at depth d (the root for d = 0), sorted by bound, descending: their local
     indices, values and bounds (n, A); cursor (n,), the next child to visit per level; path_local
     and path_value (n + 1,), the path's nodes and their values; heading (A, 3), the pair reward,
-    cos θ and sin θ of each child of the level being filled; scratch (A, 3) for the node builder."""
+    cos θ and sin θ of each child of the level being filled; scratch (A, 3) for the node builder.
+    With a terminal term: child_terminal (n, A), the bound of the terminal term below each child
+    where it was computed (:func:`_tighten`; NaN where the child's bound still holds its
+    parent's, +inf where it was computed by an earlier search of the node cache), and
+    path_terminal (n + 1,), that of the path's nodes (+inf at the root: no bound yet)."""
 
     child_local: np.ndarray
     child_value: np.ndarray
@@ -122,6 +126,8 @@ class _Stack(NamedTuple):
     path_value: np.ndarray
     heading: np.ndarray
     scratch: np.ndarray
+    child_terminal: np.ndarray
+    path_terminal: np.ndarray
 
 
 @njit(cache=True)
@@ -135,6 +141,8 @@ def _new_stack(n_actions, horizon):
         np.zeros(horizon + 1),
         np.zeros((n_actions, 3)),
         np.empty((n_actions, 3)),
+        np.zeros((horizon, n_actions)),
+        np.full(horizon + 1, np.inf),
     )
 
 
@@ -176,8 +184,11 @@ def _fill_level(level, model, car, nodes, others, present, stack):
     caller), with their values and bounds, sorted by bound, descending (stable: the smaller
     action first on equal bounds). A child's bound is its value plus the bound of the reward
     below it (kept in ``nodes``' rest_bound, valid where rest_stamp is this generation) and the
-    margin; a leaf's is its value. Every array is read out of the tuples before the first branch
-    (module docstring of :mod:`agents.drivers.tree_search`)."""
+    margin; a leaf's is its value. With a terminal term a child's own bound of it is computed
+    only when the child comes first (:func:`_tighten`); until then rest_bound holds the stage
+    terms' bound (rest_stamp minus the generation) and the terminal term's is its parent's,
+    which bounds every leaf below the child too. Every array is read out of the tuples before
+    the first branch (module docstring of :mod:`agents.drivers.tree_search`)."""
     twins, offsets, zones, weights, powers = (
         model.twins,
         model.offsets,
@@ -188,9 +199,10 @@ def _fill_level(level, model, car, nodes, others, present, stack):
     leaves, dt, limits = level + 1 >= model.horizon, model.dt, rest_bound_model(model)
     poses, own, route_index, route = nodes.poses, nodes.own, nodes.route_index, car.route
     rest_bound, rest_stamp, generation = nodes.rest_bound, nodes.rest_stamp, nodes.generation[0]
-    has_terminal = model.has_terminal
+    staged = -generation if model.has_terminal else generation  # the stamp of a stage-only bound
     child_local, child_value, child_bound = stack.child_local, stack.child_value, stack.child_bound
     heading, path_local, parent_value = stack.heading, stack.path_local[level], stack.path_value[level]
+    child_terminal, parent_terminal = stack.child_terminal, stack.path_terminal[level]
     stack.cursor[level] = 0
     n_actions = twins.shape[0]
     other_present = _any(present)
@@ -210,26 +222,81 @@ def _fill_level(level, model, car, nodes, others, present, stack):
             heading[action, 1] = heading[twin, 1]
             heading[action, 2] = heading[twin, 2]
         value = _add_step(level, parent_value, own[node], heading[action, 0], other_present, powers)
-        if not leaves and rest_stamp[node] != generation:
-            speed = poses[node, 3]
-            next_x = poses[node, 0] + speed * heading[action, 1] * dt
-            next_y = poses[node, 1] + speed * heading[action, 2] * dt
-            rest_bound[node] = remaining_reward_bound(
-                next_x, next_y, speed, route_index[node], level + 1, route, powers, limits
-            )
-            if has_terminal:
-                rest_bound[node] += terminal_bound(model, car, next_x, next_y, poses[node, 2], speed, level)
-            rest_stamp[node] = generation
-        bound = value if leaves else value + (rest_bound[node] + BOUND_MARGIN * (1.0 + abs(value)))
+        rest, terminal = 0.0, np.inf  # +inf: a bound of an earlier search, its terminal part not kept
+        if not leaves:
+            if rest_stamp[node] != generation and rest_stamp[node] != -generation:
+                speed = poses[node, 3]
+                next_x = poses[node, 0] + speed * heading[action, 1] * dt
+                next_y = poses[node, 1] + speed * heading[action, 2] * dt
+                rest_bound[node] = remaining_reward_bound(
+                    next_x, next_y, speed, route_index[node], level + 1, route, powers, limits
+                )
+                rest_stamp[node] = staged
+            rest = rest_bound[node]
+            if rest_stamp[node] != generation:
+                rest, terminal = rest + parent_terminal, np.nan
+        bound = value if leaves else value + (rest + BOUND_MARGIN * (1.0 + abs(value)))
         slot = action
         while slot > 0 and child_bound[level, slot - 1] < bound:
             child_local[level, slot] = child_local[level, slot - 1]
             child_value[level, slot] = child_value[level, slot - 1]
             child_bound[level, slot] = child_bound[level, slot - 1]
+            child_terminal[level, slot] = child_terminal[level, slot - 1]
             slot -= 1
         child_local[level, slot] = path_local * n_actions + action
         child_value[level, slot] = value
         child_bound[level, slot] = bound
+        child_terminal[level, slot] = terminal
+
+
+@njit(cache=True)
+def _tighten(level, slot, model, car, nodes, stack):
+    """The child in ``slot`` of stack level ``level``, whose bound still holds its parent's bound
+    of the terminal term: its own (:func:`terminal_bound`, or the parent's where that is lower)
+    added to its stage terms' bound in ``nodes``, and the child moved down the level past the
+    siblings whose bounds are now higher (the level stays sorted, descending)."""
+    poses, rest_bound, rest_stamp = nodes.poses, nodes.rest_bound, nodes.rest_stamp
+    child_local, child_value, child_bound = stack.child_local, stack.child_value, stack.child_bound
+    child_terminal, n_actions, dt = stack.child_terminal, model.controls.shape[0], model.dt
+    local, value = child_local[level, slot], child_value[level, slot]
+    node = model.offsets[level] + local
+    speed = poses[node, 3]
+    next_x = poses[node, 0] + speed * math.cos(poses[node, 2]) * dt
+    next_y = poses[node, 1] + speed * math.sin(poses[node, 2]) * dt
+    terminal = min(
+        terminal_bound(model, car, next_x, next_y, poses[node, 2], speed, level), stack.path_terminal[level]
+    )
+    rest_bound[node] += terminal
+    rest_stamp[node] = nodes.generation[0]
+    bound = value + (rest_bound[node] + BOUND_MARGIN * (1.0 + abs(value)))
+    while slot + 1 < n_actions and child_bound[level, slot + 1] > bound:
+        child_local[level, slot] = child_local[level, slot + 1]
+        child_value[level, slot] = child_value[level, slot + 1]
+        child_bound[level, slot] = child_bound[level, slot + 1]
+        child_terminal[level, slot] = child_terminal[level, slot + 1]
+        slot += 1
+    child_local[level, slot], child_value[level, slot] = local, value
+    child_bound[level, slot], child_terminal[level, slot] = bound, terminal
+
+
+@njit(cache=True)
+def _path_terminal(level, slot, model, car, nodes, stack):
+    """The bound of the terminal term below the child in ``slot`` of stack level ``level``, which
+    the search descends into: as :func:`_tighten` made it, or, for a bound an earlier search of
+    the node cache made, that bound less the stage terms' (recomputed; the difference's rounding
+    is far inside :data:`BOUND_MARGIN`)."""
+    terminal = stack.child_terminal[level, slot]
+    if terminal != np.inf:
+        return terminal
+    poses, route_index = nodes.poses, nodes.route_index
+    node = model.offsets[level] + stack.child_local[level, slot]
+    speed, dt = poses[node, 3], model.dt
+    next_x = poses[node, 0] + speed * math.cos(poses[node, 2]) * dt
+    next_y = poses[node, 1] + speed * math.sin(poses[node, 2]) * dt
+    stage = remaining_reward_bound(
+        next_x, next_y, speed, route_index[node], level + 1, car.route, model.powers, rest_bound_model(model)
+    )
+    return nodes.rest_bound[node] - stage
 
 
 @njit(cache=True)
@@ -315,17 +382,22 @@ def search_against(model, car, nodes, others, present, per_first_action):
             level -= 1
             continue
         slot = cursor[level]
-        cursor[level] += 1
         local = child_local[level, slot]
         group = local // (n_actions**level) if per_first_action else 0
         if child_bound[level, slot] < best_value[group]:
-            if not per_first_action:
-                cursor[level] = n_actions  # sorted: no later sibling can do better
+            # sorted: no later sibling can do better (with per_first_action, of another group)
+            cursor[level] = slot + 1 if per_first_action else n_actions
             continue
+        if np.isnan(stack.child_terminal[level, slot]):  # its own terminal bound, then pick again
+            _tighten(level, slot, model, car, nodes, stack)
+            continue
+        cursor[level] += 1
         if level + 1 == horizon:  # a leaf: its bound is its value
             if _better(local, child_value[level, slot], best_leaf[group], best_value[group]):
                 best_leaf[group], best_value[group] = local, child_value[level, slot]
             continue
+        if model.has_terminal:
+            stack.path_terminal[level + 1] = _path_terminal(level, slot, model, car, nodes, stack)
         level += 1
         path_local[level] = local
         path_value[level] = child_value[level - 1, slot]

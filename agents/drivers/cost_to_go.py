@@ -46,7 +46,7 @@ import numpy as np
 from numba import njit, prange
 
 from roundabout_env.core import start_route_index
-from roundabout_env.dynamics import step_pose, wrap_angle
+from roundabout_env.dynamics import wrap_angle
 from roundabout_env.features import Feature, own_features
 from roundabout_env.geometry import N_ARMS
 from roundabout_env.model import RoundaboutModel, road_fingerprint
@@ -275,7 +275,7 @@ def terminal_value(terminal, entry_arm, exit_arm, x, y, heading, speed):
     return interpolated(terminal.values, terminal.grid, entry_arm, exit_arm, x, y, heading, speed)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def interpolated(flat, grid, entry_arm, exit_arm, x, y, heading, speed):
     """A table of shape (4, 4, ny, nx, H, S), given flat (C order, float32), of route
     (entry_arm, exit_arm) at pose (x [m], y [m], heading [rad], speed [m/s]), linear in position,
@@ -561,13 +561,14 @@ def enumerated_maximum(terminal, controls, entry_arm, exit_arm, region, dt, v_ma
     """An upper bound of the terminal value V of the A^m leaves m = ``region.actions`` actions
     below a node: the leaves' parents (m − 1 actions below, A^(m−1) of them) are enumerated,
     depth first, their poses by eq. (1) (the arithmetic of the search's own nodes,
-    :func:`roundabout_env.dynamics.step_pose`) from the node's next position (region.x,
-    region.y), heading and speed (the first action changes only the heading and speed: every
-    child of the node is at its next position); at each parent the table of
-    :func:`last_action_maxima` interpolated at its next position, heading and speed bounds V of
-    its A children. controls float64 (A, 2) of (a, ω), dt [s], v_max [m/s]."""
+    :func:`roundabout_env.dynamics.step_pose`: each pose's next position once, where all its
+    children are) from the node's next position (region.x, region.y), heading and speed; at
+    each parent the table of :func:`last_action_maxima` interpolated at its next position,
+    heading and speed bounds V of its A children. One action from the leaves, the A leaves are
+    evaluated instead. controls float64 (A, 2) of (a, ω), dt [s], v_max [m/s]."""
     n_actions, parents = controls.shape[0], region.actions - 1
-    poses = np.empty((parents + 1, 4))
+    last, grid = terminal.last_action, terminal.grid
+    poses = np.empty((parents + 1, 4))  # per depth: the next position, heading and speed
     poses[0, 0], poses[0, 1], poses[0, 2], poses[0, 3] = region.x, region.y, region.heading, region.speed
     choice = np.zeros(parents + 1, dtype=np.int64)
     best = -np.inf
@@ -578,28 +579,12 @@ def enumerated_maximum(terminal, controls, entry_arm, exit_arm, region, dt, v_ma
             depth -= 1
             choice[depth] += 1
             continue
-        a, w = controls[action, 0], controls[action, 1]
-        if depth == 1:  # the child: at the node's next position whatever its action
-            x, y = poses[0, 0], poses[0, 1]
-            heading = wrap_angle(poses[0, 2] + w * dt)
-            speed = min(max(poses[0, 3] + a * dt, 0.0), v_max)
-        else:
-            x, y, heading, speed = step_pose(
-                poses[depth - 1, 0],
-                poses[depth - 1, 1],
-                poses[depth - 1, 2],
-                poses[depth - 1, 3],
-                a,
-                w,
-                dt,
-                v_max,
-            )
+        heading = wrap_angle(poses[depth - 1, 2] + controls[action, 1] * dt)
+        speed = min(max(poses[depth - 1, 3] + controls[action, 0] * dt, 0.0), v_max)
+        x = poses[depth - 1, 0] + speed * math.cos(heading) * dt
+        y = poses[depth - 1, 1] + speed * math.sin(heading) * dt
         if depth == parents:
-            x, y = x + speed * math.cos(heading) * dt, y + speed * math.sin(heading) * dt
-            best = max(
-                best,
-                interpolated(terminal.last_action, terminal.grid, entry_arm, exit_arm, x, y, heading, speed),
-            )
+            best = max(best, interpolated(last, grid, entry_arm, exit_arm, x, y, heading, speed))
             choice[depth] += 1
             continue
         poses[depth, 0], poses[depth, 1], poses[depth, 2], poses[depth, 3] = x, y, heading, speed
