@@ -12,6 +12,7 @@ The process is pinned to one core where the OS allows.
     python benchmarks/decision_latency.py --opponents-only     # the drivers that are not level-k
     python benchmarks/decision_latency.py --cars 2,3,4,6        # adaptive among N cars, n = 7
     python benchmarks/decision_latency.py --horizons 7 --terminal-values none,lone_car
+    python benchmarks/decision_latency.py --horizons 7 --terminal-values none,lone_car --cpu
 
 With several ``--terminal-values`` (``RoundaboutConfig.terminal_value``) every form decides on the
 same states (recorded with the first), one after the other in this run, and a last column gives
@@ -127,6 +128,11 @@ def main() -> None:
         "--opponents-only", action="store_true", help="only the table of the drivers that are not level-k"
     )
     parser.add_argument(
+        "--cpu",
+        action="store_true",
+        help="the main table in the process's CPU time (steadier than wall time on a shared core)",
+    )
+    parser.add_argument(
         "--cars",
         default=None,
         help="comma-separated N: only the table of the adaptive controller among N cars at the default n",
@@ -165,7 +171,8 @@ def main() -> None:
                     config = roundabout_env.RoundaboutConfig(horizon=horizon, terminal_value=form)
                     kwargs = {"exhaustive": search == "exhaustive"}
                     time_policy(name, config, [states[0][:2]], **kwargs)  # compile and warm up
-                    seconds = 1000 * time_policy(name, config, subset, **kwargs)
+                    clock = time.process_time if args.cpu else time.perf_counter
+                    seconds = 1000 * time_policy(name, config, subset, clock=clock, **kwargs)
                     median = np.median(seconds)
                     first = median if first is None else first
                     print(

@@ -7,7 +7,7 @@ advances. :func:`remaining_reward_bound` sums that over the steps left in the ho
 terminal term (``RoundaboutConfig.terminal_value``, :mod:`agents.drivers.cost_to_go`) the leaves'
 positions lie in the disc of :func:`leaf_disc_radius`, and the terminal value, interpolated from
 the table's grid nodes (a convex combination), is at most the largest node value of the cells that
-disc touches (:func:`agents.drivers.cost_to_go.disc_maximum`).
+disc touches (:func:`agents.drivers.cost_to_go.region_maximum`).
 """
 
 from __future__ import annotations

@@ -33,6 +33,10 @@ How, and why it is exact:
   strictly better, or equal with a smaller index.
 * **Good incumbents early.** The six constant sequences are evaluated first, and the children of
   every node are visited best bound first.
+* **A terminal term** (``RoundaboutConfig.terminal_value``) is bounded by
+  :func:`terminal_bound`, whose cost is far above the stage terms', so a child's own bound of it
+  is computed only when the child comes first among the siblings left (:func:`_tighten`); until
+  then its parent's bound of it stands in (it holds every leaf below the child as well).
 
 The searches of an adaptive decision share each car's node cache (:class:`NodeCache`): a node's
 pose, own reward and bound of the reward below it are computed at most once per decision,
@@ -87,7 +91,8 @@ class NodeCache:
 
     @property
     def rest_stamp(self) -> np.ndarray:
-        """int64 (M,): the generation in which each node's bound of the reward below it was computed."""
+        """int64 (M,): the generation in which each node's bound of the reward below it was computed
+        (minus it where, with a terminal term, the bound holds the stage terms only so far)."""
         return self.nodes.rest_stamp
 
     @property

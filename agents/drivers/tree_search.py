@@ -107,8 +107,10 @@ class NodeArrays(NamedTuple):
     float64 (M,), the own part of the stage reward (φ2, φ3, φ5, φ6); stamp int64 (M,), the
     generation in which a node was computed; rest_bound float64 (M,), the bound of the reward
     below a node (:func:`agents.drivers.bounds.remaining_reward_bound`), valid where
-    rest_stamp int64 (M,) equals the generation; generation int64 (1,), the current traffic
-    state's generation (a node is valid where its stamp equals it)."""
+    rest_stamp int64 (M,) equals the generation (minus the generation: the stage terms' bound
+    only, the terminal term's not yet added, :func:`agents.drivers.branch_and_bound._tighten`);
+    generation int64 (1,), the current traffic state's generation (a node is valid where its
+    stamp equals it)."""
 
     poses: np.ndarray
     route_index: np.ndarray
