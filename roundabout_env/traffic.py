@@ -76,6 +76,8 @@ class Vehicle:
     result: str | None = None
     marking: bool = False
     row: int = NO_VEHICLE
+    end_pose: tuple[float, float, float, float] | None = None
+    end_action: int | None = None
 
 
 def road_config(road: RoundaboutConfig | dict | None, arrivals: ArrivalConfig) -> RoundaboutConfig:
@@ -200,7 +202,8 @@ class TrafficSim:
         self._standstill = 0
         self.step_count = 0
         self._mask = np.zeros((1, self.capacity), dtype=bool)
-        self._out = np.full((1, self.capacity), core.NO_ACTION, dtype=np.int64)
+        #: the action id of every row in the last step, int64 (1, C) (NO_ACTION for empty rows)
+        self.row_actions = np.full((1, self.capacity), core.NO_ACTION, dtype=np.int64)
         self._has_reset = True
         self.admit()
 
@@ -251,7 +254,7 @@ class TrafficSim:
         if self.done:
             raise RuntimeError("TrafficSim.step() after the run's duration; reset(seed) first")
         t = self.traffic
-        ids = self._out
+        ids = self.row_actions
         ids.fill(core.NO_ACTION)
         if self._row_agent.any():
             actions = actions or {}
@@ -313,6 +316,8 @@ class TrafficSim:
         for row, code in self._ended[:ended].tolist():
             vehicle = self.vehicles[self.row_vehicle[row]]
             vehicle.ended, vehicle.result = now, RESULT_NAMES[code]
+            vehicle.end_pose = tuple(t.poses[0, row].tolist())
+            vehicle.end_action = int(ids[0, row])
             left.append(vehicle.index)
             self.row_vehicle[row] = NO_VEHICLE
         if admit:

@@ -60,6 +60,15 @@ def register(subparsers) -> None:
     parser.add_argument("--out", default="runs/traffic", help="output folder")
     parser.add_argument("--overwrite", action="store_true", help="delete the finished runs in OUT first")
     parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--events",
+        type=int,
+        default=0,
+        metavar="STEPS",
+        help="also write OUT/events_FLOW.jsonl: the last STEPS steps of the road (every car's pose and "
+        "action) before each collision, off-road exit and stuck car removed (0: none; a flow already "
+        "in OUT/runs.jsonl is not run again, so --overwrite to record it)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -103,17 +112,23 @@ def run_arrivals(args, flows: list[float]):
 
 
 def run(args) -> int:
+    from agents.errors import UsageError
     from agents.experiments.traffic_runs import markdown, run_flows, write_tables
     from agents.media.plots import plot_traffic
     from agents.outputs import folder_lock
 
     flows = parse_flows(args.flow)
     arrivals = run_arrivals(args, flows)
+    if args.events < 0:
+        raise UsageError(f"--events must be a number of steps >= 0 (0: none), got {args.events}")
     with folder_lock(args.out) as lock:
         out = lock.parent
-        records = run_flows(flows, arrivals, args.seed, out, args.overwrite, not args.no_progress_bar)
+        records = run_flows(
+            flows, arrivals, args.seed, out, args.overwrite, not args.no_progress_bar, events=args.events
+        )
         write_tables(records, out)
         plot_traffic(records, out / "traffic.png")
     print(markdown(records))
-    print(f"wrote {args.out}/results.md, results.csv, traffic.png, vehicles_*.csv")
+    events = ", events_*.jsonl" if args.events else ""
+    print(f"wrote {args.out}/results.md, results.csv, traffic.png, vehicles_*.csv{events}")
     return 0

@@ -35,6 +35,7 @@ from tqdm.auto import tqdm
 
 import roundabout_env
 from agents.experiments.records import RecordFile
+from agents.experiments.traffic_events import EventRecorder, write_events
 from roundabout_env.arrivals import ArrivalConfig, Schedule
 from roundabout_env.traffic import TrafficSim, road_config
 
@@ -151,10 +152,13 @@ def run_flows(
     out: Path,
     overwrite: bool = False,
     progress: bool = True,
+    events: int = 0,
 ) -> list[dict]:
     """One run per flow (veh/h on every arm), each kept in ``out/runs.jsonl`` when it finishes;
-    the flows already there with these settings are not run again. Returns the records, in the
-    order of ``flows``."""
+    the flows already there with these settings are not run again. With ``events`` > 0 a run
+    also writes ``out/events_FLOW.jsonl``: the last ``events`` steps of the road before each
+    collision, off-road exit and stuck car removed (:mod:`agents.experiments.traffic_events`).
+    Returns the records, in the order of ``flows``."""
     records = RecordFile(
         out / "runs.jsonl",
         run_settings(arrivals, seed, road_config(None, arrivals)),
@@ -172,9 +176,13 @@ def run_flows(
         sim = TrafficSim(arrivals.replace(flow=flow))
         timeline: list[tuple[float, int, int]] = []
 
-        def sample(sim: TrafficSim, timeline=timeline) -> None:
+        recorder = EventRecorder(events) if events else None
+
+        def sample(sim: TrafficSim, timeline=timeline, recorder=recorder) -> None:
             if sim.step_count % TIMELINE_STEPS == 0 and not sim.done:  # at the end every car has left
                 timeline.append((sim.time, int(sim.traffic.active[0].sum()), sim.waiting()))
+            if recorder is not None:
+                recorder(sim)
 
         seconds = drive(sim, seed, f"flow {flow:g} veh/h/arm" if progress else None, sample)
         record = {
@@ -185,6 +193,8 @@ def run_flows(
         }
         done[flow] = records.append(record)
         write_vehicles(sim, out / f"vehicles_{flow:g}.csv")
+        if recorder is not None:
+            write_events(recorder.events, out / f"events_{flow:g}.jsonl")
     return [done[flow] for flow in flows]
 
 
