@@ -41,8 +41,9 @@ from roundabout_env.model import shared_model
 from roundabout_env.vector_env import VectorTraffic
 
 #: The kinds of :func:`decide_copy`: the level-k action, the adaptive action, the level-k
-#: driver's best value below each first action (for the quantal driver; no action).
-LEVEL_K, ADAPTIVE, LEVEL_K_VALUES = 0, 1, 2
+#: driver's best value below each first action (for the quantal driver; no action), the
+#: cautious level-k action (:func:`cautious_action`; continuous traffic's variant, not the paper's).
+LEVEL_K, ADAPTIVE, LEVEL_K_VALUES, LEVEL_K_CAUTIOUS = 0, 1, 2, 3
 #: The deepest level the adaptive controller needs (type-2 = level-2 of the others).
 ADAPTIVE_LEVELS = 2
 
@@ -310,6 +311,17 @@ def level_values(copy, car, k):
 
 
 @njit(cache=True)
+def cautious_action(copy, car, k):
+    """The first action of a cautious level-k car (not the paper's driver): for each first action
+    the worse of its best cumulative rewards against the two predictions of the other cars, on
+    their level-(k−1) sequences (the level-k prediction) and on their level-k sequences (the
+    others reasoning as deep as itself: two level-2 cars that each take the other for level-1
+    both go), and the first action whose worse value is highest (the lowest on a tie)."""
+    values = np.minimum(level_values(copy, car, k), level_values(copy, car, k + 1))
+    return np.argmax(values)
+
+
+@njit(cache=True)
 def first_action(copy, leaf):
     """The first action of a leaf's sequence."""
     n_actions = copy.model.controls.shape[0]
@@ -388,12 +400,12 @@ def adaptive_action(copy, car, state):
 
 
 #: What the drivers of :func:`decide_copy` are: kind LEVEL_K (car k of copy b drives at level
-#: ``levels[b, k]``, int64 (B, N)), LEVEL_K_VALUES (the values of :func:`level_values` at that
-#: level into ``values[b, k]``, float64 (B, N, A); no action) or ADAPTIVE (with the fields of an
-#: :class:`AdaptiveState`, updated by every decision); ``threads`` slots of the pools take part
-#: (each Python thread of :meth:`PlannerDriver.act` decides in its own slot); ``exhaustive``
-#: searches every node; ``prune`` leaves the cars that cannot interact out of each search
-#: (:func:`interacts`).
+#: ``levels[b, k]``, int64 (B, N)), LEVEL_K_CAUTIOUS (likewise, :func:`cautious_action`),
+#: LEVEL_K_VALUES (the values of :func:`level_values` at that level into ``values[b, k]``,
+#: float64 (B, N, A); no action) or ADAPTIVE (with the fields of an :class:`AdaptiveState`,
+#: updated by every decision); ``threads`` slots of the pools take part (each Python thread of
+#: :meth:`PlannerDriver.act` decides in its own slot); ``exhaustive`` searches every node;
+#: ``prune`` leaves the cars that cannot interact out of each search (:func:`interacts`).
 Plan = NamedTuple(
     "Plan",
     [
@@ -476,6 +488,8 @@ def decide_copy(b, slot, mask, plan, model, traffic, pools, out):
             out[b, car] = first_action(copy, level_leaf(copy, car, plan.levels[b, car]))
         elif plan.kind == LEVEL_K_VALUES:
             plan.values[b, car] = level_values(copy, car, plan.levels[b, car])
+        elif plan.kind == LEVEL_K_CAUTIOUS:
+            out[b, car] = cautious_action(copy, car, plan.levels[b, car])
         else:
             out[b, car] = adaptive_action(copy, car, adaptive)
 

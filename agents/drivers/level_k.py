@@ -27,7 +27,17 @@ import numpy as np
 from numba import njit
 
 from agents.drivers.branch_and_bound import path_poses, search_against
-from agents.drivers.game import ADAPTIVE_LEVELS, Copy, Memo, PlannerDriver, level_leaf, level_path, new_memo
+from agents.drivers.game import (
+    ADAPTIVE_LEVELS,
+    LEVEL_K,
+    LEVEL_K_CAUTIOUS,
+    Copy,
+    Memo,
+    PlannerDriver,
+    level_leaf,
+    level_path,
+    new_memo,
+)
 from agents.drivers.tree_search import (
     CarProblem,
     NodeArrays,
@@ -271,20 +281,33 @@ class LevelKDriver(CarLevels, PlannerDriver):
         exhaustive: search every node (the reference) instead of branch and bound; the same actions.
         threads: threads deciding the copies (1 .. NUMBA_NUM_THREADS;
             :class:`~agents.drivers.game.PlannerDriver`).
+        cautious: not the paper's driver: take for each first action the worse of its values
+            against the others on their level-(k−1) and on their level-k sequences
+            (:func:`agents.drivers.game.cautious_action`; continuous traffic's variant, docs/traffic.md).
     """
 
-    def __init__(self, k: int = 1, mixed: bool = False, exhaustive: bool = False, threads: int = 1):
+    def __init__(
+        self,
+        k: int = 1,
+        mixed: bool = False,
+        exhaustive: bool = False,
+        threads: int = 1,
+        cautious: bool = False,
+    ):
         self.k = check_level(k)
         check_flag("mixed", mixed, "level-k policy")
         self.mixed = mixed
         self.name = "mixed" if mixed else f"level{self.k}"
         check_flag("exhaustive", exhaustive, f"{self.name} policy")
+        check_flag("cautious", cautious, f"{self.name} policy")
+        self.cautious = cautious
+        self.kind = LEVEL_K_CAUTIOUS if cautious else LEVEL_K
         super().__init__(exhaustive, threads)
         #: what a scalar view reads per car: a mixed driver's k and the name it checks input under
         self.view_attributes = ("k", "label") if mixed else ()
 
     def levels_needed(self) -> int:
-        return (2 if self.mixed else self.k) + 1
+        return (2 if self.mixed else self.k) + 1 + self.cautious
 
     def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
         super().bind(num_envs, config)
@@ -301,10 +324,12 @@ class LevelKPolicy(DriverPolicy):
         k: the level, an integer k >= 0 (1: type-1, 2: type-2).
         exhaustive: search every node (the reference) instead of branch and bound; the same
             actions, only slower.
+        cautious: not the paper's driver: the worse of the values against the others' level-(k−1)
+            and level-k sequences decides (:class:`LevelKDriver`).
     """
 
-    def __init__(self, k: int, exhaustive: bool = False, threads: int = 1):
-        super().__init__(LevelKDriver(k, exhaustive=exhaustive, threads=threads))
+    def __init__(self, k: int, exhaustive: bool = False, threads: int = 1, cautious: bool = False):
+        super().__init__(LevelKDriver(k, exhaustive=exhaustive, threads=threads, cautious=cautious))
 
 
 class MixedLevelKPolicy(DriverPolicy):
