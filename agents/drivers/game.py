@@ -17,7 +17,6 @@ at most k·N + 1 searches, an adaptive one 3N.
 from __future__ import annotations
 
 import itertools
-import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
@@ -567,11 +566,8 @@ class PlannerDriver:
     copies in states where the bounds prune poorly take 20–65 ms against well under 1 ms for
     most: numba's ``prange`` split the copies into one fixed block per thread (also with
     ``parallel_chunksize(1)``, docs/design.md section 5), and a step waited for the slot that drew
-    more of the slow ones. The copies are handed out costliest first by their last decision time
-    (a copy's cost changes little from one step to the next), so that a slow copy taken last does
-    not keep one thread busy after the other has finished. A copy's actions do not depend on the
-    slot that decides it or on the order (each decision starts a new generation of the slot's
-    trees and clears its memo).
+    more of the slow ones. A copy's actions do not depend on the slot that decides it (each
+    decision starts a new generation of the slot's trees and clears its memo).
 
     Subclasses set ``kind``, ``levels_needed`` (the deepest level + 1 a decision reads) and fill
     ``self._levels`` (int64 (B, N)) or ``self._adaptive`` (:class:`AdaptiveState`).
@@ -601,9 +597,6 @@ class PlannerDriver:
             self.num_envs, config.n_cars, getattr(self, "beta", 0.0), getattr(self, "prior", 0.0)
         )
         self._pools = slot_pools(config, self.levels_needed())
-        #: each copy's last decision time on T > 1 threads [s]: the next step hands out the
-        #: copies costliest first, so that a slow copy does not start last and hold up the step
-        self._copy_seconds = np.zeros(self.num_envs)
 
     def set_threads(self, threads: int) -> None:
         """Decide the copies on ``threads`` threads (1 .. NUMBA_NUM_THREADS, the slots of the pools)."""
@@ -640,15 +633,12 @@ class PlannerDriver:
         if self._executor is None or self._executor_threads != self.threads:
             self._executor = ThreadPoolExecutor(self.threads, thread_name_prefix=self.name)
             self._executor_threads = self.threads
-        copies = np.flatnonzero(mask.any(axis=1))
-        copies = copies[np.argsort(-self._copy_seconds[copies], kind="stable")]  # costliest first
-
-        def decide(b: int, slot: int) -> None:
-            start = time.perf_counter()
-            decide_copy(b, slot, mask, plan, self._model, traffic, self._pools, out)
-            self._copy_seconds[b] = time.perf_counter() - start
-
-        share_copies(self._executor, self.threads, copies.tolist(), decide)
+        share_copies(
+            self._executor,
+            self.threads,
+            np.flatnonzero(mask.any(axis=1)).tolist(),
+            lambda b, slot: decide_copy(b, slot, mask, plan, self._model, traffic, self._pools, out),
+        )
 
 
 def share_copies(executor: ThreadPoolExecutor, threads: int, copies: list[int], work) -> None:
