@@ -30,6 +30,13 @@ def recorded_run(window: int) -> tuple[TrafficSim, EventRecorder]:
     return sim, recorder
 
 
+def czone(car: dict, cfg) -> tuple:
+    """(x, y, cos θ, sin θ, half length, half width) of a recorded car's c-zone, as
+    :func:`roundabout_env.geometry.boxes_overlap` takes a box."""
+    theta = car["theta"]
+    return car["x"], car["y"], math.cos(theta), math.sin(theta), cfg.czone_length / 2, cfg.czone_width / 2
+
+
 def test_every_failure_is_an_event_with_the_steps_before_it_and_colliding_cars_overlap():
     sim, recorder = recorded_run(8)
     failed = {v.index: v.result for v in sim.vehicles if v.result in ("collision", "off_road", "deadlock")}
@@ -39,8 +46,8 @@ def test_every_failure_is_an_event_with_the_steps_before_it_and_colliding_cars_o
     cfg = sim.config
     for event in recorder.events:
         window = event["window"]
-        assert 1 <= len(window) <= 8 and window[-1]["step"] == event["step"]
-        assert [step["step"] for step in window] == list(range(window[0]["step"], event["step"] + 1))
+        # the last 8 steps up to and including the failing one (fewer only at the run's start)
+        assert [step["step"] for step in window] == list(range(max(1, event["step"] - 7), event["step"] + 1))
         last = {car["vehicle"]: car for car in window[-1]["cars"]}
         for record in event["vehicles"]:
             vehicle = sim.vehicles[record["vehicle"]]
@@ -53,20 +60,7 @@ def test_every_failure_is_an_event_with_the_steps_before_it_and_colliding_cars_o
             assert len(crashed) >= 2
             for car in crashed:
                 assert any(
-                    boxes_overlap(
-                        car["x"],
-                        car["y"],
-                        math.cos(car["theta"]),
-                        math.sin(car["theta"]),
-                        cfg.czone_length / 2,
-                        cfg.czone_width / 2,
-                        other["x"],
-                        other["y"],
-                        math.cos(other["theta"]),
-                        math.sin(other["theta"]),
-                        cfg.czone_length / 2,
-                        cfg.czone_width / 2,
-                    )
+                    boxes_overlap(*czone(car, cfg), *czone(other, cfg))
                     for other in window[-1]["cars"]
                     if other["vehicle"] != car["vehicle"]
                 )
