@@ -101,7 +101,7 @@ class NodeCache:
         return int((self.nodes.stamp == self.generation).sum())
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add_step(depth, parent_value, own_reward_value, pair_value, other_present, powers):
     """Cumulative reward of a node: the parent's plus λ^depth·R, summed as path_values does."""
     reward = own_reward_value
@@ -183,7 +183,7 @@ def _constant_sequence(action, model, car, nodes, others, present, scratch):
     return local, value
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _fill_level(level, model, car, nodes, others, present, stack):
     """Stack level ``level``: the children of the path's node at that depth (built by the
     caller), with their values and bounds, sorted by bound, descending (stable: the smaller
