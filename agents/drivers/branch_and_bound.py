@@ -43,6 +43,11 @@ pose, own reward and bound of the reward below it are computed at most once per 
 whichever search reaches it first. :func:`search_against` takes any number of other cars whose
 trajectories are fixed; :func:`search` is its two-car form (one other car), with the same
 arguments and results as before the N-car drivers.
+
+The per-node kernels (:func:`_fill_level`, :func:`_add_step` and the tree search's
+:func:`~agents.drivers.tree_search.expand_children`) are inlined into the search loop: a call
+that is handed the tuples counts references to each of their arrays, at every expanded node
+(docs/cost_to_go.md, "What it costs the paper's form": the inlined search is 1.1x as fast).
 """
 
 from __future__ import annotations

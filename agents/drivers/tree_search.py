@@ -202,7 +202,7 @@ def heading_twins(controls) -> np.ndarray:
     return twins
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def expand_children(first_child, parent, car, model, nodes, scratch):
     """Compute the A children ``first_child .. first_child + A − 1`` of node ``parent`` (−1: the
     root, the car's pose) into ``nodes`` (:class:`NodeArrays`), unless their stamp says they are
