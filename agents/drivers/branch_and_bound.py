@@ -43,6 +43,11 @@ pose, own reward and bound of the reward below it are computed at most once per 
 whichever search reaches it first. :func:`search_against` takes any number of other cars whose
 trajectories are fixed; :func:`search` is its two-car form (one other car), with the same
 arguments and results as before the N-car drivers.
+
+The per-node kernels (:func:`_fill_level`, :func:`_add_step` and the tree search's
+:func:`~agents.drivers.tree_search.expand_children`) are inlined into the search loop: a call
+that is handed the tuples counts references to each of their arrays, at every expanded node
+(docs/cost_to_go.md, "What it costs the paper's form": the inlined search is 1.1x as fast).
 """
 
 from __future__ import annotations
@@ -101,7 +106,7 @@ class NodeCache:
         return int((self.nodes.stamp == self.generation).sum())
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add_step(depth, parent_value, own_reward_value, pair_value, other_present, powers):
     """Cumulative reward of a node: the parent's plus λ^depth·R, summed as path_values does."""
     reward = own_reward_value
@@ -183,7 +188,7 @@ def _constant_sequence(action, model, car, nodes, others, present, scratch):
     return local, value
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _fill_level(level, model, car, nodes, others, present, stack):
     """Stack level ``level``: the children of the path's node at that depth (built by the
     caller), with their values and bounds, sorted by bound, descending (stable: the smaller
