@@ -5,12 +5,14 @@ States come from real encounters at each horizon (the adaptive controller agains
 opponent); every policy then decides on the same recorded states of car_0, one episode at a time
 (so the adaptive controller's belief evolves as in play). The exhaustive search visits all
 Σ 6^d nodes, so it is timed on the first states only (``--exhaustive-states``, fewer for n ≥ 7).
-The process is pinned to one core where the OS allows.
+The process is pinned to one core where the OS allows (``--no-pin``: left on every core, as a
+user's process is, numba's threads too).
 
     python benchmarks/decision_latency.py                      # n = 4 .. 8
     python benchmarks/decision_latency.py --horizons 6 --episodes 20
     python benchmarks/decision_latency.py --opponents-only     # the drivers that are not level-k
     python benchmarks/decision_latency.py --nets-only          # the explicit controller, PPO, DQN
+    python benchmarks/decision_latency.py --nets-only --no-pin # the same on every core
     python benchmarks/decision_latency.py --cars 2,3,4,6        # adaptive among N cars, n = 7
     python benchmarks/decision_latency.py --horizons 7 --terminal-values none,lone_car
     python benchmarks/decision_latency.py --horizons 7 --terminal-values none,lone_car --cpu
@@ -143,8 +145,13 @@ def main() -> None:
         default=None,
         help="comma-separated N: only the table of the adaptive controller among N cars at the default n",
     )
+    parser.add_argument(
+        "--no-pin",
+        action="store_true",
+        help="leave the process on every core (numba's threads too) instead of pinning it to one",
+    )
     args = parser.parse_args()
-    if hasattr(os, "sched_setaffinity"):
+    if not args.no_pin and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
         print("pinned to one core")
     if args.opponents_only or args.nets_only:

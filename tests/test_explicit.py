@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -19,7 +20,7 @@ torch = pytest.importorskip("torch")
 from agents.distill.dataset import DatasetError, load_dataset, plan_jobs, read_shard, run_jobs
 from agents.distill.labels import action_values, label_info, random_state, record_info
 from agents.explicit import DEFAULT_MODEL_PATH, ExplicitModelError, load_model
-from agents.explicit.features import STATE_SIZE, FeatureBuilder
+from agents.explicit.features import PARALLEL_ROWS, STATE_SIZE, FeatureBuilder
 from agents.explicit.model_file import save_model
 from agents.explicit.nets import EXTRA_SIZE, build_torch_net
 from agents.explicit.policy import ExplicitPolicy
@@ -264,6 +265,25 @@ def test_features_match_between_the_traffic_arrays_and_records():
     traffic = empty_traffic(env.config)
     read_info(infos["car_1"], traffic, env.config)  # what the explicit controller's view reads
     np.testing.assert_allclose(rows[0], builder.from_traffic(traffic, 0, 1).astype(np.float32))
+
+
+def test_feature_rows_are_the_same_on_the_calling_thread_and_shared_between_threads():
+    """A few rows are built on the calling thread (no parallel region to wait for), many in one
+    parallel call: every row bit-identical either way, and to the one-car vector."""
+    venv = gym.make_vec(roundabout_env.ENV_ID, num_envs=12, opponent="random")
+    venv.reset(seed=list(range(12)))
+    for action in np.random.default_rng(0).integers(6, size=(6, 12)):
+        venv.step(action)
+    traffic = venv.unwrapped.traffic
+    builder = FeatureBuilder(shared_model(venv.unwrapped.config))
+    copies, cars = np.repeat(np.arange(12), 2), np.tile(np.arange(2), 12)
+    assert len(copies) >= PARALLEL_ROWS > 3
+    shared = builder.from_traffic_batch(traffic, copies, cars, np.empty((len(copies), STATE_SIZE)))
+    few = builder.from_traffic_batch(traffic, copies[:3], cars[:3], np.empty((3, STATE_SIZE)))
+    np.testing.assert_array_equal(few, shared[:3])
+    for row, (b, car) in enumerate(zip(copies, cars)):
+        np.testing.assert_array_equal(builder.from_traffic(traffic, int(b), int(car)), shared[row])
+    assert np.ptp(shared, axis=0).max() > 0  # the cars' states differ
 
 
 @pytest.mark.skipif(not DEFAULT_MODEL_PATH.exists(), reason="no shipped weights in this checkout")

@@ -329,6 +329,50 @@ def state_features(
         )
 
 
+@njit(cache=True)
+def traffic_row_features(
+    out_row,
+    b,
+    ego,
+    traffic,
+    v_max,
+    half_length,
+    half_width,
+    controls,
+    dt,
+    table,
+    zones,
+):
+    """Fill ``out_row`` (float64 (STATE_SIZE,)) with the feature vector of car ``ego`` (0 or 1) of
+    copy ``b`` of the two-car :class:`roundabout_env.vector_env.VectorTraffic` ``traffic`` (its
+    routes as stored there), on the calling thread."""
+    opp = 1 - ego
+    present = traffic.active[b, opp]
+    ego_route = traffic.routes[b, ego, : traffic.route_length[b, ego]]
+    opp_route = traffic.routes[b, opp, : traffic.route_length[b, opp]] if present else ego_route
+    state_features(
+        out_row,
+        traffic.poses[b, ego],
+        traffic.poses[b, opp],
+        ego_route,
+        opp_route,
+        traffic.route_index[b, ego],
+        traffic.route_index[b, opp] if present else 0,
+        traffic.entry_arm[b, ego],
+        traffic.exit_arm[b, ego],
+        traffic.entry_arm[b, opp],
+        traffic.exit_arm[b, opp],
+        present,
+        v_max,
+        half_length,
+        half_width,
+        controls,
+        dt,
+        table,
+        zones,
+    )
+
+
 @njit(cache=True, parallel=True)
 def traffic_features(
     out,
@@ -343,30 +387,15 @@ def traffic_features(
     table,
     zones,
 ):
-    """Fill row i of ``out`` (float64 (M, STATE_SIZE)) with the feature vector of car ``cars[i]``
-    (0 or 1) of copy ``copies[i]`` (int64 (M,)) of the two-car
-    :class:`roundabout_env.vector_env.VectorTraffic` ``traffic`` (its routes as stored there),
-    the rows shared between numba's threads (each row is written by one thread only, so the
-    vectors do not depend on the thread count)."""
+    """Fill row i of ``out`` (float64 (M, STATE_SIZE)) with :func:`traffic_row_features` of car
+    ``cars[i]`` of copy ``copies[i]`` (int64 (M,)), the rows shared between numba's threads (each
+    row is written by one thread only, so the vectors do not depend on the thread count)."""
     for row in prange(copies.shape[0]):
-        b, ego = copies[row], cars[row]
-        opp = 1 - ego
-        present = traffic.active[b, opp]
-        ego_route = traffic.routes[b, ego, : traffic.route_length[b, ego]]
-        opp_route = traffic.routes[b, opp, : traffic.route_length[b, opp]] if present else ego_route
-        state_features(
+        traffic_row_features(
             out[row],
-            traffic.poses[b, ego],
-            traffic.poses[b, opp],
-            ego_route,
-            opp_route,
-            traffic.route_index[b, ego],
-            traffic.route_index[b, opp] if present else 0,
-            traffic.entry_arm[b, ego],
-            traffic.exit_arm[b, ego],
-            traffic.entry_arm[b, opp],
-            traffic.exit_arm[b, opp],
-            present,
+            copies[row],
+            cars[row],
+            traffic,
             v_max,
             half_length,
             half_width,
@@ -375,6 +404,10 @@ def traffic_features(
             table,
             zones,
         )
+
+
+#: Below this many rows :meth:`FeatureBuilder.from_traffic_batch` stays on the calling thread.
+PARALLEL_ROWS = 8
 
 
 class FeatureBuilder:
@@ -392,22 +425,32 @@ class FeatureBuilder:
 
     def from_traffic(self, traffic, b: int, ego: int, out: np.ndarray | None = None) -> np.ndarray:
         """The float64 (STATE_SIZE,) vector of the ego car ``ego`` (0 or 1) in copy ``b`` of a
-        :class:`roundabout_env.vector_env.VectorTraffic` (its routes as stored there)."""
+        :class:`roundabout_env.vector_env.VectorTraffic` (its routes as stored there), computed on
+        the calling thread (:func:`traffic_row_features`)."""
         if out is None:
             out = np.empty(STATE_SIZE)
-        self.from_traffic_batch(traffic, np.array([b]), np.array([ego]), out[None])
+        traffic_row_features(out, b, ego, traffic, *self._arrays())
         return out
 
     def from_traffic_batch(
         self, traffic, copies: np.ndarray, cars: np.ndarray, out: np.ndarray
     ) -> np.ndarray:
         """float64 (M, STATE_SIZE) ``out``: the vector of car ``cars[i]`` in copy ``copies[i]``
-        (int64 (M,)) in row i, in one compiled call (:func:`traffic_features`)."""
-        traffic_features(
-            out,
-            copies,
-            cars,
-            traffic,
+        (int64 (M,)) in row i: fewer than :data:`PARALLEL_ROWS` rows on the calling thread, more
+        in one compiled call that shares them between numba's threads (:func:`traffic_features`).
+        A parallel region waits for numba's threads to be scheduled: with both cores of this
+        machine busy, an explicit controller's act() took 8 ms through it, 0.21 ms without."""
+        arrays = self._arrays()
+        if len(copies) < PARALLEL_ROWS:
+            for row in range(len(copies)):
+                traffic_row_features(out[row], copies[row], cars[row], traffic, *arrays)
+        else:
+            traffic_features(out, copies, cars, traffic, *arrays)
+        return out
+
+    def _arrays(self) -> tuple:
+        """The model's numbers and arrays the compiled feature kernels take after the traffic."""
+        return (
             self.v_max,
             self.half_length,
             self.half_width,
@@ -416,7 +459,6 @@ class FeatureBuilder:
             self.table,
             self.zones,
         )
-        return out
 
     def from_records(
         self,
