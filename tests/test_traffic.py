@@ -208,6 +208,39 @@ def test_the_traffic_command_writes_its_measures_resumes_and_refuses_other_setti
     assert "unknown policy 'nosuch'" in capsys.readouterr().err
 
 
+def test_the_traffic_command_drives_on_the_road_its_config_gives(tmp_path, capsys):
+    import csv
+    import json
+
+    from agents.cli import main
+    from agents.experiments.traffic_runs import run_settings
+    from roundabout_env.arrivals import coerce_arrivals
+    from roundabout_env.traffic import road_config
+
+    argv = ["traffic", "--flow", "300", "--minutes", "1", "--mix", "level0", "--no-progress-bar"]
+    runs = {}
+    for name, config in (("default", None), ("short", '{"horizon": 3}')):
+        out = tmp_path / name
+        assert main([*argv, "--out", str(out), *(["--config", config] if config else [])]) == 0
+        runs[name] = json.loads((out / "runs.jsonl").read_text())
+        arrivals = coerce_arrivals({"flow": 300.0, "duration": 60.0, "mix": (("level0", 1.0),)})
+        road = road_config(json.loads(config) if config else None, arrivals)
+        assert runs[name]["settings"] == run_settings(arrivals, 0, road)
+        rows = list(csv.DictReader(open(out / "vehicles_300.csv")))
+        runs[name]["times"] = [
+            float(r["ended"]) - float(r["entered"]) for r in rows if r["result"] == "objective"
+        ]
+    assert runs["short"]["settings"]["config_hash"] != runs["default"]["settings"]["config_hash"]
+    assert runs["short"]["times"] != runs["default"]["times"]  # the drivers planned 3 steps ahead, not 7
+    capsys.readouterr()
+    assert main([*argv, "--out", str(tmp_path / "default"), "--config", '{"horizon": 4}']) == 2
+    assert "holds results of another run (config_hash:" in capsys.readouterr().err
+    assert main([*argv, "--out", str(tmp_path / "x"), "--config", '{"n_cars": 3}']) == 2
+    assert "sets n_cars itself" in capsys.readouterr().err
+    assert main([*argv, "--out", str(tmp_path / "x"), "--config", "[1]"]) == 2
+    assert "--config must be a JSON object of RoundaboutConfig fields" in capsys.readouterr().err
+
+
 def test_the_hcm_single_lane_capacity_is_the_sixth_editions_form():
     from agents.experiments.capacity import hcm_capacity
 

@@ -89,22 +89,8 @@ def _egos(text: str, config) -> list[str]:
     return egos
 
 
-def _config_overrides(text: str | None) -> dict | None:
-    """The ``--config`` JSON object, or None; a ValueError naming the problem otherwise."""
-    if text is None:
-        return None
-    try:
-        overrides = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise ValueError(
-            f"--config must be a JSON object of RoundaboutConfig fields, got {text!r} ({error})"
-        ) from None
-    if not isinstance(overrides, dict):
-        raise ValueError(f"--config must be a JSON object of RoundaboutConfig fields, got {text!r}")
-    return overrides
-
-
 def run(args) -> int:
+    from agents.config_option import config_overrides
     from agents.errors import user_input
     from agents.experiments.opponents import parse_opponents
     from agents.outputs import folder_lock, output_folder
@@ -114,7 +100,7 @@ def run(args) -> int:
         for option, value in (("--episodes", args.episodes), ("--workers", args.workers)):
             if value < 1:
                 raise ValueError(f"{option} must be >= 1, got {value}")
-        overrides = _config_overrides(args.config) or {}
+        overrides = config_overrides(args.config) or {}
         if args.cars is not None:
             if "n_cars" in overrides and overrides["n_cars"] != args.cars:
                 raise ValueError(

@@ -57,6 +57,13 @@ def register(subparsers) -> None:
     )
     add_arrival_arguments(parser, "comma-separated flows per arm [veh/h], one run each")
     parser.add_argument("--seed", type=int, default=0, help="the runs' seed (arrivals, drivers)")
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="JSON",
+        help="the road's RoundaboutConfig overrides as a JSON object (not n_cars: the capacity sets it), "
+        'e.g. \'{"terminal_value": "lone_car"}\'; every driver of the mix uses it',
+    )
     parser.add_argument("--out", default="runs/traffic", help="output folder")
     parser.add_argument("--overwrite", action="store_true", help="delete the finished runs in OUT first")
     parser.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
@@ -85,11 +92,11 @@ def parse_flows(text: str, option: str = "--flow") -> list[float]:
     return flows
 
 
-def run_arrivals(args, flows: list[float]):
+def run_arrivals(args, flows: list[float], road=None):
     """The :class:`~roundabout_env.arrivals.ArrivalConfig` of the options of
     :func:`add_arrival_arguments` at the largest of ``flows``, every flow checked, the mix's
-    drivers resolved and ``args.seed`` (the runs' seed) checked, before any run; a UsageError
-    naming what is wrong."""
+    drivers resolved on ``road`` (RoundaboutConfig overrides, a dict, or None) and ``args.seed``
+    (the runs' seed) checked, before any run; a UsageError naming what is wrong."""
     from agents.errors import UsageError, user_input
     from roundabout_env.arrivals import ArrivalConfig, parse_mix
     from roundabout_env.traffic import TrafficSim
@@ -105,26 +112,36 @@ def run_arrivals(args, flows: list[float]):
         )
         for flow in flows:
             arrivals.replace(flow=flow)
-        TrafficSim(arrivals.replace(duration=1.0))  # the mix's drivers, resolved before any run
+        TrafficSim(arrivals.replace(duration=1.0), road)  # the mix's drivers, resolved before any run
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     return arrivals
 
 
 def run(args) -> int:
-    from agents.errors import UsageError
+    from agents.config_option import config_overrides
+    from agents.errors import UsageError, user_input
     from agents.experiments.traffic_runs import markdown, run_flows, write_tables
     from agents.media.plots import plot_traffic
     from agents.outputs import folder_lock
 
     flows = parse_flows(args.flow)
-    arrivals = run_arrivals(args, flows)
+    with user_input():
+        road = config_overrides(args.config)
+    arrivals = run_arrivals(args, flows, road)
     if args.events < 0:
         raise UsageError(f"--events must be a number of steps >= 0 (0: none), got {args.events}")
     with folder_lock(args.out) as lock:
         out = lock.parent
         records = run_flows(
-            flows, arrivals, args.seed, out, args.overwrite, not args.no_progress_bar, events=args.events
+            flows,
+            arrivals,
+            args.seed,
+            out,
+            args.overwrite,
+            not args.no_progress_bar,
+            events=args.events,
+            road=road,
         )
         write_tables(records, out)
         plot_traffic(records, out / "traffic.png")

@@ -46,12 +46,13 @@ TIMELINE_STEPS = 40
 ROUTES = [(entry, exit_arm) for entry in range(4) for exit_arm in range(4) if entry != exit_arm]
 
 
-def free_flow_times(arrivals: ArrivalConfig) -> dict[str, list[list[float]]]:
-    """{driver name: 4×4 [s]}: each driver of the mix alone on the road, the time from entering
+def free_flow_times(arrivals: ArrivalConfig, road=None) -> dict[str, list[list[float]]]:
+    """{driver name: 4×4 [s]}: each driver of the mix alone on the road (``road``: RoundaboutConfig
+    overrides, as :class:`~roundabout_env.traffic.TrafficSim` takes them), the time from entering
     at the spawn point of the row's arm to reaching the column's exit (NaN on the diagonal, and
     where the lone car does not reach its exit within FREE_FLOW_LIMIT)."""
     lone = arrivals.replace(duration=FREE_FLOW_LIMIT, max_vehicles=1)
-    sim = TrafficSim(lone)
+    sim = TrafficSim(lone, road)
     times = {}
     for driver, name in enumerate(lone.driver_names):
         table = np.full((4, 4), np.nan)
@@ -153,15 +154,18 @@ def run_flows(
     overwrite: bool = False,
     progress: bool = True,
     events: int = 0,
+    road=None,
 ) -> list[dict]:
-    """One run per flow (veh/h on every arm), each kept in ``out/runs.jsonl`` when it finishes;
-    the flows already there with these settings are not run again. With ``events`` > 0 a run
+    """One run per flow (veh/h on every arm) on the road ``road`` (RoundaboutConfig overrides, as
+    :class:`~roundabout_env.traffic.TrafficSim` takes them; None: the default), each kept in
+    ``out/runs.jsonl`` when it finishes; the flows already there with these settings (the road's
+    config hash among them) are not run again. With ``events`` > 0 a run
     also writes ``out/events_FLOW.jsonl``: the last ``events`` steps of the road before each
     collision, off-road exit and stuck car removed (:mod:`agents.experiments.traffic_events`).
     Returns the records, in the order of ``flows``."""
     records = RecordFile(
         out / "runs.jsonl",
-        run_settings(arrivals, seed, road_config(None, arrivals)),
+        run_settings(arrivals, seed, road_config(road, arrivals)),
         key=lambda record: float(record["flow"]),
         overwrite=overwrite,
         key_name="flow",
@@ -172,8 +176,8 @@ def run_flows(
         if flow in done:
             continue
         if free_flow is None:
-            free_flow = free_flow_times(arrivals)
-        sim = TrafficSim(arrivals.replace(flow=flow))
+            free_flow = free_flow_times(arrivals, road)
+        sim = TrafficSim(arrivals.replace(flow=flow), road)
         timeline: list[tuple[float, int, int]] = []
 
         recorder = EventRecorder(events) if events else None
