@@ -297,6 +297,9 @@ def test_batched_training_reward_and_sb3_adapter_match_the_single_env():
 TRAIN_RL_DEFAULTS = {
     "--algo": "ppo",
     "--timesteps": 100_000,
+    "--env": "encounter",
+    "--traffic-flow": 300.0,
+    "--traffic-mix": "level1=0.4,level2=0.3,adaptive=0.2,gap-acceptance=0.1",
     "--opponent": "mixed",
     "--seed": 0,
     "--n-envs": 64,

@@ -7,13 +7,17 @@ import numpy as np
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from roundabout_env.observations import OBS_SIZE
+from roundabout_env.observations import OBS_SIZE, SLOT_SIZE
 
 
 class RoundaboutFeatures(BaseFeaturesExtractor):
-    """The network's input layer (no trainable weights): the 25 observation values divided by
+    """The network's input layer (no trainable weights): the observation's values divided by
     their Box bounds (so each is in [-1, 1]), followed by 9 values computed from them in the
-    car's own frame, which a small MLP would otherwise have to learn to compute:
+    car's own frame, which a small MLP would otherwise have to learn to compute. The observation
+    is any of the roundabout's layout (:mod:`roundabout_env.observations`): the two-car encounter's
+    25 values, or 25 + 14·(K − 1) with K other cars (an encounter of K + 1 cars, the traffic view's
+    K observed cars); the 9 values read its first 25, laid out alike for every K (the own car and
+    the first other car's slot, in the traffic view the nearest):
 
     ======  =================================================================================
     25, 26  own route reference point, ahead and left of the car: tanh(d / 5 m)
@@ -31,12 +35,19 @@ class RoundaboutFeatures(BaseFeaturesExtractor):
     EXTRA = 9
 
     def __init__(self, observation_space: gym.spaces.Box):
-        if observation_space.shape != (OBS_SIZE,):
+        shape = getattr(observation_space, "shape", None)
+        if (
+            not isinstance(observation_space, gym.spaces.Box)
+            or len(shape) != 1
+            or shape[0] < OBS_SIZE
+            or (shape[0] - OBS_SIZE) % SLOT_SIZE
+        ):
             raise ValueError(
-                f"RoundaboutFeatures needs the roundabout's Box({OBS_SIZE}) observations, got "
+                f"RoundaboutFeatures needs the roundabout's observations, a Box of {OBS_SIZE} + "
+                f"{SLOT_SIZE}·m values (m = 0, 1, ...: the other cars beyond the first), got "
                 f"{observation_space}"
             )
-        super().__init__(observation_space, features_dim=OBS_SIZE + self.EXTRA)
+        super().__init__(observation_space, features_dim=shape[0] + self.EXTRA)
         bound = np.maximum(np.abs(observation_space.low), np.abs(observation_space.high)).astype(np.float32)
         bound[bound == 0] = 1.0
         self.register_buffer("scale", torch.as_tensor(1.0 / bound))

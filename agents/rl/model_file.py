@@ -14,7 +14,7 @@ from agents.checksums import check_model_file
 from agents.errors import MissingExtraError
 from agents.shipped_models import SB3_MODELS, SHIPPED_MODELS
 from agents.torch_threads import import_torch
-from roundabout_env.observations import OBS_SIZE
+from roundabout_env.observations import OBS_SIZE, SLOT_SIZE
 
 #: The stable-baselines3 algorithms a model is trained and loaded with (stable_baselines3 itself is
 #: imported where a model is loaded, so that this module and :mod:`agents.rl.settings` stay light).
@@ -197,10 +197,16 @@ def load_model(path: str | Path, algo: str = "auto", allow_pickle: bool = False)
             f"{type(error).__name__}: {error}"
         ) from None
     space = model.observation_space
-    if getattr(space, "shape", None) != (OBS_SIZE,) or getattr(model.action_space, "n", None) != 6:
+    shape = getattr(space, "shape", None) or ()
+    if (
+        len(shape) != 1
+        or shape[0] < OBS_SIZE
+        or (shape[0] - OBS_SIZE) % SLOT_SIZE
+        or getattr(model.action_space, "n", None) != 6
+    ):
         raise ValueError(
             f"{path}: the model's spaces ({space}, {model.action_space}) are not the roundabout's "
-            f"(Box({OBS_SIZE}), Discrete(6))"
+            f"(Box({OBS_SIZE} + {SLOT_SIZE}·m): an encounter's or the traffic view's, Discrete(6))"
         )
     _MODEL_CACHE[key] = model
     return model

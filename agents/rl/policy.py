@@ -1,7 +1,9 @@
 """A saved stable-baselines3 model as a driver and policy: ``make_policy("sb3", path=FILE)``,
 ``"ppo"``, ``"dqn"``. The driver decides for all masked (copy, car) of B copies in one batched
 forward pass over their observations (:func:`agents.policy.masked_observations`, the observation
-the env gives that car)."""
+the env gives that car). A model trained as the ego of the traffic view (``roundabout train-rl
+--env traffic``: ``model.roundabout["env"] == "traffic"``) drives that view's ego only, from its
+observation; each kind is refused in the other's env."""
 
 from __future__ import annotations
 
@@ -11,10 +13,18 @@ from pathlib import Path
 import numpy as np
 
 from agents.checksums import sha256_file
-from agents.policy import DriverPolicy, check_bind, check_cars, check_trained_config, masked_observations
+from agents.policy import (
+    DriverPolicy,
+    check_bind,
+    check_cars,
+    check_config,
+    check_observation,
+    check_trained_config,
+    masked_observations,
+)
 from agents.rl.model_file import load_model, shipped_model_path
-from roundabout_env import RoundaboutConfig
-from roundabout_env.observations import observation_size
+from roundabout_env import ENV_ID, TRAFFIC_ENV_ID, RoundaboutConfig
+from roundabout_env.observations import OBS_SIZE, SLOT_SIZE, observation_size
 from roundabout_env.vector_env import VectorTraffic
 
 
@@ -75,9 +85,43 @@ class SB3Driver:
         """SHA-256 of the model file (:func:`agents.policy.model_fingerprint`), hashed when first asked."""
         return sha256_file(self.path)
 
+    @property
+    def trained_env(self) -> str:
+        """What the model was trained in: "encounter" (car_0 of Roundabout-v0; also a model whose
+        file does not say, such as the shipped ones) or "traffic" (the traffic view's ego)."""
+        return self.metadata.get("env", "encounter")
+
+    def traffic_mismatch(self) -> str:
+        """Why a model trained in the traffic view cannot drive a car of an encounter."""
+        return (
+            f"{self.name} ({self.path}) was trained as the ego of {TRAFFIC_ENV_ID} (observations of "
+            f"{self.model.observation_space.shape[0]} values: {self.metadata.get('observed')} observed "
+            "cars), so it drives that view's ego only (SB3Policy.reset with the view's config, then act on "
+            f"its observations), not a car of {ENV_ID}, its vector env or a traffic mix; for those train one "
+            "with roundabout train-rl --env encounter"
+        )
+
+    def check_cars_of(self, config: RoundaboutConfig) -> None:
+        """A ValueError unless the model drives the cars of an env of ``config`` (an encounter's,
+        with the observation size the model takes), naming the mismatch."""
+        if self.trained_env == "traffic":
+            raise ValueError(self.traffic_mismatch())
+        check_cars(
+            config,
+            self.name,
+            why=f"trained as car_0 of a two-car encounter of {ENV_ID}, on observations of 25 values; for the "
+            f"traffic view ({TRAFFIC_ENV_ID}) train one with roundabout train-rl --env traffic",
+        )
+        size = observation_size(config.n_cars)
+        if self.model.observation_space.shape != (size,):
+            raise ValueError(
+                f"{self.name}: the model takes observations of {self.model.observation_space.shape[0]} "
+                f"values, the env's cars get {size} (n_cars = {config.n_cars})"
+            )
+
     def bind(self, num_envs: int, config: RoundaboutConfig) -> None:
         num_envs = check_bind(config, num_envs, self.name)
-        check_cars(config, self.name, why="SB3 models here are trained on two-car observations of 25 values")
+        self.check_cars_of(config)
         if config.n_actions != self.model.action_space.n:
             raise ValueError(
                 f"{self.name}: the model has {self.model.action_space.n} actions, the config "
@@ -118,9 +162,56 @@ class SB3Driver:
 class SB3Policy(DriverPolicy):
     """A saved stable-baselines3 model driving one car: ``make_policy("sb3", path=FILE)`` (the
     scalar view of :class:`SB3Driver`; arguments as there; ``model``, ``metadata``, ``path``,
-    ``fingerprint`` read through)."""
+    ``fingerprint`` read through).
+
+    A model trained in the traffic view drives its ego: ``reset(agent, env.unwrapped.config,
+    seed)`` with the view's config (the agent name is not read: the view has one ego), then
+    ``act(observation, info)`` on the view's observations; another config is refused (an
+    encounter's, naming the mismatch; another traffic road as the config check of
+    :class:`SB3Driver`, ``allow_other_config`` making it a warning). An encounter-trained model in
+    the traffic view is refused by :meth:`SB3Driver.bind` (the view's config has the traffic's
+    rows as n_cars).
+    """
 
     driver_class = SB3Driver
+
+    def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
+        driver = self.driver
+        if driver.trained_env != "traffic":
+            check_config(config, self.name)
+            driver.check_cars_of(config)  # before the agent's name is read against config.n_cars
+            super().reset(agent, config, seed)
+            return
+        check_config(config, self.name)
+        capacity = (driver.metadata.get("arrivals") or {}).get("capacity")
+        if config.n_cars != capacity:
+            raise ValueError(
+                f"{driver.traffic_mismatch()}; this config has n_cars = {config.n_cars}, the traffic view's "
+                f"rows are its capacity ({capacity})"
+            )
+        driver._warned = check_trained_config(
+            self.name,
+            driver.path,
+            driver.metadata.get("config_hash"),
+            config,
+            driver.allow_other_config,
+            "retrain it for this road (roundabout train-rl --env traffic)",
+            driver._warned,
+        )
+        if not driver.deterministic and seed is not None:
+            driver.model.set_random_seed(seed)
+        self._config = config
+
+    def act(self, observation, info) -> int:
+        driver = self.driver
+        if driver.trained_env != "traffic":
+            return super().act(observation, info)
+        if self._config is None:
+            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
+        cars = 2 + (driver.model.observation_space.shape[0] - OBS_SIZE) // SLOT_SIZE  # the ego and K others
+        observation = check_observation(observation, self.name, cars).astype(np.float32)
+        action, _ = driver.model.predict(observation[None], deterministic=driver.deterministic)
+        return int(action[0])
 
 
 def shipped_policy(name: str, **kwargs) -> SB3Policy:

@@ -1,4 +1,5 @@
-"""What a training run is made of: algorithm, opponent, steps, reward and warm-start settings.
+"""What a training run is made of: algorithm, env (an encounter or continuous traffic), opponent,
+steps, reward and warm-start settings.
 
 Each field with a help text is a flag of ``roundabout train-rl`` (its name, default and help are
 generated from the field by :mod:`agents.dataclass_options`)."""
@@ -11,8 +12,14 @@ from dataclasses import dataclass, field
 
 from agents.dataclass_options import option
 from agents.rl.model_file import ALGOS
+from roundabout_env.arrivals import DEFAULT_MIX, ArrivalConfig, parse_mix
+from roundabout_env.traffic_gym_env import DEFAULT_ARRIVALS
 
 VEC_ENVS = ("batched", "subproc", "dummy")
+#: What the network drives (``--env``): car_0 of an encounter of ``roundabout_env/Roundabout-v0``
+#: against ``--opponent``, or the ego of ``roundabout_env/RoundaboutTraffic-v0`` among a stream of
+#: cars of ``--traffic-mix`` arriving at ``--traffic-flow``.
+TRAIN_ENVS = ("encounter", "traffic")
 #: The policies a run trains against (``--opponent``) and imitates (``--teacher``): the exact
 #: drivers, and the distilled level-k ones (no search: many times faster to train against).
 OPPONENTS = (
@@ -50,7 +57,22 @@ class TrainSettings:
 
     algo: str = option("ppo", "stable-baselines3 algorithm", choices=ALGOS)
     timesteps: int = option(100_000, "environment steps to train for")
-    opponent: str = option("mixed", "policy driving car_1", choices=OPPONENTS)
+    env: str = option(
+        "encounter",
+        "encounter: car_0 of roundabout_env/Roundabout-v0 against --opponent; traffic: the ego of "
+        "roundabout_env/RoundaboutTraffic-v0 among cars of --traffic-mix arriving at --traffic-flow (needs "
+        "--vec-env dummy or subproc and --demo-episodes 0: the batched vector env and the warm start are "
+        "the encounter's)",
+        choices=TRAIN_ENVS,
+    )
+    traffic_flow: float = option(
+        DEFAULT_ARRIVALS["flow"], "--env traffic: vehicles per hour arriving on each arm", metavar="VEH_PER_H"
+    )
+    traffic_mix: str = option(
+        ",".join(f"{name}={share:g}" for name, share in DEFAULT_MIX),
+        "--env traffic: the other cars' drivers and their shares, NAME=SHARE,... as roundabout traffic --mix",
+    )
+    opponent: str = option("mixed", "policy driving car_1 (--env encounter)", choices=OPPONENTS)
     seed: int = option(0, "seed of the algorithm and of the training envs")
     n_envs: int = option(64, "parallel envs: copies of the batched vector env, or worker processes (subproc)")
     vec_env: str = option(
@@ -101,9 +123,23 @@ class TrainSettings:
         process per env (the warm start's demonstration workers follow it)."""
         return self.threads if self.vec_env == "batched" else self.n_envs
 
+    def arrivals(self) -> ArrivalConfig | None:
+        """The traffic of ``--env traffic`` (the Gymnasium view's default duration, the flow and mix
+        of the settings), None for ``--env encounter``; a ValueError naming a bad flow or mix."""
+        if self.env != "traffic":
+            return None
+        try:
+            return ArrivalConfig(
+                flow=self.traffic_flow, duration=DEFAULT_ARRIVALS["duration"], mix=parse_mix(self.traffic_mix)
+            )
+        except ValueError as error:
+            raise ValueError(f"--traffic-flow / --traffic-mix: {error}") from None
+
     def validate(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {list(ALGOS)}, got {self.algo!r}")
+        if self.env not in TRAIN_ENVS:
+            raise ValueError(f"env must be one of {list(TRAIN_ENVS)}, got {self.env!r}")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {list(VEC_ENVS)}, got {self.vec_env!r}")
         for name in ("timesteps", "n_envs", "eval_episodes", "threads"):
@@ -130,3 +166,15 @@ class TrainSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if self.env == "traffic":
+            if self.vec_env == "batched":
+                raise ValueError(
+                    "--env traffic runs on SB3's vector envs: pass --vec-env dummy (one process) or subproc "
+                    "(worker processes); the batched vector env (the default) steps encounters only"
+                )
+            if self.demo_episodes:
+                raise ValueError(
+                    "--env traffic trains by pure RL: pass --demo-episodes 0; the warm start's teachers "
+                    "act on the encounter env's infos, not on the traffic view's"
+                )
+            self.arrivals()

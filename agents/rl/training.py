@@ -25,6 +25,8 @@ from agents.rl.vec_env import make_batched_training_env
 from agents.rl.warm_start import DQfD, warm_start
 from agents.torch_threads import set_torch_threads
 from roundabout_env import RoundaboutConfig
+from roundabout_env.traffic import TrafficSim, road_config
+from roundabout_env.traffic_env import OBSERVED_CARS
 
 #: DQN takes one gradient step per this many transitions (train_freq 4 on 2 envs, as the models
 #: shipped before the vector env were trained; 8 gradient steps per step of 64 copies).
@@ -71,13 +73,14 @@ def algo_kwargs(settings: TrainSettings) -> dict:
 
 
 class SameEncountersEval(EvalCallback):
-    """SB3's EvalCallback whose every evaluation plays the same encounters.
+    """SB3's EvalCallback whose every evaluation plays the same encounters (or traffic runs).
 
     Before each evaluation the eval env (one Gymnasium view) is given ``first_seed`` for its next
     reset, so an evaluation of N episodes plays encounter ``first_seed`` and then the N − 1 encounters
     that the view's unseeded resets draw from it (each one ``run_episode``'s encounter of the
-    reset info's ``"encounter_seed"``, by :func:`roundabout_env.encounter_seeds`). Success rates
-    of different evaluations are then measured on the same test.
+    reset info's ``"encounter_seed"``, by :func:`roundabout_env.encounter_seeds`; in the traffic
+    view, run ``first_seed`` and then the runs its unseeded resets draw, the reset info's
+    ``"run_seed"``). Success rates of different evaluations are then measured on the same test.
     """
 
     def __init__(self, eval_env, first_seed: int, **kwargs):
@@ -171,9 +174,12 @@ def training_reward_settings(settings: TrainSettings) -> dict:
 
 def _make_envs(settings: TrainSettings, reward: dict):
     """The training VecEnv (``n_envs`` copies: the batched vector env by default, else SB3's
-    ``SubprocVecEnv`` worker processes or ``DummyVecEnv``, per ``settings.vec_env``) and the
-    one-copy evaluation VecEnv."""
-    env_kwargs = {"opponent": settings.opponent, **reward}
+    ``SubprocVecEnv`` worker processes or ``DummyVecEnv``, per ``settings.vec_env``; the traffic
+    view only the latter two) and the one-copy evaluation VecEnv."""
+    arrivals = settings.arrivals()
+    env_kwargs = (
+        {"opponent": settings.opponent, **reward} if arrivals is None else {"arrivals": arrivals, **reward}
+    )
     if settings.vec_env == "batched":
         env = VecMonitor(
             make_batched_training_env(settings.n_envs, settings.opponent, settings.threads, reward)
@@ -198,15 +204,32 @@ def _new_model(settings: TrainSettings, env, reward: dict, command: str | None):
     model = algo_class("MlpPolicy", env, **algo_kwargs(settings))
     model.roundabout = {
         "algo": settings.algo,
-        "opponent": settings.opponent,
+        **trained_env(settings),
         "timesteps": settings.timesteps,
         "seed": settings.seed,
         "training_reward": reward,
         "command": command,
         "versions": _versions(),
-        "config_hash": RoundaboutConfig().config_hash(),  # training envs use the default config
     }
     return model
+
+
+def trained_env(settings: TrainSettings) -> dict:
+    """What a model was trained in, for ``model.roundabout``: ``env`` ("encounter" or "traffic"),
+    the encounter's ``opponent`` or the traffic's ``arrivals`` (the ArrivalConfig as a dict) and
+    ``observed`` cars, and ``config_hash``, the hash of the env's RoundaboutConfig (the default
+    road; in traffic with n_cars = the capacity and max_steps = the run's steps)."""
+    arrivals = settings.arrivals()
+    if arrivals is None:
+        encounter = RoundaboutConfig()  # training encounters use the default config
+        return {"env": "encounter", "opponent": settings.opponent, "config_hash": encounter.config_hash()}
+    return {
+        "env": "traffic",
+        "opponent": None,
+        "arrivals": json.loads(json.dumps(arrivals.to_dict())),
+        "observed": OBSERVED_CARS,
+        "config_hash": road_config(None, arrivals).config_hash(),
+    }
 
 
 def _callbacks(settings: TrainSettings, eval_env, out: Path, evaluations: list[dict]) -> CallbackList:
@@ -239,7 +262,8 @@ def _callbacks(settings: TrainSettings, eval_env, out: Path, evaluations: list[d
 
 
 def train(settings: TrainSettings, out: str | Path, command: str | None = None) -> dict:
-    """Train an SB3 agent as car_0 and save it to ``out/model.zip``.
+    """Train an SB3 agent as car_0 of an encounter (or the ego of the traffic view, ``settings.env``)
+    and save it to ``out/model.zip``.
 
     Writes, under ``out``: ``model.zip`` (the final model, with the run's settings in its
     ``roundabout`` attribute), ``best_model.zip`` (best evaluation success rate),
@@ -248,7 +272,11 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     evaluation). Returns the summary of ``train.json``.
     """
     settings.validate()
-    make_policy(settings.opponent)  # an unknown opponent or teacher fails before any worker starts
+    arrivals = settings.arrivals()
+    if arrivals is None:  # an unknown opponent, teacher or mix driver fails before any worker starts
+        make_policy(settings.opponent)
+    else:
+        TrafficSim(arrivals.replace(duration=1.0))
     if settings.demo_episodes:
         make_policy(settings.teacher)
     set_torch_threads(1)

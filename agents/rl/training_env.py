@@ -1,4 +1,5 @@
-"""The environment RL trains on: car_0's Gymnasium view inside the training reward wrapper.
+"""The environment RL trains on: car_0's Gymnasium view of an encounter, or the ego's of continuous
+traffic (``roundabout_env/RoundaboutTraffic-v0``), inside the training reward wrapper.
 
 The training reward is explained in the :mod:`agents.rl` docstring.
 """
@@ -11,7 +12,8 @@ import gymnasium as gym
 import numpy as np
 
 from agents.torch_threads import set_torch_threads
-from roundabout_env import ENV_ID, RoundaboutConfig
+from roundabout_env import ENV_ID, TRAFFIC_ENV_ID, RoundaboutConfig
+from roundabout_env.arrivals import ArrivalConfig
 from roundabout_env.features import FEATURE_NAMES
 from roundabout_env.training_reward import RewardShaping
 
@@ -39,11 +41,21 @@ class _RewardShaping:
         return self.shaping.shape(reward, distance, previous_distance, objective, failed, self._weights)
 
 
+def is_success(info: dict) -> bool:
+    """Whether an episode that ended with ``info`` succeeded: the encounter's ``outcome`` is
+    "success" (the paper's definition), or, in the traffic view (whose info has no ``outcome``), the
+    ego reached its objective (``result`` "objective")."""
+    if "outcome" in info:
+        return info["outcome"] == "success"
+    return info.get("result") == "objective"
+
+
 class TrainingReward(_RewardShaping, gym.Wrapper):
     """The training reward of the module docstring on one env, plus ``info["is_success"]`` at
-    the end of an episode (SB3's ``EvalCallback`` logs its mean as ``eval/success_rate``).
-    ``env`` is the Gymnasium view (or a wrapper of it); the other arguments are
-    :class:`_RewardShaping`'s."""
+    the end of an episode (:func:`is_success`; SB3's ``EvalCallback`` logs its mean as
+    ``eval/success_rate``). ``env`` is a Gymnasium view (car_0's of an encounter or the traffic
+    view's ego, or a wrapper of one: it reads ``info["features"]`` and ``info["result"]``); the
+    other arguments are :class:`_RewardShaping`'s."""
 
     def __init__(
         self,
@@ -70,7 +82,7 @@ class TrainingReward(_RewardShaping, gym.Wrapper):
             float(reward), phi3, previous, result == "objective", result not in (None, "objective")
         )
         if terminated or truncated:
-            info["is_success"] = info.get("outcome") == "success"
+            info["is_success"] = is_success(info)
         return observation, float(shaped), terminated, truncated, info
 
 
@@ -120,14 +132,20 @@ class BatchedTrainingReward(_RewardShaping, gym.vector.VectorWrapper):
 
 
 def make_env(
-    opponent="mixed", config: RoundaboutConfig | dict | None = None, threads: int | None = 1
+    opponent="mixed",
+    config: RoundaboutConfig | dict | None = None,
+    threads: int | None = 1,
+    arrivals: ArrivalConfig | dict | None = None,
 ) -> gym.Env:
-    """The Gymnasium view (car_0 vs ``opponent``); also sets torch to ``threads`` threads in the
-    process that makes it (a ``SubprocVecEnv`` worker). Module-level, so it pickles."""
-    import roundabout_env  # noqa: F401  (registers ENV_ID in this process)
+    """The Gymnasium view: car_0 vs ``opponent`` (``arrivals`` None), or the ego of the traffic
+    view among the traffic ``arrivals`` (``opponent`` unused); also sets torch to ``threads``
+    threads in the process that makes it (a ``SubprocVecEnv`` worker). Module-level, so it pickles."""
+    import roundabout_env  # noqa: F401  (registers ENV_ID and TRAFFIC_ENV_ID in this process)
 
     if threads is not None:
         set_torch_threads(threads)
+    if arrivals is not None:
+        return gym.make(TRAFFIC_ENV_ID, arrivals=arrivals, config=config)
     return gym.make(ENV_ID, opponent=opponent, config=config)
 
 
@@ -138,10 +156,12 @@ def make_training_env(
     failure_penalty: float = 1000.0,
     scale: float = 0.01,
     progress: bool = True,
+    arrivals: ArrivalConfig | dict | None = None,
 ) -> gym.Env:
-    """:func:`make_env` inside :class:`TrainingReward`: what ``train`` hands to ``make_vec_env``."""
+    """:func:`make_env` (an encounter, or the traffic view of ``arrivals``) inside
+    :class:`TrainingReward`: what ``train`` hands to ``make_vec_env``."""
     return TrainingReward(
-        make_env(opponent, config),
+        make_env(opponent, config, arrivals=arrivals),
         objective_bonus=objective_bonus,
         failure_penalty=failure_penalty,
         scale=scale,
