@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from agents.dataclass_options import option
 from agents.rl.model_file import ALGOS
 from roundabout_env.arrivals import DEFAULT_MIX, ArrivalConfig, parse_mix
-from roundabout_env.traffic_gym_env import DEFAULT_ARRIVALS
+from roundabout_env.traffic_gym_env import DEFAULT_ARRIVALS, TrafficGymEnv
 
 VEC_ENVS = ("batched", "subproc", "dummy")
 #: What the network drives (``--env``): car_0 of an encounter of ``roundabout_env/Roundabout-v0``
@@ -177,4 +177,7 @@ class TrainSettings:
                     "--env traffic trains by pure RL: pass --demo-episodes 0; the warm start's teachers "
                     "act on the encounter env's infos, not on the traffic view's"
                 )
-            self.arrivals()
+            try:  # the mix's drivers resolved, and no "agent" in it (the view's ego is the one agent)
+                TrafficGymEnv(self.arrivals()).close()
+            except ValueError as error:
+                raise ValueError(f"--env traffic: {error}") from None

@@ -25,7 +25,7 @@ from agents.rl.vec_env import make_batched_training_env
 from agents.rl.warm_start import DQfD, warm_start
 from agents.torch_threads import set_torch_threads
 from roundabout_env import RoundaboutConfig
-from roundabout_env.traffic import TrafficSim, road_config
+from roundabout_env.traffic import road_config
 from roundabout_env.traffic_env import OBSERVED_CARS
 
 #: DQN takes one gradient step per this many transitions (train_freq 4 on 2 envs, as the models
@@ -272,11 +272,8 @@ def train(settings: TrainSettings, out: str | Path, command: str | None = None) 
     evaluation). Returns the summary of ``train.json``.
     """
     settings.validate()
-    arrivals = settings.arrivals()
-    if arrivals is None:  # an unknown opponent, teacher or mix driver fails before any worker starts
+    if settings.env == "encounter":  # an unknown opponent or teacher fails before any worker starts
         make_policy(settings.opponent)
-    else:
-        TrafficSim(arrivals.replace(duration=1.0))
     if settings.demo_episodes:
         make_policy(settings.teacher)
     set_torch_threads(1)
