@@ -1,4 +1,5 @@
-"""``roundabout train-rl``: train a stable-baselines3 PPO or DQN agent as car_0."""
+"""``roundabout train-rl``: train a stable-baselines3 PPO or DQN agent as car_0 of an encounter, or
+as the ego of the traffic view (``--env traffic``)."""
 
 from __future__ import annotations
 
@@ -22,7 +23,11 @@ def register(subparsers) -> None:
         "path=...)), OUT/best_model.zip, OUT/checkpoints/, OUT/eval.csv and OUT/train.json. Trains on a "
         "shaped reward (agents.rl.training_env.TrainingReward). By default the network is first "
         "warm-started by imitating the level-1 driver with DAgger rounds (--demo-episodes 0 for pure RL, "
-        "which in a few minutes only learns to stop). Needs the 'rl' extra.",
+        "which in a few minutes only learns to stop). --env traffic trains the ego of "
+        "roundabout_env/RoundaboutTraffic-v0 instead, among cars of --traffic-mix arriving at --traffic-flow "
+        "veh/h per arm (five-minute runs, the ego the first car to arrive after 30 s), by pure RL on SB3's "
+        "vector envs: pass --vec-env dummy or subproc and --demo-episodes 0 (--opponent and the warm-start "
+        "flags are the encounter's). Needs the 'rl' extra.",
         formatter_class=DefaultsHelpFormatter,
     )
     add_dataclass_arguments(parser, TrainSettings)

@@ -11,15 +11,21 @@ random-type level-k driver), through SB3's ``make_vec_env`` (a ``SubprocVecEnv``
 when ``n_envs > 1``), with torch held to one thread per process, a progress bar, checkpoints, and an
 evaluation callback that logs the success rate (the paper's definition: ``info["outcome"] ==
 "success"``) on the same encounters at every evaluation
-(:class:`~agents.rl.training.SameEncountersEval`).
+(:class:`~agents.rl.training.SameEncountersEval`). With ``--env traffic`` it drives the ego of
+``roundabout_env/RoundaboutTraffic-v0`` among the cars of a driver mix instead (SB3's vector envs,
+no warm start), its success the ego reaching its objective (``info["result"] == "objective"``), on
+the same traffic runs at every evaluation; the model records the arrivals it was trained among
+(``model.roundabout["env"]``, ``["arrivals"]``), and a traffic model is refused on an encounter's
+car and an encounter model in the traffic view (:mod:`~agents.rl.policy`).
 
 Two things are added for training only, and both travel with the saved model:
 
 * **Input layer.** The network's first layer is :class:`~agents.rl.features.RoundaboutFeatures` (no
-  trainable weights): each of the 25 observation values divided by the bound of the env's Box (±46 m
-  positions become ±1), and 9 values computed from them in the car's own frame (where the route
-  reference point, the island centre and the other car are, ahead and to the left). It is part of
-  the saved network, so a saved model takes the env's raw observations.
+  trainable weights): each of the 25 observation values (25 + 14·(K − 1) in the traffic view) divided
+  by the bound of the env's Box (±46 m positions become ±1), and 9 values computed from the first 25
+  in the car's own frame (where the route reference point, the island centre and the other or
+  nearest car are, ahead and to the left). It is part of the saved network, so a saved model takes
+  the env's raw observations.
 * **Training reward** (:class:`~agents.rl.training_env.TrainingReward`, a wrapper; the env is
   unchanged): the paper's stage reward with the level of φ3 replaced by its change, a bonus at
   the objective and a penalty for car_0's episode ending any other way, times 0.01; the formula,
