@@ -105,9 +105,12 @@ def test_a_traffic_model_is_refused_on_the_encounter_env_and_an_encounter_model_
 
     traffic = gym.make(roundabout_env.TRAFFIC_ENV_ID, arrivals=GAP_ARRIVALS)
     shipped = make_policy("ppo")
-    with pytest.raises(ValueError, match="two-car encounter of roundabout_env/Roundabout-v0.*--env traffic"):
+    with pytest.raises(
+        ValueError,
+        match="two-car observations.*car_0 of an encounter of roundabout_env/Roundabout-v0.*--env traffic",
+    ):
         shipped.reset("car_0", traffic.unwrapped.config, seed=0)
-    with pytest.raises(ValueError, match="two-car encounter.*n_cars = 24"):
+    with pytest.raises(ValueError, match="two-car observations.*n_cars = 24"):
         shipped.reset("ego", traffic.unwrapped.config, seed=0)
 
 

@@ -109,8 +109,8 @@ class SB3Driver:
         check_cars(
             config,
             self.name,
-            why=f"trained as car_0 of a two-car encounter of {ENV_ID}, on observations of 25 values; for the "
-            f"traffic view ({TRAFFIC_ENV_ID}) train one with roundabout train-rl --env traffic",
+            why=f"trained on two-car observations of 25 values, as car_0 of an encounter of {ENV_ID}; for "
+            f"the traffic view ({TRAFFIC_ENV_ID}) train one with roundabout train-rl --env traffic",
         )
         size = observation_size(config.n_cars)
         if self.model.observation_space.shape != (size,):
