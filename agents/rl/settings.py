@@ -71,6 +71,7 @@ class TrainSettings:
     traffic_mix: str = option(
         ",".join(f"{name}={share:g}" for name, share in DEFAULT_MIX),
         "--env traffic: the other cars' drivers and their shares, NAME=SHARE,... as roundabout traffic --mix",
+        metavar="MIX",
     )
     opponent: str = option("mixed", "policy driving car_1 (--env encounter)", choices=OPPONENTS)
     seed: int = option(0, "seed of the algorithm and of the training envs")
