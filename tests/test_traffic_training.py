@@ -75,6 +75,8 @@ def test_the_traffic_model_drives_the_view_to_the_end_of_an_episode(traffic_run)
     policy = make_policy("sb3", path=out / "model.zip")
     env = gym.make(roundabout_env.TRAFFIC_ENV_ID, arrivals=policy.metadata["arrivals"])
     observation, info = env.reset(seed=4)
+    with pytest.raises(RuntimeError, match=r"act\(\) before reset"):
+        policy.act(observation, info)
     policy.reset("ego", env.unwrapped.config, seed=4)
     actions, done = [], False
     while not done:

@@ -19,6 +19,7 @@ from agents.policy import (
     check_cars,
     check_config,
     check_observation,
+    check_reset,
     check_trained_config,
     masked_observations,
 )
@@ -177,12 +178,11 @@ class SB3Policy(DriverPolicy):
 
     def reset(self, agent: str, config: RoundaboutConfig, seed: int | None = None) -> None:
         driver = self.driver
+        check_config(config, self.name)
         if driver.trained_env != "traffic":
-            check_config(config, self.name)
             driver.check_cars_of(config)  # before the agent's name is read against config.n_cars
             super().reset(agent, config, seed)
             return
-        check_config(config, self.name)
         capacity = (driver.metadata.get("arrivals") or {}).get("capacity")
         if config.n_cars != capacity:
             raise ValueError(
@@ -206,8 +206,7 @@ class SB3Policy(DriverPolicy):
         driver = self.driver
         if driver.trained_env != "traffic":
             return super().act(observation, info)
-        if self._config is None:
-            raise RuntimeError(f"{self.name}: act() before reset(); call policy.reset(agent, config)")
+        check_reset(self._config is not None, self.name)
         cars = 2 + (driver.model.observation_space.shape[0] - OBS_SIZE) // SLOT_SIZE  # the ego and K others
         observation = check_observation(observation, self.name, cars).astype(np.float32)
         action, _ = driver.model.predict(observation[None], deterministic=driver.deterministic)
