@@ -66,7 +66,9 @@ class TrainSettings:
         choices=TRAIN_ENVS,
     )
     traffic_flow: float = option(
-        DEFAULT_ARRIVALS["flow"], "--env traffic: vehicles per hour arriving on each arm", metavar="VEH_PER_H"
+        DEFAULT_ARRIVALS["flow"],
+        "--env traffic: vehicles per hour arriving on each arm",
+        metavar="VEH_PER_H_PER_ARM",
     )
     traffic_mix: str = option(
         ",".join(f"{name}={share:g}" for name, share in DEFAULT_MIX),
