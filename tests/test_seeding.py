@@ -128,7 +128,18 @@ def test_the_rule():
     ).policies == (None, None)
 
 
-def test_every_train_rl_evaluation_plays_the_same_encounters():
+@pytest.mark.parametrize(
+    "env_kwargs, seed_key",
+    [
+        ({"opponent": "random"}, "encounter_seed"),  # car_0 of Roundabout-v0
+        (  # the ego of RoundaboutTraffic-v0 among gap-acceptance traffic
+            {"arrivals": {"flow": 300.0, "duration": 300.0, "mix": (("gap-acceptance", 1.0),)}},
+            "run_seed",
+        ),
+    ],
+    ids=["encounter", "traffic"],
+)
+def test_every_train_rl_evaluation_plays_the_same_encounters(env_kwargs, seed_key):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
@@ -142,10 +153,10 @@ def test_every_train_rl_evaluation_plays_the_same_encounters():
     class RecordEncounters(gymnasium.Wrapper):
         def reset(self, **kwargs):
             observation, info = self.env.reset(**kwargs)
-            seen.append(info["encounter_seed"])
+            seen.append(info[seed_key])
             return observation, info
 
-    kwargs = {"env_kwargs": {"opponent": "random"}}
+    kwargs = {"env_kwargs": env_kwargs}
     model = PPO("MlpPolicy", make_vec_env(make_training_env, **kwargs), n_steps=64, seed=0, device="cpu")
     model.set_logger(configure(folder=None, format_strings=[]))
     eval_env = make_vec_env(make_training_env, wrapper_class=RecordEncounters, **kwargs)

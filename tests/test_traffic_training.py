@@ -208,31 +208,3 @@ def test_train_rl_refuses_the_encounter_only_parts_for_traffic(tmp_path, capsys)
     assert main([*good, "--traffic-mix", "agent=1"]) == 2
     assert "'agent'" in capsys.readouterr().err
     assert not (tmp_path / "run" / "model.zip").exists()
-
-
-def test_every_traffic_evaluation_plays_the_same_runs():
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.logger import configure
-
-    from agents.rl.training import SameEncountersEval
-
-    seen = []
-
-    class RecordRuns(gym.Wrapper):
-        def reset(self, **kwargs):
-            observation, info = self.env.reset(**kwargs)
-            seen.append(info["run_seed"])
-            return observation, info
-
-    kwargs = {"env_kwargs": {"arrivals": GAP_ARRIVALS}}
-    model = PPO("MlpPolicy", make_vec_env(make_training_env, **kwargs), n_steps=64, seed=0, device="cpu")
-    model.set_logger(configure(folder=None, format_strings=[]))
-    eval_env = make_vec_env(make_training_env, wrapper_class=RecordRuns, **kwargs)
-    callback = SameEncountersEval(eval_env, 11, n_eval_episodes=3, eval_freq=1, verbose=0)
-    callback.init_callback(model)
-    for _ in range(2):
-        callback.on_step()
-    # per evaluation: its 3 runs, then the one the vector env's auto-reset starts after the last
-    first, second = seen[:4], seen[4:]
-    assert first == second and first[0] == 11 and len(set(first)) == 4

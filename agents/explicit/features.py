@@ -330,22 +330,13 @@ def state_features(
 
 
 @njit(cache=True)
-def traffic_row_features(
-    out_row,
-    b,
-    ego,
-    traffic,
-    v_max,
-    half_length,
-    half_width,
-    controls,
-    dt,
-    table,
-    zones,
-):
+def traffic_row_features(out_row, b, ego, traffic, model):
     """Fill ``out_row`` (float64 (STATE_SIZE,)) with the feature vector of car ``ego`` (0 or 1) of
     copy ``b`` of the two-car :class:`roundabout_env.vector_env.VectorTraffic` ``traffic`` (its
-    routes as stored there), on the calling thread."""
+    routes as stored there), on the calling thread; ``model`` is
+    :attr:`FeatureBuilder.arrays` (v_max [m/s], the c-zone's half length and half width [m], the
+    controls (6, 2), dt [s], the road table, the zones)."""
+    v_max, half_length, half_width, controls, dt, table, zones = model
     opp = 1 - ego
     present = traffic.active[b, opp]
     ego_route = traffic.routes[b, ego, : traffic.route_length[b, ego]]
@@ -374,36 +365,12 @@ def traffic_row_features(
 
 
 @njit(cache=True, parallel=True)
-def traffic_features(
-    out,
-    copies,
-    cars,
-    traffic,
-    v_max,
-    half_length,
-    half_width,
-    controls,
-    dt,
-    table,
-    zones,
-):
+def traffic_features(out, copies, cars, traffic, model):
     """Fill row i of ``out`` (float64 (M, STATE_SIZE)) with :func:`traffic_row_features` of car
     ``cars[i]`` of copy ``copies[i]`` (int64 (M,)), the rows shared between numba's threads (each
     row is written by one thread only, so the vectors do not depend on the thread count)."""
     for row in prange(copies.shape[0]):
-        traffic_row_features(
-            out[row],
-            copies[row],
-            cars[row],
-            traffic,
-            v_max,
-            half_length,
-            half_width,
-            controls,
-            dt,
-            table,
-            zones,
-        )
+        traffic_row_features(out[row], copies[row], cars[row], traffic, model)
 
 
 #: Below this many rows :meth:`FeatureBuilder.from_traffic_batch` stays on the calling thread.
@@ -422,6 +389,16 @@ class FeatureBuilder:
         self.dt = float(model.config.dt)
         self.table = model.table
         self.zones = model.zones
+        #: what the compiled traffic kernels take after the traffic (:func:`traffic_row_features`)
+        self.arrays = (
+            self.v_max,
+            self.half_length,
+            self.half_width,
+            self.controls,
+            self.dt,
+            self.table,
+            self.zones,
+        )
 
     def from_traffic(self, traffic, b: int, ego: int, out: np.ndarray | None = None) -> np.ndarray:
         """The float64 (STATE_SIZE,) vector of the ego car ``ego`` (0 or 1) in copy ``b`` of a
@@ -429,7 +406,7 @@ class FeatureBuilder:
         the calling thread (:func:`traffic_row_features`)."""
         if out is None:
             out = np.empty(STATE_SIZE)
-        traffic_row_features(out, b, ego, traffic, *self._arrays())
+        traffic_row_features(out, b, ego, traffic, self.arrays)
         return out
 
     def from_traffic_batch(
@@ -440,25 +417,12 @@ class FeatureBuilder:
         in one compiled call that shares them between numba's threads (:func:`traffic_features`).
         A parallel region waits for numba's threads to be scheduled: with both cores of this
         machine busy, an explicit controller's act() took 8 ms through it, 0.21 ms without."""
-        arrays = self._arrays()
         if len(copies) < PARALLEL_ROWS:
             for row in range(len(copies)):
-                traffic_row_features(out[row], copies[row], cars[row], traffic, *arrays)
+                traffic_row_features(out[row], copies[row], cars[row], traffic, self.arrays)
         else:
-            traffic_features(out, copies, cars, traffic, *arrays)
+            traffic_features(out, copies, cars, traffic, self.arrays)
         return out
-
-    def _arrays(self) -> tuple:
-        """The model's numbers and arrays the compiled feature kernels take after the traffic."""
-        return (
-            self.v_max,
-            self.half_length,
-            self.half_width,
-            self.controls,
-            self.dt,
-            self.table,
-            self.zones,
-        )
 
     def from_records(
         self,

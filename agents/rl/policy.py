@@ -102,6 +102,24 @@ class SB3Driver:
             "with roundabout train-rl --env encounter"
         )
 
+    def check_trained_config(self, config: RoundaboutConfig) -> None:
+        """A ValueError (a warning, once, with ``allow_other_config``) unless ``config`` is the one
+        the model was trained on, by its hash (:func:`agents.policy.check_trained_config`)."""
+        retrain = (
+            "retrain it for this road (roundabout train-rl --env traffic)"
+            if self.trained_env == "traffic"
+            else "retrain it for this config (roundabout train-rl)"
+        )
+        self._warned = check_trained_config(
+            self.name,
+            self.path,
+            self.metadata.get("config_hash"),
+            config,
+            self.allow_other_config,
+            retrain,
+            self._warned,
+        )
+
     def check_cars_of(self, config: RoundaboutConfig) -> None:
         """A ValueError unless the model drives the cars of an env of ``config`` (an encounter's,
         with the observation size the model takes), naming the mismatch."""
@@ -133,15 +151,7 @@ class SB3Driver:
                 f"{self.name}: sampled actions (deterministic=False) come from one torch generator, so they "
                 f"drive one copy only, got num_envs = {num_envs}; use deterministic=True"
             )
-        self._warned = check_trained_config(
-            self.name,
-            self.path,
-            self.metadata.get("config_hash"),
-            config,
-            self.allow_other_config,
-            "retrain it for this config (roundabout train-rl)",
-            self._warned,
-        )
+        self.check_trained_config(config)
         self._rows = np.zeros((config.n_cars, observation_size(config.n_cars)), dtype=np.float32)
         self._ready = True
 
@@ -189,15 +199,7 @@ class SB3Policy(DriverPolicy):
                 f"{driver.traffic_mismatch()}; this config has n_cars = {config.n_cars}, the traffic view's "
                 f"rows are its capacity ({capacity})"
             )
-        driver._warned = check_trained_config(
-            self.name,
-            driver.path,
-            driver.metadata.get("config_hash"),
-            config,
-            driver.allow_other_config,
-            "retrain it for this road (roundabout train-rl --env traffic)",
-            driver._warned,
-        )
+        driver.check_trained_config(config)
         if not driver.deterministic and seed is not None:
             driver.model.set_random_seed(seed)
         self._config = config
